@@ -1,0 +1,125 @@
+"""Throughput and degree precision of the geometric kinds against albumentations' dropouts.
+
+Single-threaded (OpenCV, BLAS and OpenMP pinned to one thread), on 256x256 uint8 RGB crops
+with a person box covering 80% of each side, at degree 0.3. Each kind and each peer is timed
+over the same images, in the same process, as the median of several passes.
+
+    python benchmarks/bench_kinds.py [--images 500] [--repeats 7] [--degree 0.3]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
+
+import argparse
+import platform
+import statistics
+import time
+
+import albumentations as A
+import cv2
+import numpy as np
+
+import occluders as occ
+
+SIDE = 256
+BOX = (26, 26, 231, 231)  # 205 px: 80% of each side, centred
+
+
+def make_images(n: int, seed: int) -> list[np.ndarray]:
+    """Smooth random colour images: noise blurred so that pixel values vary like a photo."""
+    rng = np.random.default_rng(seed)
+    images = []
+    for _ in range(n):
+        small = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
+        images.append(cv2.resize(small, (SIDE, SIDE), interpolation=cv2.INTER_CUBIC))
+    return images
+
+
+def time_passes(fn, images, repeats: int) -> tuple[float, float]:
+    """Median and standard deviation of images/second over ``repeats`` passes."""
+    for im in images[:20]:  # warm-up
+        fn(im, 0)
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for i, im in enumerate(images):
+            fn(im, i)
+        rates.append(len(images) / (time.perf_counter() - t0))
+    return statistics.median(rates), statistics.pstdev(rates)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--images", type=int, default=500)
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--degree", type=float, default=0.3)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    images = make_images(args.images, args.seed)
+    degree = args.degree
+
+    rows = []
+
+    def peer(name, transform):
+        def fn(im, i):
+            return transform(image=im)["image"]
+
+        transform.set_random_seed(args.seed)
+        rows.append((name, *time_passes(fn, images, args.repeats), None))
+
+    def ours(name, occluder):
+        rng = np.random.default_rng(args.seed)
+
+        def fn(im, i):
+            return occluder(im, BOX, degree=degree, rng=rng).image
+
+        rate, sd = time_passes(fn, images, args.repeats)
+        errors = np.array(
+            [
+                abs(occluder(im, BOX, degree=degree, rng=i).degree - degree)
+                for i, im in enumerate(images)
+            ]
+        )
+        rows.append((name, rate, sd, errors))
+
+    rows.append(("copy (floor)", *time_passes(lambda im, i: im.copy(), images, args.repeats), None))
+    peer("A.CoarseDropout(num_holes_range=(1, 8))", A.CoarseDropout(num_holes_range=(1, 8), p=1.0))
+    peer("A.Erasing()", A.Erasing(p=1.0))
+    for kind in (occ.Circles(), occ.Rectangle(), occ.Rectangles(), occ.Bars()):
+        ours(f"occ.{type(kind).__name__}()", kind)
+    ours(
+        "occ.Mixture(all four)",
+        occ.Mixture([occ.Circles(), occ.Rectangle(), occ.Rectangles(), occ.Bars()]),
+    )
+
+    coarse = rows[1][1]
+    print(
+        f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+        f"numpy {np.__version__}, OpenCV {cv2.__version__}, albumentations {A.__version__}, "
+        f"occluders {occ.__version__}"
+    )
+    print(
+        f"# {len(images)} images {SIDE}x{SIDE} uint8, box {BOX}, degree {degree}, "
+        f"median of {args.repeats} passes, 1 thread"
+    )
+    print()
+    print(
+        "| transform | images/s | ± sd | × CoarseDropout | max abs(degree error) | share ≤ 0.005 |"
+    )
+    print("|---|---:|---:|---:|---:|---:|")
+    for name, rate, sd, errors in rows:
+        if errors is None:
+            err, share = "–", "–"
+        else:
+            err, share = f"{errors.max():.4f}", f"{np.mean(errors <= 0.005):.1%}"
+        print(f"| {name} | {rate:,.0f} | {sd:,.0f} | {rate / coarse:.2f} | {err} | {share} |")
+
+
+if __name__ == "__main__":
+    main()

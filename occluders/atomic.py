@@ -1,0 +1,54 @@
+"""Atomic file output: write to a temporary file beside the target, then rename it into place.
+
+An interrupted run leaves either the previous file or none, never a half-written one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; on success it replaces ``path`` atomically.
+
+    The temporary file has the same suffix (so format detection by extension still works). If
+    the body raises, the temporary file is removed and ``path`` is left as it was.
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    except BaseException:
+        tmp_path.unlink(missing_ok=True)
+        raise
+
+
+def write_image(path: str | os.PathLike[str], image: np.ndarray) -> Path:
+    """Write a uint8 (H, W), (H, W, 3) or (H, W, 4) image atomically; the format follows the suffix.
+
+    Raises
+    ------
+    ValueError
+        If the suffix names no image format Pillow can write, or the array is not an image.
+    """
+    path = Path(path)
+    fmt = Image.registered_extensions().get(path.suffix.lower())
+    if fmt is None or fmt not in Image.SAVE:
+        raise ValueError(f"cannot tell an image format from the file name {str(path)!r}")
+    if image.dtype != np.uint8 or image.ndim not in (2, 3):
+        raise ValueError(f"image must be uint8 (H, W[, C]); got {image.dtype} {image.shape}")
+    pil = Image.fromarray(image[..., 0] if image.ndim == 3 and image.shape[2] == 1 else image)
+    with atomic_path(path) as tmp:
+        pil.save(tmp, format=fmt)
+    return path

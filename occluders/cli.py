@@ -1,0 +1,159 @@
+"""The ``occluders`` command line.
+
+Subcommands register themselves through an ``add_parser(subparsers)`` function in their module;
+:data:`SUBCOMMAND_MODULES` lists those modules, in the order ``--help`` shows them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+from PIL import Image
+
+SUBCOMMAND_MODULES = ("occluders.cli",)
+"""Modules whose ``add_parser`` adds a subcommand."""
+
+GEOMETRIC_KINDS = ("circles", "rectangle", "rectangles", "bars")
+
+
+class CommandError(Exception):
+    """An error the command reports as ``occluders: error: ...`` with exit status 2."""
+
+
+def _load_image(path: str) -> np.ndarray:
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"))
+    except (OSError, ValueError) as e:
+        raise CommandError(f"cannot read image {path!r}: {e}") from e
+
+
+def make_row_occluders(names: Sequence[str], fill: str | float) -> list[tuple[str, object]]:
+    """Build the preview rows: ``(label, occluder)`` for kind names, ``mixture`` included."""
+    import occluders as occ
+
+    rows = []
+    for name in names:
+        if name == "mixture":
+            rows.append(
+                (name, occ.Mixture([occ.make_occluder(k, fill=fill) for k in GEOMETRIC_KINDS]))
+            )
+        else:
+            rows.append((name, occ.make_occluder(name, fill=fill)))
+    return rows
+
+
+def _fill_arg(text: str) -> str | float:
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def _run_preview(args: argparse.Namespace) -> int:
+    from .atomic import write_image
+    from .preview import default_image, preview_grid
+
+    if args.image is None:
+        image, box = default_image()
+        bbox = args.bbox if args.bbox is not None else box
+    else:
+        image, bbox = _load_image(args.image), args.bbox
+    rows = make_row_occluders(args.kinds, args.fill)
+    grid = preview_grid(image, bbox, rows, args.degrees, seed=args.seed, cell=args.cell)
+    write_image(args.out, grid)
+    print(f"wrote {args.out} ({len(rows)} kinds x {len(args.degrees)} degrees)")
+    return 0
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``preview`` subcommand."""
+    import occluders as occ
+
+    kinds = [*occ.kind_names(), "mixture"]
+    p = subparsers.add_parser(
+        "preview",
+        help="write a grid of occluded versions of an image (rows: kinds, columns: degrees)",
+        description=(
+            "Occlude an image with each kind at each degree and write one grid image: rows are "
+            "kinds, columns are target degrees, every cell shows the person box and the achieved "
+            "degree. Without IMAGE, uses scikit-image's astronaut photograph and its person box."
+        ),
+    )
+    p.add_argument("image", nargs="?", metavar="IMAGE", help="image file (default: astronaut)")
+    p.add_argument(
+        "--bbox",
+        nargs=4,
+        type=float,
+        metavar=("X0", "Y0", "X1", "Y1"),
+        help="person box in pixels, x1 and y1 exclusive (default: the whole image, or the "
+        "astronaut's box)",
+    )
+    p.add_argument(
+        "--kinds",
+        nargs="+",
+        default=[*GEOMETRIC_KINDS, "mixture"],
+        choices=kinds,
+        metavar="KIND",
+        help=f"kinds to show, one row each; choose from {', '.join(kinds)} "
+        "(default: the geometric kinds and their mixture)",
+    )
+    p.add_argument(
+        "--degrees",
+        nargs="+",
+        type=float,
+        default=[0.1, 0.3, 0.5, 0.7],
+        metavar="D",
+        help="target degrees of occlusion in [0, 1], one column each (default: 0.1 0.3 0.5 0.7)",
+    )
+    p.add_argument(
+        "--fill",
+        type=_fill_arg,
+        default="black",
+        help="fill: black, white, mean, random, noise or a number (default: black)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    p.add_argument(
+        "--cell", type=int, default=256, help="longer side of each cell in pixels (default: 256)"
+    )
+    p.add_argument("--out", default="preview.png", help="output image file (default: preview.png)")
+    p.set_defaults(func=_run_preview)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the parser of the ``occluders`` command with every subcommand."""
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="occluders",
+        description="Synthetic-occlusion data augmentation with exact degree-of-occlusion control.",
+    )
+    parser.add_argument("--version", action="version", version=f"occluders {__version__}")
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in SUBCOMMAND_MODULES:
+        importlib.import_module(module).add_parser(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if hasattr(args, "cell") and args.cell < 16:
+        parser.error("--cell must be at least 16")
+    try:
+        return args.func(args)
+    except (CommandError, ValueError, TypeError, OSError) as e:
+        print(f"occluders: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
+
+
+__all__ = ["CommandError", "add_parser", "build_parser", "main"]

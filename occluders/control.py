@@ -1,0 +1,286 @@
+"""The degree controller shared by every occluder kind.
+
+Given a :class:`~occluders.layout.Layout` (shapes whose size follows one scale ``s``), find the
+scale at which the shapes cover the requested fraction of the box. Coverage is always
+*measured*: the shapes are rasterised into a scratch canvas the size of the box and its
+nonzero pixels counted (:func:`~occluders.occlusion.covered_pixels`); models only propose where
+to measure next.
+
+Method, with a bounded number of rasterisations:
+
+1. **Common scale.** Regula falsi (Illinois variant) on the scale, in coordinates where
+   coverage is close to linear: the nominal area ``x = sum(area) * s**exponent`` against
+   ``y(c) = n A (1 - (1 - c/A)**(1/n))``, the nominal area that ``n`` independently placed
+   shapes need to cover ``c`` of the box's ``A`` pixels. The first guess is the model's answer;
+   until the target is bracketed, a secant through the last two points below it
+   extrapolates. At most :data:`MAX_COARSE_EVALS` rasterisations.
+2. **Fine-tuning.** Rasterised coverage is a staircase in ``s`` (an axis-aligned side adds a
+   whole row at a time). If step 1 ends outside the tolerance, the layout's ``fine`` shape is
+   resized on its own while the others stay fixed: exactly, if the shape implements
+   :meth:`~occluders.layout.Shape.fit`, otherwise by the same search over its own area factor
+   in ``[0, FINE_MAX_FACTOR**exponent]`` (at most :data:`MAX_FINE_EVALS` rasterisations).
+
+The search stops as soon as the covered pixel count is within ``tolerance * A`` of the target
+(or within half a pixel, the best a count can do). Whatever happens, the best coverage seen is
+the result; a target beyond what the layout covers at its ``max_scale`` ends at that maximum.
+
+The solution is then drawn into the image-sized mask, and the box region of the mask is
+replaced by the scratch canvas, so the mask's count inside the box is exactly what was measured.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .layout import Layout
+from .occlusion import Box, box_area, covered_pixels
+
+DEFAULT_TOLERANCE = 0.002
+"""Default stopping tolerance, as a fraction of the box's pixels."""
+
+MAX_COARSE_EVALS = 10
+"""Most rasterisations of the whole layout in step 1."""
+
+MAX_FINE_EVALS = 12
+"""Most rasterisations of the fine shape in step 2."""
+
+FINE_MAX_FACTOR = 3.0
+"""Largest factor by which step 2 may scale the fine shape relative to the others."""
+
+
+@dataclass(frozen=True, slots=True)
+class Solution:
+    """Where the controller ended.
+
+    Attributes
+    ----------
+    scale : float
+        The common scale of all shapes.
+    fine_scale : float
+        The scale of the layout's fine shape (equal to ``scale`` if it was not fine-tuned).
+    covered : int
+        Occluded pixels inside the box; the mask holds exactly this many there.
+    extent : tuple of int or None
+        Integer region ``(x0, y0, x1, y1)`` of the image (clipped) holding every occluded
+        pixel, or None if nothing is occluded.
+    evaluations : int
+        Number of rasterisations used by the search.
+    """
+
+    scale: float
+    fine_scale: float
+    covered: int
+    extent: Box | None
+    evaluations: int
+
+
+class _Canvas:
+    """The box-sized scratch canvas the search draws into."""
+
+    def __init__(self, layout: Layout, box: Box) -> None:
+        self.shapes = layout.shapes
+        self.fine = layout.fine
+        self.ox, self.oy = box[0], box[1]
+        self.work = np.zeros((box[3] - box[1], box[2] - box[0]), np.uint8)
+        self.evaluations = 0
+
+    def render(self, scale: float) -> int:
+        """Draw every shape at ``scale`` from scratch; return the covered pixels."""
+        work, ox, oy = self.work, self.ox, self.oy
+        work.fill(0)
+        for shape in self.shapes:
+            shape.draw(work, scale, ox, oy)
+        self.evaluations += 1
+        return covered_pixels(work)
+
+    def prepare_fine(self, scale: float) -> int:
+        """Draw all shapes but the fine one at ``scale``, keep that base; return its coverage."""
+        work, ox, oy, fine = self.work, self.ox, self.oy, self.fine
+        work.fill(0)
+        for i, shape in enumerate(self.shapes):
+            if i != fine:
+                shape.draw(work, scale, ox, oy)
+        self.base = work.copy()
+        return covered_pixels(work)
+
+    def render_fine(self, scale: float) -> int:
+        """Draw the fine shape at ``scale`` over the base; return the covered pixels."""
+        np.copyto(self.work, self.base)
+        self.shapes[self.fine].draw(self.work, scale, self.ox, self.oy)
+        self.evaluations += 1
+        return covered_pixels(self.work)
+
+
+def _search(
+    evaluate: Callable[[float], int],
+    to_y: Callable[[float], float],
+    target: float,
+    tol: float,
+    lo: tuple[float, float],
+    hi: tuple[float, float] | None,
+    x0: float,
+    x_max: float,
+    max_evals: int,
+    below: tuple[float, float] | None = None,
+) -> tuple[float, int, float, int]:
+    """Bracketed regula falsi (Illinois) for ``evaluate(x) == target``, in ``y = to_y(count)``.
+
+    ``lo`` and ``hi`` are known ``(x, count)`` points below and above the target (``hi`` may be
+    None); ``below`` is an earlier point below ``lo`` (default: the origin) for the secant that
+    extrapolates while no point above is known. Returns
+    ``(best_x, best_count, last_evaluated_x, evaluations)``.
+    """
+    y_target = to_y(target)
+    xlo, ylo = lo[0], to_y(lo[1])
+    xprev, yprev = (0.0, 0.0) if below is None else (below[0], to_y(below[1]))
+    xhi = yhi = None
+    if hi is not None:
+        xhi, yhi = hi[0], to_y(hi[1])
+    best_x, best_c, best_err = math.nan, -1, math.inf
+    x, last_x, last_side, n = x0, x0, 0, 0
+    while n < max_evals:
+        last_x = x
+        c = evaluate(x)
+        n += 1
+        err = c - target
+        if abs(err) < best_err:
+            best_x, best_c, best_err = x, c, abs(err)
+        if abs(err) <= tol:
+            break
+        y = to_y(c)
+        if err < 0:
+            xprev, yprev = xlo, ylo
+            xlo, ylo = x, y
+            if last_side == -1 and yhi is not None:  # Illinois: damp the stale end
+                yhi = y_target + 0.5 * (yhi - y_target)
+            last_side = -1
+        else:
+            xhi, yhi = x, y
+            if last_side == 1:
+                ylo = y_target + 0.5 * (ylo - y_target)
+            last_side = 1
+        if xhi is None:
+            if x >= x_max:
+                break  # the layout cannot cover more
+            # Secant through the last two points below the target, at most 16x their spacing.
+            dx = xlo - xprev
+            step = (y_target - ylo) * dx / (ylo - yprev) if ylo > yprev else 16.0 * dx
+            x = min(xlo + min(step, 16.0 * dx), x_max)
+            continue
+        if xhi - xlo <= 1e-9 * xhi:
+            break  # the bracket collapsed onto a step of the staircase
+        x = xlo + (y_target - ylo) * (xhi - xlo) / (yhi - ylo) if yhi > ylo else xlo
+        if not xlo < x < xhi:
+            x = 0.5 * (xlo + xhi)
+    return best_x, best_c, last_x, n
+
+
+def _fine_tune(
+    layout: Layout, canvas: _Canvas, box: Box, s: float, c: int, target: float, tol: float
+) -> tuple[int, float]:
+    """Step 2: resize the fine shape alone; the canvas ends with the best state.
+
+    Returns the covered count and the fine shape's scale.
+    """
+    p = layout.exponent
+    shape = layout.shapes[layout.fine]
+    base = canvas.prepare_fine(s)
+    if shape.fit(canvas.base, box, target - base, s):
+        fitted = canvas.render_fine(s)
+        if abs(fitted - target) < abs(c - target):
+            return fitted, s
+        shape.unfit()
+    elif base <= target:  # else even without the fine shape the box is over-covered
+        # z is the fine shape's area factor; z = 1 is where step 1 left it.
+        z_max = FINE_MAX_FACTOR**p
+        marginal = c - base  # what the fine shape adds to the box at z = 1
+        if c < target:
+            lo, hi, below = (1.0, c), None, (0.0, base)
+            z0 = 1.0 + (target - c) / marginal if marginal > 0 else 2.0
+        else:
+            lo, hi, below = (0.0, base), (1.0, c), None
+            z0 = (target - base) / marginal
+        z, cz, last_z, _ = _search(
+            lambda z: canvas.render_fine(s * z ** (1.0 / p)),
+            float, target, tol, lo, hi, min(z0, z_max), z_max, MAX_FINE_EVALS, below,
+        )  # fmt: skip
+        if abs(cz - target) < abs(c - target):
+            fine_s = s * z ** (1.0 / p)
+            if last_z != z:
+                canvas.render_fine(fine_s)
+            return cz, fine_s
+    canvas.render_fine(s)  # back to step 1's best
+    return c, s
+
+
+def _extent(layout: Layout, scale: float, fine_scale: float, shape: tuple[int, ...]) -> Box | None:
+    x0 = y0 = math.inf
+    x1 = y1 = -math.inf
+    for i, sh in enumerate(layout.shapes):
+        b = sh.bounds(fine_scale if i == layout.fine else scale)
+        x0, y0 = min(x0, b[0]), min(y0, b[1])
+        x1, y1 = max(x1, b[2]), max(y1, b[3])
+    x0, y0 = max(math.floor(x0), 0), max(math.floor(y0), 0)
+    x1, y1 = min(math.ceil(x1), shape[1]), min(math.ceil(y1), shape[0])
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return (x0, y0, x1, y1)
+
+
+def solve(layout: Layout, box: Box, degree: float, tolerance: float, mask: np.ndarray) -> Solution:
+    """Size ``layout`` so that it covers ``degree`` of ``box``, drawing the result into ``mask``.
+
+    Parameters
+    ----------
+    layout : Layout
+        The shapes to size.
+    box : tuple of int
+        The clipped person box ``(x0, y0, x1, y1)``, exclusive ends.
+    degree : float
+        Target degree of occlusion in (0, 1].
+    tolerance : float
+        Stop once the covered fraction is within this of ``degree``.
+    mask : numpy.ndarray
+        All-zero uint8 array of the image's (H, W). On return it holds 1 where the solution's
+        shapes are and 0 elsewhere.
+
+    Returns
+    -------
+    Solution
+    """
+    area = box_area(box)
+    target = degree * area
+    tol = max(tolerance * area, 0.5)
+    p = layout.exponent
+    n = len(layout.shapes)
+    nominal = sum(shape.area for shape in layout.shapes)
+    if not nominal > 0 or not math.isfinite(nominal):
+        raise ValueError(f"a Layout's shapes must have a positive total area; got {nominal}")
+    canvas = _Canvas(layout, box)
+
+    def to_y(c: float) -> float:
+        # Nominal area n independent shapes need to cover c pixels (exact for n == 1).
+        return n * area * (1.0 - max(1.0 - c / area, 0.0) ** (1.0 / n))
+
+    inv_p, x_max = 1.0 / p, nominal * layout.max_scale**p
+    x, c, last_x, _ = _search(
+        lambda x: canvas.render((x / nominal) ** inv_p),
+        to_y, target, tol, (0.0, 0), None, min(to_y(target), x_max), x_max, MAX_COARSE_EVALS,
+    )  # fmt: skip
+    s = fine_s = (x / nominal) ** inv_p
+    if abs(c - target) > tol and layout.fine is not None:
+        c, fine_s = _fine_tune(layout, canvas, box, s, c, target, tol)
+    elif last_x != x:
+        canvas.render(s)  # the search's last draw was not its best
+    extent = _extent(layout, s, fine_s, mask.shape)
+    if extent is not None and not (
+        box[0] <= extent[0] and box[1] <= extent[1] and extent[2] <= box[2] and extent[3] <= box[3]
+    ):  # the shapes reach outside the box: draw them there too
+        for i, shape in enumerate(layout.shapes):
+            shape.draw(mask, fine_s if i == layout.fine else s, 0, 0)
+    mask[box[1] : box[3], box[0] : box[2]] = canvas.work
+    return Solution(s, fine_s, c, extent, canvas.evaluations)

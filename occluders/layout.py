@@ -1,0 +1,334 @@
+"""Layouts: the random part of an occluder, as shapes whose size follows one scalar.
+
+A kind's :meth:`~occluders.Occluder.layout` draws everything random about the occluder (how
+many shapes, where, their relative sizes and orientations) and returns a :class:`Layout`. The
+degree controller (:mod:`occluders.control`) then searches the one remaining number, the
+*scale*, so that the shapes cover the requested fraction of the box.
+
+Every shape draws itself as 1s into a uint8 canvas; shapes keep image pixel coordinates and
+the canvas may be a window of the image whose top-left pixel is ``(ox, oy)`` (OpenCV clips at
+the canvas border). Its size at scale ``s`` is its size at scale 1 times ``s``, so its nominal
+area grows as ``s ** layout.exponent``.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .occlusion import Box
+
+_SHIFT = 4  # fractional bits for sub-pixel drawing in OpenCV
+_ONE = 1 << _SHIFT
+
+
+class Shape(ABC):
+    """One occluding shape: draws itself at a scale and knows its extent and nominal area.
+
+    Attributes
+    ----------
+    area : float
+        Nominal area at scale 1 in square pixels (inside the box where that is cheap to
+        know). The controller uses it only for its first guess, never for the degree.
+    """
+
+    __slots__ = ("area",)
+
+    @abstractmethod
+    def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> None:
+        """Set the shape's pixels at ``scale`` to 1 in the uint8 2-D ``canvas``.
+
+        The canvas's pixel ``[0, 0]`` is the image's pixel ``(x, y) = (ox, oy)``.
+        """
+
+    @abstractmethod
+    def bounds(self, scale: float) -> tuple[float, float, float, float]:
+        """Return ``(x0, y0, x1, y1)`` bounding every pixel :meth:`draw` may set at ``scale``."""
+
+    fits_in_box: bool = False
+    """True if :meth:`fit` is implemented; a fitted shape stays inside the box."""
+
+    def fit(self, canvas: np.ndarray, box: Box, added: float, scale: float) -> bool:
+        """Fix the shape's own geometry near its size at ``scale`` so it adds ``added`` pixels.
+
+        ``canvas`` is a uint8 window of exactly ``box`` holding the layout's other shapes.
+        Shapes whose coverage moves in coarse steps (axis-aligned sides) implement this
+        exactly; the default returns False, and the controller then searches the shape's scale
+        instead. :meth:`unfit` undoes it.
+        """
+        return False
+
+    def unfit(self) -> None:  # noqa: B027 (optional hook, a no-op unless fit() is)
+        """Forget the geometry set by :meth:`fit`."""
+
+
+class Disk(Shape):
+    """A filled circle around a fixed centre; the radius grows with the scale.
+
+    Parameters
+    ----------
+    cx, cy : float
+        Centre in pixels.
+    radius : float
+        Radius at scale 1, in pixels.
+    subpixel : bool
+        Draw with 1/16-pixel precision (slower). The controller fine-tunes a sub-pixel disk.
+    """
+
+    __slots__ = ("_cx", "_cy", "_fcx", "_fcy", "cx", "cy", "radius", "subpixel")
+
+    def __init__(self, cx: float, cy: float, radius: float, subpixel: bool = False) -> None:
+        self.cx, self.cy, self.radius, self.subpixel = cx, cy, radius, subpixel
+        self.area = math.pi * radius * radius
+        self._cx, self._cy = math.floor(cx + 0.5), math.floor(cy + 0.5)
+        self._fcx, self._fcy = math.floor(cx * _ONE + 0.5), math.floor(cy * _ONE + 0.5)
+
+    def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> None:  # noqa: D102
+        r = self.radius * scale
+        if self.subpixel:
+            rf = math.floor(r * _ONE + 0.5)
+            if rf > 0:
+                centre = (self._fcx - ox * _ONE, self._fcy - oy * _ONE)
+                cv2.circle(canvas, centre, rf, 1, -1, cv2.LINE_8, _SHIFT)
+        else:
+            ri = math.floor(r + 0.5)
+            if ri > 0:  # OpenCV draws a dot for radius 0; a zero-size disk covers nothing
+                cv2.circle(canvas, (self._cx - ox, self._cy - oy), ri, 1, -1)
+
+    def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
+        r = self.radius * scale + 1.0
+        return (self.cx - r, self.cy - r, self.cx + r, self.cy + r)
+
+
+class Rect(Shape):
+    """An axis-aligned rectangle kept inside the box, as in random erasing (RE-0).
+
+    The rectangle has a fixed aspect ratio and relative position; the scale sets its area
+    (``width * height * scale**2``). Where a side would outgrow the box it is clamped to the box
+    side and the other side grows to keep the area, so the rectangle never leaves the box and a
+    large enough scale covers the whole box.
+
+    Parameters
+    ----------
+    box : tuple of int
+        The (clipped) person box the rectangle lives in.
+    u, v : float
+        Relative position in [0, 1]: the rectangle's left edge is at
+        ``x0 + u * (box width - rectangle width)``, likewise ``v`` for the top edge.
+    width, height : float
+        Size at scale 1, in pixels.
+    exact : bool
+        Choose the integer side lengths whose product is closest to the area (searching a few
+        heights near the ideal one) instead of rounding each side. Rounding makes the area
+        jump by a whole row or column; the controller fine-tunes an exact rectangle.
+    """
+
+    __slots__ = ("_cache", "_q", "box", "exact", "fixed", "height", "u", "v", "width")
+
+    fits_in_box = True
+
+    def __init__(
+        self, box: Box, u: float, v: float, width: float, height: float, exact: bool = False
+    ) -> None:
+        self.box, self.u, self.v = box, u, v
+        self.width, self.height, self.exact = width, height, exact
+        self.area = width * height
+        self._q = height / width
+        self._cache: tuple[float, tuple[int, int, int, int]] | None = None
+        self.fixed: tuple[int, int, int, int] | None = None  # set by fit()
+
+    def _sides(self, a: float) -> tuple[int, int]:
+        bx0, by0, bx1, by1 = self.box
+        bw, bh = bx1 - bx0, by1 - by0
+        h = math.sqrt(a * self._q)
+        w = a / h if h > 0 else 0.0
+        if w > bw:
+            w, h = bw, a / bw
+        if h > bh:
+            h, w = bh, min(a / bh, bw)
+        if not self.exact:
+            return min(math.floor(w + 0.5), bw), min(math.floor(h + 0.5), bh)
+        # Among heights within 16 of the ideal one, take the one for which the product of the
+        # two integer sides is closest to the area (ties: closest to the ideal height).
+        hc = min(max(math.floor(h + 0.5), 1), bh)
+        hs = np.arange(max(hc - 16, 1), min(hc + 16, bh) + 1, dtype=np.float64)
+        ws = np.minimum(np.floor(a / hs + 0.5), bw)
+        k = int((np.abs(ws * hs - a) + 1e-6 * np.abs(hs - h)).argmin())
+        return int(ws[k]), int(hs[k])
+
+    def _rect(self, scale: float) -> tuple[int, int, int, int]:
+        if self.fixed is not None:
+            return self.fixed
+        cache = self._cache
+        if cache is not None and cache[0] == scale:
+            return cache[1]
+        w, h = self._sides(self.area * scale * scale)
+        bx0, by0, bx1, by1 = self.box
+        x0 = bx0 + math.floor(self.u * (bx1 - bx0 - w) + 0.5)
+        y0 = by0 + math.floor(self.v * (by1 - by0 - h) + 0.5)
+        rect = (x0, y0, x0 + w, y0 + h)
+        self._cache = (scale, rect)
+        return rect
+
+    def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> None:  # noqa: D102
+        x0, y0, x1, y1 = self._rect(scale)
+        canvas[max(y0 - oy, 0) : max(y1 - oy, 0), max(x0 - ox, 0) : max(x1 - ox, 0)] = 1
+
+    def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
+        return self._rect(scale)
+
+    def fit(self, canvas: np.ndarray, box: Box, added: float, scale: float) -> bool:
+        """Pick the sides within 8 pixels of those at ``scale`` that add closest to ``added``.
+
+        A summed-area table of the other shapes inside the box gives each candidate's added
+        coverage exactly, overlaps included; near-ties go to the candidate closest in size.
+        """
+        bx0, by0, bx1, by1 = self.box
+        bw, bh = bx1 - bx0, by1 - by0
+        x0, y0, x1, y1 = self._rect(scale)
+        w0, h0 = x1 - x0, y1 - y0
+        table = cv2.integral(canvas)
+        ws = np.arange(max(w0 - 8, 1), min(w0 + 8, bw) + 1)
+        hs = np.arange(max(h0 - 8, 1), min(h0 + 8, bh) + 1)[:, None]
+        xs = np.floor(self.u * (bw - ws) + 0.5).astype(np.intp)
+        ys = np.floor(self.v * (bh - hs) + 0.5).astype(np.intp)
+        xe, ye = xs + ws, ys + hs
+        covered = table[ye, xe] - table[ys, xe] - table[ye, xs] + table[ys, xs]
+        cost = np.abs(ws * hs - covered - added) + 0.01 * (np.abs(ws - w0) + np.abs(hs - h0))
+        i, j = np.unravel_index(np.argmin(cost), cost.shape)
+        left, top = bx0 + int(xs[j]), by0 + int(ys[i, 0])
+        self.fixed = (left, top, left + int(ws[j]), top + int(hs[i, 0]))
+        return True
+
+    def unfit(self) -> None:  # noqa: D102
+        self.fixed = None
+
+
+class Bar(Shape):
+    """A long, straight bar of fixed length; the scale sets its thickness.
+
+    Parameters
+    ----------
+    cx, cy : float
+        Centre in pixels.
+    angle : float
+        Direction of the long axis in radians (0 is along +x, image y points down).
+    half_length : float
+        Half the bar's length in pixels (fixed).
+    thickness : float
+        Thickness at scale 1, in pixels.
+    inside_length : float
+        Length of the bar's centre line inside the box, in pixels; with ``thickness`` it gives
+        the nominal in-box area.
+    """
+
+    __slots__ = ("_dx", "_dy", "cx", "cy", "half_length", "thickness")
+
+    def __init__(
+        self,
+        cx: float,
+        cy: float,
+        angle: float,
+        half_length: float,
+        thickness: float,
+        inside_length: float,
+    ) -> None:
+        self.cx, self.cy, self.half_length, self.thickness = cx, cy, half_length, thickness
+        self._dx, self._dy = math.cos(angle), math.sin(angle)
+        self.area = inside_length * thickness
+
+    def _corners(self, scale: float) -> tuple[float, ...]:
+        ht = 0.5 * self.thickness * scale
+        lx, ly = self.half_length * self._dx, self.half_length * self._dy
+        tx, ty = -ht * self._dy, ht * self._dx
+        cx, cy = self.cx, self.cy
+        return (
+            cx - lx - tx, cy - ly - ty,
+            cx + lx - tx, cy + ly - ty,
+            cx + lx + tx, cy + ly + ty,
+            cx - lx + tx, cy - ly + ty,
+        )  # fmt: skip
+
+    def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> None:  # noqa: D102
+        if self.thickness * scale * _ONE < 1.0:
+            return  # a zero-width polygon would still rasterise as a 1-pixel line
+        c = self._corners(scale)
+        fx, fy = ox * _ONE, oy * _ONE
+        pts = [
+            (math.floor(c[k] * _ONE + 0.5) - fx, math.floor(c[k + 1] * _ONE + 0.5) - fy)
+            for k in (0, 2, 4, 6)
+        ]
+        cv2.fillConvexPoly(canvas, np.array(pts, np.int32), 1, cv2.LINE_8, _SHIFT)
+
+    def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
+        c = self._corners(scale)
+        xs, ys = c[0::2], c[1::2]
+        return (min(xs) - 1.0, min(ys) - 1.0, max(xs) + 1.0, max(ys) + 1.0)
+
+
+def segment_length_in_box(
+    cx: float, cy: float, dx: float, dy: float, half_length: float, box: Box
+) -> float:
+    """Length of the segment ``c +- t * d``, ``|t| <= half_length``, inside ``box`` (Liang-Barsky).
+
+    ``(dx, dy)`` must be a unit vector. Returns 0 when the segment misses the box.
+    """
+    t0, t1 = -half_length, half_length
+    for p, q in (
+        (-dx, cx - box[0]),
+        (dx, box[2] - cx),
+        (-dy, cy - box[1]),
+        (dy, box[3] - cy),
+    ):
+        if p == 0.0:
+            if q < 0.0:
+                return 0.0
+            continue
+        t = q / p
+        if p < 0.0:
+            t0 = max(t0, t)
+        else:
+            t1 = min(t1, t)
+    return max(t1 - t0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class Layout:
+    """The shapes of one occlusion, whose common scale the degree controller searches.
+
+    Attributes
+    ----------
+    shapes : tuple of Shape
+        The shapes, drawn in order.
+    exponent : float
+        Each shape's nominal area grows as ``scale ** exponent`` (2 when the scale multiplies
+        lengths, 1 when it multiplies only a thickness).
+    max_scale : float
+        The largest scale the controller may use. At this scale the layout should cover the
+        whole box; if it does not, degrees above what it covers are not reachable.
+    fine : int or None
+        Index of the shape that the controller fine-tunes on its own once the common scale is
+        found (draw it with sub-pixel or exact-area precision), or None for no fine-tuning.
+    """
+
+    shapes: tuple[Shape, ...]
+    exponent: float
+    max_scale: float
+    fine: int | None = None
+
+    def __post_init__(self) -> None:
+        if not self.shapes:
+            raise ValueError("a Layout needs at least one shape")
+        if self.exponent <= 0 or not math.isfinite(self.exponent):
+            raise ValueError(f"Layout exponent must be a positive number; got {self.exponent}")
+        if not self.max_scale > 0 or not math.isfinite(self.max_scale):
+            raise ValueError(f"Layout max_scale must be a positive number; got {self.max_scale}")
+        if self.fine is not None and not 0 <= self.fine < len(self.shapes):
+            raise ValueError(
+                f"Layout fine must be None or a shape index in [0, {len(self.shapes)}); "
+                f"got {self.fine}"
+            )

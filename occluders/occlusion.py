@@ -1,0 +1,308 @@
+"""The occlusion result, box handling and the one definition of the degree of occlusion.
+
+Conventions used throughout the library:
+
+* A box is ``(x0, y0, x1, y1)`` in pixels, ``x1`` and ``y1`` exclusive, so the box's pixels are
+  ``image[y0:y1, x0:x1]``.
+* The *degree of occlusion* of a box is the fraction of its pixels that are occluded, where a pixel
+  is occluded if the occluder's opacity there is at least 0.5. :func:`degree_of_occlusion` is the
+  only place that computes it.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+Box = tuple[int, int, int, int]
+"""An integer pixel box ``(x0, y0, x1, y1)``, ``x1`` and ``y1`` exclusive."""
+
+SUPPORTED_DTYPES = (np.uint8, np.uint16, np.float32, np.float64)
+"""Image dtypes the occluders accept. Integer images span 0..max, float images 0..1."""
+
+_SUPPORTED = frozenset(np.dtype(d) for d in SUPPORTED_DTYPES)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Occlusion:
+    """The result of occluding one image.
+
+    Attributes
+    ----------
+    image : numpy.ndarray
+        The occluded image: a new array with the input's shape and dtype.
+    mask : numpy.ndarray
+        Bool array of shape (H, W), True where a pixel is occluded (opacity >= 0.5).
+    degree : float
+        The achieved degree of occlusion: ``mask[y0:y1, x0:x1].mean()`` over :attr:`box`.
+    box : tuple of int
+        The clipped pixel box ``(x0, y0, x1, y1)`` (exclusive ends) the degree refers to.
+    target : float
+        The requested degree of occlusion (0 when nothing was requested).
+    kind : str
+        Name of the occluder kind that made this result (``"none"`` when nothing was applied).
+    """
+
+    image: np.ndarray
+    mask: np.ndarray
+    degree: float
+    box: Box
+    target: float
+    kind: str
+
+    def occluded(self, keypoints: np.ndarray | Sequence[Sequence[float]]) -> np.ndarray:
+        """Return, per keypoint, whether the occlusion mask covers it.
+
+        See :func:`keypoints_occluded` for the conventions.
+        """
+        return keypoints_occluded(self.mask, keypoints)
+
+
+def keypoints_occluded(
+    mask: np.ndarray, keypoints: np.ndarray | Sequence[Sequence[float]]
+) -> np.ndarray:
+    """Return, per keypoint, whether ``mask`` is True at the keypoint's pixel.
+
+    Parameters
+    ----------
+    mask : numpy.ndarray
+        Bool or uint8 occlusion mask of shape (H, W).
+    keypoints : array_like
+        Shape (N, 2) or (N, D) with D > 2: ``x, y`` in pixels first, further columns ignored.
+        Pixel ``(col, row)`` spans ``[col, col + 1) x [row, row + 1)``, so a keypoint lies in
+        pixel ``(floor(x), floor(y))``.
+
+    Returns
+    -------
+    numpy.ndarray
+        Bool array of shape (N,). Keypoints outside the image, or with a non-finite
+        coordinate (e.g. NaN for unlabelled joints), are not occluded.
+
+    Raises
+    ------
+    ValueError
+        If ``keypoints`` is not of shape (N, 2) or (N, D > 2), or ``mask`` is not 2-D.
+    """
+    if mask.ndim != 2:
+        raise ValueError(f"mask must have shape (H, W); got {mask.shape}")
+    kp = np.asarray(keypoints, dtype=np.float64)
+    if kp.ndim != 2 or kp.shape[1] < 2:
+        if kp.size == 0:
+            return np.zeros(0, np.bool_)
+        raise ValueError(f"keypoints must have shape (N, 2) or (N, D > 2); got {kp.shape}")
+    h, w = mask.shape
+    x, y = kp[:, 0], kp[:, 1]
+    inside = np.isfinite(x) & np.isfinite(y) & (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    flags = np.zeros(len(kp), np.bool_)
+    cols = np.floor(x[inside]).astype(np.intp)
+    rows = np.floor(y[inside]).astype(np.intp)
+    flags[inside] = mask[rows, cols] != 0
+    return flags
+
+
+def box_area(box: Box) -> int:
+    """Return the number of pixels in an integer box ``(x0, y0, x1, y1)``."""
+    return (box[2] - box[0]) * (box[3] - box[1])
+
+
+def covered_pixels(mask: np.ndarray, box: Box | None = None) -> int:
+    """Count the occluded (nonzero) pixels of ``mask`` inside ``box``.
+
+    Parameters
+    ----------
+    mask : numpy.ndarray
+        Bool or uint8 array of shape (H, W); nonzero means occluded.
+    box : tuple of int, optional
+        Integer box ``(x0, y0, x1, y1)`` lying inside the mask, exclusive ends. Default: the
+        whole mask.
+
+    Returns
+    -------
+    int
+        The number of nonzero pixels in ``mask[y0:y1, x0:x1]``.
+    """
+    if box is not None:
+        mask = mask[box[1] : box[3], box[0] : box[2]]
+    if mask.dtype == np.bool_:
+        mask = mask.view(np.uint8)
+    return cv2.countNonZero(mask)
+
+
+def degree_of_occlusion(mask: np.ndarray, box: Box) -> float:
+    """Return the degree of occlusion: the fraction of ``box``'s pixels that ``mask`` occludes.
+
+    This is the library's single definition of the degree; every occluder reports
+    ``degree_of_occlusion(result.mask, result.box)``.
+
+    Parameters
+    ----------
+    mask : numpy.ndarray
+        Bool or uint8 array of shape (H, W); nonzero means occluded.
+    box : tuple of int
+        Integer box ``(x0, y0, x1, y1)`` inside the mask, exclusive ends, not empty.
+
+    Returns
+    -------
+    float
+        A value in [0, 1].
+    """
+    return covered_pixels(mask, box) / box_area(box)
+
+
+def _round_half_up(v: float) -> int:
+    return math.floor(v + 0.5)
+
+
+def clip_box(bbox: Sequence[float] | np.ndarray | None, shape: tuple[int, ...]) -> Box:
+    """Validate a person box, round it to integers and clip it to the image.
+
+    Parameters
+    ----------
+    bbox : sequence of 4 numbers, or None
+        ``(x0, y0, x1, y1)`` in pixels, ``x1`` and ``y1`` exclusive. Floats are rounded to the
+        nearest integer (halves round up). ``None`` means the whole image.
+    shape : tuple of int
+        The image shape; only ``(H, W)`` is used.
+
+    Returns
+    -------
+    tuple of int
+        The clipped box, never empty.
+
+    Raises
+    ------
+    TypeError
+        If ``bbox`` is not a sequence of four real numbers.
+    ValueError
+        If a coordinate is not finite, the box is empty (``x1 <= x0`` or ``y1 <= y0``), or it
+        does not overlap the image.
+    """
+    h, w = shape[0], shape[1]
+    if bbox is None:
+        return (0, 0, w, h)
+    if type(bbox) is tuple and len(bbox) == 4 and all(type(v) is int for v in bbox):
+        x0, y0, x1, y1 = bbox  # the common case, checked the same way below but faster
+        if x0 < x1 and y0 < y1 and x0 < w and y0 < h and x1 > 0 and y1 > 0:
+            return (max(x0, 0), max(y0, 0), min(x1, w), min(y1, h))
+    if isinstance(bbox, np.ndarray):
+        if bbox.shape != (4,) or not (
+            np.issubdtype(bbox.dtype, np.integer) or np.issubdtype(bbox.dtype, np.floating)
+        ):
+            raise TypeError(
+                f"bbox must be 4 numbers (x0, y0, x1, y1); got an array of shape {bbox.shape} "
+                f"and dtype {bbox.dtype}"
+            )
+        bbox = bbox.tolist()
+    elif isinstance(bbox, str | bytes) or not isinstance(bbox, Sequence):
+        raise TypeError(f"bbox must be 4 numbers (x0, y0, x1, y1) or None; got {bbox!r}")
+    if len(bbox) != 4:
+        raise TypeError(f"bbox must be 4 numbers (x0, y0, x1, y1); got {len(bbox)} values")
+    for v in bbox:
+        if isinstance(v, bool) or not isinstance(v, numbers.Real):
+            raise TypeError(f"bbox must be 4 real numbers (x0, y0, x1, y1); got {bbox!r}")
+        if not math.isfinite(v):
+            raise ValueError(f"bbox coordinates must be finite; got {tuple(bbox)!r}")
+    x0, y0, x1, y1 = (_round_half_up(float(v)) for v in bbox)
+    if x1 <= x0 or y1 <= y0:
+        raise ValueError(
+            f"bbox (x0, y0, x1, y1) = {tuple(bbox)!r} is empty after rounding to "
+            f"{(x0, y0, x1, y1)}: it needs x1 > x0 and y1 > y0 (x1, y1 exclusive)"
+        )
+    cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    if cx1 <= cx0 or cy1 <= cy0:
+        raise ValueError(
+            f"bbox {(x0, y0, x1, y1)} does not overlap the {w}x{h} image "
+            f"(valid pixels: x in [0, {w}), y in [0, {h}))"
+        )
+    return (cx0, cy0, cx1, cy1)
+
+
+def check_image(image: np.ndarray) -> np.ndarray:
+    """Check that ``image`` is an image array the occluders accept and return it.
+
+    Accepted: a numpy array of shape (H, W) or (H, W, C) with H, W, C >= 1 and one of the
+    dtypes in :data:`SUPPORTED_DTYPES`.
+
+    Raises
+    ------
+    TypeError
+        If ``image`` is not a numpy array or has an unsupported dtype.
+    ValueError
+        If its shape is not (H, W) or (H, W, C), or a dimension is zero.
+    """
+    if not isinstance(image, np.ndarray):
+        raise TypeError(f"image must be a numpy.ndarray; got {type(image).__name__}")
+    if image.dtype not in _SUPPORTED:
+        names = ", ".join(np.dtype(d).name for d in SUPPORTED_DTYPES)
+        raise TypeError(f"image dtype must be one of {names}; got {image.dtype}")
+    if image.ndim not in (2, 3) or 0 in image.shape:
+        raise ValueError(
+            f"image must have shape (H, W) or (H, W, C) with no zero dimension; got {image.shape}"
+        )
+    return image
+
+
+def check_fraction(value: float, name: str) -> float:
+    """Check that ``value`` is a real number in [0, 1] and return it as a float.
+
+    Raises
+    ------
+    TypeError
+        If it is not a real number.
+    ValueError
+        If it is not finite or outside [0, 1].
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a number in [0, 1]; got {value!r}")
+    value = float(value)
+    if not 0.0 <= value <= 1.0:  # also rejects NaN
+        raise ValueError(f"{name} must be in [0, 1]; got {value!r}")
+    return value
+
+
+def as_generator(rng: np.random.Generator | int | None) -> np.random.Generator:
+    """Return a :class:`numpy.random.Generator` for ``rng``.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator, int, numpy.random.SeedSequence or None
+        A generator is used as is (and advanced); an int seed or a seed sequence makes a new
+        one, deterministically; ``None`` makes one seeded from the operating system. The
+        global ``random`` and ``numpy.random`` states are never used.
+
+    Raises
+    ------
+    TypeError
+        For any other type.
+    ValueError
+        For a negative seed.
+    """
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is None or isinstance(rng, np.random.SeedSequence):
+        return np.random.default_rng(rng)
+    if isinstance(rng, numbers.Integral) and not isinstance(rng, bool):
+        if rng < 0:
+            raise ValueError(f"rng seed must be a non-negative integer; got {rng}")
+        return np.random.default_rng(int(rng))
+    raise TypeError(
+        f"rng must be a numpy.random.Generator, a non-negative int seed or None; "
+        f"got {type(rng).__name__}"
+    )
+
+
+def empty_occlusion(image: np.ndarray, box: Box, target: float = 0.0) -> Occlusion:
+    """Return the result of not occluding ``image``: a copy, an empty mask and degree 0."""
+    return Occlusion(
+        image=image.copy(),
+        mask=np.zeros(image.shape[:2], np.bool_),
+        degree=0.0,
+        box=box,
+        target=target,
+        kind="none",
+    )

@@ -1,0 +1,104 @@
+"""Validation of constructor parameters: each check names the argument and what it allows."""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+
+
+def _is_real(v: object) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
+def count_range(value: int | Sequence[int], name: str, minimum: int = 1) -> tuple[int, int]:
+    """Check an inclusive int range ``(lo, hi)``, ``minimum <= lo <= hi``; an int n means (n, n).
+
+    Raises
+    ------
+    TypeError
+        If the values are not integers.
+    ValueError
+        If the range is reversed or below ``minimum``.
+    """
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        value = (value, value)
+    if (
+        isinstance(value, str)
+        or not isinstance(value, Sequence)
+        or len(value) != 2
+        or not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in value)
+    ):
+        raise TypeError(f"{name} must be an int or a pair of ints (lo, hi); got {value!r}")
+    lo, hi = int(value[0]), int(value[1])
+    if not minimum <= lo <= hi:
+        raise ValueError(f"{name} must satisfy {minimum} <= lo <= hi; got {(lo, hi)}")
+    return (lo, hi)
+
+
+def positive_range(value: float | Sequence[float], name: str) -> tuple[float, float]:
+    """Check a range ``(lo, hi)`` of finite numbers with ``0 < lo <= hi``; a number x is (x, x).
+
+    Raises
+    ------
+    TypeError
+        If the values are not numbers.
+    ValueError
+        If the range is reversed, not finite or not positive.
+    """
+    if _is_real(value):
+        value = (value, value)
+    if (
+        isinstance(value, str)
+        or not isinstance(value, Sequence)
+        or len(value) != 2
+        or not all(_is_real(v) for v in value)
+    ):
+        raise TypeError(f"{name} must be a number or a pair of numbers (lo, hi); got {value!r}")
+    lo, hi = float(value[0]), float(value[1])
+    if not (0.0 < lo <= hi and math.isfinite(hi)):
+        raise ValueError(f"{name} must satisfy 0 < lo <= hi (finite); got {(lo, hi)}")
+    return (lo, hi)
+
+
+def unit_range(value: float | Sequence[float], name: str) -> tuple[float, float]:
+    """Check a range ``(lo, hi)`` with ``0 <= lo <= hi <= 1``; a number x is (x, x).
+
+    Raises
+    ------
+    TypeError
+        If the values are not numbers.
+    ValueError
+        If the range is reversed or leaves [0, 1].
+    """
+    if _is_real(value):
+        value = (value, value)
+    if (
+        isinstance(value, str)
+        or not isinstance(value, Sequence)
+        or len(value) != 2
+        or not all(_is_real(v) for v in value)
+    ):
+        raise TypeError(f"{name} must be a number or a pair of numbers (lo, hi); got {value!r}")
+    lo, hi = float(value[0]), float(value[1])
+    if not 0.0 <= lo <= hi <= 1.0:
+        raise ValueError(f"{name} must satisfy 0 <= lo <= hi <= 1; got {(lo, hi)}")
+    return (lo, hi)
+
+
+def tolerance(value: float) -> float:
+    """Check the controller tolerance: a number in [0, 0.1] (a fraction of the box).
+
+    Raises
+    ------
+    TypeError
+        If it is not a number.
+    ValueError
+        If it is outside [0, 0.1].
+    """
+    if not _is_real(value):
+        raise TypeError(f"tolerance must be a number in [0, 0.1]; got {value!r}")
+    value = float(value)
+    if not 0.0 <= value <= 0.1:
+        raise ValueError(f"tolerance must be in [0, 0.1] (a fraction of the box); got {value}")
+    return value

@@ -1,0 +1,201 @@
+"""Policies over occluders: a mixture picking one kind per image, and the training-time policy."""
+
+from __future__ import annotations
+
+import bisect
+import itertools
+import math
+import numbers
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from .occluder import Occluder, make_occluder, prepare_call
+from .occlusion import (
+    Box,
+    Occlusion,
+    as_generator,
+    check_fraction,
+    check_image,
+    clip_box,
+    empty_occlusion,
+)
+
+
+def _as_occluder(kind: Occluder | Mixture | str, name: str) -> Occluder | Mixture:
+    if isinstance(kind, str):
+        return make_occluder(kind)
+    if not isinstance(kind, Occluder | Mixture):
+        raise TypeError(
+            f"{name} must be an occluder (e.g. occluders.Circles()), a Mixture or a kind name; "
+            f"got {type(kind).__name__}"
+        )
+    return kind
+
+
+class Mixture:
+    """Picks one occluder kind per image, at random, and applies it.
+
+    Called like any occluder: ``Mixture(kinds)(image, bbox, degree=0.3, rng=rng)``. The
+    result's :attr:`~occluders.Occlusion.kind` names the kind that was picked.
+
+    Parameters
+    ----------
+    kinds : sequence of occluders or kind names
+        The candidates, e.g. ``[occ.Circles(), occ.Bars()]`` or ``["circles", "bars"]``.
+    weights : sequence of float, optional
+        Relative probability of each kind (non-negative, positive sum). Default: uniform.
+    """
+
+    name = "mixture"
+
+    def __init__(
+        self,
+        kinds: Sequence[Occluder | Mixture | str],
+        weights: Sequence[float] | None = None,
+    ) -> None:
+        if isinstance(kinds, str) or not isinstance(kinds, Sequence) or len(kinds) == 0:
+            raise TypeError(
+                f"kinds must be a non-empty sequence of occluders or kind names; got {kinds!r}"
+            )
+        self.kinds = tuple(_as_occluder(k, "kinds") for k in kinds)
+        if weights is None:
+            self.weights = None
+            w = [1.0] * len(self.kinds)
+        else:
+            if isinstance(weights, str) or not isinstance(weights, Sequence):
+                raise TypeError(f"weights must be a sequence of numbers or None; got {weights!r}")
+            if len(weights) != len(self.kinds):
+                raise ValueError(
+                    f"weights must have one entry per kind ({len(self.kinds)}); got {len(weights)}"
+                )
+            for v in weights:
+                if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                    raise TypeError(f"weights must be numbers; got {weights!r}")
+                if not (math.isfinite(v) and v >= 0):
+                    raise ValueError(f"weights must be finite and non-negative; got {weights!r}")
+            if sum(weights) <= 0:
+                raise ValueError(f"weights must have a positive sum; got {weights!r}")
+            self.weights = tuple(float(v) for v in weights)
+            w = list(self.weights)
+        total = sum(w)
+        self._cumulative = [c / total for c in itertools.accumulate(w)]
+
+    def pick(self, rng: np.random.Generator) -> Occluder | Mixture:
+        """Draw one of the kinds according to the weights."""
+        i = bisect.bisect_right(self._cumulative, rng.random())
+        return self.kinds[min(i, len(self.kinds) - 1)]
+
+    def __call__(
+        self,
+        image: np.ndarray,
+        bbox: Sequence[float] | np.ndarray | None = None,
+        *,
+        degree: float,
+        rng: np.random.Generator | int | None = None,
+    ) -> Occlusion:
+        """Occlude ``degree`` of ``bbox`` with one randomly picked kind; see :class:`Occluder`."""
+        image, box, degree, rng = prepare_call(image, bbox, degree, rng)
+        if degree == 0.0:
+            return empty_occlusion(image, box)
+        return self._occlude(image, box, degree, rng)
+
+    def _occlude(
+        self, image: np.ndarray, box: Box, degree: float, rng: np.random.Generator
+    ) -> Occlusion:
+        return self.pick(rng)._occlude(image, box, degree, rng)
+
+    def __repr__(self) -> str:
+        return f"Mixture(kinds={list(self.kinds)!r}, weights={self.weights!r})"
+
+
+DegreeSpec = float | Sequence[float] | Callable[[np.random.Generator], float]
+
+
+class RandomOcclusion:
+    """The training-time policy: with probability ``p``, occlude a randomly drawn degree.
+
+    Because the *degree* is what is drawn, every kind gets the same distribution of occluded
+    pixels inside the box: the fairness rule of Sárándi et al. (2018) holds by construction.
+
+    Parameters
+    ----------
+    occluder : Occluder, Mixture or str
+        What to apply (a kind name is constructed with its defaults).
+    degree : float, (float, float) or callable
+        A fixed degree, a range ``(lo, hi)`` drawn uniformly, or ``f(rng) -> float``.
+        Default (0.0, 0.7), the range the paper studies.
+    p : float
+        Probability of occluding an image. Default 0.5, as in the paper.
+
+    Examples
+    --------
+    >>> import numpy as np, occluders as occ
+    >>> policy = occ.RandomOcclusion(occ.Circles(), degree=(0.1, 0.5), p=1.0)
+    >>> res = policy(np.zeros((128, 128), np.uint8), bbox=(16, 16, 112, 112), rng=1)
+    >>> 0.1 - 0.005 <= res.degree <= 0.5 + 0.005
+    True
+    """
+
+    def __init__(
+        self,
+        occluder: Occluder | Mixture | str,
+        degree: DegreeSpec = (0.0, 0.7),
+        p: float = 0.5,
+    ) -> None:
+        self.occluder = _as_occluder(occluder, "occluder")
+        if callable(degree):
+            self._range = None
+        elif isinstance(degree, numbers.Real) and not isinstance(degree, bool):
+            d = check_fraction(degree, "degree")
+            self._range = (d, d)
+        elif isinstance(degree, Sequence) and not isinstance(degree, str) and len(degree) == 2:
+            lo = check_fraction(degree[0], "degree[0]")
+            hi = check_fraction(degree[1], "degree[1]")
+            if lo > hi:
+                raise ValueError(f"degree range must have lo <= hi; got {tuple(degree)!r}")
+            self._range = (lo, hi)
+        else:
+            raise TypeError(
+                f"degree must be a number, a pair (lo, hi) in [0, 1] or a callable(rng); "
+                f"got {degree!r}"
+            )
+        self.degree = degree if self._range is None else self._range
+        self.p = check_fraction(p, "p")
+
+    def draw_degree(self, rng: np.random.Generator) -> float:
+        """Draw one degree from the policy's distribution."""
+        if self._range is None:
+            return check_fraction(self.degree(rng), "degree(rng)")
+        lo, hi = self._range
+        return lo if lo == hi else float(rng.uniform(lo, hi))
+
+    def __call__(
+        self,
+        image: np.ndarray,
+        bbox: Sequence[float] | np.ndarray | None = None,
+        *,
+        rng: np.random.Generator | int | None = None,
+    ) -> Occlusion:
+        """Occlude ``image`` with probability ``p``; otherwise return it unchanged (a copy).
+
+        Parameters are as for :meth:`Occluder.__call__`, without ``degree``. The unoccluded
+        result has an empty mask, degree 0 and kind ``"none"``.
+        """
+        image = check_image(image)
+        box = clip_box(bbox, image.shape)
+        rng = as_generator(rng)
+        if not rng.random() < self.p:
+            return empty_occlusion(image, box)
+        degree = self.draw_degree(rng)
+        if degree == 0.0:
+            return empty_occlusion(image, box)
+        return self.occluder._occlude(image, box, degree, rng)
+
+    def _params(self) -> dict[str, Any]:
+        return {"occluder": self.occluder, "degree": self.degree, "p": self.p}
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self._params().items())
+        return f"RandomOcclusion({args})"

@@ -1,0 +1,252 @@
+"""The geometric occluder kinds: circles, one random-erasing rectangle, rectangles and bars.
+
+Each kind only draws a random :class:`~occluders.layout.Layout`; the shared controller sizes it.
+Size parameters are therefore *relative*: their ranges set how different the shapes of one
+occlusion are from each other, while one common factor, found by the controller, sets their
+absolute size so that the requested degree is met.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from . import params
+from .control import DEFAULT_TOLERANCE
+from .fill import FillSpec
+from .layout import Bar, Disk, Layout, Rect, segment_length_in_box
+from .occluder import Occluder, register
+from .occlusion import Box
+
+
+def _draw_count(rng: np.random.Generator, count: tuple[int, int]) -> int:
+    return int(rng.integers(count[0], count[1] + 1))
+
+
+def _box_geometry(box: Box) -> tuple[int, int, float]:
+    bw, bh = box[2] - box[0], box[3] - box[1]
+    return bw, bh, math.hypot(bw, bh)
+
+
+@register
+class Circles(Occluder):
+    """Several filled circles with centres uniform in the box; they may extend past it.
+
+    Parameters
+    ----------
+    count : int or (int, int)
+        Number of circles, drawn uniformly from this inclusive range. Default (1, 8).
+    size : (float, float)
+        Range of relative radii: each circle's radius is drawn uniformly from it, then all
+        radii are multiplied by the common factor that meets the degree. Only the ratio
+        ``hi / lo`` matters. Default (0.3, 1.0).
+    fill, tolerance
+        See :class:`~occluders.Occluder`.
+
+    Examples
+    --------
+    >>> import numpy as np, occluders as occ
+    >>> image = np.full((256, 256, 3), 200, np.uint8)
+    >>> res = occ.Circles()(image, bbox=(26, 26, 230, 230), degree=0.3, rng=0)
+    >>> abs(res.degree - 0.3) <= 0.005
+    True
+    """
+
+    name = "circles"
+
+    def __init__(
+        self,
+        count: int | Sequence[int] = (1, 8),
+        size: float | Sequence[float] = (0.3, 1.0),
+        *,
+        fill: FillSpec = "black",
+        tolerance: float = DEFAULT_TOLERANCE,
+    ) -> None:
+        super().__init__(fill=fill, tolerance=tolerance)
+        self.count = params.count_range(count, "count")
+        self.size = params.positive_range(size, "size")
+
+    def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
+        n = _draw_count(rng, self.count)
+        bw, bh, diag = _box_geometry(box)
+        lo, hi = self.size
+        u = rng.random((n, 3)).tolist()
+        unit = math.sqrt(bw * bh) / hi  # largest relative radius -> radius sqrt(bw * bh)
+        radii = [unit * (lo + (hi - lo) * c) for _, _, c in u]
+        fine = max(range(n), key=radii.__getitem__)  # the largest can correct the most
+        shapes = tuple(
+            Disk(box[0] + a * bw, box[1] + b * bh, r, subpixel=(i == fine))
+            for i, ((a, b, _), r) in enumerate(zip(u, radii, strict=True))
+        )
+        # A disk centred in the box covers it all once its radius reaches the diagonal.
+        return Layout(shapes, exponent=2.0, max_scale=(diag + 2.0) / radii[fine], fine=fine)
+
+    def _params(self) -> dict[str, Any]:
+        return {"count": self.count, "size": self.size, **super()._params()}
+
+
+def _draw_aspects(rng: np.random.Generator, aspect: tuple[float, float], n: int) -> list[float]:
+    # Zhong et al. draw the ratio uniformly from [r1, 1/r1].
+    return rng.uniform(aspect[0], aspect[1], n).tolist()
+
+
+@register
+class Rectangle(Occluder):
+    """One axis-aligned rectangle inside the box: the random-erasing shape RE-0 of Zhong et al.
+
+    As in random erasing, the aspect ratio ``height / width`` is drawn uniformly from
+    ``aspect`` and the rectangle is placed uniformly among the positions where it fits in the
+    box; its area is what the degree asks for. Where the drawn ratio does not fit the box at
+    that area, the long side is clamped to the box and the short side grows.
+
+    Parameters
+    ----------
+    aspect : (float, float)
+        Range of ``height / width``. Default ``(0.3, 1 / 0.3)``.
+    fill, tolerance
+        See :class:`~occluders.Occluder`.
+    """
+
+    name = "rectangle"
+
+    def __init__(
+        self,
+        aspect: float | Sequence[float] = (0.3, 1 / 0.3),
+        *,
+        fill: FillSpec = "black",
+        tolerance: float = DEFAULT_TOLERANCE,
+    ) -> None:
+        super().__init__(fill=fill, tolerance=tolerance)
+        self.aspect = params.positive_range(aspect, "aspect")
+
+    def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
+        (q,) = _draw_aspects(rng, self.aspect, 1)
+        u, v = rng.random(2).tolist()
+        bw, bh, _ = _box_geometry(box)
+        rect = Rect(box, u, v, 1.0 / math.sqrt(q), math.sqrt(q), exact=True)  # area 1 at s=1
+        return Layout((rect,), exponent=2.0, max_scale=math.sqrt(bw * bh) + 1.0, fine=0)
+
+    def _params(self) -> dict[str, Any]:
+        return {"aspect": self.aspect, **super()._params()}
+
+
+@register
+class Rectangles(Occluder):
+    """Several axis-aligned rectangles, each placed inside the box as in random erasing.
+
+    Parameters
+    ----------
+    count : int or (int, int)
+        Number of rectangles, uniform in this inclusive range. Default (2, 8).
+    size : (float, float)
+        Range of relative sizes (square root of the area), drawn uniformly, then scaled by the
+        common factor. Default (0.3, 1.0).
+    aspect : (float, float)
+        Range of ``height / width``, drawn uniformly. Default ``(0.3, 1 / 0.3)``.
+    fill, tolerance
+        See :class:`~occluders.Occluder`.
+    """
+
+    name = "rectangles"
+
+    def __init__(
+        self,
+        count: int | Sequence[int] = (2, 8),
+        size: float | Sequence[float] = (0.3, 1.0),
+        aspect: float | Sequence[float] = (0.3, 1 / 0.3),
+        *,
+        fill: FillSpec = "black",
+        tolerance: float = DEFAULT_TOLERANCE,
+    ) -> None:
+        super().__init__(fill=fill, tolerance=tolerance)
+        self.count = params.count_range(count, "count")
+        self.size = params.positive_range(size, "size")
+        self.aspect = params.positive_range(aspect, "aspect")
+
+    def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
+        n = _draw_count(rng, self.count)
+        aspects = _draw_aspects(rng, self.aspect, n)
+        u = rng.random((n, 3)).tolist()
+        bw, bh, _ = _box_geometry(box)
+        lo, hi = self.size
+        sizes = [(lo + (hi - lo) * c) / hi for _, _, c in u]  # largest relative size 1
+        fine = max(range(n), key=sizes.__getitem__)
+        shapes = tuple(
+            Rect(box, a, b, z / math.sqrt(q), z * math.sqrt(q))
+            for i, ((a, b, _), z, q) in enumerate(zip(u, sizes, aspects, strict=True))
+        )
+        # The largest rectangle alone fills the box once its area reaches the box's.
+        max_scale = (math.sqrt(bw * bh) + 1.0) / sizes[fine]
+        return Layout(shapes, exponent=2.0, max_scale=max_scale, fine=fine)
+
+    def _params(self) -> dict[str, Any]:
+        return {
+            "count": self.count,
+            "size": self.size,
+            "aspect": self.aspect,
+            **super()._params(),
+        }
+
+
+@register
+class Bars(Occluder):
+    """Several long straight bars at random angles, each crossing the whole box.
+
+    A bar's centre is uniform in the box and its direction uniform over all angles; it is long
+    enough to cross the box from edge to edge (twice the distance from its centre to the
+    farthest box corner). The degree sets the thickness.
+
+    Parameters
+    ----------
+    count : int or (int, int)
+        Number of bars, uniform in this inclusive range. Default (2, 5).
+    thickness : (float, float)
+        Range of relative thicknesses, drawn uniformly, then scaled by the common factor.
+        Default (0.5, 1.0).
+    fill, tolerance
+        See :class:`~occluders.Occluder`.
+    """
+
+    name = "bars"
+
+    def __init__(
+        self,
+        count: int | Sequence[int] = (2, 5),
+        thickness: float | Sequence[float] = (0.5, 1.0),
+        *,
+        fill: FillSpec = "black",
+        tolerance: float = DEFAULT_TOLERANCE,
+    ) -> None:
+        super().__init__(fill=fill, tolerance=tolerance)
+        self.count = params.count_range(count, "count")
+        self.thickness = params.positive_range(thickness, "thickness")
+
+    def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
+        n = _draw_count(rng, self.count)
+        bw, bh, diag = _box_geometry(box)
+        lo, hi = self.thickness
+        u = rng.random((n, 4)).tolist()
+        shapes, obliqueness, thickest = [], [], 0.0
+        for a, b, c, t in u:
+            cx, cy = box[0] + a * bw, box[1] + b * bh
+            angle = math.pi * c
+            dx, dy = math.cos(angle), math.sin(angle)
+            half = 1.0 + max(
+                math.hypot(x - cx, y - cy) for x in (box[0], box[2]) for y in (box[1], box[3])
+            )
+            inside = segment_length_in_box(cx, cy, dx, dy, half, box)
+            thickness = (lo + (hi - lo) * t) / hi
+            thickest = max(thickest, thickness)
+            shapes.append(Bar(cx, cy, angle, half, thickness, inside))
+            obliqueness.append(abs(math.sin(2.0 * angle)))
+        # Fine-tune the bar farthest from the pixel axes: its edges add pixels one at a time.
+        fine = max(range(n), key=obliqueness.__getitem__)
+        # Any bar covers the box once it is twice the diagonal thick (thickest first).
+        max_scale = (2.0 * diag + 2.0) / thickest
+        return Layout(tuple(shapes), exponent=1.0, max_scale=max_scale, fine=fine)
+
+    def _params(self) -> dict[str, Any]:
+        return {"count": self.count, "thickness": self.thickness, **super()._params()}
