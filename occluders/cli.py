@@ -32,18 +32,29 @@ def _load_image(path: str) -> np.ndarray:
         raise CommandError(f"cannot read image {path!r}: {e}") from e
 
 
-def make_row_occluders(names: Sequence[str], fill: str | float) -> list[tuple[str, object]]:
-    """Build the preview rows: ``(label, occluder)`` for kind names, ``mixture`` included."""
+def make_row_occluders(
+    names: Sequence[str], fill: str | float, bank: str | None = None
+) -> list[tuple[str, object]]:
+    """Build the preview rows: ``(label, occluder)`` for kind names, ``mixture`` included.
+
+    ``objects`` needs a segment ``bank``; with a bank, the mixture includes objects too.
+    """
     import occluders as occ
+
+    def make(name: str) -> object:
+        if name == "objects":
+            if bank is None:
+                raise CommandError("the objects kind needs a segment bank: pass --bank BANK")
+            return occ.make_occluder("objects", bank=bank)
+        return occ.make_occluder(name, fill=fill)
 
     rows = []
     for name in names:
         if name == "mixture":
-            rows.append(
-                (name, occ.Mixture([occ.make_occluder(k, fill=fill) for k in GEOMETRIC_KINDS]))
-            )
+            parts = [*GEOMETRIC_KINDS, "objects"] if bank is not None else GEOMETRIC_KINDS
+            rows.append((name, occ.Mixture([make(k) for k in parts])))
         else:
-            rows.append((name, occ.make_occluder(name, fill=fill)))
+            rows.append((name, make(name)))
     return rows
 
 
@@ -63,7 +74,10 @@ def _run_preview(args: argparse.Namespace) -> int:
         bbox = args.bbox if args.bbox is not None else box
     else:
         image, bbox = _load_image(args.image), args.bbox
-    rows = make_row_occluders(args.kinds, args.fill)
+    kinds = args.kinds
+    if kinds is None:
+        kinds = [*GEOMETRIC_KINDS, *(["objects"] if args.bank else []), "mixture"]
+    rows = make_row_occluders(kinds, args.fill, args.bank)
     grid = preview_grid(image, bbox, rows, args.degrees, seed=args.seed, cell=args.cell)
     write_image(args.out, grid)
     print(f"wrote {args.out} ({len(rows)} kinds x {len(args.degrees)} degrees)")
@@ -96,11 +110,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--kinds",
         nargs="+",
-        default=[*GEOMETRIC_KINDS, "mixture"],
+        default=None,
         choices=kinds,
         metavar="KIND",
         help=f"kinds to show, one row each; choose from {', '.join(kinds)} "
-        "(default: the geometric kinds and their mixture)",
+        "(default: the geometric kinds, objects if --bank is given, and their mixture)",
+    )
+    p.add_argument(
+        "--bank",
+        metavar="BANK",
+        help="segment bank directory for the objects kind (see `occluders voc extract`)",
     )
     p.add_argument(
         "--degrees",
