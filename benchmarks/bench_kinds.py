@@ -5,6 +5,10 @@ with a person box covering 80% of each side, at degree 0.3. Each kind and each p
 over the same images, in the same process, as the median of several passes.
 
     python benchmarks/bench_kinds.py [--images 500] [--repeats 7] [--degree 0.3]
+        [--tolerance 0.002]
+
+``--tolerance`` is the controller's stopping tolerance for our kinds (the library's default is
+0.002; the contract only asks for 0.005), to show what exactness costs.
 """
 
 from __future__ import annotations
@@ -59,6 +63,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--degree", type=float, default=0.3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--tolerance", type=float, default=occ.DEFAULT_TOLERANCE)
     args = parser.parse_args()
     cv2.setNumThreads(1)
     images = make_images(args.images, args.seed)
@@ -91,12 +96,12 @@ def main() -> None:
     rows.append(("copy (floor)", *time_passes(lambda im, i: im.copy(), images, args.repeats), None))
     peer("A.CoarseDropout(num_holes_range=(1, 8))", A.CoarseDropout(num_holes_range=(1, 8), p=1.0))
     peer("A.Erasing()", A.Erasing(p=1.0))
-    for kind in (occ.Circles(), occ.Rectangle(), occ.Rectangles(), occ.Bars()):
-        ours(f"occ.{type(kind).__name__}()", kind)
-    ours(
-        "occ.Mixture(all four)",
-        occ.Mixture([occ.Circles(), occ.Rectangle(), occ.Rectangles(), occ.Bars()]),
-    )
+    tol = args.tolerance
+    arg = "" if tol == occ.DEFAULT_TOLERANCE else f"tolerance={tol:g}"
+    kinds = [cls(tolerance=tol) for cls in (occ.Circles, occ.Rectangle, occ.Rectangles, occ.Bars)]
+    for kind in kinds:
+        ours(f"occ.{type(kind).__name__}({arg})", kind)
+    ours(f"occ.Mixture(all four{', ' + arg if arg else ''})", occ.Mixture(kinds))
 
     coarse = rows[1][1]
     print(
@@ -106,7 +111,7 @@ def main() -> None:
     )
     print(
         f"# {len(images)} images {SIDE}x{SIDE} uint8, box {BOX}, degree {degree}, "
-        f"median of {args.repeats} passes, 1 thread"
+        f"tolerance {tol:g}, median of {args.repeats} passes, 1 thread"
     )
     print()
     print(

@@ -80,7 +80,7 @@ def _run_preview(args: argparse.Namespace) -> int:
     rows = make_row_occluders(kinds, args.fill, args.bank)
     grid = preview_grid(image, bbox, rows, args.degrees, seed=args.seed, cell=args.cell)
     write_image(args.out, grid)
-    print(f"wrote {args.out} ({len(rows)} kinds x {len(args.degrees)} degrees)")
+    print(f"wrote {args.out}: {len(rows)} kind(s) x {len(args.degrees)} degree(s)")
     return 0
 
 

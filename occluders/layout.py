@@ -226,7 +226,7 @@ class Bar(Shape):
         the nominal in-box area.
     """
 
-    __slots__ = ("_dx", "_dy", "cx", "cy", "half_length", "thickness")
+    __slots__ = ("_ends", "_normal", "thickness")
 
     def __init__(
         self,
@@ -237,37 +237,46 @@ class Bar(Shape):
         thickness: float,
         inside_length: float,
     ) -> None:
-        self.cx, self.cy, self.half_length, self.thickness = cx, cy, half_length, thickness
-        self._dx, self._dy = math.cos(angle), math.sin(angle)
+        self.thickness = thickness
+        dx, dy = math.cos(angle), math.sin(angle)
+        lx, ly = half_length * dx, half_length * dy
+        # Fixed-point ends of the centre line, and the unit normal scaled for half a thickness.
+        self._ends = ((cx - lx) * _ONE, (cy - ly) * _ONE, (cx + lx) * _ONE, (cy + ly) * _ONE)
+        self._normal = (-0.5 * dy * _ONE, 0.5 * dx * _ONE)
         self.area = inside_length * thickness
 
     def _corners(self, scale: float) -> tuple[float, ...]:
-        ht = 0.5 * self.thickness * scale
-        lx, ly = self.half_length * self._dx, self.half_length * self._dy
-        tx, ty = -ht * self._dy, ht * self._dx
-        cx, cy = self.cx, self.cy
-        return (
-            cx - lx - tx, cy - ly - ty,
-            cx + lx - tx, cy + ly - ty,
-            cx + lx + tx, cy + ly + ty,
-            cx - lx + tx, cy - ly + ty,
-        )  # fmt: skip
+        """Fixed-point corners ``(x, y) * 4`` in drawing order."""
+        k = self.thickness * scale
+        tx, ty = k * self._normal[0], k * self._normal[1]
+        ax, ay, bx, by = self._ends
+        return (ax - tx, ay - ty, bx - tx, by - ty, bx + tx, by + ty, ax + tx, ay + ty)
 
     def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> None:  # noqa: D102
         if self.thickness * scale * _ONE < 1.0:
             return  # a zero-width polygon would still rasterise as a 1-pixel line
         c = self._corners(scale)
-        fx, fy = ox * _ONE, oy * _ONE
-        pts = [
-            (math.floor(c[k] * _ONE + 0.5) - fx, math.floor(c[k + 1] * _ONE + 0.5) - fy)
-            for k in (0, 2, 4, 6)
-        ]
-        cv2.fillConvexPoly(canvas, np.array(pts, np.int32), 1, cv2.LINE_8, _SHIFT)
+        fx, fy = ox * _ONE - 0.5, oy * _ONE - 0.5  # subtract the origin, round half up
+        pts = np.array(
+            [
+                [math.floor(c[0] - fx), math.floor(c[1] - fy)],
+                [math.floor(c[2] - fx), math.floor(c[3] - fy)],
+                [math.floor(c[4] - fx), math.floor(c[5] - fy)],
+                [math.floor(c[6] - fx), math.floor(c[7] - fy)],
+            ],
+            np.int32,
+        )
+        cv2.fillConvexPoly(canvas, pts, 1, cv2.LINE_8, _SHIFT)
 
     def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
         c = self._corners(scale)
         xs, ys = c[0::2], c[1::2]
-        return (min(xs) - 1.0, min(ys) - 1.0, max(xs) + 1.0, max(ys) + 1.0)
+        return (
+            min(xs) / _ONE - 1.0,
+            min(ys) / _ONE - 1.0,
+            max(xs) / _ONE + 1.0,
+            max(ys) / _ONE + 1.0,
+        )
 
 
 def segment_length_in_box(

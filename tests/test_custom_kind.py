@@ -1,0 +1,100 @@
+"""A user's own kind: one small class with a layout method, sized by the shared controller."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+import occluders as occ
+from occluders import control
+
+
+class Beads(occ.Occluder):
+    """A row of equal disks across the box, built from the library's Disk shape."""
+
+    name = "test-beads"
+
+    def layout(self, rng, box):
+        x0, y0, x1, y1 = box
+        y = y0 + rng.random() * (y1 - y0)
+        xs = np.linspace(x0, x1, 5)
+        shapes = tuple(occ.Disk(float(x), y, 1.0, subpixel=(i == 2)) for i, x in enumerate(xs))
+        return occ.Layout(shapes, exponent=2.0, max_scale=2 * (x1 - x0 + y1 - y0), fine=2)
+
+
+class Triangle(occ.Shape):
+    """A shape written from scratch: an upright triangle growing around its centroid."""
+
+    __slots__ = ("cx", "cy", "side")
+
+    def __init__(self, cx, cy, side):
+        self.cx, self.cy, self.side = cx, cy, side
+        self.area = math.sqrt(3) / 4 * side * side
+
+    def _points(self, scale):
+        s = self.side * scale
+        h = s * math.sqrt(3) / 2
+        return [(self.cx - s / 2, self.cy + h / 3), (self.cx + s / 2, self.cy + h / 3),
+                (self.cx, self.cy - 2 * h / 3)]  # fmt: skip
+
+    def draw(self, canvas, scale, ox=0, oy=0):
+        pts = np.array([(x - ox, y - oy) for x, y in self._points(scale)]) * 16
+        cv2.fillConvexPoly(canvas, np.rint(pts).astype(np.int32), 1, cv2.LINE_8, 4)
+
+    def bounds(self, scale):
+        xs, ys = zip(*self._points(scale), strict=True)
+        return (min(xs) - 1, min(ys) - 1, max(xs) + 1, max(ys) + 1)
+
+
+class Triangles(occ.Occluder):
+    name = "test-triangles"
+
+    def layout(self, rng, box):
+        x0, y0, x1, y1 = box
+        u = rng.random((3, 2))
+        shapes = tuple(Triangle(x0 + a * (x1 - x0), y0 + b * (y1 - y0), 1.0) for a, b in u)
+        return occ.Layout(shapes, exponent=2.0, max_scale=8 * (x1 - x0 + y1 - y0), fine=0)
+
+
+@pytest.mark.parametrize("kind", [Beads, Triangles])
+def test_custom_kinds_meet_the_contract(kind, photo):
+    errors = [abs(kind()(photo, (10, 20, 230, 240), degree=d, rng=s).degree - d)
+              for s, d in enumerate(np.linspace(0.05, 0.7, 60))]  # fmt: skip
+    assert max(errors) <= 0.005
+
+
+def test_register_a_custom_kind(photo):
+    occ.register(Triangles)
+    assert "test-triangles" in occ.kind_names()
+    res = occ.make_occluder("test-triangles")(photo, degree=0.2, rng=1)
+    assert res.kind == "test-triangles"
+    with pytest.raises(ValueError, match="already registered"):
+        occ.register(type("Other", (Triangles,), {"name": "test-triangles"}))
+
+
+def test_layout_validation():
+    disk = occ.Disk(5, 5, 1)
+    with pytest.raises(ValueError, match="at least one shape"):
+        occ.Layout((), exponent=2, max_scale=1)
+    with pytest.raises(ValueError, match="exponent must be a positive"):
+        occ.Layout((disk,), exponent=0, max_scale=1)
+    with pytest.raises(ValueError, match="max_scale must be a positive"):
+        occ.Layout((disk,), exponent=2, max_scale=float("inf"))
+    with pytest.raises(ValueError, match="fine must be None or a shape index"):
+        occ.Layout((disk,), exponent=2, max_scale=1, fine=1)
+
+
+def test_unreachable_target_ends_at_max_scale():
+    """A layout that cannot cover the box ends at its largest size, reporting what it covers."""
+    mask = np.zeros((100, 100), np.uint8)
+    layout = occ.Layout((occ.Disk(50, 50, 1.0),), exponent=2.0, max_scale=20.0)  # r <= 20
+    sol = control.solve(layout, (0, 0, 100, 100), 0.9, 0.002, mask)
+    assert sol.scale == pytest.approx(20.0)
+    expect = np.zeros_like(mask)
+    cv2.circle(expect, (50, 50), 20, 1, -1)
+    np.testing.assert_array_equal(mask, expect)
+    assert sol.covered == expect.sum()
+    assert sol.evaluations <= control.MAX_COARSE_EVALS + control.MAX_FINE_EVALS + 1

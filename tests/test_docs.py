@@ -1,0 +1,40 @@
+"""The documentation's code runs, and the API page covers every public name."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+import occluders as occ
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS_WITH_CODE = ["README.md", "docs/concepts.md"]
+
+
+def python_blocks(path: Path) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", path.read_text(), flags=re.S)
+
+
+@pytest.mark.parametrize("doc", DOCS_WITH_CODE)
+def test_code_blocks_run(doc, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    blocks = python_blocks(ROOT / doc)
+    assert blocks, f"{doc} has no python blocks"
+    for block in blocks:
+        exec(compile(block, doc, "exec"), {"__name__": "__docs__"})
+
+
+def test_api_page_mentions_every_public_name():
+    text = (ROOT / "docs" / "api.md").read_text()
+    missing = [name for name in occ.__all__ if f"occ.{name}" not in text and name != "__version__"]
+    assert not missing
+
+
+def test_docs_link_to_existing_files():
+    for doc in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        for target in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", doc.read_text()):
+            if "://" in target:
+                continue
+            assert (doc.parent / target).exists(), f"{doc.name} links to missing {target}"
