@@ -14,10 +14,10 @@ from collections.abc import Sequence
 import numpy as np
 from PIL import Image
 
-SUBCOMMAND_MODULES = ("occluders.cli",)
-"""Modules whose ``add_parser`` adds a subcommand."""
+from .shapes import GEOMETRIC_KINDS
 
-GEOMETRIC_KINDS = ("circles", "rectangle", "rectangles", "bars")
+SUBCOMMAND_MODULES = ("occluders.cli", "occluders.bank_cli", "occluders.eval_cli")
+"""Modules whose ``add_parser`` adds a subcommand."""
 
 
 class CommandError(Exception):
@@ -35,27 +35,13 @@ def _load_image(path: str) -> np.ndarray:
 def make_row_occluders(
     names: Sequence[str], fill: str | float, bank: str | None = None
 ) -> list[tuple[str, object]]:
-    """Build the preview rows: ``(label, occluder)`` for kind names, ``mixture`` included.
+    """Build the preview rows, ``(label, occluder)``, with :func:`occluders.build_occluder`.
 
     ``objects`` needs a segment ``bank``; with a bank, the mixture includes objects too.
     """
     import occluders as occ
 
-    def make(name: str) -> object:
-        if name == "objects":
-            if bank is None:
-                raise CommandError("the objects kind needs a segment bank: pass --bank BANK")
-            return occ.make_occluder("objects", bank=bank)
-        return occ.make_occluder(name, fill=fill)
-
-    rows = []
-    for name in names:
-        if name == "mixture":
-            parts = [*GEOMETRIC_KINDS, "objects"] if bank is not None else GEOMETRIC_KINDS
-            rows.append((name, occ.Mixture([make(k) for k in parts])))
-        else:
-            rows.append((name, make(name)))
-    return rows
+    return [(name, occ.build_occluder(name, bank=bank, fill=fill)) for name in names]
 
 
 def _fill_arg(text: str) -> str | float:
@@ -65,20 +51,60 @@ def _fill_arg(text: str) -> str | float:
         return text
 
 
+def _load_keypoints(path: str) -> np.ndarray:
+    from .preview import load_keypoints
+
+    try:
+        return load_keypoints(path)
+    except (OSError, ValueError) as e:
+        raise CommandError(f"cannot read keypoints {path!r}: {e}") from e
+
+
 def _run_preview(args: argparse.Namespace) -> int:
     from .atomic import write_image
-    from .preview import default_image, preview_grid
+    from .preview import default_image, pipeline_grid, preview_grid
 
     if args.image is None:
         image, box = default_image()
         bbox = args.bbox if args.bbox is not None else box
     else:
         image, bbox = _load_image(args.image), args.bbox
+    keypoints = None if args.keypoints is None else _load_keypoints(args.keypoints)
+    if args.albumentations is not None:
+        if args.kinds is not None or args.bank is not None:
+            raise CommandError("--kinds and --bank do not apply to --albumentations previews")
+        if args.samples < 1:
+            raise CommandError("--samples must be at least 1")
+        from .preview import load_pipeline
+
+        pipeline = load_pipeline(args.albumentations)
+        grid = pipeline_grid(
+            image,
+            pipeline,
+            samples=args.samples,
+            seed=args.seed,
+            cell=args.cell,
+            bbox=bbox,
+            keypoints=keypoints,
+            show_mask=args.show_mask,
+        )
+        write_image(args.out, grid)
+        print(f"wrote {args.out}: {args.samples} sample(s) of {args.albumentations}")
+        return 0
     kinds = args.kinds
     if kinds is None:
         kinds = [*GEOMETRIC_KINDS, *(["objects"] if args.bank else []), "mixture"]
     rows = make_row_occluders(kinds, args.fill, args.bank)
-    grid = preview_grid(image, bbox, rows, args.degrees, seed=args.seed, cell=args.cell)
+    grid = preview_grid(
+        image,
+        bbox,
+        rows,
+        args.degrees,
+        seed=args.seed,
+        cell=args.cell,
+        show_mask=args.show_mask,
+        keypoints=keypoints,
+    )
     write_image(args.out, grid)
     print(f"wrote {args.out}: {len(rows)} kind(s) x {len(args.degrees)} degree(s)")
     return 0
@@ -95,7 +121,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Occlude an image with each kind at each degree and write one grid image: rows are "
             "kinds, columns are target degrees, every cell shows the person box and the achieved "
-            "degree. Without IMAGE, uses scikit-image's astronaut photograph and its person box."
+            "degree. With --albumentations, show a saved pipeline's outputs instead. Without "
+            "IMAGE, uses scikit-image's astronaut photograph and its person box."
         ),
     )
     p.add_argument("image", nargs="?", metavar="IMAGE", help="image file (default: astronaut)")
@@ -140,6 +167,30 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--cell", type=int, default=256, help="longer side of each cell in pixels (default: 256)"
     )
     p.add_argument("--out", default="preview.png", help="output image file (default: preview.png)")
+    p.add_argument(
+        "--show-mask",
+        action="store_true",
+        help="tint the occluded pixels (the occlusion mask) in magenta",
+    )
+    p.add_argument(
+        "--keypoints",
+        metavar="FILE",
+        help="keypoints to draw, in pixels of IMAGE: JSON rows [x, y(, v)], a flat COCO list "
+        "x1, y1, v1, ..., or an object with 'keypoints'; or CSV lines x,y(,v). Visible ones are "
+        "cyan dots, occluded ones red crosses; v = 0 is not drawn",
+    )
+    p.add_argument(
+        "--albumentations",
+        metavar="PIPELINE",
+        help="preview a pipeline saved with albumentations.save (.yaml/.yml or .json) instead "
+        "of the kinds: the input and --samples outputs, with the person box as its bboxes",
+    )
+    p.add_argument(
+        "--samples",
+        type=int,
+        default=4,
+        help="outputs to show with --albumentations (default: 4)",
+    )
     p.set_defaults(func=_run_preview)
 
 

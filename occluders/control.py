@@ -115,7 +115,7 @@ class _Canvas:
         return covered_pixels(self.work)
 
 
-def _search(
+def search(
     evaluate: Callable[[float], int],
     to_y: Callable[[float], float],
     target: float,
@@ -127,7 +127,10 @@ def _search(
     max_evals: int,
     below: tuple[float, float] | None = None,
 ) -> tuple[float, int, float, int]:
-    """Bracketed regula falsi (Illinois) for ``evaluate(x) == target``, in ``y = to_y(count)``.
+    """Find ``x`` with ``evaluate(x)`` (a pixel count) close to ``target``: the controller's search.
+
+    Bracketed regula falsi (Illinois variant) in ``y = to_y(count)``; shapes that implement
+    :meth:`~occluders.layout.Shape.fit` can use it for their own fine-tuning.
 
     ``lo`` and ``hi`` are known ``(x, count)`` points below and above the target (``hi`` may be
     None); ``below`` is an earlier point below ``lo`` (default: the origin) for the secant that
@@ -204,7 +207,7 @@ def _fine_tune(
         else:
             lo, hi, below = (0.0, base), (1.0, c), None
             z0 = (target - base) / marginal
-        z, cz, last_z, _ = _search(
+        z, cz, last_z, _ = search(
             lambda z: canvas.render_fine(s * z ** (1.0 / p)),
             float, target, tol, lo, hi, min(z0, z_max), z_max, MAX_FINE_EVALS, below,
         )  # fmt: skip
@@ -267,7 +270,7 @@ def solve(layout: Layout, box: Box, degree: float, tolerance: float, mask: np.nd
         return n * area * (1.0 - max(1.0 - c / area, 0.0) ** (1.0 / n))
 
     inv_p, x_max = 1.0 / p, nominal * layout.max_scale**p
-    x, c, last_x, _ = _search(
+    x, c, last_x, _ = search(
         lambda x: canvas.render((x / nominal) ** inv_p),
         to_y, target, tol, (0.0, 0), None, min(to_y(target), x_max), x_max, MAX_COARSE_EVALS,
     )  # fmt: skip

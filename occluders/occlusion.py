@@ -73,32 +73,37 @@ def keypoints_occluded(
     mask : numpy.ndarray
         Bool or uint8 occlusion mask of shape (H, W).
     keypoints : array_like
-        Shape (N, 2) or (N, D) with D > 2: ``x, y`` in pixels first, further columns ignored.
-        Pixel ``(col, row)`` spans ``[col, col + 1) x [row, row + 1)``, so a keypoint lies in
-        pixel ``(floor(x), floor(y))``.
+        Shape (K, D) with D >= 2, or batched (..., K, D) such as COCO's (persons, joints, 3):
+        ``x, y`` in pixels first, further columns ignored. Pixel ``(col, row)`` spans
+        ``[col, col + 1) x [row, row + 1)``, so a keypoint lies in pixel
+        ``(floor(x), floor(y))``.
 
     Returns
     -------
     numpy.ndarray
-        Bool array of shape (N,). Keypoints outside the image, or with a non-finite
-        coordinate (e.g. NaN for unlabelled joints), are not occluded.
+        Bool array of shape ``keypoints.shape[:-1]``. Keypoints outside the image, or with a
+        non-finite coordinate (e.g. NaN for unlabelled joints), are not occluded.
 
     Raises
     ------
     ValueError
-        If ``keypoints`` is not of shape (N, 2) or (N, D > 2), or ``mask`` is not 2-D.
+        If ``keypoints`` does not have at least 2 dimensions with 2 or more columns (an empty
+        list is taken as no keypoints), or ``mask`` is not 2-D.
     """
     if mask.ndim != 2:
         raise ValueError(f"mask must have shape (H, W); got {mask.shape}")
     kp = np.asarray(keypoints, dtype=np.float64)
-    if kp.ndim != 2 or kp.shape[1] < 2:
-        if kp.size == 0:
-            return np.zeros(0, np.bool_)
-        raise ValueError(f"keypoints must have shape (N, 2) or (N, D > 2); got {kp.shape}")
+    if kp.shape == (0,):
+        return np.zeros(0, np.bool_)
+    if kp.ndim < 2 or kp.shape[-1] < 2:
+        raise ValueError(
+            f"keypoints must have shape (K, D) or (..., K, D) with D >= 2 columns x, y, ...; "
+            f"got {kp.shape}"
+        )
     h, w = mask.shape
-    x, y = kp[:, 0], kp[:, 1]
+    x, y = kp[..., 0], kp[..., 1]
     inside = np.isfinite(x) & np.isfinite(y) & (x >= 0) & (x < w) & (y >= 0) & (y < h)
-    flags = np.zeros(len(kp), np.bool_)
+    flags = np.zeros(kp.shape[:-1], np.bool_)
     cols = np.floor(x[inside]).astype(np.intp)
     rows = np.floor(y[inside]).astype(np.intp)
     flags[inside] = mask[rows, cols] != 0

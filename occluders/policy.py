@@ -6,12 +6,13 @@ import bisect
 import itertools
 import math
 import numbers
-from collections.abc import Callable, Sequence
+import os
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from .occluder import Occluder, make_occluder, prepare_call
+from .occluder import Occluder, kind_names, make_occluder, prepare_call
 from .occlusion import (
     Box,
     Occlusion,
@@ -21,6 +22,7 @@ from .occlusion import (
     clip_box,
     empty_occlusion,
 )
+from .shapes import GEOMETRIC_KINDS
 
 
 def _as_occluder(kind: Occluder | Mixture | str, name: str) -> Occluder | Mixture:
@@ -199,3 +201,79 @@ class RandomOcclusion:
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self._params().items())
         return f"RandomOcclusion({args})"
+
+
+def _kind_names(kind: str | Sequence[str]) -> tuple[str, ...]:
+    if isinstance(kind, str):
+        return (kind,)
+    if not isinstance(kind, Sequence) or not kind or not all(isinstance(k, str) for k in kind):
+        raise TypeError(f"kind must be a kind name or a non-empty list of kind names; got {kind!r}")
+    return tuple(kind)
+
+
+def build_occluder(
+    kind: str | Sequence[str],
+    bank: str | os.PathLike[str] | None = None,
+    fill: Any = "black",
+    kind_params: Mapping[str, Mapping[str, Any]] | None = None,
+) -> Occluder | Mixture:
+    """Construct an occluder from kind names: the one entry point adapters and the CLI share.
+
+    Parameters
+    ----------
+    kind : str or sequence of str
+        A registered kind name (``"circles"``, ``"rectangle"``, ``"rectangles"``, ``"bars"``,
+        ``"objects"``, or a user-registered one), ``"mixture"`` (the geometric kinds, plus
+        ``"objects"`` when ``bank`` is given, one picked uniformly per image), or a list of kind
+        names to mix uniformly.
+    bank : str, optional
+        Segment bank directory, passed to the ``objects`` kind.
+    fill : str, number or sequence of numbers
+        Fill of the non-``objects`` kinds; see :mod:`occluders.fill`.
+    kind_params : mapping, optional
+        Extra constructor arguments per kind name, e.g. ``{"circles": {"count": [2, 4]}}``.
+
+    Returns
+    -------
+    Occluder or Mixture
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind, ``objects`` without a bank, or ``kind_params`` naming a kind that
+        is not used.
+    """
+    names = _kind_names(kind)
+    if names == ("mixture",):
+        names = (*GEOMETRIC_KINDS, "objects") if bank is not None else GEOMETRIC_KINDS
+        mixed = True
+    else:
+        if "mixture" in names:
+            raise ValueError(f"'mixture' cannot be listed with other kinds; got kind={kind!r}")
+        mixed = len(names) > 1
+    known = kind_names()
+    for name in names:
+        if name not in known:
+            raise ValueError(
+                f"unknown occluder kind {name!r}; choose from {', '.join(known)} or mixture"
+            )
+    params = dict(kind_params or {})
+    unused = sorted(set(params) - set(names))
+    if unused:
+        raise ValueError(
+            f"kind_params names kind(s) {', '.join(map(repr, unused))} that this transform does "
+            f"not use (it uses {', '.join(map(repr, names))})"
+        )
+
+    def make(name: str) -> Occluder | Mixture:
+        kwargs = dict(params.get(name) or {})
+        if name == "objects":
+            if bank is None:
+                raise ValueError("kind 'objects' needs a segment bank: pass bank=PATH")
+            kwargs.setdefault("bank", os.fspath(bank))
+        else:
+            kwargs.setdefault("fill", fill)
+        return make_occluder(name, **kwargs)
+
+    occluders = [make(n) for n in names]
+    return Mixture(occluders) if mixed else occluders[0]

@@ -1,14 +1,31 @@
-"""Preview grids: one image showing several occluder kinds at several degrees."""
+"""Preview grids: one image showing several occluder kinds at several degrees, or a pipeline.
+
+Keypoint files (``occluders preview --keypoints FILE``) are in pixels of the input image, as
+
+* JSON: a list of rows ``[x, y]`` or ``[x, y, v]``; or a flat COCO list
+  ``[x1, y1, v1, x2, y2, v2, ...]``; or an object with either under ``"keypoints"`` (a COCO
+  annotation works as is);
+* CSV (any other suffix): one keypoint per line, ``x,y`` or ``x,y,v``; a first line that is not
+  numeric is a header and is skipped.
+
+``v`` follows COCO: 0 means not labelled (not drawn), anything else is drawn. Drawn keypoints
+are cyan dots where visible and red crosses where the occlusion covers them.
+"""
 
 from __future__ import annotations
 
+import csv
+import json
+import os
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 from skimage import data
 
-from .occlusion import Box, clip_box
+from .occlusion import Box, clip_box, keypoints_occluded
 
 DEFAULT_IMAGE_BOX: Box = (18, 12, 368, 512)
 """Person box of :func:`default_image` (scikit-image's astronaut photograph), x1/y1 exclusive."""
@@ -17,6 +34,10 @@ _FONT = cv2.FONT_HERSHEY_SIMPLEX
 _BOX_COLOUR = (0, 220, 0)
 _TEXT_COLOUR = (20, 20, 20)
 _BACKGROUND = 255
+_MASK_COLOUR = np.array([255, 0, 255], np.float32)
+_MASK_ALPHA = 0.55
+_VISIBLE_COLOUR = (0, 200, 255)
+_OCCLUDED_COLOUR = (235, 30, 30)
 
 
 def default_image() -> tuple[np.ndarray, Box]:
@@ -53,6 +74,136 @@ def to_rgb8(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(image[..., :3])
 
 
+def load_keypoints(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read a keypoint file (JSON or CSV, see the module docstring) as an (N, 3) array ``x, y, v``.
+
+    Raises
+    ------
+    ValueError
+        If the file is not in one of the formats, or holds a non-finite coordinate.
+    OSError
+        If it cannot be read.
+    """
+    path = Path(path)
+    text = path.read_text()
+    if path.suffix.lower() == ".json":
+        try:
+            content: Any = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"keypoint file {str(path)!r} is not valid JSON: {e}") from e
+        if isinstance(content, dict):
+            if "keypoints" not in content:
+                raise ValueError(f"keypoint file {str(path)!r}: the object has no 'keypoints' key")
+            content = content["keypoints"]
+        rows = _json_rows(content, path)
+    else:
+        rows = _csv_rows(text, path)
+    out = np.full((len(rows), 3), 2.0)
+    for i, row in enumerate(rows):
+        out[i, : len(row)] = row
+    if not np.isfinite(out).all():
+        raise ValueError(f"keypoint file {str(path)!r} holds a non-finite value")
+    return out
+
+
+def _json_rows(content: Any, path: Path) -> list[list[float]]:
+    def bad() -> ValueError:
+        return ValueError(
+            f"keypoint file {str(path)!r} must hold rows [x, y] or [x, y, v], or a flat list "
+            "x1, y1, v1, x2, ... (COCO)"
+        )
+
+    if not isinstance(content, list):
+        raise bad()
+    if all(isinstance(v, int | float) and not isinstance(v, bool) for v in content):
+        if len(content) % 3:
+            raise bad()
+        return [list(map(float, content[i : i + 3])) for i in range(0, len(content), 3)]
+    rows = []
+    for row in content:
+        if (
+            not isinstance(row, list)
+            or len(row) not in (2, 3)
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in row)
+        ):
+            raise bad()
+        rows.append([float(v) for v in row])
+    return rows
+
+
+def _csv_rows(text: str, path: Path) -> list[list[float]]:
+    rows = []
+    for n, row in enumerate(csv.reader(text.splitlines())):
+        cells = [c.strip() for c in row if c.strip()]
+        if not cells:
+            continue
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            if n == 0:
+                continue  # a header
+            raise ValueError(
+                f"keypoint file {str(path)!r}, line {n + 1}: expected numbers x,y[,v]; got {row!r}"
+            ) from None
+        if len(values) not in (2, 3):
+            raise ValueError(
+                f"keypoint file {str(path)!r}, line {n + 1}: expected x,y or x,y,v; got {row!r}"
+            )
+        rows.append(values)
+    return rows
+
+
+def _decorate(
+    small: np.ndarray,
+    scale: float,
+    box: Box | None,
+    mask: np.ndarray | None,
+    keypoints: np.ndarray | None,
+    flags: np.ndarray | None,
+) -> np.ndarray:
+    """Draw the mask overlay, the person box and keypoints on a cell scaled by ``scale``."""
+    small = np.ascontiguousarray(small)
+    if mask is not None:
+        m = cv2.resize(
+            mask.astype(np.uint8), small.shape[1::-1], interpolation=cv2.INTER_NEAREST
+        ).astype(bool)
+        tinted = small[m].astype(np.float32) * (1 - _MASK_ALPHA) + _MASK_COLOUR * _MASK_ALPHA
+        small[m] = tinted.astype(np.uint8)
+    if box is not None:
+        sbox = [round(v * scale) for v in box]
+        cv2.rectangle(small, sbox[:2], (sbox[2] - 1, sbox[3] - 1), _BOX_COLOUR, 2)
+    if keypoints is not None:
+        r = max(2, round(max(small.shape[:2]) / 80))
+        for (x, y, v), hidden in zip(keypoints, flags, strict=True):
+            if v == 0:
+                continue
+            c = (round(x * scale), round(y * scale))
+            if hidden:
+                cv2.line(small, (c[0] - r, c[1] - r), (c[0] + r, c[1] + r), _OCCLUDED_COLOUR, 2)
+                cv2.line(small, (c[0] - r, c[1] + r), (c[0] + r, c[1] - r), _OCCLUDED_COLOUR, 2)
+            else:
+                cv2.circle(small, c, r + 1, (255, 255, 255), -1, cv2.LINE_AA)
+                cv2.circle(small, c, r, _VISIBLE_COLOUR, -1, cv2.LINE_AA)
+    return small
+
+
+def _keypoint_caption(keypoints: np.ndarray | None, flags: np.ndarray | None) -> str:
+    if keypoints is None:
+        return ""
+    labelled = keypoints[:, 2] != 0
+    return f"  kp {int(flags[labelled].sum())}/{int(labelled.sum())}"
+
+
+def _canvas(rows: int, cols: int, ch: int, cw: int, label_w: int) -> tuple[np.ndarray, tuple]:
+    header_h, caption_h, pad = 28, 22, 6
+    grid = np.full(
+        (header_h + rows * (ch + caption_h + pad), label_w + cols * (cw + pad), 3),
+        _BACKGROUND,
+        np.uint8,
+    )
+    return grid, (header_h, caption_h, pad)
+
+
 def preview_grid(
     image: np.ndarray,
     bbox: Sequence[float] | None,
@@ -60,6 +211,9 @@ def preview_grid(
     degrees: Sequence[float],
     seed: int = 0,
     cell: int = 256,
+    *,
+    show_mask: bool = False,
+    keypoints: np.ndarray | None = None,
 ) -> np.ndarray:
     """Render a grid: rows are occluders, columns are target degrees.
 
@@ -82,6 +236,11 @@ def preview_grid(
         Base seed.
     cell : int
         Longer side of each cell's image, in pixels.
+    show_mask : bool
+        Tint the occluded pixels (the occlusion mask) in magenta.
+    keypoints : numpy.ndarray, optional
+        (N, 3) ``x, y, v`` in pixels of ``image`` (see :func:`load_keypoints`); drawn as cyan
+        dots, or red crosses where occluded; ``v == 0`` is not drawn.
 
     Returns
     -------
@@ -89,15 +248,11 @@ def preview_grid(
         The grid as a uint8 RGB image.
     """
     box = clip_box(bbox, image.shape)
-    label_w, header_h, caption_h, pad = 110, 28, 22, 6
+    label_w = 110
     first, _ = _fit(to_rgb8(image), box, cell)
     ch, cw = first.shape[:2]
-    rows, cols = len(occluders), len(degrees)
-    grid = np.full(
-        (header_h + rows * (ch + caption_h + pad), label_w + cols * (cw + pad), 3),
-        _BACKGROUND,
-        np.uint8,
-    )
+    scale = cw / image.shape[1]
+    grid, (header_h, caption_h, pad) = _canvas(len(occluders), len(degrees), ch, cw, label_w)
     for c, degree in enumerate(degrees):
         _text(grid, f"degree {degree:.0%}", label_w + c * (cw + pad) + 4, header_h - 9)
     for r, (name, occluder) in enumerate(occluders):
@@ -106,10 +261,200 @@ def preview_grid(
         for c, degree in enumerate(degrees):
             rng = np.random.default_rng((seed, r, c))
             res = occluder(image, box, degree=degree, rng=rng)
-            small, sbox = _fit(to_rgb8(res.image), res.box, cell)
-            small = np.ascontiguousarray(small)
-            cv2.rectangle(small, sbox[:2], (sbox[2] - 1, sbox[3] - 1), _BOX_COLOUR, 2)
+            small, _ = _fit(to_rgb8(res.image), res.box, cell)
+            flags = None if keypoints is None else res.occluded(keypoints)
+            mask = res.mask if show_mask else None
+            small = _decorate(small, scale, res.box, mask, keypoints, flags)
             left = label_w + c * (cw + pad)
-            _text(grid, f"achieved {res.degree:.1%}", left + 4, top + caption_h - 7, 0.45)
+            caption = f"achieved {res.degree:.1%}{_keypoint_caption(keypoints, flags)}"
+            _text(grid, caption, left + 4, top + caption_h - 7, 0.45)
             grid[top + caption_h : top + caption_h + ch, left : left + cw] = small
+    return grid
+
+
+# -- albumentations pipelines -----------------------------------------------------------------
+
+
+def load_pipeline(path: str | os.PathLike[str]) -> Any:
+    """Load a pipeline saved with ``albumentations.save`` (YAML for .yaml/.yml, else JSON).
+
+    Imports :mod:`occluders.albumentations` first, so ``Occlude`` transforms load.
+
+    Raises
+    ------
+    ValueError
+        If the file is not a saved albumentations pipeline.
+    """
+    os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")  # no network check at import
+    import albumentations as A
+
+    from . import albumentations as _plugin  # noqa: F401  (registers Occlude)
+
+    path = Path(path)
+    data_format = "yaml" if path.suffix.lower() in (".yaml", ".yml") else "json"
+    if not path.is_file():
+        raise ValueError(f"pipeline file {str(path)!r} does not exist")
+    try:
+        return A.load(str(path), data_format=data_format)
+    except (KeyError, TypeError, AttributeError, ValueError) as e:
+        raise ValueError(
+            f"cannot load the albumentations pipeline {str(path)!r} ({data_format}): {e!r}"
+        ) from e
+
+
+def _occluders_in(transform: Any) -> list[Any]:
+    from .albumentations import Occlude
+
+    if isinstance(transform, Occlude):
+        return [transform]
+    return [t for child in getattr(transform, "transforms", ()) for t in _occluders_in(child)]
+
+
+_V_FIELD = "_preview_v"  # carries each keypoint's v through the pipeline
+
+
+def _as_preview_pipeline(loaded: Any) -> tuple[Any, list[Any]]:
+    """Rebuild ``loaded`` with pixel boxes and xy keypoints, returning the occlusion mask."""
+    import albumentations as A
+
+    from .albumentations import OCCLUSION_MASK_KEY
+
+    transforms = list(loaded.transforms) if isinstance(loaded, A.Compose) else [loaded]
+    processors = getattr(loaded, "processors", {}) if isinstance(loaded, A.Compose) else {}
+    bbox_params = A.BboxParams(format="pascal_voc")
+    keypoint_params = A.KeypointParams(format="xy", remove_invisible=False, label_fields=[_V_FIELD])
+    if "bboxes" in processors:
+        d = processors["bboxes"].params.to_dict_private()
+        bbox_params = A.BboxParams(**{**d, "format": "pascal_voc"})
+    if "keypoints" in processors:
+        d = processors["keypoints"].params.to_dict_private()
+        fields = [*(d.get("label_fields") or ()), _V_FIELD]
+        keypoint_params = A.KeypointParams(**{**d, "format": "xy", "label_fields": fields})
+    additional = dict(getattr(loaded, "additional_targets", {}) or {})
+    additional[OCCLUSION_MASK_KEY] = "mask"
+    occluders = _occluders_in(loaded)
+    for t in occluders:
+        t.return_mask = True
+    pipeline = A.Compose(
+        transforms,
+        bbox_params=bbox_params,
+        keypoint_params=keypoint_params,
+        additional_targets=additional,
+        is_check_shapes=getattr(loaded, "is_check_shapes", True),
+    )
+    return pipeline, occluders
+
+
+def _display_image(image: Any) -> np.ndarray:
+    if hasattr(image, "detach"):  # a CHW tensor from ToTensorV2
+        image = image.detach().cpu().numpy()
+        image = np.moveaxis(image, 0, -1) if image.ndim == 3 else image
+    image = np.asarray(image)
+    if image.dtype not in (np.uint8, np.uint16):
+        image = image.astype(np.float64)
+    return to_rgb8(image)
+
+
+def pipeline_grid(
+    image: np.ndarray,
+    pipeline: Any,
+    samples: int = 4,
+    seed: int = 0,
+    cell: int = 256,
+    *,
+    bbox: Sequence[float] | None = None,
+    keypoints: np.ndarray | None = None,
+    show_mask: bool = False,
+) -> np.ndarray:
+    """Render the input and ``samples`` outputs of an albumentations pipeline, side by side.
+
+    The pipeline is run as loaded, except that boxes and keypoints are exchanged in pixels
+    (pascal_voc and xy; its own ``bbox_params`` and ``keypoint_params`` are kept otherwise) and
+    every ``Occlude`` returns its mask, which later geometric transforms move with the image.
+    Sample ``i`` seeds the pipeline with ``numpy.random.SeedSequence((seed, i))``.
+
+    Parameters
+    ----------
+    image : numpy.ndarray
+        The input image.
+    pipeline : albumentations transform or Compose
+        E.g. from :func:`load_pipeline`.
+    samples : int
+        Number of outputs to show.
+    seed : int
+        Base seed.
+    cell : int
+        Longer side of each cell's image, in pixels.
+    bbox : sequence of 4 numbers, optional
+        Person box in pixels, passed as the first (only) box of ``bboxes``.
+    keypoints : numpy.ndarray, optional
+        (N, 3) ``x, y, v`` in pixels; drawn where the pipeline puts them, as red crosses where
+        the (moved) occlusion mask covers them.
+    show_mask : bool
+        Tint the occluded pixels in magenta.
+
+    Returns
+    -------
+    numpy.ndarray
+        The grid as a uint8 RGB image.
+    """
+    from .albumentations import OCCLUSION_MASK_KEY
+
+    if samples < 1:
+        raise ValueError(f"samples must be at least 1; got {samples}")
+    run, occluders = _as_preview_pipeline(pipeline)
+    box = None if bbox is None else clip_box(bbox, image.shape)
+    kp_params = run.processors["keypoints"].params
+    bb_params = run.processors["bboxes"].params
+    visibility_fields = {t.visibility for t in occluders}
+    inputs: dict[str, Any] = {"image": image, "bboxes": [] if box is None else [box]}
+    for name in bb_params.label_fields or ():
+        inputs[name] = [0] * len(inputs["bboxes"])
+    kp = np.zeros((0, 3)) if keypoints is None else np.asarray(keypoints, np.float64)
+    inputs["keypoints"] = kp[:, :2]
+    for name in kp_params.label_fields or ():
+        if name == _V_FIELD or name in visibility_fields:
+            inputs[name] = kp[:, 2].tolist()
+        else:
+            inputs[name] = [0] * len(kp)
+
+    cells = [("input", image, box, None, kp if keypoints is not None else None, None)]
+    for i in range(samples):
+        run.set_random_seed(int(np.random.SeedSequence((seed, i)).generate_state(1)[0]))
+        out = run(**{k: (list(v) if isinstance(v, list) else v) for k, v in inputs.items()})
+        label = f"sample {i + 1}"
+        if occluders:
+            res = occluders[0].params.get("occlusion")
+            label += f": {res.degree:.1%}" if res is not None else ": none"
+        shown = _display_image(out["image"])
+        mask = out.get(OCCLUSION_MASK_KEY)
+        out_kp = flags = None
+        if keypoints is not None:
+            # Keypoints the pipeline dropped (remove_invisible) are not drawn.
+            pts = np.asarray(out["keypoints"], np.float64).reshape(-1, 2)
+            out_kp = np.column_stack([pts, np.asarray(out[_V_FIELD], np.float64)])
+            flags = keypoints_occluded(mask, pts) if mask is not None else np.zeros(len(pts), bool)
+        out_box = out["bboxes"][0] if len(out["bboxes"]) else None
+        cells.append((label, shown, out_box, mask if show_mask else None, out_kp, flags))
+
+    heights = [c[1].shape[0] for c in cells]
+    widths = [c[1].shape[1] for c in cells]
+    f = cell / max(max(heights), max(widths))
+    ch, cw = max(round(h * f) for h in heights), max(round(w * f) for w in widths)
+    grid, (header_h, caption_h, pad) = _canvas(1, len(cells), ch, cw, 6)
+    _text(grid, f"albumentations pipeline, {samples} sample(s), seed {seed}", 10, header_h - 9)
+    for c, (label, shown, cbox, mask, ckp, flags) in enumerate(cells):
+        shown = to_rgb8(shown) if shown.dtype != np.uint8 or shown.ndim != 3 else shown
+        h, w = shown.shape[:2]
+        size = (max(round(w * f), 1), max(round(h * f), 1))
+        small = cv2.resize(shown, size, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
+        if ckp is not None and flags is None:
+            flags = np.zeros(len(ckp), bool)
+        cbox = None if cbox is None else tuple(float(v) for v in cbox[:4])
+        small = _decorate(small, f, cbox, mask, ckp, flags)
+        left = 6 + c * (cw + pad)
+        caption = label + ("" if c == 0 else _keypoint_caption(ckp, flags))
+        _text(grid, caption, left + 4, header_h + caption_h - 7, 0.45)
+        top = header_h + caption_h
+        grid[top : top + small.shape[0], left : left + small.shape[1]] = small
     return grid

@@ -21,6 +21,9 @@ from .layout import Bar, Disk, Layout, Rect, segment_length_in_box
 from .occluder import Occluder, register
 from .occlusion import Box
 
+GEOMETRIC_KINDS = ("circles", "rectangle", "rectangles", "bars")
+"""Names of the geometric kinds, in the order the library lists them."""
+
 
 def _draw_count(rng: np.random.Generator, count: tuple[int, int]) -> int:
     return int(rng.integers(count[0], count[1] + 1))

@@ -10,7 +10,7 @@ import pytest
 import occluders as occ
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS_WITH_CODE = ["README.md", "docs/concepts.md"]
+DOCS_WITH_CODE = ["README.md", "docs/concepts.md", "docs/robustness.md"]
 
 
 def python_blocks(path: Path) -> list[str]:
@@ -19,11 +19,13 @@ def python_blocks(path: Path) -> list[str]:
 
 @pytest.mark.parametrize("doc", DOCS_WITH_CODE)
 def test_code_blocks_run(doc, tmp_path, monkeypatch):
+    """A page's python blocks run in order in one namespace, as a reader would run them."""
     monkeypatch.chdir(tmp_path)
     blocks = python_blocks(ROOT / doc)
     assert blocks, f"{doc} has no python blocks"
+    namespace = {"__name__": "__docs__"}
     for block in blocks:
-        exec(compile(block, doc, "exec"), {"__name__": "__docs__"})
+        exec(compile(block, doc, "exec"), namespace)
 
 
 def test_api_page_mentions_every_public_name():

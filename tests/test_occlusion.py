@@ -161,10 +161,18 @@ class TestKeypoints:
         assert keypoints_occluded(self.mask, []).shape == (0,)
 
     def test_bad_shapes(self):
-        with pytest.raises(ValueError, match="keypoints must have shape"):
-            keypoints_occluded(self.mask, [1.0, 2.0])
-        with pytest.raises(ValueError, match="keypoints must have shape"):
-            keypoints_occluded(self.mask, [[1.0]])
+        for bad in ([1.0, 2.0], [[1.0]], np.zeros((3, 0)), np.zeros((2, 3, 1))):
+            with pytest.raises(ValueError, match="keypoints must have shape"):
+                keypoints_occluded(self.mask, bad)
+
+    def test_batched_keypoints(self):
+        kp = np.zeros((2, 3, 3))  # (persons, joints, x/y/v) as in COCO
+        kp[..., :2] = [[[4.5, 3.5], [0, 0], [19, 9]], [[4.0, 3.0], [np.nan, 0], [4.2, 3.9]]]
+        flags = keypoints_occluded(self.mask, kp)
+        assert flags.shape == (2, 3)
+        np.testing.assert_array_equal(flags, [[True, False, False], [True, False, True]])
+        assert keypoints_occluded(self.mask, np.zeros((0, 2))).shape == (0,)
+        assert keypoints_occluded(self.mask, np.zeros((4, 0, 2))).shape == (4, 0)
 
     def test_result_method_matches_mask(self, photo):
         res = occ.Circles()(photo, (20, 20, 220, 220), degree=0.5, rng=0)

@@ -1,0 +1,166 @@
+"""Throughput of the integrations: Occlude inside A.Compose against albumentations' dropouts.
+
+Single-threaded (OpenCV, BLAS and OpenMP pinned to one thread), on 256x256 uint8 RGB images with
+a person box covering 80% of each side and 17 keypoints with a visibility label. Every transform
+runs at p=1 inside the same pose pipeline (``A.Compose`` with ``bbox_params`` and
+``keypoint_params``), in the same process, over the same images: the median images/second of
+several passes. The bare occluder and ``Occlude`` called standalone show what the plug-in and
+albumentations' Compose add; ``OccludedDataset`` shows the torch wrapper's cost per item.
+
+    python benchmarks/bench_integrations.py [--images 500] [--repeats 7] [--degree 0.3]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
+
+import argparse
+import platform
+import statistics
+import time
+
+import albumentations as A
+import cv2
+import numpy as np
+
+import occluders as occ
+from occluders.albumentations import Occlude
+
+SIDE = 256
+BOX = (26, 26, 231, 231)  # 205 px: 80% of each side, centred
+KEYPOINTS = np.random.default_rng(0).uniform(30, 226, (17, 2))
+
+
+def make_images(n: int, seed: int) -> list[np.ndarray]:
+    """Smooth random colour images: noise blurred so that pixel values vary like a photo."""
+    rng = np.random.default_rng(seed)
+    images = []
+    for _ in range(n):
+        small = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
+        images.append(cv2.resize(small, (SIDE, SIDE), interpolation=cv2.INTER_CUBIC))
+    return images
+
+
+def time_passes(fn, images, repeats: int) -> tuple[float, float]:
+    """Median and standard deviation of images/second over ``repeats`` passes."""
+    for i, im in enumerate(images[:20]):  # warm-up
+        fn(im, i)
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for i, im in enumerate(images):
+            fn(im, i)
+        rates.append(len(images) / (time.perf_counter() - t0))
+    return statistics.median(rates), statistics.pstdev(rates)
+
+
+def pose_pipeline(transform, seed: int) -> A.Compose:
+    """The pipeline every albumentations transform is timed in."""
+    return A.Compose(
+        [transform],
+        bbox_params=A.BboxParams(format="pascal_voc", label_fields=["labels"]),
+        keypoint_params=A.KeypointParams(
+            format="xy", label_fields=["visibility"], remove_invisible=False
+        ),
+        seed=seed,
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--images", type=int, default=500)
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--degree", type=float, default=0.3)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    images = make_images(args.images, args.seed)
+    visibility = np.full(len(KEYPOINTS), 2.0)
+    rows = []
+
+    def in_compose(name, transform):
+        pipeline = pose_pipeline(transform, args.seed)
+
+        def fn(im, i):
+            return pipeline(
+                image=im, bboxes=[BOX], labels=[1], keypoints=KEYPOINTS, visibility=visibility
+            )["image"]
+
+        rows.append((name, *time_passes(fn, images, args.repeats)))
+
+    in_compose("A.Compose([A.NoOp()]) (floor)", A.NoOp(p=1.0))
+    in_compose(
+        "A.Compose([A.CoarseDropout(num_holes_range=(1, 8))])",
+        A.CoarseDropout(num_holes_range=(1, 8), p=1.0),
+    )
+    in_compose(
+        "A.Compose([A.ConstrainedCoarseDropout(bbox_labels=[1])])",
+        A.ConstrainedCoarseDropout(num_holes_range=(1, 8), bbox_labels=[1], p=1.0),
+    )
+    for kind in ("circles", "rectangle", "bars", "mixture"):
+        in_compose(
+            f'A.Compose([Occlude("{kind}", degree={args.degree})])',
+            Occlude(kind=kind, degree=args.degree, p=1.0),
+        )
+
+    standalone = Occlude(kind="circles", degree=args.degree, p=1.0, bbox="person_box")
+    standalone.set_random_seed(args.seed)
+    rows.append(
+        (
+            f'Occlude("circles", degree={args.degree}) standalone',
+            *time_passes(
+                lambda im, i: standalone(image=im, person_box=BOX)["image"], images, args.repeats
+            ),
+        )
+    )
+    rng = np.random.default_rng(args.seed)
+    circles = occ.Circles()
+    rows.append(
+        (
+            f"occ.Circles() bare, degree={args.degree}",
+            *time_passes(
+                lambda im, i: circles(im, BOX, degree=args.degree, rng=rng).image,
+                images,
+                args.repeats,
+            ),
+        )
+    )
+    try:
+        from occluders.torch import OccludedDataset
+    except ImportError:
+        OccludedDataset = None
+    if OccludedDataset is not None:
+        items = [{"image": im, "bbox": BOX, "keypoints": KEYPOINTS} for im in images]
+        ds = OccludedDataset(
+            items, occ.RandomOcclusion(circles, degree=args.degree, p=1.0), seed=args.seed
+        )
+        rows.append(
+            (
+                f"OccludedDataset(circles, degree={args.degree})[i]",
+                *time_passes(lambda im, i: ds[i]["image"], images, args.repeats),
+            )
+        )
+
+    coarse = rows[1][1]
+    print(
+        f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+        f"numpy {np.__version__}, OpenCV {cv2.__version__}, albumentations {A.__version__}, "
+        f"occluders {occ.__version__}"
+    )
+    print(
+        f"# {len(images)} images {SIDE}x{SIDE} uint8, box {BOX}, {len(KEYPOINTS)} keypoints, "
+        f"degree {args.degree}, median of {args.repeats} passes, 1 thread"
+    )
+    print()
+    print("| transform | images/s | ± sd | µs/image | × CoarseDropout |")
+    print("|---|---:|---:|---:|---:|")
+    for name, rate, sd in rows:
+        print(f"| {name} | {rate:,.0f} | {sd:,.0f} | {1e6 / rate:,.0f} | {rate / coarse:.2f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,491 @@
+"""The albumentations plug-in: :class:`Occlude`, a ``DualTransform`` for albumentations 2.0.8.
+
+``Occlude`` occludes a requested *degree* of the person box (the fraction of its pixels) with one
+of the library's kinds, leaves every geometric target where it is, lowers the visibility label of
+the keypoints it covers, and can return the occlusion mask. Import this module before
+``albumentations.load`` / ``from_dict`` so that the name ``occluders.albumentations.Occlude``
+is registered::
+
+    import albumentations as A
+    import occluders.albumentations  # registers Occlude for A.load / A.from_dict
+
+Conventions (albumentations' own, summarised):
+
+* Inside ``A.Compose(bbox_params=...)`` albumentations hands every transform the boxes in its
+  internal format: ``x_min, y_min, x_max, y_max`` normalised to [0, 1], whatever
+  ``bbox_params.format`` says. Called on its own (outside ``A.Compose``) a transform gets the
+  boxes exactly as passed, and albumentations' convention for that case is the same normalised
+  format; ``Occlude`` rejects a standalone box outside [0, 1] instead of misreading pixels.
+* Keypoints reach a transform as ``x, y, z, angle, scale`` in pixels, then any extra columns,
+  then one column per label field of ``keypoint_params``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from albumentations.core.transforms_interface import BaseTransformInitSchema, DualTransform
+from albumentations.core.type_definitions import ALL_TARGETS
+
+from .occluder import prepare_call
+from .occlusion import Occlusion, empty_occlusion, keypoints_occluded
+from .policy import RandomOcclusion, build_occluder
+
+OCCLUSION_MASK_KEY = "occlusion_mask"
+"""Key of the occlusion mask in the output of a call (uint8 (H, W), 1 where occluded)."""
+
+_STANDARD_KEYS = frozenset(
+    {
+        "image",
+        "images",
+        "mask",
+        "masks",
+        "mask3d",
+        "masks3d",
+        "bboxes",
+        "keypoints",
+        "volume",
+        "volumes",
+        "labels",
+        "applied_transforms",
+        OCCLUSION_MASK_KEY,
+    }
+)
+
+# A standalone box may exceed [0, 1] by float rounding (e.g. 1.0000001 after a division).
+_NORMALISED_SLACK = 1e-3
+
+
+class Occlude(DualTransform):
+    """Occlude a degree of the person box: the library's occluders as an albumentations transform.
+
+    With probability ``p``, a target degree is drawn from ``degree`` and that fraction of the
+    person box's pixels is covered by the chosen kind (the achieved degree is exact up to the
+    kind's tolerance). Geometric targets keep their positions: bboxes, keypoints and masks are
+    returned unchanged, except that
+
+    * keypoints covered by the occlusion get ``min(v, occluded_value)`` in the keypoint label
+      field named ``visibility`` (nothing is deleted, whatever ``remove_invisible`` says);
+    * masks are painted with ``fill_mask`` under the occlusion if it is not None;
+    * with ``return_mask=True`` the call's output holds the occlusion mask under
+      ``"occlusion_mask"`` (uint8 (H, W), 1 where occluded; all zero when not applied).
+
+    Parameters
+    ----------
+    kind : str or list of str
+        ``"circles"``, ``"rectangle"``, ``"rectangles"``, ``"bars"``, ``"objects"`` (needs
+        ``bank``), ``"mixture"`` (the geometric kinds, and objects when ``bank`` is given, one
+        drawn uniformly per image), any user-registered kind, or a list of names to mix.
+        Default ``"mixture"``.
+    degree : float or (float, float)
+        Target degree of occlusion in [0, 1], or a range drawn uniformly. Default (0.0, 0.7),
+        the range of Sárándi et al. (2018).
+    p : float
+        Probability of applying the transform. Default 0.5.
+    bank : str or path, optional
+        Segment bank directory for the ``objects`` kind; stored as a path string, so the
+        transform serializes.
+    fill : str, number or sequence of numbers
+        What the geometric kinds paint (``"black"``, ``"white"``, ``"mean"``, ``"random"``,
+        ``"noise"``, or values in the image's units); see :mod:`occluders.fill`. Default
+        ``"black"``, which is the same for every dtype.
+    bbox : str or None
+        Where the person box comes from. ``"bboxes"`` (default): the first box of the
+        ``bboxes`` target, in whatever format ``bbox_params`` declares (albumentations converts
+        it); any other name: a pixel box ``(x0, y0, x1, y1)``, ``x1``, ``y1`` exclusive, passed
+        under that keyword in the call, e.g. ``pipeline(image=im, person_box=(10, 5, 90, 200))``
+        (it is not moved by earlier geometric transforms). No box, an empty ``bboxes``, or
+        ``None`` means the whole image.
+    visibility : str or None
+        Name of the keypoint label field (in ``KeypointParams(label_fields=[...])``) that holds
+        visibility. Called standalone, a keyword of that name in the call (one number per
+        keypoint) is updated instead. Default ``"visibility"``; None turns this off.
+    occluded_value : float
+        Visibility given to occluded keypoints; a keypoint's value only ever decreases. Default
+        0; use 1 for COCO's "labelled but not visible".
+    return_mask : bool
+        Add ``"occlusion_mask"`` to the output. Declare
+        ``additional_targets={"occlusion_mask": "mask"}`` in ``A.Compose`` so that later
+        geometric transforms move it with the image. Default False.
+    fill_mask : float, optional
+        Value painted into ``mask``/``masks`` under the occlusion. Default None: masks are not
+        changed (amodal masks).
+    kind_params : dict, optional
+        Extra constructor arguments per kind, e.g. ``{"circles": {"count": [2, 4]}}``.
+
+    Notes
+    -----
+    Targets: image, mask, bboxes, keypoints, volume, mask3d
+
+    Image types: uint8, uint16, float32, float64
+
+    All randomness comes from the transform's own generators (``random_generator``), so
+    ``A.Compose(seed=...)`` and ``set_random_seed`` make it reproducible. The parameters of the
+    last call are in ``get_applied_params()``: ``"occlusion"`` (an
+    :class:`~occluders.Occlusion` with the mask, achieved ``degree``, ``box`` and ``kind``)
+    and ``"keypoints_occluded"`` (a bool per keypoint, or None).
+
+    Examples
+    --------
+    >>> import numpy as np, albumentations as A
+    >>> from occluders.albumentations import Occlude
+    >>> pipeline = A.Compose(
+    ...     [Occlude(kind="circles", degree=0.3, p=1.0)],
+    ...     bbox_params=A.BboxParams(format="pascal_voc"),
+    ...     seed=0,
+    ... )
+    >>> out = pipeline(image=np.full((100, 80, 3), 200, np.uint8), bboxes=[(10, 10, 70, 90)])
+    >>> round(pipeline.transforms[0].params["occlusion"].degree, 2)
+    0.3
+    """
+
+    _targets = ALL_TARGETS
+
+    class InitSchema(BaseTransformInitSchema):
+        """Types of every init argument (albumentations validates and coerces with it)."""
+
+        kind: str | tuple[str, ...]
+        degree: float | tuple[float, float]
+        bank: str | Path | None
+        fill: str | float | tuple[float, ...]
+        bbox: str | None
+        visibility: str | None
+        occluded_value: float
+        return_mask: bool
+        fill_mask: float | None
+        kind_params: dict[str, dict[str, Any]] | None
+
+    def __init__(
+        self,
+        kind: str | Sequence[str] = "mixture",
+        degree: float | tuple[float, float] = (0.0, 0.7),
+        p: float = 0.5,
+        bank: str | os.PathLike[str] | None = None,
+        fill: str | float | Sequence[float] = "black",
+        bbox: str | None = "bboxes",
+        *,
+        visibility: str | None = "visibility",
+        occluded_value: float = 0.0,
+        return_mask: bool = False,
+        fill_mask: float | None = None,
+        kind_params: dict[str, dict[str, Any]] | None = None,
+    ) -> None:
+        for name, key in (("bbox", bbox), ("visibility", visibility)):
+            if key is not None and key != "bboxes" and key in _STANDARD_KEYS:
+                raise ValueError(
+                    f"{name}={key!r} is a standard albumentations target; choose another name"
+                )
+        if visibility is not None and visibility == bbox:
+            raise ValueError(f"bbox and visibility must be different names; both are {bbox!r}")
+        # Every init argument is stored under its own name: albumentations serializes them so.
+        self.kind = kind
+        self.bank = None if bank is None else os.fspath(bank)
+        self.fill = fill
+        self.bbox = bbox
+        self.visibility = visibility
+        self.occluded_value = float(occluded_value)
+        self.return_mask = return_mask
+        self.fill_mask = fill_mask
+        self.kind_params = kind_params
+        self.degree = degree
+        self._build()
+        self.degree = self._policy.degree  # validated and normalised to (lo, hi)
+        # The base class builds the target table from ``targets``, which needs the names above.
+        super().__init__(p=p)
+
+    def _build(self) -> None:
+        occluder = build_occluder(self.kind, self.bank, self.fill, self.kind_params)
+        # Only the policy's degree distribution is used; albumentations applies ``p`` itself.
+        self._policy = RandomOcclusion(occluder, degree=self.degree, p=1.0)
+
+    # -- albumentations plumbing -------------------------------------------------------------
+
+    @classmethod
+    def get_class_fullname(cls) -> str:
+        """Return the stable registry name used by ``A.to_dict`` / ``A.from_dict``."""
+        return "occluders.albumentations.Occlude"
+
+    @property
+    def targets(self) -> dict[str, Callable[..., Any]]:
+        """Map each target key to its handler (the standard ones, the mask and visibility)."""
+        targets = dict(super().targets)
+        targets[OCCLUSION_MASK_KEY] = self.apply_to_occlusion_mask
+        if self.visibility is not None:
+            targets[self.visibility] = self.apply_to_visibility
+        return targets
+
+    def _set_keys(self) -> None:
+        super()._set_keys()
+        if self.bbox is not None and self.bbox != "bboxes":
+            # Accepted by A.Compose(strict=True), passed through unchanged.
+            self._available_keys.add(self.bbox)
+
+    def add_targets(self, additional_targets: dict[str, str]) -> None:
+        """Add targets, except the keys this transform handles itself (e.g. the mask)."""
+        own = {OCCLUSION_MASK_KEY, self.visibility}
+        super().add_targets({k: v for k, v in additional_targets.items() if k not in own})
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Rebuilt on unpickling: an objects bank reopens in the worker instead of being copied.
+        state = self.__dict__.copy()
+        state.pop("_policy", None)
+        state["params"] = {}
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._build()
+
+    def __call__(self, *args: Any, force_apply: bool = False, **kwargs: Any) -> Any:
+        """Apply the transform to named targets, adding the occlusion mask when asked."""
+        out = super().__call__(*args, force_apply=force_apply, **kwargs)
+        if self.return_mask and OCCLUSION_MASK_KEY not in out:
+            occlusion = self.params.get("occlusion")
+            applied = occlusion is not None and (not self.replay_mode or self.applied_in_replay)
+            if applied:
+                out[OCCLUSION_MASK_KEY] = occlusion.mask.astype(np.uint8)
+            else:
+                out[OCCLUSION_MASK_KEY] = np.zeros(_reference_image(out).shape[:2], np.uint8)
+        return out
+
+    # -- sampling ----------------------------------------------------------------------------
+
+    def get_params(self) -> dict[str, Any]:
+        """Draw the target degree and the seed of the occluder's generator."""
+        rng = self.random_generator
+        return {
+            "target_degree": self._policy.draw_degree(rng),
+            "occluder_seed": int(rng.integers(0, 2**63 - 1)),
+        }
+
+    def get_params_dependent_on_data(
+        self, params: dict[str, Any], data: dict[str, Any]
+    ) -> dict[str, Any]:
+        """Occlude the reference image (the image, or the first frame) and record the result."""
+        source = _reference_source(data)
+        reference = _reference_image(data)
+        box = self._person_box(data, reference.shape)
+        occlusion = self._occlude(reference, box, params["target_degree"], params["occluder_seed"])
+        flags = None
+        keypoints = data.get("keypoints")
+        if keypoints is not None and len(keypoints) > 0:
+            flags = keypoints_occluded(occlusion.mask, np.asarray(keypoints, np.float64)[:, :2])
+        elif keypoints is not None:
+            flags = np.zeros(0, np.bool_)
+        return {"occlusion": occlusion, "occlusion_source": source, "keypoints_occluded": flags}
+
+    def _occlude(
+        self,
+        image: np.ndarray,
+        box: tuple[float, ...] | None,
+        target: float,
+        seed: int,
+    ) -> Occlusion:
+        try:
+            image, clipped, degree, rng = prepare_call(image, box, target, seed)
+        except ValueError:
+            if box is None or self.bbox != "bboxes":
+                raise
+            # A box albumentations keeps can be thinner than a pixel or lie outside the image
+            # (after a crop): nothing to occlude then.
+            return empty_occlusion(image, (0, 0, image.shape[1], image.shape[0]))
+        if degree == 0.0:
+            return empty_occlusion(image, clipped)
+        return self._policy.occluder._occlude(image, clipped, degree, rng)
+
+    def _person_box(self, data: dict[str, Any], shape: tuple[int, ...]) -> tuple[float, ...] | None:
+        """Return the person box in pixels (x0, y0, x1, y1), or None for the whole image."""
+        if self.bbox is None:
+            return None
+        if self.bbox != "bboxes":
+            box = data.get(self.bbox)
+            if box is None:
+                return None
+            if hasattr(box, "tolist"):  # numpy array or tensor
+                box = box.tolist()
+            return box
+        bboxes = data.get("bboxes")
+        if bboxes is None or len(bboxes) == 0:
+            return None
+        first = np.asarray(bboxes[0], np.float64).reshape(-1)
+        if first.size < 4:
+            raise ValueError(f"bboxes rows need at least 4 values; got {bboxes[0]!r}")
+        x0, y0, x1, y1 = first[:4].tolist()
+        if self.get_processor("bboxes") is None and not all(
+            -_NORMALISED_SLACK <= v <= 1 + _NORMALISED_SLACK for v in (x0, y0, x1, y1)
+        ):
+            raise ValueError(
+                "Occlude was called outside A.Compose(bbox_params=...), so its bboxes must be "
+                "in albumentations' normalised format (x_min, y_min, x_max, y_max in [0, 1]); "
+                f"got {first[:4].tolist()}. Wrap it in A.Compose with bbox_params, or pass a "
+                "pixel box under another keyword (Occlude(bbox='person_box'))."
+            )
+        h, w = shape[0], shape[1]
+        return (x0 * w, y0 * h, x1 * w, y1 * h)
+
+    # -- targets -----------------------------------------------------------------------------
+
+    def apply(
+        self,
+        img: np.ndarray,
+        occlusion: Occlusion,
+        occlusion_source: Any,
+        occluder_seed: int,
+        **params: Any,
+    ) -> np.ndarray:
+        """Return the occluded image."""
+        if occlusion.kind == "none":
+            return img
+        if img is occlusion_source:
+            return occlusion.image
+        # Another image of the same call (or a copy): the same seed gives the same layout.
+        return self._occlude(img, occlusion.box, occlusion.target, occluder_seed).image
+
+    def apply_to_images(
+        self,
+        images: np.ndarray,
+        occlusion: Occlusion,
+        occlusion_source: Any,
+        occluder_seed: int,
+        **params: Any,
+    ) -> np.ndarray:
+        """Occlude every frame with the same layout (each frame keeps its own pixels)."""
+        if occlusion.kind == "none":
+            return images
+        frames = []
+        for i, frame in enumerate(images):
+            if i == 0 and images is occlusion_source:
+                frames.append(occlusion.image)
+            else:
+                frames.append(
+                    self._occlude(frame, occlusion.box, occlusion.target, occluder_seed).image
+                )
+        return np.stack(frames)
+
+    def apply_to_mask(self, mask: np.ndarray, occlusion: Occlusion, **params: Any) -> np.ndarray:
+        """Return the mask, painted with ``fill_mask`` under the occlusion if that is set."""
+        if self.fill_mask is None or occlusion.kind == "none":
+            return mask
+        out = mask.copy()
+        out[occlusion.mask] = self.fill_mask
+        return out
+
+    def apply_to_masks(self, masks: np.ndarray, occlusion: Occlusion, **params: Any) -> np.ndarray:
+        """Return the (N, H, W[, C]) masks, painted like :meth:`apply_to_mask`."""
+        return self._paint_masks(masks, occlusion, 1)
+
+    def apply_to_mask3d(
+        self, mask3d: np.ndarray, occlusion: Occlusion, **params: Any
+    ) -> np.ndarray:
+        """Return the (D, H, W[, C]) mask, each slice painted like :meth:`apply_to_mask`."""
+        return self._paint_masks(mask3d, occlusion, 1)
+
+    def apply_to_masks3d(
+        self, masks3d: np.ndarray, occlusion: Occlusion, **params: Any
+    ) -> np.ndarray:
+        """Return the (N, D, H, W[, C]) masks, each slice painted like :meth:`apply_to_mask`."""
+        # Overridden: the inherited 2.0.8 version fails on (N, D, H, W) input.
+        return self._paint_masks(masks3d, occlusion, 2)
+
+    def _paint_masks(self, masks: Any, occlusion: Occlusion, lead: int) -> Any:
+        if self.fill_mask is None or occlusion.kind == "none":
+            return masks
+        out = np.array(masks, copy=True)
+        out[(slice(None),) * lead + (occlusion.mask,)] = self.fill_mask
+        return out
+
+    def apply_to_bboxes(self, bboxes: np.ndarray, **params: Any) -> np.ndarray:
+        """Return the boxes unchanged: an occluder does not move or shrink the person."""
+        return bboxes
+
+    def apply_to_keypoints(
+        self, keypoints: np.ndarray, occlusion: Occlusion, **params: Any
+    ) -> np.ndarray:
+        """Return the keypoints, with the visibility label of occluded ones lowered."""
+        column = self._visibility_column(keypoints)
+        if column is None or occlusion.kind == "none" or len(keypoints) == 0:
+            return keypoints
+        flags = keypoints_occluded(occlusion.mask, keypoints[:, :2])
+        if not flags.any():
+            return keypoints
+        out = np.array(keypoints, copy=True)
+        out[flags, column] = np.minimum(out[flags, column], self.occluded_value)
+        return out
+
+    def _visibility_column(self, keypoints: np.ndarray) -> int | None:
+        processor = self.get_processor("keypoints")
+        if processor is None or self.visibility is None:
+            return None
+        fields = list(processor.params.label_fields or ())
+        if self.visibility not in fields:
+            return None
+        manager = getattr(processor, "label_manager", None)
+        for per_field in getattr(manager, "metadata", {}).values():
+            meta = per_field.get(self.visibility)
+            if meta is not None and not getattr(meta, "is_numerical", True):
+                raise ValueError(
+                    f"the keypoint label field {self.visibility!r} holds non-numeric labels, "
+                    "which albumentations encodes as class indices; give visibility as numbers "
+                    "(e.g. COCO's 0, 1, 2) or set Occlude(visibility=None)"
+                )
+        return keypoints.shape[1] - len(fields) + fields.index(self.visibility)
+
+    def apply_to_visibility(
+        self,
+        values: Any,
+        keypoints_occluded: np.ndarray | None,
+        occlusion: Occlusion,
+        **params: Any,
+    ) -> Any:
+        """Lower the visibility values passed next to the keypoints (standalone calls)."""
+        if keypoints_occluded is None or occlusion.kind == "none":
+            return values
+        array = np.array(values, copy=True)
+        if array.ndim != 1 or len(array) != len(keypoints_occluded):
+            raise ValueError(
+                f"{self.visibility!r} must hold one number per keypoint "
+                f"({len(keypoints_occluded)}); got shape {array.shape}"
+            )
+        array[keypoints_occluded] = np.minimum(array[keypoints_occluded], self.occluded_value)
+        return array.tolist() if isinstance(values, list | tuple) else array
+
+    def apply_to_occlusion_mask(
+        self, previous: np.ndarray, occlusion: Occlusion, **params: Any
+    ) -> np.ndarray:
+        """Add this occlusion to a mask returned by an earlier ``Occlude`` in the pipeline."""
+        if previous.shape[:2] != occlusion.mask.shape:
+            raise ValueError(
+                f"the incoming {OCCLUSION_MASK_KEY!r} has shape {previous.shape} but the image "
+                f"is {occlusion.mask.shape}; declare additional_targets="
+                f"{{{OCCLUSION_MASK_KEY!r}: 'mask'}} in A.Compose so that geometric transforms "
+                "move it with the image"
+            )
+        if occlusion.kind == "none":
+            return previous
+        out = previous.copy()
+        out[occlusion.mask] = 1
+        return out
+
+
+def _reference_source(data: Mapping[str, Any]) -> Any:
+    for key in ("image", "images", "volume", "volumes"):
+        if key in data and data[key] is not None:
+            return data[key]
+    raise ValueError("Occlude needs an image: pass image=, images=, volume= or volumes=")
+
+
+def _reference_image(data: Mapping[str, Any]) -> np.ndarray:
+    """Return the (H, W[, C]) image that defines the call's geometry, like albumentations."""
+    source = _reference_source(data)
+    if "image" in data and data["image"] is not None:
+        return source
+    if "volumes" in data and source is data["volumes"]:
+        return source[0][0]
+    return source[0]
+
+
+__all__ = ["OCCLUSION_MASK_KEY", "Occlude", "build_occluder"]

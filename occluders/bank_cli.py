@@ -1,0 +1,319 @@
+"""The ``occluders voc`` and ``occluders bank`` subcommands: build, inspect and split banks."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .bank import REPORT, BuildError, BuildReport, SegmentBank, format_counts, split_bank
+
+
+def _add_build_options(
+    p: argparse.ArgumentParser, *, scale: float, border: int, min_area: int
+) -> None:
+    p.add_argument("--out", required=True, metavar="BANK", help="bank directory to write")
+    p.add_argument(
+        "--min-area",
+        type=int,
+        default=min_area,
+        metavar="PX",
+        help=f"skip objects with fewer pixels than this at full resolution (default: {min_area})",
+    )
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=scale,
+        help=f"storage scale of the segments (default: {scale:g})",
+    )
+    p.add_argument(
+        "--border",
+        type=int,
+        default=border,
+        metavar="PX",
+        help="diameter of the elliptical erosion that makes the soft border, 0 for a hard edge "
+        f"(default: {border})",
+    )
+    p.add_argument(
+        "--border-opacity",
+        type=float,
+        default=0.75,
+        metavar="O",
+        help="opacity of the soft border band (default: 0.75)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="worker processes (default: the number of available CPUs)",
+    )
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="fail, writing no bank, if any input file is missing or corrupt (default: skip "
+        "such files, list them in BANK/report.json and on stderr, exit 0)",
+    )
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (it is shown when stderr is a terminal)",
+    )
+
+
+def _add_class_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--keep-classes",
+        nargs="+",
+        metavar="CLASS",
+        default=None,
+        help="keep only objects of these classes (default: every class not excluded)",
+    )
+    p.add_argument(
+        "--exclude-classes",
+        nargs="*",
+        metavar="CLASS",
+        default=["person"],
+        help="skip objects of these classes; give the flag alone to exclude none (default: person)",
+    )
+
+
+def _progress(args: argparse.Namespace) -> bool:
+    return not args.no_progress and sys.stderr.isatty()
+
+
+def _finish(run, args: argparse.Namespace) -> int:
+    try:
+        report: BuildReport = run()
+    except BuildError as e:
+        print(e.report.summary(), file=sys.stderr)
+        print(f"occluders: error: {e}", file=sys.stderr)
+        return 1
+    if report.problems:
+        print(
+            f"{len(report.problems)} file(s) skipped as missing or corrupt:",
+            file=sys.stderr,
+        )
+        for f, reason in report.problems:
+            print(f"  {f}: {reason}", file=sys.stderr)
+    print(f"wrote {args.out}: " + report.summary().splitlines()[0])
+    if report.skipped:
+        parts = ", ".join(f"{r}: {n}" for r, n in sorted(report.skipped.items()))
+        print(f"objects skipped by rule: {parts}")
+    print(f"report: {Path(args.out) / REPORT}")
+    return 0
+
+
+def _run_voc_extract(args: argparse.Namespace) -> int:
+    from .voc import VocRules, extract_voc
+
+    rules = VocRules(
+        include_truncated=args.include_truncated,
+        include_difficult=args.include_difficult,
+        keep_classes=args.keep_classes,
+        exclude_classes=tuple(args.exclude_classes),
+        min_area=args.min_area,
+        scale=args.scale,
+        border=args.border,
+        border_opacity=args.border_opacity,
+    )
+    return _finish(
+        lambda: extract_voc(
+            args.root,
+            args.out,
+            rules,
+            workers=args.workers,
+            progress=_progress(args),
+            strict=args.strict,
+        ),
+        args,
+    )
+
+
+def _run_from_coco(args: argparse.Namespace) -> int:
+    from .cli import CommandError
+    from .coco import CocoRules, _mask_utils, extract_coco
+
+    try:
+        _mask_utils()
+    except ImportError as e:
+        raise CommandError(str(e)) from None
+
+    rules = CocoRules(
+        include_crowd=args.include_crowd,
+        keep_classes=args.keep_classes,
+        exclude_classes=tuple(args.exclude_classes),
+        min_area=args.min_area,
+        scale=args.scale,
+        border=args.border,
+        border_opacity=args.border_opacity,
+    )
+    return _finish(
+        lambda: extract_coco(
+            args.instances,
+            args.images,
+            args.out,
+            rules,
+            workers=args.workers,
+            progress=_progress(args),
+            strict=args.strict,
+        ),
+        args,
+    )
+
+
+def _run_from_folder(args: argparse.Namespace) -> int:
+    from .folder import FolderRules, extract_folder
+
+    rules = FolderRules(
+        class_name=args.class_name,
+        min_area=args.min_area,
+        scale=args.scale,
+        border=args.border,
+        border_opacity=args.border_opacity,
+    )
+    return _finish(
+        lambda: extract_folder(
+            args.folder,
+            args.out,
+            rules,
+            workers=args.workers,
+            progress=_progress(args),
+            strict=args.strict,
+        ),
+        args,
+    )
+
+
+def _run_info(args: argparse.Namespace) -> int:
+    bank = SegmentBank(args.bank)
+    meta = bank.meta
+    print(f"bank {bank.path}: {len(bank)} segments from {meta.get('source', '?')}")
+    print(f"pixels: {meta['nbytes'] / 2**20:.1f} MiB (RGBA uint8)")
+    if len(bank):
+        print(format_counts(bank.counts()))
+    report = bank.path / REPORT
+    if report.is_file():
+        import json
+
+        data = json.loads(report.read_text(encoding="utf-8"))
+        if data.get("problem_files"):
+            print(f"{data['problem_files']} input file(s) were skipped as missing or corrupt")
+    return 0
+
+
+def _run_split(args: argparse.Namespace) -> int:
+    counts = split_bank(args.bank, args.test_fraction, args.seed)
+    print(
+        f"split {args.bank}: test fraction {args.test_fraction:g}, seed {args.seed} "
+        "(whole source images go to one split)"
+    )
+    print(format_counts(counts))
+    return 0
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``voc`` and ``bank`` subcommands."""
+    voc = subparsers.add_parser(
+        "voc",
+        help="Pascal VOC 2012 object segments",
+        description="Work with a Pascal VOC 2012 devkit.",
+    )
+    voc_sub = voc.add_subparsers(dest="voc_command", required=True, metavar="COMMAND")
+    ex = voc_sub.add_parser(
+        "extract",
+        help="extract object segments into a segment bank",
+        description=(
+            "Extract the object segments of a VOC 2012 devkit into a segment bank, with the "
+            "rules of Sarandi et al. (2018) by default: segmented images only; no person, "
+            "difficult or truncated objects; instance i+1 of SegmentationObject/<id>.png is "
+            "XML object i (255 is the void band); at least 500 object pixels; a soft border "
+            "(8x8 elliptical erosion, opacity 0.75); stored at half resolution. Missing or "
+            "corrupt files are skipped and reported (see --strict)."
+        ),
+    )
+    ex.add_argument(
+        "root",
+        metavar="ROOT",
+        help="the VOC2012 folder, its VOCdevkit parent, or VOCtrainval_11-May-2012.tar itself",
+    )
+    ex.add_argument(
+        "--include-truncated", action="store_true", help="keep objects marked truncated"
+    )
+    ex.add_argument(
+        "--include-difficult", action="store_true", help="keep objects marked difficult"
+    )
+    _add_class_options(ex)
+    _add_build_options(ex, scale=0.5, border=8, min_area=500)
+    ex.set_defaults(func=_run_voc_extract)
+
+    bank = subparsers.add_parser(
+        "bank",
+        help="build, inspect and split segment banks",
+        description="Build a segment bank from other sources, inspect it, or split it.",
+    )
+    sub = bank.add_subparsers(dest="bank_command", required=True, metavar="COMMAND")
+    coco = sub.add_parser(
+        "from-coco",
+        help="build a bank from a COCO instances json (needs pycocotools)",
+        description=(
+            "Build a segment bank from COCO-format instance annotations (polygons and RLE). "
+            "Same defaults as the VOC extraction: no person, no crowd annotations, at least "
+            "500 object pixels, soft border, half resolution."
+        ),
+    )
+    coco.add_argument("instances", metavar="INSTANCES.json", help="COCO instances file")
+    coco.add_argument("images", metavar="IMAGES_DIR", help="folder holding the images")
+    coco.add_argument("--include-crowd", action="store_true", help="keep iscrowd=1 annotations")
+    _add_class_options(coco)
+    _add_build_options(coco, scale=0.5, border=8, min_area=500)
+    coco.set_defaults(func=_run_from_coco)
+
+    folder = sub.add_parser(
+        "from-folder",
+        help="build a bank from RGBA PNG cut-outs",
+        description=(
+            "Build a segment bank from the RGBA PNG cut-outs below DIR (alpha = opacity). "
+            "A file's class is the first folder below DIR holding it; files directly in DIR "
+            "get --class-name. Each cut-out is cropped to its non-transparent pixels."
+        ),
+    )
+    folder.add_argument("folder", metavar="DIR", help="folder of RGBA PNG files")
+    folder.add_argument(
+        "--class-name",
+        default="object",
+        help="class of the PNGs directly in DIR (default: object)",
+    )
+    _add_build_options(folder, scale=1.0, border=0, min_area=1)
+    folder.set_defaults(func=_run_from_folder)
+
+    info = sub.add_parser(
+        "info",
+        help="print a bank's segment counts per class and split",
+        description="Print a bank's size and its segment counts per class and split.",
+    )
+    info.add_argument("bank", metavar="BANK", help="bank directory")
+    info.set_defaults(func=_run_info)
+
+    split = sub.add_parser(
+        "split",
+        help="assign every segment to train or test",
+        description=(
+            "Assign every segment to train or test and rewrite the manifest. Whole source "
+            "images go to one split (objects of one photo share context), stratified by class "
+            "(each image counts for its rarest class), ranked by a hash of the image id and "
+            "the seed: the same on every machine, whatever the row order."
+        ),
+    )
+    split.add_argument("bank", metavar="BANK", help="bank directory")
+    split.add_argument(
+        "--test-fraction",
+        type=float,
+        default=0.2,
+        help="fraction of each class's segments to put in test (default: 0.2)",
+    )
+    split.add_argument("--seed", type=int, default=0, help="seed of the hash (default: 0)")
+    split.set_defaults(func=_run_split)
+
+
+__all__ = ["add_parser"]

@@ -1,0 +1,255 @@
+"""Object segments from a COCO-format instances file (polygons and RLE) into a segment bank.
+
+Needs pycocotools (``pip install "occluders[coco]"``) to rasterise the annotations. The filters
+mirror the VOC rules: ``person`` excluded, crowd annotations (``iscrowd = 1``) skipped, at least
+500 object pixels, the same soft border and half-resolution storage.
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+import json
+import os
+import warnings
+from collections import Counter
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from .bank import BuildReport, Cut, CutOptions, TaskResult, available_cpus, build_bank, cut_segment
+
+
+def _names(values: Iterable[str] | None) -> tuple[str, ...] | None:
+    if values is None:
+        return None
+    if isinstance(values, str):
+        values = (values,)
+    return tuple(sorted(set(values)))
+
+
+@dataclass(frozen=True)
+class CocoRules:
+    """Which COCO annotations become segments, and how they are stored.
+
+    Attributes
+    ----------
+    include_crowd : bool
+        Keep ``iscrowd = 1`` annotations (default: no; they cover groups of objects).
+    keep_classes : tuple of str or None
+        Keep only these category names (default: all not excluded).
+    exclude_classes : tuple of str
+        Skip these category names (default ``("person",)``).
+    min_area : int
+        Smallest object in pixels of its rasterised mask at full resolution (default 500).
+    scale, border, border_opacity
+        Storage scale and soft border, as for VOC (defaults 0.5, 8, 0.75).
+    """
+
+    include_crowd: bool = False
+    keep_classes: tuple[str, ...] | None = None
+    exclude_classes: tuple[str, ...] = ("person",)
+    min_area: int = 500
+    scale: float = 0.5
+    border: int = 8
+    border_opacity: float = 0.75
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "keep_classes", _names(self.keep_classes))
+        object.__setattr__(self, "exclude_classes", _names(self.exclude_classes) or ())
+        if isinstance(self.min_area, bool) or not isinstance(self.min_area, int):
+            raise TypeError(f"min_area must be an int (pixels); got {self.min_area!r}")
+        if self.min_area < 1:
+            raise ValueError(f"min_area must be at least 1 pixel; got {self.min_area}")
+        self.cut_options()
+
+    def cut_options(self) -> CutOptions:
+        """Return the storage options as :class:`~occluders.bank.CutOptions`."""
+        return CutOptions(self.scale, self.border, self.border_opacity)
+
+
+def _mask_utils() -> Any:
+    try:
+        from pycocotools import mask
+    except ImportError:
+        raise ImportError(
+            "building a bank from COCO needs pycocotools: pip install 'occluders[coco]'"
+        ) from None
+    return mask
+
+
+def decode_segmentation(segmentation: Any, height: int, width: int) -> np.ndarray:
+    """Rasterise a COCO ``segmentation`` (polygons, RLE or compressed RLE) to a uint8 0/1 mask.
+
+    Raises
+    ------
+    ValueError
+        If the segmentation is not one of the COCO forms or does not fit the image size.
+    """
+    mask_utils = _mask_utils()
+    try:
+        if isinstance(segmentation, list):
+            polys = [p for p in segmentation if isinstance(p, list) and len(p) >= 6]
+            if not polys:
+                raise ValueError("no polygon with at least 3 points")
+            rle = mask_utils.merge(mask_utils.frPyObjects(polys, height, width))
+        elif isinstance(segmentation, dict) and "counts" in segmentation:
+            size = segmentation.get("size")
+            if list(size or ()) != [height, width]:
+                raise ValueError(f"RLE size {size} differs from the image's [{height}, {width}]")
+            counts = segmentation["counts"]
+            if isinstance(counts, list):
+                rle = mask_utils.frPyObjects(segmentation, height, width)
+            else:
+                rle = {
+                    "size": size,
+                    "counts": counts.encode() if isinstance(counts, str) else counts,
+                }
+        else:
+            raise ValueError(f"unknown segmentation form {type(segmentation).__name__}")
+        with warnings.catch_warnings():  # pycocotools' numpy 2 copy-keyword notice
+            warnings.simplefilter("ignore", DeprecationWarning)
+            mask = mask_utils.decode(rle)
+    except (TypeError, KeyError, IndexError) as e:
+        raise ValueError(f"malformed segmentation: {e}") from None
+    if mask.ndim == 3:
+        mask = mask.max(axis=2)
+    return np.ascontiguousarray(mask, dtype=np.uint8)
+
+
+def _image_task(
+    images_dir: Path,
+    rules: CocoRules,
+    task: tuple[str, int | None, int | None, list[tuple[int, str, Any]]],
+) -> TaskResult:
+    file_name, height, width, anns = task
+    res = TaskResult()
+    path = images_dir / file_name
+    image_id = Path(file_name).stem
+    try:
+        with Image.open(io.BytesIO(path.read_bytes())) as im:
+            im.load()
+            rgb = np.asarray(im.convert("RGB"))
+    except FileNotFoundError:
+        res.problems.append((file_name, "missing file"))
+        return res
+    except (OSError, ValueError, SyntaxError) as e:
+        res.problems.append((file_name, f"unreadable image: {e}"))
+        return res
+    h, w = rgb.shape[:2]
+    if (height is not None and height != h) or (width is not None and width != w):
+        res.problems.append((file_name, f"size {w}x{h} differs from the json's {width}x{height}"))
+        return res
+    options = rules.cut_options()
+    for index, name, segmentation in anns:
+        try:
+            mask = decode_segmentation(segmentation, h, w)
+        except ValueError as e:
+            res.problems.append((f"annotation {index} ({file_name})", str(e)))
+            continue
+        area = int(np.count_nonzero(mask))
+        if area == 0:
+            res.skipped["empty mask"] += 1
+            continue
+        if area < rules.min_area:
+            res.skipped["smaller than min_area"] += 1
+            continue
+        rgba, box = cut_segment(rgb, mask, options)  # type: ignore[misc]
+        res.cuts.append(Cut(f"coco/{image_id}/{index}", image_id, index, name, box, area, rgba))
+    res.used = bool(res.cuts)
+    return res
+
+
+def _load_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise FileNotFoundError(f"COCO instances file {str(path)!r} does not exist") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"cannot parse {str(path)!r} as JSON: {e}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("annotations"), list):
+        raise ValueError(f"{str(path)!r} is not a COCO instances file (no 'annotations' list)")
+    if not isinstance(data.get("images"), list) or not isinstance(data.get("categories"), list):
+        raise ValueError(f"{str(path)!r} is not a COCO instances file (no images/categories)")
+    return data
+
+
+def extract_coco(
+    instances: str | os.PathLike[str],
+    images_dir: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    rules: CocoRules | None = None,
+    *,
+    workers: int | None = None,
+    progress: bool = False,
+    strict: bool = False,
+) -> BuildReport:
+    """Build a bank at ``out`` from a COCO instances json and its images folder.
+
+    ``object_index`` is the annotation's 0-based position in the json's ``annotations`` list;
+    ``image_id`` is the image file's stem. Images are processed in ``file_name`` order.
+
+    Raises
+    ------
+    ValueError
+        If the json is not a COCO instances file, or a kept/excluded class is not among its
+        categories.
+    ImportError
+        If pycocotools is not installed.
+    """
+    _mask_utils()
+    rules = rules or CocoRules()
+    data = _load_json(Path(instances))
+    images_dir = Path(images_dir)
+    if not images_dir.is_dir():
+        raise FileNotFoundError(f"images folder {str(images_dir)!r} does not exist")
+    categories = {c["id"]: str(c["name"]) for c in data["categories"]}
+    named = set(categories.values())
+    for label, values in (
+        ("keep_classes", rules.keep_classes),
+        ("exclude_classes", rules.exclude_classes),
+    ):
+        unknown = sorted(set(values or ()) - named)
+        if unknown:
+            raise ValueError(
+                f"{label}: {unknown} are not categories of {instances}; it has "
+                + ", ".join(sorted(named))
+            )
+    images = {im["id"]: im for im in data["images"]}
+    per_image: dict[Any, list[tuple[int, str, Any]]] = {}
+    skipped: Counter = Counter()
+    for index, ann in enumerate(data["annotations"]):
+        name = categories.get(ann.get("category_id"))
+        if name is None or ann.get("image_id") not in images:
+            skipped["unknown category or image"] += 1
+            continue
+        if name in rules.exclude_classes:
+            skipped[f"excluded class ({name})"] += 1
+        elif rules.keep_classes is not None and name not in rules.keep_classes:
+            skipped[f"class not kept ({name})"] += 1
+        elif ann.get("iscrowd", 0) and not rules.include_crowd:
+            skipped["crowd"] += 1
+        else:
+            per_image.setdefault(ann["image_id"], []).append((index, name, ann.get("segmentation")))
+    tasks = []
+    for image_key, anns in per_image.items():
+        im = images[image_key]
+        tasks.append((str(im["file_name"]), im.get("height"), im.get("width"), anns))
+    tasks.sort(key=lambda t: t[0])
+    options = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(rules).items()}
+    return build_bank(
+        out,
+        "coco",
+        tasks,
+        functools.partial(_image_task, images_dir, rules),
+        options=options,
+        workers=available_cpus() if workers is None else workers,
+        progress=progress,
+        strict=strict,
+        desc="extracting coco",
+        prefilter=skipped,
+    )

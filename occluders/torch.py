@@ -1,0 +1,451 @@
+"""PyTorch integration: a dataset wrapper that occludes each item, and DataLoader seeding.
+
+Needs PyTorch (``pip install 'occluders[torch]'``); the rest of the library does not.
+
+Reproducibility model
+---------------------
+:class:`OccludedDataset` draws item ``index`` of epoch ``epoch`` from its own generator,
+:func:`item_generator` ``(seed, epoch, index)``. The result of an item therefore depends on the
+base seed, the epoch and the index only: not on ``num_workers``, on which worker loads it, on
+batch order or on ``persistent_workers``. Call :meth:`OccludedDataset.set_epoch` before each
+epoch (it reaches persistent workers too) so that epochs differ.
+
+Transforms that keep their own random state, like albumentations', are a different matter: in
+albumentations 2.0.8 every DataLoader worker starts from a copy of the same state, so all
+workers repeat the same augmentations. :func:`worker_init_fn` gives each worker's copies a
+stream of their own, derived from the DataLoader's seed (``generator=torch.Generator()
+.manual_seed(seed)``), and new streams each epoch.
+"""
+
+from __future__ import annotations
+
+import operator
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+try:
+    import torch
+    from torch.utils.data import Dataset, get_worker_info
+except ImportError as e:  # pragma: no cover - exercised in a subprocess test
+    raise ImportError(
+        "occluders.torch needs PyTorch; install it with: pip install 'occluders[torch]'"
+    ) from e
+
+from .occluder import Occluder
+from .policy import Mixture, RandomOcclusion
+
+_SEED_BITS = 64
+
+
+def item_generator(seed: int, epoch: int, index: int) -> np.random.Generator:
+    """Return the generator of item ``index`` in epoch ``epoch`` under base seed ``seed``.
+
+    Distinct ``(seed, epoch, index)`` give independent streams (``numpy.random.SeedSequence``
+    with ``spawn_key=(epoch, index)``); the same triple always gives the same stream.
+
+    Raises
+    ------
+    TypeError
+        If an argument is not an integer.
+    ValueError
+        If an argument is negative.
+    """
+    for name, value in (("seed", seed), ("epoch", epoch), ("index", index)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer):
+            raise TypeError(f"{name} must be a non-negative int; got {value!r}")
+        if value < 0:
+            raise ValueError(f"{name} must be a non-negative int; got {value}")
+    sequence = np.random.SeedSequence(int(seed), spawn_key=(int(epoch), int(index)))
+    return np.random.default_rng(sequence)
+
+
+def item_seed(seed: int, epoch: int, index: int) -> int:
+    """Return a 32-bit seed for item ``index`` of ``epoch``, e.g. for an albumentations pipeline.
+
+    ``pipeline.set_random_seed(item_seed(seed, epoch, index))`` at the start of
+    ``__getitem__`` makes an albumentations pipeline's result independent of the DataLoader's
+    workers, like :class:`OccludedDataset`'s.
+    """
+    return int(item_generator(seed, epoch, index).integers(0, 2**32))
+
+
+@dataclass(frozen=True)
+class Occluded:
+    """What :class:`OccludedDataset` adds to an item; adapters write it into their item type.
+
+    Attributes
+    ----------
+    image : Any
+        The occluded image, in the input's type (numpy array, PIL image or CHW tensor), or a
+        CHW tensor when the dataset converts to tensors.
+    mask : numpy.ndarray or torch.Tensor
+        Bool (H, W), True where occluded.
+    degree : float
+        The achieved degree of occlusion (0 when the item was not occluded).
+    keypoints_occluded : numpy.ndarray, torch.Tensor or None
+        Bool per keypoint, or None when the item has no keypoints.
+    """
+
+    image: Any
+    mask: Any
+    degree: float
+    keypoints_occluded: Any
+
+
+class ItemAdapter(Protocol):
+    """Reads an image, a person box and keypoints from an item, and writes the results back."""
+
+    def read(self, item: Any) -> tuple[Any, Any, Any]:
+        """Return ``(image, bbox, keypoints)``; bbox and keypoints may be None."""
+
+    def write(self, item: Any, result: Occluded) -> Any:
+        """Return a new item holding ``result``; ``item`` itself is not modified."""
+
+
+def _xyxy(bbox: Any, bbox_format: str) -> Any:
+    if bbox is None:
+        return None
+    if hasattr(bbox, "tolist"):  # numpy array or tensor
+        bbox = bbox.tolist()
+    if bbox_format == "xywh":
+        x, y, w, h = bbox
+        return (x, y, x + w, y + h)
+    return bbox
+
+
+def _check_bbox_format(bbox_format: str) -> None:
+    if bbox_format not in ("xyxy", "xywh"):
+        raise ValueError(f"bbox_format must be 'xyxy' or 'xywh'; got {bbox_format!r}")
+
+
+@dataclass(frozen=True)
+class DictItems:
+    """Adapter for items that are dicts (or mappings).
+
+    Parameters
+    ----------
+    image : str
+        Key of the image. Default ``"image"``.
+    bbox : str or None
+        Key of the person box in pixels; a missing key or None value means the whole image.
+        Default ``"bbox"``.
+    keypoints : str or None
+        Key of the (N, 2+) keypoints ``x, y`` in pixels, if any. Default ``"keypoints"``.
+    bbox_format : str
+        ``"xyxy"`` (x0, y0, x1, y1; x1, y1 exclusive) or ``"xywh"`` (COCO). Default ``"xyxy"``.
+    mask_key, degree_key, flags_key : str
+        Keys written into the returned dict: the mask (default ``"occlusion_mask"``), the
+        achieved degree (``"occlusion_degree"``) and the keypoint flags
+        (``"keypoints_occluded"``, only when the item has keypoints).
+    """
+
+    image: str = "image"
+    bbox: str | None = "bbox"
+    keypoints: str | None = "keypoints"
+    bbox_format: str = "xyxy"
+    mask_key: str = "occlusion_mask"
+    degree_key: str = "occlusion_degree"
+    flags_key: str = "keypoints_occluded"
+
+    def __post_init__(self) -> None:
+        _check_bbox_format(self.bbox_format)
+
+    def read(self, item: Mapping[str, Any]) -> tuple[Any, Any, Any]:
+        """Return ``(image, bbox, keypoints)`` from the dict."""
+        if self.image not in item:
+            raise KeyError(f"dataset item has no image under {self.image!r}; keys: {list(item)}")
+        bbox = item.get(self.bbox) if self.bbox is not None else None
+        keypoints = item.get(self.keypoints) if self.keypoints is not None else None
+        return item[self.image], _xyxy(bbox, self.bbox_format), keypoints
+
+    def write(self, item: Mapping[str, Any], result: Occluded) -> dict[str, Any]:
+        """Return a new dict: the item with the occluded image, mask, degree (and flags)."""
+        out = dict(item)
+        out[self.image] = result.image
+        out[self.mask_key] = result.mask
+        out[self.degree_key] = result.degree
+        if result.keypoints_occluded is not None:
+            out[self.flags_key] = result.keypoints_occluded
+        return out
+
+
+@dataclass(frozen=True)
+class TupleItems:
+    """Adapter for items that are tuples or lists, e.g. ``(image, bbox)`` or ``(image, target)``.
+
+    The returned item is the input with the image replaced, followed by the mask, the degree and,
+    when ``keypoints`` is set, the keypoint flags: ``(image, bbox, ..., mask, degree[, flags])``.
+
+    Parameters
+    ----------
+    image : int
+        Position of the image. Default 0.
+    bbox : int or None
+        Position of the person box in pixels (None value: the whole image). Default 1.
+    keypoints : int or None
+        Position of the (N, 2+) keypoints, if any. Default None.
+    bbox_format : str
+        ``"xyxy"`` or ``"xywh"``. Default ``"xyxy"``.
+    """
+
+    image: int = 0
+    bbox: int | None = 1
+    keypoints: int | None = None
+    bbox_format: str = "xyxy"
+
+    def __post_init__(self) -> None:
+        _check_bbox_format(self.bbox_format)
+
+    def read(self, item: Sequence[Any]) -> tuple[Any, Any, Any]:
+        """Return ``(image, bbox, keypoints)`` from the tuple."""
+        bbox = item[self.bbox] if self.bbox is not None else None
+        keypoints = item[self.keypoints] if self.keypoints is not None else None
+        return item[self.image], _xyxy(bbox, self.bbox_format), keypoints
+
+    def write(self, item: Sequence[Any], result: Occluded) -> tuple[Any, ...]:
+        """Return ``(*item with the occluded image, mask, degree[, flags])``."""
+        out = list(item)
+        out[self.image] = result.image
+        out += [result.mask, result.degree]
+        if self.keypoints is not None:
+            out.append(result.keypoints_occluded)
+        return tuple(out)
+
+
+def default_adapter(item: Any) -> ItemAdapter:
+    """Return :class:`DictItems` for mappings and :class:`TupleItems` for tuples and lists.
+
+    Raises
+    ------
+    TypeError
+        For any other item type.
+    """
+    if isinstance(item, Mapping):
+        return DictItems()
+    if isinstance(item, tuple | list):
+        return TupleItems()
+    raise TypeError(
+        f"cannot read an image and a box from a {type(item).__name__} item; pass "
+        "adapter=DictItems(...), TupleItems(...) or your own object with read() and write()"
+    )
+
+
+def _to_numpy(image: Any) -> tuple[np.ndarray, str]:
+    """Return the image as an (H, W[, C]) array and the name of its original type."""
+    if isinstance(image, np.ndarray):
+        return image, "numpy"
+    if isinstance(image, torch.Tensor):
+        if image.ndim not in (2, 3):
+            raise ValueError(f"tensor images must be (C, H, W) or (H, W); got {tuple(image.shape)}")
+        array = image.detach().cpu()
+        array = array.permute(1, 2, 0) if array.ndim == 3 else array
+        return np.ascontiguousarray(array.numpy()), "tensor"
+    pil = sys.modules.get("PIL.Image")
+    if pil is not None and isinstance(image, pil.Image):
+        if image.mode not in ("L", "RGB", "RGBA"):  # palette, binary, 32-bit: occlude as RGB
+            image = image.convert("RGB")
+        return np.asarray(image), "pil"
+    raise TypeError(
+        f"dataset images must be numpy arrays, PIL images or (C, H, W) tensors; "
+        f"got {type(image).__name__}"
+    )
+
+
+def _chw_tensor(image: np.ndarray) -> torch.Tensor:
+    tensor = torch.from_numpy(np.ascontiguousarray(image))
+    return tensor.permute(2, 0, 1).contiguous() if tensor.ndim == 3 else tensor[None]
+
+
+def _from_numpy(image: np.ndarray, kind: str, like: Any) -> Any:
+    if kind == "tensor":
+        tensor = torch.from_numpy(np.ascontiguousarray(image))
+        if like.ndim == 3:
+            tensor = tensor.permute(2, 0, 1).contiguous()
+        return tensor.to(like.device)
+    if kind == "pil":
+        from PIL import Image
+
+        return Image.fromarray(image)
+    return image
+
+
+class OccludedDataset(Dataset):
+    """Wrap a map-style dataset so that each item's image is occluded in its person box.
+
+    Parameters
+    ----------
+    dataset : map-style dataset
+        Anything with ``__getitem__(int)`` and ``__len__``, whose items hold an image (numpy
+        (H, W[, C]), PIL image, or (C, H, W) / (H, W) tensor, any dtype the occluders accept)
+        and optionally a person box and keypoints in pixels.
+    occlusion : RandomOcclusion, Occluder, Mixture or str
+        What to apply. An occluder or kind name is wrapped in
+        ``RandomOcclusion(occlusion)`` (degree uniform in [0, 0.7], p = 0.5, the paper's policy).
+    seed : int, optional
+        Base seed; see :func:`item_generator`. Default: drawn once from the operating system at
+        construction (items then differ between runs, but never repeat across workers).
+    adapter : ItemAdapter, optional
+        Reads and writes items; default :func:`default_adapter` (dicts and tuples).
+    to_tensor : bool
+        Return the image as a (C, H, W) tensor of the image's dtype (convert with
+        ``torchvision.transforms.v2.ToDtype(torch.float32, scale=True)`` if needed), and the
+        mask and keypoint flags as bool tensors. Default False: the image keeps its input type,
+        mask and flags are numpy arrays (the default collate turns them into tensors).
+
+    Examples
+    --------
+    >>> import numpy as np, occluders as occ
+    >>> from occluders.torch import OccludedDataset
+    >>> items = [{"image": np.full((64, 48, 3), 200, np.uint8), "bbox": (8, 8, 40, 60)}]
+    >>> ds = OccludedDataset(items, occ.RandomOcclusion("circles", degree=0.3, p=1.0), seed=0)
+    >>> round(ds[0]["occlusion_degree"], 2)
+    0.3
+    """
+
+    def __init__(
+        self,
+        dataset: Any,
+        occlusion: RandomOcclusion | Occluder | Mixture | str,
+        *,
+        seed: int | None = None,
+        adapter: ItemAdapter | None = None,
+        to_tensor: bool = False,
+    ) -> None:
+        if not (hasattr(dataset, "__getitem__") and hasattr(dataset, "__len__")):
+            raise TypeError(
+                f"dataset must be map-style (__getitem__ and __len__); got {type(dataset).__name__}"
+            )
+        if not isinstance(occlusion, RandomOcclusion):
+            occlusion = RandomOcclusion(occlusion)
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0])
+        item_generator(seed, 0, 0)  # validates the seed
+        self.dataset = dataset
+        self.occlusion = occlusion
+        self.seed = int(seed)
+        self.adapter = adapter
+        self.to_tensor = bool(to_tensor)
+        # Shared memory: set_epoch() in the main process reaches persistent workers too.
+        self._epoch = torch.zeros((), dtype=torch.int64).share_memory_()
+
+    @property
+    def epoch(self) -> int:
+        """The current epoch (set with :meth:`set_epoch`), part of every item's seed."""
+        return int(self._epoch.item())
+
+    def set_epoch(self, epoch: int) -> None:
+        """Set the epoch, so that each epoch draws new occlusions; call it before iterating.
+
+        Raises
+        ------
+        TypeError, ValueError
+            If ``epoch`` is not a non-negative int.
+        """
+        item_generator(self.seed, epoch, 0)  # validates
+        self._epoch.fill_(int(epoch))
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, index: int) -> Any:
+        """Return item ``index`` of the wrapped dataset, occluded."""
+        index = operator.index(index)
+        n = len(self)
+        if not -n <= index < n:
+            raise IndexError(f"index {index} out of range for a dataset of {n} items")
+        index %= n
+        item = self.dataset[index]
+        adapter = self.adapter if self.adapter is not None else default_adapter(item)
+        image, bbox, keypoints = adapter.read(item)
+        array, kind = _to_numpy(image)
+        res = self.occlusion(array, bbox, rng=item_generator(self.seed, self.epoch, index))
+        flags = None
+        if keypoints is not None:
+            flags = res.occluded(
+                np.asarray(keypoints, dtype=np.float64).reshape(len(keypoints), -1)
+            )
+        if self.to_tensor:
+            out_image: Any = _chw_tensor(res.image)
+            mask: Any = torch.from_numpy(res.mask.copy())
+            flags = None if flags is None else torch.from_numpy(flags)
+        else:
+            out_image, mask = _from_numpy(res.image, kind, image), res.mask
+        return adapter.write(item, Occluded(out_image, mask, float(res.degree), flags))
+
+    def __repr__(self) -> str:
+        return (
+            f"OccludedDataset({type(self.dataset).__name__} of {len(self)}, {self.occlusion!r}, "
+            f"seed={self.seed}, epoch={self.epoch}, to_tensor={self.to_tensor})"
+        )
+
+
+_NESTED = ("transform", "transforms", "target_transform", "dataset", "datasets")
+
+
+def reseed_albumentations(obj: Any, seed: int) -> int:
+    """Give every albumentations transform reachable from ``obj`` the random seed ``seed``.
+
+    Searches ``obj`` itself and, recursively, its attributes named ``transform``,
+    ``transforms``, ``target_transform``, ``dataset`` and ``datasets`` (and lists or tuples of
+    them), which covers torchvision-style datasets, ``Subset``, ``ConcatDataset`` and
+    :class:`OccludedDataset`. A ``Compose`` passes the seed on to its children.
+
+    Returns
+    -------
+    int
+        How many top-level transforms or pipelines were reseeded.
+    """
+    if "albumentations" not in sys.modules:
+        return 0  # nothing can hold an albumentations transform
+    from albumentations.core.composition import BaseCompose
+    from albumentations.core.transforms_interface import BasicTransform
+
+    seen: set[int] = set()
+
+    def visit(o: Any, depth: int) -> int:
+        if o is None or id(o) in seen or depth > 8:
+            return 0
+        seen.add(id(o))
+        if isinstance(o, BasicTransform | BaseCompose):
+            o.set_random_seed(seed)
+            return 1
+        if isinstance(o, list | tuple):
+            return sum(visit(v, depth + 1) for v in o)
+        if isinstance(o, str | bytes | np.ndarray | torch.Tensor | Mapping):
+            return 0
+        return sum(visit(getattr(o, name, None), depth + 1) for name in _NESTED)
+
+    return visit(obj, 0)
+
+
+def worker_init_fn(worker_id: int) -> None:
+    """DataLoader ``worker_init_fn``: give each worker's albumentations transforms their own seed.
+
+    Uses the worker's seed from PyTorch (``get_worker_info().seed``: the DataLoader's base seed,
+    drawn from its ``generator`` at each epoch's start, plus ``worker_id``), so with
+    ``DataLoader(..., generator=torch.Generator().manual_seed(s))`` two runs match, workers
+    differ, and each epoch differs. :class:`OccludedDataset` needs no such help; this is for
+    albumentations pipelines inside your dataset (found by :func:`reseed_albumentations`).
+    """
+    info = get_worker_info()
+    if info is None:
+        return
+    reseed_albumentations(info.dataset, info.seed % 2**32)
+
+
+__all__ = [
+    "DictItems",
+    "ItemAdapter",
+    "Occluded",
+    "OccludedDataset",
+    "TupleItems",
+    "default_adapter",
+    "item_generator",
+    "item_seed",
+    "reseed_albumentations",
+    "worker_init_fn",
+]

@@ -1,0 +1,263 @@
+"""Extracting object segments from Pascal VOC 2012 into a segment bank.
+
+The default :class:`VocRules` are those of Sárándi et al. (2018):
+
+1. only images whose annotation says ``<segmented>1</segmented>``;
+2. objects of class ``person`` are skipped, and so are objects marked ``difficult`` or
+   ``truncated``;
+3. object ``i`` (0-based, in XML order) is the value ``i + 1`` of the palette PNG
+   ``SegmentationObject/<id>.png``; the value 255 is VOC's void band around objects and belongs
+   to no object;
+4. segments with fewer than 500 object pixels (at full resolution) are skipped;
+5. the edge gets a soft border: pixels removed by an erosion with an 8x8 ellipse (a band about
+   4 px wide) get opacity 0.75;
+6. segments are stored at half resolution.
+
+Unlike the authors' code, the segment is cropped to the tight box of its instance mask (VOC XML
+boxes are 1-based and inclusive; slicing with them drops the first row and column), and the
+colour under transparent pixels is the nearest object colour (no background halo on resizing).
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+import os
+import re
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from PIL import Image
+
+from ..bank import BuildReport, CutOptions, TaskResult, available_cpus, build_bank, cut_segment
+from ..bank import Cut as _Cut
+from .annotation import VOC_CLASSES, AnnotationError, parse_annotation
+from .devkit import Devkit, TarDevkit, open_devkit
+
+
+def _class_tuple(values: Iterable[str] | None, name: str) -> tuple[str, ...] | None:
+    if values is None:
+        return None
+    if isinstance(values, str):
+        values = (values,)
+    out = tuple(sorted(set(values)))
+    unknown = [v for v in out if v not in VOC_CLASSES]
+    if unknown:
+        raise ValueError(
+            f"{name}: unknown VOC class(es) {', '.join(map(repr, unknown))}; the classes are "
+            + ", ".join(VOC_CLASSES)
+        )
+    return out
+
+
+@dataclass(frozen=True)
+class VocRules:
+    """Which VOC objects become segments, and how they are stored.
+
+    Attributes
+    ----------
+    include_truncated : bool
+        Keep objects marked ``truncated`` (paper: no).
+    include_difficult : bool
+        Keep objects marked ``difficult`` (paper: no).
+    keep_classes : tuple of str or None
+        Keep only these classes (default: all not excluded).
+    exclude_classes : tuple of str
+        Skip these classes (paper: ``("person",)``).
+    min_area : int
+        Smallest object, in pixels of its instance mask at full resolution (paper: 500).
+    scale : float
+        Storage scale (paper: 0.5).
+    border : int
+        Soft-border erosion diameter in pixels, 0 for none (paper: 8).
+    border_opacity : float
+        Opacity of the soft border (paper: 0.75).
+    """
+
+    include_truncated: bool = False
+    include_difficult: bool = False
+    keep_classes: tuple[str, ...] | None = None
+    exclude_classes: tuple[str, ...] = ("person",)
+    min_area: int = 500
+    scale: float = 0.5
+    border: int = 8
+    border_opacity: float = 0.75
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "keep_classes", _class_tuple(self.keep_classes, "keep_classes"))
+        excl = _class_tuple(self.exclude_classes, "exclude_classes")
+        object.__setattr__(self, "exclude_classes", excl or ())
+        if isinstance(self.min_area, bool) or not isinstance(self.min_area, int):
+            raise TypeError(f"min_area must be an int (pixels); got {self.min_area!r}")
+        if self.min_area < 1:
+            raise ValueError(f"min_area must be at least 1 pixel; got {self.min_area}")
+        self.cut_options()  # validates scale and border
+
+    def cut_options(self) -> CutOptions:
+        """Return the storage options as :class:`~occluders.bank.CutOptions`."""
+        return CutOptions(self.scale, self.border, self.border_opacity)
+
+    def object_rule(self, name: str, difficult: bool, truncated: bool) -> str | None:
+        """Return why an object is skipped by the class and flag rules, or None to keep it."""
+        if name in self.exclude_classes:
+            return f"excluded class ({name})"
+        if self.keep_classes is not None and name not in self.keep_classes:
+            return f"class not kept ({name})"
+        if difficult and not self.include_difficult:
+            return "difficult"
+        if truncated and not self.include_truncated:
+            return "truncated"
+        return None
+
+
+def _decode(data: bytes, what: str) -> Image.Image:
+    im = Image.open(io.BytesIO(data))
+    im.load()  # raises OSError for a truncated or corrupt file
+    return im
+
+
+def _read_labels(devkit: Devkit, rel: str) -> np.ndarray:
+    im = _decode(devkit.read(rel), rel)
+    if im.mode not in ("P", "L"):
+        raise ValueError(
+            f"expected a palette (P) or 8-bit (L) PNG of instance ids; got mode {im.mode}"
+        )
+    return np.asarray(im)
+
+
+def _read_rgb(devkit: Devkit, rel: str) -> np.ndarray:
+    im = _decode(devkit.read(rel), rel)
+    return np.asarray(im.convert("RGB"))
+
+
+def extract_image(devkit: Devkit, rules: VocRules, source: str, image_id: str) -> TaskResult:
+    """Extract the segments of one annotated image (the worker of :func:`extract_voc`)."""
+    res = TaskResult()
+    xml_rel = f"Annotations/{image_id}.xml"
+
+    def problem(rel: str, reason: str) -> TaskResult:
+        res.problems.append((devkit.display(rel), reason))
+        res.cuts.clear()
+        return res
+
+    try:
+        ann = parse_annotation(devkit.read(xml_rel), image_id)
+    except FileNotFoundError:
+        return problem(xml_rel, "missing file")
+    except (OSError, AnnotationError) as e:
+        return problem(xml_rel, str(e))
+    if not ann.segmented:
+        if ann.objects:
+            res.skipped["image not segmented"] += len(ann.objects)
+        return res
+    kept = []
+    for obj in ann.objects:
+        reason = rules.object_rule(obj.name, obj.difficult, obj.truncated)
+        if reason is None:
+            kept.append(obj)
+        else:
+            res.skipped[reason] += 1
+    if not kept:
+        return res
+    png_rel = f"SegmentationObject/{image_id}.png"
+    try:
+        labels = _read_labels(devkit, png_rel)
+    except FileNotFoundError:
+        return problem(png_rel, "missing file")
+    except (OSError, ValueError, SyntaxError) as e:
+        return problem(png_rel, f"unreadable PNG: {e}")
+    masks = []
+    for obj in kept:
+        mask = labels == obj.index + 1  # 255 is VOC's void band: no object's pixels
+        area = int(np.count_nonzero(mask))
+        if area == 0:
+            res.skipped["no pixels in SegmentationObject"] += 1
+        elif area < rules.min_area:
+            res.skipped["smaller than min_area"] += 1
+        else:
+            masks.append((obj, mask, area))
+    if not masks:
+        return res
+    jpg_rel = f"JPEGImages/{image_id}.jpg"
+    try:
+        rgb = _read_rgb(devkit, jpg_rel)
+    except FileNotFoundError:
+        return problem(jpg_rel, "missing file")
+    except (OSError, ValueError, SyntaxError) as e:
+        return problem(jpg_rel, f"unreadable JPEG: {e}")
+    if rgb.shape[:2] != labels.shape:
+        return problem(
+            png_rel,
+            f"size {labels.shape[1]}x{labels.shape[0]} differs from the JPEG's "
+            f"{rgb.shape[1]}x{rgb.shape[0]}",
+        )
+    options = rules.cut_options()
+    for obj, mask, area in masks:
+        cut = cut_segment(rgb, mask.view(np.uint8), options)
+        if cut is None:  # pragma: no cover (area > 0 above)
+            continue
+        rgba, box = cut
+        res.cuts.append(
+            _Cut(f"{source}/{image_id}/{obj.index}", image_id, obj.index, obj.name, box, area, rgba)
+        )
+    res.used = True
+    return res
+
+
+def _source_name(devkit: Devkit) -> str:
+    name = devkit.prefix.rstrip("/") if isinstance(devkit, TarDevkit) else str(devkit.root)
+    m = re.search(r"VOC(\d{4})$", name)
+    return f"voc{m.group(1)}" if m else "voc2012"
+
+
+def extract_voc(
+    root: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    rules: VocRules | None = None,
+    *,
+    workers: int | None = None,
+    progress: bool = False,
+    strict: bool = False,
+) -> BuildReport:
+    """Extract VOC object segments into a bank at ``out`` (atomically).
+
+    Parameters
+    ----------
+    root : str or os.PathLike
+        The ``VOC2012`` folder, its ``VOCdevkit`` parent, or the devkit ``.tar`` file.
+    out : str or os.PathLike
+        Bank directory to create or replace.
+    rules : VocRules, optional
+        Which objects to keep and how to store them. Default: the paper's rules.
+    workers : int, optional
+        Worker processes. Default: the number of available CPUs.
+    progress : bool
+        Show a progress bar on stderr.
+    strict : bool
+        Fail (:class:`~occluders.bank.BuildError`, no bank written) if any file is missing or
+        corrupt; by default such files are skipped and listed in the report.
+
+    Returns
+    -------
+    BuildReport
+        Also written to ``out/report.json``.
+    """
+    rules = rules or VocRules()
+    devkit = open_devkit(root)
+    source = _source_name(devkit)
+    ids = devkit.annotation_ids()
+    if not ids:
+        raise ValueError(f"no annotation files in {devkit.description}/Annotations")
+    options = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(rules).items()}
+    return build_bank(
+        out,
+        source,
+        ids,
+        functools.partial(extract_image, devkit, rules, source),
+        options=options,
+        workers=available_cpus() if workers is None else workers,
+        progress=progress,
+        strict=strict,
+        desc=f"extracting {source}",
+    )
