@@ -12,50 +12,19 @@ albumentations' Compose add; ``OccludedDataset`` shows the torch wrapper's cost 
 
 from __future__ import annotations
 
-import os
-
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
-    os.environ[_var] = "1"
-os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
-
 import argparse
 import platform
-import statistics
-import time
 
 import albumentations as A
 import cv2
+import harness  # noqa: F401 (first: pins threads before numpy and OpenCV load)
 import numpy as np
+from harness import BOX, SIDE, make_images, time_passes
 
 import occluders as occ
 from occluders.albumentations import Occlude
 
-SIDE = 256
-BOX = (26, 26, 231, 231)  # 205 px: 80% of each side, centred
 KEYPOINTS = np.random.default_rng(0).uniform(30, 226, (17, 2))
-
-
-def make_images(n: int, seed: int) -> list[np.ndarray]:
-    """Smooth random colour images: noise blurred so that pixel values vary like a photo."""
-    rng = np.random.default_rng(seed)
-    images = []
-    for _ in range(n):
-        small = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
-        images.append(cv2.resize(small, (SIDE, SIDE), interpolation=cv2.INTER_CUBIC))
-    return images
-
-
-def time_passes(fn, images, repeats: int) -> tuple[float, float]:
-    """Median and standard deviation of images/second over ``repeats`` passes."""
-    for i, im in enumerate(images[:20]):  # warm-up
-        fn(im, i)
-    rates = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for i, im in enumerate(images):
-            fn(im, i)
-        rates.append(len(images) / (time.perf_counter() - t0))
-    return statistics.median(rates), statistics.pstdev(rates)
 
 
 def pose_pipeline(transform, seed: int) -> A.Compose:

@@ -13,48 +13,16 @@ over the same images, in the same process, as the median of several passes.
 
 from __future__ import annotations
 
-import os
-
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
-    os.environ[_var] = "1"
-os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
-
 import argparse
 import platform
-import statistics
-import time
 
 import albumentations as A
 import cv2
+import harness  # noqa: F401 (first: pins threads before numpy and OpenCV load)
 import numpy as np
+from harness import BOX, SIDE, make_images, time_passes
 
 import occluders as occ
-
-SIDE = 256
-BOX = (26, 26, 231, 231)  # 205 px: 80% of each side, centred
-
-
-def make_images(n: int, seed: int) -> list[np.ndarray]:
-    """Smooth random colour images: noise blurred so that pixel values vary like a photo."""
-    rng = np.random.default_rng(seed)
-    images = []
-    for _ in range(n):
-        small = rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)
-        images.append(cv2.resize(small, (SIDE, SIDE), interpolation=cv2.INTER_CUBIC))
-    return images
-
-
-def time_passes(fn, images, repeats: int) -> tuple[float, float]:
-    """Median and standard deviation of images/second over ``repeats`` passes."""
-    for im in images[:20]:  # warm-up
-        fn(im, 0)
-    rates = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for i, im in enumerate(images):
-            fn(im, i)
-        rates.append(len(images) / (time.perf_counter() - t0))
-    return statistics.median(rates), statistics.pstdev(rates)
 
 
 def main() -> None:

@@ -19,13 +19,8 @@ of VOC 2012's segmented size (2,913 segmented images of 500x375 with 1-4 objects
 
 from __future__ import annotations
 
-import os
-
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
-    os.environ[_var] = "1"
-os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
-
 import argparse
+import os
 import platform
 import statistics
 import subprocess
@@ -35,26 +30,17 @@ import time
 from pathlib import Path
 
 import cv2
+import harness  # noqa: F401 (first: pins threads before numpy and OpenCV load)
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import vocgen
+from harness import BOX, SIDE, load_average, make_images, time_passes
 
 import occluders as occ
 from occluders.bank import SegmentBank
 from occluders.objects import Objects
-
-SIDE = 256
-BOX = (26, 26, 231, 231)
-
-
-def load_average() -> str:
-    """The 1, 5 and 15 minute load averages, to judge how busy the machine was."""
-    try:
-        return " ".join(f"{v:.2f}" for v in os.getloadavg())
-    except OSError:  # pragma: no cover
-        return "n/a"
 
 
 def timed(cmd: list[str]) -> float:
@@ -105,32 +91,6 @@ def reference_occlude(im: np.ndarray, segments: list[np.ndarray], rng: np.random
 
 
 # -- throughput --------------------------------------------------------------------------------
-
-
-def make_images(n: int, seed: int) -> list[np.ndarray]:
-    """Smooth random colour images (as in bench_kinds.py)."""
-    rng = np.random.default_rng(seed)
-    return [
-        cv2.resize(
-            rng.integers(0, 256, (16, 16, 3), dtype=np.uint8),
-            (SIDE, SIDE),
-            interpolation=cv2.INTER_CUBIC,
-        )
-        for _ in range(n)
-    ]
-
-
-def time_passes(fn, images, repeats: int) -> tuple[float, float]:
-    """Median and standard deviation of images/second over ``repeats`` passes."""
-    for i, im in enumerate(images[:20]):
-        fn(im, i)
-    rates = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for i, im in enumerate(images):
-            fn(im, i)
-        rates.append(len(images) / (time.perf_counter() - t0))
-    return statistics.median(rates), statistics.pstdev(rates)
 
 
 def throughput(bank_path: Path, n_images: int, repeats: int, degree: float) -> None:

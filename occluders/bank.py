@@ -831,6 +831,35 @@ class CutOptions:
             raise ValueError(f"border_opacity must be in [0, 1]; got {self.border_opacity}")
 
 
+@dataclass(frozen=True)
+class SourceRules:
+    """What every source's rules share: the smallest object kept, and how objects are stored.
+
+    Attributes
+    ----------
+    min_area : int
+        Smallest object, in pixels of its mask at full resolution.
+    scale, border, border_opacity
+        As in :class:`CutOptions`.
+    """
+
+    min_area: int = 500
+    scale: float = 0.5
+    border: int = 8
+    border_opacity: float = 0.75
+
+    def __post_init__(self) -> None:
+        if isinstance(self.min_area, bool) or not isinstance(self.min_area, int):
+            raise TypeError(f"min_area must be an int (pixels); got {self.min_area!r}")
+        if self.min_area < 1:
+            raise ValueError(f"min_area must be at least 1 pixel; got {self.min_area}")
+        self.cut_options()  # validates scale and border
+
+    def cut_options(self) -> CutOptions:
+        """Return the storage options as :class:`CutOptions`."""
+        return CutOptions(self.scale, self.border, self.border_opacity)
+
+
 def mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     """Return the tight box ``(x0, y0, x1, y1)`` (exclusive ends) of a mask's nonzero pixels."""
     x, y, w, h = cv2.boundingRect(mask.view(np.uint8) if mask.dtype == np.bool_ else mask)

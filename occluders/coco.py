@@ -21,7 +21,15 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from .bank import BuildReport, Cut, CutOptions, TaskResult, available_cpus, build_bank, cut_segment
+from .bank import (
+    BuildReport,
+    Cut,
+    SourceRules,
+    TaskResult,
+    available_cpus,
+    build_bank,
+    cut_segment,
+)
 
 
 def _names(values: Iterable[str] | None) -> tuple[str, ...] | None:
@@ -33,7 +41,7 @@ def _names(values: Iterable[str] | None) -> tuple[str, ...] | None:
 
 
 @dataclass(frozen=True)
-class CocoRules:
+class CocoRules(SourceRules):
     """Which COCO annotations become segments, and how they are stored.
 
     Attributes
@@ -53,23 +61,11 @@ class CocoRules:
     include_crowd: bool = False
     keep_classes: tuple[str, ...] | None = None
     exclude_classes: tuple[str, ...] = ("person",)
-    min_area: int = 500
-    scale: float = 0.5
-    border: int = 8
-    border_opacity: float = 0.75
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         object.__setattr__(self, "keep_classes", _names(self.keep_classes))
         object.__setattr__(self, "exclude_classes", _names(self.exclude_classes) or ())
-        if isinstance(self.min_area, bool) or not isinstance(self.min_area, int):
-            raise TypeError(f"min_area must be an int (pixels); got {self.min_area!r}")
-        if self.min_area < 1:
-            raise ValueError(f"min_area must be at least 1 pixel; got {self.min_area}")
-        self.cut_options()
-
-    def cut_options(self) -> CutOptions:
-        """Return the storage options as :class:`~occluders.bank.CutOptions`."""
-        return CutOptions(self.scale, self.border, self.border_opacity)
 
 
 def _mask_utils() -> Any:

@@ -21,7 +21,7 @@ from .bank import (
     OPAQUE,
     BuildReport,
     Cut,
-    CutOptions,
+    SourceRules,
     TaskResult,
     available_cpus,
     build_bank,
@@ -31,7 +31,7 @@ from .bank import (
 
 
 @dataclass(frozen=True)
-class FolderRules:
+class FolderRules(SourceRules):
     """How cut-outs become segments.
 
     Attributes
@@ -55,13 +55,9 @@ class FolderRules:
     border_opacity: float = 0.75
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not isinstance(self.class_name, str) or not self.class_name:
             raise ValueError(f"class_name must be a non-empty string; got {self.class_name!r}")
-        if isinstance(self.min_area, bool) or not isinstance(self.min_area, int):
-            raise TypeError(f"min_area must be an int (pixels); got {self.min_area!r}")
-        if self.min_area < 1:
-            raise ValueError(f"min_area must be at least 1 pixel; got {self.min_area}")
-        CutOptions(self.scale, self.border, self.border_opacity)
 
 
 def _read_rgba(path: Path) -> np.ndarray:
@@ -90,7 +86,7 @@ def _cutout_task(root: Path, rules: FolderRules, rel: str) -> TaskResult:
     if area < rules.min_area:
         res.skipped["smaller than min_area" if area else "no opaque pixel"] += 1
         return res
-    options = CutOptions(rules.scale, rules.border, rules.border_opacity)
+    options = rules.cut_options()
     if rules.border > 0:
         # A soft band inside the opaque shape's edge; the cut-out's own alpha stays where lower.
         soft = soft_alpha(alpha >= OPAQUE, rules.border, rules.border_opacity)

@@ -30,7 +30,14 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from PIL import Image
 
-from ..bank import BuildReport, CutOptions, TaskResult, available_cpus, build_bank, cut_segment
+from ..bank import (
+    BuildReport,
+    SourceRules,
+    TaskResult,
+    available_cpus,
+    build_bank,
+    cut_segment,
+)
 from ..bank import Cut as _Cut
 from .annotation import VOC_CLASSES, AnnotationError, parse_annotation
 from .devkit import Devkit, TarDevkit, open_devkit
@@ -52,7 +59,7 @@ def _class_tuple(values: Iterable[str] | None, name: str) -> tuple[str, ...] | N
 
 
 @dataclass(frozen=True)
-class VocRules:
+class VocRules(SourceRules):
     """Which VOC objects become segments, and how they are stored.
 
     Attributes
@@ -79,24 +86,12 @@ class VocRules:
     include_difficult: bool = False
     keep_classes: tuple[str, ...] | None = None
     exclude_classes: tuple[str, ...] = ("person",)
-    min_area: int = 500
-    scale: float = 0.5
-    border: int = 8
-    border_opacity: float = 0.75
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         object.__setattr__(self, "keep_classes", _class_tuple(self.keep_classes, "keep_classes"))
         excl = _class_tuple(self.exclude_classes, "exclude_classes")
         object.__setattr__(self, "exclude_classes", excl or ())
-        if isinstance(self.min_area, bool) or not isinstance(self.min_area, int):
-            raise TypeError(f"min_area must be an int (pixels); got {self.min_area!r}")
-        if self.min_area < 1:
-            raise ValueError(f"min_area must be at least 1 pixel; got {self.min_area}")
-        self.cut_options()  # validates scale and border
-
-    def cut_options(self) -> CutOptions:
-        """Return the storage options as :class:`~occluders.bank.CutOptions`."""
-        return CutOptions(self.scale, self.border, self.border_opacity)
 
     def object_rule(self, name: str, difficult: bool, truncated: bool) -> str | None:
         """Return why an object is skipped by the class and flag rules, or None to keep it."""
