@@ -13,13 +13,12 @@ albumentations' Compose add; ``OccludedDataset`` shows the torch wrapper's cost 
 from __future__ import annotations
 
 import argparse
-import platform
 
 import albumentations as A
 import cv2
 import harness  # noqa: F401 (first: pins threads before numpy and OpenCV load)
 import numpy as np
-from harness import BOX, SIDE, make_images, time_passes
+from harness import BOX, SIDE, environment, make_images, time_passes
 
 import occluders as occ
 from occluders.albumentations import Occlude
@@ -115,11 +114,7 @@ def main() -> None:
         )
 
     coarse = rows[1][1]
-    print(
-        f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-        f"numpy {np.__version__}, OpenCV {cv2.__version__}, albumentations {A.__version__}, "
-        f"occluders {occ.__version__}"
-    )
+    print(environment())
     print(
         f"# {len(images)} images {SIDE}x{SIDE} uint8, box {BOX}, {len(KEYPOINTS)} keypoints, "
         f"degree {args.degree}, median of {args.repeats} passes, 1 thread"

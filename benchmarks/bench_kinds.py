@@ -14,13 +14,12 @@ over the same images, in the same process, as the median of several passes.
 from __future__ import annotations
 
 import argparse
-import platform
 
 import albumentations as A
 import cv2
 import harness  # noqa: F401 (first: pins threads before numpy and OpenCV load)
 import numpy as np
-from harness import BOX, SIDE, make_images, time_passes
+from harness import BOX, SIDE, environment, make_images, time_passes
 
 import occluders as occ
 
@@ -72,11 +71,7 @@ def main() -> None:
     ours(f"occ.Mixture(all four{', ' + arg if arg else ''})", occ.Mixture(kinds))
 
     coarse = rows[1][1]
-    print(
-        f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-        f"numpy {np.__version__}, OpenCV {cv2.__version__}, albumentations {A.__version__}, "
-        f"occluders {occ.__version__}"
-    )
+    print(environment())
     print(
         f"# {len(images)} images {SIDE}x{SIDE} uint8, box {BOX}, degree {degree}, "
         f"tolerance {tol:g}, median of {args.repeats} passes, 1 thread"

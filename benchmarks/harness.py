@@ -13,6 +13,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
     os.environ[_var] = "1"
 os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
 
+import platform
 import statistics
 import time
 from collections.abc import Callable
@@ -63,3 +64,16 @@ def load_average() -> str:
         return " ".join(f"{v:.2f}" for v in os.getloadavg())
     except OSError:  # pragma: no cover
         return "n/a"
+
+
+def environment() -> str:
+    """One line naming the machine and the versions a benchmark ran with."""
+    import albumentations as A
+
+    import occluders
+
+    return (
+        f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+        f"numpy {np.__version__}, OpenCV {cv2.__version__}, albumentations {A.__version__}, "
+        f"occluders {occluders.__version__}"
+    )
