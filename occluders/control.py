@@ -82,6 +82,7 @@ class _Canvas:
     """The box-sized scratch canvas the search draws into."""
 
     def __init__(self, layout: Layout, box: Box) -> None:
+        self.layout = layout
         self.shapes = layout.shapes
         self.fine = layout.fine
         self.ox, self.oy = box[0], box[1]
@@ -92,8 +93,7 @@ class _Canvas:
         """Draw every shape at ``scale`` from scratch; return the covered pixels."""
         work, ox, oy = self.work, self.ox, self.oy
         work.fill(0)
-        for shape in self.shapes:
-            shape.draw(work, scale, ox, oy)
+        self.layout.draw(work, scale, ox, oy)
         self.evaluations += 1
         return covered_pixels(work)
 
@@ -101,9 +101,7 @@ class _Canvas:
         """Draw all shapes but the fine one at ``scale``, keep that base; return its coverage."""
         work, ox, oy, fine = self.work, self.ox, self.oy, self.fine
         work.fill(0)
-        for i, shape in enumerate(self.shapes):
-            if i != fine:
-                shape.draw(work, scale, ox, oy)
+        self.layout.draw(work, scale, ox, oy, skip=fine)
         self.base = work.copy()
         return covered_pixels(work)
 
@@ -234,7 +232,15 @@ def _extent(layout: Layout, scale: float, fine_scale: float, shape: tuple[int, .
     return (x0, y0, x1, y1)
 
 
-def solve(layout: Layout, box: Box, degree: float, tolerance: float, mask: np.ndarray) -> Solution:
+def solve(
+    layout: Layout,
+    box: Box,
+    degree: float,
+    tolerance: float,
+    mask: np.ndarray,
+    *,
+    outside: bool = True,
+) -> Solution:
     """Size ``layout`` so that it covers ``degree`` of ``box``, drawing the result into ``mask``.
 
     Parameters
@@ -250,6 +256,10 @@ def solve(layout: Layout, box: Box, degree: float, tolerance: float, mask: np.nd
     mask : numpy.ndarray
         All-zero uint8 array of the image's (H, W). On return it holds 1 where the solution's
         shapes are and 0 elsewhere.
+    outside : bool
+        Also draw the shapes' pixels outside the box into ``mask`` (default). A kind whose
+        compositor marks them itself while painting (``Objects``) passes False; the box's
+        region of ``mask`` is filled either way.
 
     Returns
     -------
@@ -280,8 +290,15 @@ def solve(layout: Layout, box: Box, degree: float, tolerance: float, mask: np.nd
     elif last_x != x:
         canvas.render(s)  # the search's last draw was not its best
     extent = _extent(layout, s, fine_s, mask.shape)
-    if extent is not None and not (
-        box[0] <= extent[0] and box[1] <= extent[1] and extent[2] <= box[2] and extent[3] <= box[3]
+    if (
+        outside
+        and extent is not None
+        and not (
+            box[0] <= extent[0]
+            and box[1] <= extent[1]
+            and extent[2] <= box[2]
+            and extent[3] <= box[3]
+        )
     ):  # the shapes reach outside the box: draw them there too
         for i, shape in enumerate(layout.shapes):
             shape.draw(mask, fine_s if i == layout.fine else s, 0, 0)

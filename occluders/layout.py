@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -48,6 +49,17 @@ class Shape(ABC):
     @abstractmethod
     def bounds(self, scale: float) -> tuple[float, float, float, float]:
         """Return ``(x0, y0, x1, y1)`` bounding every pixel :meth:`draw` may set at ``scale``."""
+
+    @classmethod
+    def draw_group(
+        cls, shapes: Sequence[Shape], canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0
+    ) -> None:
+        """Draw ``shapes`` (all of this class) at ``scale``, as :meth:`draw` one by one would.
+
+        A class whose shapes draw faster together (one compiled call) overrides this.
+        """
+        for shape in shapes:
+            shape.draw(canvas, scale, ox, oy)
 
     fits_in_box: bool = False
     """True if :meth:`fit` is implemented; a fitted shape stays inside the box."""
@@ -328,6 +340,7 @@ class Layout:
     exponent: float
     max_scale: float
     fine: int | None = None
+    _group: type[Shape] | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.shapes:
@@ -341,3 +354,24 @@ class Layout:
                 f"Layout fine must be None or a shape index in [0, {len(self.shapes)}); "
                 f"got {self.fine}"
             )
+        kinds = {type(shape) for shape in self.shapes}
+        object.__setattr__(self, "_group", kinds.pop() if len(kinds) == 1 else None)
+
+    def draw(
+        self,
+        canvas: np.ndarray,
+        scale: float,
+        ox: int = 0,
+        oy: int = 0,
+        skip: int | None = None,
+    ) -> None:
+        """Draw every shape (but the one at index ``skip``) at ``scale``; see :meth:`Shape.draw`.
+
+        Shapes all of one class are drawn by its :meth:`Shape.draw_group`.
+        """
+        shapes = self.shapes if skip is None else self.shapes[:skip] + self.shapes[skip + 1 :]
+        if self._group is not None:
+            self._group.draw_group(shapes, canvas, scale, ox, oy)
+        else:
+            for shape in shapes:
+                shape.draw(canvas, scale, ox, oy)

@@ -23,6 +23,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from . import _segment_kernels as _kernels
 from . import params
 from .bank import OPAQUE, SegmentBank, as_bank
 from .control import DEFAULT_TOLERANCE, FINE_MAX_FACTOR, MAX_FINE_EVALS, search, solve
@@ -61,12 +62,18 @@ class Segment(Shape):
     flip : bool
         Mirror the segment left to right (about the anchor).
     clip : (int, int, int, int), optional
-        Image region ``(x0, y0, x1, y1)`` outside which nothing is ever computed (the image).
+        Image region ``(x0, y0, x1, y1)`` the segment's bounds are clipped to (the image).
     tolerance : float
         Pixels within which :meth:`fit` may stop.
 
     Notes
     -----
+    Warping is bilinear at the preimage of each pixel centre (16.16 fixed point, 8-bit
+    weights, zero outside the segment), from an area-averaged power-of-two reduction of the
+    segment when it shrinks by more than 2x. One compiled kernel samples, thresholds and counts
+    (``occluders._segment_kernels``), and the same sampling gives the pasted opacity, so the
+    mask and the blend always agree.
+
     Coverage grows smoothly with the scale except where a straight, axis-aligned edge (a box,
     or an object cut by its image's border) crosses a whole row of the box at once. :meth:`fit`
     therefore fine-tunes the scale first and, only if that cannot meet the tolerance, also
@@ -104,150 +111,149 @@ class Segment(Shape):
         self.anchor, self.flip, self.clip, self.tolerance = anchor, flip, clip, tolerance
         self.area = opaque * factor * factor
         self.fixed: tuple[float, float] | None = None  # (scale, angle) set by fit()
-        self._levels: dict[int, list[Any]] = {}
+        self._levels: dict[int, np.ndarray] = {}
         self._cache: dict[tuple[float, float], tuple[Any, ...] | None] = {}
 
     # -- geometry ---------------------------------------------------------------------------
 
-    def _level(self, m: int) -> list[Any]:
-        """Level ``m``: ``[alpha, None, rgba]`` at 2**-m of the stored size."""
+    def _level(self, m: int) -> np.ndarray:
+        """Return the RGBA segment at 2**-m of its stored size (C-contiguous)."""
         level = self._levels.get(m)
         if level is None:
-            rgba = self.rgba
-            if m > 0:
-                rgba = cv2.resize(rgba, _level_size(rgba.shape, m), interpolation=cv2.INTER_AREA)
-            level = [np.ascontiguousarray(rgba[..., 3]), None, rgba]
+            if m == 0:
+                level = np.ascontiguousarray(self.rgba)
+            else:
+                level = cv2.resize(
+                    self.rgba, _level_size(self.rgba.shape, m), interpolation=cv2.INTER_AREA
+                )
             self._levels[m] = level
         return level
 
-    def _geometry(self, scale: float, angle: float = 0.0) -> tuple[Any, ...] | None:
-        """Return ``(m, matrix, x0, y0, x1, y1)`` of the patch, or None if it is empty.
-
-        ``angle`` tilts the segment about its anchor (radians, clockwise on screen).
-        """
-        k = self.factor * scale
-        h, w = self.rgba.shape[:2]
-        if not k > 0 or k * min(h, w) < 0.25:
-            return None
-        if k >= _MIN_MAGNIFICATION:
-            m, wl, hl, kx, ky = 0, w, h, k, k
-            ax, ay = self.anchor[0] + 0.5, self.anchor[1] + 0.5
-        else:
-            m = min(math.ceil(math.log2(_MIN_MAGNIFICATION / k)), 30)
-            wl, hl = _level_size(self.rgba.shape, m)
-            gx, gy = wl / w, hl / h
-            kx, ky = k / gx, k / gy
-            ax, ay = (self.anchor[0] + 0.5) * gx, (self.anchor[1] + 0.5) * gy
-        sx = -kx if self.flip else kx
-        cx, cy = self.cx, self.cy
-        # Level continuous coordinates p map to image ones as (cx, cy) + L (p - anchor).
-        if angle == 0.0:
-            l00, l01, l10, l11 = sx, 0.0, 0.0, ky
-            if self.flip:
-                x0, x1 = math.floor(cx - kx * (wl - ax)), math.ceil(cx + kx * ax)
-            else:
-                x0, x1 = math.floor(cx - kx * ax), math.ceil(cx + kx * (wl - ax))
-            y0, y1 = math.floor(cy - ky * ay), math.ceil(cy + ky * (hl - ay))
-        else:
-            c, s = math.cos(angle), math.sin(angle)
-            l00, l01, l10, l11 = c * sx, -s * ky, s * sx, c * ky
-            # Extent of the level rectangle [0, wl] x [0, hl]: per axis, a sum of two ranges.
-            ex0, ex1 = sorted((-l00 * ax, l00 * (wl - ax)))
-            ey0, ey1 = sorted((-l01 * ay, l01 * (hl - ay)))
-            fx0, fx1 = sorted((-l10 * ax, l10 * (wl - ax)))
-            fy0, fy1 = sorted((-l11 * ay, l11 * (hl - ay)))
-            x0, x1 = math.floor(cx + ex0 + ey0), math.ceil(cx + ex1 + ey1)
-            y0, y1 = math.floor(cy + fx0 + fy0), math.ceil(cy + fx1 + fy1)
-        clip = self.clip
-        if clip is not None:
-            x0, y0 = max(x0, clip[0]), max(y0, clip[1])
-            x1, y1 = min(x1, clip[2]), min(y1, clip[3])
-        if x1 <= x0 or y1 <= y0:
-            return None
-        # Pixel indices: image pixel x0 + j has centre x0 + j + 0.5, level pixel i centre i + 0.5.
-        dx, dy = 0.5 - ax, 0.5 - ay
-        tx = cx + l00 * dx + l01 * dy - x0 - 0.5
-        ty = cy + l10 * dx + l11 * dy - y0 - 0.5
-        matrix = np.array([[l00, l01, tx], [l10, l11, ty]])
-        return (m, matrix, x0, y0, x1, y1)
-
-    def _patch_at(self, key: tuple[float, float]) -> tuple[Any, ...] | None:
+    def _warp(self, key: tuple[float, float]) -> tuple[Any, ...] | None:
+        """Return the kernels' segment arguments at ``key = (scale, angle)``, or None if empty."""
         cache = self._cache
         if key in cache:
             return cache[key]
-        geo = self._geometry(*key)
-        if geo is None:
-            entry = None
+        scale, angle = key
+        k = self.factor * scale
+        h, w = self.rgba.shape[:2]
+        if not k > 0 or k * min(h, w) < 0.25 or not math.isfinite(k):
+            args = None
         else:
-            m, matrix, x0, y0, x1, y1 = geo
-            alpha = cv2.warpAffine(
-                self._level(m)[0],
-                matrix,
-                (x1 - x0, y1 - y0),
-                flags=cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_CONSTANT,
-                borderValue=0,
-            )
-            covered = cv2.threshold(alpha, OPAQUE - 1, 1, cv2.THRESH_BINARY)[1]
-            entry = (x0, y0, alpha, covered, m, matrix)
+            ax, ay = self.anchor[0] + 0.5, self.anchor[1] + 0.5
+            if k >= _MIN_MAGNIFICATION:
+                level, kx, ky = self._level(0), k, k
+            else:
+                m = min(math.ceil(math.log2(_MIN_MAGNIFICATION / k)), 30)
+                level = self._level(m)
+                gx, gy = level.shape[1] / w, level.shape[0] / h
+                kx, ky, ax, ay = k / gx, k / gy, ax * gx, ay * gy
+            args = (level, ax, ay, kx, ky, self.cx, self.cy, angle, self.flip)
         if len(cache) >= _CACHE:
             del cache[next(iter(cache))]
-        cache[key] = entry
-        return entry
+        cache[key] = args
+        return args
 
     def _key(self, scale: float) -> tuple[float, float]:
         return self.fixed if self.fixed is not None else (scale, 0.0)
 
-    def patch(self, scale: float) -> tuple[Any, ...] | None:
-        """Return ``(x0, y0, alpha, covered, m, matrix)`` at ``scale``, or None if empty.
-
-        ``alpha`` is the warped uint8 alpha of the image region ``x0 : x0 + width``,
-        ``y0 : y0 + height``, ``covered`` its 0/1 map of alpha >= 128. Results are cached, so
-        the controller's repeated scales and the final composite warp once. After
-        :meth:`fit`, the fitted geometry is used whatever the scale.
-        """
-        return self._patch_at(self._key(scale))
-
-    def colour(self, scale: float, bgr: bool = False) -> tuple[Any, ...] | None:
-        """Return ``(x0, y0, alpha, colour)`` at ``scale``: also the warped uint8 RGB (or BGR)."""
-        p = self.patch(scale)
-        if p is None:
+    def _extent(self, scale: float) -> Box | None:
+        """Return the clipped pixel box ``(x0, y0, x1, y1)`` of the patch at ``scale``, or None."""
+        args = self._warp(self._key(scale))
+        geo = None if args is None else _kernels.geometry(*args)
+        if geo is None:
             return None
-        x0, y0, alpha, _, m, matrix = p
-        # Warping the 4 interleaved channels is faster than 3; the warped alpha is not used
-        # (the blend uses ``alpha``, the one the mask was measured on).
-        rgba = cv2.warpAffine(
-            self._level(m)[2],
-            matrix,
-            (alpha.shape[1], alpha.shape[0]),
-            flags=cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=0,
-        )
-        colour = cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR if bgr else cv2.COLOR_RGBA2RGB)
-        return x0, y0, alpha, colour
+        x0, y0, x1, y1 = geo
+        if self.clip is not None:
+            x0, y0 = max(x0, self.clip[0]), max(y0, self.clip[1])
+            x1, y1 = min(x1, self.clip[2]), min(y1, self.clip[3])
+        return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+    def patch(self, scale: float) -> tuple[int, int, np.ndarray, np.ndarray] | None:
+        """Return ``(x0, y0, alpha, rgb)`` at ``scale``, or None if the segment is empty there.
+
+        ``alpha`` (uint8, h x w) and ``rgb`` (uint8, h x w x 3) are the warped segment over the
+        image region ``x0 : x0 + w``, ``y0 : y0 + h`` (clipped to ``clip``); the shape covers
+        the pixels where ``alpha >= 128``. After :meth:`fit`, the fitted geometry is used
+        whatever the scale.
+        """
+        extent = self._extent(scale)
+        if extent is None:
+            return None
+        x0, y0, x1, y1 = extent
+        alpha = np.empty((y1 - y0, x1 - x0), np.uint8)
+        rgb = np.empty((y1 - y0, x1 - x0, 3), np.uint8)
+        _kernels.sample(alpha, rgb, x0, y0, False, *self._warp(self._key(scale)))
+        return x0, y0, alpha, rgb
+
+    def paste(
+        self, image: np.ndarray, scale: float, bgr: bool = False, mask: np.ndarray | None = None
+    ) -> None:
+        """Alpha-blend the segment at ``scale`` into ``image`` in place (any supported dtype).
+
+        If ``mask`` (uint8, the image's (H, W), C-contiguous) is given, the covered pixels
+        (opacity >= 0.5) are also set to 1 in it.
+        """
+        args = self._warp(self._key(scale))
+        if args is None:
+            return
+        if (
+            image.dtype == np.uint8
+            and image.ndim == 3
+            and image.shape[2] == 3
+            and image.flags.c_contiguous
+        ):
+            _kernels.paste(image, mask, bgr, *args)
+            return
+        h, w = image.shape[:2]
+        geo = _kernels.geometry(*args)
+        if geo is None:
+            return
+        x0, y0, x1, y1 = max(geo[0], 0), max(geo[1], 0), min(geo[2], w), min(geo[3], h)
+        if x1 <= x0 or y1 <= y0:
+            return
+        alpha = np.empty((y1 - y0, x1 - x0), np.uint8)
+        colour = np.empty((y1 - y0, x1 - x0, 3), np.uint8)
+        _kernels.sample(alpha, colour, x0, y0, bgr, *args)
+        _blend(image[y0:y1, x0:x1], alpha, colour)
+        if mask is not None:
+            mask[y0:y1, x0:x1] |= alpha >= OPAQUE
 
     # -- Shape interface ----------------------------------------------------------------------
 
     def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> None:  # noqa: D102
-        p = self._patch_at(self.fixed if self.fixed is not None else (scale, 0.0))
-        if p is None:
+        args = self._warp(self.fixed if self.fixed is not None else (scale, 0.0))
+        if args is None:
             return
-        px, py, covered = p[0] - ox, p[1] - oy, p[3]
-        ph, pw = covered.shape
-        ch, cw = canvas.shape
-        x0, y0 = max(px, 0), max(py, 0)
-        x1, y1 = min(px + pw, cw), min(py + ph, ch)
-        if x1 > x0 and y1 > y0:
-            sub = canvas[y0:y1, x0:x1]
-            cv2.bitwise_or(sub, covered[y0 - py : y1 - py, x0 - px : x1 - px], dst=sub)
+        if canvas.flags.c_contiguous:
+            _kernels.cover(canvas, ox, oy, 0, *args)
+        else:  # the kernels write C-contiguous canvases only
+            work = np.ascontiguousarray(canvas)
+            _kernels.cover(work, ox, oy, 0, *args)
+            canvas[...] = work
+
+    @classmethod
+    def draw_group(  # noqa: D102
+        cls,
+        shapes: Sequence[Shape],
+        canvas: np.ndarray,
+        scale: float,
+        ox: int = 0,
+        oy: int = 0,
+    ) -> None:
+        if not canvas.flags.c_contiguous:
+            super().draw_group(shapes, canvas, scale, ox, oy)
+            return
+        args = []
+        for seg in shapes:
+            a = seg._warp(seg.fixed if seg.fixed is not None else (scale, 0.0))  # type: ignore[attr-defined]
+            if a is not None:
+                args.append(a)
+        _kernels.cover_all(canvas, ox, oy, 0, args)
 
     def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
-        p = self.patch(scale)
-        if p is None:
-            return (self.cx, self.cy, self.cx, self.cy)
-        h, w = p[2].shape
-        return (p[0], p[1], p[0] + w, p[1] + h)
+        extent = self._extent(scale)
+        return (self.cx, self.cy, self.cx, self.cy) if extent is None else extent
 
     def fit(self, canvas: np.ndarray, box: Box, added: float, scale: float) -> bool:
         """Find the scale (and if needed a small tilt) at which the segment adds ``added`` pixels.
@@ -256,16 +262,14 @@ class Segment(Shape):
         ``[0, 3 * scale]`` first; if no scale is within :attr:`tolerance`, each tilt of
         :data:`FIT_ANGLES` is tried with a short search of its own. The best geometry is kept.
         """
-        free = np.subtract(1, canvas, dtype=np.uint8)  # pixels the other shapes leave free
+        canvas = np.ascontiguousarray(canvas)
         ox, oy = box[0], box[1]
         tol = self.tolerance
+        cover = _kernels.cover
 
         def adds(z: float, angle: float) -> int:
-            p = self._patch_at((scale * math.sqrt(z), angle))
-            if p is None:
-                return 0
-            sub, src = _overlap(free, ox, oy, p[0], p[1], p[3])
-            return 0 if sub is None else cv2.countNonZero(cv2.bitwise_and(sub, src))
+            args = self._warp((scale * math.sqrt(z), angle))
+            return 0 if args is None else cover(canvas, ox, oy, 1, *args)
 
         z_max = FINE_MAX_FACTOR**2
         c1 = adds(1.0, 0.0)
@@ -301,20 +305,6 @@ class Segment(Shape):
 def _level_size(shape: tuple[int, ...], m: int) -> tuple[int, int]:
     d = float(1 << m)
     return max(math.floor(shape[1] / d + 0.5), 1), max(math.floor(shape[0] / d + 0.5), 1)
-
-
-def _overlap(
-    canvas: np.ndarray, ox: int, oy: int, px: int, py: int, patch: np.ndarray
-) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """Return the overlapping views of ``canvas`` (origin ``ox, oy``) and ``patch`` (``px, py``)."""
-    ph, pw = patch.shape
-    ch, cw = canvas.shape
-    x0, y0 = max(px - ox, 0), max(py - oy, 0)
-    x1, y1 = min(px + pw - ox, cw), min(py + ph - oy, ch)
-    if x1 <= x0 or y1 <= y0:
-        return None, None
-    src = patch[y0 + oy - py : y1 + oy - py, x0 + ox - px : x1 + ox - px]
-    return canvas[y0:y1, x0:x1], src
 
 
 # ---------------------------------------------------------------------------------------------
@@ -501,16 +491,13 @@ class Objects(Occluder):
         h, w = image.shape[:2]
         layout = self._layout(rng, box, (0, 0, w, h))
         mask = np.zeros((h, w), np.uint8)
-        solution = solve(layout, box, degree, self.tolerance, mask)
+        # The pastes below mark the covered pixels outside the box (inside it, the controller's
+        # count is already in the mask; the kernels sample the same alpha, so they agree).
+        solution = solve(layout, box, degree, self.tolerance, mask, outside=False)
         out = image.copy()
         for i, seg in enumerate(layout.shapes):
             scale = solution.fine_scale if i == layout.fine else solution.scale
-            painted = seg.colour(scale, self.bgr)  # type: ignore[attr-defined]
-            if painted is None:
-                continue
-            x0, y0, alpha, colour = painted
-            ph, pw = alpha.shape
-            _blend(out[y0 : y0 + ph, x0 : x0 + pw], alpha, colour)
+            seg.paste(out, scale, self.bgr, mask)  # type: ignore[attr-defined]
         achieved = solution.covered / box_area(box)
         return Occlusion(out, mask.view(np.bool_), achieved, box, degree, self.name)
 

@@ -1,0 +1,214 @@
+"""The compiled segment kernels against a numpy re-statement of their sampling rule.
+
+Every kernel samples one function of the image pixel: bilinear interpolation of the RGBA
+segment at the preimage of the pixel centre, in 16.16 fixed point with 8-bit weights, zero
+outside the segment; covered means the rounded alpha is >= 128. ``reference`` below computes it
+pixel by pixel in numpy from the same double-precision geometry, and the kernels (the separable
+path for untilted segments, the general one for tilted ones) must agree exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from occluders import _segment_kernels as K
+
+ONE = 1 << 16
+
+
+def _lround(v: float) -> int:
+    """C's llround: halves away from zero."""
+    return int(math.copysign(math.floor(abs(v) + 0.5), v))
+
+
+def geometry(w, h, ax, ay, kx, ky, cx, cy, angle, flip):
+    """The kernels' patch box and fixed-point map, restated (same double operations)."""
+    sx = -kx if flip else kx
+    c, s = (math.cos(angle), math.sin(angle)) if angle != 0.0 else (1.0, 0.0)
+    l00, l01, l10, l11 = c * sx, -s * ky, s * sx, c * ky
+    qx, qy = [], []
+    for k in range(4):
+        dx = (w if k & 1 else 0.0) - ax
+        dy = (h if k & 2 else 0.0) - ay
+        qx.append(cx + l00 * dx + l01 * dy)
+        qy.append(cy + l10 * dx + l11 * dy)
+    x0, x1 = math.floor(min(qx)), math.ceil(max(qx))
+    y0, y1 = math.floor(min(qy)), math.ceil(max(qy))
+    det = l00 * l11 - l01 * l10
+    i00, i01, i10, i11 = l11 / det, -l01 / det, -l10 / det, l00 / det
+    px0, py0 = x0 + 0.5 - cx, y0 + 0.5 - cy
+    u = ax + i00 * px0 + i01 * py0 - 0.5
+    v = ay + i10 * px0 + i11 * py0 - 0.5
+    fixed = [_lround(t * ONE) for t in (u, v, i00, i01, i10, i11)]
+    return (x0, y0, x1, y1), fixed
+
+
+def reference(rgba, seg_args, window):
+    """(alpha, rgb) of the image window (x0, y0, x1, y1), pixel by pixel."""
+    h, w = rgba.shape[:2]
+    box, (u0, v0, dux, duy, dvx, dvy) = geometry(w, h, *seg_args)
+    wx0, wy0, wx1, wy1 = window
+    ys, xs = np.mgrid[wy0:wy1, wx0:wx1].astype(np.int64)
+    u = u0 + (xs - box[0]) * dux + (ys - box[1]) * duy
+    v = v0 + (xs - box[0]) * dvx + (ys - box[1]) * dvy
+    i, j = u >> 16, v >> 16
+    fx, fy = (u >> 8) & 255, (v >> 8) & 255
+    inside = (xs >= box[0]) & (xs < box[2]) & (ys >= box[1]) & (ys < box[3])
+    padded = np.zeros((h + 2, w + 2, 4), np.int64)
+    padded[1:-1, 1:-1] = rgba
+
+    def px(ii, jj):
+        ok = (ii >= 0) & (ii < w) & (jj >= 0) & (jj < h)
+        out = padded[np.clip(jj + 1, 0, h + 1), np.clip(ii + 1, 0, w + 1)]
+        return np.where(ok[..., None], out, 0)
+
+    gx, gy = (256 - fx)[..., None], (256 - fy)[..., None]
+    top = px(i, j) * gx + px(i + 1, j) * fx[..., None]
+    bot = px(i, j + 1) * gx + px(i + 1, j + 1) * fx[..., None]
+    val = np.where(inside[..., None], (top * gy + bot * fy[..., None] + (1 << 15)) >> 16, 0)
+    return val[..., 3].astype(np.uint8), val[..., :3].astype(np.uint8)
+
+
+def _segment(rng, h, w):
+    """A soft-edged blob with random colours (alpha 0..255, a hole, a straight cut)."""
+    ys, xs = np.mgrid[0:h, 0:w]
+    r = np.hypot((xs - w / 2) / (w / 2), (ys - h / 2) / (h / 2))
+    alpha = np.clip((1.0 - r) * 400, 0, 255)
+    alpha[(r < 0.25)] = 0  # a hole
+    alpha[:, : w // 5] = 255  # an opaque straight edge on the border
+    rgba = rng.integers(0, 256, (h, w, 4)).astype(np.uint8)
+    rgba[..., 3] = alpha.astype(np.uint8)
+    return rgba
+
+
+CASES = [
+    # (h, w, kx, ky, angle, flip)
+    (23, 31, 1.0, 1.0, 0.0, False),
+    (23, 31, 1.37, 1.37, 0.0, False),
+    (23, 31, 2.9, 2.9, 0.0, True),
+    (40, 17, 0.61, 0.55, 0.0, False),
+    (23, 31, 1.2, 1.2, 0.1, False),
+    (23, 31, 0.8, 0.8, -0.17, True),
+    (1, 1, 3.0, 3.0, 0.0, False),
+    (5, 2, 7.5, 7.5, 0.05, False),
+]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_sample_matches_the_sampling_rule(case):
+    h, w, kx, ky, angle, flip = case
+    rng = np.random.default_rng(hash(case) % 2**32)
+    for _ in range(5):
+        rgba = _segment(rng, h, w)
+        args = (float(rng.uniform(0, w)), float(rng.uniform(0, h)), kx, ky,
+                float(rng.uniform(10, 60)), float(rng.uniform(10, 60)), angle, flip)  # fmt: skip
+        box = K.geometry(rgba, *args)
+        assert box == geometry(w, h, *args)[0]
+        # a window larger than the patch on every side
+        win = (box[0] - 3, box[1] - 2, box[2] + 4, box[3] + 1)
+        alpha = np.empty((win[3] - win[1], win[2] - win[0]), np.uint8)
+        rgb = np.empty((*alpha.shape, 3), np.uint8)
+        K.sample(alpha, rgb, win[0], win[1], False, rgba, *args)
+        ref_a, ref_rgb = reference(rgba, args, win)
+        assert np.array_equal(alpha, ref_a)
+        assert np.array_equal(rgb, ref_rgb)
+        K.sample(alpha, rgb, win[0], win[1], True, rgba, *args)
+        assert np.array_equal(rgb, ref_rgb[..., ::-1])
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_cover_counts_and_paste_blends_what_sample_gives(case):
+    h, w, kx, ky, angle, flip = case
+    rng = np.random.default_rng(7 + hash(case) % 2**32)
+    rgba = _segment(rng, h, w)
+    args = (w / 2, h / 2, kx, ky, 40.3, 37.8, angle, flip)
+    alpha = np.empty((80, 90), np.uint8)
+    rgb = np.empty((80, 90, 3), np.uint8)
+    K.sample(alpha, rgb, 0, 0, False, rgba, *args)
+    covered = alpha >= 128
+    # cover into a window of the image (origin 10, 5), which clips the patch
+    canvas = np.zeros((60, 50), np.uint8)
+    canvas[::7, ::3] = 1  # already covered pixels
+    before = canvas.copy()
+    inside = covered[5:65, 10:60]
+    free = K.cover(canvas, 10, 5, 1, rgba, *args)
+    assert np.array_equal(canvas, before)  # mode 1 writes nothing
+    assert free == int((inside & (before == 0)).sum())
+    new = K.cover(canvas, 10, 5, 0, rgba, *args)
+    assert new == free
+    assert np.array_equal(canvas, before | inside)
+    both = np.zeros((60, 50), np.uint8)
+    total = K.cover_all(both, 10, 5, 0, [(rgba, *args), (rgba, *args[:5], 45.1, *args[6:])])
+    one, two = np.zeros_like(both), np.zeros_like(both)
+    K.cover(one, 10, 5, 0, rgba, *args)
+    K.cover(two, 10, 5, 0, rgba, *args[:5], 45.1, *args[6:])
+    assert total == int((one | two).sum()) and np.array_equal(both, one | two)
+    # paste: round((c a + d (255 - a)) / 255) per channel, and the mask where covered
+    image = rng.integers(0, 256, (80, 90, 3)).astype(np.uint8)
+    mask = np.zeros((80, 90), np.uint8)
+    out = image.copy()
+    K.paste(out, mask, False, rgba, *args)
+    a = alpha.astype(np.int64)[..., None]
+    expected = (rgb * a + image.astype(np.int64) * (255 - a) + 127) // 255
+    assert np.array_equal(out, expected.astype(np.uint8))
+    assert np.array_equal(mask, covered.astype(np.uint8))
+    bgr = image.copy()
+    K.paste(bgr, None, True, rgba, *args)
+    expected_bgr = (rgb[..., ::-1] * a + image.astype(np.int64) * (255 - a) + 127) // 255
+    assert np.array_equal(bgr, expected_bgr.astype(np.uint8))
+
+
+def test_scale_one_is_the_stored_segment():
+    rng = np.random.default_rng(0)
+    rgba = _segment(rng, 19, 27)
+    ax, ay = 11.5, 7.5  # the anchor pixel (11, 7), continuous
+    args = (ax, ay, 1.0, 1.0, 40.0 + ax, 30.0 + ay, 0.0, False)
+    assert K.geometry(rgba, *args) == (40, 30, 67, 49)
+    alpha = np.empty((19, 27), np.uint8)
+    rgb = np.empty((19, 27, 3), np.uint8)
+    K.sample(alpha, rgb, 40, 30, False, rgba, *args)
+    assert np.array_equal(alpha, rgba[..., 3]) and np.array_equal(rgb, rgba[..., :3])
+
+
+def test_empty_and_degenerate_geometry():
+    rgba = np.full((4, 4, 4), 255, np.uint8)
+    canvas = np.zeros((10, 10), np.uint8)
+    for k in (0.0, -1.0, math.nan, math.inf):
+        args = (2.0, 2.0, k, k, 5.0, 5.0, 0.0, False)
+        assert K.geometry(rgba, *args) is None
+        assert K.cover(canvas, 0, 0, 0, rgba, *args) == 0
+    far = (2.0, 2.0, 1.0, 1.0, 500.0, 500.0, 0.0, False)  # outside the canvas
+    assert K.cover(canvas, 0, 0, 0, rgba, *far) == 0 and not canvas.any()
+
+
+def test_bad_arguments_raise():
+    rgba = np.full((4, 4, 4), 255, np.uint8)
+    seg = (2.0, 2.0, 1.0, 1.0, 5.0, 5.0, 0.0, False)
+    canvas = np.zeros((10, 10), np.uint8)
+    with pytest.raises(TypeError, match="rgba"):
+        K.cover(canvas, 0, 0, 0, rgba[..., :3].copy(), *seg)
+    with pytest.raises(TypeError, match="rgba"):
+        K.cover(canvas, 0, 0, 0, rgba.astype(np.float32), *seg)
+    with pytest.raises(TypeError, match="canvas"):
+        K.cover(canvas.astype(np.int16), 0, 0, 0, rgba, *seg)
+    with pytest.raises((TypeError, BufferError, ValueError)):
+        K.cover(canvas[:, ::2], 0, 0, 0, rgba, *seg)  # not C-contiguous
+    ro = canvas.copy()
+    ro.flags.writeable = False
+    with pytest.raises((TypeError, BufferError, ValueError)):
+        K.cover(ro, 0, 0, 0, rgba, *seg)
+    with pytest.raises(ValueError, match="mode"):
+        K.cover(canvas, 0, 0, 2, rgba, *seg)
+    with pytest.raises(TypeError, match="13 arguments"):
+        K.cover(canvas, 0, 0, 0, rgba)
+    with pytest.raises(TypeError, match="9-tuple"):
+        K.cover_all(canvas, 0, 0, 0, [(rgba, 1.0)])
+    with pytest.raises(ValueError, match="3 channels"):
+        K.paste(np.zeros((10, 10, 4), np.uint8), None, False, rgba, *seg)
+    with pytest.raises(ValueError, match="mask"):
+        K.paste(np.zeros((10, 10, 3), np.uint8), np.zeros((9, 10), np.uint8), False, rgba, *seg)
+    with pytest.raises(ValueError, match="rgb"):
+        K.sample(np.zeros((3, 3), np.uint8), np.zeros((3, 4, 3), np.uint8), 0, 0, False, rgba, *seg)
