@@ -12,7 +12,9 @@ of VOC 2012's segmented size (2,913 segmented images of 500x375 with 1-4 objects
    ``occ.Objects`` at degree 0.3 against the paper's reference pasting (re-implemented from its
    description: 1-7 objects, size U(0.2, 1) x min(H, W) / 256 of the stored segment, centre
    uniform over the image, float alpha blend, truncation to uint8) and albumentations'
-   CoarseDropout (1-8 holes), in the same run.
+   CoarseDropout (1-8 holes), in the same run; and a floor for any pasting of 1-7 segments
+   (one ``cv2.resize`` and one uint8 OpenCV blend each, corner uniform in the image, no degree
+   control).
 
     python benchmarks/bench_voc.py [--work DIR] [--images 2913] [--skip-extract]
 """
@@ -90,6 +92,32 @@ def reference_occlude(im: np.ndarray, segments: list[np.ndarray], rng: np.random
     return result
 
 
+def _blend_u8(region: np.ndarray, rgba: np.ndarray) -> None:
+    """``region = (rgb a + region (255 - a)) / 255`` in uint8, with OpenCV's arithmetic."""
+    a3 = cv2.merge((rgba[..., 3], rgba[..., 3], rgba[..., 3]))
+    total = cv2.add(
+        cv2.multiply(rgba[..., :3], a3, dtype=cv2.CV_16U),
+        cv2.multiply(region, cv2.bitwise_not(a3), dtype=cv2.CV_16U),
+    )
+    region[...] = cv2.convertScaleAbs(total, alpha=1.0 / 255.0)
+
+
+def opencv_floor(im, segments: list[np.ndarray], rng: np.random.Generator):
+    """A floor for pasting 1-7 segments: one OpenCV resize and one uint8 blend each, no degree."""
+    result = im.copy()
+    h, w = im.shape[:2]
+    factor = min(w, h) / 256
+    for _ in range(int(rng.integers(1, 8))):
+        seg = _resize_by_factor(segments[int(rng.integers(len(segments)))],
+                                rng.uniform(0.2, 1.0) * factor)  # fmt: skip
+        if seg is None:
+            continue
+        x, y = (int(v) for v in rng.integers(0, [w, h]))
+        sh, sw = min(seg.shape[0], h - y), min(seg.shape[1], w - x)
+        _blend_u8(result[y : y + sh, x : x + sw], seg[:sh, :sw])
+    return result
+
+
 # -- throughput --------------------------------------------------------------------------------
 
 
@@ -118,6 +146,14 @@ def throughput(bank_path: Path, n_images: int, repeats: int, degree: float) -> N
         (
             "paper's pasting (re-implemented)",
             *time_passes(lambda im, i: reference_occlude(im, segments, ref_rng), images, repeats),
+            None,
+        )
+    )
+    floor_rng = np.random.default_rng(0)
+    rows.append(
+        (
+            "floor: 1-7 OpenCV resizes + uint8 blends, no degree",
+            *time_passes(lambda im, i: opencv_floor(im, segments, floor_rng), images, repeats),
             None,
         )
     )

@@ -270,9 +270,9 @@ HOT static void hrow_rgba(uint16_t *restrict out, const uint8_t *restrict pad,
 
 static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64_t yb, int nch,
                       hpass_t *h) {
-    int64_t t0 = 0, t1 = xb - xa, n, x, u, jj;
+    int64_t t0 = 0, t1 = xb - xa, n, x, u, jj, y;
     int32_t *col;
-    uint8_t *pad;
+    uint8_t *pad, *need;
     u = w->u0 + (xa - w->x0) * w->dux;
     keep_range(u, w->dux, -ONE, w->w * ONE, &t0, &t1); /* floor(u) in [-1, w - 1] */
     h->xa = xa + t0;
@@ -286,13 +286,21 @@ static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64
     n = h->xb - h->xa;
     h->rows = (uint16_t *)PyMem_RawMalloc(sizeof(uint16_t) * (size_t)((h->jb - h->ja) * n * nch + 1));
     col = (int32_t *)PyMem_RawMalloc(sizeof(int32_t) * (size_t)(2 * n + 1));
-    pad = (uint8_t *)PyMem_RawMalloc((size_t)(4 * (w->w + 2)));
+    pad = (uint8_t *)PyMem_RawMalloc((size_t)(4 * (w->w + 2) + (h->jb - h->ja) + 1));
     if (!h->rows || !col || !pad) {
         PyMem_RawFree(h->rows);
         PyMem_RawFree(col);
         PyMem_RawFree(pad);
         h->rows = NULL;
         return -1;
+    }
+    /* When shrinking, some source rows weigh in no output row: skip them (zero weight). */
+    need = pad + 4 * (w->w + 2);
+    memset(need, 0, (size_t)(h->jb - h->ja));
+    for (y = ya; y < yb; y++) {
+        int64_t v = w->v0 + (y - w->y0) * w->dvy, j = v >> FIX;
+        if (j >= h->ja && j < h->jb) need[j - h->ja] = 1;
+        if (((v >> (FIX - 8)) & 255) && j + 1 >= h->ja && j + 1 < h->jb) need[j + 1 - h->ja] = 1;
     }
     for (x = 0, u = w->u0 + (h->xa - w->x0) * w->dux; x < n; x++, u += w->dux) {
         col[2 * x] = (int32_t)(4 * ((u >> FIX) + 1)); /* index into the padded row */
@@ -302,7 +310,7 @@ static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64
     memset(pad + 4 * (w->w + 1), 0, 4);
     for (jj = h->ja; jj < h->jb; jj++) {
         uint16_t *out = h->rows + (jj - h->ja) * n * nch;
-        if (jj < 0 || jj >= w->h) {
+        if (jj < 0 || jj >= w->h || !need[jj - h->ja]) {
             memset(out, 0, sizeof(uint16_t) * (size_t)(n * nch));
             continue;
         }
@@ -371,17 +379,26 @@ HOT static void vrow_rgba(uint8_t *restrict v4, const uint16_t *restrict r0,
     }
 }
 
-/* Blend the RGBA row v4 (n pixels) into the RGB row d; mark covered pixels in m (if any). */
+/* Blend the RGBA row v4 (n pixels) into the RGB row d; mark covered pixels in m (if any).
+ * The colour and the alpha are first laid out like d (scratch: 6 n bytes), so that the blend
+ * is one flat loop in 16-bit lanes: c a + d (255 - a) <= 255 * 255 and div255 fit 16 bits. */
 HOT static void blend_row(uint8_t *restrict d, uint8_t *restrict m, const uint8_t *restrict v4,
-                          int64_t n) {
-    int64_t lo = 0, hi = n, x;
+                          int64_t n, uint8_t *restrict scratch) {
+    int64_t lo = 0, hi = n, x, i, k;
+    uint8_t *restrict c3 = scratch, *restrict a3 = scratch + 3 * n;
     while (lo < hi && v4[4 * lo + 3] == 0) lo++;
     while (hi > lo && v4[4 * hi - 1] == 0) hi--;
-    for (x = lo; x < hi; x++) {
-        int32_t a = v4[4 * x + 3], na = 255 - a;
-        d[3 * x] = div255(v4[4 * x] * a + d[3 * x] * na);
-        d[3 * x + 1] = div255(v4[4 * x + 1] * a + d[3 * x + 1] * na);
-        d[3 * x + 2] = div255(v4[4 * x + 2] * a + d[3 * x + 2] * na);
+    for (x = lo, i = 0; x < hi; x++, i += 3) {
+        uint8_t a = v4[4 * x + 3];
+        c3[i] = v4[4 * x];
+        c3[i + 1] = v4[4 * x + 1];
+        c3[i + 2] = v4[4 * x + 2];
+        a3[i] = a3[i + 1] = a3[i + 2] = a;
+    }
+    d += 3 * lo;
+    for (k = 0; k < i; k++) {
+        uint16_t t = (uint16_t)(c3[k] * a3[k] + d[k] * (255 - a3[k]) + 128);
+        d[k] = (uint8_t)((t + (t >> 8)) >> 8);
     }
     if (m)
         for (x = lo; x < hi; x++) m[x] |= (uint8_t)(v4[4 * x + 3] >= 128);
@@ -662,7 +679,7 @@ static PyObject *k_paste(PyObject *self, PyObject *const *args, Py_ssize_t nargs
         hpass_t hp;
         uint8_t *v4 = NULL;
         if (hpass_init(&w, xa, xb, ya, yb, 4, &hp) < 0 ||
-            !(v4 = (uint8_t *)PyMem_RawMalloc((size_t)(4 * (hp.xb - hp.xa) + 4)))) {
+            !(v4 = (uint8_t *)PyMem_RawMalloc((size_t)(10 * (hp.xb - hp.xa) + 4)))) {
             if (v4 == NULL && hp.rows) hpass_free(&hp);
             PyBuffer_Release(&seg);
             PyBuffer_Release(&im);
@@ -678,7 +695,7 @@ static PyObject *k_paste(PyObject *self, PyObject *const *args, Py_ssize_t nargs
             int32_t fy;
             if (!hpass_row(&w, &hp, y, &r0, &r1, &fy)) continue;
             vrow_rgba(v4, r0, r1, fy, n, bgr);
-            blend_row(d, m, v4, n);
+            blend_row(d, m, v4, n, v4 + 4 * n);
         }
         Py_END_ALLOW_THREADS
         PyMem_RawFree(v4);

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 import cv2
 import numpy as np
@@ -98,3 +99,45 @@ def test_unreachable_target_ends_at_max_scale():
     np.testing.assert_array_equal(mask, expect)
     assert sol.covered == expect.sum()
     assert sol.evaluations <= control.MAX_COARSE_EVALS + control.MAX_FINE_EVALS + 1
+
+
+class CountedDisk(occ.Disk):
+    """A disk whose class draws groups itself, counting the group calls."""
+
+    __slots__ = ()
+    groups: ClassVar[list[int]] = []
+
+    @classmethod
+    def draw_group(cls, shapes, canvas, scale, ox=0, oy=0):
+        cls.groups.append(len(shapes))
+        super().draw_group(shapes, canvas, scale, ox, oy)
+
+
+def test_layout_draw_groups_one_class_and_skips_one_shape():
+    disks = tuple(CountedDisk(20.0 + 15 * i, 30.0, 6.0) for i in range(4))
+    layout = occ.Layout(disks, exponent=2.0, max_scale=10.0, fine=1)
+    each = np.zeros((60, 90), np.uint8)
+    for d in disks[:1] + disks[2:]:
+        d.draw(each, 1.5, 5, 2)
+    CountedDisk.groups.clear()
+    grouped = np.zeros((60, 90), np.uint8)
+    layout.draw(grouped, 1.5, 5, 2, skip=1)
+    assert np.array_equal(grouped, each) and CountedDisk.groups == [3]
+    # Shapes of different classes are drawn one by one, in order.
+    mixed = occ.Layout((disks[0], occ.Disk(50.0, 30.0, 6.0)), exponent=2.0, max_scale=10.0)
+    CountedDisk.groups.clear()
+    canvas = np.zeros((60, 90), np.uint8)
+    mixed.draw(canvas, 1.0)
+    assert CountedDisk.groups == [] and canvas[30, 20] == canvas[30, 50] == 1
+
+
+def test_solve_without_outside_fills_only_the_box():
+    layout = Beads().layout(np.random.default_rng(0), (20, 20, 60, 60))
+    full, inner = np.zeros((80, 80), np.uint8), np.zeros((80, 80), np.uint8)
+    a = control.solve(layout, (20, 20, 60, 60), 0.4, 0.002, full)
+    b = control.solve(layout, (20, 20, 60, 60), 0.4, 0.002, inner, outside=False)
+    assert (a.scale, a.covered) == (b.scale, b.covered)
+    assert np.array_equal(inner[20:60, 20:60], full[20:60, 20:60])
+    outside = np.ones((80, 80), bool)
+    outside[20:60, 20:60] = False
+    assert full[outside].any() and not inner[outside].any()
