@@ -9,12 +9,13 @@ of VOC 2012's segmented size (2,913 segmented images of 500x375 with 1-4 objects
 3. the memory each torch DataLoader worker adds while occluding images with ``occ.Objects``
    (RSS growth, and anonymous memory from ``/proc/self/smaps_rollup``);
 4. images/second, single-threaded, on 256x256 uint8 crops with a box of 80% of each side:
-   ``occ.Objects`` at degree 0.3 against the paper's reference pasting (re-implemented from its
+   ``occ.Objects`` at degree 0.3 (default tolerance 0.002, and 0.005, the contract's bound)
+   against the paper's reference pasting (re-implemented from its
    description: 1-7 objects, size U(0.2, 1) x min(H, W) / 256 of the stored segment, centre
    uniform over the image, float alpha blend, truncation to uint8) and albumentations'
-   CoarseDropout (1-8 holes), in the same run; and a floor for any pasting of 1-7 segments
-   (one ``cv2.resize`` and one uint8 OpenCV blend each, corner uniform in the image, no degree
-   control).
+   CoarseDropout (1-8 holes), in the same run; and a plain OpenCV pasting of 1-7 segments
+   without degree control (one ``cv2.resize`` and one uint8 OpenCV blend each, corner uniform
+   in the image), the least a Python pasting built on OpenCV calls does.
 
     python benchmarks/bench_voc.py [--work DIR] [--images 2913] [--skip-extract]
 """
@@ -102,8 +103,8 @@ def _blend_u8(region: np.ndarray, rgba: np.ndarray) -> None:
     region[...] = cv2.convertScaleAbs(total, alpha=1.0 / 255.0)
 
 
-def opencv_floor(im, segments: list[np.ndarray], rng: np.random.Generator):
-    """A floor for pasting 1-7 segments: one OpenCV resize and one uint8 blend each, no degree."""
+def opencv_pasting(im, segments: list[np.ndarray], rng: np.random.Generator):
+    """Plain OpenCV pasting of 1-7 segments: one resize and one uint8 blend each, no degree."""
     result = im.copy()
     h, w = im.shape[:2]
     factor = min(w, h) / 256
@@ -149,11 +150,11 @@ def throughput(bank_path: Path, n_images: int, repeats: int, degree: float) -> N
             None,
         )
     )
-    floor_rng = np.random.default_rng(0)
+    plain_rng = np.random.default_rng(0)
     rows.append(
         (
-            "floor: 1-7 OpenCV resizes + uint8 blends, no degree",
-            *time_passes(lambda im, i: opencv_floor(im, segments, floor_rng), images, repeats),
+            "plain OpenCV pasting: 1-7 resizes + uint8 blends, no degree",
+            *time_passes(lambda im, i: opencv_pasting(im, segments, plain_rng), images, repeats),
             None,
         )
     )
@@ -165,6 +166,15 @@ def throughput(bank_path: Path, n_images: int, repeats: int, degree: float) -> N
         [abs(objects(im, BOX, degree=degree, rng=i).degree - degree) for i, im in enumerate(images)]
     )
     rows.append((f"occ.Objects(bank), degree {degree}", rate, sd, errors))
+    loose = Objects(bank, tolerance=0.005)  # what the contract asks; the default is 0.002
+    rng = np.random.default_rng(0)
+    rate, sd = time_passes(
+        lambda im, i: loose(im, BOX, degree=degree, rng=rng).image, images, repeats
+    )
+    errors = np.array(
+        [abs(loose(im, BOX, degree=degree, rng=i).degree - degree) for i, im in enumerate(images)]
+    )
+    rows.append((f"occ.Objects(bank, tolerance=0.005), degree {degree}", rate, sd, errors))
     ref = rows[2][1]
     cd = rows[1][1]
     h, w, area = bank.column("height"), bank.column("width"), bank.column("area")

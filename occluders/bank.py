@@ -476,6 +476,17 @@ class SegmentBank(Sequence):
         data = self._data.read(o, h * w * 4)
         return np.frombuffer(data, np.uint8).reshape(h, w, 4)
 
+    def read_many(self, js: Iterable[int]) -> list[np.ndarray]:
+        """Like :meth:`read_at` for several segments of the view (no bounds checks)."""
+        if not hasattr(os, "pread"):  # pragma: no cover (Windows)
+            return [self.rgba_at(j).copy() for j in js]
+        offset, height, width, read = self._offset, self._height, self._width, self._data.read
+        out = []
+        for j in js:
+            h, w = int(height[j]), int(width[j])
+            out.append(np.frombuffer(read(int(offset[j]), h * w * 4), np.uint8).reshape(h, w, 4))
+        return out
+
     def __iter__(self) -> Iterator[np.ndarray]:
         for j in range(len(self._rows)):
             yield self.rgba_at(j)

@@ -66,7 +66,8 @@ class Solution:
         Occluded pixels inside the box; the mask holds exactly this many there.
     extent : tuple of int or None
         Integer region ``(x0, y0, x1, y1)`` of the image (clipped) holding every occluded
-        pixel, or None if nothing is occluded.
+        pixel, or None if nothing is occluded (always None from ``solve(..., outside=False)``,
+        which leaves the pixels outside the box to the caller).
     evaluations : int
         Number of rasterisations used by the search.
     """
@@ -259,7 +260,7 @@ def solve(
     outside : bool
         Also draw the shapes' pixels outside the box into ``mask`` (default). A kind whose
         compositor marks them itself while painting (``Objects``) passes False; the box's
-        region of ``mask`` is filled either way.
+        region of ``mask`` is filled either way, and the solution's ``extent`` is then None.
 
     Returns
     -------
@@ -289,16 +290,9 @@ def solve(
         c, fine_s = _fine_tune(layout, canvas, box, s, c, target, tol)
     elif last_x != x:
         canvas.render(s)  # the search's last draw was not its best
-    extent = _extent(layout, s, fine_s, mask.shape)
-    if (
-        outside
-        and extent is not None
-        and not (
-            box[0] <= extent[0]
-            and box[1] <= extent[1]
-            and extent[2] <= box[2]
-            and extent[3] <= box[3]
-        )
+    extent = _extent(layout, s, fine_s, mask.shape) if outside else None
+    if extent is not None and not (
+        box[0] <= extent[0] and box[1] <= extent[1] and extent[2] <= box[2] and extent[3] <= box[3]
     ):  # the shapes reach outside the box: draw them there too
         for i, shape in enumerate(layout.shapes):
             shape.draw(mask, fine_s if i == layout.fine else s, 0, 0)

@@ -32,7 +32,8 @@ from .occluder import Occluder, register
 from .occlusion import Box, Occlusion, box_area
 
 _MIN_MAGNIFICATION = 0.5  # bilinear warps shrink by at most 2x; below, a reduced level is used
-_CACHE = 4  # patches remembered per segment (the search revisits its last few scales)
+_CACHE = 4  # kernel arguments remembered per segment (the search revisits its last scales)
+_MISS = object()
 
 FIT_ANGLES = tuple(math.radians(a) for a in (3.0, -3.0, 6.0, -6.0, 10.0, -10.0))
 """Tilts (radians) :meth:`Segment.fit` tries, in order, when scaling alone misses the degree."""
@@ -107,7 +108,9 @@ class Segment(Shape):
         clip: Box | None = None,
         tolerance: float = 0.5,
     ) -> None:
-        self.rgba, self.cx, self.cy, self.factor = rgba, cx, cy, factor
+        # The kernels read C-contiguous pixels (a bank's segments are).
+        self.rgba = rgba if rgba.flags.c_contiguous else np.ascontiguousarray(rgba)
+        self.cx, self.cy, self.factor = cx, cy, factor
         self.anchor, self.flip, self.clip, self.tolerance = anchor, flip, clip, tolerance
         self.area = opaque * factor * factor
         self.fixed: tuple[float, float] | None = None  # (scale, angle) set by fit()
@@ -116,43 +119,38 @@ class Segment(Shape):
 
     # -- geometry ---------------------------------------------------------------------------
 
-    def _level(self, m: int) -> np.ndarray:
-        """Return the RGBA segment at 2**-m of its stored size (C-contiguous)."""
-        level = self._levels.get(m)
-        if level is None:
-            if m == 0:
-                level = np.ascontiguousarray(self.rgba)
-            else:
-                level = cv2.resize(
-                    self.rgba, _level_size(self.rgba.shape, m), interpolation=cv2.INTER_AREA
-                )
-            self._levels[m] = level
-        return level
-
     def _warp(self, key: tuple[float, float]) -> tuple[Any, ...] | None:
         """Return the kernels' segment arguments at ``key = (scale, angle)``, or None if empty."""
         cache = self._cache
-        if key in cache:
-            return cache[key]
+        args = cache.get(key, _MISS)
+        if args is not _MISS:
+            return args
         scale, angle = key
         k = self.factor * scale
-        h, w = self.rgba.shape[:2]
-        if not k > 0 or k * min(h, w) < 0.25 or not math.isfinite(k):
-            args = None
+        if k >= _MIN_MAGNIFICATION and k < math.inf:  # the common case: the stored segment
+            ax, ay = self.anchor
+            args = (self.rgba, ax + 0.5, ay + 0.5, k, k, self.cx, self.cy, angle, self.flip)
         else:
-            ax, ay = self.anchor[0] + 0.5, self.anchor[1] + 0.5
-            if k >= _MIN_MAGNIFICATION:
-                level, kx, ky = self._level(0), k, k
-            else:
-                m = min(math.ceil(math.log2(_MIN_MAGNIFICATION / k)), 30)
-                level = self._level(m)
-                gx, gy = level.shape[1] / w, level.shape[0] / h
-                kx, ky, ax, ay = k / gx, k / gy, ax * gx, ay * gy
-            args = (level, ax, ay, kx, ky, self.cx, self.cy, angle, self.flip)
+            args = self._reduced(k, angle)
         if len(cache) >= _CACHE:
             del cache[next(iter(cache))]
         cache[key] = args
         return args
+
+    def _reduced(self, k: float, angle: float) -> tuple[Any, ...] | None:
+        """Kernel arguments for a magnification ``k`` below 0.5: from a reduced level."""
+        h, w = self.rgba.shape[:2]
+        if not k > 0 or k * min(h, w) < 0.25 or not math.isfinite(k):
+            return None
+        m = min(math.ceil(math.log2(_MIN_MAGNIFICATION / k)), 30)
+        level = self._levels.get(m)
+        if level is None:
+            size = _level_size(self.rgba.shape, m)
+            level = cv2.resize(self.rgba, size, interpolation=cv2.INTER_AREA)
+            self._levels[m] = level
+        gx, gy = level.shape[1] / w, level.shape[0] / h
+        ax, ay = (self.anchor[0] + 0.5) * gx, (self.anchor[1] + 0.5) * gy
+        return (level, ax, ay, k / gx, k / gy, self.cx, self.cy, angle, self.flip)
 
     def _key(self, scale: float) -> tuple[float, float]:
         return self.fixed if self.fixed is not None else (scale, 0.0)
@@ -456,33 +454,30 @@ class Objects(Occluder):
         picks = rng.integers(0, len(self.bank), n)
         u = rng.random((n, 4)).tolist()
         meta = self._meta[picks].tolist()
+        pixels = self.bank.read_many(picks.tolist())  # copies: workers keep no mapped pages
         bx0, by0, bx1, by1 = box
         bw, bh = bx1 - bx0, by1 - by0
         diag = math.hypot(bw, bh)
         unit = math.sqrt(bw * bh)  # relative size 1: opaque area equal to the box's at scale 1
         lo, hi = self.size
         tol = max(self.tolerance * bw * bh, 0.5)
-        shapes, reach = [], []
-        for j, ((a, b, c, f), (opaque, ax, ay, inradius)) in enumerate(zip(u, meta, strict=True)):
-            rel = (lo + (hi - lo) * c) / hi
-            factor = unit * rel / math.sqrt(opaque)
+        flip = self.flip
+        shapes, reach, fine, largest = [], 0.0, 0, -1.0
+        for j, ((a, b, c, f), (opaque, ax, ay, inradius), rgba) in enumerate(
+            zip(u, meta, pixels, strict=True)
+        ):
+            factor = unit * ((lo + (hi - lo) * c) / hi) / math.sqrt(opaque)
             seg = Segment(
-                self.bank.read_at(int(picks[j])),  # a copy: workers keep no mapped pages
-                bx0 + a * bw,
-                by0 + b * bh,
-                factor,
-                (int(ax), int(ay)),
-                int(opaque),
-                flip=self.flip and f < 0.5,
-                clip=clip,
-                tolerance=tol,
-            )
+                rgba, bx0 + a * bw, by0 + b * bh, factor, (int(ax), int(ay)), int(opaque),
+                flip=flip and f < 0.5, clip=clip, tolerance=tol,
+            )  # fmt: skip
             shapes.append(seg)
-            reach.append(max(inradius - 1.0, 0.5) * factor)  # opaque radius at scale 1
-        fine = max(range(n), key=lambda i: shapes[i].area)
+            reach = max(reach, max(inradius - 1.0, 0.5) * factor)  # opaque radius at scale 1
+            if seg.area > largest:
+                fine, largest = j, seg.area
         # A segment's opaque disk around its anchor (inside the box) covers the box once its
         # radius reaches the box diagonal.
-        max_scale = (diag + 2.0) / max(reach)
+        max_scale = (diag + 2.0) / reach
         return Layout(tuple(shapes), exponent=2.0, max_scale=max_scale, fine=fine)
 
     def _occlude(

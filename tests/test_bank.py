@@ -74,6 +74,12 @@ def test_roundtrip_and_indexing(bank_path):
     assert np.array_equal(bank[-1], arrays[-1])
     for i, a in enumerate(arrays):  # the same pixels read without the map, as private copies
         assert np.array_equal(bank.read(i), a) and not np.shares_memory(bank.read(i), bank[i])
+    order = [2, 0, 2, len(arrays) - 1]
+    many = bank.read_many(order)  # in the given order, repeats allowed, private copies
+    assert all(np.array_equal(m, arrays[j]) for m, j in zip(many, order, strict=True))
+    assert not any(np.shares_memory(m, bank[j]) for m, j in zip(many, order, strict=True))
+    cats = SegmentBank(path, classes="cat")  # view indices, not bank rows
+    assert np.array_equal(cats.read_many([1])[0], arrays[2])
     assert [x.shape for x in bank] == [a.shape for a in arrays]
     assert not bank[0].flags.writeable
     with pytest.raises(ValueError):
