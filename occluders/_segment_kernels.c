@@ -27,7 +27,8 @@
 #include <string.h>
 
 /* The hot loops are compiled twice where GCC can dispatch at load time (x86-64 Linux): for
- * AVX2, and for the baseline the wheel targets. */
+ * AVX2, and for the baseline the wheel targets. The separable path also has AVX2 intrinsic
+ * kernels (HAVE_AVX2 below), chosen at import. */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
 #define HOT __attribute__((target_clones("avx2", "default")))
 #else
@@ -231,48 +232,177 @@ static int get_plane(PyObject *o, Py_buffer *view, int ndim_lo, int ndim_hi, con
 /* Separable sampling, used whenever the segment is not tilted (dvx == duy == 0): a pixel's
  * column then fixes its horizontal taps and its row the vertical ones. A horizontal pass
  * interpolates every source row the patch needs at every output column (as a resize does);
- * each output row is then one vertical blend of two such rows, a loop without gathers that
- * the compiler vectorises. The weighted sums are exact integers, so this gives bit for bit
- * what tap_fast/tap_safe give. */
+ * each output row is then one vertical blend of two such rows, a loop without gathers. The
+ * weighted sums are exact integers, so this gives bit for bit what tap_fast/tap_safe give.
+ *
+ * A held tap h = a0 (256 - f) + a1 f <= 65280 is stored as the int16 h - BIAS, so that the
+ * vertical blend r0 (256 - fy) + r1 fy is one signed 16-bit multiply-add (pmaddwd); it is then
+ * off by VBIAS. On x86 with AVX2 (checked at import) the passes use intrinsics; elsewhere the
+ * portable loops compute the same integers. */
+#define BIAS 32768
+#define VBIAS (BIAS << 8)
+#define PADX 16 /* held columns are rounded up to a multiple of this (the vector width) */
+
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(OCC_PORTABLE)
+#define HAVE_AVX2 1
+#include <immintrin.h>
+#define AVX2 __attribute__((target("avx2,popcnt")))
+static int use_avx2; /* set at import */
+#endif
+
+/* 16 columns of the AVX2 alpha pass: four blocks of 4 columns, each read with one 16-byte load
+ * of the padded alpha row and spread by pshufb into (a[i], a[i + 1]) word pairs. Vector 0
+ * holds blocks 0 and 2, vector 1 blocks 1 and 3, so that packing the two gives columns in order. */
 typedef struct {
-    int64_t xa, xb; /* output columns with any tap inside the segment */
-    int64_t ja, jb; /* source rows held, ja .. jb - 1 (rows -1 and h are zero) */
-    int nch;        /* channels held per column: 1 (alpha) or 4 (RGBA) */
-    uint16_t *rows; /* (jb - ja) rows of (xb - xa) * nch horizontally interpolated taps */
+    uint8_t ctrl[2][32]; /* pshufb control */
+    int32_t wt[2][8];    /* pmaddwd weights (256 - f) | f << 16 */
+    int32_t base[4];     /* first alpha byte of each block */
+} agroup_t;
+
+typedef struct {
+    int64_t xa, xb;  /* output columns with any tap inside the segment */
+    int64_t ja, jb;  /* source rows held, ja .. jb - 1 (rows -1 and h are zero) */
+    int nch;         /* channels held per column: 1 (alpha) or 4 (RGBA) */
+    int64_t stride;  /* int16 values per held row (columns rounded up to PADX) */
+    int16_t *rows;   /* (jb - ja) rows of horizontally interpolated taps, minus BIAS */
+    void *mem;       /* scratch block (scratch_get) holding rows and the per-call tables */
 } hpass_t;
 
 static int64_t row_of(const warp_t *w, int64_t y) { return (w->v0 + (y - w->y0) * w->dvy) >> FIX; }
 
-/* Fill h for output columns [xa, xb) and rows [ya, yb); alpha only (nch 1) or all channels. */
-HOT static void hrow_alpha(uint16_t *restrict out, const uint8_t *restrict pad,
+/* Horizontal taps of one source row. arow: alpha with a zero on each side; prow: RGBA with a
+ * zero pixel on each side (and slack for 16-byte loads); col: (offset, f) per output column. */
+HOT static void hrow_alpha(int16_t *restrict out, const uint8_t *restrict arow,
                            const int32_t *restrict col, int64_t n) {
     int64_t x;
     for (x = 0; x < n; x++) {
-        const uint8_t *q = pad + col[2 * x] + 3;
+        const uint8_t *q = arow + col[2 * x];
         int32_t f = col[2 * x + 1];
-        out[x] = (uint16_t)(q[0] * (256 - f) + q[4] * f);
+        out[x] = (int16_t)(q[0] * (256 - f) + q[1] * f - BIAS);
     }
 }
 
-HOT static void hrow_rgba(uint16_t *restrict out, const uint8_t *restrict pad,
-                          const int32_t *restrict col, int64_t n) {
+HOT static void hrow_rgba(int16_t *restrict out, const uint8_t *restrict prow,
+                          const int32_t *restrict col, int64_t n, int bgr) {
     int64_t x;
+    int s0 = bgr ? 2 : 0, s2 = 2 - s0;
     for (x = 0; x < n; x++) {
-        const uint8_t *q = pad + col[2 * x];
+        const uint8_t *q = prow + col[2 * x];
         int32_t f = col[2 * x + 1], g = 256 - f;
-        uint16_t *o = out + 4 * x;
-        o[0] = (uint16_t)(q[0] * g + q[4] * f);
-        o[1] = (uint16_t)(q[1] * g + q[5] * f);
-        o[2] = (uint16_t)(q[2] * g + q[6] * f);
-        o[3] = (uint16_t)(q[3] * g + q[7] * f);
+        int16_t *o = out + 4 * x;
+        o[0] = (int16_t)(q[s0] * g + q[s0 + 4] * f - BIAS);
+        o[1] = (int16_t)(q[1] * g + q[5] * f - BIAS);
+        o[2] = (int16_t)(q[s2] * g + q[s2 + 4] * f - BIAS);
+        o[3] = (int16_t)(q[3] * g + q[7] * f - BIAS);
     }
 }
 
+#ifdef HAVE_AVX2
+AVX2 static void alpha_row_avx2(uint8_t *dst, const uint8_t *src, int64_t w) {
+    const __m256i pick = _mm256_setr_epi8(3, 7, 11, 15, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+                                          -1, -1, 3, 7, 11, 15, -1, -1, -1, -1, -1, -1, -1, -1,
+                                          -1, -1, -1, -1);
+    const __m256i join = _mm256_setr_epi32(0, 4, 0, 0, 0, 0, 0, 0);
+    int64_t i;
+    for (i = 0; i + 8 <= w; i += 8) {
+        __m256i v = _mm256_loadu_si256((const __m256i *)(src + 4 * i));
+        v = _mm256_permutevar8x32_epi32(_mm256_shuffle_epi8(v, pick), join);
+        _mm_storel_epi64((__m128i *)(dst + i), _mm256_castsi256_si128(v));
+    }
+    for (; i < w; i++) dst[i] = src[4 * i + 3];
+}
+
+AVX2 static void hrow_alpha_avx2(int16_t *out, const uint8_t *arow, const agroup_t *t,
+                                 int64_t ng) {
+    const __m256i bias = _mm256_set1_epi16((short)0x8000);
+    int64_t g;
+    for (g = 0; g < ng; g++, t++) {
+        __m256i a = _mm256_inserti128_si256(
+            _mm256_castsi128_si256(_mm_loadu_si128((const __m128i *)(arow + t->base[0]))),
+            _mm_loadu_si128((const __m128i *)(arow + t->base[2])), 1);
+        __m256i b = _mm256_inserti128_si256(
+            _mm256_castsi128_si256(_mm_loadu_si128((const __m128i *)(arow + t->base[1]))),
+            _mm_loadu_si128((const __m128i *)(arow + t->base[3])), 1);
+        a = _mm256_madd_epi16(_mm256_shuffle_epi8(a, _mm256_loadu_si256((const __m256i *)t->ctrl[0])),
+                              _mm256_loadu_si256((const __m256i *)t->wt[0]));
+        b = _mm256_madd_epi16(_mm256_shuffle_epi8(b, _mm256_loadu_si256((const __m256i *)t->ctrl[1])),
+                              _mm256_loadu_si256((const __m256i *)t->wt[1]));
+        _mm256_storeu_si256((__m256i *)(out + 16 * g),
+                            _mm256_xor_si256(_mm256_packus_epi32(a, b), bias));
+    }
+}
+
+/* Four columns per step; each 128-bit lane reads two RGBA pixels of one column and pairs
+ * their channels for pmaddwd (lane order 0, 2 | 1, 3 again packs to column order). */
+AVX2 static void hrow_rgba_avx2(int16_t *out, const uint8_t *prow, const int32_t *col,
+                                const int32_t *wt, int64_t n4, int bgr) {
+    const __m256i bias = _mm256_set1_epi16((short)0x8000);
+    const __m256i pair = bgr ? _mm256_setr_epi8(2, -1, 6, -1, 1, -1, 5, -1, 0, -1, 4, -1, 3, -1,
+                                                7, -1, 2, -1, 6, -1, 1, -1, 5, -1, 0, -1, 4, -1,
+                                                3, -1, 7, -1)
+                             : _mm256_setr_epi8(0, -1, 4, -1, 1, -1, 5, -1, 2, -1, 6, -1, 3, -1,
+                                                7, -1, 0, -1, 4, -1, 1, -1, 5, -1, 2, -1, 6, -1,
+                                                3, -1, 7, -1);
+    int64_t q;
+    for (q = 0; q < n4; q++, col += 8, wt += 16) {
+        __m256i a = _mm256_inserti128_si256(
+            _mm256_castsi128_si256(_mm_loadu_si128((const __m128i *)(prow + col[0]))),
+            _mm_loadu_si128((const __m128i *)(prow + col[4])), 1);
+        __m256i b = _mm256_inserti128_si256(
+            _mm256_castsi128_si256(_mm_loadu_si128((const __m128i *)(prow + col[2]))),
+            _mm_loadu_si128((const __m128i *)(prow + col[6])), 1);
+        a = _mm256_madd_epi16(_mm256_shuffle_epi8(a, pair), _mm256_loadu_si256((const __m256i *)wt));
+        b = _mm256_madd_epi16(_mm256_shuffle_epi8(b, pair),
+                              _mm256_loadu_si256((const __m256i *)(wt + 8)));
+        _mm256_storeu_si256((__m256i *)(out + 16 * q),
+                            _mm256_xor_si256(_mm256_packus_epi32(a, b), bias));
+    }
+}
+#endif
+
+#define ALIGN32(s) (((s) + 31) & ~(size_t)31)
+
+/* One spare scratch block, kept between calls (patches are small and calls many, so malloc
+ * shows). A caller takes it with an atomic exchange; one that finds none allocates its own. */
+#define SPARE_MAX ((size_t)1 << 20) /* bytes; larger blocks are freed after use */
+static void *spare;
+
+#if defined(__GNUC__)
+#define SWAP_SPARE(p) __atomic_exchange_n(&spare, (p), __ATOMIC_ACQ_REL)
+#else /* callers hold the GIL */
+static void *swap_spare(void *p) {
+    void *old = spare;
+    spare = p;
+    return old;
+}
+#define SWAP_SPARE(p) swap_spare(p)
+#endif
+
+static void *scratch_get(size_t n) { /* n usable bytes after a 32-byte header */
+    size_t *b = (size_t *)SWAP_SPARE(NULL);
+    if (b && b[0] >= n) return b;
+    PyMem_RawFree(b);
+    n += n / 2;
+    b = (size_t *)PyMem_RawMalloc(n + 32);
+    if (b) b[0] = n;
+    return b;
+}
+
+static void scratch_put(void *p) {
+    if (p && ((size_t *)p)[0] <= SPARE_MAX) p = SWAP_SPARE(p);
+    PyMem_RawFree(p);
+}
+
+/* Fill h for output columns [xa, xb) and rows [ya, yb); alpha only (nch 1) or all channels
+ * (bgr: red and blue swapped). */
 static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64_t yb, int nch,
-                      hpass_t *h) {
-    int64_t t0 = 0, t1 = xb - xa, n, x, u, jj, y;
-    int32_t *col;
-    uint8_t *pad, *need;
+                      int bgr, hpass_t *h) {
+    int64_t t0 = 0, t1 = xb - xa, n, np, nr, x, u, jj, y;
+    size_t s_rows, s_col, s_tab, s_pad;
+    int32_t *col, *wt = NULL;
+    uint8_t *base, *pad, *need;
+    agroup_t *tab = NULL;
+    int simd = 0;
     u = w->u0 + (xa - w->x0) * w->dux;
     keep_range(u, w->dux, -ONE, w->w * ONE, &t0, &t1); /* floor(u) in [-1, w - 1] */
     h->xa = xa + t0;
@@ -284,60 +414,132 @@ static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64
     if (h->jb < h->ja) h->jb = h->ja;
     h->nch = nch;
     n = h->xb - h->xa;
-    h->rows = (uint16_t *)PyMem_RawMalloc(sizeof(uint16_t) * (size_t)((h->jb - h->ja) * n * nch + 1));
-    col = (int32_t *)PyMem_RawMalloc(sizeof(int32_t) * (size_t)(2 * n + 1));
-    pad = (uint8_t *)PyMem_RawMalloc((size_t)(4 * (w->w + 2) + (h->jb - h->ja) + 1));
-    if (!h->rows || !col || !pad) {
-        PyMem_RawFree(h->rows);
-        PyMem_RawFree(col);
-        PyMem_RawFree(pad);
-        h->rows = NULL;
-        return -1;
-    }
-    /* When shrinking, some source rows weigh in no output row: skip them (zero weight). */
-    need = pad + 4 * (w->w + 2);
-    memset(need, 0, (size_t)(h->jb - h->ja));
-    for (y = ya; y < yb; y++) {
+    np = (n + PADX - 1) / PADX * PADX;
+    nr = h->jb - h->ja;
+    h->stride = np * nch;
+    s_rows = ALIGN32(sizeof(int16_t) * (size_t)(nr * h->stride));
+    s_col = ALIGN32(sizeof(int32_t) * (size_t)(2 * np));
+    s_tab = ALIGN32(nch == 1 ? sizeof(agroup_t) * (size_t)(np / 16) : sizeof(int32_t) * (size_t)(4 * np));
+    s_pad = ALIGN32((size_t)(4 * (w->w + 4) + 16));
+    h->mem = scratch_get(s_rows + s_col + s_tab + s_pad + (size_t)nr);
+    if (!h->mem) return -1;
+    base = (uint8_t *)h->mem + 32;
+    h->rows = (int16_t *)base;
+    col = (int32_t *)(base + s_rows);
+    pad = base + s_rows + s_col + s_tab;
+    need = pad + s_pad;
+    /* When shrinking, some source rows weigh in no output row: skip them (zero weight). Else
+     * all are needed but maybe the last, which then costs one row but changes nothing. */
+    memset(need, w->dvy <= ONE, (size_t)nr);
+    for (y = ya; y < yb && w->dvy > ONE; y++) {
         int64_t v = w->v0 + (y - w->y0) * w->dvy, j = v >> FIX;
         if (j >= h->ja && j < h->jb) need[j - h->ja] = 1;
         if (((v >> (FIX - 8)) & 255) && j + 1 >= h->ja && j + 1 < h->jb) need[j + 1 - h->ja] = 1;
     }
-    for (x = 0, u = w->u0 + (h->xa - w->x0) * w->dux; x < n; x++, u += w->dux) {
-        col[2 * x] = (int32_t)(4 * ((u >> FIX) + 1)); /* index into the padded row */
-        col[2 * x + 1] = (int32_t)((u >> (FIX - 8)) & 255);
+    /* Per column: offset of the left tap in the padded row, and f; padding columns repeat the
+     * last tap with weight 0. */
+    for (x = 0, u = w->u0 + (h->xa - w->x0) * w->dux; x < np; x++, u += w->dux) {
+        if (x < n) {
+            col[2 * x] = (int32_t)(nch * ((u >> FIX) + 1));
+            col[2 * x + 1] = (int32_t)((u >> (FIX - 8)) & 255);
+        } else {
+            col[2 * x] = col[2 * x - 2];
+            col[2 * x + 1] = 0;
+        }
     }
-    memset(pad, 0, 4);
-    memset(pad + 4 * (w->w + 1), 0, 4);
+#ifdef HAVE_AVX2
+    simd = use_avx2;
+    if (simd && nch == 1) {
+        /* Each 4-column block must read within 16 bytes (true down to a scale of ~0.2). */
+        int64_t g, b, k;
+        tab = (agroup_t *)(base + s_rows + s_col);
+        for (g = 0; g < np / 16 && simd; g++) {
+            for (b = 0; b < 4; b++) {
+                const int32_t *c = col + 2 * (16 * g + 4 * b);
+                int32_t lo = c[0], hi = c[0];
+                int v = (int)(b & 1), lane = (int)(b >> 1);
+                for (k = 1; k < 4; k++) {
+                    if (c[2 * k] < lo) lo = c[2 * k];
+                    if (c[2 * k] > hi) hi = c[2 * k];
+                }
+                if (hi + 1 - lo > 15) {
+                    simd = 0;
+                    break;
+                }
+                tab[g].base[b] = lo;
+                for (k = 0; k < 4; k++) {
+                    uint8_t *q = tab[g].ctrl[v] + 16 * lane + 4 * k;
+                    int32_t f = c[2 * k + 1];
+                    q[0] = (uint8_t)(c[2 * k] - lo);
+                    q[1] = 0x80;
+                    q[2] = (uint8_t)(c[2 * k] - lo + 1);
+                    q[3] = 0x80;
+                    tab[g].wt[v][4 * lane + k] = (256 - f) | (f << 16);
+                }
+            }
+        }
+    } else if (simd) {
+        int64_t q, k;
+        wt = (int32_t *)(base + s_rows + s_col);
+        for (q = 0; q < np / 4; q++)
+            for (k = 0; k < 16; k++) {
+                int64_t c = 4 * q + (k >> 3) + ((k >> 2) & 1) * 2; /* lane order 0, 2 | 1, 3 */
+                int32_t f = col[2 * c + 1];
+                wt[16 * q + k] = (256 - f) | (f << 16);
+            }
+    }
+#endif
+    memset(pad, 0, s_pad);
     for (jj = h->ja; jj < h->jb; jj++) {
-        uint16_t *out = h->rows + (jj - h->ja) * n * nch;
+        int16_t *out = h->rows + (jj - h->ja) * h->stride;
+        const uint8_t *src = w->px + jj * w->stride;
         if (jj < 0 || jj >= w->h || !need[jj - h->ja]) {
-            memset(out, 0, sizeof(uint16_t) * (size_t)(n * nch));
+            for (x = 0; x < h->stride; x++) out[x] = (int16_t)-BIAS;
             continue;
         }
-        memcpy(pad + 4, w->px + jj * w->stride, (size_t)(4 * w->w));
-        if (nch == 1)
-            hrow_alpha(out, pad, col, n);
-        else
-            hrow_rgba(out, pad, col, n);
+        if (nch == 1) {
+#ifdef HAVE_AVX2
+            if (use_avx2) alpha_row_avx2(pad + 1, src, w->w);
+            else
+#endif
+            for (x = 0; x < w->w; x++) pad[x + 1] = src[4 * x + 3];
+#ifdef HAVE_AVX2
+            if (simd) {
+                hrow_alpha_avx2(out, pad, tab, np / 16);
+                continue;
+            }
+#endif
+            hrow_alpha(out, pad, col, np);
+        } else {
+            memcpy(pad + 4, src, (size_t)(4 * w->w));
+#ifdef HAVE_AVX2
+            if (simd) {
+                hrow_rgba_avx2(out, pad, col, wt, np / 4, bgr);
+                continue;
+            }
+#endif
+            hrow_rgba(out, pad, col, np, bgr);
+        }
     }
-    PyMem_RawFree(col);
-    PyMem_RawFree(pad);
+    (void)simd;
+    (void)wt;
+    (void)tab;
     return 0;
 }
 
 /* The two horizontally interpolated rows and the vertical weight of output row y, or 0 if the
  * row lies wholly outside the segment. */
-static int hpass_row(const warp_t *w, const hpass_t *h, int64_t y, const uint16_t **r0,
-                     const uint16_t **r1, int32_t *fy) {
-    int64_t v = w->v0 + (y - w->y0) * w->dvy, j = v >> FIX, n = h->xb - h->xa;
+static int hpass_row(const warp_t *w, const hpass_t *h, int64_t y, const int16_t **r0,
+                     const int16_t **r1, int32_t *fy) {
+    int64_t v = w->v0 + (y - w->y0) * w->dvy, j = v >> FIX;
     if (j < -1 || j > w->h - 1 || j < h->ja || j + 1 >= h->jb) return 0;
-    *r0 = h->rows + (j - h->ja) * n * h->nch;
-    *r1 = *r0 + n * h->nch;
+    *r0 = h->rows + (j - h->ja) * h->stride;
+    *r1 = *r0 + h->stride;
     *fy = (int32_t)((v >> (FIX - 8)) & 255);
     return 1;
 }
 
-static void hpass_free(hpass_t *h) { PyMem_RawFree(h->rows); }
+static void hpass_free(hpass_t *h) { scratch_put(h->mem); }
 
 static inline uint8_t div255(int32_t x) { /* round(x / 255) for 0 <= x <= 255 * 255 */
     x += 128;
@@ -345,38 +547,29 @@ static inline uint8_t div255(int32_t x) { /* round(x / 255) for 0 <= x <= 255 * 
 }
 
 /* One output row of cover(): returns the covered pixels that were 0 in c; mode 0 sets them. */
-HOT static int64_t cover_row(uint8_t *restrict c, const uint16_t *restrict r0,
-                             const uint16_t *restrict r1, int32_t fy, int64_t n, int mode) {
+HOT static int64_t cover_row(uint8_t *restrict c, const int16_t *restrict r0,
+                             const int16_t *restrict r1, int32_t fy, int64_t n, int mode) {
     int32_t gy = 256 - fy;
     uint32_t hits = 0;
     int64_t x;
     if (mode == 0) {
         for (x = 0; x < n; x++) {
-            uint8_t hit = (uint8_t)((int32_t)r0[x] * gy + (int32_t)r1[x] * fy >= COVER_MIN);
+            uint8_t hit = (uint8_t)(r0[x] * gy + r1[x] * fy >= COVER_MIN - VBIAS);
             hits += hit & (c[x] == 0);
             c[x] |= hit;
         }
     } else {
-        for (x = 0; x < n; x++)
-            hits += ((int32_t)r0[x] * gy + (int32_t)r1[x] * fy >= COVER_MIN) & (c[x] == 0);
+        for (x = 0; x < n; x++) hits += (r0[x] * gy + r1[x] * fy >= COVER_MIN - VBIAS) & (c[x] == 0);
     }
     return hits;
 }
 
-/* Vertical blend of one output row: v4 gets the rounded RGBA (bgr: colour swapped). */
-HOT static void vrow_rgba(uint8_t *restrict v4, const uint16_t *restrict r0,
-                          const uint16_t *restrict r1, int32_t fy, int64_t n, int bgr) {
+/* Vertical blend of one output row: v4 gets the rounded RGBA. */
+HOT static void vrow_rgba(uint8_t *restrict v4, const int16_t *restrict r0,
+                          const int16_t *restrict r1, int32_t fy, int64_t n) {
     int32_t gy = 256 - fy;
     int64_t i;
-    for (i = 0; i < 4 * n; i++)
-        v4[i] = (uint8_t)(((int32_t)r0[i] * gy + (int32_t)r1[i] * fy + HALF_A) >> 16);
-    if (bgr) {
-        for (i = 0; i < n; i++) {
-            uint8_t t = v4[4 * i];
-            v4[4 * i] = v4[4 * i + 2];
-            v4[4 * i + 2] = t;
-        }
-    }
+    for (i = 0; i < 4 * n; i++) v4[i] = (uint8_t)((r0[i] * gy + r1[i] * fy + VBIAS + HALF_A) >> 16);
 }
 
 /* Blend the RGBA row v4 (n pixels) into the RGB row d; mark covered pixels in m (if any).
@@ -403,6 +596,121 @@ HOT static void blend_row(uint8_t *restrict d, uint8_t *restrict m, const uint8_
     if (m)
         for (x = lo; x < hi; x++) m[x] |= (uint8_t)(v4[4 * x + 3] >= 128);
 }
+
+#ifdef HAVE_AVX2
+/* 16 pixels of cover_row; pixels whose bit is clear in count are not counted. */
+AVX2 static inline int64_t cover16_avx2(uint8_t *c, const int16_t *r0, const int16_t *r1,
+                                        __m256i wv, int mode, unsigned count) {
+    const __m256i thr = _mm256_set1_epi32(COVER_MIN - VBIAS - 1);
+    __m256i a = _mm256_loadu_si256((const __m256i *)r0);
+    __m256i b = _mm256_loadu_si256((const __m256i *)r1);
+    __m256i lo = _mm256_cmpgt_epi32(_mm256_madd_epi16(_mm256_unpacklo_epi16(a, b), wv), thr);
+    __m256i hi = _mm256_cmpgt_epi32(_mm256_madd_epi16(_mm256_unpackhi_epi16(a, b), wv), thr);
+    __m256i m16 = _mm256_packs_epi32(lo, hi);
+    __m128i hit = _mm_packs_epi16(_mm256_castsi256_si128(m16), _mm256_extracti128_si256(m16, 1));
+    __m128i cv = _mm_loadu_si128((const __m128i *)c);
+    if (mode == 0) _mm_storeu_si128((__m128i *)c, _mm_or_si128(cv, _mm_and_si128(hit, _mm_set1_epi8(1))));
+    return __builtin_popcount(
+        count & (unsigned)_mm_movemask_epi8(_mm_and_si128(hit, _mm_cmpeq_epi8(cv, _mm_setzero_si128()))));
+}
+
+AVX2 static int64_t cover_row_avx2(uint8_t *c, const int16_t *r0, const int16_t *r1, int32_t fy,
+                                   int64_t n, int mode) {
+    const __m256i wv = _mm256_set1_epi32((256 - fy) | (fy << 16));
+    int64_t x, hits = 0;
+    if (n < 16) return cover_row(c, r0, r1, fy, n, mode);
+    for (x = 0; x + 16 <= n; x += 16) hits += cover16_avx2(c + x, r0 + x, r1 + x, wv, mode, 0xFFFF);
+    if (x < n) /* the last step overlaps the previous one, whose pixels are not counted again */
+        hits += cover16_avx2(c + n - 16, r0 + n - 16, r1 + n - 16, wv, mode,
+                             0xFFFFu << (16 - (n - x)));
+    return hits;
+}
+
+/* vrow_rgba and blend_row fused, 8 pixels (24 bytes of d) per step: the vertical blend gives
+ * RGBA in 16-bit lanes, the destination's RGB is spread into the same 4-byte slots, and the
+ * result packed back. All-transparent steps are skipped (their blend would leave d as it is). */
+AVX2 static inline __m256i vert8_avx2(__m256i a, __m256i b, __m256i wv) {
+    const __m256i k = _mm256_set1_epi32(VBIAS + HALF_A);
+    return _mm256_packus_epi32(
+        _mm256_srai_epi32(_mm256_add_epi32(_mm256_madd_epi16(_mm256_unpacklo_epi16(a, b), wv), k), 16),
+        _mm256_srai_epi32(_mm256_add_epi32(_mm256_madd_epi16(_mm256_unpackhi_epi16(a, b), wv), k), 16));
+}
+
+AVX2 static inline __m256i blend4_avx2(__m256i v, __m256i d) { /* 4 pixels, 16-bit lanes */
+    const __m256i abc = _mm256_setr_epi8(6, 7, 6, 7, 6, 7, 6, 7, 14, 15, 14, 15, 14, 15, 14, 15,
+                                         6, 7, 6, 7, 6, 7, 6, 7, 14, 15, 14, 15, 14, 15, 14, 15);
+    __m256i al = _mm256_shuffle_epi8(v, abc);
+    __m256i t = _mm256_add_epi16(
+        _mm256_add_epi16(_mm256_mullo_epi16(v, al),
+                         _mm256_mullo_epi16(d, _mm256_sub_epi16(_mm256_set1_epi16(255), al))),
+        _mm256_set1_epi16(128));
+    return _mm256_srli_epi16(_mm256_add_epi16(t, _mm256_srli_epi16(t, 8)), 8);
+}
+
+/* Lane masks that clear the first pixels of a step: ZERO_FIRST + 32 - 4 k clears k pixels. */
+static const int16_t ZERO_FIRST[64] = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                       0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                       -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+                                       -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1};
+
+AVX2 static inline void paste8_avx2(uint8_t *q, uint8_t *m, const int16_t *p0, const int16_t *p1,
+                                    __m256i wv, int skip) {
+    const __m256i pack3 = _mm256_setr_epi8(0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, -1, -1, -1, -1,
+                                           0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, -1, -1, -1, -1);
+    const __m128i slot = _mm_setr_epi8(0, 1, 2, -1, 3, 4, 5, -1, 6, 7, 8, -1, 9, 10, 11, -1);
+    __m256i v0 = vert8_avx2(_mm256_loadu_si256((const __m256i *)p0),
+                            _mm256_loadu_si256((const __m256i *)p1), wv);
+    __m256i v1 = vert8_avx2(_mm256_loadu_si256((const __m256i *)(p0 + 16)),
+                            _mm256_loadu_si256((const __m256i *)(p1 + 16)), wv);
+    __m256i v8, res;
+    __m128i dlo, dhi, c0, c1;
+    if (skip) { /* pixels already pasted: RGBA 0 leaves them as they are */
+        v0 = _mm256_and_si256(v0, _mm256_loadu_si256((const __m256i *)(ZERO_FIRST + 32 - 4 * skip)));
+        v1 = _mm256_and_si256(v1, _mm256_loadu_si256((const __m256i *)(ZERO_FIRST + 48 - 4 * skip)));
+    }
+    v8 = _mm256_permute4x64_epi64(_mm256_packus_epi16(v0, v1), 0xD8); /* RGBA, 8 px */
+    if (_mm256_testz_si256(v8, _mm256_set1_epi32((int)0xFF000000u))) return;
+    if (_mm256_testc_si256(v8, _mm256_set1_epi32((int)0xFF000000u))) { /* opaque: the colour */
+        res = _mm256_shuffle_epi8(v8, pack3);
+    } else {
+        dlo = _mm_loadu_si128((const __m128i *)q);
+        dhi = _mm_loadl_epi64((const __m128i *)(q + 16));
+        v0 = blend4_avx2(v0, _mm256_cvtepu8_epi16(_mm_shuffle_epi8(dlo, slot)));
+        v1 = blend4_avx2(v1, _mm256_cvtepu8_epi16(_mm_shuffle_epi8(_mm_alignr_epi8(dhi, dlo, 12), slot)));
+        res = _mm256_shuffle_epi8(_mm256_permute4x64_epi64(_mm256_packus_epi16(v0, v1), 0xD8), pack3);
+    }
+    c0 = _mm256_castsi256_si128(res);
+    c1 = _mm256_extracti128_si256(res, 1);
+    _mm_storeu_si128((__m128i *)q, _mm_or_si128(c0, _mm_slli_si128(c1, 12)));
+    _mm_storel_epi64((__m128i *)(q + 16), _mm_srli_si128(c1, 4));
+    if (m) { /* m |= alpha >= 128: the alpha bytes' top bits */
+        const __m256i pick = _mm256_setr_epi8(3, 7, 11, 15, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+                                              -1, -1, 3, 7, 11, 15, -1, -1, -1, -1, -1, -1, -1, -1,
+                                              -1, -1, -1, -1);
+        __m256i al = _mm256_shuffle_epi8(v8, pick);
+        __m128i a8 = _mm_unpacklo_epi32(_mm256_castsi256_si128(al), _mm256_extracti128_si256(al, 1));
+        __m128i bit = _mm_and_si128(_mm_srli_epi16(a8, 7), _mm_set1_epi8(1));
+        _mm_storel_epi64((__m128i *)m, _mm_or_si128(_mm_loadl_epi64((const __m128i *)m), bit));
+    }
+}
+
+AVX2 static void paste_row_avx2(uint8_t *d, uint8_t *m, const int16_t *r0, const int16_t *r1,
+                                int32_t fy, int64_t n) {
+    const __m256i wv = _mm256_set1_epi32((256 - fy) | (fy << 16));
+    int64_t x;
+    if (n < 8) {
+        uint8_t v4[80]; /* RGBA and blend_row's scratch: 10 n bytes */
+        vrow_rgba(v4, r0, r1, fy, n);
+        blend_row(d, m, v4, n, v4 + 4 * n);
+        return;
+    }
+    for (x = 0; x + 8 <= n; x += 8)
+        paste8_avx2(d + 3 * x, m ? m + x : NULL, r0 + 4 * x, r1 + 4 * x, wv, 0);
+    if (x < n) /* the last step overlaps the previous one */
+        paste8_avx2(d + 3 * (n - 8), m ? m + n - 8 : NULL, r0 + 4 * (n - 8), r1 + 4 * (n - 8), wv,
+                    (int)(8 - (n - x)));
+}
+#endif
 
 /* ------------------------------------------------------------------------------------------ */
 
@@ -438,17 +746,23 @@ static int64_t cover_one(Py_buffer *cv, int64_t ox, int64_t oy, int mode, PyObje
     yb = w.y1 < oy + ch ? w.y1 : oy + ch;
     if (w.dvx == 0 && w.duy == 0 && xa < xb && ya < yb) {
         hpass_t hp;
-        if (hpass_init(&w, xa, xb, ya, yb, 1, &hp) < 0) {
+        if (hpass_init(&w, xa, xb, ya, yb, 1, 0, &hp) < 0) {
             PyBuffer_Release(&seg);
             PyErr_NoMemory();
             return -1;
         }
         Py_BEGIN_ALLOW_THREADS
         for (y = ya; y < yb; y++) {
-            uint8_t *restrict c = (uint8_t *)cv->buf + (y - oy) * cw - ox + hp.xa;
-            const uint16_t *restrict r0, *restrict r1;
+            uint8_t *c = (uint8_t *)cv->buf + (y - oy) * cw - ox + hp.xa;
+            const int16_t *r0, *r1;
             int32_t fy;
             if (!hpass_row(&w, &hp, y, &r0, &r1, &fy)) continue;
+#ifdef HAVE_AVX2
+            if (use_avx2) {
+                count += cover_row_avx2(c, r0, r1, fy, hp.xb - hp.xa, mode);
+                continue;
+            }
+#endif
             count += cover_row(c, r0, r1, fy, hp.xb - hp.xa, mode);
         }
         Py_END_ALLOW_THREADS
@@ -577,7 +891,7 @@ static PyObject *k_sample(PyObject *self, PyObject *const *args, Py_ssize_t narg
     yb = w.y1 < oy + hh ? w.y1 : oy + hh;
     if (w.dvx == 0 && w.duy == 0 && xa < xb && ya < yb) {
         hpass_t hp;
-        if (hpass_init(&w, xa, xb, ya, yb, 4, &hp) < 0) {
+        if (hpass_init(&w, xa, xb, ya, yb, 4, bgr, &hp) < 0) {
             PyBuffer_Release(&seg);
             PyBuffer_Release(&al);
             PyBuffer_Release(&rgb);
@@ -587,19 +901,17 @@ static PyObject *k_sample(PyObject *self, PyObject *const *args, Py_ssize_t narg
         for (y = ya; y < yb; y++) {
             uint8_t *a = (uint8_t *)al.buf + (y - oy) * ww - ox + hp.xa;
             uint8_t *q = (uint8_t *)rgb.buf + ((y - oy) * ww - ox + hp.xa) * 3;
-            const uint16_t *r0, *r1;
+            const int16_t *r0, *r1;
             int64_t n = hp.xb - hp.xa, x;
             int32_t fy, gy;
             int k;
             if (!hpass_row(&w, &hp, y, &r0, &r1, &fy)) continue;
             gy = 256 - fy;
             for (x = 0; x < n; x++) {
-                a[x] = (uint8_t)(((int32_t)r0[4 * x + 3] * gy + (int32_t)r1[4 * x + 3] * fy + HALF_A) >> 16);
-                for (k = 0; k < 3; k++) {
-                    int c = bgr ? 2 - k : k;
+                a[x] = (uint8_t)((r0[4 * x + 3] * gy + r1[4 * x + 3] * fy + VBIAS + HALF_A) >> 16);
+                for (k = 0; k < 3; k++)
                     q[3 * x + k] =
-                        (uint8_t)(((int32_t)r0[4 * x + c] * gy + (int32_t)r1[4 * x + c] * fy + HALF_A) >> 16);
-                }
+                        (uint8_t)((r0[4 * x + k] * gy + r1[4 * x + k] * fy + VBIAS + HALF_A) >> 16);
             }
         }
         Py_END_ALLOW_THREADS
@@ -678,9 +990,12 @@ static PyObject *k_paste(PyObject *self, PyObject *const *args, Py_ssize_t nargs
     if (w.dvx == 0 && w.duy == 0 && xa < xb && ya < yb) {
         hpass_t hp;
         uint8_t *v4 = NULL;
-        if (hpass_init(&w, xa, xb, ya, yb, 4, &hp) < 0 ||
-            !(v4 = (uint8_t *)PyMem_RawMalloc((size_t)(10 * (hp.xb - hp.xa) + 4)))) {
-            if (v4 == NULL && hp.rows) hpass_free(&hp);
+        int ok4 = hpass_init(&w, xa, xb, ya, yb, 4, bgr, &hp) == 0, simd = 0;
+#ifdef HAVE_AVX2
+        simd = use_avx2;
+#endif
+        if (!ok4 || !(simd || (v4 = (uint8_t *)PyMem_RawMalloc((size_t)(10 * (hp.xb - hp.xa) + 4))))) {
+            if (ok4) hpass_free(&hp);
             PyBuffer_Release(&seg);
             PyBuffer_Release(&im);
             if (mk.obj) PyBuffer_Release(&mk);
@@ -688,13 +1003,19 @@ static PyObject *k_paste(PyObject *self, PyObject *const *args, Py_ssize_t nargs
         }
         Py_BEGIN_ALLOW_THREADS
         for (y = ya; y < yb; y++) {
-            uint8_t *restrict d = (uint8_t *)im.buf + (y * ww + hp.xa) * 3;
-            uint8_t *restrict m = mk.obj ? (uint8_t *)mk.buf + y * ww + hp.xa : NULL;
-            const uint16_t *restrict r0, *restrict r1;
+            uint8_t *d = (uint8_t *)im.buf + (y * ww + hp.xa) * 3;
+            uint8_t *m = mk.obj ? (uint8_t *)mk.buf + y * ww + hp.xa : NULL;
+            const int16_t *r0, *r1;
             int64_t n = hp.xb - hp.xa;
             int32_t fy;
             if (!hpass_row(&w, &hp, y, &r0, &r1, &fy)) continue;
-            vrow_rgba(v4, r0, r1, fy, n, bgr);
+#ifdef HAVE_AVX2
+            if (simd) {
+                paste_row_avx2(d, m, r0, r1, fy, n);
+                continue;
+            }
+#endif
+            vrow_rgba(v4, r0, r1, fy, n);
             blend_row(d, m, v4, n, v4 + 4 * n);
         }
         Py_END_ALLOW_THREADS
@@ -750,4 +1071,10 @@ static struct PyModuleDef module = {
     "Compiled kernels that warp, threshold, count and blend object segments.", -1, methods,
 };
 
-PyMODINIT_FUNC PyInit__segment_kernels(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__segment_kernels(void) {
+#ifdef HAVE_AVX2
+    __builtin_cpu_init();
+    use_avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("popcnt");
+#endif
+    return PyModule_Create(&module);
+}

@@ -94,6 +94,9 @@ CASES = [
     (23, 31, 0.8, 0.8, -0.17, True),
     (1, 1, 3.0, 3.0, 0.0, False),
     (5, 2, 7.5, 7.5, 0.05, False),
+    (30, 90, 0.15, 0.3, 0.0, True),  # strong shrink, flipped
+    (12, 60, 2.2, 0.7, 0.0, True),  # wide, flipped, shrunk vertically
+    (50, 7, 0.45, 1.9, 0.0, False),  # narrow: fewer columns than a vector step
 ]
 
 
@@ -212,3 +215,32 @@ def test_bad_arguments_raise():
         K.paste(np.zeros((10, 10, 3), np.uint8), np.zeros((9, 10), np.uint8), False, rgba, *seg)
     with pytest.raises(ValueError, match="rgb"):
         K.sample(np.zeros((3, 3), np.uint8), np.zeros((3, 4, 3), np.uint8), 0, 0, False, rgba, *seg)
+
+
+@pytest.mark.parametrize("flip", [False, True])
+@pytest.mark.parametrize("k", [0.9, 1.3, 4.7])
+def test_patches_clipped_on_all_sides(k, flip):
+    """Patches larger than the image and the canvas, and masks that already hold values."""
+    rng = np.random.default_rng(int(k * 10) + flip)
+    rgba = _segment(rng, 37, 45)
+    args = (22.5, 18.5, k, k * 1.1, 20.3, 16.6, 0.0, flip)
+    alpha = np.empty((34, 41), np.uint8)
+    rgb = np.empty((34, 41, 3), np.uint8)
+    K.sample(alpha, rgb, 0, 0, False, rgba, *args)
+    ref_a, ref_rgb = reference(rgba, args, (0, 0, 41, 34))
+    assert np.array_equal(alpha, ref_a) and np.array_equal(rgb, ref_rgb)
+    covered = alpha >= 128
+    canvas = (rng.random((26, 33)) < 0.3).astype(np.uint8)
+    before = canvas.copy()
+    inside = covered[4:30, 3:36]
+    assert K.cover(canvas, 3, 4, 1, rgba, *args) == int((inside & (before == 0)).sum())
+    assert K.cover(canvas, 3, 4, 0, rgba, *args) == int((inside & (before == 0)).sum())
+    assert np.array_equal(canvas, before | inside)
+    image = rng.integers(0, 256, (34, 41, 3)).astype(np.uint8)
+    mask = rng.integers(0, 4, (34, 41)).astype(np.uint8)
+    out, m = image.copy(), mask.copy()
+    K.paste(out, m, True, rgba, *args)
+    a = alpha.astype(np.int64)[..., None]
+    expected = (rgb[..., ::-1] * a + image.astype(np.int64) * (255 - a) + 127) // 255
+    assert np.array_equal(out, expected.astype(np.uint8))
+    assert np.array_equal(m, mask | covered)
