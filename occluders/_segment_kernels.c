@@ -19,6 +19,7 @@
  *   cover_all(canvas, ox, oy, mode, [seg, ...]) -> int
  *   sample(alpha, rgb, x0, y0, bgr, *seg) -> None
  *   paste(image, mask, bgr, *seg) -> None
+ *   paste_all(image, mask, bgr, [seg, ...]) -> None
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -942,47 +943,15 @@ static PyObject *k_sample(PyObject *self, PyObject *const *args, Py_ssize_t narg
     Py_RETURN_NONE;
 }
 
-/* paste(image, mask, bgr, *seg): alpha-blend the segment into an (H, W, 3) uint8 image in
- * place; if mask (an (H, W) uint8 array) is not None, also set it to 1 where covered. */
-static PyObject *k_paste(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
-    Py_buffer im, mk, seg;
+/* Blend one segment (the nine arguments at segargs) into the (H, W, 3) uint8 image im in place;
+ * if mk is not NULL (an (H, W) uint8 plane), also set it to 1 where covered. 0, or -1 on error. */
+static int paste_one(Py_buffer *im, Py_buffer *mk, int bgr, PyObject *const *segargs) {
+    Py_buffer seg;
     warp_t w;
-    int ok, bgr;
-    int64_t hh, ww, xa, xb, ya, yb, y;
-    mk.obj = NULL;
-    if (nargs != 12) {
-        PyErr_SetString(PyExc_TypeError, "paste() takes 12 arguments");
-        return NULL;
-    }
-    bgr = PyObject_IsTrue(args[2]);
-    if (bgr < 0) return NULL;
-    if (get_plane(args[0], &im, 3, 3, "image") < 0) return NULL;
-    if (im.shape[2] != 3) {
-        PyErr_SetString(PyExc_ValueError, "image must have 3 channels");
-        PyBuffer_Release(&im);
-        return NULL;
-    }
-    hh = im.shape[0];
-    ww = im.shape[1];
-    if (args[1] != Py_None) {
-        if (get_plane(args[1], &mk, 2, 2, "mask") < 0) {
-            PyBuffer_Release(&im);
-            return NULL;
-        }
-        if (mk.shape[0] != hh || mk.shape[1] != ww) {
-            PyErr_SetString(PyExc_ValueError, "mask must have the image's (H, W)");
-            PyBuffer_Release(&mk);
-            PyBuffer_Release(&im);
-            return NULL;
-        }
-    }
-    ok = parse_segment(args + 3, &seg, &w);
-    if (ok <= 0) {
-        PyBuffer_Release(&im);
-        if (mk.obj) PyBuffer_Release(&mk);
-        if (ok < 0) return NULL;
-        Py_RETURN_NONE;
-    }
+    int ok;
+    int64_t hh = im->shape[0], ww = im->shape[1], xa, xb, ya, yb, y;
+    ok = parse_segment(segargs, &seg, &w);
+    if (ok <= 0) return ok;
     xa = w.x0 > 0 ? w.x0 : 0;
     xb = w.x1 < ww ? w.x1 : ww;
     ya = w.y0 > 0 ? w.y0 : 0;
@@ -997,14 +966,13 @@ static PyObject *k_paste(PyObject *self, PyObject *const *args, Py_ssize_t nargs
         if (!ok4 || !(simd || (v4 = (uint8_t *)PyMem_RawMalloc((size_t)(10 * (hp.xb - hp.xa) + 4))))) {
             if (ok4) hpass_free(&hp);
             PyBuffer_Release(&seg);
-            PyBuffer_Release(&im);
-            if (mk.obj) PyBuffer_Release(&mk);
-            return PyErr_NoMemory();
+            PyErr_NoMemory();
+            return -1;
         }
         Py_BEGIN_ALLOW_THREADS
         for (y = ya; y < yb; y++) {
-            uint8_t *d = (uint8_t *)im.buf + (y * ww + hp.xa) * 3;
-            uint8_t *m = mk.obj ? (uint8_t *)mk.buf + y * ww + hp.xa : NULL;
+            uint8_t *d = (uint8_t *)im->buf + (y * ww + hp.xa) * 3;
+            uint8_t *m = (mk != NULL) ? (uint8_t *)mk->buf + y * ww + hp.xa : NULL;
             const int16_t *r0, *r1;
             int64_t n = hp.xb - hp.xa;
             int32_t fy;
@@ -1022,14 +990,12 @@ static PyObject *k_paste(PyObject *self, PyObject *const *args, Py_ssize_t nargs
         PyMem_RawFree(v4);
         hpass_free(&hp);
         PyBuffer_Release(&seg);
-        PyBuffer_Release(&im);
-        if (mk.obj) PyBuffer_Release(&mk);
-        Py_RETURN_NONE;
+        return 0;
     }
     Py_BEGIN_ALLOW_THREADS
     for (y = ya; y < yb && xa < xb; y++) {
-        uint8_t *d = (uint8_t *)im.buf + y * ww * 3;
-        uint8_t *m = mk.obj ? (uint8_t *)mk.buf + y * ww : NULL;
+        uint8_t *d = (uint8_t *)im->buf + y * ww * 3;
+        uint8_t *m = (mk != NULL) ? (uint8_t *)mk->buf + y * ww : NULL;
         row_t r;
         int64_t x, u, v;
         int k;
@@ -1047,8 +1013,75 @@ static PyObject *k_paste(PyObject *self, PyObject *const *args, Py_ssize_t nargs
     }
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&seg);
+    return 0;
+}
+
+/* Parse paste()'s image, mask and bgr (args[0..2]); mk->obj is NULL when the mask is None. */
+static int paste_args(PyObject *const *args, Py_buffer *im, Py_buffer *mk, int *bgr) {
+    mk->obj = NULL;
+    *bgr = PyObject_IsTrue(args[2]);
+    if (*bgr < 0) return -1;
+    if (get_plane(args[0], im, 3, 3, "image") < 0) return -1;
+    if (im->shape[2] != 3) {
+        PyErr_SetString(PyExc_ValueError, "image must have 3 channels");
+        PyBuffer_Release(im);
+        return -1;
+    }
+    if (args[1] != Py_None) {
+        if (get_plane(args[1], mk, 2, 2, "mask") < 0) {
+            PyBuffer_Release(im);
+            return -1;
+        }
+        if (mk->shape[0] != im->shape[0] || mk->shape[1] != im->shape[1]) {
+            PyErr_SetString(PyExc_ValueError, "mask must have the image's (H, W)");
+            PyBuffer_Release(mk);
+            PyBuffer_Release(im);
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* paste(image, mask, bgr, *seg): alpha-blend the segment into an (H, W, 3) uint8 image in
+ * place; if mask (an (H, W) uint8 array) is not None, also set it to 1 where covered. */
+static PyObject *k_paste(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    Py_buffer im, mk;
+    int bgr, rc;
+    if (nargs != 12) {
+        PyErr_SetString(PyExc_TypeError, "paste() takes 12 arguments");
+        return NULL;
+    }
+    if (paste_args(args, &im, &mk, &bgr) < 0) return NULL;
+    rc = paste_one(&im, mk.obj ? &mk : NULL, bgr, args + 3);
     PyBuffer_Release(&im);
     if (mk.obj) PyBuffer_Release(&mk);
+    if (rc < 0) return NULL;
+    Py_RETURN_NONE;
+}
+
+/* paste_all(image, mask, bgr, segments): paste() for each 9-tuple of a list, in order. */
+static PyObject *k_paste_all(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    Py_buffer im, mk;
+    int bgr, rc = 0;
+    Py_ssize_t i, n;
+    if (nargs != 4 || !PyList_Check(args[3])) {
+        PyErr_SetString(PyExc_TypeError, "paste_all() takes an image, a mask, bgr and a list");
+        return NULL;
+    }
+    if (paste_args(args, &im, &mk, &bgr) < 0) return NULL;
+    n = PyList_GET_SIZE(args[3]);
+    for (i = 0; i < n && rc == 0; i++) {
+        PyObject *t = PyList_GET_ITEM(args[3], i);
+        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 9) {
+            PyErr_SetString(PyExc_TypeError, "each segment must be a 9-tuple");
+            rc = -1;
+        } else {
+            rc = paste_one(&im, mk.obj ? &mk : NULL, bgr, &PyTuple_GET_ITEM(t, 0));
+        }
+    }
+    PyBuffer_Release(&im);
+    if (mk.obj) PyBuffer_Release(&mk);
+    if (rc < 0) return NULL;
     Py_RETURN_NONE;
 }
 
@@ -1063,6 +1096,8 @@ static PyMethodDef methods[] = {
      "sample(alpha, rgb, x0, y0, bgr, *segment): warped alpha and colour of a window"},
     {"paste", (PyCFunction)(void (*)(void))k_paste, METH_FASTCALL,
      "paste(image, mask, bgr, *segment): alpha-blend into an (H, W, 3) uint8 image in place"},
+    {"paste_all", (PyCFunction)(void (*)(void))k_paste_all, METH_FASTCALL,
+     "paste_all(image, mask, bgr, segments): paste() for each 9-tuple of a list, in order"},
     {NULL, NULL, 0, NULL},
 };
 

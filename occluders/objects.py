@@ -143,14 +143,20 @@ class Segment(Shape):
         if not k > 0 or k * min(h, w) < 0.25 or not math.isfinite(k):
             return None
         m = min(math.ceil(math.log2(_MIN_MAGNIFICATION / k)), 30)
+        level = self._level(m)
+        d = float(1 << m)  # a level-m pixel is exactly a d x d block of stored pixels
+        ax, ay = (self.anchor[0] + 0.5) / d, (self.anchor[1] + 0.5) / d
+        return (level, ax, ay, k * d, k * d, self.cx, self.cy, angle, self.flip)
+
+    def _level(self, m: int) -> np.ndarray:
+        """Return the segment reduced 2**m times by area averaging (levels are cached)."""
+        if m == 0:
+            return self.rgba
         level = self._levels.get(m)
         if level is None:
-            size = _level_size(self.rgba.shape, m)
-            level = cv2.resize(self.rgba, size, interpolation=cv2.INTER_AREA)
+            level = _halve(self._level(m - 1))
             self._levels[m] = level
-        gx, gy = level.shape[1] / w, level.shape[0] / h
-        ax, ay = (self.anchor[0] + 0.5) * gx, (self.anchor[1] + 0.5) * gy
-        return (level, ax, ay, k / gx, k / gy, self.cx, self.cy, angle, self.flip)
+        return level
 
     def _key(self, scale: float) -> tuple[float, float]:
         return self.fixed if self.fixed is not None else (scale, 0.0)
@@ -242,12 +248,9 @@ class Segment(Shape):
         if not canvas.flags.c_contiguous:
             super().draw_group(shapes, canvas, scale, ox, oy)
             return
-        args = []
-        for seg in shapes:
-            a = seg._warp(seg.fixed if seg.fixed is not None else (scale, 0.0))  # type: ignore[attr-defined]
-            if a is not None:
-                args.append(a)
-        _kernels.cover_all(canvas, ox, oy, 0, args)
+        free = (scale, 0.0)
+        warps = [s._warp(free if s.fixed is None else s.fixed) for s in shapes]  # type: ignore[attr-defined]
+        _kernels.cover_all(canvas, ox, oy, 0, [a for a in warps if a is not None])
 
     def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
         extent = self._extent(scale)
@@ -300,9 +303,16 @@ class Segment(Shape):
         self.fixed = None
 
 
-def _level_size(shape: tuple[int, ...], m: int) -> tuple[int, int]:
-    d = float(1 << m)
-    return max(math.floor(shape[1] / d + 0.5), 1), max(math.floor(shape[0] / d + 0.5), 1)
+def _halve(rgba: np.ndarray) -> np.ndarray:
+    """Average 2x2 blocks (ceil(h / 2) x ceil(w / 2)); odd sides get a transparent row or column.
+
+    With even sides OpenCV's area interpolation takes its fast path (some 10x faster than
+    for a non-integer factor), and each output pixel is exactly one 2x2 block.
+    """
+    h, w = rgba.shape[:2]
+    if h % 2 or w % 2:
+        rgba = cv2.copyMakeBorder(rgba, 0, h % 2, 0, w % 2, cv2.BORDER_CONSTANT, value=0)
+    return cv2.resize(rgba, (rgba.shape[1] // 2, rgba.shape[0] // 2), interpolation=cv2.INTER_AREA)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -490,9 +500,16 @@ class Objects(Occluder):
         # count is already in the mask; the kernels sample the same alpha, so they agree).
         solution = solve(layout, box, degree, self.tolerance, mask, outside=False)
         out = image.copy()
-        for i, seg in enumerate(layout.shapes):
-            scale = solution.fine_scale if i == layout.fine else solution.scale
-            seg.paste(out, scale, self.bgr, mask)  # type: ignore[attr-defined]
+        shapes: tuple[Segment, ...] = layout.shapes  # type: ignore[assignment]
+        scales = [solution.scale] * len(shapes)
+        if layout.fine is not None:
+            scales[layout.fine] = solution.fine_scale
+        if out.dtype == np.uint8 and out.ndim == 3 and out.shape[2] == 3:
+            warps = [seg._warp(seg._key(s)) for seg, s in zip(shapes, scales, strict=True)]
+            _kernels.paste_all(out, mask, self.bgr, [a for a in warps if a is not None])
+        else:
+            for seg, s in zip(shapes, scales, strict=True):
+                seg.paste(out, s, self.bgr, mask)
         achieved = solution.covered / box_area(box)
         return Occlusion(out, mask.view(np.bool_), achieved, box, degree, self.name)
 

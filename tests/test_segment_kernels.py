@@ -244,3 +244,23 @@ def test_patches_clipped_on_all_sides(k, flip):
     expected = (rgb[..., ::-1] * a + image.astype(np.int64) * (255 - a) + 127) // 255
     assert np.array_equal(out, expected.astype(np.uint8))
     assert np.array_equal(m, mask | covered)
+
+
+def test_paste_all_is_paste_in_order():
+    rng = np.random.default_rng(5)
+    first, second = _segment(rng, 23, 31), _segment(rng, 17, 12)
+    a = (first, 15.5, 11.5, 1.3, 1.3, 30.2, 28.7, 0.0, False)
+    b = (second, 6.0, 8.0, 2.1, 2.1, 38.0, 33.0, 0.08, True)  # tilted: the general path
+    image = rng.integers(0, 256, (64, 72, 3)).astype(np.uint8)
+    one, mask_one = image.copy(), np.zeros((64, 72), np.uint8)
+    K.paste(one, mask_one, True, *a)
+    K.paste(one, mask_one, True, *b)
+    both, mask_both = image.copy(), np.zeros((64, 72), np.uint8)
+    K.paste_all(both, mask_both, True, [a, b])
+    assert np.array_equal(both, one) and np.array_equal(mask_both, mask_one)
+    K.paste_all(both, None, False, [])  # nothing to paste: nothing changes
+    assert np.array_equal(both, one)
+    with pytest.raises(TypeError, match="9-tuple"):
+        K.paste_all(both, None, False, [a[:3]])
+    with pytest.raises(TypeError, match="list"):
+        K.paste_all(both, None, False, (a,))
