@@ -32,8 +32,6 @@ from .occluder import Occluder, register
 from .occlusion import Box, Occlusion, box_area
 
 _MIN_MAGNIFICATION = 0.5  # bilinear warps shrink by at most 2x; below, a reduced level is used
-_CACHE = 4  # kernel arguments remembered per segment (the search revisits its last scales)
-_MISS = object()
 
 FIT_ANGLES = tuple(math.radians(a) for a in (3.0, -3.0, 6.0, -6.0, 10.0, -10.0))
 """Tilts (radians) :meth:`Segment.fit` tries, in order, when scaling alone misses the degree."""
@@ -83,7 +81,8 @@ class Segment(Shape):
     """
 
     __slots__ = (
-        "_cache",
+        "_ax",
+        "_ay",
         "_levels",
         "anchor",
         "clip",
@@ -113,29 +112,18 @@ class Segment(Shape):
         self.cx, self.cy, self.factor = cx, cy, factor
         self.anchor, self.flip, self.clip, self.tolerance = anchor, flip, clip, tolerance
         self.area = opaque * factor * factor
+        self._ax, self._ay = anchor[0] + 0.5, anchor[1] + 0.5  # continuous coordinates
         self.fixed: tuple[float, float] | None = None  # (scale, angle) set by fit()
-        self._levels: dict[int, np.ndarray] = {}
-        self._cache: dict[tuple[float, float], tuple[Any, ...] | None] = {}
+        self._levels: dict[int, np.ndarray] | None = None  # reduced copies, made when needed
 
     # -- geometry ---------------------------------------------------------------------------
 
     def _warp(self, key: tuple[float, float]) -> tuple[Any, ...] | None:
         """Return the kernels' segment arguments at ``key = (scale, angle)``, or None if empty."""
-        cache = self._cache
-        args = cache.get(key, _MISS)
-        if args is not _MISS:
-            return args
-        scale, angle = key
-        k = self.factor * scale
+        k = self.factor * key[0]
         if k >= _MIN_MAGNIFICATION and k < math.inf:  # the common case: the stored segment
-            ax, ay = self.anchor
-            args = (self.rgba, ax + 0.5, ay + 0.5, k, k, self.cx, self.cy, angle, self.flip)
-        else:
-            args = self._reduced(k, angle)
-        if len(cache) >= _CACHE:
-            del cache[next(iter(cache))]
-        cache[key] = args
-        return args
+            return (self.rgba, self._ax, self._ay, k, k, self.cx, self.cy, key[1], self.flip)
+        return self._reduced(k, key[1])
 
     def _reduced(self, k: float, angle: float) -> tuple[Any, ...] | None:
         """Kernel arguments for a magnification ``k`` below 0.5: from a reduced level."""
@@ -152,6 +140,8 @@ class Segment(Shape):
         """Return the segment reduced 2**m times by area averaging (levels are cached)."""
         if m == 0:
             return self.rgba
+        if self._levels is None:
+            self._levels = {}
         level = self._levels.get(m)
         if level is None:
             level = _halve(self._level(m - 1))
@@ -461,8 +451,9 @@ class Objects(Occluder):
 
     def _layout(self, rng: np.random.Generator, box: Box, clip: Box | None) -> Layout:
         n = int(rng.integers(self.count[0], self.count[1] + 1))
-        picks = rng.integers(0, len(self.bank), n)
-        u = rng.random((n, 4)).tolist()
+        draws = rng.random((n, 5))  # position (2), size, flip, which segment
+        picks = (draws[:, 4] * len(self.bank)).astype(np.intp)
+        u = draws[:, :4].tolist()
         meta = self._meta[picks].tolist()
         pixels = self.bank.read_many(picks.tolist())  # copies: workers keep no mapped pages
         bx0, by0, bx1, by1 = box
@@ -479,7 +470,7 @@ class Objects(Occluder):
             factor = unit * ((lo + (hi - lo) * c) / hi) / math.sqrt(opaque)
             seg = Segment(
                 rgba, bx0 + a * bw, by0 + b * bh, factor, (int(ax), int(ay)), int(opaque),
-                flip=flip and f < 0.5, clip=clip, tolerance=tol,
+                flip and f < 0.5, clip, tol,
             )  # fmt: skip
             shapes.append(seg)
             reach = max(reach, max(inradius - 1.0, 0.5) * factor)  # opaque radius at scale 1
