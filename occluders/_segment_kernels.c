@@ -264,8 +264,11 @@ typedef struct {
     int64_t xa, xb;  /* output columns with any tap inside the segment */
     int64_t ja, jb;  /* source rows held, ja .. jb - 1 (rows -1 and h are zero) */
     int nch;         /* channels held per column: 1 (alpha) or 4 (RGBA) */
+    int trim;        /* xr is set (else every row spans all columns) */
     int64_t stride;  /* int16 values per held row (columns rounded up to PADX) */
     int16_t *rows;   /* (jb - ja) rows of horizontally interpolated taps, minus BIAS */
+    int32_t *xr;     /* per held row: the columns [xr[0], xr[1]) (of 0 .. xb - xa) whose taps
+                      * touch its nonzero alphas; all columns when not trimmed */
     void *mem;       /* scratch block (scratch_get) holding rows and the per-call tables */
 } hpass_t;
 
@@ -311,6 +314,37 @@ AVX2 static void alpha_row_avx2(uint8_t *dst, const uint8_t *src, int64_t w) {
         _mm_storel_epi64((__m128i *)(dst + i), _mm256_castsi256_si128(v));
     }
     for (; i < w; i++) dst[i] = src[4 * i + 3];
+}
+
+/* alpha_extent, 8 pixels per step from each end. */
+AVX2 static inline unsigned alpha_bits_avx2(const uint8_t *src) { /* bit 4 i + 3: alpha i != 0 */
+    __m256i v = _mm256_loadu_si256((const __m256i *)src);
+    return ~(unsigned)_mm256_movemask_epi8(_mm256_cmpeq_epi8(v, _mm256_setzero_si256())) &
+           0x88888888u;
+}
+
+AVX2 static int alpha_extent_avx2(const uint8_t *src, int64_t w, int64_t *a, int64_t *b) {
+    int64_t i, k;
+    unsigned m;
+    for (i = 0; i + 8 <= w; i += 8)
+        if ((m = alpha_bits_avx2(src + 4 * i)) != 0) {
+            i += __builtin_ctz(m) >> 2;
+            goto found;
+        }
+    for (; i < w; i++)
+        if (src[4 * i + 3]) goto found;
+    return 0;
+found:
+    *a = i;
+    for (k = w; k - 8 >= i; k -= 8)
+        if ((m = alpha_bits_avx2(src + 4 * (k - 8))) != 0) {
+            *b = k - 8 + ((31 - __builtin_clz(m)) >> 2);
+            return 1;
+        }
+    for (k--; !src[4 * k + 3]; k--) /* stops at i */
+        ;
+    *b = k;
+    return 1;
 }
 
 AVX2 static void hrow_alpha_avx2(int16_t *out, const uint8_t *arow, const agroup_t *t,
@@ -394,13 +428,30 @@ static void scratch_put(void *p) {
     PyMem_RawFree(p);
 }
 
+/* The source columns [*a, *b] that hold a row's nonzero alphas; 0 if none. Scanning in from
+ * both ends stops early: segments are mostly opaque inside their transparent margins. */
+static int alpha_extent(const uint8_t *src, int64_t w, int64_t *a, int64_t *b) {
+    int64_t i = 0, k = w - 1;
+#ifdef HAVE_AVX2
+    if (use_avx2) return alpha_extent_avx2(src, w, a, b);
+#endif
+    while (i < w && !src[4 * i + 3]) i++;
+    if (i == w) return 0;
+    while (!src[4 * k + 3]) k--;
+    *a = i;
+    *b = k;
+    return 1;
+}
+
 /* Fill h for output columns [xa, xb) and rows [ya, yb); alpha only (nch 1) or all channels
- * (bgr: red and blue swapped). */
+ * (bgr: red and blue swapped). With trim (callers for which zero alpha changes nothing), a
+ * row is interpolated only at the columns where it or a neighbour row touches nonzero alpha
+ * (hpass_row hands out no others), so transparent margins cost neither pass. */
 static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64_t yb, int nch,
-                      int bgr, hpass_t *h) {
+                      int bgr, int trim, hpass_t *h) {
     int64_t t0 = 0, t1 = xb - xa, n, np, nr, x, u, jj, y;
-    size_t s_rows, s_col, s_tab, s_pad;
-    int32_t *col, *wt = NULL;
+    size_t s_rows, s_col, s_tab, s_pad, s_xr, s_first;
+    int32_t *col, *wt = NULL, *first;
     uint8_t *base, *pad, *need;
     agroup_t *tab = NULL;
     int simd = 0;
@@ -414,6 +465,7 @@ static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64
     if (h->jb > w->h + 1) h->jb = w->h + 1;
     if (h->jb < h->ja) h->jb = h->ja;
     h->nch = nch;
+    h->trim = trim;
     n = h->xb - h->xa;
     np = (n + PADX - 1) / PADX * PADX;
     nr = h->jb - h->ja;
@@ -422,13 +474,17 @@ static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64
     s_col = ALIGN32(sizeof(int32_t) * (size_t)(2 * np));
     s_tab = ALIGN32(nch == 1 ? sizeof(agroup_t) * (size_t)(np / 16) : sizeof(int32_t) * (size_t)(4 * np));
     s_pad = ALIGN32((size_t)(4 * (w->w + 4) + 16));
-    h->mem = scratch_get(s_rows + s_col + s_tab + s_pad + (size_t)nr);
+    s_xr = ALIGN32(sizeof(int32_t) * (size_t)(2 * nr));
+    s_first = trim ? ALIGN32(sizeof(int32_t) * (size_t)(w->w + 3)) : 0;
+    h->mem = scratch_get(s_rows + s_col + s_tab + s_pad + s_xr + s_first + (size_t)nr);
     if (!h->mem) return -1;
     base = (uint8_t *)h->mem + 32;
     h->rows = (int16_t *)base;
     col = (int32_t *)(base + s_rows);
     pad = base + s_rows + s_col + s_tab;
-    need = pad + s_pad;
+    h->xr = (int32_t *)(pad + s_pad);
+    first = (int32_t *)(pad + s_pad + s_xr);
+    need = pad + s_pad + s_xr + s_first;
     /* When shrinking, some source rows weigh in no output row: skip them (zero weight). Else
      * all are needed but maybe the last, which then costs one row but changes nothing. */
     memset(need, w->dvy <= ONE, (size_t)nr);
@@ -439,42 +495,37 @@ static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64
     }
     /* Per column: offset of the left tap in the padded row, and f; padding columns repeat the
      * last tap with weight 0. */
-    for (x = 0, u = w->u0 + (h->xa - w->x0) * w->dux; x < np; x++, u += w->dux) {
-        if (x < n) {
-            col[2 * x] = (int32_t)(nch * ((u >> FIX) + 1));
-            col[2 * x + 1] = (int32_t)((u >> (FIX - 8)) & 255);
-        } else {
-            col[2 * x] = col[2 * x - 2];
-            col[2 * x + 1] = 0;
-        }
+    for (x = 0, u = w->u0 + (h->xa - w->x0) * w->dux; x < n; x++, u += w->dux) {
+        col[2 * x] = (int32_t)(nch * ((u >> FIX) + 1));
+        col[2 * x + 1] = (int32_t)((u >> (FIX - 8)) & 255);
+    }
+    for (; x < np; x++) {
+        col[2 * x] = col[2 * n - 2];
+        col[2 * x + 1] = 0;
     }
 #ifdef HAVE_AVX2
     simd = use_avx2;
     if (simd && nch == 1) {
-        /* Each 4-column block must read within 16 bytes (true down to a scale of ~0.2). */
+        /* Each 4-column block must read within 16 bytes (true down to a scale of ~0.2). The
+         * offsets are monotonic, so a block's ends bound it. */
         int64_t g, b, k;
         tab = (agroup_t *)(base + s_rows + s_col);
         for (g = 0; g < np / 16 && simd; g++) {
             for (b = 0; b < 4; b++) {
                 const int32_t *c = col + 2 * (16 * g + 4 * b);
-                int32_t lo = c[0], hi = c[0];
+                int32_t lo = c[0] < c[6] ? c[0] : c[6], hi = c[0] ^ c[6] ^ lo;
                 int v = (int)(b & 1), lane = (int)(b >> 1);
-                for (k = 1; k < 4; k++) {
-                    if (c[2 * k] < lo) lo = c[2 * k];
-                    if (c[2 * k] > hi) hi = c[2 * k];
-                }
+                uint8_t *q = tab[g].ctrl[v] + 16 * lane;
                 if (hi + 1 - lo > 15) {
                     simd = 0;
                     break;
                 }
                 tab[g].base[b] = lo;
-                for (k = 0; k < 4; k++) {
-                    uint8_t *q = tab[g].ctrl[v] + 16 * lane + 4 * k;
+                for (k = 0; k < 4; k++) { /* pshufb picks bytes o, o + 1 (0x80: zero) */
+                    uint32_t o = (uint32_t)(c[2 * k] - lo);
                     int32_t f = c[2 * k + 1];
-                    q[0] = (uint8_t)(c[2 * k] - lo);
-                    q[1] = 0x80;
-                    q[2] = (uint8_t)(c[2 * k] - lo + 1);
-                    q[3] = 0x80;
+                    o = o | 0x80008000u | (o + 1) << 16; /* little-endian, as x86 is */
+                    memcpy(q + 4 * k, &o, 4);
                     tab[g].wt[v][4 * lane + k] = (256 - f) | (f << 16);
                 }
             }
@@ -490,13 +541,64 @@ static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64
             }
     }
 #endif
+    /* Columns each row touches with nonzero alpha (empty: [n, 0), so that hulls are min/max).
+     * floor(u) is monotonic in the column, so first[i + 2] (i in -2 .. w) is the first column
+     * with floor(u) >= i (<= i when dux < 0), and those of source columns [a, b] are an
+     * interval, floor(u) in [a - 1, b]. */
+    u = w->u0 + (h->xa - w->x0) * w->dux;
+    if (trim) {
+        int64_t i;
+        x = 0;
+        if (w->dux >= 0)
+            for (i = -2; i <= w->w; i++) {
+                while (x < n && (u + x * w->dux) >> FIX < i) x++;
+                first[i + 2] = (int32_t)x;
+            }
+        else
+            for (i = w->w; i >= -2; i--) {
+                while (x < n && (u + x * w->dux) >> FIX > i) x++;
+                first[i + 2] = (int32_t)x;
+            }
+    }
+    for (jj = h->ja; jj < h->jb && trim; jj++) {
+        int32_t *r = h->xr + 2 * (jj - h->ja);
+        int64_t a, b, s0 = 0, s1 = 0;
+        if (jj >= 0 && jj < w->h && need[jj - h->ja] &&
+            alpha_extent(w->px + jj * w->stride, w->w, &a, &b)) {
+            s0 = first[w->dux >= 0 ? a + 1 : b + 2];
+            s1 = first[w->dux >= 0 ? b + 3 : a];
+        }
+        if (s1 > s0) {
+            r[0] = (int32_t)s0;
+            r[1] = (int32_t)s1;
+        } else {
+            r[0] = (int32_t)n;
+            r[1] = 0;
+        }
+    }
     memset(pad, 0, s_pad);
     for (jj = h->ja; jj < h->jb; jj++) {
         int16_t *out = h->rows + (jj - h->ja) * h->stride;
         const uint8_t *src = w->px + jj * w->stride;
-        if (jj < 0 || jj >= w->h || !need[jj - h->ja]) {
+        const int32_t *r = h->xr + 2 * (jj - h->ja);
+        int64_t lo = 0, hi = np;
+        if (jj < 0 || jj >= w->h) { /* the zero rows either side */
             for (x = 0; x < h->stride; x++) out[x] = (int16_t)-BIAS;
             continue;
+        }
+        if (!need[jj - h->ja]) continue; /* hpass_row never hands it out */
+        if (trim) { /* the hull of this row's and its neighbours' columns */
+            lo = r[0];
+            hi = r[1];
+            if (jj > h->ja) {
+                if (r[-2] < lo) lo = r[-2];
+                if (r[-1] > hi) hi = r[-1];
+            }
+            if (jj + 1 < h->jb) {
+                if (r[2] < lo) lo = r[2];
+                if (r[3] > hi) hi = r[3];
+            }
+            if (hi <= lo) continue;
         }
         if (nch == 1) {
 #ifdef HAVE_AVX2
@@ -506,20 +608,21 @@ static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64
             for (x = 0; x < w->w; x++) pad[x + 1] = src[4 * x + 3];
 #ifdef HAVE_AVX2
             if (simd) {
-                hrow_alpha_avx2(out, pad, tab, np / 16);
+                hrow_alpha_avx2(out + lo / 16 * 16, pad, tab + lo / 16, (hi + 15) / 16 - lo / 16);
                 continue;
             }
 #endif
-            hrow_alpha(out, pad, col, np);
+            hrow_alpha(out + lo, pad, col + 2 * lo, hi - lo);
         } else {
             memcpy(pad + 4, src, (size_t)(4 * w->w));
 #ifdef HAVE_AVX2
             if (simd) {
-                hrow_rgba_avx2(out, pad, col, wt, np / 4, bgr);
+                hrow_rgba_avx2(out + lo / 4 * 16, pad, col + lo / 4 * 8, wt + lo / 4 * 16,
+                               (hi + 3) / 4 - lo / 4, bgr);
                 continue;
             }
 #endif
-            hrow_rgba(out, pad, col, np, bgr);
+            hrow_rgba(out + 4 * lo, pad, col + 2 * lo, hi - lo, bgr);
         }
     }
     (void)simd;
@@ -528,16 +631,30 @@ static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64
     return 0;
 }
 
-/* The two horizontally interpolated rows and the vertical weight of output row y, or 0 if the
- * row lies wholly outside the segment. */
-static int hpass_row(const warp_t *w, const hpass_t *h, int64_t y, const int16_t **r0,
-                     const int16_t **r1, int32_t *fy) {
-    int64_t v = w->v0 + (y - w->y0) * w->dvy, j = v >> FIX;
+/* The two horizontally interpolated rows and the vertical weight of output row y, and the
+ * columns [*lo, *hi) to process; 0 if there are none. When fy is 0 the second row weighs
+ * nothing and is the first again, so that rows of weight 0 everywhere are never read. */
+static inline int hpass_row(const warp_t *w, const hpass_t *h, int64_t y, const int16_t **r0,
+                     const int16_t **r1, int32_t *fy, int64_t *lo, int64_t *hi) {
+    int64_t v = w->v0 + (y - w->y0) * w->dvy, j = v >> FIX, k = j - h->ja;
+    const int32_t *r = h->xr + 2 * k;
+    int32_t a, b, f;
     if (j < -1 || j > w->h - 1 || j < h->ja || j + 1 >= h->jb) return 0;
-    *r0 = h->rows + (j - h->ja) * h->stride;
-    *r1 = *r0 + h->stride;
-    *fy = (int32_t)((v >> (FIX - 8)) & 255);
-    return 1;
+    *r0 = h->rows + k * h->stride;
+    *fy = f = (int32_t)((v >> (FIX - 8)) & 255);
+    *r1 = *r0 + (f ? h->stride : 0); /* fy is 0 in no pattern a branch predicts: select */
+    if (!h->trim) {
+        *lo = 0;
+        *hi = h->xb - h->xa;
+        return 1;
+    }
+    a = r[0];
+    b = r[1];
+    if (f && r[2] < a) a = r[2];
+    if (f && r[3] > b) b = r[3];
+    *lo = a;
+    *hi = b;
+    return b > a;
 }
 
 static void hpass_free(hpass_t *h) { scratch_put(h->mem); }
@@ -664,14 +781,16 @@ AVX2 static inline void paste8_avx2(uint8_t *q, uint8_t *m, const int16_t *p0, c
     __m256i v1 = vert8_avx2(_mm256_loadu_si256((const __m256i *)(p0 + 16)),
                             _mm256_loadu_si256((const __m256i *)(p1 + 16)), wv);
     __m256i v8, res;
-    __m128i dlo, dhi, c0, c1;
+    __m128i dlo, dhi, c0, c1, bit = _mm_set1_epi8(1);
+    int opaque;
     if (skip) { /* pixels already pasted: RGBA 0 leaves them as they are */
         v0 = _mm256_and_si256(v0, _mm256_loadu_si256((const __m256i *)(ZERO_FIRST + 32 - 4 * skip)));
         v1 = _mm256_and_si256(v1, _mm256_loadu_si256((const __m256i *)(ZERO_FIRST + 48 - 4 * skip)));
     }
     v8 = _mm256_permute4x64_epi64(_mm256_packus_epi16(v0, v1), 0xD8); /* RGBA, 8 px */
     if (_mm256_testz_si256(v8, _mm256_set1_epi32((int)0xFF000000u))) return;
-    if (_mm256_testc_si256(v8, _mm256_set1_epi32((int)0xFF000000u))) { /* opaque: the colour */
+    opaque = _mm256_testc_si256(v8, _mm256_set1_epi32((int)0xFF000000u));
+    if (opaque) { /* the colour */
         res = _mm256_shuffle_epi8(v8, pack3);
     } else {
         dlo = _mm_loadu_si128((const __m128i *)q);
@@ -684,15 +803,15 @@ AVX2 static inline void paste8_avx2(uint8_t *q, uint8_t *m, const int16_t *p0, c
     c1 = _mm256_extracti128_si256(res, 1);
     _mm_storeu_si128((__m128i *)q, _mm_or_si128(c0, _mm_slli_si128(c1, 12)));
     _mm_storel_epi64((__m128i *)(q + 16), _mm_srli_si128(c1, 4));
-    if (m) { /* m |= alpha >= 128: the alpha bytes' top bits */
+    if (m && !opaque) { /* m |= alpha >= 128: the alpha bytes' top bits (else all set) */
         const __m256i pick = _mm256_setr_epi8(3, 7, 11, 15, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
                                               -1, -1, 3, 7, 11, 15, -1, -1, -1, -1, -1, -1, -1, -1,
                                               -1, -1, -1, -1);
         __m256i al = _mm256_shuffle_epi8(v8, pick);
         __m128i a8 = _mm_unpacklo_epi32(_mm256_castsi256_si128(al), _mm256_extracti128_si256(al, 1));
-        __m128i bit = _mm_and_si128(_mm_srli_epi16(a8, 7), _mm_set1_epi8(1));
-        _mm_storel_epi64((__m128i *)m, _mm_or_si128(_mm_loadl_epi64((const __m128i *)m), bit));
+        bit = _mm_and_si128(_mm_srli_epi16(a8, 7), bit);
     }
+    if (m) _mm_storel_epi64((__m128i *)m, _mm_or_si128(_mm_loadl_epi64((const __m128i *)m), bit));
 }
 
 AVX2 static void paste_row_avx2(uint8_t *d, uint8_t *m, const int16_t *r0, const int16_t *r1,
@@ -747,7 +866,7 @@ static int64_t cover_one(Py_buffer *cv, int64_t ox, int64_t oy, int mode, PyObje
     yb = w.y1 < oy + ch ? w.y1 : oy + ch;
     if (w.dvx == 0 && w.duy == 0 && xa < xb && ya < yb) {
         hpass_t hp;
-        if (hpass_init(&w, xa, xb, ya, yb, 1, 0, &hp) < 0) {
+        if (hpass_init(&w, xa, xb, ya, yb, 1, 0, 0, &hp) < 0) {
             PyBuffer_Release(&seg);
             PyErr_NoMemory();
             return -1;
@@ -757,14 +876,15 @@ static int64_t cover_one(Py_buffer *cv, int64_t ox, int64_t oy, int mode, PyObje
             uint8_t *c = (uint8_t *)cv->buf + (y - oy) * cw - ox + hp.xa;
             const int16_t *r0, *r1;
             int32_t fy;
-            if (!hpass_row(&w, &hp, y, &r0, &r1, &fy)) continue;
+            int64_t lo, hi;
+            if (!hpass_row(&w, &hp, y, &r0, &r1, &fy, &lo, &hi)) continue;
 #ifdef HAVE_AVX2
             if (use_avx2) {
-                count += cover_row_avx2(c, r0, r1, fy, hp.xb - hp.xa, mode);
+                count += cover_row_avx2(c + lo, r0 + lo, r1 + lo, fy, hi - lo, mode);
                 continue;
             }
 #endif
-            count += cover_row(c, r0, r1, fy, hp.xb - hp.xa, mode);
+            count += cover_row(c + lo, r0 + lo, r1 + lo, fy, hi - lo, mode);
         }
         Py_END_ALLOW_THREADS
         hpass_free(&hp);
@@ -892,7 +1012,7 @@ static PyObject *k_sample(PyObject *self, PyObject *const *args, Py_ssize_t narg
     yb = w.y1 < oy + hh ? w.y1 : oy + hh;
     if (w.dvx == 0 && w.duy == 0 && xa < xb && ya < yb) {
         hpass_t hp;
-        if (hpass_init(&w, xa, xb, ya, yb, 4, bgr, &hp) < 0) {
+        if (hpass_init(&w, xa, xb, ya, yb, 4, bgr, 0, &hp) < 0) {
             PyBuffer_Release(&seg);
             PyBuffer_Release(&al);
             PyBuffer_Release(&rgb);
@@ -903,10 +1023,10 @@ static PyObject *k_sample(PyObject *self, PyObject *const *args, Py_ssize_t narg
             uint8_t *a = (uint8_t *)al.buf + (y - oy) * ww - ox + hp.xa;
             uint8_t *q = (uint8_t *)rgb.buf + ((y - oy) * ww - ox + hp.xa) * 3;
             const int16_t *r0, *r1;
-            int64_t n = hp.xb - hp.xa, x;
+            int64_t n, x, lo;
             int32_t fy, gy;
             int k;
-            if (!hpass_row(&w, &hp, y, &r0, &r1, &fy)) continue;
+            if (!hpass_row(&w, &hp, y, &r0, &r1, &fy, &lo, &n)) continue; /* untrimmed: lo 0 */
             gy = 256 - fy;
             for (x = 0; x < n; x++) {
                 a[x] = (uint8_t)((r0[4 * x + 3] * gy + r1[4 * x + 3] * fy + VBIAS + HALF_A) >> 16);
@@ -959,7 +1079,7 @@ static int paste_one(Py_buffer *im, Py_buffer *mk, int bgr, PyObject *const *seg
     if (w.dvx == 0 && w.duy == 0 && xa < xb && ya < yb) {
         hpass_t hp;
         uint8_t *v4 = NULL;
-        int ok4 = hpass_init(&w, xa, xb, ya, yb, 4, bgr, &hp) == 0, simd = 0;
+        int ok4 = hpass_init(&w, xa, xb, ya, yb, 4, bgr, 1, &hp) == 0, simd = 0;
 #ifdef HAVE_AVX2
         simd = use_avx2;
 #endif
@@ -971,12 +1091,16 @@ static int paste_one(Py_buffer *im, Py_buffer *mk, int bgr, PyObject *const *seg
         }
         Py_BEGIN_ALLOW_THREADS
         for (y = ya; y < yb; y++) {
-            uint8_t *d = (uint8_t *)im->buf + (y * ww + hp.xa) * 3;
-            uint8_t *m = (mk != NULL) ? (uint8_t *)mk->buf + y * ww + hp.xa : NULL;
             const int16_t *r0, *r1;
-            int64_t n = hp.xb - hp.xa;
+            int64_t lo, hi, n;
             int32_t fy;
-            if (!hpass_row(&w, &hp, y, &r0, &r1, &fy)) continue;
+            uint8_t *d, *m;
+            if (!hpass_row(&w, &hp, y, &r0, &r1, &fy, &lo, &hi)) continue;
+            d = (uint8_t *)im->buf + (y * ww + hp.xa + lo) * 3;
+            m = (mk != NULL) ? (uint8_t *)mk->buf + y * ww + hp.xa + lo : NULL;
+            r0 += 4 * lo;
+            r1 += 4 * lo;
+            n = hi - lo;
 #ifdef HAVE_AVX2
             if (simd) {
                 paste_row_avx2(d, m, r0, r1, fy, n);

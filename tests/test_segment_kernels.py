@@ -264,3 +264,49 @@ def test_paste_all_is_paste_in_order():
         K.paste_all(both, None, False, [a[:3]])
     with pytest.raises(TypeError, match="list"):
         K.paste_all(both, None, False, (a,))
+
+
+def _margined(rng, h, w):
+    """Alpha with transparent margins, empty rows and columns, a lone pixel and colour under
+    zero alpha: paste works only where some tap touches nonzero alpha."""
+    rgba = rng.integers(0, 256, (h, w, 4)).astype(np.uint8)
+    a = np.zeros((h, w), np.uint8)
+    rows, cols = slice(h // 5, h - h // 4), slice(w // 3, w - 2)
+    a[rows, cols] = rng.integers(1, 256, (rows.stop - rows.start, cols.stop - cols.start))
+    a[h // 2, :] = 0  # an empty row inside
+    a[:, w // 2] = 0  # and an empty column
+    a[1, 1] = 200  # a lone pixel in the margin
+    rgba[..., 3] = a
+    return rgba
+
+
+@pytest.mark.parametrize(
+    "k, ky, flip",
+    [
+        (1.0, 1.0, False),
+        (1.3, 1.3, True),
+        (3.7, 2.2, False),
+        (0.55, 0.6, True),
+        (0.2, 0.35, False),
+        (6.0, 0.5, True),
+    ],
+)
+def test_paste_of_transparent_margins_is_what_sample_gives(k, ky, flip):
+    rng = np.random.default_rng(int(k * 100 + ky * 10 + flip))
+    for h, w in ((21, 37), (9, 5), (40, 70)):
+        rgba = _margined(rng, h, w)
+        args = (float(rng.uniform(0, w)), float(rng.uniform(0, h)), k, ky,
+                float(rng.uniform(20, 70)), float(rng.uniform(20, 70)), 0.0, flip)  # fmt: skip
+        alpha = np.empty((96, 100), np.uint8)
+        rgb = np.empty((96, 100, 3), np.uint8)
+        K.sample(alpha, rgb, 0, 0, False, rgba, *args)
+        image = rng.integers(0, 256, (96, 100, 3)).astype(np.uint8)
+        mask = rng.integers(0, 3, (96, 100)).astype(np.uint8)
+        out, m = image.copy(), mask.copy()
+        K.paste(out, m, False, rgba, *args)
+        a = alpha.astype(np.int64)[..., None]
+        expected = (rgb * a + image.astype(np.int64) * (255 - a) + 127) // 255
+        assert np.array_equal(out, expected.astype(np.uint8))
+        assert np.array_equal(m, mask | (alpha >= 128))
+        canvas = np.zeros((96, 100), np.uint8)
+        assert K.cover(canvas, 0, 0, 0, rgba, *args) == int((alpha >= 128).sum())
