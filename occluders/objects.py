@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
@@ -238,9 +238,16 @@ class Segment(Shape):
         if not canvas.flags.c_contiguous:
             super().draw_group(shapes, canvas, scale, ox, oy)
             return
-        free = (scale, 0.0)
-        warps = [s._warp(free if s.fixed is None else s.fixed) for s in shapes]  # type: ignore[attr-defined]
-        _kernels.cover_all(canvas, ox, oy, 0, [a for a in warps if a is not None])
+        args = []
+        for s in cast("Sequence[Segment]", shapes):  # _warp inlined for the common case
+            k = s.factor * scale
+            if s.fixed is None and _MIN_MAGNIFICATION <= k < math.inf:
+                args.append((s.rgba, s._ax, s._ay, k, k, s.cx, s.cy, 0.0, s.flip))
+            else:
+                a = s._warp((scale, 0.0) if s.fixed is None else s.fixed)
+                if a is not None:
+                    args.append(a)
+        _kernels.cover_all(canvas, ox, oy, 0, args)
 
     def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
         extent = self._extent(scale)
