@@ -15,7 +15,8 @@ of VOC 2012's segmented size (2,913 segmented images of 500x375 with 1-4 objects
    uniform over the image, float alpha blend, truncation to uint8) and albumentations'
    CoarseDropout (1-8 holes), in the same run; and a plain OpenCV pasting of 1-7 segments
    without degree control (one ``cv2.resize`` and one uint8 OpenCV blend each, corner uniform
-   in the image), the least a Python pasting built on OpenCV calls does.
+   in the image), the least a Python pasting built on OpenCV calls does;
+5. where an ``occ.Objects`` occlusion spends its time (layout, controller, kernels).
 
     python benchmarks/bench_voc.py [--work DIR] [--images 2913] [--skip-extract]
 """
@@ -192,6 +193,78 @@ def throughput(bank_path: Path, n_images: int, repeats: int, degree: float) -> N
     for name, r, s, e in rows:
         err, share = ("–", "–") if e is None else (f"{e.max():.4f}", f"{np.mean(e <= 0.005):.1%}")
         print(f"| {name} | {r:,.0f} | {s:,.0f} | {r / ref:.2f} | {r / cd:.2f} | {err} | {share} |")
+
+
+def breakdown(bank_path: Path, n_images: int, repeats: int, degree: float) -> None:
+    """Print where an ``occ.Objects`` occlusion spends its time, in microseconds per image.
+
+    The parts of ``Objects._occlude`` are run one after the other with a timer around each:
+    the layout (random draws, reading the segments), the controller (``solve``; of it, the
+    coverage kernels), and the paste of all segments; "call" is the rest of ``objects(...)``
+    (validation, the copy of the image, the result).
+    """
+    from occluders import _segment_kernels as kernels
+    from occluders import control
+    from occluders.occlusion import Occlusion, box_area
+
+    objects = Objects(SegmentBank(bank_path))
+    images = make_images(n_images, 0)
+    clock = time.perf_counter
+    parts = dict.fromkeys(("layout", "solve", "coverage kernels", "paste kernel", "renders"), 0.0)
+    cover_all = kernels.cover_all
+
+    def timed_cover_all(*args):
+        t = clock()
+        count = cover_all(*args)
+        parts["coverage kernels"] += clock() - t
+        return count
+
+    def occlude(image, box, degree, rng):
+        h, w = image.shape[:2]
+        t0 = clock()
+        layout = objects._layout(rng, box, (0, 0, w, h))
+        t1 = clock()
+        mask = np.zeros((h, w), np.uint8)
+        solution = control.solve(layout, box, degree, objects.tolerance, mask, outside=False)
+        t2 = clock()
+        out = image.copy()
+        scales = [solution.scale] * len(layout.shapes)
+        if layout.fine is not None:
+            scales[layout.fine] = solution.fine_scale
+        warps = [seg._warp(seg._key(s)) for seg, s in zip(layout.shapes, scales, strict=True)]
+        t3 = clock()
+        kernels.paste_all(out, mask, False, [a for a in warps if a is not None])
+        parts["layout"] += t1 - t0
+        parts["solve"] += t2 - t1
+        parts["renders"] += solution.evaluations
+        parts["paste kernel"] += clock() - t3
+        return Occlusion(out, mask.view(np.bool_), solution.covered / box_area(box), box,
+                         degree, objects.name)  # fmt: skip
+
+    objects._occlude = occlude  # the same steps as Objects._occlude, timed
+    kernels.cover_all = timed_cover_all
+    try:
+        rng = np.random.default_rng(0)
+        for im in images[:50]:
+            objects(im, BOX, degree=degree, rng=rng)
+        for k in parts:
+            parts[k] = 0.0
+        t = clock()
+        for _ in range(repeats):
+            for im in images:
+                objects(im, BOX, degree=degree, rng=rng)
+        total = (clock() - t) / (repeats * len(images)) * 1e6
+    finally:
+        kernels.cover_all = cover_all
+    per = {k: v / (repeats * len(images)) * 1e6 for k, v in parts.items()}
+    renders = parts["renders"] / (repeats * len(images))
+    rest = total - per["layout"] - per["solve"] - per["paste kernel"]
+    print(
+        f"occ.Objects at degree {degree}, microseconds per image (timers add a little): "
+        f"total {total:.0f} = layout {per['layout']:.0f} + solve {per['solve']:.0f} "
+        f"(coverage kernels {per['coverage kernels']:.0f}) + paste kernel "
+        f"{per['paste kernel']:.0f} + call {rest:.0f}; {renders:.2f} renders per image"
+    )
 
 
 # -- bank open time and worker memory -----------------------------------------------------------
@@ -374,6 +447,7 @@ def main() -> None:
     open_time(bank)
     worker_memory(bank, args.workers, 400)
     throughput(bank, args.throughput_images, args.repeats, 0.3)
+    breakdown(bank, args.throughput_images, args.repeats, 0.3)
     print(f"# load average at end {load_average()}")
 
 
