@@ -476,8 +476,21 @@ class SegmentBank(Sequence):
         data = self._data.read(o, h * w * 4)
         return np.frombuffer(data, np.uint8).reshape(h, w, 4)
 
-    def read_many(self, js: Iterable[int]) -> list[np.ndarray]:
-        """Like :meth:`read_at` for several segments of the view (no bounds checks)."""
+    def read_many(self, indices: Sequence[int]) -> list[np.ndarray]:
+        """Return private copies of several segments' pixels, in order (see :meth:`read`).
+
+        Raises
+        ------
+        IndexError
+            If an index is not in ``[0, len(self))``.
+        """
+        js = [int(j) for j in indices]
+        if js and (min(js) < 0 or max(js) >= len(self._rows)):
+            raise IndexError(f"segment indices must be in [0, {len(self._rows)}); got {indices!r}")
+        return self.read_many_at(js)
+
+    def read_many_at(self, js: Iterable[int]) -> list[np.ndarray]:
+        """Like :meth:`read_many` for view indices known to be valid (no checks)."""
         if not hasattr(os, "pread"):  # pragma: no cover (Windows)
             return [self.rgba_at(j).copy() for j in js]
         offset, height, width, read = self._offset, self._height, self._width, self._data.read

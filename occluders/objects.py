@@ -462,7 +462,7 @@ class Objects(Occluder):
         picks = (draws[:, 4] * len(self.bank)).astype(np.intp)
         u = draws[:, :4].tolist()
         meta = self._meta[picks].tolist()
-        pixels = self.bank.read_many(picks.tolist())  # copies: workers keep no mapped pages
+        pixels = self.bank.read_many_at(picks.tolist())  # copies: workers keep no mapped pages
         bx0, by0, bx1, by1 = box
         bw, bh = bx1 - bx0, by1 - by0
         diag = math.hypot(bw, bh)

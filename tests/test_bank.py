@@ -80,6 +80,10 @@ def test_roundtrip_and_indexing(bank_path):
     assert not any(np.shares_memory(m, bank[j]) for m, j in zip(many, order, strict=True))
     cats = SegmentBank(path, classes="cat")  # view indices, not bank rows
     assert np.array_equal(cats.read_many([1])[0], arrays[2])
+    assert cats.read_many([]) == []
+    for bad in ([3], [-1]):
+        with pytest.raises(IndexError, match="segment indices"):
+            cats.read_many(bad)
     assert [x.shape for x in bank] == [a.shape for a in arrays]
     assert not bank[0].flags.writeable
     with pytest.raises(ValueError):
