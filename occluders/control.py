@@ -94,9 +94,10 @@ class _Canvas:
         """Draw every shape at ``scale`` from scratch; return the covered pixels."""
         work, ox, oy = self.work, self.ox, self.oy
         work.fill(0)
-        self.layout.draw(work, scale, ox, oy)
+        turned = self.layout.draw(work, scale, ox, oy)
         self.evaluations += 1
-        return covered_pixels(work)
+        # From a cleared canvas, the pixels the drawing turned on are all it covers.
+        return covered_pixels(work) if turned is None else turned
 
     def prepare_fine(self, scale: float) -> int:
         """Draw all shapes but the fine one at ``scale``, keep that base; return its coverage."""

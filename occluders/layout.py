@@ -53,13 +53,16 @@ class Shape(ABC):
     @classmethod
     def draw_group(
         cls, shapes: Sequence[Shape], canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0
-    ) -> None:
+    ) -> int | None:
         """Draw ``shapes`` (all of this class) at ``scale``, as :meth:`draw` one by one would.
 
-        A class whose shapes draw faster together (one compiled call) overrides this.
+        A class whose shapes draw faster together (one compiled call) overrides this; it may
+        return how many canvas pixels it turned from 0 to 1 (else None), which saves the
+        controller a count.
         """
         for shape in shapes:
             shape.draw(canvas, scale, ox, oy)
+        return None
 
     fits_in_box: bool = False
     """True if :meth:`fit` is implemented; a fitted shape stays inside the box."""
@@ -364,14 +367,15 @@ class Layout:
         ox: int = 0,
         oy: int = 0,
         skip: int | None = None,
-    ) -> None:
+    ) -> int | None:
         """Draw every shape (but the one at index ``skip``) at ``scale``; see :meth:`Shape.draw`.
 
-        Shapes all of one class are drawn by its :meth:`Shape.draw_group`.
+        Shapes all of one class are drawn by its :meth:`Shape.draw_group`, whose count of
+        pixels turned from 0 to 1 is returned when it gives one (else None).
         """
         shapes = self.shapes if skip is None else self.shapes[:skip] + self.shapes[skip + 1 :]
         if self._group is not None:
-            self._group.draw_group(shapes, canvas, scale, ox, oy)
-        else:
-            for shape in shapes:
-                shape.draw(canvas, scale, ox, oy)
+            return self._group.draw_group(shapes, canvas, scale, ox, oy)
+        for shape in shapes:
+            shape.draw(canvas, scale, ox, oy)
+        return None

@@ -234,10 +234,9 @@ class Segment(Shape):
         scale: float,
         ox: int = 0,
         oy: int = 0,
-    ) -> None:
+    ) -> int | None:
         if not canvas.flags.c_contiguous:
-            super().draw_group(shapes, canvas, scale, ox, oy)
-            return
+            return super().draw_group(shapes, canvas, scale, ox, oy)
         args = []
         for s in cast("Sequence[Segment]", shapes):  # _warp inlined for the common case
             k = s.factor * scale
@@ -247,7 +246,7 @@ class Segment(Shape):
                 a = s._warp((scale, 0.0) if s.fixed is None else s.fixed)
                 if a is not None:
                     args.append(a)
-        _kernels.cover_all(canvas, ox, oy, 0, args)
+        return _kernels.cover_all(canvas, ox, oy, 0, args)
 
     def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
         extent = self._extent(scale)
