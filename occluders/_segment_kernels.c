@@ -302,48 +302,76 @@ HOT static void hrow_rgba(int16_t *restrict out, const uint8_t *restrict prow,
 }
 
 #ifdef HAVE_AVX2
+/* 32 pixels per step (shift the alpha down, pack twice, put the dwords back in order), then 8;
+ * the last step overlaps the previous one, rewriting the same bytes, so no scalar tail. */
 AVX2 static void alpha_row_avx2(uint8_t *dst, const uint8_t *src, int64_t w) {
     const __m256i pick = _mm256_setr_epi8(3, 7, 11, 15, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
                                           -1, -1, 3, 7, 11, 15, -1, -1, -1, -1, -1, -1, -1, -1,
                                           -1, -1, -1, -1);
     const __m256i join = _mm256_setr_epi32(0, 4, 0, 0, 0, 0, 0, 0);
+    const __m256i order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
     int64_t i;
-    for (i = 0; i + 8 <= w; i += 8) {
-        __m256i v = _mm256_loadu_si256((const __m256i *)(src + 4 * i));
+    if (w < 8) {
+        for (i = 0; i < w; i++) dst[i] = src[4 * i + 3];
+        return;
+    }
+    for (i = 0; i + 32 <= w; i += 32) {
+        const __m256i *q = (const __m256i *)(src + 4 * i);
+        __m256i ab = _mm256_packus_epi32(_mm256_srli_epi32(_mm256_loadu_si256(q), 24),
+                                         _mm256_srli_epi32(_mm256_loadu_si256(q + 1), 24));
+        __m256i cd = _mm256_packus_epi32(_mm256_srli_epi32(_mm256_loadu_si256(q + 2), 24),
+                                         _mm256_srli_epi32(_mm256_loadu_si256(q + 3), 24));
+        _mm256_storeu_si256((__m256i *)(dst + i),
+                            _mm256_permutevar8x32_epi32(_mm256_packus_epi16(ab, cd), order));
+    }
+    for (;; i += 8) {
+        __m256i v;
+        if (i + 8 > w) {
+            if (i == w) break;
+            i = w - 8;
+        }
+        v = _mm256_loadu_si256((const __m256i *)(src + 4 * i));
         v = _mm256_permutevar8x32_epi32(_mm256_shuffle_epi8(v, pick), join);
         _mm_storel_epi64((__m128i *)(dst + i), _mm256_castsi256_si128(v));
+        if (i + 8 == w) break;
     }
-    for (; i < w; i++) dst[i] = src[4 * i + 3];
 }
 
-/* alpha_extent, 8 pixels per step from each end. */
-AVX2 static inline unsigned alpha_bits_avx2(const uint8_t *src) { /* bit 4 i + 3: alpha i != 0 */
-    __m256i v = _mm256_loadu_si256((const __m256i *)src);
-    return ~(unsigned)_mm256_movemask_epi8(_mm256_cmpeq_epi8(v, _mm256_setzero_si256())) &
-           0x88888888u;
+/* alpha_extent: a bitmap of the nonzero alphas, 64 pixels per word, read without branching on
+ * the pixels (rows' margins vary, so scans that stop early mispredict). */
+AVX2 static inline uint64_t alpha_nz8_avx2(const uint8_t *src) { /* bit i: alpha i != 0 */
+    __m256i v = _mm256_and_si256(_mm256_loadu_si256((const __m256i *)src),
+                                 _mm256_set1_epi32((int)0xFF000000u));
+    return ~(unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(
+               _mm256_cmpeq_epi32(v, _mm256_setzero_si256()))) & 0xFFu;
 }
 
 AVX2 static int alpha_extent_avx2(const uint8_t *src, int64_t w, int64_t *a, int64_t *b) {
-    int64_t i, k;
-    unsigned m;
-    for (i = 0; i + 8 <= w; i += 8)
-        if ((m = alpha_bits_avx2(src + 4 * i)) != 0) {
-            i += __builtin_ctz(m) >> 2;
-            goto found;
+    int64_t i, k, e, lo = -1, hi = -1;
+    if (w < 8) {
+        for (i = 0; i < w; i++)
+            if (src[4 * i + 3]) {
+                if (lo < 0) lo = i;
+                hi = i;
+            }
+    } else {
+        for (i = 0; i < w; i += 64) {
+            uint64_t m = 0;
+            e = i + 64 < w ? i + 64 : w;
+            for (k = i; k + 8 <= e; k += 8) m |= alpha_nz8_avx2(src + 4 * k) << (k - i);
+            if (k < e) { /* the last 8 pixels; those before i were in the previous word */
+                uint64_t t = alpha_nz8_avx2(src + 4 * (e - 8));
+                m |= e - 8 >= i ? t << (e - 8 - i) : t >> (i - (e - 8));
+            }
+            if (m) {
+                if (lo < 0) lo = i + __builtin_ctzll(m);
+                hi = i + 63 - __builtin_clzll(m);
+            }
         }
-    for (; i < w; i++)
-        if (src[4 * i + 3]) goto found;
-    return 0;
-found:
-    *a = i;
-    for (k = w; k - 8 >= i; k -= 8)
-        if ((m = alpha_bits_avx2(src + 4 * (k - 8))) != 0) {
-            *b = k - 8 + ((31 - __builtin_clz(m)) >> 2);
-            return 1;
-        }
-    for (k--; !src[4 * k + 3]; k--) /* stops at i */
-        ;
-    *b = k;
+    }
+    if (lo < 0) return 0;
+    *a = lo;
+    *b = hi;
     return 1;
 }
 
@@ -614,15 +642,16 @@ static int hpass_init(const warp_t *w, int64_t xa, int64_t xb, int64_t ya, int64
 #endif
             hrow_alpha(out + lo, pad, col + 2 * lo, hi - lo);
         } else {
+            const uint8_t *prow = pad;
             memcpy(pad + 4, src, (size_t)(4 * w->w));
 #ifdef HAVE_AVX2
             if (simd) {
-                hrow_rgba_avx2(out + lo / 4 * 16, pad, col + lo / 4 * 8, wt + lo / 4 * 16,
+                hrow_rgba_avx2(out + lo / 4 * 16, prow, col + lo / 4 * 8, wt + lo / 4 * 16,
                                (hi + 3) / 4 - lo / 4, bgr);
                 continue;
             }
 #endif
-            hrow_rgba(out + 4 * lo, pad, col + 2 * lo, hi - lo, bgr);
+            hrow_rgba(out + 4 * lo, prow, col + 2 * lo, hi - lo, bgr);
         }
     }
     (void)simd;

@@ -310,3 +310,32 @@ def test_paste_of_transparent_margins_is_what_sample_gives(k, ky, flip):
         assert np.array_equal(m, mask | (alpha >= 128))
         canvas = np.zeros((96, 100), np.uint8)
         assert K.cover(canvas, 0, 0, 0, rgba, *args) == int((alpha >= 128).sum())
+
+
+@pytest.mark.parametrize("w", [1, 5, 7, 8, 9, 31, 32, 33, 40, 63, 64, 65, 71, 72, 96, 127, 129])
+def test_row_widths_across_vector_steps(w):
+    """Source widths around the row passes' vector steps (8 and 32 pixels for the alpha row,
+    64-pixel words for the alpha extent), with alpha only near one end or the other."""
+    rng = np.random.default_rng(w)
+    h = 6
+    rgba = rng.integers(0, 256, (h, w, 4)).astype(np.uint8)
+    rgba[..., 3] = 0
+    rgba[0, w - 1, 3] = 255  # only the last pixel
+    rgba[1, 0, 3] = 255  # only the first
+    rgba[2, :, 3] = rng.integers(0, 256, w)
+    rgba[3, min(63, w - 1), 3] = 200  # the last of a 64-pixel word
+    rgba[4, min(64, w - 1), 3] = 200  # the first of the next
+    for k, flip in ((1.0, False), (1.3, True), (0.7, False)):
+        args = (w / 2, h / 2, k, 2.0, 70.0, 20.0, 0.0, flip)
+        ww = int(w * k) + 140
+        alpha, rgb = reference(rgba, args, (0, 0, ww, 40))
+        canvas = np.zeros((40, ww), np.uint8)
+        assert K.cover(canvas, 0, 0, 0, rgba, *args) == int((alpha >= 128).sum())
+        assert np.array_equal(canvas, (alpha >= 128).astype(np.uint8))
+        image = rng.integers(0, 256, (40, ww, 3)).astype(np.uint8)
+        out, m = image.copy(), np.zeros((40, ww), np.uint8)
+        K.paste(out, m, False, rgba, *args)
+        a = alpha.astype(np.int64)[..., None]
+        expected = (rgb * a + image.astype(np.int64) * (255 - a) + 127) // 255
+        assert np.array_equal(out, expected.astype(np.uint8))
+        assert np.array_equal(m, (alpha >= 128).astype(np.uint8))
