@@ -159,23 +159,20 @@ def throughput(bank_path: Path, n_images: int, repeats: int, degree: float) -> N
             None,
         )
     )
-    rng = np.random.default_rng(0)
-    rate, sd = time_passes(
-        lambda im, i: objects(im, BOX, degree=degree, rng=rng).image, images, repeats
-    )
-    errors = np.array(
-        [abs(objects(im, BOX, degree=degree, rng=i).degree - degree) for i, im in enumerate(images)]
-    )
-    rows.append((f"occ.Objects(bank), degree {degree}", rate, sd, errors))
+
+    def occluding(occluder: Objects):
+        rng = np.random.default_rng(0)
+        return lambda im, i: occluder(im, BOX, degree=degree, rng=rng).image
+
     loose = Objects(bank, tolerance=0.005)  # what the contract asks; the default is 0.002
-    rng = np.random.default_rng(0)
-    rate, sd = time_passes(
-        lambda im, i: loose(im, BOX, degree=degree, rng=rng).image, images, repeats
-    )
-    errors = np.array(
-        [abs(loose(im, BOX, degree=degree, rng=i).degree - degree) for i, im in enumerate(images)]
-    )
-    rows.append((f"occ.Objects(bank, tolerance=0.005), degree {degree}", rate, sd, errors))
+    for label, occluder in (("occ.Objects(bank)", objects),
+                            ("occ.Objects(bank, tolerance=0.005)", loose)):  # fmt: skip
+        rate, sd = time_passes(occluding(occluder), images, repeats)
+        errors = np.array(
+            [abs(occluder(im, BOX, degree=degree, rng=i).degree - degree)
+             for i, im in enumerate(images)]
+        )  # fmt: skip
+        rows.append((f"{label}, degree {degree}", rate, sd, errors))
     ref = rows[2][1]
     cd = rows[1][1]
     h, w, area = bank.column("height"), bank.column("width"), bank.column("area")

@@ -879,6 +879,15 @@ static PyObject *k_geometry(PyObject *self, PyObject *const *args, Py_ssize_t na
                          (long long)w.y1);
 }
 
+/* Clip the patch box of w to the window [ox, ox + ww) x [oy, oy + hh): *xa.. *yb. */
+static void clip_window(const warp_t *w, int64_t ox, int64_t oy, int64_t ww, int64_t hh,
+                        int64_t *xa, int64_t *xb, int64_t *ya, int64_t *yb) {
+    *xa = w->x0 > ox ? w->x0 : ox;
+    *xb = w->x1 < ox + ww ? w->x1 : ox + ww;
+    *ya = w->y0 > oy ? w->y0 : oy;
+    *yb = w->y1 < oy + hh ? w->y1 : oy + hh;
+}
+
 /* Draw (mode 0) or count (mode 1) one segment into the canvas cv, whose pixel [0, 0] is image
  * pixel (ox, oy): mode 0 sets covered pixels to 1 and returns how many were 0 before; mode 1
  * returns how many covered pixels are 0 in the canvas, writing nothing. -1 on error. */
@@ -889,10 +898,7 @@ static int64_t cover_one(Py_buffer *cv, int64_t ox, int64_t oy, int mode, PyObje
     int64_t cw = cv->shape[1], ch = cv->shape[0], xa, xb, ya, yb, y, count = 0;
     ok = parse_segment(args, &seg, &w);
     if (ok <= 0) return ok;
-    xa = w.x0 > ox ? w.x0 : ox;
-    xb = w.x1 < ox + cw ? w.x1 : ox + cw;
-    ya = w.y0 > oy ? w.y0 : oy;
-    yb = w.y1 < oy + ch ? w.y1 : oy + ch;
+    clip_window(&w, ox, oy, cw, ch, &xa, &xb, &ya, &yb);
     if (w.dvx == 0 && w.duy == 0 && xa < xb && ya < yb) {
         hpass_t hp;
         if (hpass_init(&w, xa, xb, ya, yb, 1, 0, 0, &hp) < 0) {
@@ -1035,10 +1041,7 @@ static PyObject *k_sample(PyObject *self, PyObject *const *args, Py_ssize_t narg
         if (ok < 0) return NULL;
         Py_RETURN_NONE;
     }
-    xa = w.x0 > ox ? w.x0 : ox;
-    xb = w.x1 < ox + ww ? w.x1 : ox + ww;
-    ya = w.y0 > oy ? w.y0 : oy;
-    yb = w.y1 < oy + hh ? w.y1 : oy + hh;
+    clip_window(&w, ox, oy, ww, hh, &xa, &xb, &ya, &yb);
     if (w.dvx == 0 && w.duy == 0 && xa < xb && ya < yb) {
         hpass_t hp;
         if (hpass_init(&w, xa, xb, ya, yb, 4, bgr, 0, &hp) < 0) {
@@ -1101,10 +1104,7 @@ static int paste_one(Py_buffer *im, Py_buffer *mk, int bgr, PyObject *const *seg
     int64_t hh = im->shape[0], ww = im->shape[1], xa, xb, ya, yb, y;
     ok = parse_segment(segargs, &seg, &w);
     if (ok <= 0) return ok;
-    xa = w.x0 > 0 ? w.x0 : 0;
-    xb = w.x1 < ww ? w.x1 : ww;
-    ya = w.y0 > 0 ? w.y0 : 0;
-    yb = w.y1 < hh ? w.y1 : hh;
+    clip_window(&w, 0, 0, ww, hh, &xa, &xb, &ya, &yb);
     if (w.dvx == 0 && w.duy == 0 && xa < xb && ya < yb) {
         hpass_t hp;
         uint8_t *v4 = NULL;
