@@ -4,7 +4,7 @@ A fill is given as
 
 * ``"black"`` (the default everywhere, the paper's solid black shapes) or ``"white"``;
 * a number, or one number per channel, in the image's own units (0-255 for uint8,
-  0-65535 for uint16, 0-1 for float images);
+  0-65535 for uint16, 0-1 for float images; others raise a ValueError at the call);
 * ``"mean"``: the image's per-channel mean;
 * ``"random"``: one uniformly random colour per occlusion;
 * ``"noise"``: independent uniform noise per pixel and channel.
@@ -77,12 +77,12 @@ class Constant(Fill):
                 f"fill has {len(values)} values but the image has {channels} channel(s); "
                 f"give one value or {channels}"
             )
+        top = value_max(dtype)  # float images are 0..1 throughout the library
+        if any(not 0 <= v <= top for v in values):
+            raise ValueError(
+                f"fill values must lie in [0, {top:g}] for a {dtype} image; got {self.spec!r}"
+            )
         if dtype.kind in "ui":
-            top = value_max(dtype)
-            if any(not 0 <= v <= top for v in values):
-                raise ValueError(
-                    f"fill values must lie in [0, {top:g}] for a {dtype} image; got {self.spec!r}"
-                )
             values = tuple(float(math.floor(v + 0.5)) for v in values)
         if all(v == values[0] for v in values):
             return values[0]

@@ -56,6 +56,11 @@ def test_constant_errors():
         occlude(300, image_for(np.uint8, 3))
     with pytest.raises(ValueError, match=r"fill values must lie in \[0, 255\]"):
         occlude(-1, image_for(np.uint8, 3))
+    # float images are 0..1: a 0..255 fill is a mistake, not a bright colour
+    with pytest.raises(ValueError, match=r"fill values must lie in \[0, 1\] for a float32"):
+        occlude(128, image_for(np.float32, 3))
+    with pytest.raises(ValueError, match=r"\[0, 65535\] for a uint16"):
+        occlude((0, 0, 70000), image_for(np.uint16, 3))
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
