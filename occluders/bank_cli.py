@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from .bank import REPORT, BuildError, BuildReport, SegmentBank, format_counts, split_bank
 
@@ -104,22 +106,21 @@ def _finish(run, args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_voc_extract(args: argparse.Namespace) -> int:
-    from .voc import VocRules, extract_voc
+def _cut_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """Return the rule options every source shares (area, storage scale, soft border)."""
+    return {
+        "min_area": args.min_area,
+        "scale": args.scale,
+        "border": args.border,
+        "border_opacity": args.border_opacity,
+    }
 
-    rules = VocRules(
-        include_truncated=args.include_truncated,
-        include_difficult=args.include_difficult,
-        keep_classes=args.keep_classes,
-        exclude_classes=tuple(args.exclude_classes),
-        min_area=args.min_area,
-        scale=args.scale,
-        border=args.border,
-        border_opacity=args.border_opacity,
-    )
+
+def _build(args: argparse.Namespace, extract: Callable[..., Any], *sources: Any, rules: Any) -> int:
+    """Run ``extract(*sources, out, rules, ...)`` with the common options and print its report."""
     return _finish(
-        lambda: extract_voc(
-            args.root,
+        lambda: extract(
+            *sources,
             args.out,
             rules,
             workers=args.workers,
@@ -128,6 +129,19 @@ def _run_voc_extract(args: argparse.Namespace) -> int:
         ),
         args,
     )
+
+
+def _run_voc_extract(args: argparse.Namespace) -> int:
+    from .voc import VocRules, extract_voc
+
+    rules = VocRules(
+        include_truncated=args.include_truncated,
+        include_difficult=args.include_difficult,
+        keep_classes=args.keep_classes,
+        exclude_classes=tuple(args.exclude_classes),
+        **_cut_fields(args),
+    )
+    return _build(args, extract_voc, args.root, rules=rules)
 
 
 def _run_from_coco(args: argparse.Namespace) -> int:
@@ -143,46 +157,16 @@ def _run_from_coco(args: argparse.Namespace) -> int:
         include_crowd=args.include_crowd,
         keep_classes=args.keep_classes,
         exclude_classes=tuple(args.exclude_classes),
-        min_area=args.min_area,
-        scale=args.scale,
-        border=args.border,
-        border_opacity=args.border_opacity,
+        **_cut_fields(args),
     )
-    return _finish(
-        lambda: extract_coco(
-            args.instances,
-            args.images,
-            args.out,
-            rules,
-            workers=args.workers,
-            progress=_progress(args),
-            strict=args.strict,
-        ),
-        args,
-    )
+    return _build(args, extract_coco, args.instances, args.images, rules=rules)
 
 
 def _run_from_folder(args: argparse.Namespace) -> int:
     from .folder import FolderRules, extract_folder
 
-    rules = FolderRules(
-        class_name=args.class_name,
-        min_area=args.min_area,
-        scale=args.scale,
-        border=args.border,
-        border_opacity=args.border_opacity,
-    )
-    return _finish(
-        lambda: extract_folder(
-            args.folder,
-            args.out,
-            rules,
-            workers=args.workers,
-            progress=_progress(args),
-            strict=args.strict,
-        ),
-        args,
-    )
+    rules = FolderRules(class_name=args.class_name, **_cut_fields(args))
+    return _build(args, extract_folder, args.folder, rules=rules)
 
 
 def _run_info(args: argparse.Namespace) -> int:
