@@ -191,12 +191,7 @@ class Segment(Shape):
         args = self._warp(self._key(scale))
         if args is None:
             return
-        if (
-            image.dtype == np.uint8
-            and image.ndim == 3
-            and image.shape[2] == 3
-            and image.flags.c_contiguous
-        ):
+        if _blends_in_kernel(image):
             _kernels.paste(image, mask, bgr, *args)
             return
         h, w = image.shape[:2]
@@ -297,6 +292,16 @@ class Segment(Shape):
 
     def unfit(self) -> None:  # noqa: D102
         self.fixed = None
+
+
+def _blends_in_kernel(image: np.ndarray) -> bool:
+    """Tell whether the paste kernels blend into ``image`` directly (C-contiguous uint8, 3 ch)."""
+    return (
+        image.dtype == np.uint8
+        and image.ndim == 3
+        and image.shape[2] == 3
+        and image.flags.c_contiguous
+    )
 
 
 def _halve(rgba: np.ndarray) -> np.ndarray:
@@ -501,7 +506,7 @@ class Objects(Occluder):
         scales = [solution.scale] * len(shapes)
         if layout.fine is not None:
             scales[layout.fine] = solution.fine_scale
-        if out.dtype == np.uint8 and out.ndim == 3 and out.shape[2] == 3:
+        if _blends_in_kernel(out):
             warps = [seg._warp(seg._key(s)) for seg, s in zip(shapes, scales, strict=True)]
             _kernels.paste_all(out, mask, self.bgr, [a for a in warps if a is not None])
         else:
