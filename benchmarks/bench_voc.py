@@ -16,7 +16,8 @@ of VOC 2012's segmented size (2,913 segmented images of 500x375 with 1-4 objects
    CoarseDropout (1-8 holes), in the same run; and a plain OpenCV pasting of 1-7 segments
    without degree control (one ``cv2.resize`` and one uint8 OpenCV blend each, corner uniform
    in the image), the least a Python pasting built on OpenCV calls does;
-5. where an ``occ.Objects`` occlusion spends its time (layout, controller, kernels).
+5. where an ``occ.Objects`` occlusion spends its time (layout and reads, controller and renders,
+   paste).
 
     python benchmarks/bench_voc.py [--work DIR] [--images 2913] [--skip-extract]
 """
@@ -195,51 +196,36 @@ def throughput(bank_path: Path, n_images: int, repeats: int, degree: float) -> N
 def breakdown(bank_path: Path, n_images: int, repeats: int, degree: float) -> None:
     """Print where an ``occ.Objects`` occlusion spends its time, in microseconds per image.
 
-    The parts of ``Objects._occlude`` are run one after the other with a timer around each:
-    the layout (random draws, reading the segments), the controller (``solve``; of it, the
-    coverage kernels), and the paste of all segments; "call" is the rest of ``objects(...)``
-    (validation, the copy of the image, the result).
+    Timers are put around the steps ``Objects._occlude`` calls: the layout (random draws and
+    reading the segments; of it, the reads), the controller (``solve``; of it, the renders of
+    the layout, each one compiled call) and the paste of all segments (one compiled call);
+    "call" is the rest of ``objects(...)`` (validation, the copy of the image, the result).
     """
-    from occluders import _segment_kernels as kernels
-    from occluders import control
-    from occluders.occlusion import Occlusion, box_area
+    import occluders.objects as objects_module
 
     objects = Objects(SegmentBank(bank_path))
     images = make_images(n_images, 0)
     clock = time.perf_counter
-    parts = dict.fromkeys(("layout", "solve", "coverage kernels", "paste kernel", "renders"), 0.0)
-    cover_all = kernels.cover_all
+    parts = dict.fromkeys(("layout", "reads", "solve", "renders", "paste", "count"), 0.0)
 
-    def timed_cover_all(*args):
-        t = clock()
-        count = cover_all(*args)
-        parts["coverage kernels"] += clock() - t
-        return count
+    def timed(fn, key, count=False):
+        def wrapper(*args, **kwargs):
+            t = clock()
+            out = fn(*args, **kwargs)
+            parts[key] += clock() - t
+            if count:
+                parts["count"] += 1
+            return out
 
-    def occlude(image, box, degree, rng):
-        h, w = image.shape[:2]
-        t0 = clock()
-        layout = objects._layout(rng, box, (0, 0, w, h))
-        t1 = clock()
-        mask = np.zeros((h, w), np.uint8)
-        solution = control.solve(layout, box, degree, objects.tolerance, mask, outside=False)
-        t2 = clock()
-        out = image.copy()
-        scales = [solution.scale] * len(layout.shapes)
-        if layout.fine is not None:
-            scales[layout.fine] = solution.fine_scale
-        warps = [seg._warp(seg._key(s)) for seg, s in zip(layout.shapes, scales, strict=True)]
-        t3 = clock()
-        kernels.paste_all(out, mask, False, [a for a in warps if a is not None])
-        parts["layout"] += t1 - t0
-        parts["solve"] += t2 - t1
-        parts["renders"] += solution.evaluations
-        parts["paste kernel"] += clock() - t3
-        return Occlusion(out, mask.view(np.bool_), solution.covered / box_area(box), box,
-                         degree, objects.name)  # fmt: skip
+        return wrapper
 
-    objects._occlude = occlude  # the same steps as Objects._occlude, timed
-    kernels.cover_all = timed_cover_all
+    drawer = objects_module._Drawer
+    originals = (objects_module.solve, drawer.draw, drawer.paste)
+    objects._layout = timed(objects._layout, "layout")
+    objects.bank.read_many_at = timed(objects.bank.read_many_at, "reads")
+    objects_module.solve = timed(originals[0], "solve")
+    drawer.draw = timed(originals[1], "renders", count=True)
+    drawer.paste = timed(originals[2], "paste")
     try:
         rng = np.random.default_rng(0)
         for im in images[:50]:
@@ -252,15 +238,15 @@ def breakdown(bank_path: Path, n_images: int, repeats: int, degree: float) -> No
                 objects(im, BOX, degree=degree, rng=rng)
         total = (clock() - t) / (repeats * len(images)) * 1e6
     finally:
-        kernels.cover_all = cover_all
+        objects_module.solve, drawer.draw, drawer.paste = originals
     per = {k: v / (repeats * len(images)) * 1e6 for k, v in parts.items()}
-    renders = parts["renders"] / (repeats * len(images))
-    rest = total - per["layout"] - per["solve"] - per["paste kernel"]
+    renders = parts["count"] / (repeats * len(images))
+    rest = total - per["layout"] - per["solve"] - per["paste"]
     print(
         f"occ.Objects at degree {degree}, microseconds per image (timers add a little): "
-        f"total {total:.0f} = layout {per['layout']:.0f} + solve {per['solve']:.0f} "
-        f"(coverage kernels {per['coverage kernels']:.0f}) + paste kernel "
-        f"{per['paste kernel']:.0f} + call {rest:.0f}; {renders:.2f} renders per image"
+        f"total {total:.0f} = layout {per['layout']:.0f} (reads {per['reads']:.0f}) + solve "
+        f"{per['solve']:.0f} (renders {per['renders']:.0f}) + paste {per['paste']:.0f} + call "
+        f"{rest:.0f}; {renders:.2f} renders per image"
     )
 
 

@@ -13,13 +13,17 @@
  * mostly call overhead; one loop that samples, thresholds and counts touches each pixel once.
  *
  * Python interface (all METH_FASTCALL; ``seg`` stands for the nine arguments
- * ``rgba, ax, ay, kx, ky, cx, cy, angle, flip``; rgba is a C-contiguous (h, w, 4) uint8 buffer):
+ * ``rgba, ax, ay, kx, ky, cx, cy, angle, flip``; rgba is a C-contiguous (h, w, 4) uint8 buffer;
+ * a canvas is a 2-D uint8 plane whose rows are contiguous, e.g. a window of a larger one):
  *   geometry(*seg) -> (x0, y0, x1, y1) or None
  *   cover(canvas, ox, oy, mode, *seg) -> int
  *   cover_all(canvas, ox, oy, mode, [seg, ...]) -> int
  *   sample(alpha, rgb, x0, y0, bgr, *seg) -> None
  *   paste(image, mask, bgr, *seg) -> None
  *   paste_all(image, mask, bgr, [seg, ...]) -> None
+ *   halve(src, dst) -> None (the 2x reduction that makes a segment's smaller levels)
+ *   Group([(rgba, ax, ay, factor, cx, cy, flip), ...]) with .cover(canvas, ox, oy, mode, scale)
+ *   and .paste(image, mask, bgr, scale): a layout's segments at a common scale, in one call
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -77,35 +81,14 @@ static void keep_range(int64_t u, int64_t d, int64_t lo, int64_t hi, int64_t *t0
     if (*t1 < *t0) *t1 = *t0;
 }
 
-/* Parse the nine segment arguments at args[0..8]; fill w (its buffer is held in *view).
- * Returns 1 if the patch is non-empty, 0 if empty, -1 on error (exception set). */
-static int parse_segment(PyObject *const *args, Py_buffer *view, warp_t *w) {
-    double ax, ay, kx, ky, cx, cy, angle;
-    int flip;
-    view->obj = NULL;
-    if (PyObject_GetBuffer(args[0], view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
-    if (view->ndim != 3 || view->shape[2] != 4 || view->itemsize != 1 ||
-        (view->format && strcmp(view->format, "B") != 0)) {
-        PyErr_SetString(PyExc_TypeError, "rgba must be a C-contiguous (h, w, 4) uint8 array");
-        PyBuffer_Release(view);
-        return -1;
-    }
-    ax = PyFloat_AsDouble(args[1]);
-    ay = PyFloat_AsDouble(args[2]);
-    kx = PyFloat_AsDouble(args[3]);
-    ky = PyFloat_AsDouble(args[4]);
-    cx = PyFloat_AsDouble(args[5]);
-    cy = PyFloat_AsDouble(args[6]);
-    angle = PyFloat_AsDouble(args[7]);
-    flip = PyObject_IsTrue(args[8]);
-    if (PyErr_Occurred() || flip < 0) {
-        PyBuffer_Release(view);
-        return -1;
-    }
-    w->px = (const uint8_t *)view->buf;
-    w->h = view->shape[0];
-    w->w = view->shape[1];
-    w->stride = view->shape[1] * 4;
+/* Set up w for the RGBA rows px (h x wd pixels, 4 bytes each, rows contiguous) placed by the
+ * map of the file comment. 1 if the patch is not empty, else 0. */
+static int setup_warp(warp_t *w, const uint8_t *px, int64_t h, int64_t wd, double ax, double ay,
+                      double kx, double ky, double cx, double cy, double angle, int flip) {
+    w->px = px;
+    w->h = h;
+    w->w = wd;
+    w->stride = wd * 4;
     if (!(kx > 0.0) || !(ky > 0.0) || !isfinite(kx) || !isfinite(ky) || !isfinite(cx) ||
         !isfinite(cy) || !isfinite(angle) || w->w == 0 || w->h == 0)
         return 0;
@@ -163,6 +146,38 @@ static int parse_segment(PyObject *const *args, Py_buffer *view, warp_t *w) {
         w->dvy = llround(i11 * (double)ONE);
     }
     return 1;
+}
+
+
+/* Parse the nine segment arguments at args: view gets the buffer (release it when 1 is returned),
+ * w the map. 1 if the patch is not empty, 0 if it is (nothing held), -1 on error. */
+static int parse_segment(PyObject *const *args, Py_buffer *view, warp_t *w) {
+    double ax, ay, kx, ky, cx, cy, angle;
+    int flip, ok;
+    view->obj = NULL;
+    if (PyObject_GetBuffer(args[0], view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    if (view->ndim != 3 || view->shape[2] != 4 || view->itemsize != 1 ||
+        (view->format && strcmp(view->format, "B") != 0)) {
+        PyErr_SetString(PyExc_TypeError, "rgba must be a C-contiguous (h, w, 4) uint8 array");
+        PyBuffer_Release(view);
+        return -1;
+    }
+    ax = PyFloat_AsDouble(args[1]);
+    ay = PyFloat_AsDouble(args[2]);
+    kx = PyFloat_AsDouble(args[3]);
+    ky = PyFloat_AsDouble(args[4]);
+    cx = PyFloat_AsDouble(args[5]);
+    cy = PyFloat_AsDouble(args[6]);
+    angle = PyFloat_AsDouble(args[7]);
+    flip = PyObject_IsTrue(args[8]);
+    if (PyErr_Occurred() || flip < 0) {
+        PyBuffer_Release(view);
+        return -1;
+    }
+    ok = setup_warp(w, (const uint8_t *)view->buf, view->shape[0], view->shape[1], ax, ay, kx, ky,
+                    cx, cy, angle, flip);
+    if (!ok) PyBuffer_Release(view);
+    return ok;
 }
 
 /* One row of a patch: pixels x in [xa, xb) of image row y, with the fast interior range
@@ -224,6 +239,20 @@ static int get_plane(PyObject *o, Py_buffer *view, int ndim_lo, int ndim_hi, con
     if (view->ndim < ndim_lo || view->ndim > ndim_hi || view->itemsize != 1 ||
         (view->format && strcmp(view->format, "B") != 0)) {
         PyErr_Format(PyExc_TypeError, "%s must be a writable C-contiguous uint8 array", name);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+/* A canvas may be a window of a larger plane (rows apart by strides[0] bytes, pixels adjacent),
+ * such as the box of an image-sized mask. */
+static int get_canvas(PyObject *o, Py_buffer *view) {
+    if (PyObject_GetBuffer(o, view, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return -1;
+    if (view->ndim != 2 || view->itemsize != 1 || (view->format && strcmp(view->format, "B") != 0) ||
+        view->strides[1] != 1 || view->strides[0] < view->shape[1]) {
+        PyErr_SetString(PyExc_TypeError,
+                        "canvas must be a writable 2-D uint8 array whose rows are contiguous");
         PyBuffer_Release(view);
         return -1;
     }
@@ -891,24 +920,20 @@ static void clip_window(const warp_t *w, int64_t ox, int64_t oy, int64_t ww, int
 /* Draw (mode 0) or count (mode 1) one segment into the canvas cv, whose pixel [0, 0] is image
  * pixel (ox, oy): mode 0 sets covered pixels to 1 and returns how many were 0 before; mode 1
  * returns how many covered pixels are 0 in the canvas, writing nothing. -1 on error. */
-static int64_t cover_one(Py_buffer *cv, int64_t ox, int64_t oy, int mode, PyObject *const *args) {
-    Py_buffer seg;
-    warp_t w;
-    int ok;
-    int64_t cw = cv->shape[1], ch = cv->shape[0], xa, xb, ya, yb, y, count = 0;
-    ok = parse_segment(args, &seg, &w);
-    if (ok <= 0) return ok;
+static int64_t cover_warp(Py_buffer *cv, int64_t ox, int64_t oy, int mode, const warp_t *wp) {
+    warp_t w = *wp;
+    int64_t cw = cv->shape[1], ch = cv->shape[0], pitch = cv->strides[0], xa, xb, ya, yb, y;
+    int64_t count = 0;
     clip_window(&w, ox, oy, cw, ch, &xa, &xb, &ya, &yb);
     if (w.dvx == 0 && w.duy == 0 && xa < xb && ya < yb) {
         hpass_t hp;
         if (hpass_init(&w, xa, xb, ya, yb, 1, 0, 0, &hp) < 0) {
-            PyBuffer_Release(&seg);
             PyErr_NoMemory();
             return -1;
         }
         Py_BEGIN_ALLOW_THREADS
         for (y = ya; y < yb; y++) {
-            uint8_t *c = (uint8_t *)cv->buf + (y - oy) * cw - ox + hp.xa;
+            uint8_t *c = (uint8_t *)cv->buf + (y - oy) * pitch - ox + hp.xa;
             const int16_t *r0, *r1;
             int32_t fy;
             int64_t lo, hi;
@@ -923,12 +948,11 @@ static int64_t cover_one(Py_buffer *cv, int64_t ox, int64_t oy, int mode, PyObje
         }
         Py_END_ALLOW_THREADS
         hpass_free(&hp);
-        PyBuffer_Release(&seg);
         return count;
     }
     Py_BEGIN_ALLOW_THREADS
     for (y = ya; y < yb && xa < xb; y++) {
-        uint8_t *c = (uint8_t *)cv->buf + (y - oy) * cw - ox;
+        uint8_t *c = (uint8_t *)cv->buf + (y - oy) * pitch - ox;
         row_t r;
         int64_t x, u, v;
         row_setup(&w, y, xa, xb, &r);
@@ -941,6 +965,17 @@ static int64_t cover_one(Py_buffer *cv, int64_t ox, int64_t oy, int mode, PyObje
         }
     }
     Py_END_ALLOW_THREADS
+    return count;
+}
+
+/* cover_warp for the nine segment arguments at args. */
+static int64_t cover_one(Py_buffer *cv, int64_t ox, int64_t oy, int mode, PyObject *const *args) {
+    Py_buffer seg;
+    warp_t w;
+    int64_t count;
+    int ok = parse_segment(args, &seg, &w);
+    if (ok <= 0) return ok;
+    count = cover_warp(cv, ox, oy, mode, &w);
     PyBuffer_Release(&seg);
     return count;
 }
@@ -955,7 +990,7 @@ static int cover_args(PyObject *const *args, Py_buffer *cv, int64_t *ox, int64_t
         PyErr_SetString(PyExc_ValueError, "mode must be 0 (draw) or 1 (count)");
         return -1;
     }
-    return get_plane(args[0], cv, 2, 2, "canvas");
+    return get_canvas(args[0], cv);
 }
 
 /* cover(canvas, ox, oy, mode, *seg) -> int: cover_one for one segment. */
@@ -1095,15 +1130,11 @@ static PyObject *k_sample(PyObject *self, PyObject *const *args, Py_ssize_t narg
     Py_RETURN_NONE;
 }
 
-/* Blend one segment (the nine arguments at segargs) into the (H, W, 3) uint8 image im in place;
+/* Blend the segment w into the (H, W, 3) uint8 image im in place;
  * if mk is not NULL (an (H, W) uint8 plane), also set it to 1 where covered. 0, or -1 on error. */
-static int paste_one(Py_buffer *im, Py_buffer *mk, int bgr, PyObject *const *segargs) {
-    Py_buffer seg;
-    warp_t w;
-    int ok;
+static int paste_warp(Py_buffer *im, Py_buffer *mk, int bgr, const warp_t *wp) {
+    warp_t w = *wp;
     int64_t hh = im->shape[0], ww = im->shape[1], xa, xb, ya, yb, y;
-    ok = parse_segment(segargs, &seg, &w);
-    if (ok <= 0) return ok;
     clip_window(&w, 0, 0, ww, hh, &xa, &xb, &ya, &yb);
     if (w.dvx == 0 && w.duy == 0 && xa < xb && ya < yb) {
         hpass_t hp;
@@ -1114,7 +1145,6 @@ static int paste_one(Py_buffer *im, Py_buffer *mk, int bgr, PyObject *const *seg
 #endif
         if (!ok4 || !(simd || (v4 = (uint8_t *)PyMem_RawMalloc((size_t)(10 * (hp.xb - hp.xa) + 4))))) {
             if (ok4) hpass_free(&hp);
-            PyBuffer_Release(&seg);
             PyErr_NoMemory();
             return -1;
         }
@@ -1142,7 +1172,6 @@ static int paste_one(Py_buffer *im, Py_buffer *mk, int bgr, PyObject *const *seg
         Py_END_ALLOW_THREADS
         PyMem_RawFree(v4);
         hpass_free(&hp);
-        PyBuffer_Release(&seg);
         return 0;
     }
     Py_BEGIN_ALLOW_THREADS
@@ -1165,8 +1194,18 @@ static int paste_one(Py_buffer *im, Py_buffer *mk, int bgr, PyObject *const *seg
         }
     }
     Py_END_ALLOW_THREADS
-    PyBuffer_Release(&seg);
     return 0;
+}
+
+/* paste_warp for the nine segment arguments at segargs. */
+static int paste_one(Py_buffer *im, Py_buffer *mk, int bgr, PyObject *const *segargs) {
+    Py_buffer seg;
+    warp_t w;
+    int rc, ok = parse_segment(segargs, &seg, &w);
+    if (ok <= 0) return ok;
+    rc = paste_warp(im, mk, bgr, &w);
+    PyBuffer_Release(&seg);
+    return rc;
 }
 
 /* Parse paste()'s image, mask and bgr (args[0..2]); mk->obj is NULL when the mask is None. */
@@ -1238,6 +1277,270 @@ static PyObject *k_paste_all(PyObject *self, PyObject *const *args, Py_ssize_t n
     Py_RETURN_NONE;
 }
 
+/* One row of halve(): d[x] = rounded mean of the 2 x 2 block at source column 2 x of rows r0
+ * and r1 (NULL: the zero row below an odd last row); an odd last column pairs with zero. */
+HOT static void halve_row(uint8_t *restrict d, const uint8_t *restrict r0,
+                          const uint8_t *restrict r1, int64_t w) {
+    int64_t x, k, pairs = w / 2;
+    if (r1)
+        for (x = 0; x < 4 * pairs; x += 4)
+            for (k = 0; k < 4; k++)
+                d[x + k] = (uint8_t)((r0[2 * x + k] + r0[2 * x + 4 + k] + r1[2 * x + k] +
+                                      r1[2 * x + 4 + k] + 2) >> 2);
+    else
+        for (x = 0; x < 4 * pairs; x += 4)
+            for (k = 0; k < 4; k++) d[x + k] = (uint8_t)((r0[2 * x + k] + r0[2 * x + 4 + k] + 2) >> 2);
+    if (w % 2)
+        for (k = 0; k < 4; k++) d[x + k] = (uint8_t)((r0[2 * x + k] + (r1 ? r1[2 * x + k] : 0) + 2) >> 2);
+}
+
+/* The (h, w) RGBA image src reduced 2x into dst, (ceil(h / 2), ceil(w / 2)) pixels: 2 x 2
+ * block means rounded as (a + b + c + d + 2) >> 2 (what OpenCV's INTER_AREA gives for an exact
+ * factor 2), odd sides padded with zero pixels. */
+static void halve_rgba(uint8_t *dst, const uint8_t *src, int64_t h, int64_t w) {
+    int64_t y;
+    for (y = 0; y < (h + 1) / 2; y++) {
+        const uint8_t *r0 = src + 2 * y * 4 * w;
+        halve_row(dst + y * 4 * ((w + 1) / 2), r0, 2 * y + 1 < h ? r0 + 4 * w : NULL, w);
+    }
+}
+
+/* halve(src, dst): halve_rgba of a C-contiguous (h, w, 4) uint8 array into dst, of shape
+ * (ceil(h / 2), ceil(w / 2), 4). */
+static PyObject *k_halve(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    Py_buffer s, d;
+    int64_t h, w;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "halve() takes 2 arguments");
+        return NULL;
+    }
+    if (PyObject_GetBuffer(args[0], &s, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
+    if (s.ndim != 3 || s.shape[2] != 4 || s.itemsize != 1 || (s.format && strcmp(s.format, "B") != 0)) {
+        PyErr_SetString(PyExc_TypeError, "src must be a C-contiguous (h, w, 4) uint8 array");
+        PyBuffer_Release(&s);
+        return NULL;
+    }
+    if (get_plane(args[1], &d, 3, 3, "dst") < 0) {
+        PyBuffer_Release(&s);
+        return NULL;
+    }
+    h = s.shape[0];
+    w = s.shape[1];
+    if (d.shape[0] != (h + 1) / 2 || d.shape[1] != (w + 1) / 2 || d.shape[2] != 4) {
+        PyErr_SetString(PyExc_ValueError, "dst must have shape (ceil(h / 2), ceil(w / 2), 4)");
+        PyBuffer_Release(&s);
+        PyBuffer_Release(&d);
+        return NULL;
+    }
+    halve_rgba((uint8_t *)d.buf, (const uint8_t *)s.buf, h, w);
+    PyBuffer_Release(&s);
+    PyBuffer_Release(&d);
+    Py_RETURN_NONE;
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* Group: the untilted segments of one layout, parsed once and drawn or pasted at a common
+ * scale in one call (the controller renders a layout several times).
+ *
+ * Group([(rgba, ax, ay, factor, cx, cy, flip), ...]) holds each segment's pixels. At scale s,
+ * with k = factor * s, a segment is the nine arguments (rgba, ax, ay, k, k, cx, cy, 0, flip)
+ * when k >= 0.5; for a smaller positive k (unless the segment would shrink under a quarter
+ * pixel) it is its reduced level m = min(ceil(log2(0.5 / k)), 30), halve() applied m times,
+ * with the anchor divided and k multiplied by d = 2**m. This is occluders.objects.Segment's
+ * rule; the levels are made once, when first needed.
+ *   group.cover(canvas, ox, oy, mode, scale) -> int  (cover_all() of those arguments)
+ *   group.paste(image, mask, bgr, scale) -> None     (paste_all() of them)
+ */
+#define MAX_LEVEL 30
+
+typedef struct {
+    Py_buffer view; /* the stored segment (level 0) */
+    double ax, ay, factor, cx, cy;
+    int flip;
+    uint8_t *level[MAX_LEVEL + 1]; /* level[m], m >= 1, or NULL until needed */
+} gseg_t;
+
+typedef struct {
+    PyObject_HEAD
+    Py_ssize_t n;
+    gseg_t *seg;
+} group_t;
+
+static void group_clear(group_t *g) {
+    Py_ssize_t i;
+    int m;
+    for (i = 0; i < g->n; i++) {
+        if (g->seg[i].view.obj) PyBuffer_Release(&g->seg[i].view);
+        for (m = 1; m <= MAX_LEVEL; m++) PyMem_RawFree(g->seg[i].level[m]);
+    }
+    PyMem_Free(g->seg);
+    g->seg = NULL;
+    g->n = 0;
+}
+
+static void group_dealloc(group_t *g) {
+    PyTypeObject *tp = Py_TYPE(g);
+    group_clear(g);
+    tp->tp_free((PyObject *)g);
+    Py_DECREF(tp);
+}
+
+static PyObject *group_new(PyTypeObject *type, PyObject *args, PyObject *kwds) {
+    PyObject *list;
+    group_t *g;
+    Py_ssize_t i, n;
+    if (kwds && PyDict_GET_SIZE(kwds)) {
+        PyErr_SetString(PyExc_TypeError, "Group() takes no keyword arguments");
+        return NULL;
+    }
+    if (!PyArg_ParseTuple(args, "O!:Group", &PyList_Type, &list)) return NULL;
+    n = PyList_GET_SIZE(list);
+    g = (group_t *)type->tp_alloc(type, 0);
+    if (!g) return NULL;
+    g->seg = (gseg_t *)PyMem_Calloc(n ? (size_t)n : 1, sizeof(gseg_t));
+    if (!g->seg) {
+        Py_DECREF(g);
+        return PyErr_NoMemory();
+    }
+    for (i = 0; i < n; i++) {
+        PyObject *t = PyList_GET_ITEM(list, i);
+        gseg_t *s = &g->seg[i];
+        Py_buffer *v = &s->view;
+        g->n = i + 1; /* what group_clear releases */
+        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 7) {
+            PyErr_SetString(PyExc_TypeError,
+                            "each segment must be a 7-tuple (rgba, ax, ay, factor, cx, cy, flip)");
+            Py_DECREF(g);
+            return NULL;
+        }
+        if (PyObject_GetBuffer(PyTuple_GET_ITEM(t, 0), v, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+            v->obj = NULL;
+            Py_DECREF(g);
+            return NULL;
+        }
+        if (v->ndim != 3 || v->shape[2] != 4 || v->itemsize != 1 ||
+            (v->format && strcmp(v->format, "B") != 0)) {
+            PyErr_SetString(PyExc_TypeError, "rgba must be a C-contiguous (h, w, 4) uint8 array");
+            Py_DECREF(g);
+            return NULL;
+        }
+        s->ax = PyFloat_AsDouble(PyTuple_GET_ITEM(t, 1));
+        s->ay = PyFloat_AsDouble(PyTuple_GET_ITEM(t, 2));
+        s->factor = PyFloat_AsDouble(PyTuple_GET_ITEM(t, 3));
+        s->cx = PyFloat_AsDouble(PyTuple_GET_ITEM(t, 4));
+        s->cy = PyFloat_AsDouble(PyTuple_GET_ITEM(t, 5));
+        s->flip = PyObject_IsTrue(PyTuple_GET_ITEM(t, 6));
+        if (PyErr_Occurred() || s->flip < 0) {
+            Py_DECREF(g);
+            return NULL;
+        }
+    }
+    return (PyObject *)g;
+}
+
+/* The map of segment i at scale: 1, 0 if it is empty there, -1 on error (no memory). */
+static int group_warp(group_t *g, Py_ssize_t i, double scale, warp_t *w) {
+    gseg_t *s = &g->seg[i];
+    const uint8_t *px = (const uint8_t *)s->view.buf;
+    int64_t h = s->view.shape[0], wd = s->view.shape[1];
+    double k = s->factor * scale, d;
+    int m, j;
+    if (k >= 0.5 && k < INFINITY) return setup_warp(w, px, h, wd, s->ax, s->ay, k, k, s->cx, s->cy, 0.0, s->flip);
+    if (!(k > 0.0) || k * (double)(h < wd ? h : wd) < 0.25 || !isfinite(k)) return 0;
+    m = (int)ceil(log2(0.5 / k));
+    if (m > MAX_LEVEL) m = MAX_LEVEL;
+    for (j = 1; j <= m; j++) {
+        int64_t nh = (h + 1) / 2, nw = (wd + 1) / 2;
+        if (!s->level[j]) {
+            s->level[j] = (uint8_t *)PyMem_RawMalloc((size_t)(4 * nh * nw));
+            if (!s->level[j]) {
+                PyErr_NoMemory();
+                return -1;
+            }
+            halve_rgba(s->level[j], px, h, wd);
+        }
+        px = s->level[j];
+        h = nh;
+        wd = nw;
+    }
+    d = (double)((int64_t)1 << m);
+    return setup_warp(w, px, h, wd, s->ax / d, s->ay / d, k * d, k * d, s->cx, s->cy, 0.0, s->flip);
+}
+
+static PyObject *group_cover(group_t *g, PyObject *const *args, Py_ssize_t nargs) {
+    Py_buffer cv;
+    int64_t ox, oy, count = 0, c;
+    int mode, ok;
+    double scale;
+    warp_t w;
+    Py_ssize_t i;
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "cover() takes a canvas, ox, oy, mode and a scale");
+        return NULL;
+    }
+    scale = PyFloat_AsDouble(args[4]);
+    if (scale == -1.0 && PyErr_Occurred()) return NULL;
+    if (cover_args(args, &cv, &ox, &oy, &mode) < 0) return NULL;
+    for (i = 0; i < g->n; i++) {
+        ok = group_warp(g, i, scale, &w);
+        c = ok > 0 ? cover_warp(&cv, ox, oy, mode, &w) : ok;
+        if (c < 0) {
+            PyBuffer_Release(&cv);
+            return NULL;
+        }
+        count += c;
+    }
+    PyBuffer_Release(&cv);
+    return PyLong_FromLongLong((long long)count);
+}
+
+static PyObject *group_paste(group_t *g, PyObject *const *args, Py_ssize_t nargs) {
+    Py_buffer im, mk;
+    int bgr, rc = 0, ok;
+    double scale;
+    warp_t w;
+    Py_ssize_t i;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "paste() takes an image, a mask, bgr and a scale");
+        return NULL;
+    }
+    scale = PyFloat_AsDouble(args[3]);
+    if (scale == -1.0 && PyErr_Occurred()) return NULL;
+    if (paste_args(args, &im, &mk, &bgr) < 0) return NULL;
+    for (i = 0; i < g->n && rc == 0; i++) {
+        ok = group_warp(g, i, scale, &w);
+        rc = ok > 0 ? paste_warp(&im, mk.obj ? &mk : NULL, bgr, &w) : ok;
+    }
+    PyBuffer_Release(&im);
+    if (mk.obj) PyBuffer_Release(&mk);
+    if (rc < 0) return NULL;
+    Py_RETURN_NONE;
+}
+
+static Py_ssize_t group_len(group_t *g) { return g->n; }
+
+static PyMethodDef group_methods[] = {
+    {"cover", (PyCFunction)(void (*)(void))group_cover, METH_FASTCALL,
+     "cover(canvas, ox, oy, mode, scale) -> cover_all() of the segments at scale"},
+    {"paste", (PyCFunction)(void (*)(void))group_paste, METH_FASTCALL,
+     "paste(image, mask, bgr, scale): paste_all() of the segments at scale"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyType_Slot group_slots[] = {
+    {Py_tp_new, (void *)group_new},
+    {Py_tp_dealloc, (void *)group_dealloc},
+    {Py_tp_methods, (void *)group_methods},
+    {Py_sq_length, (void *)group_len},
+    {Py_tp_doc, (void *)"Group([(rgba, ax, ay, factor, cx, cy, flip), ...]): untilted segments "
+                        "drawn and pasted at a common scale"},
+    {0, NULL},
+};
+
+static PyType_Spec group_spec = {
+    "occluders._segment_kernels.Group", sizeof(group_t), 0, Py_TPFLAGS_DEFAULT, group_slots,
+};
+
 static PyMethodDef methods[] = {
     {"geometry", (PyCFunction)(void (*)(void))k_geometry, METH_FASTCALL,
      "geometry(rgba, ax, ay, kx, ky, cx, cy, angle, flip) -> (x0, y0, x1, y1) or None"},
@@ -1251,6 +1554,8 @@ static PyMethodDef methods[] = {
      "paste(image, mask, bgr, *segment): alpha-blend into an (H, W, 3) uint8 image in place"},
     {"paste_all", (PyCFunction)(void (*)(void))k_paste_all, METH_FASTCALL,
      "paste_all(image, mask, bgr, segments): paste() for each 9-tuple of a list, in order"},
+    {"halve", (PyCFunction)(void (*)(void))k_halve, METH_FASTCALL,
+     "halve(src, dst): 2x2 block means of an RGBA image (odd sides zero-padded), rounded"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -1264,5 +1569,15 @@ PyMODINIT_FUNC PyInit__segment_kernels(void) {
     __builtin_cpu_init();
     use_avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("popcnt");
 #endif
-    return PyModule_Create(&module);
+    {
+        PyObject *mod = PyModule_Create(&module), *type;
+        if (!mod) return NULL;
+        type = PyType_FromSpec(&group_spec);
+        if (!type || PyModule_AddObject(mod, "Group", type) < 0) {
+            Py_XDECREF(type);
+            Py_DECREF(mod);
+            return NULL;
+        }
+        return mod;
+    }
 }

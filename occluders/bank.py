@@ -193,13 +193,23 @@ class _BankData:
         self.class_names: tuple[str, ...] = tuple(str(n) for n in names)
         self.class_codes = codes.astype(np.int32).reshape(-1)
 
-    def read(self, offset: int, size: int) -> bytes:
-        """Read ``size`` bytes of pixels at ``offset`` with ``pread`` (no shared mapping)."""
+    def _file(self) -> int:
+        """Return this process's descriptor of the pixel file (a forked child opens its own)."""
         if self._fd is None or self._fd_pid != os.getpid():
             self._fd = os.open(self.path / PIXELS, os.O_RDONLY)
             self._fd_pid = os.getpid()
             weakref.finalize(self, os.close, self._fd)
-        return os.pread(self._fd, size, self.data_offset + offset)
+        return self._fd
+
+    def read_segments(
+        self, offsets: list[int], heights: list[int], widths: list[int]
+    ) -> list[np.ndarray]:
+        """Read several segments' RGBA pixels with ``pread``, each as a (h, w, 4) array."""
+        fd, base, pread, frombuffer = self._file(), self.data_offset, os.pread, np.frombuffer
+        return [
+            frombuffer(pread(fd, h * w * 4, base + o), np.uint8).reshape(h, w, 4)
+            for o, h, w in zip(offsets, heights, widths, strict=True)
+        ]
 
 
 def _read_manifest(path: Path, count: int) -> dict[str, np.ndarray]:
@@ -470,11 +480,7 @@ class SegmentBank(Sequence):
 
     def read_at(self, j: int) -> np.ndarray:
         """Like :meth:`read` for the ``j``-th segment of the view (no bounds check)."""
-        o, h, w = int(self._offset[j]), int(self._height[j]), int(self._width[j])
-        if not hasattr(os, "pread"):  # pragma: no cover (Windows)
-            return self.rgba_at(j).copy()
-        data = self._data.read(o, h * w * 4)
-        return np.frombuffer(data, np.uint8).reshape(h, w, 4)
+        return self.read_many_at([j])[0]
 
     def read_many(self, indices: Sequence[int]) -> list[np.ndarray]:
         """Return private copies of several segments' pixels, in order (see :meth:`read`).
@@ -489,16 +495,16 @@ class SegmentBank(Sequence):
             raise IndexError(f"segment indices must be in [0, {len(self._rows)}); got {indices!r}")
         return self.read_many_at(js)
 
-    def read_many_at(self, js: Iterable[int]) -> list[np.ndarray]:
-        """Like :meth:`read_many` for view indices known to be valid (no checks)."""
+    def read_many_at(self, js: Sequence[int] | np.ndarray) -> list[np.ndarray]:
+        """Like :meth:`read_many` for view indices known to be valid (no checks).
+
+        ``js`` may be a list of ints or an integer array (the fast path of ``Objects``).
+        """
         if not hasattr(os, "pread"):  # pragma: no cover (Windows)
-            return [self.rgba_at(j).copy() for j in js]
-        offset, height, width, read = self._offset, self._height, self._width, self._data.read
-        out = []
-        for j in js:
-            h, w = int(height[j]), int(width[j])
-            out.append(np.frombuffer(read(int(offset[j]), h * w * 4), np.uint8).reshape(h, w, 4))
-        return out
+            return [self.rgba_at(int(j)).copy() for j in js]
+        return self._data.read_segments(
+            self._offset[js].tolist(), self._height[js].tolist(), self._width[js].tolist()
+        )
 
     def __iter__(self) -> Iterator[np.ndarray]:
         for j in range(len(self._rows)):

@@ -17,6 +17,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -320,6 +321,16 @@ def segment_length_in_box(
     return max(t1 - t0, 0.0)
 
 
+class LayoutDrawer(Protocol):
+    """Draws the shapes of one layout at once (see :attr:`Layout.drawer`)."""
+
+    def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> int | None:
+        """Draw every shape at ``scale``, as :meth:`Layout.draw` would shape by shape.
+
+        Returns how many canvas pixels it turned from 0 to 1, or None if it does not count.
+        """
+
+
 @dataclass(frozen=True, slots=True)
 class Layout:
     """The shapes of one occlusion, whose common scale the degree controller searches.
@@ -337,12 +348,16 @@ class Layout:
     fine : int or None
         Index of the shape that the controller fine-tunes on its own once the common scale is
         found (draw it with sub-pixel or exact-area precision), or None for no fine-tuning.
+    drawer : LayoutDrawer or None
+        An object prepared once for exactly these shapes that draws them all faster than
+        shape by shape (e.g. one compiled call); :meth:`draw` uses it to draw the whole layout.
     """
 
     shapes: tuple[Shape, ...]
     exponent: float
     max_scale: float
     fine: int | None = None
+    drawer: LayoutDrawer | None = field(default=None, repr=False, compare=False)
     _group: type[Shape] | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -370,9 +385,12 @@ class Layout:
     ) -> int | None:
         """Draw every shape (but the one at index ``skip``) at ``scale``; see :meth:`Shape.draw`.
 
-        Shapes all of one class are drawn by its :meth:`Shape.draw_group`, whose count of
-        pixels turned from 0 to 1 is returned when it gives one (else None).
+        The whole layout is drawn by its :attr:`drawer` if it has one; else shapes all of one
+        class are drawn by its :meth:`Shape.draw_group`. Their count of pixels turned from 0
+        to 1 is returned when they give one (else None).
         """
+        if skip is None and self.drawer is not None:
+            return self.drawer.draw(canvas, scale, ox, oy)
         shapes = self.shapes if skip is None else self.shapes[:skip] + self.shapes[skip + 1 :]
         if self._group is not None:
             return self._group.draw_group(shapes, canvas, scale, ox, oy)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Iterable, Sequence
-from typing import Any, cast
+from typing import Any
 
 import cv2
 import numpy as np
@@ -214,9 +214,9 @@ class Segment(Shape):
         args = self._warp(self.fixed if self.fixed is not None else (scale, 0.0))
         if args is None:
             return
-        if canvas.flags.c_contiguous:
+        if _rows_contiguous(canvas):
             _kernels.cover(canvas, ox, oy, 0, *args)
-        else:  # the kernels write C-contiguous canvases only
+        else:  # the kernels write canvases with contiguous rows only
             work = np.ascontiguousarray(canvas)
             _kernels.cover(work, ox, oy, 0, *args)
             canvas[...] = work
@@ -230,18 +230,9 @@ class Segment(Shape):
         ox: int = 0,
         oy: int = 0,
     ) -> int | None:
-        if not canvas.flags.c_contiguous:
+        if not _rows_contiguous(canvas):
             return super().draw_group(shapes, canvas, scale, ox, oy)
-        args = []
-        for s in cast("Sequence[Segment]", shapes):  # _warp inlined for the common case
-            k = s.factor * scale
-            if s.fixed is None and _MIN_MAGNIFICATION <= k < math.inf:
-                args.append((s.rgba, s._ax, s._ay, k, k, s.cx, s.cy, 0.0, s.flip))
-            else:
-                a = s._warp((scale, 0.0) if s.fixed is None else s.fixed)
-                if a is not None:
-                    args.append(a)
-        return _kernels.cover_all(canvas, ox, oy, 0, args)
+        return _kernels.cover_all(canvas, ox, oy, 0, _warps(shapes, scale))  # type: ignore[arg-type]
 
     def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
         extent = self._extent(scale)
@@ -294,6 +285,67 @@ class Segment(Shape):
         self.fixed = None
 
 
+def _warps(segments: Sequence[Segment], scale: float) -> list[tuple[Any, ...]]:
+    """Return the kernels' arguments of ``segments`` at ``scale`` (or as fitted), if not empty."""
+    args = []
+    for s in segments:  # Segment._warp, inlined for the common case
+        k = s.factor * scale
+        if s.fixed is None and _MIN_MAGNIFICATION <= k < math.inf:
+            args.append((s.rgba, s._ax, s._ay, k, k, s.cx, s.cy, 0.0, s.flip))
+        else:
+            a = s._warp((scale, 0.0) if s.fixed is None else s.fixed)
+            if a is not None:
+                args.append(a)
+    return args
+
+
+class _Drawer:
+    """A layout's segments prepared once: each draw or paste of them all is one compiled call.
+
+    The kernels' :class:`Group` applies :meth:`Segment._warp`'s rule (the stored segment, or
+    a reduced level below a magnification of 0.5) itself; segments with a fitted geometry, and
+    canvases the kernels cannot write, go the way of :meth:`Segment.draw_group`.
+    """
+
+    __slots__ = ("group", "segments")
+
+    def __init__(self, segments: tuple[Segment, ...], args: list[tuple[Any, ...]] | None = None):
+        """``args``: the segments' ``(rgba, ax, ay, factor, cx, cy, flip)``, if already at hand."""
+        self.segments = segments
+        self.group = _kernels.Group(
+            [(s.rgba, s._ax, s._ay, s.factor, s.cx, s.cy, s.flip) for s in segments]
+            if args is None
+            else args
+        )
+
+    def _direct(self) -> bool:
+        for s in self.segments:
+            if s.fixed is not None:
+                return False
+        return True
+
+    def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> int | None:
+        """Draw all segments at ``scale``; return how many pixels turned from 0 to 1."""
+        if self._direct() and _rows_contiguous(canvas):
+            return self.group.cover(canvas, ox, oy, 0, scale)  # type: ignore[no-any-return]
+        return Segment.draw_group(self.segments, canvas, scale, ox, oy)
+
+    def paste(self, image: np.ndarray, mask: np.ndarray | None, bgr: bool, scale: float) -> None:
+        """Blend all segments at ``scale`` into ``image``, marking covered pixels in ``mask``."""
+        if self._direct() and _blends_in_kernel(image):
+            self.group.paste(image, mask, bgr, scale)
+        elif _blends_in_kernel(image):
+            _kernels.paste_all(image, mask, bgr, _warps(self.segments, scale))
+        else:
+            for s in self.segments:
+                s.paste(image, scale, bgr, mask)
+
+
+def _rows_contiguous(canvas: np.ndarray) -> bool:
+    """Tell whether the kernels can draw into ``canvas`` (each row contiguous, as in a window)."""
+    return canvas.strides[1] == 1 and canvas.strides[0] >= canvas.shape[1]
+
+
 def _blends_in_kernel(image: np.ndarray) -> bool:
     """Tell whether the paste kernels blend into ``image`` directly (C-contiguous uint8, 3 ch)."""
     return (
@@ -307,13 +359,13 @@ def _blends_in_kernel(image: np.ndarray) -> bool:
 def _halve(rgba: np.ndarray) -> np.ndarray:
     """Average 2x2 blocks (ceil(h / 2) x ceil(w / 2)); odd sides get a transparent row or column.
 
-    With even sides OpenCV's area interpolation takes its fast path (some 10x faster than
-    for a non-integer factor), and each output pixel is exactly one 2x2 block.
+    Each output pixel is exactly one 2x2 block, rounded as OpenCV's area interpolation rounds
+    an exact factor of 2.
     """
     h, w = rgba.shape[:2]
-    if h % 2 or w % 2:
-        rgba = cv2.copyMakeBorder(rgba, 0, h % 2, 0, w % 2, cv2.BORDER_CONSTANT, value=0)
-    return cv2.resize(rgba, (rgba.shape[1] // 2, rgba.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    out = np.empty(((h + 1) // 2, (w + 1) // 2, 4), np.uint8)
+    _kernels.halve(rgba, out)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -461,36 +513,36 @@ class Objects(Occluder):
         return self._layout(rng, box, None)
 
     def _layout(self, rng: np.random.Generator, box: Box, clip: Box | None) -> Layout:
-        n = int(rng.integers(self.count[0], self.count[1] + 1))
-        draws = rng.random((n, 5))  # position (2), size, flip, which segment
+        lo_n, hi_n = self.count
+        # One call for the count and each possible segment's position (2), size, flip and pick.
+        u = rng.random(1 + 5 * hi_n)
+        n = lo_n + min(int(u[0] * (hi_n - lo_n + 1)), hi_n - lo_n)
+        draws = u[1 : 1 + 5 * n].reshape(n, 5)
         picks = (draws[:, 4] * len(self.bank)).astype(np.intp)
-        u = draws[:, :4].tolist()
-        meta = self._meta[picks].tolist()
-        pixels = self.bank.read_many_at(picks.tolist())  # copies: workers keep no mapped pages
+        pixels = self.bank.read_many_at(picks)  # copies: workers keep no mapped pages
         bx0, by0, bx1, by1 = box
         bw, bh = bx1 - bx0, by1 - by0
-        diag = math.hypot(bw, bh)
         unit = math.sqrt(bw * bh)  # relative size 1: opaque area equal to the box's at scale 1
         lo, hi = self.size
         tol = max(self.tolerance * bw * bh, 0.5)
         flip = self.flip
-        shapes, reach, fine, largest = [], 0.0, 0, -1.0
-        for j, ((a, b, c, f), (opaque, ax, ay, inradius), rgba) in enumerate(
-            zip(u, meta, pixels, strict=True)
+        shapes, group, reach, fine, largest = [], [], 0.0, 0, -1.0
+        for j, (x, y, c, f, _), (opaque, ax, ay, inradius), rgba in zip(
+            range(n), draws.tolist(), self._meta[picks].tolist(), pixels, strict=True
         ):
             factor = unit * ((lo + (hi - lo) * c) / hi) / math.sqrt(opaque)
-            seg = Segment(
-                rgba, bx0 + a * bw, by0 + b * bh, factor, (int(ax), int(ay)), int(opaque),
-                flip and f < 0.5, clip, tol,
-            )  # fmt: skip
+            seg = Segment(rgba, bx0 + x * bw, by0 + y * bh, factor, (int(ax), int(ay)), int(opaque),
+                          flip and f < 0.5, clip, tol)  # fmt: skip
             shapes.append(seg)
+            group.append((seg.rgba, seg._ax, seg._ay, factor, seg.cx, seg.cy, seg.flip))
             reach = max(reach, max(inradius - 1.0, 0.5) * factor)  # opaque radius at scale 1
             if seg.area > largest:
                 fine, largest = j, seg.area
         # A segment's opaque disk around its anchor (inside the box) covers the box once its
         # radius reaches the box diagonal.
-        max_scale = (diag + 2.0) / reach
-        return Layout(tuple(shapes), exponent=2.0, max_scale=max_scale, fine=fine)
+        max_scale = (math.hypot(bw, bh) + 2.0) / reach
+        segments = tuple(shapes)
+        return Layout(segments, 2.0, max_scale, fine, drawer=_Drawer(segments, group))
 
     def _occlude(
         self, image: np.ndarray, box: Box, degree: float, rng: np.random.Generator
@@ -502,16 +554,13 @@ class Objects(Occluder):
         # count is already in the mask; the kernels sample the same alpha, so they agree).
         solution = solve(layout, box, degree, self.tolerance, mask, outside=False)
         out = image.copy()
-        shapes: tuple[Segment, ...] = layout.shapes  # type: ignore[assignment]
-        scales = [solution.scale] * len(shapes)
-        if layout.fine is not None:
-            scales[layout.fine] = solution.fine_scale
-        if _blends_in_kernel(out):
-            warps = [seg._warp(seg._key(s)) for seg, s in zip(shapes, scales, strict=True)]
-            _kernels.paste_all(out, mask, self.bgr, [a for a in warps if a is not None])
+        drawer: _Drawer = layout.drawer  # type: ignore[assignment]
+        if solution.fine_scale == solution.scale:  # always, as Segment.fit fixes its geometry
+            drawer.paste(out, mask, self.bgr, solution.scale)
         else:
-            for seg, s in zip(shapes, scales, strict=True):
-                seg.paste(out, s, self.bgr, mask)
+            for i, seg in enumerate(drawer.segments):
+                seg.paste(out, solution.fine_scale if i == layout.fine else solution.scale,
+                          self.bgr, mask)  # fmt: skip
         achieved = solution.covered / box_area(box)
         return Occlusion(out, mask.view(np.bool_), achieved, box, degree, self.name)
 

@@ -262,6 +262,8 @@ def check_fraction(value: float, name: str) -> float:
     ValueError
         If it is not finite or outside [0, 1].
     """
+    if type(value) is float and 0.0 <= value <= 1.0:  # the common case, checked faster
+        return value
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise TypeError(f"{name} must be a number in [0, 1]; got {value!r}")
     value = float(value)

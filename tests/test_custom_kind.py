@@ -131,6 +131,40 @@ def test_layout_draw_groups_one_class_and_skips_one_shape():
     assert CountedDisk.groups == [] and canvas[30, 20] == canvas[30, 50] == 1
 
 
+class RecordingDrawer:
+    """A layout drawer that draws its shapes one by one and records its calls."""
+
+    def __init__(self, shapes):
+        self.shapes, self.calls = shapes, []
+
+    def draw(self, canvas, scale, ox=0, oy=0):
+        self.calls.append(scale)
+        for shape in self.shapes:
+            shape.draw(canvas, scale, ox, oy)
+        return None
+
+
+def test_a_layout_drawer_draws_the_whole_layout():
+    disks = tuple(occ.Disk(20.0 + 15 * i, 30.0, 6.0) for i in range(4))
+    drawer = RecordingDrawer(disks)
+    layout = occ.Layout(disks, exponent=2.0, max_scale=10.0, fine=1, drawer=drawer)
+    canvas = np.zeros((60, 90), np.uint8)
+    assert layout.draw(canvas, 1.5, 5, 2) is None and drawer.calls == [1.5]
+    partial = np.zeros((60, 90), np.uint8)
+    layout.draw(partial, 1.5, 5, 2, skip=1)  # not the whole layout: shape by shape
+    assert drawer.calls == [1.5] and partial.sum() < canvas.sum()
+    # The controller's renders go through it, and the result is the same as without it.
+    box = (10, 10, 80, 50)
+    plain = occ.Layout(disks, exponent=2.0, max_scale=10.0)
+    with_drawer = occ.Layout(disks, exponent=2.0, max_scale=10.0, drawer=drawer)
+    a, b = np.zeros((60, 90), np.uint8), np.zeros((60, 90), np.uint8)
+    sa = control.solve(plain, box, 0.3, 0.002, a)
+    sb = control.solve(with_drawer, box, 0.3, 0.002, b)
+    assert (sa.scale, sa.covered) == (sb.scale, sb.covered) and np.array_equal(a, b)
+    assert len(drawer.calls) == 1 + sb.evaluations
+    assert occ.Layout(disks, 2.0, 10.0) == occ.Layout(disks, 2.0, 10.0, drawer=drawer)
+
+
 def test_solve_without_outside_fills_only_the_box():
     layout = Beads().layout(np.random.default_rng(0), (20, 20, 60, 60))
     full, inner = np.zeros((80, 80), np.uint8), np.zeros((80, 80), np.uint8)

@@ -339,3 +339,127 @@ def test_row_widths_across_vector_steps(w):
         expected = (rgb * a + image.astype(np.int64) * (255 - a) + 127) // 255
         assert np.array_equal(out, expected.astype(np.uint8))
         assert np.array_equal(m, (alpha >= 128).astype(np.uint8))
+
+
+def test_cover_into_a_window_of_a_larger_plane():
+    """A canvas may be a window of a larger plane (rows apart), as the box of a mask is."""
+    rng = np.random.default_rng(11)
+    rgba = _segment(rng, 23, 31)
+    args = (11.5, 9.5, 1.7, 1.7, 40.3, 30.8, 0.0, True)
+    tilted = (11.5, 9.5, 1.2, 1.2, 35.0, 33.0, 0.12, False)  # the general path
+    plane = (rng.random((90, 100)) < 0.2).astype(np.uint8)
+    window = plane[7:67, 12:82]
+    contiguous = window.copy()
+    outside = plane.copy()
+    assert K.cover_all(window, 12, 7, 0, [(rgba, *args), (rgba, *tilted)]) == K.cover_all(
+        contiguous, 12, 7, 0, [(rgba, *args), (rgba, *tilted)]
+    )
+    assert np.array_equal(window, contiguous)
+    outside[7:67, 12:82] = plane[7:67, 12:82]
+    assert np.array_equal(plane, outside)  # nothing written outside the window
+    with pytest.raises(TypeError, match="canvas"):
+        K.cover(plane[::-1], 0, 0, 0, rgba, *args)  # rows backwards
+
+
+def test_halve_is_an_exact_area_reduction():
+    """2x2 means rounded as OpenCV's INTER_AREA rounds them; odd sides pad with zeros."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    for h, w in ((1, 1), (1, 6), (5, 1), (2, 2), (7, 9), (40, 33), (64, 64)):
+        rgba = rng.integers(0, 256, (h, w, 4)).astype(np.uint8)
+        padded = cv2.copyMakeBorder(rgba, 0, h % 2, 0, w % 2, cv2.BORDER_CONSTANT, value=0)
+        expected = cv2.resize(padded, (padded.shape[1] // 2, padded.shape[0] // 2),
+                              interpolation=cv2.INTER_AREA)  # fmt: skip
+        out = np.empty(((h + 1) // 2, (w + 1) // 2, 4), np.uint8)
+        K.halve(rgba, out)
+        assert np.array_equal(out, expected.reshape(out.shape)), (h, w)
+        s = np.zeros((h + h % 2, w + w % 2, 4), np.int64)
+        s[:h, :w] = rgba
+        blocks = s[0::2, 0::2] + s[1::2, 0::2] + s[0::2, 1::2] + s[1::2, 1::2]
+        assert np.array_equal(out, (blocks + 2) >> 2)
+    with pytest.raises(ValueError, match="dst"):
+        K.halve(np.zeros((5, 5, 4), np.uint8), np.zeros((2, 3, 4), np.uint8))
+    with pytest.raises(TypeError, match="src"):
+        K.halve(np.zeros((5, 5, 3), np.uint8), np.zeros((3, 3, 4), np.uint8))
+
+
+def test_empty_patches_hold_no_reference_to_the_segment():
+    """A segment that covers nothing (a scale of 0, or far too large) is let go at once."""
+    import sys
+
+    rgba = np.full((4, 4, 4), 255, np.uint8)
+    canvas = np.zeros((10, 10), np.uint8)
+    image = np.zeros((10, 10, 3), np.uint8)
+    before = sys.getrefcount(rgba)
+    for k in (0.0, math.nan, 1e300):
+        args = (2.0, 2.0, k, k, 5.0, 5.0, 0.0, False)
+        for _ in range(3):
+            K.cover(canvas, 0, 0, 0, rgba, *args)
+            K.paste(image, None, False, rgba, *args)
+            K.sample(np.zeros((3, 3), np.uint8), np.zeros((3, 3, 3), np.uint8), 0, 0, False, rgba,
+                     *args)  # fmt: skip
+    assert sys.getrefcount(rgba) == before
+
+
+def _segments(rng):
+    from occluders.objects import Segment
+
+    out = []
+    for h, w in ((23, 31), (61, 40), (9, 5), (128, 96)):
+        rgba = _segment(rng, h, w)
+        anchor = (int(rng.integers(0, w)), int(rng.integers(0, h)))
+        out.append(Segment(rgba, float(rng.uniform(10, 80)), float(rng.uniform(10, 70)),
+                           float(rng.uniform(0.5, 2.0)), anchor, int((rgba[..., 3] >= 128).sum()),
+                           bool(rng.random() < 0.5)))  # fmt: skip
+    return out
+
+
+def test_group_draws_and_pastes_what_the_segments_warps_give():
+    """Group applies Segment._warp's rule itself: the stored segment down to a magnification
+    of 0.5, then reduced levels, nothing below a quarter pixel; its renders and pastes are
+    cover_all and paste_all of those arguments, bit for bit, at every scale."""
+    from occluders.objects import _warps
+
+    rng = np.random.default_rng(21)
+    segments = _segments(rng)
+    group = K.Group([(s.rgba, s._ax, s._ay, s.factor, s.cx, s.cy, s.flip) for s in segments])
+    assert len(group) == len(segments)
+    scales = [0.0, -1.0, math.nan, math.inf, 1e-4, 0.003, 0.02, 0.06, 0.13, 0.2, 0.26, 0.33,
+              0.5, 0.7, 1.0, 1.9, 4.2]  # fmt: skip
+    scales += [0.5 / s.factor for s in segments]  # at a level boundary
+    scales += [math.nextafter(0.5 / s.factor, 0.0) for s in segments]
+    base = (rng.random((70, 90)) < 0.1).astype(np.uint8)
+    image = rng.integers(0, 256, (100, 110, 3)).astype(np.uint8)
+    for scale in scales:
+        args = _warps(segments, scale)
+        for mode in (0, 1):
+            a, b = base.copy(), base.copy()
+            assert group.cover(a, 6, 4, mode, scale) == K.cover_all(b, 6, 4, mode, args), scale
+            assert np.array_equal(a, b)
+        for bgr in (False, True):
+            a, b = image.copy(), image.copy()
+            ma, mb = np.zeros((100, 110), np.uint8), np.zeros((100, 110), np.uint8)
+            group.paste(a, ma, bgr, scale)
+            K.paste_all(b, mb, bgr, args)
+            assert np.array_equal(a, b) and np.array_equal(ma, mb), scale
+    assert K.Group([]).cover(base.copy(), 0, 0, 0, 1.0) == 0
+
+
+def test_group_bad_arguments_raise():
+    rgba = np.full((4, 4, 4), 255, np.uint8)
+    with pytest.raises(TypeError, match="7-tuple"):
+        K.Group([(rgba, 1.0, 1.0)])
+    with pytest.raises(TypeError, match="rgba"):
+        K.Group([(rgba[..., :3].copy(), 1.0, 1.0, 1.0, 5.0, 5.0, False)])
+    with pytest.raises(TypeError):
+        K.Group((rgba,))  # not a list
+    group = K.Group([(rgba, 2.0, 2.0, 1.0, 5.0, 5.0, False)])
+    with pytest.raises(TypeError, match="canvas"):
+        group.cover(np.zeros((10, 10), np.int16), 0, 0, 0, 1.0)
+    with pytest.raises(ValueError, match="mode"):
+        group.cover(np.zeros((10, 10), np.uint8), 0, 0, 3, 1.0)
+    with pytest.raises(TypeError, match="scale"):
+        group.cover(np.zeros((10, 10), np.uint8), 0, 0, 0)
+    with pytest.raises(ValueError, match="3 channels"):
+        group.paste(np.zeros((10, 10, 4), np.uint8), None, False, 1.0)

@@ -79,3 +79,18 @@ def test_portable_build_gives_the_same_bits(portable):
         portable.sample(alpha_a, rgb_a, 10, 8, bgr, rgba, *args)
         K.sample(alpha_b, rgb_b, 10, 8, bgr, rgba, *args)
         assert np.array_equal(alpha_a, alpha_b) and np.array_equal(rgb_a, rgb_b)
+        # a group of it at a scale that may reach its reduced levels
+        seg = [(rgba, args[0], args[1], args[2], args[4], args[5], args[7])]
+        scale = float(np.exp(rng.uniform(np.log(0.02), np.log(2.0))))
+        a, b = base.copy(), base.copy()
+        assert portable.Group(seg).cover(a, 5, 3, 0, scale) == K.Group(seg).cover(b, 5, 3, 0, scale)
+        assert np.array_equal(a, b)
+        a, b = image.copy(), image.copy()
+        portable.Group(seg).paste(a, None, bgr, scale)
+        K.Group(seg).paste(b, None, bgr, scale)
+        assert np.array_equal(a, b)
+        half_a = np.empty(((rgba.shape[0] + 1) // 2, (rgba.shape[1] + 1) // 2, 4), np.uint8)
+        half_b = np.empty_like(half_a)
+        portable.halve(rgba, half_a)
+        K.halve(rgba, half_b)
+        assert np.array_equal(half_a, half_b)
