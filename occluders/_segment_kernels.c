@@ -918,7 +918,7 @@ static void clip_window(const warp_t *w, int64_t ox, int64_t oy, int64_t ww, int
 }
 
 /* Draw (mode 0) or count (mode 1) one segment into the canvas cv, whose pixel [0, 0] is image
- * pixel (ox, oy): mode 0 sets covered pixels to 1 and returns how many were 0 before; mode 1
+ * pixel (ox, oy): mode 0 ORs 1 into covered pixels and returns how many were 0 before; mode 1
  * returns how many covered pixels are 0 in the canvas, writing nothing. -1 on error. */
 static int64_t cover_warp(Py_buffer *cv, int64_t ox, int64_t oy, int mode, const warp_t *wp) {
     warp_t w = *wp;
@@ -958,9 +958,9 @@ static int64_t cover_warp(Py_buffer *cv, int64_t ox, int64_t oy, int mode, const
         row_setup(&w, y, xa, xb, &r);
         for (x = xa, u = r.u, v = r.v; x < xb; x++, u += w.dux, v += w.dvx) {
             int32_t a = (x >= r.fa && x < r.fb) ? tap_fast(&w, u, v, 3) : tap_safe(&w, u, v, 3);
-            if (a >= COVER_MIN && !c[x]) {
-                count++;
-                if (mode == 0) c[x] = 1;
+            if (a >= COVER_MIN) { /* as the separable path: count the free, OR in 1 */
+                count += !c[x];
+                if (mode == 0) c[x] |= 1;
             }
         }
     }
@@ -1131,7 +1131,7 @@ static PyObject *k_sample(PyObject *self, PyObject *const *args, Py_ssize_t narg
 }
 
 /* Blend the segment w into the (H, W, 3) uint8 image im in place;
- * if mk is not NULL (an (H, W) uint8 plane), also set it to 1 where covered. 0, or -1 on error. */
+ * if mk is not NULL (an (H, W) uint8 plane), also OR 1 into it where covered. 0, or -1 on error. */
 static int paste_warp(Py_buffer *im, Py_buffer *mk, int bgr, const warp_t *wp) {
     warp_t w = *wp;
     int64_t hh = im->shape[0], ww = im->shape[1], xa, xb, ya, yb, y;
@@ -1185,7 +1185,7 @@ static int paste_warp(Py_buffer *im, Py_buffer *mk, int bgr, const warp_t *wp) {
         for (x = xa, u = r.u, v = r.v; x < xb; x++, u += w.dux, v += w.dvx) {
             int32_t a16 = tap(&w, &r, x, u, v, 3), a = (a16 + HALF_A) >> 16;
             if (a == 0) continue;
-            if (m && a16 >= COVER_MIN) m[x] = 1;
+            if (m && a16 >= COVER_MIN) m[x] |= 1;
             for (k = 0; k < 3; k++) {
                 int32_t col = (tap(&w, &r, x, u, v, bgr ? 2 - k : k) + HALF_A) >> 16;
                 uint8_t *p = d + 3 * x + k;
@@ -1235,7 +1235,7 @@ static int paste_args(PyObject *const *args, Py_buffer *im, Py_buffer *mk, int *
 }
 
 /* paste(image, mask, bgr, *seg): alpha-blend the segment into an (H, W, 3) uint8 image in
- * place; if mask (an (H, W) uint8 array) is not None, also set it to 1 where covered. */
+ * place; if mask (an (H, W) uint8 array) is not None, also OR 1 into it where covered. */
 static PyObject *k_paste(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     Py_buffer im, mk;
     int bgr, rc;

@@ -17,19 +17,32 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Iterable, Sequence
 from typing import Any
 
 import cv2
 import numpy as np
 
-from . import _segment_kernels as _kernels
 from . import params
 from .bank import OPAQUE, SegmentBank, as_bank
 from .control import DEFAULT_TOLERANCE, FINE_MAX_FACTOR, MAX_FINE_EVALS, search, solve
 from .layout import Layout, Shape
 from .occluder import Occluder, register
 from .occlusion import Box, Occlusion, box_area
+
+try:
+    from . import _segment_kernels as _kernels
+except ImportError:  # installed without a C compiler: the same kernels in numpy, slower
+    from . import _segment_kernels_numpy as _kernels
+
+    warnings.warn(
+        "occluders was installed without its compiled kernels (occluders/_segment_kernels.c; "
+        "no C compiler?), so occ.Objects uses their numpy version: the same results, about 20 "
+        "times slower. Install a C compiler and the Python headers, then reinstall.",
+        RuntimeWarning,
+        stacklevel=2,
+    )
 
 _MIN_MAGNIFICATION = 0.5  # bilinear warps shrink by at most 2x; below, a reduced level is used
 

@@ -157,6 +157,26 @@ def test_opaque_pixels_show_the_segment_colour(tmp_path):
     assert np.array_equal(bgr.mask, res.mask)
 
 
+def test_the_numpy_kernels_give_the_same_occlusions(objects, monkeypatch):
+    """Without the compiled kernels (an install without a C compiler), the same results."""
+    import occluders._segment_kernels_numpy as numpy_kernels
+    import occluders.objects as objects_module
+
+    image = _image(11)
+    boxes = [(20, 10, 200, 190), (0, 0, 240, 200), (60, 40, 130, 120)]
+    compiled = [objects(image, b, degree=d, rng=i) for i, (b, d) in
+                enumerate(zip(boxes * 2, (0.1, 0.3, 0.5, 0.7, 0.2, 0.4), strict=True))]  # fmt: skip
+    monkeypatch.setattr(objects_module, "_kernels", numpy_kernels)
+    for i, (b, d) in enumerate(zip(boxes * 2, (0.1, 0.3, 0.5, 0.7, 0.2, 0.4), strict=True)):
+        res = objects(image, b, degree=d, rng=i)
+        assert np.array_equal(res.image, compiled[i].image)
+        assert np.array_equal(res.mask, compiled[i].mask) and res.degree == compiled[i].degree
+    gray = image[..., 0].copy()  # not blended in a kernel
+    numpy_gray = objects(gray, boxes[0], degree=0.3, rng=0).image
+    monkeypatch.undo()
+    assert np.array_equal(numpy_gray, objects(gray, boxes[0], degree=0.3, rng=0).image)
+
+
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32, np.float64])
 @pytest.mark.parametrize("channels", [None, 1, 2, 3, 4, 5])
 def test_dtypes_and_channels(objects, dtype, channels):

@@ -1,10 +1,11 @@
-"""The compiled segment kernels against a numpy re-statement of their sampling rule.
+"""The segment kernels against a numpy re-statement of their sampling rule.
 
 Every kernel samples one function of the image pixel: bilinear interpolation of the RGBA
 segment at the preimage of the pixel centre, in 16.16 fixed point with 8-bit weights, zero
 outside the segment; covered means the rounded alpha is >= 128. ``reference`` below computes it
 pixel by pixel in numpy from the same double-precision geometry, and the kernels (the separable
-path for untilted segments, the general one for tilted ones) must agree exactly.
+path for untilted segments, the general one for tilted ones) must agree exactly. Every test
+runs on the compiled module and on its numpy version (what installs without a C compiler use).
 """
 
 from __future__ import annotations
@@ -14,9 +15,15 @@ import math
 import numpy as np
 import pytest
 
-from occluders import _segment_kernels as K
+from occluders import _segment_kernels, _segment_kernels_numpy
 
 ONE = 1 << 16
+
+
+@pytest.fixture(params=["compiled", "numpy"])
+def K(request):
+    """Each test runs on the compiled kernels and on their numpy version (no-compiler installs)."""
+    return _segment_kernels if request.param == "compiled" else _segment_kernels_numpy
 
 
 def _lround(v: float) -> int:
@@ -101,7 +108,7 @@ CASES = [
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_sample_matches_the_sampling_rule(case):
+def test_sample_matches_the_sampling_rule(K, case):
     h, w, kx, ky, angle, flip = case
     rng = np.random.default_rng(hash(case) % 2**32)
     for _ in range(5):
@@ -123,7 +130,7 @@ def test_sample_matches_the_sampling_rule(case):
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_cover_counts_and_paste_blends_what_sample_gives(case):
+def test_cover_counts_and_paste_blends_what_sample_gives(K, case):
     h, w, kx, ky, angle, flip = case
     rng = np.random.default_rng(7 + hash(case) % 2**32)
     rgba = _segment(rng, h, w)
@@ -164,7 +171,7 @@ def test_cover_counts_and_paste_blends_what_sample_gives(case):
     assert np.array_equal(bgr, expected_bgr.astype(np.uint8))
 
 
-def test_scale_one_is_the_stored_segment():
+def test_scale_one_is_the_stored_segment(K):
     rng = np.random.default_rng(0)
     rgba = _segment(rng, 19, 27)
     ax, ay = 11.5, 7.5  # the anchor pixel (11, 7), continuous
@@ -176,7 +183,7 @@ def test_scale_one_is_the_stored_segment():
     assert np.array_equal(alpha, rgba[..., 3]) and np.array_equal(rgb, rgba[..., :3])
 
 
-def test_empty_and_degenerate_geometry():
+def test_empty_and_degenerate_geometry(K):
     rgba = np.full((4, 4, 4), 255, np.uint8)
     canvas = np.zeros((10, 10), np.uint8)
     for k in (0.0, -1.0, math.nan, math.inf):
@@ -187,7 +194,7 @@ def test_empty_and_degenerate_geometry():
     assert K.cover(canvas, 0, 0, 0, rgba, *far) == 0 and not canvas.any()
 
 
-def test_bad_arguments_raise():
+def test_bad_arguments_raise(K):
     rgba = np.full((4, 4, 4), 255, np.uint8)
     seg = (2.0, 2.0, 1.0, 1.0, 5.0, 5.0, 0.0, False)
     canvas = np.zeros((10, 10), np.uint8)
@@ -219,7 +226,7 @@ def test_bad_arguments_raise():
 
 @pytest.mark.parametrize("flip", [False, True])
 @pytest.mark.parametrize("k", [0.9, 1.3, 4.7])
-def test_patches_clipped_on_all_sides(k, flip):
+def test_patches_clipped_on_all_sides(K, k, flip):
     """Patches larger than the image and the canvas, and masks that already hold values."""
     rng = np.random.default_rng(int(k * 10) + flip)
     rgba = _segment(rng, 37, 45)
@@ -246,7 +253,7 @@ def test_patches_clipped_on_all_sides(k, flip):
     assert np.array_equal(m, mask | covered)
 
 
-def test_paste_all_is_paste_in_order():
+def test_paste_all_is_paste_in_order(K):
     rng = np.random.default_rng(5)
     first, second = _segment(rng, 23, 31), _segment(rng, 17, 12)
     a = (first, 15.5, 11.5, 1.3, 1.3, 30.2, 28.7, 0.0, False)
@@ -291,7 +298,7 @@ def _margined(rng, h, w):
         (6.0, 0.5, True),
     ],
 )
-def test_paste_of_transparent_margins_is_what_sample_gives(k, ky, flip):
+def test_paste_of_transparent_margins_is_what_sample_gives(K, k, ky, flip):
     rng = np.random.default_rng(int(k * 100 + ky * 10 + flip))
     for h, w in ((21, 37), (9, 5), (40, 70)):
         rgba = _margined(rng, h, w)
@@ -313,7 +320,7 @@ def test_paste_of_transparent_margins_is_what_sample_gives(k, ky, flip):
 
 
 @pytest.mark.parametrize("w", [1, 5, 7, 8, 9, 31, 32, 33, 40, 63, 64, 65, 71, 72, 96, 127, 129])
-def test_row_widths_across_vector_steps(w):
+def test_row_widths_across_vector_steps(K, w):
     """Source widths around the row passes' vector steps (8 and 32 pixels for the alpha row,
     64-pixel words for the alpha extent), with alpha only near one end or the other."""
     rng = np.random.default_rng(w)
@@ -341,7 +348,7 @@ def test_row_widths_across_vector_steps(w):
         assert np.array_equal(m, (alpha >= 128).astype(np.uint8))
 
 
-def test_cover_into_a_window_of_a_larger_plane():
+def test_cover_into_a_window_of_a_larger_plane(K):
     """A canvas may be a window of a larger plane (rows apart), as the box of a mask is."""
     rng = np.random.default_rng(11)
     rgba = _segment(rng, 23, 31)
@@ -361,7 +368,7 @@ def test_cover_into_a_window_of_a_larger_plane():
         K.cover(plane[::-1], 0, 0, 0, rgba, *args)  # rows backwards
 
 
-def test_halve_is_an_exact_area_reduction():
+def test_halve_is_an_exact_area_reduction(K):
     """2x2 means rounded as OpenCV's INTER_AREA rounds them; odd sides pad with zeros."""
     import cv2
 
@@ -384,7 +391,7 @@ def test_halve_is_an_exact_area_reduction():
         K.halve(np.zeros((5, 5, 3), np.uint8), np.zeros((3, 3, 4), np.uint8))
 
 
-def test_empty_patches_hold_no_reference_to_the_segment():
+def test_empty_patches_hold_no_reference_to_the_segment(K):
     """A segment that covers nothing (a scale of 0, or far too large) is let go at once."""
     import sys
 
@@ -415,7 +422,7 @@ def _segments(rng):
     return out
 
 
-def test_group_draws_and_pastes_what_the_segments_warps_give():
+def test_group_draws_and_pastes_what_the_segments_warps_give(K):
     """Group applies Segment._warp's rule itself: the stored segment down to a magnification
     of 0.5, then reduced levels, nothing below a quarter pixel; its renders and pastes are
     cover_all and paste_all of those arguments, bit for bit, at every scale."""
@@ -446,7 +453,7 @@ def test_group_draws_and_pastes_what_the_segments_warps_give():
     assert K.Group([]).cover(base.copy(), 0, 0, 0, 1.0) == 0
 
 
-def test_group_bad_arguments_raise():
+def test_group_bad_arguments_raise(K):
     rgba = np.full((4, 4, 4), 255, np.uint8)
     with pytest.raises(TypeError, match="7-tuple"):
         K.Group([(rgba, 1.0, 1.0)])
