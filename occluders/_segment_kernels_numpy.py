@@ -323,7 +323,7 @@ class Group:
                 )
             rgba = _rgba(seg[0])
             ax, ay, factor, cx, cy = (_real(t) for t in seg[1:6])
-            self._segs.append(([rgba], ax, ay, factor, cx, cy, bool(seg[6])))
+            self._segs.append(({0: rgba}, ax, ay, factor, cx, cy, bool(seg[6])))
 
     def __len__(self) -> int:
         return len(self._segs)
@@ -339,8 +339,9 @@ class Group:
                 continue
             else:
                 lv = min(math.ceil(math.log2(0.5 / k)), _MAX_LEVEL)
-                while len(levels) <= lv:
-                    levels.append(_halve(levels[-1]))
+                for j in range(1, lv + 1):  # keyed, so that threads sharing a group agree
+                    if j not in levels:
+                        levels.setdefault(j, _halve(levels[j - 1]))
                 px, d = levels[lv], float(1 << lv)
                 m = _setup(*px.shape[:2], ax / d, ay / d, k * d, k * d, cx, cy, 0.0, flip)
             if m is not None:

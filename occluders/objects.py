@@ -331,6 +331,9 @@ class _Drawer:
             else args
         )
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (_Drawer, (self.segments,))  # the compiled group is made again
+
     def _direct(self) -> bool:
         for s in self.segments:
             if s.fixed is not None:

@@ -157,6 +157,14 @@ def test_opaque_pixels_show_the_segment_colour(tmp_path):
     assert np.array_equal(bgr.mask, res.mask)
 
 
+def test_a_layout_pickles_and_draws_the_same(objects):
+    layout = objects.layout(np.random.default_rng(4), (20, 20, 200, 180))
+    again = pickle.loads(pickle.dumps(layout))
+    a, b = np.zeros((200, 240), np.uint8), np.zeros((200, 240), np.uint8)
+    assert layout.draw(a, 1.3) == again.draw(b, 1.3) == int(a.sum()) > 0
+    assert np.array_equal(a, b)
+
+
 def test_the_numpy_kernels_give_the_same_occlusions(objects, monkeypatch):
     """Without the compiled kernels (an install without a C compiler), the same results."""
     import occluders._segment_kernels_numpy as numpy_kernels
