@@ -39,7 +39,7 @@ def _real(v: Any) -> float:
     return float(v)
 
 
-def _rgba(rgba: Any) -> np.ndarray:
+def _rgba(rgba: Any, name: str = "rgba") -> np.ndarray:
     if not (
         isinstance(rgba, np.ndarray)
         and rgba.dtype == np.uint8
@@ -47,7 +47,7 @@ def _rgba(rgba: Any) -> np.ndarray:
         and rgba.shape[2] == 4
         and rgba.flags.c_contiguous
     ):
-        raise TypeError("rgba must be a C-contiguous (h, w, 4) uint8 array")
+        raise TypeError(f"{name} must be a C-contiguous (h, w, 4) uint8 array")
     return rgba
 
 
@@ -294,14 +294,7 @@ def _halve(src: np.ndarray) -> np.ndarray:
 
 def halve(src: Any, dst: Any) -> None:
     """2x2 block means of an RGBA image, rounded, odd sides zero-padded, into ``dst``."""
-    if not (
-        isinstance(src, np.ndarray)
-        and src.dtype == np.uint8
-        and src.ndim == 3
-        and src.shape[2] == 4
-        and src.flags.c_contiguous
-    ):
-        raise TypeError("src must be a C-contiguous (h, w, 4) uint8 array")
+    src = _rgba(src, "src")
     dst = _plane(dst, 3, "dst")
     h, w = src.shape[:2]
     if dst.shape != ((h + 1) // 2, (w + 1) // 2, 4):
