@@ -322,13 +322,10 @@ class _Drawer:
 
     __slots__ = ("group", "segments")
 
-    def __init__(self, segments: tuple[Segment, ...], args: list[tuple[Any, ...]] | None = None):
-        """``args``: the segments' ``(rgba, ax, ay, factor, cx, cy, flip)``, if already at hand."""
+    def __init__(self, segments: tuple[Segment, ...]) -> None:
         self.segments = segments
         self.group = _kernels.Group(
             [(s.rgba, s._ax, s._ay, s.factor, s.cx, s.cy, s.flip) for s in segments]
-            if args is None
-            else args
         )
 
     def __reduce__(self) -> tuple[Any, ...]:
@@ -542,7 +539,7 @@ class Objects(Occluder):
         lo, hi = self.size
         tol = max(self.tolerance * bw * bh, 0.5)
         flip = self.flip
-        shapes, group, reach, fine, largest = [], [], 0.0, 0, -1.0
+        shapes, reach, fine, largest = [], 0.0, 0, -1.0
         for j, (x, y, c, f, _), (opaque, ax, ay, inradius), rgba in zip(
             range(n), draws.tolist(), self._meta[picks].tolist(), pixels, strict=True
         ):
@@ -550,7 +547,6 @@ class Objects(Occluder):
             seg = Segment(rgba, bx0 + x * bw, by0 + y * bh, factor, (int(ax), int(ay)), int(opaque),
                           flip and f < 0.5, clip, tol)  # fmt: skip
             shapes.append(seg)
-            group.append((seg.rgba, seg._ax, seg._ay, factor, seg.cx, seg.cy, seg.flip))
             reach = max(reach, max(inradius - 1.0, 0.5) * factor)  # opaque radius at scale 1
             if seg.area > largest:
                 fine, largest = j, seg.area
@@ -558,7 +554,7 @@ class Objects(Occluder):
         # radius reaches the box diagonal.
         max_scale = (math.hypot(bw, bh) + 2.0) / reach
         segments = tuple(shapes)
-        return Layout(segments, 2.0, max_scale, fine, drawer=_Drawer(segments, group))
+        return Layout(segments, 2.0, max_scale, fine, drawer=_Drawer(segments))
 
     def _occlude(
         self, image: np.ndarray, box: Box, degree: float, rng: np.random.Generator
@@ -570,13 +566,8 @@ class Objects(Occluder):
         # count is already in the mask; the kernels sample the same alpha, so they agree).
         solution = solve(layout, box, degree, self.tolerance, mask, outside=False)
         out = image.copy()
-        drawer: _Drawer = layout.drawer  # type: ignore[assignment]
-        if solution.fine_scale == solution.scale:  # always, as Segment.fit fixes its geometry
-            drawer.paste(out, mask, self.bgr, solution.scale)
-        else:
-            for i, seg in enumerate(drawer.segments):
-                seg.paste(out, solution.fine_scale if i == layout.fine else solution.scale,
-                          self.bgr, mask)  # fmt: skip
+        # Segment.fit fixes the fine segment's own geometry, so the scales are all one.
+        layout.drawer.paste(out, mask, self.bgr, solution.scale)  # type: ignore[union-attr]
         achieved = solution.covered / box_area(box)
         return Occlusion(out, mask.view(np.bool_), achieved, box, degree, self.name)
 
