@@ -17,7 +17,8 @@ of VOC 2012's segmented size (2,913 segmented images of 500x375 with 1-4 objects
    without degree control (one ``cv2.resize`` and one uint8 OpenCV blend each, corner uniform
    in the image), the least a Python pasting built on OpenCV calls does;
 5. where an ``occ.Objects`` occlusion spends its time (layout and reads, controller and renders,
-   paste).
+   paste); and ``occ.Objects`` on the numpy version of the kernels (installs without a C
+   compiler).
 
     python benchmarks/bench_voc.py [--work DIR] [--images 2913] [--skip-extract]
 """
@@ -174,6 +175,16 @@ def throughput(bank_path: Path, n_images: int, repeats: int, degree: float) -> N
              for i, im in enumerate(images)]
         )  # fmt: skip
         rows.append((f"{label}, degree {degree}", rate, sd, errors))
+    # What installs without a C compiler run: the same kernels in numpy (the same bits).
+    import occluders._segment_kernels_numpy as numpy_kernels
+    import occluders.objects as objects_module
+
+    compiled, objects_module._kernels = objects_module._kernels, numpy_kernels
+    try:
+        rate, sd = time_passes(occluding(Objects(bank)), images, repeats)
+    finally:
+        objects_module._kernels = compiled
+    rows.append((f"occ.Objects(bank) on the numpy kernels, degree {degree}", rate, sd, None))
     ref = rows[2][1]
     cd = rows[1][1]
     h, w, area = bank.column("height"), bank.column("width"), bank.column("area")
