@@ -13,12 +13,13 @@ of VOC 2012's segmented size (2,913 segmented images of 500x375 with 1-4 objects
    against the paper's reference pasting (re-implemented from its
    description: 1-7 objects, size U(0.2, 1) x min(H, W) / 256 of the stored segment, centre
    uniform over the image, float alpha blend, truncation to uint8) and albumentations'
-   CoarseDropout (1-8 holes), in the same run; and a plain OpenCV pasting of 1-7 segments
-   without degree control (one ``cv2.resize`` and one uint8 OpenCV blend each, corner uniform
-   in the image), the least a Python pasting built on OpenCV calls does;
+   CoarseDropout (1-8 holes), in the same run, their passes taken in turn; a plain OpenCV
+   pasting of 1-7 segments without degree control (one ``cv2.resize`` and one uint8 OpenCV
+   blend each, corner uniform in the image), the least a Python pasting built on OpenCV calls
+   does; and ``occ.Objects`` on the numpy version of the kernels (installs without a C
+   compiler);
 5. where an ``occ.Objects`` occlusion spends its time (layout and reads, controller and renders,
-   paste); and ``occ.Objects`` on the numpy version of the kernels (installs without a C
-   compiler).
+   paste).
 
     python benchmarks/bench_voc.py [--work DIR] [--images 2913] [--skip-extract]
 """
@@ -42,7 +43,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import vocgen
-from harness import BOX, SIDE, load_average, make_images, time_passes
+from harness import BOX, SIDE, load_average, make_images, time_interleaved, time_passes
 
 import occluders as occ
 from occluders.bank import SegmentBank
@@ -133,48 +134,37 @@ def throughput(bank_path: Path, n_images: int, repeats: int, degree: float) -> N
     bank = SegmentBank(bank_path)
     segments = [np.array(s) for s in bank]  # the reference keeps a list of arrays in memory
     images = make_images(n_images, 0)
-    objects = Objects(bank)
-    rows = []
-    rows.append(("copy (floor)", *time_passes(lambda im, i: im.copy(), images, repeats), None))
     coarse = A.CoarseDropout(num_holes_range=(1, 8), p=1.0)
     coarse.set_random_seed(0)
-    rows.append(
-        (
-            "A.CoarseDropout(num_holes_range=(1, 8))",
-            *time_passes(lambda im, i: coarse(image=im)["image"], images, repeats),
-            None,
-        )
-    )
-    ref_rng = np.random.default_rng(0)
-    rows.append(
-        (
-            "paper's pasting (re-implemented)",
-            *time_passes(lambda im, i: reference_occlude(im, segments, ref_rng), images, repeats),
-            None,
-        )
-    )
-    plain_rng = np.random.default_rng(0)
-    rows.append(
-        (
-            "plain OpenCV pasting: 1-7 resizes + uint8 blends, no degree",
-            *time_passes(lambda im, i: opencv_pasting(im, segments, plain_rng), images, repeats),
-            None,
-        )
-    )
+    ref_rng, plain_rng = np.random.default_rng(0), np.random.default_rng(0)
 
     def occluding(occluder: Objects):
         rng = np.random.default_rng(0)
         return lambda im, i: occluder(im, BOX, degree=degree, rng=rng).image
 
-    loose = Objects(bank, tolerance=0.005)  # what the contract asks; the default is 0.002
-    for label, occluder in (("occ.Objects(bank)", objects),
-                            ("occ.Objects(bank, tolerance=0.005)", loose)):  # fmt: skip
-        rate, sd = time_passes(occluding(occluder), images, repeats)
-        errors = np.array(
-            [abs(occluder(im, BOX, degree=degree, rng=i).degree - degree)
-             for i, im in enumerate(images)]
-        )  # fmt: skip
-        rows.append((f"{label}, degree {degree}", rate, sd, errors))
+    ours = {
+        f"occ.Objects(bank), degree {degree}": Objects(bank),
+        # what the contract asks; the default is 0.002
+        f"occ.Objects(bank, tolerance=0.005), degree {degree}": Objects(bank, tolerance=0.005),
+    }
+    fns = {
+        "copy (floor)": lambda im, i: im.copy(),
+        "A.CoarseDropout(num_holes_range=(1, 8))": lambda im, i: coarse(image=im)["image"],
+        "paper's pasting (re-implemented)": lambda im, i: reference_occlude(im, segments, ref_rng),
+        "plain OpenCV pasting: 1-7 resizes + uint8 blends, no degree": (
+            lambda im, i: opencv_pasting(im, segments, plain_rng)
+        ),
+        **{name: occluding(occluder) for name, occluder in ours.items()},
+    }
+    rows = []
+    for name, (rate, sd) in time_interleaved(fns, images, repeats).items():
+        errors = None
+        if name in ours:
+            errors = np.array(
+                [abs(ours[name](im, BOX, degree=degree, rng=i).degree - degree)
+                 for i, im in enumerate(images)]
+            )  # fmt: skip
+        rows.append((name, rate, sd, errors))
     # What installs without a C compiler run: the same kernels in numpy (the same bits).
     import occluders._segment_kernels_numpy as numpy_kernels
     import occluders.objects as objects_module
@@ -185,12 +175,14 @@ def throughput(bank_path: Path, n_images: int, repeats: int, degree: float) -> N
     finally:
         objects_module._kernels = compiled
     rows.append((f"occ.Objects(bank) on the numpy kernels, degree {degree}", rate, sd, None))
-    ref = rows[2][1]
-    cd = rows[1][1]
+    rate_of = {name: rate for name, rate, _, _ in rows}
+    ref = rate_of["paper's pasting (re-implemented)"]
+    cd = rate_of["A.CoarseDropout(num_holes_range=(1, 8))"]
     h, w, area = bank.column("height"), bank.column("width"), bank.column("area")
     print(
-        f"# {len(images)} images {SIDE}x{SIDE} uint8, box {BOX}, median of {repeats} passes, "
-        f"1 thread; bank of {len(bank)} segments, median stored size {np.median(h):.0f}x"
+        f"# {len(images)} images {SIDE}x{SIDE} uint8, box {BOX}, median of {repeats} passes "
+        f"(taken in turn, but for the numpy kernels' row after them), 1 thread; bank of "
+        f"{len(bank)} segments, median stored size {np.median(h):.0f}x"
         f"{np.median(w):.0f} px, median object area {np.median(area):.0f} px of its source image"
     )
     print()

@@ -58,6 +58,27 @@ def time_passes(
     return statistics.median(rates), statistics.pstdev(rates)
 
 
+def time_interleaved(
+    fns: dict[str, Callable[[np.ndarray, int], object]], images: list[np.ndarray], repeats: int
+) -> dict[str, tuple[float, float]]:
+    """Like :func:`time_passes` for several transforms, their passes taken in turn.
+
+    Pass ``k`` of every transform runs before pass ``k + 1`` of any, so that a slow stretch of
+    the machine weighs on all of them alike and their ratios move less between runs.
+    """
+    for fn in fns.values():
+        for i, im in enumerate(images[:20]):  # warm-up
+            fn(im, i)
+    rates: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            for i, im in enumerate(images):
+                fn(im, i)
+            rates[name].append(len(images) / (time.perf_counter() - t0))
+    return {name: (statistics.median(r), statistics.pstdev(r)) for name, r in rates.items()}
+
+
 def load_average() -> str:
     """The 1, 5 and 15 minute load averages, to judge how busy the machine was."""
     try:
