@@ -902,8 +902,8 @@ static PyObject *k_geometry(PyObject *self, PyObject *const *args, Py_ssize_t na
     }
     ok = parse_segment(args, &seg, &w);
     if (ok < 0) return NULL;
+    if (!ok) Py_RETURN_NONE; /* nothing held */
     PyBuffer_Release(&seg);
-    if (!ok) Py_RETURN_NONE;
     return Py_BuildValue("(LLLL)", (long long)w.x0, (long long)w.y0, (long long)w.x1,
                          (long long)w.y1);
 }

@@ -406,6 +406,7 @@ def test_empty_patches_hold_no_reference_to_the_segment(K):
             K.paste(image, None, False, rgba, *args)
             K.sample(np.zeros((3, 3), np.uint8), np.zeros((3, 3, 3), np.uint8), 0, 0, False, rgba,
                      *args)  # fmt: skip
+            assert K.geometry(rgba, *args) is None
     assert sys.getrefcount(rgba) == before
 
 
