@@ -1,6 +1,4 @@
-"""PyTorch integration: a dataset wrapper that occludes each item, and DataLoader seeding.
-
-Needs PyTorch (``pip install 'occluders[torch]'``); the rest of the library does not.
+"""A dataset wrapper that occludes each item, and DataLoader seeding.
 
 Reproducibility model
 ---------------------
@@ -35,8 +33,8 @@ except ImportError as e:  # pragma: no cover - exercised in a subprocess test
         "occluders.torch needs PyTorch; install it with: pip install 'occluders[torch]'"
     ) from e
 
-from .occluder import Occluder
-from .policy import Mixture, RandomOcclusion
+from ..occluder import Occluder
+from ..policy import Mixture, RandomOcclusion
 
 _SEED_BITS = 64
 
