@@ -6,7 +6,7 @@ here hits a requested degree and returns the occlusion mask and the achieved deg
 """
 
 from .bank import SegmentBank
-from .control import DEFAULT_TOLERANCE
+from .control import DEFAULT_TOLERANCE, DegreeWarning
 from .layout import Bar, Disk, Layout, Rect, Shape
 from .objects import Objects, Segment
 from .occluder import Occluder, kind_names, make_occluder, register
@@ -22,6 +22,7 @@ __all__ = [
     "Bar",
     "Bars",
     "Circles",
+    "DegreeWarning",
     "Disk",
     "Layout",
     "Mixture",

@@ -26,11 +26,18 @@ the result; a target beyond what the layout covers at its ``max_scale`` ends at 
 
 The solution is then drawn into the image-sized mask, and the box region of the mask is
 replaced by the scratch canvas, so the mask's count inside the box is exactly what was measured.
+
+A result that misses the target by more than :data:`MISS_WARNING` (or the occluder's own
+tolerance, if that is larger) issues a :class:`DegreeWarning` with the degree it reached: a box
+too small for the target's precision, a layout that cannot cover that much (or that little).
 """
 
 from __future__ import annotations
 
 import math
+import os
+import sys
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -50,6 +57,45 @@ MAX_FINE_EVALS = 12
 
 FINE_MAX_FACTOR = 3.0
 """Largest factor by which step 2 may scale the fine shape relative to the others."""
+
+MISS_WARNING = 0.02
+"""A result farther than this from its target (a fraction of the box's pixels) warns."""
+
+
+class DegreeWarning(UserWarning):
+    """An occlusion's achieved degree is far from its target.
+
+    Issued by every kind (through the shared controller) when the achieved degree misses the
+    target by more than :data:`MISS_WARNING` (0.02) or the occluder's ``tolerance``, whichever
+    is larger. The message gives the achieved degree, the target and the box. Typical causes:
+    a box of a few pixels (its degree moves in steps of ``1 / area``), a kind of your own whose
+    shapes cannot cover the target at their ``max_scale``, or so many shapes that even their
+    smallest size over-covers the box. The result is still returned, with its true degree.
+    Silence it with ``warnings.filterwarnings("ignore", category=occluders.DegreeWarning)``.
+    """
+
+
+_PACKAGE = os.path.dirname(os.path.abspath(__file__)) + os.sep
+
+
+def _caller_stacklevel() -> int:
+    """Return the ``stacklevel`` that points a warning issued by our caller at user code."""
+    level, frame = 2, sys._getframe(2)  # 1 is _warn_miss, 2 the controller
+    while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE):
+        level, frame = level + 1, frame.f_back
+    return level
+
+
+def _warn_miss(covered: int, area: int, degree: float, box: Box) -> None:
+    warnings.warn(
+        DegreeWarning(
+            f"occlusion reached {covered / area:.4f} instead of the target {degree:.4f} "
+            f"(a miss of {abs(covered / area - degree):.4f}) in the box {box} of {area} "
+            f"pixels: the box is too small for that precision, or the occluder's shapes "
+            f"cannot cover that fraction of it"
+        ),
+        stacklevel=_caller_stacklevel(),
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -298,4 +344,6 @@ def solve(
         for i, shape in enumerate(layout.shapes):
             shape.draw(mask, fine_s if i == layout.fine else s, 0, 0)
     mask[box[1] : box[3], box[0] : box[2]] = canvas.work
+    if abs(c - target) > max(MISS_WARNING, tolerance) * area:
+        _warn_miss(c, area, degree, box)
     return Solution(s, fine_s, c, extent, canvas.evaluations)

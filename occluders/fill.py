@@ -27,6 +27,8 @@ FillSpec = str | float | Sequence[float]
 
 FILL_NAMES = ("black", "white", "mean", "random", "noise")
 
+_CV_CHANNELS = 4  # images with more channels are composited by numpy
+
 
 _VALUE_MAX = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
 
@@ -225,5 +227,10 @@ def composite(
         return out
     x0, y0, x1, y1 = extent
     dst = out[y0:y1, x0:x1]
-    cv2.copyTo(fill.pixels(image, dst.shape, rng), mask[y0:y1, x0:x1], dst)
+    pixels = fill.pixels(image, dst.shape, rng)
+    region = mask[y0:y1, x0:x1]
+    if dst.ndim == 2 or dst.shape[2] <= _CV_CHANNELS:
+        cv2.copyTo(pixels, region, dst)
+    else:  # OpenCV's Python arrays take at most a few hundred channels; numpy takes any number
+        np.copyto(dst, pixels, where=(region != 0)[..., None])
     return out

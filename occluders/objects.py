@@ -19,7 +19,7 @@ import math
 import os
 import warnings
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
@@ -419,7 +419,18 @@ def _blend(region: np.ndarray, alpha: np.ndarray, colour: np.ndarray) -> None:
     if values.ndim == 3:
         a = a[..., None]
     base = region.astype(work)
-    mixed = base + a * (values.astype(work) - base)
+    values = values.astype(work)
+    with np.errstate(invalid="ignore"):  # inf - inf, 0 * inf: repaired below
+        mixed = base + a * (values - base)
+    if dtype.kind == "f":
+        # An infinity or NaN stays what it was wherever the segment is not fully opaque (the
+        # blend above makes it NaN, even at opacity 0); at full opacity the segment replaces it.
+        nonfinite = ~np.isfinite(base)
+        if nonfinite.any():
+            opaque = alpha == 255
+            if values.ndim == 3:
+                opaque = opaque[..., None]
+            np.copyto(mixed, np.where(opaque, values, base), where=nonfinite)
     if dtype.kind in "ui":
         np.floor(mixed + 0.5, out=mixed)
     region[...] = mixed.astype(dtype)
@@ -455,7 +466,8 @@ class Objects(Occluder):
     bank : SegmentBank or path
         The segments (see ``occluders voc extract``).
     count : int or (int, int)
-        Number of segments, uniform in this inclusive range. Default (1, 7), as the paper.
+        Number of segments, uniform in this inclusive range, at most 100
+        (:attr:`MAX_COUNT`). Default (1, 7), as the paper.
     size : float or (float, float)
         Range of relative linear sizes (square root of the opaque area), drawn uniformly, then
         scaled by the common factor; only ``hi / lo`` matters. Default (0.2, 1.0), the
@@ -485,6 +497,9 @@ class Objects(Occluder):
 
     name = "objects"
 
+    MAX_COUNT: ClassVar[int] = 100
+    """Largest ``count`` accepted (a larger one raises a ValueError)."""
+
     def __init__(
         self,
         bank: SegmentBank | str | os.PathLike[str],
@@ -498,7 +513,7 @@ class Objects(Occluder):
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(tolerance=tolerance)
-        self.count = params.count_range(count, "count")
+        self.count = params.count_range(count, "count", maximum=self.MAX_COUNT)
         self.size = params.positive_range(size, "size")
         if not isinstance(flip, bool):
             raise TypeError(f"flip must be True or False; got {flip!r}")

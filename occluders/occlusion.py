@@ -227,27 +227,48 @@ def clip_box(bbox: Sequence[float] | np.ndarray | None, shape: tuple[int, ...]) 
     return (cx0, cy0, cx1, cy1)
 
 
+CHANNEL_FIRST_LEADING = (1, 3, 4)
+"""A 3-D image whose first axis has one of these lengths and whose last axis is longer than
+:data:`CHANNEL_FIRST_MAX_CHANNELS` is taken for a channel-first (C, H, W) array and refused."""
+
+CHANNEL_FIRST_MAX_CHANNELS = 4
+
+
 def check_image(image: np.ndarray) -> np.ndarray:
     """Check that ``image`` is an image array the occluders accept and return it.
 
-    Accepted: a numpy array of shape (H, W) or (H, W, C) with H, W, C >= 1 and one of the
-    dtypes in :data:`SUPPORTED_DTYPES`.
+    Accepted: a numpy array of shape (H, W) or (H, W, C) with H, W, C >= 1 (any number of
+    channels) and one of the dtypes in :data:`SUPPORTED_DTYPES`.
+
+    A 3-D array whose first axis is 1, 3 or 4 long and whose last axis is longer than 4, such
+    as ``(3, 224, 224)``, is refused as channel-first (the layout of PyTorch tensors): pass
+    ``np.moveaxis(image, 0, -1)``, its (H, W, C) view, instead. An image 1, 3 or 4 pixels
+    high with more than 4 channels is refused by the same rule.
 
     Raises
     ------
     TypeError
         If ``image`` is not a numpy array or has an unsupported dtype.
     ValueError
-        If its shape is not (H, W) or (H, W, C), or a dimension is zero.
+        If its shape is not (H, W) or (H, W, C), a dimension is zero, or it looks
+        channel-first.
     """
     if not isinstance(image, np.ndarray):
         raise TypeError(f"image must be a numpy.ndarray; got {type(image).__name__}")
     if image.dtype not in _SUPPORTED:
         names = ", ".join(np.dtype(d).name for d in SUPPORTED_DTYPES)
         raise TypeError(f"image dtype must be one of {names}; got {image.dtype}")
-    if image.ndim not in (2, 3) or 0 in image.shape:
+    shape = image.shape
+    if len(shape) not in (2, 3) or 0 in shape:
         raise ValueError(
-            f"image must have shape (H, W) or (H, W, C) with no zero dimension; got {image.shape}"
+            f"image must have shape (H, W) or (H, W, C) with no zero dimension; got {shape}"
+        )
+    if len(shape) == 3 and shape[2] > CHANNEL_FIRST_MAX_CHANNELS and shape[0] in CHANNEL_FIRST_LEADING:
+        raise ValueError(
+            f"image of shape {shape} looks channel-first (C, H, W); the occluders take "
+            f"(H, W) or (H, W, C) images: pass np.moveaxis(image, 0, -1) instead (an image "
+            f"1, 3 or 4 pixels high with more than {CHANNEL_FIRST_MAX_CHANNELS} channels is "
+            f"refused by the same rule)"
         )
     return image
 

@@ -11,15 +11,19 @@ def _is_real(v: object) -> bool:
     return isinstance(v, numbers.Real) and not isinstance(v, bool)
 
 
-def count_range(value: int | Sequence[int], name: str, minimum: int = 1) -> tuple[int, int]:
-    """Check an inclusive int range ``(lo, hi)``, ``minimum <= lo <= hi``; an int n means (n, n).
+def count_range(
+    value: int | Sequence[int], name: str, minimum: int = 1, maximum: int | None = None
+) -> tuple[int, int]:
+    """Check an inclusive int range ``(lo, hi)``, ``minimum <= lo <= hi <= maximum``.
+
+    An int n means (n, n); ``maximum=None`` sets no upper bound.
 
     Raises
     ------
     TypeError
         If the values are not integers.
     ValueError
-        If the range is reversed or below ``minimum``.
+        If the range is reversed, below ``minimum`` or above ``maximum``.
     """
     if isinstance(value, numbers.Integral) and not isinstance(value, bool):
         value = (value, value)
@@ -31,8 +35,13 @@ def count_range(value: int | Sequence[int], name: str, minimum: int = 1) -> tupl
     ):
         raise TypeError(f"{name} must be an int or a pair of ints (lo, hi); got {value!r}")
     lo, hi = int(value[0]), int(value[1])
-    if not minimum <= lo <= hi:
-        raise ValueError(f"{name} must satisfy {minimum} <= lo <= hi; got {(lo, hi)}")
+    if maximum is None:
+        if not minimum <= lo <= hi:
+            raise ValueError(f"{name} must satisfy {minimum} <= lo <= hi; got {(lo, hi)}")
+    elif not minimum <= lo <= hi <= maximum:
+        raise ValueError(
+            f"{name} must satisfy {minimum} <= lo <= hi <= {maximum}; got {(lo, hi)}"
+        )
     return (lo, hi)
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -41,7 +41,8 @@ class Circles(Occluder):
     Parameters
     ----------
     count : int or (int, int)
-        Number of circles, drawn uniformly from this inclusive range. Default (1, 8).
+        Number of circles, drawn uniformly from this inclusive range, at most 1000
+        (:attr:`MAX_COUNT`). Default (1, 8).
     size : (float, float)
         Range of relative radii: each circle's radius is drawn uniformly from it, then all
         radii are multiplied by the common factor that meets the degree. Only the ratio
@@ -60,6 +61,9 @@ class Circles(Occluder):
 
     name = "circles"
 
+    MAX_COUNT: ClassVar[int] = 1000
+    """Largest ``count`` accepted (a larger one raises a ValueError)."""
+
     def __init__(
         self,
         count: int | Sequence[int] = (1, 8),
@@ -69,7 +73,7 @@ class Circles(Occluder):
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(fill=fill, tolerance=tolerance)
-        self.count = params.count_range(count, "count")
+        self.count = params.count_range(count, "count", maximum=self.MAX_COUNT)
         self.size = params.positive_range(size, "size")
 
     def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
@@ -143,7 +147,8 @@ class Rectangles(Occluder):
     Parameters
     ----------
     count : int or (int, int)
-        Number of rectangles, uniform in this inclusive range. Default (2, 8).
+        Number of rectangles, uniform in this inclusive range, at most 1000
+        (:attr:`MAX_COUNT`). Default (2, 8).
     size : (float, float)
         Range of relative sizes (square root of the area), drawn uniformly, then scaled by the
         common factor. Default (0.3, 1.0).
@@ -155,6 +160,9 @@ class Rectangles(Occluder):
 
     name = "rectangles"
 
+    MAX_COUNT: ClassVar[int] = 1000
+    """Largest ``count`` accepted (a larger one raises a ValueError)."""
+
     def __init__(
         self,
         count: int | Sequence[int] = (2, 8),
@@ -165,7 +173,7 @@ class Rectangles(Occluder):
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(fill=fill, tolerance=tolerance)
-        self.count = params.count_range(count, "count")
+        self.count = params.count_range(count, "count", maximum=self.MAX_COUNT)
         self.size = params.positive_range(size, "size")
         self.aspect = params.positive_range(aspect, "aspect")
 
@@ -205,7 +213,9 @@ class Bars(Occluder):
     Parameters
     ----------
     count : int or (int, int)
-        Number of bars, uniform in this inclusive range. Default (2, 5).
+        Number of bars, uniform in this inclusive range, at most 100 (:attr:`MAX_COUNT`;
+        more bars, each crossing the whole box, over-cover small boxes even at their thinnest).
+        Default (2, 5).
     thickness : (float, float)
         Range of relative thicknesses, drawn uniformly, then scaled by the common factor.
         Default (0.5, 1.0).
@@ -214,6 +224,9 @@ class Bars(Occluder):
     """
 
     name = "bars"
+
+    MAX_COUNT: ClassVar[int] = 100
+    """Largest ``count`` accepted (a larger one raises a ValueError)."""
 
     def __init__(
         self,
@@ -224,7 +237,7 @@ class Bars(Occluder):
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(fill=fill, tolerance=tolerance)
-        self.count = params.count_range(count, "count")
+        self.count = params.count_range(count, "count", maximum=self.MAX_COUNT)
         self.thickness = params.positive_range(thickness, "thickness")
 
     def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102

@@ -167,14 +167,11 @@ def _bits(a: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("channels", [None, 1, 3, 4, 5])
-@pytest.mark.parametrize("kernels", ["compiled", "numpy"])
-@pytest.mark.parametrize("kind", KINDS)
-def test_nonfinite_pixels_outside_the_mask_are_kept(make, monkeypatch, kind, kernels, channels,
-                                                    dtype):  # fmt: skip
-    if kernels == "numpy":
-        if kind != "objects":
-            pytest.skip("only occ.Objects uses the segment kernels")
+@pytest.mark.parametrize("kind", [*KINDS, "objects-numpy-kernels"])
+def test_nonfinite_pixels_outside_the_mask_are_kept(make, monkeypatch, kind, channels, dtype):
+    if kind == "objects-numpy-kernels":  # as installed without a C compiler
         monkeypatch.setattr(objects_module, "_kernels", numpy_kernels)
+        kind = "objects"
     shape = (64, 72) if channels is None else (64, 72, channels)
     image = _nonfinite(shape, dtype, seed=channels or 0)
     before = image.copy()
@@ -255,13 +252,13 @@ def test_the_documented_bounds_are_the_enforced_ones():
 
 
 class _Speck(occ.Occluder):
-    """One disk that can grow to a radius of at most 10 pixels."""
+    """One disk that can grow to a radius of at most 10 pixels (none is fine-tuned)."""
 
     name = "speck"
 
     def layout(self, rng, box):
         cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
-        return occ.Layout((occ.Disk(cx, cy, 1.0, subpixel=True),), 2.0, max_scale=10.0, fine=0)
+        return occ.Layout((occ.Disk(cx, cy, 1.0, subpixel=True),), 2.0, max_scale=10.0)
 
 
 def test_degree_warning_is_a_user_warning():
@@ -285,7 +282,7 @@ def test_a_kind_that_cannot_cover_enough_warns_with_the_degree_it_reached():
     image = np.zeros((100, 100), np.uint8)
     with pytest.warns(occ.DegreeWarning, match=r"reached 0\.03\d+ .*target 0\.5000") as record:
         res = _Speck()(image, degree=0.5, rng=0)
-    assert res.degree == pytest.approx(math.pi * 100 / 10_000, abs=0.002)
+    assert res.degree == pytest.approx(math.pi * 10.5**2 / 10_000, abs=0.002)  # OpenCV's disk
     assert record[0].filename == __file__
     # through a mixture and a policy, the warning still points at the caller
     for call in (

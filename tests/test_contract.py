@@ -24,6 +24,9 @@ KINDS = {
 }
 SIDE = 320
 
+# A miss beyond 0.02 warns (occ.DegreeWarning); in the contract's range none may happen.
+pytestmark = pytest.mark.filterwarnings("error::occluders.DegreeWarning")
+
 
 def draws(n: int, lo: float, hi: float, seed: int):
     rng = np.random.default_rng(seed)
