@@ -79,7 +79,8 @@ _PACKAGE = os.path.dirname(os.path.abspath(__file__)) + os.sep
 
 
 def _caller_stacklevel() -> int:
-    """Return the ``stacklevel`` that points a warning issued by our caller at user code."""
+    """Return the ``stacklevel`` that points :func:`_warn_miss`'s warning at the first caller
+    outside this package (the user's call, through any kind, policy or adapter)."""
     level, frame = 2, sys._getframe(2)  # 1 is _warn_miss, 2 the controller
     while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE):
         level, frame = level + 1, frame.f_back
@@ -87,12 +88,15 @@ def _caller_stacklevel() -> int:
 
 
 def _warn_miss(covered: int, area: int, degree: float, box: Box) -> None:
+    achieved = covered / area
+    if abs(round(degree * area) / area - degree) > MISS_WARNING:
+        why = f"no count of its pixels is closer (its degree moves in steps of 1/{area})"
+    else:
+        why = "the occluder's shapes could not be sized to cover that fraction of it"
     warnings.warn(
         DegreeWarning(
-            f"occlusion reached {covered / area:.4f} instead of the target {degree:.4f} "
-            f"(a miss of {abs(covered / area - degree):.4f}) in the box {box} of {area} "
-            f"pixels: the box is too small for that precision, or the occluder's shapes "
-            f"cannot cover that fraction of it"
+            f"occlusion reached {achieved:.4f} instead of the target {degree:.4f} (a miss of "
+            f"{abs(achieved - degree):.4f}) in the box {box} of {area} pixels: {why}"
         ),
         stacklevel=_caller_stacklevel(),
     )
@@ -344,6 +348,6 @@ def solve(
         for i, shape in enumerate(layout.shapes):
             shape.draw(mask, fine_s if i == layout.fine else s, 0, 0)
     mask[box[1] : box[3], box[0] : box[2]] = canvas.work
-    if abs(c - target) > max(MISS_WARNING, tolerance) * area:
+    if abs(c / area - degree) > max(MISS_WARNING, tolerance):  # as the caller sees it
         _warn_miss(c, area, degree, box)
     return Solution(s, fine_s, c, extent, canvas.evaluations)

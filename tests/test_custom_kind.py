@@ -92,7 +92,8 @@ def test_unreachable_target_ends_at_max_scale():
     """A layout that cannot cover the box ends at its largest size, reporting what it covers."""
     mask = np.zeros((100, 100), np.uint8)
     layout = occ.Layout((occ.Disk(50, 50, 1.0),), exponent=2.0, max_scale=20.0)  # r <= 20
-    sol = control.solve(layout, (0, 0, 100, 100), 0.9, 0.002, mask)
+    with pytest.warns(occ.DegreeWarning, match=r"reached 0\.12\d+ instead of the target 0\.9"):
+        sol = control.solve(layout, (0, 0, 100, 100), 0.9, 0.002, mask)
     assert sol.scale == pytest.approx(20.0)
     expect = np.zeros_like(mask)
     cv2.circle(expect, (50, 50), 20, 1, -1)
@@ -158,8 +159,10 @@ def test_a_layout_drawer_draws_the_whole_layout():
     plain = occ.Layout(disks, exponent=2.0, max_scale=10.0)
     with_drawer = occ.Layout(disks, exponent=2.0, max_scale=10.0, drawer=drawer)
     a, b = np.zeros((60, 90), np.uint8), np.zeros((60, 90), np.uint8)
-    sa = control.solve(plain, box, 0.3, 0.002, a)
-    sb = control.solve(with_drawer, box, 0.3, 0.002, b)
+    with pytest.warns(occ.DegreeWarning):  # integer radii: the nearest coverage is 0.279
+        sa = control.solve(plain, box, 0.3, 0.002, a)
+    with pytest.warns(occ.DegreeWarning):
+        sb = control.solve(with_drawer, box, 0.3, 0.002, b)
     assert (sa.scale, sa.covered) == (sb.scale, sb.covered) and np.array_equal(a, b)
     assert len(drawer.calls) == 1 + sb.evaluations
     assert occ.Layout(disks, 2.0, 10.0) == occ.Layout(disks, 2.0, 10.0, drawer=drawer)

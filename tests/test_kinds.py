@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+import warnings
 
 import numpy as np
 import pytest
@@ -53,7 +54,16 @@ def test_properties(case):
     h, w, channels, dtype, bbox, degree, kind, seed = case
     image = random_image(np.random.default_rng(seed), h, w, channels, dtype)
     before = image.copy()
-    res = KINDS[kind]()(image, bbox, degree=degree, rng=seed)
+    if channels is not None and channels > 4 and h in (1, 3, 4):  # looks channel-first
+        with pytest.raises(ValueError, match="looks channel-first"):
+            KINDS[kind]()(image, bbox, degree=degree, rng=seed)
+        return
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = KINDS[kind]()(image, bbox, degree=degree, rng=seed)
+    # A miss beyond 0.02 (the default tolerance is smaller) warns, and only a miss does.
+    warned = [w for w in caught if issubclass(w.category, occ.DegreeWarning)]
+    assert len(warned) == (abs(res.degree - degree) > 0.02)
 
     np.testing.assert_array_equal(image, before)  # input never mutated
     assert res.image.shape == image.shape and res.image.dtype == image.dtype
