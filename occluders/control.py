@@ -79,8 +79,10 @@ _PACKAGE = os.path.dirname(os.path.abspath(__file__)) + os.sep
 
 
 def _caller_stacklevel() -> int:
-    """Return the ``stacklevel`` that points :func:`_warn_miss`'s warning at the first caller
-    outside this package (the user's call, through any kind, policy or adapter)."""
+    """Return the ``stacklevel`` that points a miss warning at the first caller outside the package.
+
+    That is the user's call, through any kind, policy or adapter.
+    """
     level, frame = 2, sys._getframe(2)  # 1 is _warn_miss, 2 the controller
     while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE):
         level, frame = level + 1, frame.f_back

@@ -263,7 +263,11 @@ def check_image(image: np.ndarray) -> np.ndarray:
         raise ValueError(
             f"image must have shape (H, W) or (H, W, C) with no zero dimension; got {shape}"
         )
-    if len(shape) == 3 and shape[2] > CHANNEL_FIRST_MAX_CHANNELS and shape[0] in CHANNEL_FIRST_LEADING:
+    if (
+        len(shape) == 3
+        and shape[2] > CHANNEL_FIRST_MAX_CHANNELS
+        and shape[0] in CHANNEL_FIRST_LEADING
+    ):
         raise ValueError(
             f"image of shape {shape} looks channel-first (C, H, W); the occluders take "
             f"(H, W) or (H, W, C) images: pass np.moveaxis(image, 0, -1) instead (an image "

@@ -39,9 +39,7 @@ def count_range(
         if not minimum <= lo <= hi:
             raise ValueError(f"{name} must satisfy {minimum} <= lo <= hi; got {(lo, hi)}")
     elif not minimum <= lo <= hi <= maximum:
-        raise ValueError(
-            f"{name} must satisfy {minimum} <= lo <= hi <= {maximum}; got {(lo, hi)}"
-        )
+        raise ValueError(f"{name} must satisfy {minimum} <= lo <= hi <= {maximum}; got {(lo, hi)}")
     return (lo, hi)
 
 
