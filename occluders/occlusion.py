@@ -232,6 +232,7 @@ CHANNEL_FIRST_LEADING = (1, 3, 4)
 :data:`CHANNEL_FIRST_MAX_CHANNELS` is taken for a channel-first (C, H, W) array and refused."""
 
 CHANNEL_FIRST_MAX_CHANNELS = 4
+"""Most channels an image 1, 3 or 4 pixels high may have before it is taken for channel-first."""
 
 
 def check_image(image: np.ndarray) -> np.ndarray:

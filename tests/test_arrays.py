@@ -68,7 +68,9 @@ def _image(shape, dtype, seed=0) -> np.ndarray:
 # Channel-first arrays
 
 
-@pytest.mark.parametrize("shape", [(3, 96, 96), (1, 64, 80), (4, 512, 512), (3, 20, 5)])
+@pytest.mark.parametrize(
+    "shape", [(3, 96, 96), (3, 512, 512), (1, 64, 80), (4, 64, 64), (3, 20, 5)]
+)
 @pytest.mark.parametrize("kind", KINDS)
 def test_channel_first_arrays_are_refused(make, kind, shape):
     image = np.zeros(shape, np.uint8)
