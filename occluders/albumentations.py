@@ -25,14 +25,14 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from albumentations.core.transforms_interface import BaseTransformInitSchema, DualTransform
 from albumentations.core.type_definitions import ALL_TARGETS
 
-from .occluder import prepare_call
-from .occlusion import Occlusion, empty_occlusion, keypoints_occluded
+from .occlusion import Box, Occlusion, check_image, clip_box, empty_occlusion, keypoints_occluded
+from .people import PersonStep, check_people, choose_people, occlude_people
 from .policy import RandomOcclusion, build_occluder
 
 OCCLUSION_MASK_KEY = "occlusion_mask"
@@ -116,6 +116,12 @@ class Occlude(DualTransform):
         changed (amodal masks).
     kind_params : dict, optional
         Extra constructor arguments per kind, e.g. ``{"circles": {"count": [2, 4]}}``.
+    people : {"first", "random", "all"}
+        Which boxes of ``bboxes`` are people to occlude: the first (default), one drawn
+        uniformly, or every box, each to its own degree drawn from ``degree``. Boxes are
+        occluded in turn; circles and bars reach beyond their box, so where people are near
+        each other one person's occluder can add to another's degree. A box passed under
+        another keyword is one person.
 
     Notes
     -----
@@ -127,7 +133,10 @@ class Occlude(DualTransform):
     ``A.Compose(seed=...)`` and ``set_random_seed`` make it reproducible. The parameters of the
     last call are in ``get_applied_params()``: ``"occlusion"`` (an
     :class:`~occluders.Occlusion` with the mask, achieved ``degree``, ``box`` and ``kind``)
-    and ``"keypoints_occluded"`` (a bool per keypoint, or None).
+    and ``"keypoints_occluded"`` (a bool per keypoint, or None). With several people,
+    ``"occlusions"`` holds one :class:`~occluders.Occlusion` per occluded box (its box, target,
+    kind, and the degree of the call's whole mask in that box); ``"occlusion"`` is the first of
+    them that occluded anything, its image and mask those of the whole call.
 
     Examples
     --------
@@ -158,6 +167,7 @@ class Occlude(DualTransform):
         return_mask: bool
         fill_mask: float | None
         kind_params: dict[str, dict[str, Any]] | None
+        people: Literal["first", "random", "all"]
 
     def __init__(
         self,
@@ -173,6 +183,7 @@ class Occlude(DualTransform):
         return_mask: bool = False,
         fill_mask: float | None = None,
         kind_params: dict[str, dict[str, Any]] | None = None,
+        people: str = "first",
     ) -> None:
         for name, key in (("bbox", bbox), ("visibility", visibility)):
             if key is not None and key != "bboxes" and key in _STANDARD_KEYS:
@@ -191,6 +202,7 @@ class Occlude(DualTransform):
         self.return_mask = return_mask
         self.fill_mask = fill_mask
         self.kind_params = kind_params
+        self.people = check_people(people)
         self.degree = degree
         self._build()
         self.degree = self._policy.degree  # validated and normalised to (lo, hi)
@@ -267,53 +279,71 @@ class Occlude(DualTransform):
     ) -> dict[str, Any]:
         """Occlude the reference image (the image, or the first frame) and record the result."""
         source = _reference_source(data)
-        reference = _reference_image(data)
-        box = self._person_box(data, reference.shape)
-        occlusion = self._occlude(reference, box, params["target_degree"], params["occluder_seed"])
+        reference = check_image(_reference_image(data))
+        boxes = self._person_boxes(data, reference.shape)
+        rng = self.random_generator
+        steps = []
+        for n, i in enumerate(choose_people(len(boxes), self.people, rng)):
+            if n == 0:
+                target, seed = params["target_degree"], params["occluder_seed"]
+            else:
+                target, seed = self._policy.draw_degree(rng), int(rng.integers(0, 2**63 - 1))
+            box = self._clip(boxes[i], reference.shape)
+            if box is not None:
+                steps.append(PersonStep(box, target, seed))
+        _, _, occlusions = occlude_people(self._policy.occluder, reference, steps)
+        applied = [o for o in occlusions if o.kind != "none"]
+        if applied:
+            occlusion = applied[0]
+        elif occlusions:
+            occlusion = occlusions[0]
+        else:
+            full = (0, 0, reference.shape[1], reference.shape[0])
+            occlusion = empty_occlusion(reference, full)
         flags = None
         keypoints = data.get("keypoints")
         if keypoints is not None and len(keypoints) > 0:
             flags = keypoints_occluded(occlusion.mask, np.asarray(keypoints, np.float64)[:, :2])
         elif keypoints is not None:
             flags = np.zeros(0, np.bool_)
-        return {"occlusion": occlusion, "occlusion_source": source, "keypoints_occluded": flags}
+        return {
+            "occlusion": occlusion,
+            "occlusions": applied,
+            "occlusion_steps": steps,
+            "occlusion_source": source,
+            "keypoints_occluded": flags,
+        }
 
-    def _occlude(
-        self,
-        image: np.ndarray,
-        box: tuple[float, ...] | None,
-        target: float,
-        seed: int,
-    ) -> Occlusion:
+    def _clip(self, box: Any, shape: tuple[int, ...]) -> Box | None:
+        """Return the clipped pixel box, or None for a box of ``bboxes`` with nothing to occlude."""
         try:
-            image, clipped, degree, rng = prepare_call(image, box, target, seed)
+            return clip_box(box, shape)
         except ValueError:
             if box is None or self.bbox != "bboxes":
                 raise
             # A box albumentations keeps can be thinner than a pixel or lie outside the image
             # (after a crop): nothing to occlude then.
-            return empty_occlusion(image, (0, 0, image.shape[1], image.shape[0]))
-        if degree == 0.0:
-            return empty_occlusion(image, clipped)
-        return self._policy.occluder._occlude(image, clipped, degree, rng)
-
-    def _person_box(self, data: dict[str, Any], shape: tuple[int, ...]) -> tuple[float, ...] | None:
-        """Return the person box in pixels (x0, y0, x1, y1), or None for the whole image."""
-        if self.bbox is None:
             return None
+
+    def _person_boxes(self, data: dict[str, Any], shape: tuple[int, ...]) -> list[Any]:
+        """Return the person boxes in pixels (x0, y0, x1, y1); ``[None]`` for the whole image."""
+        if self.bbox is None:
+            return [None]
         if self.bbox != "bboxes":
             box = data.get(self.bbox)
-            if box is None:
-                return None
             if hasattr(box, "tolist"):  # numpy array or tensor
                 box = box.tolist()
-            return box
+            return [box]
         bboxes = data.get("bboxes")
         if bboxes is None or len(bboxes) == 0:
-            return None
-        first = np.asarray(bboxes[0], np.float64).reshape(-1)
+            return [None]
+        return [self._pixel_box(row, shape) for row in bboxes]
+
+    def _pixel_box(self, row: Any, shape: tuple[int, ...]) -> tuple[float, ...]:
+        """Return one row of ``bboxes`` (albumentations' normalised format) in pixels."""
+        first = np.asarray(row, np.float64).reshape(-1)
         if first.size < 4:
-            raise ValueError(f"bboxes rows need at least 4 values; got {bboxes[0]!r}")
+            raise ValueError(f"bboxes rows need at least 4 values; got {row!r}")
         x0, y0, x1, y1 = first[:4].tolist()
         if self.get_processor("bboxes") is None and not all(
             -_NORMALISED_SLACK <= v <= 1 + _NORMALISED_SLACK for v in (x0, y0, x1, y1)
@@ -334,7 +364,7 @@ class Occlude(DualTransform):
         img: np.ndarray,
         occlusion: Occlusion,
         occlusion_source: Any,
-        occluder_seed: int,
+        occlusion_steps: list[PersonStep],
         **params: Any,
     ) -> np.ndarray:
         """Return the occluded image."""
@@ -342,15 +372,15 @@ class Occlude(DualTransform):
             return img
         if img is occlusion_source:
             return occlusion.image
-        # Another image of the same call (or a copy): the same seed gives the same layout.
-        return self._occlude(img, occlusion.box, occlusion.target, occluder_seed).image
+        # Another image of the same call (or a copy): the same seeds give the same layouts.
+        return occlude_people(self._policy.occluder, check_image(img), occlusion_steps)[0]
 
     def apply_to_images(
         self,
         images: np.ndarray,
         occlusion: Occlusion,
         occlusion_source: Any,
-        occluder_seed: int,
+        occlusion_steps: list[PersonStep],
         **params: Any,
     ) -> np.ndarray:
         """Occlude every frame with the same layout (each frame keeps its own pixels)."""
@@ -361,9 +391,8 @@ class Occlude(DualTransform):
             if i == 0 and images is occlusion_source:
                 frames.append(occlusion.image)
             else:
-                frames.append(
-                    self._occlude(frame, occlusion.box, occlusion.target, occluder_seed).image
-                )
+                occluder = self._policy.occluder
+                frames.append(occlude_people(occluder, check_image(frame), occlusion_steps)[0])
         return np.stack(frames)
 
     def apply_to_mask(self, mask: np.ndarray, occlusion: Occlusion, **params: Any) -> np.ndarray:
