@@ -71,10 +71,11 @@ def keypoints_occluded(
     Parameters
     ----------
     mask : numpy.ndarray
-        Bool or uint8 occlusion mask of shape (H, W).
+        Bool or uint8 occlusion mask of shape (H, W), or a batch of masks (B, H, W).
     keypoints : array_like
         Shape (K, D) with D >= 2, or batched (..., K, D) such as COCO's (persons, joints, 3):
-        ``x, y`` in pixels first, further columns ignored. Pixel ``(col, row)`` spans
+        ``x, y`` in pixels first, further columns ignored. With a batch of masks, keypoints
+        are (B, ..., K, D): ``keypoints[b]`` is looked up in ``mask[b]``. Pixel ``(col, row)`` spans
         ``[col, col + 1) x [row, row + 1)``, so a keypoint lies in pixel
         ``(floor(x), floor(y))``.
 
@@ -88,25 +89,35 @@ def keypoints_occluded(
     ------
     ValueError
         If ``keypoints`` does not have at least 2 dimensions with 2 or more columns (an empty
-        list is taken as no keypoints), or ``mask`` is not 2-D.
+        list is taken as no keypoints), ``mask`` is not (H, W) or (B, H, W), or a batch of
+        masks comes with keypoints that are not (B, ..., K, D).
     """
-    if mask.ndim != 2:
-        raise ValueError(f"mask must have shape (H, W); got {mask.shape}")
+    if mask.ndim not in (2, 3):
+        raise ValueError(f"mask must have shape (H, W) or (B, H, W); got {tuple(mask.shape)}")
     kp = np.asarray(keypoints, dtype=np.float64)
-    if kp.shape == (0,):
+    if kp.shape == (0,) and mask.ndim == 2:
         return np.zeros(0, np.bool_)
     if kp.ndim < 2 or kp.shape[-1] < 2:
         raise ValueError(
             f"keypoints must have shape (K, D) or (..., K, D) with D >= 2 columns x, y, ...; "
             f"got {kp.shape}"
         )
-    h, w = mask.shape
+    if mask.ndim == 3 and (kp.ndim < 3 or kp.shape[0] != mask.shape[0]):
+        raise ValueError(
+            f"with a batch of {mask.shape[0]} masks, keypoints must have shape (B, ..., K, D) "
+            f"with B = {mask.shape[0]}; got {kp.shape}"
+        )
+    h, w = mask.shape[-2:]
     x, y = kp[..., 0], kp[..., 1]
     inside = np.isfinite(x) & np.isfinite(y) & (x >= 0) & (x < w) & (y >= 0) & (y < h)
     flags = np.zeros(kp.shape[:-1], np.bool_)
     cols = np.floor(x[inside]).astype(np.intp)
     rows = np.floor(y[inside]).astype(np.intp)
-    flags[inside] = mask[rows, cols] != 0
+    if mask.ndim == 2:
+        flags[inside] = mask[rows, cols] != 0
+    else:
+        batch = np.nonzero(inside)[0]  # the sample of each keypoint inside its image
+        flags[inside] = mask[batch, rows, cols] != 0
     return flags
 
 
