@@ -1,4 +1,4 @@
-"""Several people per image: choosing the boxes and occluding each to its degree (albumentations)."""
+"""Several people per image: which boxes, each occluded to its degree (albumentations too)."""
 
 from __future__ import annotations
 
@@ -139,6 +139,7 @@ def test_choose_and_occlude_people():
     out, mask, occlusions = occlude_people(Circles(), image, steps)
     assert np.array_equal(image, IMAGE)  # the input is not modified
     assert [o.kind for o in occlusions] == ["circles", "none"]
+    assert ((out != IMAGE).any(axis=-1) <= mask).all()
     assert abs(occlusions[0].degree - 0.25) <= TOL and occlusions[1].degree == 0.0
     again, _, _ = occlude_people(Circles(), IMAGE, steps)
     assert np.array_equal(out, again)
