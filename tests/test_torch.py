@@ -218,6 +218,30 @@ def test_unseeded_dataset_is_still_consistent_per_item():
     assert isinstance(ds.seed, int) and ds.seed >= 0
 
 
+def test_unseeded_dataset_takes_its_seed_from_torch_manual_seed():
+    torch.manual_seed(5)
+    a = OccludedDataset(Items(4), POLICY)
+    after = torch.rand(())
+    torch.manual_seed(5)
+    b = OccludedDataset(Items(4), POLICY)
+    assert a.seed == b.seed and torch.equal(after, torch.rand(()))
+    torch.manual_seed(6)
+    assert OccludedDataset(Items(4), POLICY).seed != a.seed
+
+
+def test_torch_manual_seed_reproduces_an_unseeded_run_with_workers():
+    def run(seed):
+        torch.manual_seed(seed)
+        ds = OccludedDataset(Items(8), POLICY)
+        return _masks(DataLoader(ds, batch_size=2, shuffle=True, num_workers=2))
+
+    first, again, other = run(3), run(3), run(4)
+    assert torch.equal(first, again)
+    assert not torch.equal(first, other)
+    masks = [m for m in first]  # eight items with the same image: eight different occlusions
+    assert all(not torch.equal(masks[0], m) for m in masks[1:])
+
+
 def test_item_generator_streams():
     a = item_generator(1, 0, 0).random(4)
     np.testing.assert_array_equal(a, item_generator(1, 0, 0).random(4))

@@ -284,8 +284,10 @@ class OccludedDataset(Dataset):
         What to apply. An occluder or kind name is wrapped in
         ``RandomOcclusion(occlusion)`` (degree uniform in [0, 0.7], p = 0.5, the paper's policy).
     seed : int, optional
-        Base seed; see :func:`item_generator`. Default: drawn once from the operating system at
-        construction (items then differ between runs, but never repeat across workers).
+        Base seed; see :func:`item_generator`. Default: drawn once, at construction, from
+        torch's default generator, so ``torch.manual_seed(s)`` before building the dataset
+        reproduces a run (as it does DataLoader's shuffling and worker seeds); items never
+        repeat across workers either way.
     adapter : ItemAdapter, optional
         Reads and writes items; default :func:`default_adapter` (dicts and tuples).
     to_tensor : bool
@@ -320,7 +322,7 @@ class OccludedDataset(Dataset):
         if not isinstance(occlusion, RandomOcclusion):
             occlusion = RandomOcclusion(occlusion)
         if seed is None:
-            seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0])
+            seed = int(torch.randint(0, 2**63 - 1, (), dtype=torch.int64).item())
         item_generator(seed, 0, 0)  # validates the seed
         self.dataset = dataset
         self.occlusion = occlusion
