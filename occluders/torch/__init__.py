@@ -15,10 +15,15 @@ from .dataset import (
     reseed_albumentations,
     worker_init_fn,
 )
+from .transforms import DEGREE_KEY, FLAGS_KEY, OCCLUSION_MASK_KEY, Occlude
 
 __all__ = [
+    "DEGREE_KEY",
+    "FLAGS_KEY",
+    "OCCLUSION_MASK_KEY",
     "DictItems",
     "ItemAdapter",
+    "Occlude",
     "Occluded",
     "OccludedDataset",
     "TupleItems",

@@ -1,0 +1,505 @@
+"""``Occlude``: the library's occluders as a ``torchvision.transforms.v2`` transform.
+
+The transform follows the v2 conventions: it is called on a whole sample (an image, or any nest
+of dicts, lists and tuples holding ``tv_tensors``), draws its parameters once per call in
+:meth:`Occlude.make_params` and applies them to every input in :meth:`Occlude.transform`. It
+occludes the images and leaves every geometric target where it is; what it learns about the
+keypoints and the occlusion mask is written back into the sample (see :class:`Occlude`).
+
+The occluders themselves run on (H, W, C) numpy arrays on the CPU, one frame at a time; a tensor
+on another device is copied to the CPU and back. For a whole batch with a different occlusion per
+sample, on the batch's own device, see the batched occlusion functions of :mod:`occluders.torch`.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextvars
+import os
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torchvision import tv_tensors
+from torchvision.transforms import v2
+from torchvision.transforms.v2 import functional as F
+
+from ..occlusion import (
+    Box,
+    check_fraction,
+    check_image,
+    clip_box,
+    degree_of_occlusion,
+    keypoints_occluded,
+)
+from ..people import PersonStep, check_people, choose_people, occlude_people
+from ..policy import RandomOcclusion, build_occluder
+
+OCCLUSION_MASK_KEY = "occlusion_mask"
+"""Sample key of the occlusion mask (``tv_tensors.Mask``, bool (H, W), True where occluded)."""
+
+DEGREE_KEY = "occlusion_degree"
+"""Sample key of the achieved degrees (float32, one per person box), added with the mask."""
+
+FLAGS_KEY = "keypoints_occluded"
+"""Sample key of the keypoint flags (bool, the keypoints' shape without the last axis)."""
+
+_SEED_HIGH = 2**63 - 1
+_NUMPY_DTYPES = (torch.uint8, torch.uint16, torch.float32, torch.float64)
+_WIDENED_DTYPES = (torch.float16, torch.bfloat16)  # occluded as float32, returned as given
+_DICTS = (dict, collections.OrderedDict, collections.defaultdict)  # new objects after a call
+
+# The parameters of the call in progress, handed from make_params() to forward() (per thread and
+# per task, so concurrent calls do not mix).
+_CALL: contextvars.ContextVar[dict[str, Any] | None] = contextvars.ContextVar(
+    "occluders_torch_occlude_call", default=None
+)
+
+
+class Occlude(v2.Transform):
+    """Occlude a degree of each person box: a ``torchvision.transforms.v2`` transform.
+
+    With probability ``p``, a target degree is drawn from ``degree`` for each chosen person box
+    (from ``BoundingBoxes`` in the sample, in any format; the whole image when there is none),
+    and that fraction of the box's pixels is covered by the chosen kind (exact up to the kind's
+    tolerance). Every image of the sample (``tv_tensors.Image``, ``tv_tensors.Video``, a plain
+    tensor treated as the image by v2's rules, or a PIL image) gets the same occlusion; every
+    frame of a ``(..., C, H, W)`` tensor, a batch ``(B, C, H, W)`` or a ``Video`` too (as v2
+    transforms apply one set of parameters to a whole batch). ``BoundingBoxes`` and
+    ``KeyPoints`` come back unchanged; ``Mask`` inputs are painted with ``fill_mask`` under the
+    occlusion when it is set.
+
+    Results are written into the sample's dict that holds the ``KeyPoints`` (else the one
+    holding the ``BoundingBoxes``, else the sample itself when it is a dict), which is a new
+    dict, as every container of a v2 call's output is:
+
+    * ``"keypoints_occluded"``: bool tensor, True for each keypoint the occlusion covers (the
+      keypoints' shape without the last axis), when the dict holds ``KeyPoints``;
+    * the visibility tensor under the key ``visibility``, if the dict has one of the flags'
+      shape, with covered keypoints lowered: a 0/1/2 field becomes ``min(v, occluded_value)``
+      (1 by default: COCO's "labelled, not visible"; 0 stays "not labelled"), a bool field
+      becomes False;
+    * with ``return_mask=True``, ``"occlusion_mask"`` (``tv_tensors.Mask``, bool (H, W)) and
+      ``"occlusion_degree"`` (float32, the degree of the mask in each row of
+      ``BoundingBoxes``, or one value for the whole image without boxes).
+
+    A later ``Occlude`` in the same pipeline adds its occlusion to the mask and flags it finds.
+    A sample without a dict cannot carry these results: ``return_mask=True`` then raises, and
+    keypoint flags are not returned.
+
+    Parameters
+    ----------
+    kind : str or list of str
+        ``"circles"``, ``"rectangle"``, ``"rectangles"``, ``"bars"``, ``"objects"`` (needs
+        ``bank``), ``"mixture"`` (the geometric kinds, and objects when ``bank`` is given, one
+        drawn uniformly per person), any user-registered kind, or a list of names to mix.
+        Default ``"mixture"``.
+    degree : float or (float, float)
+        Target degree of occlusion in [0, 1], or a range drawn uniformly. Default (0.0, 0.7),
+        the range of Sárándi et al. (2018).
+    p : float
+        Probability of applying the transform. Default 0.5.
+    bank : str or path, optional
+        Segment bank directory for the ``objects`` kind.
+    fill : str, number or sequence of numbers
+        What the geometric kinds paint (``"black"``, ``"white"``, ``"mean"``, ``"random"``,
+        ``"noise"``, or values in the image's units: 0..255 for uint8, 0..1 for floats); see
+        :mod:`occluders.fill`. Default ``"black"``.
+    people : {"first", "random", "all"}
+        Which rows of ``BoundingBoxes`` are people to occlude: the first (default), one drawn
+        uniformly, or every row, each to its own degree drawn from ``degree``. Boxes are
+        occluded in turn; circles and bars reach beyond their box, so where people are near
+        each other one person's occluder can add to another's degree (``"occlusion_degree"``
+        reports the degree measured on the final mask).
+    visibility : str or None
+        Key of the visibility tensor next to the ``KeyPoints``. Default ``"visibility"``; None
+        leaves visibility alone.
+    occluded_value : float, optional
+        Visibility given to covered keypoints (a value only ever decreases). Default None: 1
+        for numeric fields, False for bool fields (COCO's rule).
+    return_mask : bool
+        Add ``"occlusion_mask"`` and ``"occlusion_degree"`` to the sample. Default False.
+    fill_mask : float, optional
+        Value painted into ``Mask`` inputs under the occlusion. Default None: masks are not
+        changed (amodal masks).
+    kind_params : dict, optional
+        Extra constructor arguments per kind, e.g. ``{"circles": {"count": [2, 4]}}``.
+    generator : torch.Generator, optional
+        Source of the transform's randomness. Default None: torch's default generator, so
+        ``torch.manual_seed`` reproduces a run and DataLoader workers (which torch seeds apart)
+        draw different occlusions. A generator passed here is copied into every worker, which
+        then repeat each other: pass one only in the main process.
+
+    Examples
+    --------
+    >>> import torch
+    >>> from torchvision import tv_tensors
+    >>> from occluders.torch import Occlude
+    >>> sample = {
+    ...     "image": tv_tensors.Image(torch.full((3, 100, 80), 200, dtype=torch.uint8)),
+    ...     "boxes": tv_tensors.BoundingBoxes([[10, 10, 70, 90]], format="XYXY",
+    ...                                       canvas_size=(100, 80)),
+    ... }
+    >>> out = Occlude(kind="circles", degree=0.3, p=1.0, return_mask=True)(sample)
+    >>> round(out["occlusion_degree"].item(), 2)
+    0.3
+    """
+
+    def __init__(
+        self,
+        kind: str | Sequence[str] = "mixture",
+        degree: float | tuple[float, float] = (0.0, 0.7),
+        p: float = 0.5,
+        bank: str | os.PathLike[str] | None = None,
+        fill: str | float | Sequence[float] = "black",
+        *,
+        people: str = "first",
+        visibility: str | None = "visibility",
+        occluded_value: float | None = None,
+        return_mask: bool = False,
+        fill_mask: float | None = None,
+        kind_params: dict[str, dict[str, Any]] | None = None,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__()
+        if visibility is not None and not isinstance(visibility, str):
+            raise TypeError(f"visibility must be a sample key (str) or None; got {visibility!r}")
+        if occluded_value is not None and (
+            isinstance(occluded_value, bool) or not isinstance(occluded_value, int | float)
+        ):
+            raise TypeError(f"occluded_value must be a number or None; got {occluded_value!r}")
+        if fill_mask is not None and (
+            isinstance(fill_mask, bool) or not isinstance(fill_mask, int | float)
+        ):
+            raise TypeError(f"fill_mask must be a number or None; got {fill_mask!r}")
+        if not isinstance(return_mask, bool):
+            raise TypeError(f"return_mask must be True or False; got {return_mask!r}")
+        if generator is not None and not isinstance(generator, torch.Generator):
+            raise TypeError(
+                f"generator must be a torch.Generator or None; got {type(generator).__name__}"
+            )
+        self.kind = kind if isinstance(kind, str) else tuple(kind)
+        self.bank = None if bank is None else os.fspath(bank)
+        self.fill = fill
+        self.people = check_people(people)
+        self.visibility = visibility
+        self.occluded_value = occluded_value
+        self.return_mask = return_mask
+        self.fill_mask = fill_mask
+        self.kind_params = kind_params
+        self.generator = generator
+        self.degree = degree
+        self._build()
+        self.degree = self._policy.degree  # validated and normalised to (lo, hi)
+        self.p = check_fraction(p, "p")
+
+    def _build(self) -> None:
+        occluder = build_occluder(self.kind, self.bank, self.fill, self.kind_params)
+        # Only the policy's degree distribution is used; p is drawn in make_params.
+        self._policy = RandomOcclusion(occluder, degree=self.degree, p=1.0)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Rebuilt on unpickling: an objects bank reopens in the worker instead of being copied.
+        state = self.__dict__.copy()
+        state.pop("_policy", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        super().__setstate__(state)
+        self._build()
+
+    # -- the v2 protocol -----------------------------------------------------------------------
+
+    def forward(self, *inputs: Any) -> Any:
+        """Occlude the sample and write the keypoint flags, visibility and mask into it."""
+        call: dict[str, Any] = {}
+        token = _CALL.set(call)
+        try:
+            out = super().forward(*inputs)
+        finally:
+            _CALL.reset(token)
+        params = call.get("params")
+        return out if params is None else self._write_results(out, params)
+
+    def make_params(self, flat_inputs: list[Any]) -> dict[str, Any]:
+        """Draw the occlusion of this call and occlude the sample's first image (frame 0).
+
+        Returns
+        -------
+        dict
+            ``"steps"`` (one :class:`~occluders.people.PersonStep` per occluded person),
+            ``"mask"`` (bool (H, W) numpy array), ``"boxes"`` (every person box, clipped, or
+            None where a box lies outside the image), ``"size"`` (H, W), ``"reference"`` (the
+            input whose first frame was occluded) and ``"occluded"`` (that frame's result).
+        """
+        reference = next((x for x in flat_inputs if _is_image(x)), None)
+        if reference is None:
+            raise ValueError(
+                "Occlude needs an image in the sample: a tv_tensors.Image, a tv_tensors.Video, "
+                "a (C, H, W) tensor or a PIL image"
+            )
+        size = _size(reference)
+        for x in flat_inputs:
+            if _is_image(x) and _size(x) != size:
+                raise ValueError(
+                    f"every image of a sample must have the same (H, W); got {size} and {_size(x)}"
+                )
+            if isinstance(x, tv_tensors.BoundingBoxes | tv_tensors.KeyPoints):
+                if tuple(x.canvas_size) != size:
+                    raise ValueError(
+                        f"{type(x).__name__} have canvas_size {tuple(x.canvas_size)} but the "
+                        f"image is {size} (H, W)"
+                    )
+        bboxes = next((x for x in flat_inputs if isinstance(x, tv_tensors.BoundingBoxes)), None)
+        boxes = [None] if bboxes is None or len(bboxes) == 0 else _pixel_boxes(bboxes)
+        clipped = [_clip(b, size) for b in boxes]
+        steps: list[PersonStep] = []
+        g = self.generator
+        if torch.rand((), generator=g).item() < self.p:
+            seed = int(torch.randint(0, _SEED_HIGH, (), generator=g, dtype=torch.int64).item())
+            rng = np.random.default_rng(seed)
+            for i in choose_people(len(boxes), self.people, rng):
+                target = self._policy.draw_degree(rng)
+                step_seed = int(rng.integers(0, _SEED_HIGH))
+                if clipped[i] is not None:
+                    steps.append(PersonStep(clipped[i], target, step_seed))
+        if steps:
+            frame = _first_frame(reference)
+            occluded, mask, _ = occlude_people(self._policy.occluder, frame, steps)
+        else:
+            occluded, mask = None, np.zeros(size, np.bool_)
+        params = {
+            "steps": steps,
+            "mask": mask,
+            "boxes": clipped if bboxes is not None and len(bboxes) > 0 else [],
+            "size": size,
+            "reference": reference,
+            "occluded": occluded,
+        }
+        call = _CALL.get()
+        if call is not None:
+            call["params"] = params
+        return params
+
+    def transform(self, inpt: Any, params: dict[str, Any]) -> Any:
+        """Occlude an image, paint a mask with ``fill_mask``; pass everything else through."""
+        if not params["steps"]:
+            return inpt
+        if isinstance(inpt, tv_tensors.Mask):
+            return self._paint_mask(inpt, params["mask"])
+        if isinstance(inpt, tv_tensors.BoundingBoxes | tv_tensors.KeyPoints):
+            return inpt
+        if _is_pil(inpt):
+            return self._occlude_pil(inpt, params)
+        if isinstance(inpt, torch.Tensor) and _is_image(inpt):
+            return self._occlude_tensor(inpt, params)
+        return inpt
+
+    # -- images and masks ----------------------------------------------------------------------
+
+    def _occlude_tensor(self, inpt: torch.Tensor, params: dict[str, Any]) -> torch.Tensor:
+        frames = _frames(inpt)
+        out = []
+        for i, frame in enumerate(frames):
+            if i == 0 and inpt is params["reference"]:
+                out.append(params["occluded"])
+            else:
+                out.append(occlude_people(self._policy.occluder, frame, params["steps"])[0])
+        stacked = torch.from_numpy(np.stack(out)).permute(0, 3, 1, 2)
+        result = stacked.reshape(inpt.shape).to(device=inpt.device, dtype=inpt.dtype)
+        if isinstance(inpt, tv_tensors.TVTensor):
+            return tv_tensors.wrap(result, like=inpt)
+        return result
+
+    def _occlude_pil(self, inpt: Any, params: dict[str, Any]) -> Any:
+        from PIL import Image
+
+        if inpt is params["reference"]:
+            return Image.fromarray(params["occluded"])
+        array = _pil_array(inpt)
+        return Image.fromarray(occlude_people(self._policy.occluder, array, params["steps"])[0])
+
+    def _paint_mask(self, inpt: tv_tensors.Mask, mask: np.ndarray) -> tv_tensors.Mask:
+        if self.fill_mask is None:
+            return inpt
+        where = torch.from_numpy(mask).to(inpt.device)
+        painted = inpt.as_subclass(torch.Tensor).masked_fill(where, self.fill_mask)
+        return tv_tensors.wrap(painted, like=inpt)
+
+    # -- results written into the sample -------------------------------------------------------
+
+    def _write_results(self, out: Any, params: dict[str, Any]) -> Any:
+        target = _results_dict(out)
+        if target is None:
+            if self.return_mask:
+                raise ValueError(
+                    "Occlude(return_mask=True) writes the mask into the sample, which needs a "
+                    "dict: call it on e.g. {'image': ..., 'boxes': ...}, or on (image, target) "
+                    "with a dict target holding the BoundingBoxes or KeyPoints"
+                )
+            return out
+        mask = params["mask"]
+        keypoints = next((v for v in target.values() if isinstance(v, tv_tensors.KeyPoints)), None)
+        if keypoints is not None:
+            points = keypoints.detach().cpu().numpy()
+            flags = torch.from_numpy(keypoints_occluded(mask, points.reshape(-1, 2)))
+            flags = flags.reshape(keypoints.shape[:-1]).to(keypoints.device)
+            previous = target.get(FLAGS_KEY)
+            if isinstance(previous, torch.Tensor) and previous.shape == flags.shape:
+                flags = flags | previous.to(device=flags.device, dtype=torch.bool)
+            target[FLAGS_KEY] = flags
+            if self.visibility is not None and self.visibility in target:
+                target[self.visibility] = self._lower_visibility(target[self.visibility], flags)
+        if self.return_mask:
+            device = _device(params["reference"])
+            previous = target.get(OCCLUSION_MASK_KEY)
+            if previous is not None:
+                if tuple(previous.shape) != mask.shape:
+                    raise ValueError(
+                        f"the sample's {OCCLUSION_MASK_KEY!r} has shape {tuple(previous.shape)} "
+                        f"but the image is {mask.shape}"
+                    )
+                mask = mask | np.asarray(torch.as_tensor(previous).detach().cpu(), np.bool_)
+            boxes = params["boxes"] or [(0, 0, params["size"][1], params["size"][0])]
+            degrees = [0.0 if b is None else degree_of_occlusion(mask, b) for b in boxes]
+            target[OCCLUSION_MASK_KEY] = tv_tensors.Mask(torch.from_numpy(mask), device=device)
+            target[DEGREE_KEY] = torch.tensor(degrees, dtype=torch.float32, device=device)
+        return out
+
+    def _lower_visibility(self, values: Any, flags: torch.Tensor) -> Any:
+        if not isinstance(values, torch.Tensor | np.ndarray):
+            raise TypeError(
+                f"the sample's {self.visibility!r} must be a tensor or numpy array of one value "
+                f"per keypoint; got {type(values).__name__}"
+            )
+        if tuple(values.shape) != tuple(flags.shape):
+            raise ValueError(
+                f"the sample's {self.visibility!r} must have the keypoints' shape without the "
+                f"last axis, {tuple(flags.shape)}; got {tuple(values.shape)}"
+            )
+        tensor = torch.as_tensor(values)
+        covered = flags.to(tensor.device)
+        if tensor.dtype == torch.bool:
+            value = False if self.occluded_value is None else bool(self.occluded_value)
+            lowered = torch.where(covered, tensor & value, tensor)
+        else:
+            value = 1 if self.occluded_value is None else self.occluded_value
+            ceiling = torch.tensor(value, device=tensor.device).to(tensor.dtype)
+            lowered = torch.where(covered, torch.minimum(tensor, ceiling), tensor)
+        return lowered.numpy() if isinstance(values, np.ndarray) else lowered
+
+
+# -- helpers -----------------------------------------------------------------------------------
+
+
+def _is_pil(x: Any) -> bool:
+    pil = sys.modules.get("PIL.Image")
+    return pil is not None and isinstance(x, pil.Image)
+
+
+def _is_image(x: Any) -> bool:
+    """Tell whether v2 hands ``x`` to a transform as an image (Image, Video, tensor, PIL)."""
+    if isinstance(x, tv_tensors.Image | tv_tensors.Video):
+        return True
+    if isinstance(x, torch.Tensor):
+        return not isinstance(x, tv_tensors.TVTensor)
+    return _is_pil(x)
+
+
+def _size(x: Any) -> tuple[int, int]:
+    if _is_pil(x):
+        return (x.height, x.width)
+    if x.ndim < 3:
+        raise ValueError(
+            f"image tensors must be (C, H, W) or (..., C, H, W); got shape {tuple(x.shape)}"
+        )
+    return (int(x.shape[-2]), int(x.shape[-1]))
+
+
+def _device(x: Any) -> torch.device:
+    return x.device if isinstance(x, torch.Tensor) else torch.device("cpu")
+
+
+def _pil_array(image: Any) -> np.ndarray:
+    if image.mode not in ("L", "RGB", "RGBA"):
+        raise TypeError(f"PIL images must be of mode L, RGB or RGBA; got {image.mode!r}")
+    return check_image(np.asarray(image))
+
+
+def _frames(x: torch.Tensor) -> list[np.ndarray]:
+    """Return every (H, W, C) frame of a (..., C, H, W) tensor as a numpy image the kinds take."""
+    if x.dtype not in _NUMPY_DTYPES + _WIDENED_DTYPES:
+        names = ", ".join(str(d).removeprefix("torch.") for d in _NUMPY_DTYPES + _WIDENED_DTYPES)
+        raise TypeError(f"image tensors must have dtype {names}; got {x.dtype}")
+    c, h, w = x.shape[-3:]
+    if 0 in (c, h, w):
+        raise ValueError(f"image tensors must have no zero dimension; got {tuple(x.shape)}")
+    flat = x.detach().as_subclass(torch.Tensor).reshape(-1, c, h, w).cpu()
+    if x.dtype in _WIDENED_DTYPES:
+        flat = flat.to(torch.float32)
+    array = flat.permute(0, 2, 3, 1).numpy()
+    return [np.ascontiguousarray(frame) for frame in array]
+
+
+def _first_frame(x: Any) -> np.ndarray:
+    if _is_pil(x):
+        return _pil_array(x)
+    _size(x)
+    return _frames(x[(0,) * (x.ndim - 3)] if x.ndim > 3 else x)[0]
+
+
+def _pixel_boxes(bboxes: tv_tensors.BoundingBoxes) -> list[tuple[float, float, float, float]]:
+    """Return every row as an axis-aligned pixel box (x0, y0, x1, y1), x1 and y1 exclusive.
+
+    A rotated box is replaced by the smallest axis-aligned box holding its corners.
+    """
+    if tv_tensors.is_rotated_bounding_format(bboxes.format):
+        corners = F.convert_bounding_box_format(bboxes, new_format="XYXYXYXY")
+        corners = corners.as_subclass(torch.Tensor).reshape(-1, 4, 2).to(torch.float64)
+        low, high = corners.amin(dim=1), corners.amax(dim=1)
+        xyxy = torch.cat([low, high], dim=1)
+    else:
+        xyxy = F.convert_bounding_box_format(bboxes, new_format="XYXY")
+        xyxy = xyxy.as_subclass(torch.Tensor).reshape(-1, 4).to(torch.float64)
+    return [tuple(row) for row in xyxy.cpu().tolist()]
+
+
+def _clip(box: Sequence[float] | None, size: tuple[int, int]) -> Box | None:
+    """Clip a box to the image; None for a box that covers no pixel (after a crop, say)."""
+    try:
+        return clip_box(box, size)
+    except ValueError:
+        if box is None:
+            raise
+        return None
+
+
+def _results_dict(out: Any) -> dict[str, Any] | None:
+    """Return the output dict holding the KeyPoints, else the BoundingBoxes, else the top one."""
+    found: dict[type, dict[str, Any]] = {}
+
+    def visit(node: Any, depth: int) -> None:
+        if depth > 16:
+            return
+        if type(node) in _DICTS:
+            for kind in (tv_tensors.KeyPoints, tv_tensors.BoundingBoxes):
+                if kind not in found and any(isinstance(v, kind) for v in node.values()):
+                    found[kind] = node
+            children = node.values()
+        elif type(node) in (list, tuple):
+            children = node
+        else:
+            return
+        for child in children:
+            visit(child, depth + 1)
+
+    visit(out, 0)
+    for kind in (tv_tensors.KeyPoints, tv_tensors.BoundingBoxes):
+        if kind in found:
+            return found[kind]
+    return out if type(out) in _DICTS else None
+
+
+__all__ = ["DEGREE_KEY", "FLAGS_KEY", "OCCLUSION_MASK_KEY", "Occlude"]
