@@ -104,8 +104,8 @@ def keypoints_occluded(
         )
     if mask.ndim == 3 and (kp.ndim < 3 or kp.shape[0] != mask.shape[0]):
         raise ValueError(
-            f"with a batch of {mask.shape[0]} masks, keypoints must have shape (B, ..., K, D) "
-            f"with B = {mask.shape[0]}; got {kp.shape}"
+            f"mask must have shape (H, W), or (B, H, W) with keypoints (B, ..., K, D); got a "
+            f"batch of {mask.shape[0]} masks and keypoints of shape {kp.shape}"
         )
     h, w = mask.shape[-2:]
     x, y = kp[..., 0], kp[..., 1]

@@ -44,7 +44,8 @@ def test_batched_masks_with_persons_and_extra_columns():
 
 @pytest.mark.parametrize("bad", [np.zeros((2, 6, 2)), np.zeros((6, 2)), np.zeros((3, 2))])
 def test_batch_size_must_match(bad):
-    with pytest.raises(ValueError, match=r"batch of 3 masks, keypoints must have shape \(B, "):
+    message = r"or \(B, H, W\) with keypoints \(B, \.\.\., K, D\); got a batch of 3 masks"
+    with pytest.raises(ValueError, match=message):
         keypoints_occluded(_masks(), bad)
 
 
