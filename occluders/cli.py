@@ -16,7 +16,7 @@ from PIL import Image
 
 from .shapes import GEOMETRIC_KINDS
 
-SUBCOMMAND_MODULES = ("occluders.cli", "occluders.bank_cli", "occluders.eval_cli")
+SUBCOMMAND_MODULES = ("occluders.cli", "occluders.bank_cli", "occluders.robustness.cli")
 """Modules whose ``add_parser`` adds a subcommand."""
 
 

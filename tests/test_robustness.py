@@ -11,9 +11,10 @@ import pytest
 from PIL import Image
 
 import occluders as occ
-from occluders import eval as ev
+from occluders import robustness as ev
 from occluders.cli import main
-from occluders.eval_plots import plot_degree_curves, plot_transfer_matrix
+from occluders.robustness import test_set as test_set_module
+from occluders.robustness.plots import plot_degree_curves, plot_transfer_matrix
 
 H = W = 32
 BOX = (4, 6, 28, 26)  # 24 x 20 pixels
@@ -104,8 +105,8 @@ def test_table_structure(table):
     assert table.kinds == KINDS
     assert table.degrees == DEGREES
     assert table.metrics == (
-        "degree", "error", "error_occluded", "error_visible", "change", "change_occluded",
-        "change_visible",
+        "degree", "failure", "error", "error_occluded", "error_visible", "change",
+        "change_occluded", "change_visible",
     )  # fmt: skip
     kinds_in_order = [r.kind for r in table]
     assert kinds_in_order == sorted(kinds_in_order, key=KINDS.index)
@@ -159,7 +160,7 @@ def test_scalar_errors_have_no_split():
     t = ev.evaluate(
         toy_predict, make_samples(2), lambda p, s: 1.5, ["circles"], (0.0, 0.5), progress=False
     )
-    assert t.metrics == ("degree", "error")
+    assert t.metrics == ("degree", "failure", "error")
     assert t.get("circles", 0.5).mean == 1.5
 
 
@@ -175,7 +176,11 @@ def test_nan_keypoint_errors_are_ignored():
 
 def test_samples_as_tuples_and_mappings():
     s = make_samples(1)[0]
-    for item in [(s.image, s.box), {"image": s.image, "box": s.box}]:
+    for item in [
+        (s.image, s.bbox),
+        {"image": s.image, "box": s.bbox},
+        {"image": s.image, "bbox": s.bbox},
+    ]:
         t = ev.evaluate(
             lambda ims: [0] * len(ims), [item], lambda p, smp: 2.0, "rectangle", 0.1, progress=False
         )
@@ -305,14 +310,14 @@ def test_interrupted_write_leaves_no_manifest(tmp_path, monkeypatch):
     assert (tmp_path / ev.MANIFEST).exists()
     calls = []
 
-    def failing(path, image):
+    def failing(path, image, compression):
         calls.append(path)
         if len(calls) > 3:
             raise OSError("disk full")
-        return real(path, image)
+        return real(path, image, compression)
 
-    real = ev.write_image
-    monkeypatch.setattr(ev, "write_image", failing)
+    real = test_set_module.write_png
+    monkeypatch.setattr(test_set_module, "write_png", failing)
     with pytest.raises(OSError, match="disk full"):
         ev.write_test_set(tmp_path, samples, ["bars", "circles"], (0.3,), progress=False)
     assert not (tmp_path / ev.MANIFEST).exists()
@@ -357,17 +362,24 @@ def test_degree_curves_plot_and_csv(table, tmp_path):
     assert (png, csv_path) == (tmp_path / "fig4.png", tmp_path / "fig4.csv")
     assert_png(png)
     rows = read_rows(csv_path)
-    assert rows[0] == ["model", "kind", "degree", "metric", "mean", "std", "count"]
+    assert rows[0] == [
+        "model", "kind", "degree", "metric", "mean", "std", "count", "samples", "sem", "ci_low",
+        "ci_high",
+    ]  # fmt: skip
     body = rows[1:]
-    assert len(body) == 2 * len(KINDS) * len(DEGREES)
-    for _model, kind, degree, metric, mean, std, count in body:
+    assert len(body) == 2 * 2 * len(KINDS) * len(DEGREES)  # error and failure, two models
+    assert {r[3] for r in body} == {"error", "failure"}
+    for _model, kind, degree, metric, mean, std, count, samples, sem, lo, hi in body:
         row = table.get(kind, float(degree), metric)
-        assert (float(mean), float(std), int(count)) == (row.mean, row.std, row.count)
+        assert (float(mean), float(std), int(count), int(samples)) == (
+            row.mean, row.std, row.count, row.samples
+        )  # fmt: skip
+        assert (float(sem), float(lo), float(hi)) == (row.sem, row.ci_low, row.ci_high)
     assert {r[0] for r in body} == {"model a", "model b"}
 
 
 def test_degree_curves_single_table_and_split_metric(table, tmp_path):
-    _, csv_path = plot_degree_curves(table, tmp_path / "occ.png", "error_occluded")
+    _, csv_path = plot_degree_curves(table, tmp_path / "occ.png", "error_occluded", failure=False)
     assert_png(tmp_path / "occ.png")
     assert len(read_rows(csv_path)) == 1 + len(KINDS) * (len(DEGREES) - 1)  # none at degree 0
 
@@ -448,7 +460,7 @@ def test_cli_evaluates_a_python_predictor(dataset, capsys):
     assert table.get("bars", 0.4, "error_occluded").mean == 5.0
     assert_png(out / "error.png")
     assert_png(out / "change.png")
-    assert len(read_rows(out / "error.csv")) == 1 + 2 * 2
+    assert len(read_rows(out / "error.csv")) == 1 + 2 * 2 * 2  # error and failure rows
     assert len(read_rows(out / "cases.csv")) == 1 + 3 * 2 * 2
     assert len(ev.read_manifest(out / "test_set")) == 3 * 2 * 2
     assert "error" in capsys.readouterr().out

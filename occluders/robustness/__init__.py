@@ -1,0 +1,94 @@
+"""Robustness evaluation: how a model's error and failures grow with the degree of occlusion.
+
+The toolkit runs any ``predict(images) -> predictions`` callable over a seeded, reproducible
+occluded test set (every sample, occluder kind, target degree and repeat) and reports a tidy
+table per kind and degree, as in Figs. 4 and 5 of Sárándi et al. (2018): the error, the failure
+rate (predictions that are ``None``, all NaN, or reported with :class:`PredictionFailed`),
+PCK, per-joint errors, and each mean's standard error and bootstrap 95 % interval.
+
+Modules:
+
+* :mod:`~occluders.robustness.cases`: :class:`Sample`, kinds, seeds and the on-the-fly
+  :func:`occluded_test_set`;
+* :mod:`~occluders.robustness.test_set`: :func:`write_test_set` and :func:`read_manifest`;
+* :mod:`~occluders.robustness.evaluate`: :func:`evaluate`;
+* :mod:`~occluders.robustness.metrics`: :func:`keypoint_error`, :func:`mpjpe`, normalisation;
+* :mod:`~occluders.robustness.table`: :class:`Table`, :class:`Row`, :func:`transfer_matrix`;
+* :mod:`~occluders.robustness.plots`: the figures (matplotlib, the ``plot`` extra);
+* :mod:`~occluders.robustness.cli`: the ``occluders robustness`` command.
+"""
+
+from __future__ import annotations
+
+from .cases import (
+    DEFAULT_DEGREES,
+    GEOMETRIC_KINDS,
+    MIXTURE_KINDS,
+    Case,
+    KindSpec,
+    Sample,
+    as_sample,
+    case_seed,
+    check_degrees,
+    occluded_test_set,
+    resolve_kinds,
+)
+from .evaluate import FAILURE_MODES, PredictionFailed, evaluate, failure_reason
+from .metrics import NORMALIZERS, keypoint_distance, keypoint_error, mpjpe, sample_scale
+from .table import (
+    CASE_COLUMNS,
+    METRICS,
+    ROW_COLUMNS,
+    CaseResult,
+    Matrix,
+    Row,
+    Table,
+    metric_bounds,
+    transfer_matrix,
+)
+from .test_set import (
+    MANIFEST,
+    MANIFEST_COLUMNS,
+    TEST_SET_INFO,
+    ManifestEntry,
+    read_manifest,
+    write_test_set,
+)
+
+__all__ = [
+    "CASE_COLUMNS",
+    "DEFAULT_DEGREES",
+    "FAILURE_MODES",
+    "GEOMETRIC_KINDS",
+    "MANIFEST",
+    "MANIFEST_COLUMNS",
+    "METRICS",
+    "MIXTURE_KINDS",
+    "NORMALIZERS",
+    "ROW_COLUMNS",
+    "TEST_SET_INFO",
+    "Case",
+    "CaseResult",
+    "KindSpec",
+    "ManifestEntry",
+    "Matrix",
+    "PredictionFailed",
+    "Row",
+    "Sample",
+    "Table",
+    "as_sample",
+    "case_seed",
+    "check_degrees",
+    "evaluate",
+    "failure_reason",
+    "keypoint_distance",
+    "keypoint_error",
+    "metric_bounds",
+    "mpjpe",
+    "occluded_test_set",
+    "read_manifest",
+    "resolve_kinds",
+    "sample_scale",
+    "transfer_matrix",
+    "write_test_set",
+]

@@ -1,0 +1,383 @@
+"""Samples, kinds and the seeded cases of the occluded test set.
+
+Case ``(sample, kind, repeat)`` draws all its randomness from
+``numpy.random.default_rng(case_seed(seed, sample, kind, repeat))``, whatever the degree: the
+same layout of shapes grows with the degree (a paired design that makes curves smooth), and
+adding samples, kinds, degrees or repeats never changes the other cases.
+"""
+
+from __future__ import annotations
+
+import numbers
+import os
+import warnings
+import zlib
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..occluder import Occluder
+from ..occlusion import Box, Occlusion, check_fraction, check_image, clip_box, empty_occlusion
+from ..policy import Mixture, RandomOcclusion, build_occluder
+from ..shapes import GEOMETRIC_KINDS
+
+DEFAULT_DEGREES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+"""Target degrees evaluated by default: 0 to 70 %, the range of the paper's Fig. 4."""
+
+KindSpec = str | Occluder | Mixture
+"""A kind: a registered kind name, ``"mixture"``, an occluder or a :class:`~occluders.Mixture`."""
+
+MIXTURE_KINDS = {"mixture": GEOMETRIC_KINDS, "mixture+objects": (*GEOMETRIC_KINDS, "objects")}
+"""The mixtures available by name: ``"mixture"`` is always the geometric kinds (with or without
+a bank), ``"mixture+objects"`` adds the objects kind (it needs a bank)."""
+
+SAMPLE_KEYS = ("image", "bbox", "keypoints", "target", "scale")
+"""Keys of a sample mapping (``"box"`` is accepted for ``"bbox"``)."""
+
+
+@dataclass(frozen=True, eq=False, init=False)
+class Sample:
+    """One test sample.
+
+    Parameters
+    ----------
+    image : numpy.ndarray
+        (H, W) or (H, W, C) image that the occluders accept (uint8, uint16, float32, float64).
+    bbox : sequence of 4 numbers or None
+        Person box ``(x0, y0, x1, y1)`` in pixels, ``x1``, ``y1`` exclusive; None is the whole
+        image. The degree of occlusion refers to it (clipped to the image).
+    keypoints : numpy.ndarray or None
+        (K, 2+) keypoint positions ``x, y`` in image pixels (further columns ignored; NaN for
+        unlabelled ones). When given and the error is per keypoint, errors are split into
+        occluded and visible keypoints with :meth:`Occlusion.occluded`.
+    target : object
+        Ground truth handed to the ``error`` function (anything it understands).
+    scale : float or None
+        A per-sample length in pixels (e.g. head or torso size) for ``normalize="scale"``.
+    box : sequence of 4 numbers, optional
+        Deprecated spelling of ``bbox`` (keyword only); warns with a DeprecationWarning.
+    """
+
+    image: np.ndarray
+    bbox: Sequence[float] | None
+    keypoints: np.ndarray | None
+    target: Any
+    scale: float | None
+
+    def __init__(
+        self,
+        image: np.ndarray,
+        bbox: Sequence[float] | None = None,
+        keypoints: np.ndarray | None = None,
+        target: Any = None,
+        scale: float | None = None,
+        *,
+        box: Sequence[float] | None = None,
+    ) -> None:
+        if box is not None:
+            if bbox is not None:
+                raise TypeError("Sample takes bbox or box (its deprecated name), not both")
+            warnings.warn(
+                "Sample(box=...) is deprecated; the person box is called bbox",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            bbox = box
+        for name, value in zip(
+            ("image", "bbox", "keypoints", "target", "scale"),
+            (image, bbox, keypoints, target, scale),
+            strict=True,
+        ):
+            object.__setattr__(self, name, value)
+
+    @property
+    def box(self) -> Sequence[float] | None:
+        """Deprecated name of :attr:`bbox`."""
+        warnings.warn(
+            "Sample.box is deprecated; the person box is called bbox",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.bbox
+
+
+def as_sample(item: Sample | Mapping[str, Any] | Sequence[Any]) -> Sample:
+    """Return ``item`` as a :class:`Sample`.
+
+    Accepted: a :class:`Sample`; a mapping with the key ``image`` and optionally ``bbox`` (or
+    ``box``), ``keypoints``, ``target``, ``scale``; or a tuple
+    ``(image, bbox[, keypoints[, target[, scale]]])``.
+
+    Raises
+    ------
+    TypeError
+        For anything else, or an image that is not an image array.
+    ValueError
+        For keypoints that are not (K, 2+), or a mapping with both ``bbox`` and ``box``.
+    """
+    if isinstance(item, Sample):
+        sample = item
+    elif isinstance(item, Mapping):
+        unknown = set(item) - {*SAMPLE_KEYS, "box"}
+        if "image" not in item or unknown:
+            raise TypeError(
+                "a sample mapping needs the key 'image' and may have 'bbox' (or 'box'), "
+                f"'keypoints', 'target', 'scale'; got keys {sorted(item)}"
+            )
+        if "bbox" in item and "box" in item:
+            raise ValueError("a sample mapping has 'bbox' or 'box' (the same thing), not both")
+        values = dict(item)
+        if "box" in values:
+            values["bbox"] = values.pop("box")
+        sample = Sample(**values)
+    elif isinstance(item, tuple | list) and 1 <= len(item) <= 5:
+        sample = Sample(*item)
+    else:
+        raise TypeError(
+            "a sample must be an occluders.robustness.Sample, a mapping with 'image' or a tuple "
+            f"(image, bbox[, keypoints[, target[, scale]]]); got {type(item).__name__}"
+        )
+    check_image(sample.image)
+    if sample.keypoints is not None:
+        kp = np.asarray(sample.keypoints, dtype=np.float64)
+        if kp.ndim != 2 or kp.shape[1] < 2:
+            raise ValueError(f"sample keypoints must have shape (K, 2+); got {kp.shape}")
+        if kp is not sample.keypoints:
+            sample = Sample(sample.image, sample.bbox, kp, sample.target, sample.scale)
+    return sample
+
+
+def resolve_kinds(
+    kinds: KindSpec | Sequence[KindSpec] | Mapping[str, KindSpec] | None = None,
+    bank: str | os.PathLike[str] | None = None,
+    fill: Any = "black",
+) -> list[tuple[str, Occluder | Mixture]]:
+    """Turn a kinds specification into ``(label, occluder)`` pairs.
+
+    Parameters
+    ----------
+    kinds : kind, sequence of kinds, mapping label -> kind, or None
+        A kind is a registered name (``"circles"``, ``"objects"``, ...), ``"mixture"`` (a
+        :class:`~occluders.Mixture` of the geometric kinds, whatever the other options),
+        ``"mixture+objects"`` (the geometric kinds and objects; needs ``bank``), an occluder
+        or a Mixture. Names are built with :func:`occluders.build_occluder`. An object's label
+        is its ``name``; use a mapping to give several occluders of one kind distinct labels.
+        None: the geometric kinds, plus ``"objects"`` when ``bank`` is given.
+    bank : path, optional
+        Segment bank directory for the objects kind given by name; its **test** split is used,
+        so a model trained on the train split is tested on unseen objects. (For another split
+        or bank object, pass an ``occluders.Objects`` occluder as the kind.)
+    fill : fill spec
+        Fill of the non-objects kinds given by name (see :mod:`occluders.fill`).
+
+    Returns
+    -------
+    list of (str, occluder)
+
+    Raises
+    ------
+    TypeError
+        If a kind is of the wrong type (a RandomOcclusion is refused: it draws its own degree).
+    ValueError
+        If a name is unknown, objects have no bank, or two kinds share a label.
+    """
+    if kinds is None:
+        kinds = [*GEOMETRIC_KINDS, *(["objects"] if bank is not None else [])]
+    if isinstance(kinds, str | Occluder | Mixture):
+        kinds = [kinds]
+    if isinstance(kinds, Mapping):
+        items = list(kinds.items())
+    elif isinstance(kinds, Sequence):
+        items = [(None, k) for k in kinds]
+    else:
+        raise TypeError(f"kinds must be a kind, a sequence or a mapping of kinds; got {kinds!r}")
+    if not items:
+        raise ValueError("kinds must not be empty")
+
+    def build(name: str) -> Occluder | Mixture:
+        names: Any = list(MIXTURE_KINDS.get(name, (name,)))
+        uses_objects = "objects" in names
+        params = {"objects": {"split": "test"}} if uses_objects else None
+        return build_occluder(
+            names if len(names) > 1 else names[0], bank=bank, fill=fill, kind_params=params
+        )
+
+    out: list[tuple[str, Occluder | Mixture]] = []
+    for label, kind in items:
+        if isinstance(kind, RandomOcclusion):
+            raise TypeError(
+                "kinds must be occluders, Mixtures or kind names; a RandomOcclusion draws its own "
+                "degree, pass its .occluder instead"
+            )
+        if isinstance(kind, str):
+            occluder = build(kind)
+        elif isinstance(kind, Occluder | Mixture):
+            occluder = kind
+        else:
+            raise TypeError(
+                f"a kind must be a kind name, an occluder or a Mixture; got {type(kind).__name__}"
+            )
+        label = str(label) if label is not None else (kind if isinstance(kind, str) else kind.name)
+        if any(label == lab for lab, _ in out):
+            raise ValueError(f"two kinds share the label {label!r}; give kinds as a mapping")
+        out.append((label, occluder))
+    return out
+
+
+def check_degrees(degrees: float | Iterable[float]) -> tuple[float, ...]:
+    """Validate target degrees; return them sorted, without duplicates.
+
+    Raises
+    ------
+    TypeError
+        If a degree is not a number.
+    ValueError
+        If a degree is outside [0, 1] or none is given.
+    """
+    if isinstance(degrees, numbers.Real):
+        degrees = [degrees]
+    out = sorted({check_fraction(d, "degrees") for d in degrees})
+    if not out:
+        raise ValueError("degrees must not be empty")
+    return tuple(out)
+
+
+def check_count(value: int, name: str) -> int:
+    """Validate a positive int argument (``repeats``, ``batch_size``)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be a positive int; got {value!r}")
+    if value < 1:
+        raise ValueError(f"{name} must be a positive int; got {value}")
+    return int(value)
+
+
+def check_seed(seed: int) -> int:
+    """Validate a seed: a non-negative int."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise TypeError(f"seed must be a non-negative int; got {seed!r}")
+    return int(seed)
+
+
+def case_seed(seed: int, sample: int, kind: str, repeat: int = 0) -> int:
+    """Return the seed of the occlusions of sample ``sample`` by kind ``kind`` (at any degree).
+
+    A deterministic function of the base ``seed``, the sample index, the kind label (through
+    its CRC-32) and the repeat (``repeat`` 0 is the layout of an evaluation without repeats),
+    so that the occluded test set does not depend on the order or number of kinds, samples,
+    degrees and repeats. Reproduce one case with
+    ``occluder(image, bbox, degree=target, rng=numpy.random.default_rng(case_seed(...)))``.
+    """
+    key = zlib.crc32(kind.encode("utf-8"))
+    entropy = [seed, sample, key] + ([repeat] if repeat else [])
+    return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0])
+
+
+@dataclass(frozen=True, slots=True)
+class Case:
+    """One entry of the occluded test set (a manifest row).
+
+    Attributes
+    ----------
+    index : int
+        Position in the test set.
+    sample : int
+        Index of the sample.
+    kind : str
+        Label of the occluder kind.
+    target : float
+        Requested degree of occlusion.
+    degree : float
+        Achieved degree (0 for the unoccluded cases, target 0).
+    seed : int
+        Seed of the case's generator, :func:`case_seed`.
+    box : tuple of int
+        Clipped person box ``(x0, y0, x1, y1)``, exclusive ends.
+    repeat : int
+        Which of the sample's independent layouts this is (0 without repeats).
+    drawn : str
+        The kind a :class:`~occluders.Mixture` drew for this case (``Occlusion.kind``);
+        ``""`` for a kind that is not a mixture.
+    """
+
+    index: int
+    sample: int
+    kind: str
+    target: float
+    degree: float
+    seed: int
+    box: Box
+    repeat: int = 0
+    drawn: str = ""
+
+
+def occluded_test_set(
+    samples: Sequence[Sample | Any],
+    kinds: KindSpec | Sequence[KindSpec] | Mapping[str, KindSpec] | None = None,
+    degrees: float | Iterable[float] = DEFAULT_DEGREES,
+    *,
+    seed: int = 0,
+    bank: Any = None,
+) -> Iterator[tuple[Case, Occlusion]]:
+    """Yield the occluded test set on the fly: one ``(case, occlusion)`` per sample, kind, degree.
+
+    Order: kinds, then degrees (ascending), then samples. A target degree of 0 yields the
+    unoccluded image (kind ``"none"`` in the :class:`~occluders.Occlusion`, the kind label in
+    the case).
+
+    Parameters
+    ----------
+    samples : sequence of Sample (or what :func:`as_sample` accepts)
+    kinds, bank
+        See :func:`resolve_kinds`.
+    degrees : float or iterable of float
+        Target degrees in [0, 1]. Default :data:`DEFAULT_DEGREES`.
+    seed : int
+        Base seed; see :func:`case_seed`.
+    """
+    samples = [as_sample(s) for s in samples]
+    resolved = resolve_kinds(kinds, bank)
+    degrees = check_degrees(degrees)
+    seed = check_seed(seed)
+    index = 0
+    for label, occluder in resolved:
+        for target in degrees:
+            for i, sample in enumerate(samples):
+                yield occlude_case(occluder, sample, i, label, target, seed, index)
+                index += 1
+
+
+def occlude_case(
+    occluder: Occluder | Mixture,
+    sample: Sample,
+    i: int,
+    label: str,
+    target: float,
+    seed: int,
+    index: int,
+    repeat: int = 0,
+) -> tuple[Case, Occlusion]:
+    """Occlude one case: sample ``i`` by the kind labelled ``label`` at degree ``target``."""
+    s = case_seed(seed, i, label, repeat)
+    if target == 0.0:
+        res = empty_occlusion(sample.image, clip_box(sample.bbox, sample.image.shape))
+    else:
+        res = occluder(sample.image, sample.bbox, degree=target, rng=np.random.default_rng(s))
+    drawn = res.kind if isinstance(occluder, Mixture) and target > 0 else ""
+    return Case(index, i, label, target, float(res.degree), s, res.box, repeat, drawn), res
+
+
+__all__ = [
+    "DEFAULT_DEGREES",
+    "GEOMETRIC_KINDS",
+    "MIXTURE_KINDS",
+    "Case",
+    "KindSpec",
+    "Sample",
+    "as_sample",
+    "case_seed",
+    "check_degrees",
+    "occluded_test_set",
+    "resolve_kinds",
+]

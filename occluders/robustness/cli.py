@@ -1,0 +1,410 @@
+"""The ``occluders robustness`` subcommand: measure a model's robustness to occlusion.
+
+The common case: a model callable from Python and a folder of images with person boxes and,
+optionally, ground-truth keypoints. The dataset is a JSON file::
+
+    {"samples": [
+        {"image": "images/0001.jpg", "bbox": [x0, y0, x1, y1],
+         "keypoints": [[x, y], [x, y, v], null, ...], "target": <any JSON>, "scale": 42.0},
+        ...
+    ]}
+
+(or just the list). Image paths are relative to the JSON file; images are read as RGB uint8.
+``bbox`` (``box`` is accepted too) is in pixels with exclusive ``x1``, ``y1`` (default: the
+whole image). ``keypoints`` are pixel positions; ``null``, or a third value of 0 (COCO's "not
+labelled"), marks a missing keypoint. ``target`` is handed to a custom error function as
+``sample.target``; ``scale`` is a per-sample length for ``--normalize scale``.
+
+The model is ``--predict MODULE:FUNCTION`` (or ``path/to/file.py:FUNCTION``; FUNCTION defaults
+to ``predict``): ``FUNCTION(images) -> predictions``, a list of RGB uint8 arrays in, one
+prediction per image out (for ``--error keypoints``, a (K, 2+) array of pixel positions). A
+prediction that is ``None`` or all NaN, or an image for which FUNCTION raises
+``occluders.robustness.PredictionFailed``, is a failure (see ``--on-failure``).
+
+Results (``table.csv``, ``cases.csv``) are written and printed before any plot. The exit
+status is 0 on success, 1 when every prediction failed, 2 for bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import json
+import math
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..cli import CommandError, _fill_arg, _load_image
+from .cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
+
+
+def load_callable(spec: str, default: str = "predict") -> Callable[..., Any]:
+    """Load ``MODULE:NAME`` or ``path/to/file.py:NAME`` (NAME defaults to ``default``).
+
+    ``NAME`` may be dotted (``module:Class.method``). A module name is looked up in the working
+    directory too (as ``python -m`` does); a file path is imported as a module of its own, with
+    its directory importable while it loads.
+
+    Raises
+    ------
+    CommandError
+        If the module cannot be imported or holds no callable of that name.
+    """
+    target, _, name = spec.rpartition(":") if ":" in spec else (spec, "", default)
+    name = name or default
+    try:
+        if target.endswith(".py"):
+            path = Path(target).resolve()
+            if not path.is_file():
+                raise CommandError(f"no such file: {target!r}")
+            module_name = f"_occluders_user_{path.stem}"
+            module_spec = importlib.util.spec_from_file_location(module_name, path)
+            if module_spec is None or module_spec.loader is None:
+                raise CommandError(f"cannot import {target!r}")
+            module = importlib.util.module_from_spec(module_spec)
+            sys.path.insert(0, str(path.parent))
+            try:
+                module_spec.loader.exec_module(module)
+            finally:
+                sys.path.remove(str(path.parent))
+        else:
+            # Like ``python -m``: modules in the working directory are importable.
+            cwd = os.getcwd()
+            added = cwd not in sys.path
+            if added:
+                sys.path.insert(0, cwd)
+            try:
+                module = importlib.import_module(target)
+            finally:
+                if added:
+                    sys.path.remove(cwd)
+    except ImportError as e:
+        raise CommandError(f"cannot import {target!r} (from {spec!r}): {e}") from e
+    obj: Any = module
+    for part in name.split("."):
+        obj = getattr(obj, part, None)
+    if not callable(obj):
+        raise CommandError(f"{spec!r}: {target!r} has no callable {name!r}")
+    return obj
+
+
+def _keypoints(value: Any, where: str) -> np.ndarray:
+    if not isinstance(value, list):
+        raise CommandError(f"{where}: keypoints must be a list of [x, y] or [x, y, v] (or null)")
+    out = np.full((len(value), 2), np.nan)
+    for k, p in enumerate(value):
+        if p is None:
+            continue
+        if (
+            not isinstance(p, list)
+            or len(p) < 2
+            or any(v is not None and not isinstance(v, int | float) for v in p)
+        ):
+            raise CommandError(f"{where}: keypoint {k} must be [x, y] or [x, y, v]; got {p!r}")
+        if len(p) >= 3 and p[2] == 0:
+            continue  # COCO: not labelled
+        if p[0] is not None and p[1] is not None:
+            out[k] = p[0], p[1]
+    return out
+
+
+def load_dataset(path: str | Path) -> list[Sample]:
+    """Read a robustness dataset JSON file (the format in this module's docstring) as samples.
+
+    Raises
+    ------
+    CommandError
+        If the file is not valid JSON in that format, or an image cannot be read.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise CommandError(f"cannot read dataset {str(path)!r}: {e}") from e
+    items = data.get("samples") if isinstance(data, dict) else data
+    if not isinstance(items, list) or not items:
+        raise CommandError(
+            f"{path}: expected a non-empty list of samples (or {{'samples': [...]}})"
+        )
+    samples = []
+    for i, item in enumerate(items):
+        where = f"{path} sample {i}"
+        if not isinstance(item, dict) or not isinstance(item.get("image"), str):
+            raise CommandError(f"{where}: a sample is an object with an 'image' path")
+        unknown = set(item) - {*SAMPLE_KEYS, "box"}
+        if unknown:
+            raise CommandError(f"{where}: unknown keys {sorted(unknown)}")
+        if "bbox" in item and "box" in item:
+            raise CommandError(f"{where}: give 'bbox' or 'box' (the same thing), not both")
+        box = item.get("bbox", item.get("box"))
+        if box is not None and not (
+            isinstance(box, list) and len(box) == 4 and all(isinstance(v, int | float) for v in box)
+        ):
+            raise CommandError(f"{where}: bbox must be [x0, y0, x1, y1]; got {box!r}")
+        scale = item.get("scale")
+        if scale is not None and (isinstance(scale, bool) or not isinstance(scale, int | float)):
+            raise CommandError(f"{where}: scale must be a number; got {scale!r}")
+        kp = item.get("keypoints")
+        image = _load_image(str(path.parent / item["image"]))
+        keypoints = None if kp is None else _keypoints(kp, where)
+        samples.append(Sample(image, box, keypoints, item.get("target"), scale))
+    return samples
+
+
+UNITS = {"keypoints": "px", "mpjpe": "units of the targets"}
+"""Units of the built-in errors, for the plots' y-labels."""
+
+NORMALIZE_UNITS = {"height": "box heights", "diagonal": "box diagonals", "scale": "sample scales"}
+"""Units of the errors divided by ``--normalize``'s length."""
+
+
+def _run_robustness(args: argparse.Namespace) -> int:
+    from .cases import resolve_kinds
+    from .evaluate import evaluate
+    from .metrics import keypoint_error, mpjpe
+    from .test_set import write_test_set
+
+    if args.precision is not None and args.precision < 0:
+        raise CommandError("--precision must be a non-negative number of decimals")
+    if args.repeats < 1:
+        raise CommandError("--repeats must be at least 1")
+    if (args.failure_error is not None) != (args.on_failure == "penalty"):
+        raise CommandError("--on-failure penalty needs --failure-error, and only it takes one")
+    samples = load_dataset(args.data)
+    kinds = resolve_kinds(args.kinds, args.bank, args.fill)
+    out = Path(args.out)
+    progress = not args.quiet and not args.no_progress and sys.stderr.isatty()
+    predict = None if args.predict is None else load_callable(args.predict)
+    has_keypoints = all(s.keypoints is not None for s in samples)
+    error_name = args.error or ("keypoints" if has_keypoints else "none")
+    error: Callable[..., Any] | None
+    if error_name == "keypoints":
+        if not has_keypoints:
+            raise CommandError("--error keypoints needs 'keypoints' in every sample")
+        error = keypoint_error
+    elif error_name == "mpjpe":
+        error = mpjpe
+    elif error_name == "none":
+        error = None
+    else:
+        error = load_callable(error_name, default="error")
+    if args.write_test_set or predict is None:
+        write_test_set(
+            out / "test_set", samples, dict(kinds), args.degrees, seed=args.seed, progress=progress
+        )
+        if not args.quiet:
+            print(f"wrote {out / 'test_set'} ({len(samples)} samples, {len(kinds)} kinds)")
+        if predict is None:
+            return 0
+    change = args.change or error is None
+    table = evaluate(
+        predict, samples, error, dict(kinds), args.degrees, change=change, seed=args.seed,
+        on_failure=args.on_failure, failure_error=args.failure_error, normalize=args.normalize,
+        pck=args.pck, per_joint=args.per_joint, repeats=args.repeats, bootstrap=args.bootstrap,
+        batch_size=args.batch_size, with_boxes=args.with_boxes, progress=progress,
+    )  # fmt: skip
+    # Results first (the CSVs and the printed table), then the plots.
+    out.mkdir(parents=True, exist_ok=True)
+    written = [table.to_csv(out / "table.csv"), table.cases_to_csv(out / "cases.csv")]
+    if any(c.drawn for c in table.cases):
+        by_drawn = table.by_drawn_kind(args.bootstrap)
+        written.append(by_drawn.to_csv(out / "table_by_drawn_kind.csv"))
+    precision = args.precision if args.precision is not None else (3 if args.normalize else 1)
+    every_failed = all(c.failed for c in table.cases)
+    if not args.quiet or every_failed:
+        print(table.summary(precision))
+        print("wrote " + ", ".join(str(p) for p in written))
+    if every_failed:
+        print(
+            f"occluders: error: every prediction failed ({len(table.cases)} cases), so there is "
+            "no error to report and no plot; check the model on the clean images first",
+            file=sys.stderr,
+        )
+        return 1
+    if not args.no_plot:
+        written = _plots(table, args, out, error_name)
+        if written and not args.quiet:
+            print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _plots(table: Any, args: argparse.Namespace, out: Path, error_name: str) -> list[Path]:
+    from .plots import MissingMatplotlib, default_ylabel, plot_degree_curves
+
+    unit = NORMALIZE_UNITS.get(args.normalize) or UNITS.get(error_name)
+    metrics = ["error", *(f"pck@{t:g}" for t in sorted(set(args.pck or ()))), "change"]
+    written: list[Path] = []
+    for metric in (m for m in metrics if table.select(metric=m).rows):
+        # The change of an MPJPE model is in the units of its predictions, like its error.
+        ylabel = args.ylabel if args.ylabel and metric == "error" else None
+        try:
+            written += plot_degree_curves(
+                table, out / f"{metric}.png", metric, ylabel=ylabel or default_ylabel(metric, unit)
+            )
+        except MissingMatplotlib:
+            print(
+                "occluders: warning: matplotlib is not installed, so no plots were made "
+                "(pip install matplotlib)",
+                file=sys.stderr,
+            )
+            break
+    return written
+
+
+def _degree_arg(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+        raise argparse.ArgumentTypeError(f"a degree must be in [0, 1]; got {text}")
+    return v
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``robustness`` subcommand."""
+    import occluders as occ
+
+    from .cases import MIXTURE_KINDS
+    from .evaluate import FAILURE_MODES
+    from .metrics import NORMALIZERS
+
+    kinds = [*occ.kind_names(), *MIXTURE_KINDS]
+    p = subparsers.add_parser(
+        "robustness",
+        help="measure how a model's error grows with the degree of occlusion",
+        description=(
+            "Occlude every sample of DATA with each kind at each degree (seeded, reproducible), "
+            "run the model in batches, and write a tidy table (kind, degree, metric, mean, std, "
+            "count), the per-case values and a plot per metric. Without --predict, only write "
+            "the occluded test set and its manifest."
+        ),
+        epilog=(
+            'DATA is a JSON file: {"samples": [{"image": "a.jpg", "bbox": [x0, y0, x1, '
+            'y1], "keypoints": [[x, y], ...]}, ...]}; paths relative to the file. Exit status: '
+            "0 on success, 1 when every prediction failed, 2 for bad input. See "
+            "docs/robustness.md."
+        ),
+    )
+    p.add_argument("data", metavar="DATA", help="dataset JSON file (format: see below)")
+    p.add_argument(
+        "--predict",
+        metavar="MODULE:FUNCTION",
+        help="the model: FUNCTION(images) -> one prediction per image; MODULE may be a .py path "
+        "(FUNCTION defaults to predict)",
+    )
+    p.add_argument(
+        "--error",
+        metavar="NAME",
+        help="keypoints (pixel distance to the sample keypoints), mpjpe (distance per joint to "
+        "the sample's target joints), none (prediction change only), or MODULE:FUNCTION with "
+        "FUNCTION(prediction, sample) -> number or one per keypoint (default: keypoints when "
+        "every sample has keypoints, else none)",
+    )
+    p.add_argument(
+        "--change",
+        action="store_true",
+        help="also measure the prediction change against the unoccluded prediction (Euclidean "
+        "distance per keypoint; on by default with --error none)",
+    )
+    p.add_argument(
+        "--with-boxes", action="store_true", help="call FUNCTION(images, boxes) with the boxes"
+    )
+    p.add_argument(
+        "--kinds",
+        nargs="+",
+        choices=kinds,
+        metavar="KIND",
+        help=f"occluder kinds; choose from {', '.join(kinds)} (default: the geometric kinds, "
+        "and objects with --bank)",
+    )
+    p.add_argument(
+        "--bank",
+        metavar="BANK",
+        help="segment bank directory for the objects kind (its test split is used)",
+    )
+    p.add_argument(
+        "--degrees",
+        nargs="+",
+        type=_degree_arg,
+        default=list(DEFAULT_DEGREES),
+        metavar="D",
+        help="target degrees in [0, 1] (default: 0 0.1 ... 0.7)",
+    )
+    p.add_argument(
+        "--fill",
+        type=_fill_arg,
+        default="black",
+        help="fill of the geometric kinds: black, white, mean, random, noise or a number",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the test set (default: 0)")
+    p.add_argument("--batch-size", type=int, default=32, help="images per call (default: 32)")
+    p.add_argument("--out", default="robustness", help="output directory (default: ./robustness)")
+    p.add_argument(
+        "--write-test-set",
+        action="store_true",
+        help="also write the occluded images, masks and manifest to OUT/test_set",
+    )
+    p.add_argument(
+        "--on-failure",
+        choices=FAILURE_MODES,
+        default="count",
+        help="a failed prediction (None, all NaN, or PredictionFailed raised): count it and "
+        "average the error over the others (default), give it the error --failure-error "
+        "(penalty), or stop (raise)",
+    )
+    p.add_argument(
+        "--failure-error",
+        type=float,
+        metavar="E",
+        help="the error of a failed prediction with --on-failure penalty (in the table's units)",
+    )
+    p.add_argument(
+        "--normalize",
+        choices=NORMALIZERS,
+        help="divide errors by the box height, the box diagonal or each sample's 'scale'",
+    )
+    p.add_argument(
+        "--pck",
+        nargs="+",
+        type=float,
+        metavar="T",
+        help="also report PCK@T: the fraction of keypoints within T box heights (or T units "
+        "of --normalize)",
+    )
+    p.add_argument(
+        "--per-joint", action="store_true", help="also report every keypoint's error on its own"
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="independent occluder layouts per sample, kind and degree (default: 1)",
+    )
+    p.add_argument(
+        "--bootstrap",
+        type=int,
+        default=1000,
+        help="bootstrap resamples of each row's 95%% interval (0: none; default: 1000)",
+    )
+    p.add_argument(
+        "--precision",
+        type=int,
+        help="decimals of the printed errors (default: 1, or 3 with --normalize)",
+    )
+    p.add_argument("--ylabel", help="y-axis label of the error plot (default: metric and unit)")
+    p.add_argument("--no-plot", action="store_true", help="write no plots (no matplotlib needed)")
+    p.add_argument(
+        "--no-progress", action="store_true", help="no progress bar (shown only on a terminal)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    p.set_defaults(func=_run_robustness)
+
+
+__all__ = ["add_parser", "load_callable", "load_dataset"]

@@ -1,0 +1,506 @@
+"""Evaluate a model on the occluded test set: errors, failures and their uncertainty.
+
+A **failure** is a prediction that is ``None``, an array of only NaN, an instance of
+:class:`PredictionFailed`, or an image for which ``predict`` raises :class:`PredictionFailed`
+(the batch is then retried one image at a time, so only that image fails). Every table has the
+metric ``failure`` per kind and degree: the fraction of failed predictions. What happens to the
+error of a failed case is chosen with ``on_failure``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from ..occlusion import Box, Occlusion, clip_box, empty_occlusion
+from .cases import (
+    DEFAULT_DEGREES,
+    Case,
+    KindSpec,
+    Sample,
+    as_sample,
+    case_seed,
+    check_count,
+    check_degrees,
+    check_seed,
+    occlude_case,
+    resolve_kinds,
+)
+from .metrics import Normalize, check_thresholds, keypoint_distance, pck_name, sample_scale
+from .table import CaseResult, Row, Table, summarize
+
+FAILURE_MODES = ("count", "penalty", "raise")
+"""Values of ``on_failure``."""
+
+
+class PredictionFailed(Exception):
+    """A model's report that it has no prediction for an image (e.g. it detected no person).
+
+    ``predict`` may raise it (for a batch, which is then retried one image at a time, or for a
+    single image), or put an instance in its output in place of that image's prediction; the
+    message is the reason. :func:`evaluate` also raises it with ``on_failure="raise"``, naming
+    the case.
+    """
+
+
+def failure_reason(prediction: Any) -> str | None:
+    """Why ``prediction`` is a failure (``None``, all NaN, a :class:`PredictionFailed`), or None."""
+    if prediction is None:
+        return "the prediction is None"
+    if isinstance(prediction, PredictionFailed):
+        return str(prediction) or "PredictionFailed"
+    try:
+        values = np.asarray(prediction, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None  # not numeric: the error function judges it
+    if values.size and np.isnan(values).all():
+        return "the prediction is all NaN"
+    return None
+
+
+def _takes_sample(fn: Callable[..., Any]) -> bool:
+    """Whether ``fn`` accepts a third positional argument (the sample)."""
+    try:
+        inspect.signature(fn).bind(None, None, None)
+    except TypeError:
+        return False
+    except ValueError:  # no signature (some builtins): assume the documented three arguments
+        return True
+    return True
+
+
+def _per_value(name: str, value: Any) -> np.ndarray:
+    v = np.asarray(value, dtype=np.float64)
+    if v.ndim > 1:
+        raise ValueError(
+            f"{name} must return a number or a 1-D array (one per keypoint); got {v.shape}"
+        )
+    return v
+
+
+class _Stats:
+    """Running collection of one (kind, degree)'s values per metric, tagged by sample."""
+
+    def __init__(self) -> None:
+        self.values: dict[str, list[tuple[int, np.ndarray]]] = {}
+
+    def add(self, metric: str, sample: int, values: np.ndarray | float) -> None:
+        v = np.atleast_1d(np.asarray(values, dtype=np.float64))
+        v = v[np.isfinite(v)]
+        if v.size:
+            self.values.setdefault(metric, []).append((sample, v))
+
+    def rows(self, kind: str, degree: float, bootstrap: int, order: dict[str, int]) -> list[Row]:
+        out = []
+        for metric in sorted(self.values, key=lambda m: order.get(m, len(order))):
+            parts = self.values[metric]
+            v = np.concatenate([p for _, p in parts])
+            c = np.concatenate([np.full(p.size, i) for i, p in parts])
+            out.append(summarize(kind, degree, metric, v, c, bootstrap))
+        return out
+
+
+def _record(st: _Stats, metric: str, value: np.ndarray, i: int, sample: Sample, res: Occlusion):
+    """Add one sample's metric value (scalar or per keypoint); return the sample-level value."""
+    if value.ndim == 0:
+        st.add(metric, i, value)
+        return float(value)
+    finite = np.isfinite(value)
+    scalar = float(value[finite].mean()) if finite.any() else math.nan
+    st.add(metric, i, scalar)
+    if sample.keypoints is not None:
+        if len(sample.keypoints) != len(value):
+            raise ValueError(
+                f"the {metric} function returned {len(value)} values per sample but the sample "
+                f"has {len(sample.keypoints)} keypoints"
+            )
+        hidden = res.occluded(sample.keypoints)
+        st.add(f"{metric}_occluded", i, value[hidden])
+        st.add(f"{metric}_visible", i, value[~hidden])
+    return scalar
+
+
+def _call_predict(
+    predict: Callable[..., Sequence[Any]],
+    images: list[np.ndarray],
+    boxes: list[Box],
+    with_boxes: bool,
+) -> list[tuple[Any, str | None]]:
+    """Predict a batch; return ``(prediction, failure reason or None)`` per image."""
+    try:
+        out = predict(images, boxes) if with_boxes else predict(images)
+    except PredictionFailed as e:
+        if len(images) == 1:
+            return [(None, str(e) or "predict raised PredictionFailed")]
+        return [
+            r
+            for k in range(len(images))
+            for r in _call_predict(predict, images[k : k + 1], boxes[k : k + 1], with_boxes)
+        ]
+    try:
+        n = len(out)
+    except TypeError:
+        raise TypeError(
+            "predict must return a sequence of predictions, one per image; "
+            f"got {type(out).__name__}"
+        ) from None
+    if n != len(images):
+        raise ValueError(f"predict returned {n} predictions for {len(images)} images")
+    preds = [out[k] for k in range(n)]
+    return [(p, failure_reason(p)) for p in preds]
+
+
+def _where(case: Case) -> str:
+    rep = f", repeat {case.repeat}" if case.repeat else ""
+    if case.target == 0.0:
+        return f"sample {case.sample} (unoccluded)"
+    return f"sample {case.sample} (kind {case.kind!r}, target degree {case.target:g}{rep})"
+
+
+def evaluate(
+    predict: Callable[..., Sequence[Any]],
+    samples: Sequence[Sample | Any],
+    error: Callable[[Any, Sample], Any] | None = None,
+    kinds: KindSpec | Sequence[KindSpec] | Mapping[str, KindSpec] | None = None,
+    degrees: float | Iterable[float] = DEFAULT_DEGREES,
+    *,
+    change: Callable[..., Any] | bool = False,
+    on_failure: str = "count",
+    failure_error: float | None = None,
+    normalize: Normalize = None,
+    pck: float | Sequence[float] | None = None,
+    per_joint: bool | Sequence[str] = False,
+    repeats: int = 1,
+    bootstrap: int = 1000,
+    seed: int = 0,
+    bank: Any = None,
+    batch_size: int = 32,
+    with_boxes: bool = False,
+    progress: bool = True,
+    desc: str = "robustness",
+) -> Table:
+    """Evaluate a model on the occluded test set; return a tidy :class:`Table`.
+
+    Parameters
+    ----------
+    predict : callable
+        ``predict(images) -> predictions``: ``images`` is a list of up to ``batch_size`` image
+        arrays (the occluded samples, same dtype and shape as the sample images); it returns a
+        sequence (list, array, tensor) with one prediction per image. With ``with_boxes``, it
+        is called as ``predict(images, boxes)`` with the clipped integer person boxes. A
+        prediction that is ``None``, all NaN or a :class:`PredictionFailed`, or an image for
+        which ``predict`` raises :class:`PredictionFailed`, is a **failure**.
+    samples : sequence of Sample (or what :func:`as_sample` accepts)
+    error : callable, optional
+        ``error(prediction, sample) -> float or (K,) array``: the error of one prediction
+        against the sample's ground truth (e.g. :func:`keypoint_error`, :func:`mpjpe`). A
+        per-keypoint array is averaged for the sample's error (NaN entries ignored, e.g.
+        unlabelled keypoints) and, when the sample has ``keypoints``, also pooled into
+        ``error_occluded`` and ``error_visible`` according to the occlusion mask. None for a
+        model without ground truth (then give ``change``).
+    kinds, bank
+        See :func:`resolve_kinds`. Default: the geometric kinds (and objects with a bank).
+    degrees : float or iterable of float
+        Target degrees in [0, 1]. Default :data:`DEFAULT_DEGREES` (0 to 70 % in steps of 10).
+    change : callable or bool
+        Also measure how far each prediction moves from the sample's unoccluded prediction:
+        ``change(prediction, clean_prediction, sample)`` (or ``change(prediction,
+        clean_prediction)``) ``-> float or (K,) array``, split like ``error``. True uses
+        :func:`keypoint_distance`. Not computed where either prediction failed. Default False.
+    on_failure : {"count", "penalty", "raise"}
+        ``"count"`` (default): failures are counted in the ``failure`` rows and left out of
+        the error and change, which average the other cases (the table's notes say so).
+        ``"penalty"``: a failure's error and change (and those of each of its labelled
+        keypoints; PCK counts none of them correct) are ``failure_error``. ``"raise"``: raise
+        :class:`PredictionFailed` at the first failure, naming the case.
+    failure_error : float, optional
+        The penalty of ``on_failure="penalty"``, in the units of the table's error (after
+        ``normalize``). Required with it, refused otherwise.
+    normalize : {"height", "diagonal", "scale"}, callable or None
+        Divide every error and change value by a per-sample length: the person box's height or
+        diagonal (pixels, from ``sample.bbox``; the image without a box), ``sample.scale``, or
+        ``normalize(sample)``. Default None (the error function's own units).
+    pck : float or sequence of float, optional
+        Also report PCK at these thresholds: metric ``pck@T`` is the fraction of a sample's
+        labelled keypoints whose error is at most ``T`` times the reference length (the
+        ``normalize`` length, or the box height without ``normalize``), averaged over samples,
+        with ``pck@T_occluded`` / ``pck@T_visible`` pooled over keypoints. Needs a
+        per-keypoint ``error`` in pixels (or normalised).
+    per_joint : bool or sequence of str
+        Also report every keypoint on its own: metrics ``error[NAME]`` (and ``pck@T[NAME]``),
+        over the samples where it is labelled. True names joints by index (``error[0]``, ...);
+        or give one name per keypoint.
+    repeats : int
+        Independent occluder layouts per sample, kind and degree (seeds
+        ``case_seed(seed, sample, kind, repeat)``; repeat 0 is the layout without repeats).
+        The unoccluded image is predicted once per sample. Default 1.
+    bootstrap : int
+        Resamples of the bootstrap interval of each row (0: no interval). Default 1000.
+    seed : int
+        Base seed of the test set (:func:`case_seed`); the same seed gives the same images.
+    batch_size : int
+        Images per ``predict`` call.
+    with_boxes : bool
+        Pass the boxes to ``predict`` too.
+    progress : bool
+        Show a tqdm progress bar (on stderr).
+    desc : str
+        The progress bar's label.
+
+    Returns
+    -------
+    Table
+        Rows (kind, degree, metric, mean, std, count, samples, sem, ci_low, ci_high) for the
+        metrics ``degree`` (achieved), ``failure``, ``error`` and/or ``change``, their
+        ``_occluded``/``_visible`` splits, and the PCK and per-joint metrics asked for (rows
+        with no values are left out, e.g. occluded keypoints at degree 0); the per-case values
+        in :attr:`Table.cases`; a warning in :attr:`Table.notes` when any prediction failed.
+        Degree 0 is the unoccluded image; it is predicted once per sample and reported under
+        every kind.
+
+    Raises
+    ------
+    ValueError
+        If neither ``error`` nor ``change`` is given, an argument is out of range, or
+        ``predict`` returns the wrong number of predictions.
+    PredictionFailed
+        With ``on_failure="raise"``, at the first failed prediction.
+    """
+    if not callable(predict):
+        raise TypeError(f"predict must be callable; got {type(predict).__name__}")
+    if error is not None and not callable(error):
+        raise TypeError(f"error must be callable or None; got {type(error).__name__}")
+    if change is True:
+        change = keypoint_distance
+    elif change is False or change is None:
+        change = None
+    elif not callable(change):
+        raise TypeError(f"change must be a callable or a bool; got {type(change).__name__}")
+    if error is None and change is None:
+        raise ValueError("give an error function, change=True, or both")
+    if on_failure not in FAILURE_MODES:
+        raise ValueError(
+            f"on_failure must be one of {', '.join(FAILURE_MODES)}; got {on_failure!r}"
+        )
+    if on_failure == "penalty":
+        if isinstance(failure_error, bool) or not isinstance(failure_error, int | float):
+            raise TypeError(
+                f'on_failure="penalty" needs failure_error=, a number; got {failure_error!r}'
+            )
+        if not math.isfinite(failure_error):
+            raise ValueError(f"failure_error must be finite; got {failure_error}")
+        penalty = float(failure_error)
+    elif failure_error is not None:
+        raise ValueError('failure_error applies only with on_failure="penalty"')
+    else:
+        penalty = math.nan
+    batch_size = check_count(batch_size, "batch_size")
+    repeats = check_count(repeats, "repeats")
+    if isinstance(bootstrap, bool) or not isinstance(bootstrap, int) or bootstrap < 0:
+        raise ValueError(f"bootstrap must be a non-negative int; got {bootstrap!r}")
+    thresholds = check_thresholds(pck)
+    if thresholds and error is None:
+        raise ValueError("pck needs an error function (per-keypoint distances)")
+    if per_joint and error is None:
+        raise ValueError("per_joint needs an error function")
+    samples = [as_sample(s) for s in samples]
+    if not samples:
+        raise ValueError("samples must not be empty")
+    resolved = resolve_kinds(kinds, bank)
+    degrees = check_degrees(degrees)
+    seed = check_seed(seed)
+    n = len(samples)
+    scales = [1.0 if normalize is None else sample_scale(normalize, s) for s in samples]
+    references = scales if normalize is not None else [sample_scale("height", s) for s in samples]
+    joint_names: list[str] | None = None
+    if per_joint is not False and per_joint is not None:
+        if per_joint is True:
+            joint_names = None  # by index, once the number of keypoints is known
+        elif isinstance(per_joint, str) or not isinstance(per_joint, Sequence):
+            raise TypeError(f"per_joint must be a bool or a sequence of names; got {per_joint!r}")
+        else:
+            joint_names = [str(j) for j in per_joint]
+    change_takes_sample = change is not None and _takes_sample(change)
+    positive = [d for d in degrees if d > 0]
+    total = n * (1 + len(resolved) * len(positive) * repeats)
+
+    pck_names = [pck_name(t) for t in thresholds]
+    order = {"degree": 0, "failure": 1}
+    for base in ("error", *pck_names):
+        for suffix in ("", "_occluded", "_visible"):
+            order[base + suffix] = len(order)
+    joint_slot = len(order)
+    for base in ("change",):
+        for suffix in ("", "_occluded", "_visible"):
+            order[base + suffix] = len(order) + 10**6
+
+    def labelled(sample: Sample) -> np.ndarray | None:
+        if sample.keypoints is None:
+            return None
+        return np.isfinite(sample.keypoints[:, :2]).all(axis=1)
+
+    def penalty_value(sample: Sample, fill: float) -> np.ndarray:
+        mask = labelled(sample)
+        if mask is None:
+            return np.asarray(fill)
+        return np.where(mask, fill, np.nan)
+
+    def per_joint_values(st: _Stats, metric: str, value: np.ndarray, i: int) -> None:
+        if per_joint is False or per_joint is None:
+            return
+        if value.ndim != 1:
+            raise ValueError("per_joint needs an error function that returns one value per joint")
+        names = joint_names if joint_names is not None else [str(j) for j in range(len(value))]
+        if len(names) != len(value):
+            raise ValueError(
+                f"per_joint names {len(names)} joints but the error has {len(value)} values"
+            )
+        for name, v in zip(names, value, strict=True):
+            key = f"{metric}[{name}]"
+            order.setdefault(key, joint_slot + 0.5 + len(order) / 10**4)
+            st.add(key, i, v)
+
+    def score_error(st: _Stats, i: int, value: np.ndarray, res: Occlusion) -> float:
+        sample = samples[i]
+        err = _record(st, "error", value, i, sample, res)
+        per_joint_values(st, "error", value, i)
+        if thresholds:
+            if value.ndim != 1:
+                raise ValueError("pck needs an error function that returns one value per keypoint")
+            ratio = value * scales[i] / references[i]
+            for t, name in zip(thresholds, pck_names, strict=True):
+                hit = np.where(np.isfinite(ratio), (ratio <= t).astype(np.float64), np.nan)
+                _record(st, name, hit, i, sample, res)
+                per_joint_values(st, name, hit, i)
+        return err
+
+    clean_pred: list[Any] = []
+    clean_failed: list[bool] = []
+
+    def score(case: Case, pred: Any, reason: str | None, res: Occlusion, st: _Stats):
+        i = case.sample
+        sample = samples[i]
+        failed = reason is not None
+        st.add("degree", i, res.degree)
+        st.add("failure", i, float(failed))
+        if failed and on_failure == "raise":
+            raise PredictionFailed(
+                f"the prediction failed on {_where(case)}: {reason} (on_failure='raise'; use "
+                "'count' or 'penalty' to report failures as results)"
+            )
+        err = chg = math.nan
+        try:
+            if error is not None:
+                if not failed:
+                    value = _per_value("error", error(pred, sample)) / scales[i]
+                    err = score_error(st, i, value, res)
+                elif on_failure == "penalty":
+                    err = _record(st, "error", penalty_value(sample, penalty), i, sample, res)
+                    if per_joint and sample.keypoints is not None:
+                        per_joint_values(st, "error", penalty_value(sample, penalty), i)
+                    for name in pck_names:
+                        _record(st, name, penalty_value(sample, 0.0), i, sample, res)
+            if change is not None:
+                if not failed and not clean_failed[i]:
+                    args = (pred, clean_pred[i], sample) if change_takes_sample else (
+                        pred, clean_pred[i])  # fmt: skip
+                    value = _per_value("change", change(*args)) / scales[i]
+                    chg = _record(st, "change", value, i, sample, res)
+                elif on_failure == "penalty":
+                    chg = _record(st, "change", penalty_value(sample, penalty), i, sample, res)
+        except Exception as e:
+            if hasattr(e, "add_note"):
+                e.add_note(f"(while scoring the prediction on {_where(case)})")
+            raise
+        return err, chg, failed
+
+    stats: dict[tuple[str, float], _Stats] = {}
+    cases: list[CaseResult] = []
+    clean_boxes = [clip_box(s.bbox, s.image.shape) for s in samples]
+    clean_values: list[tuple[float, float, bool]] = []
+
+    with tqdm(total=total, desc=desc, unit="img", disable=not progress) as bar:
+        # The unoccluded predictions: degree-0 results of every kind and the change reference.
+        clean_stats = _Stats()
+        for start in range(0, n, batch_size):
+            idx = range(start, min(start + batch_size, n))
+            out = _call_predict(
+                predict,
+                [samples[i].image for i in idx],
+                [clean_boxes[i] for i in idx],
+                with_boxes,
+            )
+            for pred, reason in out:
+                clean_pred.append(pred)
+                clean_failed.append(reason is not None)
+            bar.update(len(idx))
+            for i, (pred, reason) in zip(idx, out, strict=True):
+                res = empty_occlusion(samples[i].image, clean_boxes[i])
+                case = Case(-1, i, "", 0.0, 0.0, 0, clean_boxes[i])
+                clean_values.append(score(case, pred, reason, res, clean_stats))
+
+        batch: list[tuple[Case, Occlusion]] = []
+
+        def flush() -> None:
+            out = _call_predict(
+                predict, [r.image for _, r in batch], [c.box for c, _ in batch], with_boxes
+            )
+            for (case, res), (pred, reason) in zip(batch, out, strict=True):
+                err, chg, failed = score(case, pred, reason, res, stats[(case.kind, case.target)])
+                cases.append(
+                    CaseResult(case.sample, case.kind, case.target, case.degree, case.seed, err,
+                               chg, failed, case.repeat, case.drawn)
+                )  # fmt: skip
+            bar.update(len(batch))
+            batch.clear()
+
+        index = 0
+        for label, occluder in resolved:
+            if 0.0 in degrees:
+                stats[(label, 0.0)] = clean_stats
+                for i in range(n):
+                    err, chg, failed = clean_values[i]
+                    s = case_seed(seed, i, label)
+                    cases.append(CaseResult(i, label, 0.0, 0.0, s, err, chg, failed))
+            for target in positive:
+                stats[(label, target)] = _Stats()
+                for i, sample in enumerate(samples):
+                    for r in range(repeats):
+                        case, res = occlude_case(occluder, sample, i, label, target, seed, index, r)
+                        index += 1
+                        batch.append((case, res))
+                        if len(batch) == batch_size:
+                            flush()
+        if batch:
+            flush()
+
+    rows: list[Row] = []
+    for label, _ in resolved:
+        for d in degrees:
+            rows.extend(stats[(label, d)].rows(label, d, bootstrap, order))
+    position = {label: k for k, (label, _) in enumerate(resolved)}
+    cases.sort(key=lambda c: (position[c.kind], c.target, c.sample, c.repeat))
+    failed_count = sum(clean_failed) + sum(c.failed for c in cases if c.target > 0)
+    predicted = n + sum(1 for c in cases if c.target > 0)
+    notes: tuple[str, ...] = ()
+    if failed_count:
+        what = (
+            "the error and change average the other cases"
+            if on_failure == "count"
+            else f"each is given the error {penalty:g}"
+        )
+        every = "every prediction failed: " if failed_count == predicted else ""
+        notes = (
+            f"warning: {every}{failed_count} of {predicted} predictions failed "
+            f"({failed_count / predicted:.1%}; see the failure rows); {what} "
+            f"(on_failure={on_failure!r})",
+        )
+    return Table(tuple(rows), tuple(cases), notes)
+
+
+__all__ = ["FAILURE_MODES", "PredictionFailed", "evaluate", "failure_reason"]

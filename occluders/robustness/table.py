@@ -1,0 +1,468 @@
+"""The tidy result table: one row per kind, target degree and metric, with its uncertainty.
+
+A row's ``mean``, ``std`` and ``count`` describe the metric's values; ``sem`` (the standard
+error of the mean) and ``ci_low`` / ``ci_high`` (a bootstrap 95 % interval) describe how well
+the mean is known. Both treat the *samples* as the independent units: the repeats of one
+sample, and the keypoints of one sample for the per-keypoint metrics, are kept together
+(a cluster standard error, and a bootstrap that resamples samples).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import zlib
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import atomic_path
+from .cases import check_degrees
+
+METRICS = (
+    "failure",
+    "error",
+    "error_occluded",
+    "error_visible",
+    "change",
+    "change_occluded",
+    "change_visible",
+)
+"""Metric names of a :class:`Table`, besides ``"degree"`` (the achieved degree), in the order
+tables list them. PCK metrics (``"pck@0.1"``, with ``_occluded`` / ``_visible``) and per-joint
+metrics (``"error[name]"``, ``"pck@0.1[name]"``) follow ``error`` when requested."""
+
+FRACTION_METRICS = ("failure", "pck@", "degree")
+"""Metrics (or prefixes) whose values are fractions in [0, 1]; the others are >= 0."""
+
+CONFIDENCE = 0.95
+"""Coverage of the bootstrap interval of every row."""
+
+
+def metric_bounds(metric: str) -> tuple[float, float]:
+    """Return the range of a metric: [0, 1] for fractions (failure, PCK, degree), else [0, inf).
+
+    Plots clip their uncertainty bands to it.
+    """
+    base = metric.split("[")[0]
+    if base.startswith(FRACTION_METRICS):
+        return 0.0, 1.0
+    return 0.0, math.inf
+
+
+def is_fraction(metric: str) -> bool:
+    """Whether a metric is a fraction (printed and plotted as a percentage)."""
+    return metric_bounds(metric)[1] == 1.0
+
+
+def write_csv(
+    path: str | os.PathLike[str], header: Sequence[str], rows: Iterable[Sequence]
+) -> Path:
+    """Write a CSV file atomically; floats are written losslessly (``repr``)."""
+    path = Path(path)
+    with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for row in rows:
+            w.writerow([repr(v) if isinstance(v, float) else v for v in row])
+    return path
+
+
+@dataclass(frozen=True, slots=True)
+class Row:
+    """One row of a tidy result table: a metric's statistics for one kind and target degree.
+
+    Attributes
+    ----------
+    kind : str
+        Occluder kind label.
+    degree : float
+        Target degree of occlusion.
+    metric : str
+        ``"failure"`` (1 for a failed prediction, 0 otherwise: the mean is the failure rate),
+        ``"error"`` (per-sample error), ``"error_occluded"`` / ``"error_visible"`` (per-keypoint
+        error over keypoints that are / are not occluded, pooled over samples), ``"change"``,
+        ``"change_occluded"``, ``"change_visible"`` (the same for the prediction change against
+        the unoccluded prediction), ``"pck@T"`` (fraction of keypoints within ``T`` box heights,
+        or ``T`` units of the ``normalize`` scale), ``"METRIC[joint]"`` (one joint), or
+        ``"degree"`` (the achieved degree).
+    mean, std : float
+        Mean and population standard deviation (ddof 0) of the metric's values.
+    count : int
+        Number of values: cases, or keypoints for the per-keypoint metrics.
+    samples : int
+        Number of distinct samples behind the values.
+    sem : float
+        Standard error of the mean, with the samples as independent units (NaN for fewer
+        than two samples).
+    ci_low, ci_high : float
+        Bootstrap 95 % percentile interval of the mean, resampling samples (NaN for fewer
+        than two samples, or when the bootstrap is turned off).
+    """
+
+    kind: str
+    degree: float
+    metric: str
+    mean: float
+    std: float
+    count: int
+    samples: int = 0
+    sem: float = math.nan
+    ci_low: float = math.nan
+    ci_high: float = math.nan
+
+
+@dataclass(frozen=True, slots=True)
+class CaseResult:
+    """The per-case values of an evaluation.
+
+    Attributes
+    ----------
+    sample, kind, target, degree, seed
+        As in :class:`~occluders.robustness.Case`.
+    error, change : float
+        The case's sample-level error and prediction change (NaN where not computed, e.g.
+        for a failed prediction with ``on_failure="count"``; the penalty with ``"penalty"``).
+    failed : bool
+        Whether the prediction failed.
+    repeat : int
+        Which of the sample's layouts (0 without repeats).
+    drawn : str
+        The kind a Mixture drew (``""`` for other kinds and for degree 0).
+    """
+
+    sample: int
+    kind: str
+    target: float
+    degree: float
+    seed: int
+    error: float = math.nan
+    change: float = math.nan
+    failed: bool = False
+    repeat: int = 0
+    drawn: str = ""
+
+
+ROW_COLUMNS = tuple(f.name for f in fields(Row))
+CASE_COLUMNS = tuple(f.name for f in fields(CaseResult))
+_OLD_ROW_COLUMNS = ROW_COLUMNS[:6]
+
+
+def _boot_seed(kind: str, degree: float, metric: str) -> np.random.Generator:
+    key = [zlib.crc32(kind.encode()), zlib.crc32(metric.encode()), round(degree * 1e9)]
+    return np.random.default_rng(np.random.SeedSequence(key))
+
+
+def summarize(
+    kind: str,
+    degree: float,
+    metric: str,
+    values: np.ndarray,
+    clusters: np.ndarray,
+    bootstrap: int = 1000,
+) -> Row:
+    """Return the :class:`Row` of one metric's values, each tagged with its sample (cluster).
+
+    The standard error is the cluster (sandwich) standard error of the pooled mean, which for
+    one value per sample is ``std(ddof=1) / sqrt(n)``. The interval is the 2.5 and 97.5
+    percentiles of ``bootstrap`` means over samples drawn with replacement, from a generator
+    seeded by the kind, degree and metric (so tables are reproducible).
+    """
+    x = np.asarray(values, np.float64)
+    c = np.asarray(clusters)
+    n = x.size
+    mean = float(x.mean())
+    std = float(x.std())
+    ids, inverse = np.unique(c, return_inverse=True)
+    g = len(ids)
+    sem = lo = hi = math.nan
+    if g > 1:
+        sums = np.bincount(inverse, weights=x, minlength=g)
+        sizes = np.bincount(inverse, minlength=g).astype(np.float64)
+        sem = float(math.sqrt(g / (g - 1) * np.sum((sums - mean * sizes) ** 2)) / n)
+        if bootstrap:
+            draws = _boot_seed(kind, degree, metric).multinomial(g, np.full(g, 1.0 / g), bootstrap)
+            means = (draws @ sums) / (draws @ sizes)
+            alpha = (1.0 - CONFIDENCE) / 2
+            lo, hi = (float(v) for v in np.quantile(means, [alpha, 1.0 - alpha]))
+    return Row(kind, degree, metric, mean, std, int(n), int(g), sem, lo, hi)
+
+
+@dataclass(frozen=True)
+class Table(Sequence[Row]):
+    """A tidy table of evaluation results: a sequence of :class:`Row`, plus the per-case values.
+
+    Rows are ordered by kind (as given), degree, then metric. ``notes`` are one-line warnings
+    about the results (e.g. how many predictions failed), printed with the table.
+    """
+
+    rows: tuple[Row, ...]
+    cases: tuple[CaseResult, ...] = field(default=(), repr=False)
+    notes: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __getitem__(self, i):  # type: ignore[override]
+        return self.rows[i]
+
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        """The kind labels, in order."""
+        return tuple(dict.fromkeys(r.kind for r in self.rows))
+
+    @property
+    def degrees(self) -> tuple[float, ...]:
+        """The target degrees, ascending."""
+        return tuple(sorted({r.degree for r in self.rows}))
+
+    @property
+    def metrics(self) -> tuple[str, ...]:
+        """The metric names present: ``degree``, then :data:`METRICS` order, then the others."""
+        present = {r.metric for r in self.rows}
+        known = ("degree", *METRICS)
+        ordered = [m for m in known if m in present]
+        extra = [m for m in dict.fromkeys(r.metric for r in self.rows) if m not in known]
+        # PCK and per-joint metrics right after the error.
+        at = ordered.index("error") + 1 if "error" in ordered else len(ordered)
+        return tuple(ordered[:at] + extra + ordered[at:])
+
+    def select(
+        self, *, kind: str | None = None, metric: str | None = None, degree: float | None = None
+    ) -> Table:
+        """Return the rows matching every given field (the per-case values are dropped)."""
+        return Table(
+            tuple(
+                r
+                for r in self.rows
+                if (kind is None or r.kind == kind)
+                and (metric is None or r.metric == metric)
+                and (degree is None or math.isclose(r.degree, degree, abs_tol=1e-12))
+            )
+        )
+
+    def get(self, kind: str, degree: float, metric: str = "error") -> Row:
+        """Return the one row for ``kind``, ``degree`` and ``metric``.
+
+        Raises
+        ------
+        KeyError
+            If there is none.
+        """
+        found = self.select(kind=kind, metric=metric, degree=degree).rows
+        if not found:
+            raise KeyError((kind, degree, metric))
+        return found[0]
+
+    def by_drawn_kind(self, bootstrap: int = 1000) -> Table:
+        """Split the mixture kinds by the kind each case drew; return a table of the splits.
+
+        A mixture labelled ``mix`` that drew circles and bars gives the kinds ``mix:circles``
+        and ``mix:bars``; the unoccluded cases (degree 0) are reported under each. Built from
+        :attr:`cases`, so it has the sample-level metrics: ``degree``, ``failure``, ``error``
+        and ``change``. Kinds that are not mixtures are left out.
+
+        Raises
+        ------
+        ValueError
+            If the table has no per-case values.
+        """
+        if not self.cases:
+            raise ValueError("this table has no per-case values (Table.cases) to split")
+        mixtures = list(dict.fromkeys(c.kind for c in self.cases if c.drawn))
+        groups: dict[tuple[str, float], list[CaseResult]] = {}
+        for kind in mixtures:
+            mine = [c for c in self.cases if c.kind == kind]
+            drawn = sorted({c.drawn for c in mine if c.drawn})
+            for d in drawn:
+                for c in mine:
+                    if c.drawn == d or c.target == 0.0:
+                        groups.setdefault((f"{kind}:{d}", c.target), []).append(c)
+        rows: list[Row] = []
+        for (label, target), cs in sorted(groups.items(), key=lambda kv: kv[0]):
+            clusters = np.array([c.sample for c in cs])
+            columns = {
+                "degree": np.array([c.degree for c in cs]),
+                "failure": np.array([float(c.failed) for c in cs]),
+                "error": np.array([c.error for c in cs]),
+                "change": np.array([c.change for c in cs]),
+            }
+            for metric, v in columns.items():
+                ok = np.isfinite(v)
+                if ok.any() and (metric != "error" or self.select(metric="error").rows):
+                    rows.append(summarize(label, target, metric, v[ok], clusters[ok], bootstrap))
+        return Table(tuple(rows))
+
+    def to_csv(self, path: str | os.PathLike[str]) -> Path:
+        """Write the rows as CSV (columns :data:`ROW_COLUMNS`), atomically."""
+        return write_csv(path, ROW_COLUMNS, ((getattr(r, c) for c in ROW_COLUMNS) for r in self))
+
+    def cases_to_csv(self, path: str | os.PathLike[str]) -> Path:
+        """Write the per-case values as CSV (columns :data:`CASE_COLUMNS`), atomically."""
+        return write_csv(
+            path,
+            CASE_COLUMNS,
+            ((int(v) if isinstance(v, bool) else v for v in (getattr(c, k) for k in CASE_COLUMNS))
+             for c in self.cases),
+        )  # fmt: skip
+
+    @classmethod
+    def from_csv(cls, path: str | os.PathLike[str]) -> Table:
+        """Read a table written by :meth:`to_csv` (also the older six-column tables)."""
+        with open(path, newline="", encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            columns = tuple(reader.fieldnames or ())
+            if columns not in (ROW_COLUMNS, _OLD_ROW_COLUMNS):
+                raise ValueError(f"{path} has columns {list(columns)}, not {list(ROW_COLUMNS)}")
+            rows = []
+            for r in reader:
+                extra = (
+                    (int(r["samples"]), float(r["sem"]), float(r["ci_low"]), float(r["ci_high"]))
+                    if columns == ROW_COLUMNS
+                    else ()
+                )
+                rows.append(
+                    Row(r["kind"], float(r["degree"]), r["metric"], float(r["mean"]),
+                        float(r["std"]), int(r["count"]), *extra)
+                )  # fmt: skip
+            return cls(tuple(rows))
+
+    def format(self, metric: str = "error", precision: int | None = None) -> str:
+        """Return a text grid of ``metric``'s means: one line per kind, one column per degree.
+
+        Fractions (``failure``, PCK, ``degree``) are printed as percentages with one decimal;
+        other metrics with ``precision`` decimals (default 1).
+        """
+        if precision is None:
+            precision = 1
+        if isinstance(precision, bool) or not isinstance(precision, int) or precision < 0:
+            raise ValueError(f"precision must be a non-negative int; got {precision!r}")
+        sub = self.select(metric=metric)
+        degrees = self.degrees
+        percent = is_fraction(metric)
+        cell = max(9, precision + 6)
+        width = max([len(k) for k in sub.kinds] + [len(metric)])
+        head = f"{metric:<{width}}" + "".join(f"{d:>{cell}.0%}" for d in degrees)
+        lines = [head]
+        for kind in sub.kinds:
+            cells = []
+            for d in degrees:
+                rows = sub.select(kind=kind, degree=d).rows
+                if not rows:
+                    cells.append(f"{'-':>{cell}}")
+                elif percent:
+                    cells.append(f"{rows[0].mean:>{cell}.1%}")
+                else:
+                    cells.append(f"{rows[0].mean:>{cell}.{precision}f}")
+            lines.append(f"{kind:<{width}}" + "".join(cells))
+        return "\n".join(lines)
+
+    def summary(self, precision: int | None = None) -> str:
+        """Return the notes, then one grid per metric (``failure`` right after ``error``)."""
+        metrics = [m for m in self.metrics if m != "degree"]
+        if "failure" in metrics and "error" in metrics:
+            metrics.remove("failure")
+            metrics.insert(metrics.index("error") + 1, "failure")
+        return "\n\n".join([*self.notes, *(self.format(m, precision) for m in metrics)])
+
+    def __str__(self) -> str:
+        return self.summary()
+
+
+@dataclass(frozen=True)
+class Matrix:
+    """A train kind x test kind matrix of mean errors (the paper's Fig. 5).
+
+    Attributes
+    ----------
+    train : tuple of str
+        Row labels: what each model was trained with (e.g. ``"none"``, ``"circles"``).
+    test : tuple of str
+        Column labels: the test kinds.
+    values : numpy.ndarray
+        (len(train), len(test)) mean of ``metric`` over the selected degrees (NaN if missing).
+    counts : numpy.ndarray
+        The number of values behind each mean.
+    metric : str
+    degrees : tuple of float
+        The target degrees pooled.
+    """
+
+    train: tuple[str, ...]
+    test: tuple[str, ...]
+    values: np.ndarray
+    counts: np.ndarray
+    metric: str
+    degrees: tuple[float, ...]
+
+    def to_csv(self, path: str | os.PathLike[str]) -> Path:
+        """Write one row per cell: ``train, test, metric, mean, count`` (atomic)."""
+        rows = (
+            (tr, te, self.metric, float(self.values[i, j]), int(self.counts[i, j]))
+            for i, tr in enumerate(self.train)
+            for j, te in enumerate(self.test)
+        )
+        return write_csv(path, ("train", "test", "metric", "mean", "count"), rows)
+
+
+def transfer_matrix(
+    tables: Mapping[str, Table],
+    metric: str = "error",
+    degrees: Iterable[float] | None = None,
+) -> Matrix:
+    """Arrange models' tables into a train kind x test kind matrix.
+
+    Parameters
+    ----------
+    tables : mapping
+        ``{train label: Table}``, e.g. ``{"none": baseline, "circles": aug_circles}``.
+    metric : str
+        Which metric to pool. Default ``"error"``.
+    degrees : iterable of float, optional
+        Target degrees to pool (count-weighted mean of the rows' means, i.e. the mean over all
+        their values). Default: every positive degree present.
+
+    Returns
+    -------
+    Matrix
+    """
+    if not isinstance(tables, Mapping) or not tables:
+        raise TypeError("tables must be a non-empty mapping {train label: Table}")
+    train = tuple(str(k) for k in tables)
+    test = tuple(dict.fromkeys(k for t in tables.values() for k in t.select(metric=metric).kinds))
+    if degrees is None:
+        chosen = sorted({d for t in tables.values() for d in t.degrees if d > 0})
+    else:
+        chosen = list(check_degrees(degrees))
+    values = np.full((len(train), len(test)), np.nan)
+    counts = np.zeros((len(train), len(test)), np.int64)
+    for i, t in enumerate(tables.values()):
+        for j, kind in enumerate(test):
+            rows = [
+                r
+                for r in t.select(kind=kind, metric=metric).rows
+                if any(math.isclose(r.degree, d, abs_tol=1e-12) for d in chosen)
+            ]
+            c = sum(r.count for r in rows)
+            if c:
+                values[i, j] = sum(r.mean * r.count for r in rows) / c
+                counts[i, j] = c
+    return Matrix(train, test, values, counts, metric, tuple(chosen))
+
+
+__all__ = [
+    "CASE_COLUMNS",
+    "CONFIDENCE",
+    "METRICS",
+    "ROW_COLUMNS",
+    "CaseResult",
+    "Matrix",
+    "Row",
+    "Table",
+    "metric_bounds",
+    "summarize",
+    "transfer_matrix",
+]
