@@ -94,7 +94,7 @@ def _counts(rows: list[Row]) -> str:
 
 
 def default_ylabel(metric: str, unit: str | None = None) -> str:
-    """Return the y-label of a metric: its name and unit (``"error (px)"``, ``"failure rate (%)"``)."""
+    """Return the y-label of a metric: its name and unit, e.g. ``"error (px)"``."""
     base, _, joint = metric.partition("[")
     label = METRIC_LABELS.get(base, base)
     if base.startswith("pck@"):

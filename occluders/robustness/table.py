@@ -226,8 +226,9 @@ class Table(Sequence[Row]):
         known = ("degree", *METRICS)
         ordered = [m for m in known if m in present]
         extra = [m for m in dict.fromkeys(r.metric for r in self.rows) if m not in known]
-        # PCK and per-joint metrics right after the error.
-        at = ordered.index("error") + 1 if "error" in ordered else len(ordered)
+        # PCK and per-joint metrics right after the error and its splits.
+        errors = [k for k, m in enumerate(ordered) if m.startswith("error")]
+        at = errors[-1] + 1 if errors else len(ordered)
         return tuple(ordered[:at] + extra + ordered[at:])
 
     def select(
