@@ -1,4 +1,4 @@
-"""Failures as results, normalised errors, PCK, repeats, uncertainty and mixtures, with known answers.
+"""Failures, normalised errors, PCK, repeats, uncertainty and mixtures, with known answers.
 
 The toy model finds a keypoint at the centre of every pixel of the box unless the pixel is black
 (then it is MISS pixels off); it detects no person at all when the pixel HEAD is black. The test
@@ -124,9 +124,7 @@ def test_failure_rate_and_counted_error(counted, expected):
         chg = counted.get(kind, target, "change")  # change=True does not crash on failures
         assert (chg.count, chg.mean) == (err.count, pytest.approx(err.mean, abs=1e-12))
     for c in counted.cases:
-        assert c.failed == any(
-            f for i, f, _ in expected[(c.kind, c.target)] if i == c.sample
-        )
+        assert c.failed == any(f for i, f, _ in expected[(c.kind, c.target)] if i == c.sample)
         assert math.isnan(c.error) == c.failed
 
 
@@ -319,7 +317,7 @@ def test_per_joint():
 def test_mpjpe_root_aligned():
     true = np.array([[0.0, 0, 1000], [100, 0, 1000], [0, 200, 1000]])
     sample = rb.Sample(np.zeros((4, 4), np.uint8), target=true)
-    pred = true + [10.0, 0, 0]
+    pred = true + np.array([10.0, 0, 0])
     assert rb.mpjpe(pred, sample) == pytest.approx([10, 10, 10])
     assert rb.mpjpe(pred, sample, root=0) == pytest.approx([0, 0, 0])
 

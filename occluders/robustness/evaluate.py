@@ -488,15 +488,19 @@ def evaluate(
     failed_count = sum(clean_failed) + sum(c.failed for c in cases if c.target > 0)
     predicted = n + sum(1 for c in cases if c.target > 0)
     notes: tuple[str, ...] = ()
-    if failed_count:
+    if failed_count == predicted:
+        notes = (
+            f"warning: every prediction failed ({failed_count} of {predicted}): there is no "
+            "error to report (see the failure rows)",
+        )
+    elif failed_count:
         what = (
             "the error and change average the other cases"
             if on_failure == "count"
             else f"each is given the error {penalty:g}"
         )
-        every = "every prediction failed: " if failed_count == predicted else ""
         notes = (
-            f"warning: {every}{failed_count} of {predicted} predictions failed "
+            f"warning: {failed_count} of {predicted} predictions failed "
             f"({failed_count / predicted:.1%}; see the failure rows); {what} "
             f"(on_failure={on_failure!r})",
         )
