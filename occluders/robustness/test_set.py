@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
-from PIL import Image
 from tqdm.auto import tqdm
 
 from ..atomic import atomic_path
@@ -46,15 +46,31 @@ MANIFEST_COLUMNS = (
 """Columns of :data:`MANIFEST`; ``image`` and ``mask`` are paths relative to the test set."""
 
 PNG_COMPRESSION = 1
-"""zlib level of the written PNGs (0-9): lossless at any level; 1 is several times faster to
-write than Pillow's default (6) for files about 10-25 % larger."""
+"""zlib level of the written PNGs (0-9): lossless at any level; level 1 with the "sub" row
+filter encodes several times faster than Pillow's default (level 6, adaptive filters), for
+files about a quarter larger."""
+
+_PNG_FILTER = (
+    [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+    if hasattr(cv2, "IMWRITE_PNG_FILTER")
+    else []
+)
 
 
 def write_png(path: Path, image: np.ndarray, compression: int = PNG_COMPRESSION) -> None:
-    """Write a uint8 (H, W) or (H, W, 3|4) image as PNG, atomically."""
-    pil = Image.fromarray(image[..., 0] if image.ndim == 3 and image.shape[2] == 1 else image)
+    """Write a uint8 (H, W), (H, W, 1), (H, W, 3) RGB or (H, W, 4) RGBA image as PNG, atomically.
+
+    Encoded with OpenCV (which releases the GIL, so threads encode in parallel).
+    """
+    if image.ndim == 3 and image.shape[2] == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    elif image.ndim == 3 and image.shape[2] == 4:
+        image = cv2.cvtColor(image, cv2.COLOR_RGBA2BGRA)
+    ok, data = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, compression, *_PNG_FILTER])
+    if not ok:  # pragma: no cover - OpenCV reports no reason
+        raise ValueError(f"cannot encode an image of shape {image.shape} as PNG")
     with atomic_path(path) as tmp:
-        pil.save(tmp, format="PNG", compress_level=compression)
+        tmp.write_bytes(data.tobytes())
 
 
 def _save(path: Path, image: np.ndarray, compression: int) -> None:
