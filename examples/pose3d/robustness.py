@@ -7,7 +7,7 @@ Example (one model per training kind; the label is the kind it was trained with)
         --kinds circles rectangle rectangles bars objects --out results/robustness
 
 Test crops are occluded inside the person box at degrees 0 to 70 % with objects from the
-bank's *test* split; seeds come from occluders.eval, so every model sees the same occlusions.
+bank's *test* split; seeds come from occluders.robustness, so every model sees the same occlusions.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pose3d.cli import add_device_args, device_and_dtype, fraction, positive_int
 from pose3d.robust import TEST_KINDS, crop_samples, robustness
 from pose3d.training import load_model
 
-from occluders.eval import DEFAULT_DEGREES
+from occluders.robustness import DEFAULT_DEGREES
 
 
 def model_spec(text: str) -> tuple[str, str]:

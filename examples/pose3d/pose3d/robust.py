@@ -1,11 +1,11 @@
-"""Robustness to occlusion (the paper's Figs. 4 and 5) with :mod:`occluders.eval`.
+"""Robustness to occlusion (the paper's Figs. 4 and 5) with :mod:`occluders.robustness`.
 
 The test set is the centred test crops. Each crop is occluded inside its person box at each
 target degree by each test-time kind (objects from the segment bank's *test* split), seeded by
-:func:`occluders.eval.case_seed`, and the model's MPJPE is measured per joint, so the toolkit
+:func:`occluders.robustness.case_seed`, and the model's MPJPE is measured per joint, so the toolkit
 also splits it into occluded and visible joints. Outputs, per run directory:
 
-* ``table_{model}.csv``: the tidy table of :class:`occluders.eval.Table` for each model;
+* ``table_{model}.csv``: the tidy table of :class:`occluders.robustness.Table` for each model;
 * ``fig4_degree.png`` / ``.csv``: MPJPE mean and std against the degree, one panel per model;
 * ``fig5_matrix.png`` / ``.csv``: the train kind x test kind matrix, averaged over degrees
   10 to 50 %.
@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from occluders import eval as occ_eval
-from occluders.eval_plots import plot_degree_curves, plot_transfer_matrix
+from occluders import robustness as occ_eval
+from occluders.robustness.plots import plot_degree_curves, plot_transfer_matrix
 
 from .data import PoseCrops
 from .metrics import mpjpe_per_joint
@@ -43,7 +43,7 @@ def crop_samples(
     limit: int | None = None,
     subjects: Sequence[str] | None = None,
 ) -> list[occ_eval.Sample]:
-    """The test crops as :class:`occluders.eval.Sample` objects (held in memory).
+    """The test crops as :class:`occluders.robustness.Sample` objects (held in memory).
 
     Each sample's ``target`` is a dict with the crop intrinsics ``K``, the root depth and the
     camera-space ``joints``; its ``keypoints`` are the joints projected into the crop.
