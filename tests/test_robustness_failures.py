@@ -287,7 +287,7 @@ def test_pck(samples, expected):
             assert t.get(kind, target, low + "_occluded").mean == 0.0
             assert t.get(kind, target, low + "_visible").mean == 1.0
     assert t.metrics[:5] == ("degree", "failure", "error", "error_occluded", "error_visible")
-    assert t.metrics[5] == low
+    assert t.metrics[5:8] == (low, low + "_occluded", low + "_visible")
     assert rb.metric_bounds(low) == (0.0, 1.0)
     assert "%" in t.format(low).splitlines()[1]
 
@@ -443,3 +443,19 @@ def test_occluders_eval_is_a_deprecated_alias(monkeypatch):
     from occluders.robustness import plots
 
     assert old_plots.plot_degree_curves is plots.plot_degree_curves
+
+
+def test_tables_of_the_older_six_columns_still_read(tmp_path):
+    path = tmp_path / "old.csv"
+    path.write_text("kind,degree,metric,mean,std,count\nbars,0.5,error,2.5,1.0,4\n")
+    row = rb.Table.from_csv(path).get("bars", 0.5)
+    assert (row.mean, row.std, row.count) == (2.5, 1.0, 4) and math.isnan(row.sem)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"), [({"workers": 0}, "workers"), ({"compression": 10}, "compression")]
+)
+def test_write_test_set_arguments(tmp_path, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        rb.write_test_set(tmp_path / "t", make_samples(1), "bars", 0.3, progress=False, **kwargs)
+    assert not (tmp_path / "t").exists()

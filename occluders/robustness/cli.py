@@ -222,8 +222,8 @@ def _run_robustness(args: argparse.Namespace) -> int:
         print("wrote " + ", ".join(str(p) for p in written))
     if every_failed:
         print(
-            f"occluders: error: every prediction failed ({len(table.cases)} cases), so there is "
-            "no error to report and no plot; check the model on the clean images first",
+            "occluders: error: every prediction failed, so there is no error to report and no "
+            "plot; check the model on the clean images first",
             file=sys.stderr,
         )
         return 1

@@ -146,6 +146,14 @@ class CaseResult:
     drawn: str = ""
 
 
+def _split(metric: str) -> tuple[str, int]:
+    """``("pck@0.1", 1)`` for ``"pck@0.1_occluded"``: the base metric and the split's rank."""
+    for rank, suffix in ((1, "_occluded"), (2, "_visible")):
+        if metric.endswith(suffix):
+            return metric[: -len(suffix)], rank
+    return metric, 0
+
+
 ROW_COLUMNS = tuple(f.name for f in fields(Row))
 CASE_COLUMNS = tuple(f.name for f in fields(CaseResult))
 _OLD_ROW_COLUMNS = ROW_COLUMNS[:6]
@@ -226,6 +234,11 @@ class Table(Sequence[Row]):
         known = ("degree", *METRICS)
         ordered = [m for m in known if m in present]
         extra = [m for m in dict.fromkeys(r.metric for r in self.rows) if m not in known]
+        # A metric's _occluded and _visible splits follow it, in that order.
+        bases = {}
+        for m in extra:
+            bases.setdefault(_split(m)[0], len(bases))
+        extra.sort(key=lambda m: (bases[_split(m)[0]], _split(m)[1]))
         # PCK and per-joint metrics right after the error and its splits.
         errors = [k for k, m in enumerate(ordered) if m.startswith("error")]
         at = errors[-1] + 1 if errors else len(ordered)
