@@ -433,8 +433,9 @@ def test_sample_bbox_and_the_old_box_name():
 
 
 def test_occluders_eval_is_a_deprecated_alias(monkeypatch):
-    for name in ("occluders.eval", "occluders.eval_plots"):
-        monkeypatch.delitem(sys.modules, name, raising=False)
+    for name in ("eval", "eval_plots"):  # imported before by other tests: import afresh
+        monkeypatch.delitem(sys.modules, f"occluders.{name}", raising=False)
+        monkeypatch.delattr(occ, name, raising=False)
     with pytest.warns(DeprecationWarning, match="occluders.robustness"):
         from occluders import eval as ev
     assert ev.evaluate is rb.evaluate and ev.Sample is rb.Sample
