@@ -2,8 +2,8 @@
 
 The peer is the straightforward writer, measured in the same run on the same cases: every
 image and mask saved one after the other with ``occluders.atomic.write_image`` (Pillow's
-default PNG compression), as ``write_test_set`` did before it encoded on a thread pool at
-zlib level 1. Both write the same layout (clean images, occluded images, masks, manifest),
+default PNG compression), where ``write_test_set`` encodes on a thread pool at zlib level 1.
+Both write the same layout (clean images, occluded images, masks, manifest),
 from the same seeded cases; the passes are taken in turn.
 
     python benchmarks/bench_testset.py [--samples 4] [--size 640x480] [--repeats 3]
