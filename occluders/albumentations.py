@@ -38,6 +38,9 @@ from .policy import RandomOcclusion, build_occluder
 OCCLUSION_MASK_KEY = "occlusion_mask"
 """Key of the occlusion mask in the output of a call (uint8 (H, W), 1 where occluded)."""
 
+COCO_OCCLUDED = 1.0
+"""Visibility of an occluded keypoint in a 0/1/2 field: COCO's "labelled, not visible"."""
+
 _STANDARD_KEYS = frozenset(
     {
         "image",
@@ -68,8 +71,10 @@ class Occlude(DualTransform):
     kind's tolerance). Geometric targets keep their positions: bboxes, keypoints and masks are
     returned unchanged, except that
 
-    * keypoints covered by the occlusion get ``min(v, occluded_value)`` in the keypoint label
-      field named ``visibility`` (nothing is deleted, whatever ``remove_invisible`` says);
+    * keypoints covered by the occlusion are marked "labelled, not visible" in the keypoint label
+      field named ``visibility``: COCO's 1 in a 0/1/2 field (``min(v, 1)``, so an unlabelled 0
+      stays 0), False in a boolean field (nothing is deleted, whatever ``remove_invisible``
+      says);
     * masks are painted with ``fill_mask`` under the occlusion if it is not None;
     * with ``return_mask=True`` the call's output holds the occlusion mask under
       ``"occlusion_mask"`` (uint8 (H, W), 1 where occluded; all zero when not applied).
@@ -104,9 +109,12 @@ class Occlude(DualTransform):
         Name of the keypoint label field (in ``KeypointParams(label_fields=[...])``) that holds
         visibility. Called standalone, a keyword of that name in the call (one number per
         keypoint) is updated instead. Default ``"visibility"``; None turns this off.
-    occluded_value : float
-        Visibility given to occluded keypoints; a keypoint's value only ever decreases. Default
-        0; use 1 for COCO's "labelled but not visible".
+    occluded_value : float, optional
+        Visibility given to occluded keypoints; a keypoint's value only ever decreases
+        (``min(v, occluded_value)``). Default None: COCO's convention, 1 ("labelled, not
+        visible") for numeric fields and False for boolean ones, so that a COCO-style loss
+        (which weights joints by ``v > 0``) keeps training on the joints the occlusion hides.
+        0 removes occluded joints from such a loss.
     return_mask : bool
         Add ``"occlusion_mask"`` to the output. Declare
         ``additional_targets={"occlusion_mask": "mask"}`` in ``A.Compose`` so that later
@@ -154,7 +162,7 @@ class Occlude(DualTransform):
         fill: str | float | tuple[float, ...]
         bbox: str | None
         visibility: str | None
-        occluded_value: float
+        occluded_value: float | None
         return_mask: bool
         fill_mask: float | None
         kind_params: dict[str, dict[str, Any]] | None
@@ -169,7 +177,7 @@ class Occlude(DualTransform):
         bbox: str | None = "bboxes",
         *,
         visibility: str | None = "visibility",
-        occluded_value: float = 0.0,
+        occluded_value: float | None = None,
         return_mask: bool = False,
         fill_mask: float | None = None,
         kind_params: dict[str, dict[str, Any]] | None = None,
@@ -187,7 +195,7 @@ class Occlude(DualTransform):
         self.fill = fill
         self.bbox = bbox
         self.visibility = visibility
-        self.occluded_value = float(occluded_value)
+        self.occluded_value = None if occluded_value is None else float(occluded_value)
         self.return_mask = return_mask
         self.fill_mask = fill_mask
         self.kind_params = kind_params
@@ -409,30 +417,51 @@ class Occlude(DualTransform):
         column = self._visibility_column(keypoints)
         if column is None or occlusion.kind == "none" or len(keypoints) == 0:
             return keypoints
+        index, false_code = column
         flags = keypoints_occluded(occlusion.mask, keypoints[:, :2])
         if not flags.any():
             return keypoints
         out = np.array(keypoints, copy=True)
-        out[flags, column] = np.minimum(out[flags, column], self.occluded_value)
+        if false_code is not None:  # a boolean array, which albumentations label-encodes
+            if self.occluded_value is None or not self.occluded_value:
+                out[flags, index] = false_code
+        else:
+            out[flags, index] = np.minimum(out[flags, index], self._occluded_number())
         return out
 
-    def _visibility_column(self, keypoints: np.ndarray) -> int | None:
+    def _occluded_number(self) -> float:
+        """Return the value a numeric visibility field is lowered to."""
+        return COCO_OCCLUDED if self.occluded_value is None else self.occluded_value
+
+    def _visibility_column(self, keypoints: np.ndarray) -> tuple[int, float | None] | None:
+        """Return the visibility column of the keypoint array, and False's code if boolean."""
         processor = self.get_processor("keypoints")
         if processor is None or self.visibility is None:
             return None
         fields = list(processor.params.label_fields or ())
         if self.visibility not in fields:
             return None
+        false_code = None
         manager = getattr(processor, "label_manager", None)
         for per_field in getattr(manager, "metadata", {}).values():
             meta = per_field.get(self.visibility)
-            if meta is not None and not getattr(meta, "is_numerical", True):
+            if meta is None or getattr(meta, "is_numerical", True):
+                continue
+            encoder = getattr(meta, "encoder", None)
+            if meta.dtype is None or meta.dtype.kind != "b" or encoder is None:
                 raise ValueError(
                     f"the keypoint label field {self.visibility!r} holds non-numeric labels, "
                     "which albumentations encodes as class indices; give visibility as numbers "
-                    "(e.g. COCO's 0, 1, 2) or set Occlude(visibility=None)"
+                    "(e.g. COCO's 0, 1, 2), as a boolean array, or set Occlude(visibility=None)"
                 )
-        return keypoints.shape[1] - len(fields) + fields.index(self.visibility)
+            # albumentations passes a boolean array through its label encoder (as 0 and 1 in
+            # 2.0.8; as class indices if it ever maps them): find (or add) False's code.
+            if getattr(encoder, "is_numerical", False):
+                false_code = 0.0
+            else:
+                encoder.update([False])
+                false_code = float(encoder.classes_[False])
+        return keypoints.shape[1] - len(fields) + fields.index(self.visibility), false_code
 
     def apply_to_visibility(
         self,
@@ -450,7 +479,12 @@ class Occlude(DualTransform):
                 f"{self.visibility!r} must hold one number per keypoint "
                 f"({len(keypoints_occluded)}); got shape {array.shape}"
             )
-        array[keypoints_occluded] = np.minimum(array[keypoints_occluded], self.occluded_value)
+        if array.dtype.kind == "b":
+            value = False if self.occluded_value is None else bool(self.occluded_value)
+            array[keypoints_occluded] &= value
+        else:
+            lowered = np.minimum(array[keypoints_occluded], self._occluded_number())
+            array[keypoints_occluded] = lowered
         return array.tolist() if isinstance(values, list | tuple) else array
 
     def apply_to_occlusion_mask(
@@ -488,4 +522,4 @@ def _reference_image(data: Mapping[str, Any]) -> np.ndarray:
     return source[0]
 
 
-__all__ = ["OCCLUSION_MASK_KEY", "Occlude", "build_occluder"]
+__all__ = ["COCO_OCCLUDED", "OCCLUSION_MASK_KEY", "Occlude", "build_occluder"]

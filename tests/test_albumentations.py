@@ -36,7 +36,7 @@ CUSTOM = {
     "fill": (10, 20, 30),
     "bbox": "bboxes",
     "visibility": "vis",
-    "occluded_value": 1.0,
+    "occluded_value": 0.0,
     "return_mask": True,
     "fill_mask": 7,
     "kind_params": {"rectangles": {"count": [2, 3]}, "bars": {"thickness": [0.4, 1.0]}},

@@ -230,7 +230,7 @@ def test_objects_kind_is_built_with_the_bank_path(monkeypatch, tmp_path):
 
 @pytest.mark.parametrize("as_array", [False, True], ids=["list", "ndarray"])
 @pytest.mark.parametrize("remove_invisible", [False, True])
-def test_occluded_keypoints_get_zero_visibility_and_none_is_deleted(as_array, remove_invisible):
+def test_occluded_keypoints_become_labelled_not_visible_and_none_is_deleted(as_array, remove_invisible):
     t = _occlude(kind="bars", degree=0.5, p=1.0)
     pipeline = _pose_pipeline(t, remove_invisible=remove_invisible, seed=3)
     visibility = np.full(len(GRID), 2, np.int64) if as_array else [2] * len(GRID)
@@ -241,7 +241,7 @@ def test_occluded_keypoints_get_zero_visibility_and_none_is_deleted(as_array, re
     assert 0 < flags.sum() < len(GRID)
     np.testing.assert_array_equal(out["keypoints"], GRID)
     result = np.asarray(out["visibility"])
-    np.testing.assert_array_equal(result, np.where(flags, 0, 2))
+    np.testing.assert_array_equal(result, np.where(flags, 1, 2))
     np.testing.assert_array_equal(t.params["keypoints_occluded"], flags)
     if as_array:
         assert result.dtype == np.int64
@@ -278,7 +278,7 @@ def test_visibility_field_is_found_among_several_label_fields_and_extra_columns(
     )
     flags = t.params["keypoints_occluded"]
     assert flags.any()
-    np.testing.assert_array_equal(out["v"], np.where(flags, 0.0, 2.0))
+    np.testing.assert_array_equal(out["v"], np.where(flags, 1.0, 2.0))
     np.testing.assert_array_equal(out["ids"], np.arange(n))
     assert list(out["names"]) == [f"joint{i}" for i in range(n)]
     np.testing.assert_allclose(out["keypoints"], keypoints)
@@ -311,7 +311,7 @@ def test_standalone_call_updates_the_visibility_keyword():
     out = t(image=IMAGE, keypoints=keypoints, visibility=[2] * len(GRID))
     flags = keypoints_occluded(t.params["occlusion"].mask, GRID)
     assert flags.any()
-    assert out["visibility"] == np.where(flags, 0, 2).tolist()
+    assert out["visibility"] == np.where(flags, 1, 2).tolist()
     assert out["keypoints"] == keypoints
     with pytest.raises(ValueError, match="one number per keypoint"):
         t(image=IMAGE, keypoints=keypoints, visibility=[2, 2])
