@@ -230,7 +230,7 @@ def test_objects_kind_is_built_with_the_bank_path(monkeypatch, tmp_path):
 
 @pytest.mark.parametrize("as_array", [False, True], ids=["list", "ndarray"])
 @pytest.mark.parametrize("remove_invisible", [False, True])
-def test_occluded_keypoints_become_labelled_not_visible_and_none_is_deleted(as_array, remove_invisible):
+def test_occluded_keypoints_are_labelled_not_visible_none_deleted(as_array, remove_invisible):
     t = _occlude(kind="bars", degree=0.5, p=1.0)
     pipeline = _pose_pipeline(t, remove_invisible=remove_invisible, seed=3)
     visibility = np.full(len(GRID), 2, np.int64) if as_array else [2] * len(GRID)

@@ -71,7 +71,8 @@ def test_standalone_boolean_flags_become_false(as_array):
     t = Occlude(kind="rectangle", degree=0.5, p=1.0)
     t.set_random_seed(0)
     visible = np.ones(len(GRID), bool)
-    out = t(image=IMAGE, keypoints=GRID.tolist(), visibility=visible if as_array else visible.tolist())
+    given = visible if as_array else visible.tolist()
+    out = t(image=IMAGE, keypoints=GRID.tolist(), visibility=given)
     flags = t.params["keypoints_occluded"]
     assert 0 < flags.sum() < len(GRID)
     assert np.asarray(out["visibility"]).dtype == np.bool_
