@@ -199,7 +199,7 @@ class Occlude(DualTransform):
         self.return_mask = return_mask
         self.fill_mask = fill_mask
         self.kind_params = kind_params
-        self.degree = degree
+        self.degree: Any = degree
         self._build()
         self.degree = self._policy.degree  # validated and normalised to (lo, hi)
         # The base class builds the target table from ``targets``, which needs the names above.

@@ -128,6 +128,7 @@ class RandomColour(Fill):
         self, image: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator
     ) -> np.ndarray:
         channels = 1 if image.ndim == 2 else image.shape[2]
+        colour: np.ndarray
         if image.dtype.kind in "ui":
             colour = rng.integers(0, int(value_max(image.dtype)) + 1, channels)
         else:

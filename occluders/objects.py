@@ -15,6 +15,8 @@ smoothly with the scale and the controller meets the degree tightly.
 
 from __future__ import annotations
 
+import functools
+import importlib
 import math
 import os
 import warnings
@@ -31,8 +33,9 @@ from .layout import Layout, Shape
 from .occluder import Occluder, register
 from .occlusion import Box, Occlusion, box_area
 
+_kernels: Any
 try:
-    from . import _segment_kernels as _kernels
+    _kernels = importlib.import_module("occluders._segment_kernels")
 except ImportError:  # installed without a C compiler: the same kernels in numpy, slower
     from . import _segment_kernels_numpy as _kernels
 
@@ -190,7 +193,10 @@ class Segment(Shape):
         x0, y0, x1, y1 = extent
         alpha = np.empty((y1 - y0, x1 - x0), np.uint8)
         rgb = np.empty((y1 - y0, x1 - x0, 3), np.uint8)
-        _kernels.sample(alpha, rgb, x0, y0, False, *self._warp(self._key(scale)))
+        warp = self._warp(self._key(scale))
+        if warp is None:
+            return None
+        _kernels.sample(alpha, rgb, x0, y0, False, *warp)
         return x0, y0, alpha, rgb
 
     def paste(
@@ -286,7 +292,7 @@ class Segment(Shape):
             if best[0] <= tol:
                 break
             za, ca, _, _ = search(
-                lambda z, a=angle: adds(z, a), float, added, tol, (0.0, 0), None, best[1],
+                functools.partial(adds, angle=angle), float, added, tol, (0.0, 0), None, best[1],
                 z_max, 4,
             )  # fmt: skip
             if za == za and abs(ca - added) < best[0]:
@@ -340,7 +346,7 @@ class _Drawer:
     def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> int | None:
         """Draw all segments at ``scale``; return how many pixels turned from 0 to 1."""
         if self._direct() and _rows_contiguous(canvas):
-            return self.group.cover(canvas, ox, oy, 0, scale)  # type: ignore[no-any-return]
+            return int(self.group.cover(canvas, ox, oy, 0, scale))
         return Segment.draw_group(self.segments, canvas, scale, ox, oy)
 
     def paste(self, image: np.ndarray, mask: np.ndarray | None, bgr: bool, scale: float) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Sequence
+from typing import Any
 
 
 def _is_real(v: object) -> bool:
@@ -21,16 +22,19 @@ def count_range(value: int | Sequence[int], name: str, minimum: int = 1) -> tupl
     ValueError
         If the range is reversed or below ``minimum``.
     """
-    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
-        value = (value, value)
+    pair: Any = (
+        (value, value)
+        if isinstance(value, numbers.Integral) and not isinstance(value, bool)
+        else value
+    )
     if (
-        isinstance(value, str)
-        or not isinstance(value, Sequence)
-        or len(value) != 2
-        or not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in value)
+        isinstance(pair, str)
+        or not isinstance(pair, Sequence)
+        or len(pair) != 2
+        or not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in pair)
     ):
         raise TypeError(f"{name} must be an int or a pair of ints (lo, hi); got {value!r}")
-    lo, hi = int(value[0]), int(value[1])
+    lo, hi = int(pair[0]), int(pair[1])
     if not minimum <= lo <= hi:
         raise ValueError(f"{name} must satisfy {minimum} <= lo <= hi; got {(lo, hi)}")
     return (lo, hi)
@@ -46,16 +50,15 @@ def positive_range(value: float | Sequence[float], name: str) -> tuple[float, fl
     ValueError
         If the range is reversed, not finite or not positive.
     """
-    if _is_real(value):
-        value = (value, value)
+    pair: Any = (value, value) if _is_real(value) else value
     if (
-        isinstance(value, str)
-        or not isinstance(value, Sequence)
-        or len(value) != 2
-        or not all(_is_real(v) for v in value)
+        isinstance(pair, str)
+        or not isinstance(pair, Sequence)
+        or len(pair) != 2
+        or not all(_is_real(v) for v in pair)
     ):
         raise TypeError(f"{name} must be a number or a pair of numbers (lo, hi); got {value!r}")
-    lo, hi = float(value[0]), float(value[1])
+    lo, hi = float(pair[0]), float(pair[1])
     if not (0.0 < lo <= hi and math.isfinite(hi)):
         raise ValueError(f"{name} must satisfy 0 < lo <= hi (finite); got {(lo, hi)}")
     return (lo, hi)
@@ -71,16 +74,15 @@ def unit_range(value: float | Sequence[float], name: str) -> tuple[float, float]
     ValueError
         If the range is reversed or leaves [0, 1].
     """
-    if _is_real(value):
-        value = (value, value)
+    pair: Any = (value, value) if _is_real(value) else value
     if (
-        isinstance(value, str)
-        or not isinstance(value, Sequence)
-        or len(value) != 2
-        or not all(_is_real(v) for v in value)
+        isinstance(pair, str)
+        or not isinstance(pair, Sequence)
+        or len(pair) != 2
+        or not all(_is_real(v) for v in pair)
     ):
         raise TypeError(f"{name} must be a number or a pair of numbers (lo, hi); got {value!r}")
-    lo, hi = float(value[0]), float(value[1])
+    lo, hi = float(pair[0]), float(pair[1])
     if not 0.0 <= lo <= hi <= 1.0:
         raise ValueError(f"{name} must satisfy 0 <= lo <= hi <= 1; got {(lo, hi)}")
     return (lo, hi)

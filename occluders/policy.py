@@ -147,10 +147,12 @@ class RandomOcclusion:
         p: float = 0.5,
     ) -> None:
         self.occluder = _as_occluder(occluder, "occluder")
+        self._draw: Callable[[np.random.Generator], float] | None = None
         if callable(degree):
             self._range = None
+            self._draw = degree
         elif isinstance(degree, numbers.Real) and not isinstance(degree, bool):
-            d = check_fraction(degree, "degree")
+            d = check_fraction(float(degree), "degree")
             self._range = (d, d)
         elif isinstance(degree, Sequence) and not isinstance(degree, str) and len(degree) == 2:
             lo = check_fraction(degree[0], "degree[0]")
@@ -168,8 +170,9 @@ class RandomOcclusion:
 
     def draw_degree(self, rng: np.random.Generator) -> float:
         """Draw one degree from the policy's distribution."""
-        if self._range is None:
-            return check_fraction(self.degree(rng), "degree(rng)")
+        if self._draw is not None:
+            return check_fraction(self._draw(rng), "degree(rng)")
+        assert self._range is not None  # set whenever _draw is not
         lo, hi = self._range
         return lo if lo == hi else float(rng.uniform(lo, hi))
 

@@ -56,7 +56,7 @@ def _fit(image: np.ndarray, box: Box, side: int) -> tuple[np.ndarray, Box]:
     size = (max(round(w * f), 1), max(round(h * f), 1))
     interp = cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR
     small = cv2.resize(image, size, interpolation=interp)
-    return small, tuple(round(v * f) for v in box)  # type: ignore[return-value]
+    return small, tuple(round(v * f) for v in box)
 
 
 def to_rgb8(image: np.ndarray) -> np.ndarray:
