@@ -336,7 +336,9 @@ class Group:
                     if j not in levels:
                         levels.setdefault(j, _halve(levels[j - 1]))
                 px, d = levels[lv], float(1 << lv)
-                m = _setup(px.shape[0], px.shape[1], ax / d, ay / d, k * d, k * d, cx, cy, 0.0, flip)
+                m = _setup(
+                    px.shape[0], px.shape[1], ax / d, ay / d, k * d, k * d, cx, cy, 0.0, flip
+                )
             if m is not None:
                 yield px, m
 

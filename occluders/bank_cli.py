@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from .bank import REPORT, BuildError, BuildReport, SegmentBank, format_counts, split_bank
+from .cli_args import add_progress_option, progress_enabled, seed
 
 
 def _add_build_options(
@@ -56,11 +57,7 @@ def _add_build_options(
         help="fail, writing no bank, if any input file is missing or corrupt (default: skip "
         "such files, list them in BANK/report.json and on stderr, exit 0)",
     )
-    p.add_argument(
-        "--no-progress",
-        action="store_true",
-        help="no progress bar (it is shown when stderr is a terminal)",
-    )
+    add_progress_option(p)
 
 
 def _add_class_options(p: argparse.ArgumentParser) -> None:
@@ -81,7 +78,7 @@ def _add_class_options(p: argparse.ArgumentParser) -> None:
 
 
 def _progress(args: argparse.Namespace) -> bool:
-    return not args.no_progress and sys.stderr.isatty()
+    return progress_enabled(args.no_progress)
 
 
 def _finish(run, args: argparse.Namespace) -> int:
@@ -296,7 +293,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=0.2,
         help="fraction of each class's segments to put in test (default: 0.2)",
     )
-    split.add_argument("--seed", type=int, default=0, help="seed of the hash (default: 0)")
+    split.add_argument("--seed", type=seed, default=0, help="seed of the hash (default: 0)")
     split.set_defaults(func=_run_split)
 
 

@@ -10,10 +10,13 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
+from . import cli_args
+from .cli_args import progress_enabled
 from .shapes import GEOMETRIC_KINDS
 
 SUBCOMMAND_MODULES = ("occluders.cli", "occluders.bank_cli", "occluders.eval_cli")
@@ -24,12 +27,30 @@ class CommandError(Exception):
     """An error the command reports as ``occluders: error: ...`` with exit status 2."""
 
 
+# Pillow modes read as they are: grayscale, RGB, with alpha, 16-bit grayscale.
+_AS_IS_MODES = {"L", "LA", "RGB", "RGBA", "I;16", "I;16L", "I;16B"}
+
+
 def _load_image(path: str) -> np.ndarray:
+    """Read an image in its own dtype and channels (uint8 or uint16, (H, W) or (H, W, C))."""
     try:
         with Image.open(path) as im:
-            return np.asarray(im.convert("RGB"))
+            if im.mode in _AS_IS_MODES:
+                image = np.asarray(im)
+            elif im.mode == "I":  # 16-bit PNGs in some Pillow versions: int32 holding 0..65535
+                image = np.asarray(im)
+                if image.size and (image.min() < 0 or image.max() > 65535):
+                    raise ValueError("32-bit integer images are not supported")
+                image = image.astype(np.uint16)
+            elif im.mode == "1":
+                image = np.asarray(im.convert("L"))
+            elif im.mode in ("P", "PA"):  # a palette: its colours (and transparency)
+                image = np.asarray(im.convert("RGBA" if "transparency" in im.info else "RGB"))
+            else:  # CMYK, YCbCr, HSV, LAB, floating point: shown as RGB
+                image = np.asarray(im.convert("RGB"))
     except (OSError, ValueError) as e:
         raise CommandError(f"cannot read image {path!r}: {e}") from e
+    return np.ascontiguousarray(image.astype(image.dtype.newbyteorder("=")))
 
 
 def make_row_occluders(
@@ -60,40 +81,59 @@ def _load_keypoints(path: str) -> np.ndarray:
         raise CommandError(f"cannot read keypoints {path!r}: {e}") from e
 
 
+def _check_output_directory(out: str) -> None:
+    parent = Path(out).parent
+    if not parent.is_dir():
+        raise CommandError(f"cannot write {out!r}: the directory {str(parent)!r} does not exist")
+
+
 def _run_preview(args: argparse.Namespace) -> int:
     from .atomic import write_image
     from .preview import default_image, pipeline_grid, preview_grid
 
+    _check_output_directory(args.out)
     if args.image is None:
         image, box = default_image()
         bbox = args.bbox if args.bbox is not None else box
     else:
         image, bbox = _load_image(args.image), args.bbox
     keypoints = None if args.keypoints is None else _load_keypoints(args.keypoints)
+    progress = progress_enabled(args.no_progress)
     if args.albumentations is not None:
         if args.kinds is not None or args.bank is not None:
             raise CommandError("--kinds and --bank do not apply to --albumentations previews")
-        if args.samples < 1:
-            raise CommandError("--samples must be at least 1")
         from .preview import load_pipeline
+
+        samples = 4 if args.samples is None else args.samples
 
         pipeline = load_pipeline(args.albumentations)
         grid = pipeline_grid(
             image,
             pipeline,
-            samples=args.samples,
+            samples=samples,
             seed=args.seed,
             cell=args.cell,
             bbox=bbox,
             keypoints=keypoints,
             show_mask=args.show_mask,
+            progress=progress,
         )
         write_image(args.out, grid)
-        print(f"wrote {args.out}: {args.samples} sample(s) of {args.albumentations}")
+        print(f"wrote {args.out}: {samples} sample(s) of {args.albumentations}")
         return 0
+    if args.samples is not None:
+        raise CommandError(
+            "--samples applies only to --albumentations previews (the kinds grid shows one "
+            "cell per kind and degree: choose them with --kinds and --degrees)"
+        )
     kinds = args.kinds
     if kinds is None:
         kinds = [*GEOMETRIC_KINDS, *(["objects"] if args.bank else []), "mixture"]
+    if "objects" in kinds and args.bank is None:
+        raise CommandError(
+            "--kinds objects needs --bank BANK, a segment bank directory (make one with "
+            "`occluders voc extract` or `occluders bank`)"
+        )
     rows = make_row_occluders(kinds, args.fill, args.bank)
     grid = preview_grid(
         image,
@@ -104,6 +144,7 @@ def _run_preview(args: argparse.Namespace) -> int:
         cell=args.cell,
         show_mask=args.show_mask,
         keypoints=keypoints,
+        progress=progress,
     )
     write_image(args.out, grid)
     print(f"wrote {args.out}: {len(rows)} kind(s) x {len(args.degrees)} degree(s)")
@@ -151,7 +192,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--degrees",
         nargs="+",
-        type=float,
+        type=cli_args.degree,
         default=[0.1, 0.3, 0.5, 0.7],
         metavar="D",
         help="target degrees of occlusion in [0, 1], one column each (default: 0.1 0.3 0.5 0.7)",
@@ -162,9 +203,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default="black",
         help="fill: black, white, mean, random, noise or a number (default: black)",
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    p.add_argument("--seed", type=cli_args.seed, default=0, help="random seed (default: 0)")
     p.add_argument(
-        "--cell", type=int, default=256, help="longer side of each cell in pixels (default: 256)"
+        "--cell",
+        type=cli_args.int_at_least(16),
+        default=256,
+        help="longer side of each cell in pixels, at least 16 (default: 256)",
     )
     p.add_argument("--out", default="preview.png", help="output image file (default: preview.png)")
     p.add_argument(
@@ -187,10 +231,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--samples",
-        type=int,
-        default=4,
+        type=cli_args.int_at_least(1),
+        default=None,
         help="outputs to show with --albumentations (default: 4)",
     )
+    cli_args.add_progress_option(p)
     p.set_defaults(func=_run_preview)
 
 
@@ -213,8 +258,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    if hasattr(args, "cell") and args.cell < 16:
-        parser.error("--cell must be at least 16")
     try:
         return args.func(args)
     except (CommandError, ValueError, TypeError, OSError) as e:

@@ -28,7 +28,7 @@ SUPPORTED_DTYPES = (np.uint8, np.uint16, np.float32, np.float64)
 _SUPPORTED = frozenset(np.dtype(d) for d in SUPPORTED_DTYPES)
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(frozen=True, slots=True, eq=False, repr=False)
 class Occlusion:
     """The result of occluding one image.
 
@@ -54,6 +54,14 @@ class Occlusion:
     box: Box
     target: float
     kind: str
+
+    def __repr__(self) -> str:
+        image, mask = self.image, self.mask
+        return (
+            f"Occlusion(kind={self.kind!r}, degree={self.degree:.4f}, target={self.target:.4f}, "
+            f"box={tuple(self.box)}, image=<{image.dtype} {tuple(image.shape)}>, "
+            f"mask=<{mask.dtype} {tuple(mask.shape)}, {int(np.count_nonzero(mask))} occluded>)"
+        )
 
     def occluded(self, keypoints: np.ndarray | Sequence[Sequence[float]]) -> np.ndarray:
         """Return, per keypoint, whether the occlusion mask covers it.

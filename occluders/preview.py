@@ -98,6 +98,11 @@ def load_keypoints(path: str | os.PathLike[str]) -> np.ndarray:
         rows = _json_rows(content, path)
     else:
         rows = _csv_rows(text, path)
+    if not rows and path.suffix.lower() != ".json":  # JSON's [] says "no keypoints" explicitly
+        raise ValueError(
+            f"keypoint file {str(path)!r} holds no keypoints (expected JSON rows [x, y(, v)], a "
+            "flat COCO list, or CSV lines x,y(,v))"
+        )
     out = np.full((len(rows), 3), 2.0)
     for i, row in enumerate(rows):
         out[i, : len(row)] = row
@@ -156,7 +161,7 @@ def _csv_rows(text: str, path: Path) -> list[list[float]]:
 def _decorate(
     small: np.ndarray,
     scale: float,
-    box: Box | None,
+    box: Sequence[float] | None,
     mask: np.ndarray | None,
     keypoints: np.ndarray | None,
     flags: np.ndarray | None,
@@ -173,6 +178,8 @@ def _decorate(
         sbox = [round(v * scale) for v in box]
         cv2.rectangle(small, sbox[:2], (sbox[2] - 1, sbox[3] - 1), _BOX_COLOUR, 2)
     if keypoints is not None:
+        if flags is None:
+            flags = np.zeros(len(keypoints), bool)
         r = max(2, round(max(small.shape[:2]) / 80))
         for (x, y, v), hidden in zip(keypoints, flags, strict=True):
             if v == 0:
@@ -190,6 +197,8 @@ def _decorate(
 def _keypoint_caption(keypoints: np.ndarray | None, flags: np.ndarray | None) -> str:
     if keypoints is None:
         return ""
+    if flags is None:
+        flags = np.zeros(len(keypoints), bool)
     labelled = keypoints[:, 2] != 0
     return f"  kp {int(flags[labelled].sum())}/{int(labelled.sum())}"
 
@@ -207,13 +216,14 @@ def _canvas(rows: int, cols: int, ch: int, cw: int, label_w: int) -> tuple[np.nd
 def preview_grid(
     image: np.ndarray,
     bbox: Sequence[float] | None,
-    occluders: Sequence[tuple[str, object]],
+    occluders: Sequence[tuple[str, Any]],
     degrees: Sequence[float],
     seed: int = 0,
     cell: int = 256,
     *,
     show_mask: bool = False,
     keypoints: np.ndarray | None = None,
+    progress: bool = False,
 ) -> np.ndarray:
     """Render a grid: rows are occluders, columns are target degrees.
 
@@ -241,12 +251,16 @@ def preview_grid(
     keypoints : numpy.ndarray, optional
         (N, 3) ``x, y, v`` in pixels of ``image`` (see :func:`load_keypoints`); drawn as cyan
         dots, or red crosses where occluded; ``v == 0`` is not drawn.
+    progress : bool
+        Show a progress bar over the cells on stderr.
 
     Returns
     -------
     numpy.ndarray
         The grid as a uint8 RGB image.
     """
+    from tqdm import tqdm
+
     box = clip_box(bbox, image.shape)
     label_w = 110
     first, _ = _fit(to_rgb8(image), box, cell)
@@ -255,10 +269,12 @@ def preview_grid(
     grid, (header_h, caption_h, pad) = _canvas(len(occluders), len(degrees), ch, cw, label_w)
     for c, degree in enumerate(degrees):
         _text(grid, f"degree {degree:.0%}", label_w + c * (cw + pad) + 4, header_h - 9)
+    bar = tqdm(total=len(occluders) * len(degrees), unit="cell", disable=not progress)
     for r, (name, occluder) in enumerate(occluders):
         top = header_h + r * (ch + caption_h + pad)
         _text(grid, name, 6, top + caption_h + ch // 2)
         for c, degree in enumerate(degrees):
+            bar.update()
             rng = np.random.default_rng((seed, r, c))
             res = occluder(image, box, degree=degree, rng=rng)
             small, _ = _fit(to_rgb8(res.image), res.box, cell)
@@ -269,6 +285,7 @@ def preview_grid(
             caption = f"achieved {res.degree:.1%}{_keypoint_caption(keypoints, flags)}"
             _text(grid, caption, left + 4, top + caption_h - 7, 0.45)
             grid[top + caption_h : top + caption_h + ch, left : left + cw] = small
+    bar.close()
     return grid
 
 
@@ -321,7 +338,7 @@ def _as_preview_pipeline(loaded: Any) -> tuple[Any, list[Any]]:
 
     transforms = list(loaded.transforms) if isinstance(loaded, A.Compose) else [loaded]
     processors = getattr(loaded, "processors", {}) if isinstance(loaded, A.Compose) else {}
-    bbox_params = A.BboxParams(format="pascal_voc")
+    bbox_params = None  # a pipeline without boxes occludes the whole image, here as in training
     keypoint_params = A.KeypointParams(format="xy", remove_invisible=False, label_fields=[_V_FIELD])
     if "bboxes" in processors:
         d = processors["bboxes"].params.to_dict_private()
@@ -365,12 +382,16 @@ def pipeline_grid(
     bbox: Sequence[float] | None = None,
     keypoints: np.ndarray | None = None,
     show_mask: bool = False,
+    progress: bool = False,
 ) -> np.ndarray:
     """Render the input and ``samples`` outputs of an albumentations pipeline, side by side.
 
     The pipeline is run as loaded, except that boxes and keypoints are exchanged in pixels
     (pascal_voc and xy; its own ``bbox_params`` and ``keypoint_params`` are kept otherwise) and
     every ``Occlude`` returns its mask, which later geometric transforms move with the image.
+    The person box reaches the pipeline as it would in training: as the first of ``bboxes``
+    when the pipeline declares ``bbox_params``, under the key of an ``Occlude(bbox=KEY)``, and
+    not at all otherwise (then ``Occlude`` occludes the whole image, as it would in training).
     Sample ``i`` seeds the pipeline with ``numpy.random.SeedSequence((seed, i))``.
 
     Parameters
@@ -392,12 +413,16 @@ def pipeline_grid(
         the (moved) occlusion mask covers them.
     show_mask : bool
         Tint the occluded pixels in magenta.
+    progress : bool
+        Show a progress bar over the samples on stderr.
 
     Returns
     -------
     numpy.ndarray
         The grid as a uint8 RGB image.
     """
+    from tqdm import tqdm
+
     from .albumentations import OCCLUSION_MASK_KEY
 
     if samples < 1:
@@ -405,11 +430,17 @@ def pipeline_grid(
     run, occluders = _as_preview_pipeline(pipeline)
     box = None if bbox is None else clip_box(bbox, image.shape)
     kp_params = run.processors["keypoints"].params
-    bb_params = run.processors["bboxes"].params
     visibility_fields = {t.visibility for t in occluders}
-    inputs: dict[str, Any] = {"image": image, "bboxes": [] if box is None else [box]}
-    for name in bb_params.label_fields or ():
-        inputs[name] = [0] * len(inputs["bboxes"])
+    inputs: dict[str, Any] = {"image": image}
+    uses_bboxes = "bboxes" in run.processors
+    if uses_bboxes:
+        inputs["bboxes"] = [] if box is None else [box]
+        for name in run.processors["bboxes"].params.label_fields or ():
+            inputs[name] = [0] * len(inputs["bboxes"])
+    for t in occluders:
+        if box is not None and t.bbox not in (None, "bboxes"):
+            inputs[t.bbox] = box
+    uses_box = box is not None and (uses_bboxes or any(t.bbox in inputs for t in occluders))
     kp = np.zeros((0, 3)) if keypoints is None else np.asarray(keypoints, np.float64)
     inputs["keypoints"] = kp[:, :2]
     for name in kp_params.label_fields or ():
@@ -418,8 +449,11 @@ def pipeline_grid(
         else:
             inputs[name] = [0] * len(kp)
 
-    cells = [("input", image, box, None, kp if keypoints is not None else None, None)]
-    for i in range(samples):
+    shown_kp = kp if keypoints is not None else None
+    cells: list[tuple[Any, ...]] = [
+        ("input", image, box if uses_box else None, None, shown_kp, None)
+    ]
+    for i in tqdm(range(samples), unit="sample", disable=not progress):
         run.set_random_seed(int(np.random.SeedSequence((seed, i)).generate_state(1)[0]))
         out = run(**{k: (list(v) if isinstance(v, list) else v) for k, v in inputs.items()})
         label = f"sample {i + 1}"
@@ -434,7 +468,9 @@ def pipeline_grid(
             pts = np.asarray(out["keypoints"], np.float64).reshape(-1, 2)
             out_kp = np.column_stack([pts, np.asarray(out[_V_FIELD], np.float64)])
             flags = keypoints_occluded(mask, pts) if mask is not None else np.zeros(len(pts), bool)
-        out_box = out["bboxes"][0] if len(out["bboxes"]) else None
+        out_box = out["bboxes"][0] if len(out.get("bboxes", ())) else None
+        if out_box is None and uses_box and not uses_bboxes:
+            out_box = box  # under an Occlude(bbox=KEY), the box is not moved
         cells.append((label, shown, out_box, mask if show_mask else None, out_kp, flags))
 
     heights = [c[1].shape[0] for c in cells]
@@ -450,8 +486,8 @@ def pipeline_grid(
         small = cv2.resize(shown, size, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
         if ckp is not None and flags is None:
             flags = np.zeros(len(ckp), bool)
-        cbox = None if cbox is None else tuple(float(v) for v in cbox[:4])
-        small = _decorate(small, f, cbox, mask, ckp, flags)
+        pixel_box = None if cbox is None else tuple(float(v) for v in cbox[:4])
+        small = _decorate(small, f, pixel_box, mask, ckp, flags)
         left = 6 + c * (cw + pad)
         caption = label + ("" if c == 0 else _keypoint_caption(ckp, flags))
         _text(grid, caption, left + 4, header_h + caption_h - 7, 0.45)

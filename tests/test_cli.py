@@ -61,7 +61,7 @@ def test_preview_is_deterministic_and_takes_options(tmp_path):
         (["--degrees", "1.5"], "degree must be in [0, 1]"),
         (["--bbox", "600", "0", "700", "10"], "does not overlap"),
         (["missing.png"], "cannot read image"),
-        (["--kinds", "objects"], "needs a segment bank"),
+        (["--kinds", "objects"], "--kinds objects needs --bank BANK"),
         (["--out", "grid.txt"], "cannot tell an image format"),
     ],
 )

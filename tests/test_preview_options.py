@@ -198,5 +198,8 @@ def test_pipeline_errors_exit_with_status_2(tmp_path, capsys):
     args = ["preview", "--albumentations", str(path), "--out", str(out)]
     assert main([*args, "--kinds", "circles"]) == 2
     assert "do not apply" in capsys.readouterr().err
-    assert main([*args, "--samples", "0"]) == 2
+    with pytest.raises(SystemExit) as e:
+        main([*args, "--samples", "0"])
+    assert e.value.code == 2
+    assert "argument --samples: must be an integer of at least 1" in capsys.readouterr().err
     assert not out.exists()

@@ -1,0 +1,79 @@
+"""Argument types and options that every ``occluders`` subcommand shares.
+
+The types raise :class:`argparse.ArgumentTypeError`, so argparse reports them as
+``occluders SUBCOMMAND: error: argument --NAME: MESSAGE`` after the subcommand's usage, exit
+status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable
+from typing import TextIO
+
+
+def degree_message(text: str) -> str:
+    """Return the message for a target degree of occlusion outside [0, 1]."""
+    return f"a degree must be in [0, 1]; got {text}"
+
+
+def degree(text: str) -> float:
+    """Parse a target degree of occlusion: a number in [0, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(degree_message(text)) from None
+    if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise argparse.ArgumentTypeError(degree_message(text))
+    return value
+
+
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """Return an argument type that parses an integer of at least ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum:
+            what = "a non-negative integer" if minimum == 0 else f"an integer of at least {minimum}"
+            raise argparse.ArgumentTypeError(f"must be {what}; got {text}")
+        return value
+
+    parse.__name__ = "integer"  # how argparse names the type in its own messages
+    return parse
+
+
+seed = int_at_least(0)
+"""Parse a random seed: a non-negative integer."""
+
+
+def add_progress_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--no-progress`` (bars are shown only when stderr is a terminal)."""
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (one is shown when stderr is a terminal)",
+    )
+
+
+def progress_enabled(no_progress: bool, stream: TextIO | None = None) -> bool:
+    """Return whether to show a progress bar: on a terminal (``stream``, default stderr) only."""
+    stream = sys.stderr if stream is None else stream
+    if no_progress:
+        return False
+    isatty = getattr(stream, "isatty", None)
+    return bool(isatty is not None and isatty())
+
+
+__all__ = [
+    "add_progress_option",
+    "degree",
+    "degree_message",
+    "int_at_least",
+    "progress_enabled",
+    "seed",
+]
