@@ -28,14 +28,24 @@ def test_code_blocks_run(doc, tmp_path, monkeypatch):
         exec(compile(block, doc, "exec"), namespace)
 
 
-def test_api_page_mentions_every_public_name():
-    text = (ROOT / "docs" / "api.md").read_text()
-    missing = [name for name in occ.__all__ if f"occ.{name}" not in text and name != "__version__"]
-    assert not missing
+def test_api_reference_covers_every_public_name():
+    """The API pages are generated from ``occluders``: every public name has a docstring."""
+    assert "::: occluders\n" in (ROOT / "docs" / "api" / "occluders.md").read_text()
+    undocumented = [
+        name
+        for name in occ.__all__
+        if name != "__version__"
+        and callable(getattr(occ, name))
+        and not (getattr(occ, name).__doc__ or "").strip()
+    ]
+    assert not undocumented
+    nav = (ROOT / "mkdocs.yml").read_text()
+    for page in sorted((ROOT / "docs").rglob("*.md")):
+        assert page.relative_to(ROOT / "docs").as_posix() in nav, f"{page} is not in the nav"
 
 
 def test_docs_link_to_existing_files():
-    for doc in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+    for doc in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
         for target in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", doc.read_text()):
             if "://" in target:
                 continue
