@@ -18,7 +18,7 @@ import albumentations as A
 import cv2
 import harness  # noqa: F401 (first: pins threads before numpy and OpenCV load)
 import numpy as np
-from harness import BOX, SIDE, environment, make_images, time_passes
+from harness import BOX, SIDE, environment, load_average, make_images, time_interleaved
 
 import occluders as occ
 from occluders.albumentations import Occlude
@@ -48,7 +48,7 @@ def main() -> None:
     cv2.setNumThreads(1)
     images = make_images(args.images, args.seed)
     visibility = np.full(len(KEYPOINTS), 2.0)
-    rows = []
+    fns = {}
 
     def in_compose(name, transform):
         pipeline = pose_pipeline(transform, args.seed)
@@ -58,7 +58,7 @@ def main() -> None:
                 image=im, bboxes=[BOX], labels=[1], keypoints=KEYPOINTS, visibility=visibility
             )["image"]
 
-        rows.append((name, *time_passes(fn, images, args.repeats)))
+        fns[name] = fn
 
     in_compose("A.Compose([A.NoOp()]) (floor)", A.NoOp(p=1.0))
     in_compose(
@@ -77,25 +77,13 @@ def main() -> None:
 
     standalone = Occlude(kind="circles", degree=args.degree, p=1.0, bbox="person_box")
     standalone.set_random_seed(args.seed)
-    rows.append(
-        (
-            f'Occlude("circles", degree={args.degree}) standalone',
-            *time_passes(
-                lambda im, i: standalone(image=im, person_box=BOX)["image"], images, args.repeats
-            ),
-        )
-    )
+    fns[f'Occlude("circles", degree={args.degree}) standalone'] = lambda im, i: standalone(
+        image=im, person_box=BOX
+    )["image"]
     rng = np.random.default_rng(args.seed)
     circles = occ.Circles()
-    rows.append(
-        (
-            f"occ.Circles() bare, degree={args.degree}",
-            *time_passes(
-                lambda im, i: circles(im, BOX, degree=args.degree, rng=rng).image,
-                images,
-                args.repeats,
-            ),
-        )
+    fns[f"occ.Circles() bare, degree={args.degree}"] = lambda im, i: (
+        circles(im, BOX, degree=args.degree, rng=rng).image
     )
     try:
         from occluders.torch import OccludedDataset
@@ -106,19 +94,18 @@ def main() -> None:
         ds = OccludedDataset(
             items, occ.RandomOcclusion(circles, degree=args.degree, p=1.0), seed=args.seed
         )
-        rows.append(
-            (
-                f"OccludedDataset(circles, degree={args.degree})[i]",
-                *time_passes(lambda im, i: ds[i]["image"], images, args.repeats),
-            )
-        )
+        fns[f"OccludedDataset(circles, degree={args.degree})[i]"] = lambda im, i: ds[i]["image"]
 
+    before = load_average()
+    timed = time_interleaved(fns, images, args.repeats)
+    rows = [(name, *timed[name]) for name in fns]
     coarse = rows[1][1]
     print(environment())
     print(
         f"# {len(images)} images {SIDE}x{SIDE} uint8, box {BOX}, {len(KEYPOINTS)} keypoints, "
-        f"degree {args.degree}, median of {args.repeats} passes, 1 thread"
+        f"degree {args.degree}, median of {args.repeats} passes taken in turn, 1 thread"
     )
+    print(f"# load average before: {before}; after: {load_average()}")
     print()
     print("| transform | images/s | ± sd | µs/image | × CoarseDropout |")
     print("|---|---:|---:|---:|---:|")

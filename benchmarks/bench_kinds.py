@@ -2,7 +2,8 @@
 
 Single-threaded (OpenCV, BLAS and OpenMP pinned to one thread), on 256x256 uint8 RGB crops
 with a person box covering 80% of each side, at degree 0.3. Each kind and each peer is timed
-over the same images, in the same process, as the median of several passes.
+over the same images, in the same process, as the median of several passes; the passes of
+all transforms are taken in turn (benchmarks/harness.py).
 
     python benchmarks/bench_kinds.py [--images 500] [--repeats 7] [--degree 0.3]
         [--tolerance 0.002]
@@ -19,7 +20,7 @@ import albumentations as A
 import cv2
 import harness  # noqa: F401 (first: pins threads before numpy and OpenCV load)
 import numpy as np
-from harness import BOX, SIDE, environment, make_images, time_passes
+from harness import BOX, SIDE, environment, load_average, make_images, time_interleaved
 
 import occluders as occ
 
@@ -36,31 +37,24 @@ def main() -> None:
     images = make_images(args.images, args.seed)
     degree = args.degree
 
-    rows = []
+    fns = {}
+    errors = {}
 
     def peer(name, transform):
-        def fn(im, i):
-            return transform(image=im)["image"]
-
         transform.set_random_seed(args.seed)
-        rows.append((name, *time_passes(fn, images, args.repeats), None))
+        fns[name] = lambda im, i: transform(image=im)["image"]
 
     def ours(name, occluder):
         rng = np.random.default_rng(args.seed)
-
-        def fn(im, i):
-            return occluder(im, BOX, degree=degree, rng=rng).image
-
-        rate, sd = time_passes(fn, images, args.repeats)
-        errors = np.array(
+        fns[name] = lambda im, i: occluder(im, BOX, degree=degree, rng=rng).image
+        errors[name] = np.array(
             [
                 abs(occluder(im, BOX, degree=degree, rng=i).degree - degree)
                 for i, im in enumerate(images)
             ]
         )
-        rows.append((name, rate, sd, errors))
 
-    rows.append(("copy (floor)", *time_passes(lambda im, i: im.copy(), images, args.repeats), None))
+    fns["copy (floor)"] = lambda im, i: im.copy()
     peer("A.CoarseDropout(num_holes_range=(1, 8))", A.CoarseDropout(num_holes_range=(1, 8), p=1.0))
     peer("A.Erasing()", A.Erasing(p=1.0))
     tol = args.tolerance
@@ -69,13 +63,17 @@ def main() -> None:
     for kind in kinds:
         ours(f"occ.{type(kind).__name__}({arg})", kind)
     ours(f"occ.Mixture(all four{', ' + arg if arg else ''})", occ.Mixture(kinds))
+    before = load_average()
+    timed = time_interleaved(fns, images, args.repeats)
+    rows = [(name, *timed[name], errors.get(name)) for name in fns]
 
     coarse = rows[1][1]
     print(environment())
     print(
         f"# {len(images)} images {SIDE}x{SIDE} uint8, box {BOX}, degree {degree}, "
-        f"tolerance {tol:g}, median of {args.repeats} passes, 1 thread"
+        f"tolerance {tol:g}, median of {args.repeats} passes taken in turn, 1 thread"
     )
+    print(f"# load average before: {before}; after: {load_average()}")
     print()
     print(
         "| transform | images/s | ± sd | × CoarseDropout | max abs(degree error) | share ≤ 0.005 |"
