@@ -231,7 +231,7 @@ def _corrupt(path: Path, how: str) -> None:
         ("short pixels", "pixels.npy"),
         ("extra row", "rows"),
         ("bad int", "must be an integer"),
-        ("bad size", "add up to"),
+        ("bad size", "do not tile"),
         ("bad split", "split"),
         ("missing column", "class_name"),
         ("version", "version"),

@@ -322,7 +322,7 @@ def test_killed_extraction_leaves_old_bank_or_none(devkit, tmp_path):
     with pytest.raises(BankError, match="no segment bank"):
         SegmentBank(out)
     partial = next(tmp_path.glob(".bank.partial-*"))
-    with pytest.raises(BankError, match=r"bank\.json is missing"):
+    with pytest.raises(BankError, match="leftover of an interrupted build"):
         SegmentBank(partial)  # the half-written build does not open either
     extract_voc(root, out, RAW, workers=1)  # a later run cleans up the dead run's leftovers
     assert not partial.exists()

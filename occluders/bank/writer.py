@@ -1,0 +1,471 @@
+"""Writing a segment bank and installing it atomically; finding and removing leftovers.
+
+A build writes into ``.BANK.partial-<host>-<pid>-<random>/`` beside the target and writes
+``bank.json`` (the marker) last. The finished directory then replaces ``BANK`` in one atomic
+step: an exchange of the two directories (Linux ``renameat2``), or where the file system cannot
+exchange, a rename of the old bank to ``.BANK.old-<host>-<pid>-<random>/`` and of the new one into
+place, which the next build undoes if it was interrupted in between. An old bank is removed marker
+first, so a half-removed one is never taken for a bank.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import errno
+import hashlib
+import os
+import re
+import secrets
+import shutil
+import socket
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .format import (
+    BANK_FILES,
+    FORMAT,
+    MANIFEST,
+    MAX_META_BYTES,
+    META,
+    OPAQUE,
+    PIXELS,
+    REPORT,
+    VERSION,
+    dumps,
+    is_marker,
+    manifest_bytes,
+    npy_header,
+)
+
+
+class BankWriteError(ValueError):
+    """A bank could not be written or installed (a target that is not a bank, a failed write).
+
+    The target is left as it was.
+    """
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname()) or "host"
+
+
+def _tag() -> str:
+    """``<host>-<pid>-<random>``: whose temporary file or directory this is."""
+    return f"{_host()}-{os.getpid()}-{secrets.token_hex(4)}"
+
+
+def _fsync(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+def has_marker(path: Path) -> bool:
+    """Return whether ``path`` holds a ``bank.json`` naming this library's bank format."""
+    try:
+        with open(path / META, "rb") as f:
+            raw = f.read(MAX_META_BYTES + 1)
+    except OSError:
+        return False
+    return len(raw) <= MAX_META_BYTES and is_marker(raw)
+
+
+# ---------------------------------------------------------------------------------------------
+# Leftovers of interrupted builds and splits
+
+
+_OWNED = re.compile(r"(?P<host>[A-Za-z0-9_]+)-(?P<pid>\d+)-[0-9a-f]+")
+_SPLIT_TMP = re.compile(r"\.manifest\.csv\..+")
+
+
+@dataclass(frozen=True)
+class Leftover:
+    """A temporary file or directory that an interrupted build or split left behind.
+
+    Attributes
+    ----------
+    path : Path
+        Where it is.
+    kind : str
+        ``"partial"`` (a build's work directory), ``"old"`` (a replaced bank being removed) or
+        ``"split"`` (a split's temporary manifest).
+    active : bool
+        Whether the process that made it is still running on this host (then it is left alone).
+    """
+
+    path: Path
+    kind: str
+    active: bool
+
+
+def _owner_alive(tag: str) -> bool:
+    m = _OWNED.match(tag)
+    if m is None:
+        return False  # made by an older version of this library, which named no owner
+    if m["host"] != _host():
+        return True  # another machine's: it cannot be checked, so it is left alone
+    return _pid_alive(int(m["pid"]))
+
+
+def leftovers(out: str | os.PathLike[str]) -> list[Leftover]:
+    """Return the leftovers of interrupted builds and splits of the bank at ``out``, sorted."""
+    out = Path(out)
+    found = []
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(out.parent):
+            for kind in ("partial", "old"):
+                prefix = f".{out.name}.{kind}-"
+                if entry.name.startswith(prefix):
+                    tag = entry.name[len(prefix) :]
+                    found.append(Leftover(Path(entry.path), kind, _owner_alive(tag)))
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(out):
+            if _SPLIT_TMP.fullmatch(entry.name):
+                tag = entry.name[len(".manifest.csv.") :]
+                found.append(Leftover(Path(entry.path), "split", _owner_alive(tag)))
+    return sorted(found, key=lambda x: str(x.path))
+
+
+def _discard(path: Path) -> None:
+    """Remove a bank directory, its marker first (a half-removed bank never has one)."""
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path / META)
+    old = path / "bank"  # the layout of earlier versions' .old directories
+    if old.is_dir():
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(old / META)
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def _complete_bank(path: Path) -> bool:
+    from .reader import _BankData
+
+    try:
+        _BankData(path, leftover_ok=True)
+    except ValueError:
+        return False
+    return True
+
+
+def recover(out: str | os.PathLike[str]) -> list[str]:
+    """Clean up after interrupted builds and splits of the bank at ``out``; return what was done.
+
+    If ``out`` is missing and an interrupted rebuild's replaced bank is complete, it is put back
+    at ``out``. Every other leftover of a process that is no longer running is removed. The
+    leftovers of running processes (and of other machines) are left alone.
+    """
+    out = Path(out)
+    done = []
+    for item in leftovers(out):
+        if item.active:
+            continue
+        if item.kind == "old" and not out.exists():
+            inner = item.path / "bank" if (item.path / "bank").is_dir() else item.path
+            if _complete_bank(inner):
+                with contextlib.suppress(OSError):
+                    os.rename(inner, out)
+                    done.append(f"restored the previous bank from {item.path}")
+        if item.kind == "split":
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(item.path)
+        else:
+            _discard(item.path)
+        done.append(f"removed {item.path}")
+    return done
+
+
+# ---------------------------------------------------------------------------------------------
+# Atomic install
+
+
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two directories atomically; return False where the system cannot."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p]
+    renameat2.argtypes += [ctypes.c_uint]
+    rc = renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE)
+    if rc == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _install(tmp: Path, out: Path) -> None:
+    """Put the finished bank ``tmp`` at ``out``; an existing ``out`` is replaced in one step."""
+    if not out.exists():
+        os.rename(tmp, out)
+        return
+    if _exchange(tmp, out):  # tmp now holds the old bank
+        _fsync(out.parent)
+        _discard(tmp)
+        return
+    old = out.parent / f".{out.name}.old-{_tag()}"
+    os.rename(out, old)
+    try:
+        os.rename(tmp, out)
+    except BaseException:
+        os.rename(old, out)
+        raise
+    _fsync(out.parent)
+    _discard(old)
+
+
+def _make_dir(path: Path) -> None:
+    """Create a directory with the umask's permissions."""
+    os.mkdir(path, 0o777)
+
+
+# ---------------------------------------------------------------------------------------------
+# The writer
+
+
+class BankWriter:
+    """Builds a bank in a temporary directory beside ``out``; :meth:`commit` puts it in place.
+
+    Use as a context manager: leaving the block with an exception removes the temporary
+    directory and leaves ``out`` untouched.
+
+    Parameters
+    ----------
+    out : str or os.PathLike
+        The bank directory to create or replace. If it exists it must be empty or a bank this
+        library wrote (its ``bank.json`` names the format) holding only a bank's files;
+        anything else is never touched.
+    source : str
+        Source name written to ``bank.json`` (e.g. ``"voc2012"``).
+    options : dict, optional
+        Build options recorded in ``bank.json`` (JSON-serialisable, deterministic).
+
+    Notes
+    -----
+    The build id (in ``bank.json`` and the pixel file's header) is a BLAKE2b hash of the pixels
+    and the manifest as built: two builds share it only when their contents are the same.
+
+    Raises
+    ------
+    BankWriteError
+        If ``out`` is something else than an empty directory or a bank, or cannot be written.
+    """
+
+    def __init__(
+        self, out: str | os.PathLike[str], source: str, options: Mapping[str, Any] | None = None
+    ) -> None:
+        self.out = Path(out)
+        check_target(self.out)
+        try:
+            self.out.parent.mkdir(parents=True, exist_ok=True)
+            self.recovered = recover(self.out)
+            check_target(self.out)  # a restored bank is a bank: still fine
+            self.source, self.options = source, dict(options or {})
+            self._hash = hashlib.blake2b(digest_size=16)
+            self.tmp = self.out.parent / f".{self.out.name}.partial-{_tag()}"
+            _make_dir(self.tmp)
+            self._pixels = open(self.tmp / PIXELS, "xb")
+            self._pixels.write(npy_header(0, None))
+        except OSError as e:
+            raise BankWriteError(f"cannot write a bank at {str(self.out)!r}: {e}") from e
+        self.rows: list[dict[str, Any]] = []
+        self._ids: set[str] = set()
+        self.offset = 0
+        self.closed = False
+
+    def add(
+        self,
+        *,
+        segment_id: str,
+        image_id: str,
+        object_index: int,
+        class_name: str,
+        box: tuple[int, int, int, int],
+        area: int,
+        rgba: np.ndarray,
+        split: str = "",
+    ) -> bool:
+        """Append one segment; return False (and store nothing) if it has no opaque pixel.
+
+        ``rgba`` is a uint8 (H, W, 4) array; the derived columns (``opaque``, anchor,
+        ``inradius``) are computed here.
+        """
+        if self.closed:
+            raise RuntimeError("this BankWriter is closed")
+        if rgba.dtype != np.uint8 or rgba.ndim != 3 or rgba.shape[2] != 4:
+            raise ValueError(f"rgba must be uint8 (H, W, 4); got {rgba.dtype} {rgba.shape}")
+        if segment_id in self._ids:
+            raise ValueError(f"duplicate segment_id {segment_id!r}")
+        opaque, ax, ay, inradius = segment_geometry(rgba[..., 3])
+        if opaque == 0:
+            return False
+        h, w = rgba.shape[:2]
+        data = np.ascontiguousarray(rgba).tobytes()
+        self._hash.update(data)
+        try:
+            self._pixels.write(data)
+        except OSError as e:
+            raise BankWriteError(f"cannot write {self.tmp / PIXELS}: {e}") from e
+        self.rows.append(
+            {
+                "segment_id": segment_id,
+                "source": self.source,
+                "image_id": image_id,
+                "object_index": int(object_index),
+                "class_name": class_name,
+                "x0": int(box[0]),
+                "y0": int(box[1]),
+                "x1": int(box[2]),
+                "y1": int(box[3]),
+                "height": h,
+                "width": w,
+                "area": int(area),
+                "split": split,
+                "offset": self.offset,
+                "opaque": opaque,
+                "anchor_x": ax,
+                "anchor_y": ay,
+                "inradius": f"{inradius:.3f}",
+            }
+        )
+        self._ids.add(segment_id)
+        self.offset += h * w * 4
+        return True
+
+    def commit(self, report: Mapping[str, Any] | None = None) -> Path:
+        """Finish the files, write the marker last and put the bank in place; return its path."""
+        if self.closed:
+            raise RuntimeError("this BankWriter is closed")
+        try:
+            manifest = manifest_bytes(self.rows)
+            self._hash.update(manifest)
+            self.build = self._hash.hexdigest()
+            f = self._pixels
+            f.seek(0)
+            f.write(npy_header(self.offset, self.build))
+            f.flush()
+            os.fsync(f.fileno())
+            f.close()
+            (self.tmp / MANIFEST).write_bytes(manifest)
+            if report is not None:
+                (self.tmp / REPORT).write_text(dumps(report), encoding="utf-8")
+            meta = {
+                "format": FORMAT,
+                "version": VERSION,
+                "build": self.build,
+                "count": len(self.rows),
+                "nbytes": self.offset,
+                "source": self.source,
+                "options": self.options,
+            }
+            for name in (MANIFEST, REPORT):
+                if (self.tmp / name).exists():
+                    _fsync(self.tmp / name)
+            (self.tmp / META).write_text(dumps(meta), encoding="utf-8")  # last: the marker
+            _fsync(self.tmp / META)
+            _fsync(self.tmp)
+            check_target(self.out)  # nothing else appeared there meanwhile
+            _install(self.tmp, self.out)
+            _fsync(self.out.parent)
+        except OSError as e:
+            self.abort()
+            raise BankWriteError(f"cannot write the bank {str(self.out)!r}: {e}") from e
+        except BaseException:
+            self.abort()
+            raise
+        self.closed = True
+        return self.out
+
+    def abort(self) -> None:
+        """Drop the temporary directory; ``out`` is left as it was."""
+        if self.closed:
+            return
+        self.closed = True
+        with contextlib.suppress(OSError):
+            self._pixels.close()
+        _discard(self.tmp)
+
+    def __enter__(self) -> BankWriter:
+        return self
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        if not self.closed:
+            self.abort()
+
+
+def check_target(out: Path) -> None:
+    """Raise :class:`BankWriteError` unless ``out`` is absent, an empty directory or a bank.
+
+    A bank is recognised by its marker only (``bank.json`` naming the format), and may hold
+    nothing but a bank's files and the temporary manifests of interrupted splits.
+    """
+    if not out.exists() and not out.is_symlink():
+        return
+    if out.is_symlink() or not out.is_dir():
+        raise BankWriteError(f"--out {str(out)!r} exists and is not a directory; not replacing it")
+    try:
+        names = os.listdir(out)
+    except OSError as e:
+        raise BankWriteError(f"cannot read --out {str(out)!r}: {e}") from e
+    if not names:
+        return
+    if not has_marker(out):
+        raise BankWriteError(
+            f"--out {str(out)!r} exists and is not a segment bank (no {META} naming the format "
+            f"{FORMAT!r}); refusing to replace it (choose a new directory)"
+        )
+    foreign = sorted(n for n in names if n not in BANK_FILES and not _SPLIT_TMP.fullmatch(n))
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+        raise BankWriteError(
+            f"--out {str(out)!r} is a segment bank but also holds other files ({shown}); "
+            "refusing to replace it (move them out first)"
+        )
+
+
+def segment_geometry(alpha: np.ndarray) -> tuple[int, int, int, float]:
+    """Return ``(opaque, anchor_x, anchor_y, inradius)`` of a segment's alpha channel.
+
+    ``opaque`` counts pixels with alpha >= 128; the anchor is the opaque pixel farthest from
+    any non-opaque pixel or the border (the first in row-major order on ties), and
+    ``inradius`` that distance in pixels. Objects scaled about the anchor keep a solid disk
+    around it, so a large enough scale covers any box containing the anchor.
+    """
+    opaque_mask = (alpha >= OPAQUE).astype(np.uint8)
+    opaque = cv2.countNonZero(opaque_mask)
+    if opaque == 0:
+        return 0, 0, 0, 0.0
+    from scipy import ndimage
+
+    # Exact and deterministic (OpenCV's precise transform varies in the last bits with the
+    # thread count, which would move the anchor between tied pixels).
+    padded = cv2.copyMakeBorder(opaque_mask, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    dist = ndimage.distance_transform_edt(padded)[1:-1, 1:-1]
+    k = int(np.argmax(dist))
+    ay, ax = divmod(k, alpha.shape[1])
+    return opaque, ax, ay, float(dist[ay, ax])
