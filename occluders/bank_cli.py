@@ -8,7 +8,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .bank import REPORT, BuildError, BuildReport, SegmentBank, format_counts, split_bank
+from .bank import (
+    REPORT,
+    BankError,
+    BuildError,
+    BuildReport,
+    SegmentBank,
+    format_counts,
+    leftovers,
+    split_bank,
+)
 
 
 def _add_build_options(
@@ -99,6 +108,8 @@ def _finish(run, args: argparse.Namespace) -> int:
         for f, reason in report.problems:
             print(f"  {f}: {reason}", file=sys.stderr)
     print(f"wrote {args.out}: " + report.summary().splitlines()[0])
+    if report.problems:
+        print(f"{len(report.problems)} input file(s) skipped (listed on stderr)")
     if report.skipped:
         parts = ", ".join(f"{r}: {n}" for r, n in sorted(report.skipped.items()))
         print(f"objects skipped by rule: {parts}")
@@ -170,7 +181,13 @@ def _run_from_folder(args: argparse.Namespace) -> int:
 
 
 def _run_info(args: argparse.Namespace) -> int:
-    bank = SegmentBank(args.bank)
+    found = leftovers(args.bank)
+    try:
+        bank = SegmentBank(args.bank)
+    except BankError as e:
+        if found:
+            e.args = (f"{e} ({len(found)} leftover(s) of interrupted builds beside it)",)
+        raise
     meta = bank.meta
     print(f"bank {bank.path}: {len(bank)} segments from {meta.get('source', '?')}")
     print(f"pixels: {meta['nbytes'] / 2**20:.1f} MiB (RGBA uint8)")
@@ -180,10 +197,21 @@ def _run_info(args: argparse.Namespace) -> int:
     if report.is_file():
         import json
 
-        data = json.loads(report.read_text(encoding="utf-8"))
-        if data.get("problem_files"):
-            print(f"{data['problem_files']} input file(s) were skipped as missing or corrupt")
+        try:
+            data = json.loads(report.read_text(encoding="utf-8"))
+            skipped = data.get("problem_files") if isinstance(data, dict) else None
+        except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
+            print(f"{report} cannot be read ({type(e).__name__}); the bank itself is fine")
+        else:
+            if skipped:
+                print(f"{skipped} input file(s) were skipped as missing or corrupt")
+    for item in found:
+        state = "its process is still running" if item.active else "removed by the next build"
+        print(f"leftover of an interrupted {_LEFTOVER_KIND[item.kind]}: {item.path} ({state})")
     return 0
+
+
+_LEFTOVER_KIND = {"partial": "build", "old": "rebuild (the replaced bank)", "split": "split"}
 
 
 def _run_split(args: argparse.Namespace) -> int:

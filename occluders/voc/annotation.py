@@ -70,8 +70,8 @@ def _flag(element: ET.Element, tag: str) -> bool:
         return False
     try:
         return int(float(text.strip())) != 0
-    except ValueError:
-        raise AnnotationError(f"<{tag}> must be 0 or 1; got {text.strip()!r}") from None
+    except (ValueError, OverflowError):  # not a number, NaN, or +-inf / 1e400
+        raise AnnotationError(f"<{tag}> must be 0 or 1; got {text.strip()[:40]!r}") from None
 
 
 def parse_annotation(data: bytes, image_id: str) -> VocAnnotation:

@@ -19,6 +19,8 @@ class Devkit(ABC):
     """Files of one VOC year, addressed by paths relative to its ``VOC2012`` folder."""
 
     description: str
+    rejected: tuple[tuple[str, str], ...] | list[tuple[str, str]] = ()
+    """Files of the source left out before extraction (``(name, reason)``), for the report."""
 
     @abstractmethod
     def annotation_ids(self) -> list[str]:
@@ -68,6 +70,19 @@ class TarDevkit(Devkit):
                 "(VOCtrainval_11-May-2012.tar) is uncompressed: pass it as is, or unpack a "
                 "compressed archive first"
             ) from None
+        self.rejected: list[tuple[str, str]] = []
+        """Members left out (``(name, reason)``), for the build report."""
+        safe = []
+        for m in members:
+            parts = m.name.split("/")
+            if m.name.startswith("/") or ".." in parts or "\\" in m.name:
+                if m.isfile():
+                    self.rejected.append(
+                        (f"{path.name}:{m.name}", "unsafe member name (absolute or with '..')")
+                    )
+            else:
+                safe.append(m)
+        members = safe
         prefixes = sorted(
             {
                 m.name[: m.name.rindex("Annotations/")]

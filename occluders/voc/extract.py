@@ -142,6 +142,8 @@ def extract_image(devkit: Devkit, rules: VocRules, source: str, image_id: str) -
         return problem(xml_rel, "missing file")
     except (OSError, AnnotationError) as e:
         return problem(xml_rel, str(e))
+    except Exception as e:  # any failure of one file skips that file
+        return problem(xml_rel, f"{type(e).__name__}: {e}")
     if not ann.segmented:
         if ann.objects:
             res.skipped["image not segmented"] += len(ann.objects)
@@ -160,8 +162,8 @@ def extract_image(devkit: Devkit, rules: VocRules, source: str, image_id: str) -
         labels = _read_labels(devkit, png_rel)
     except FileNotFoundError:
         return problem(png_rel, "missing file")
-    except (OSError, ValueError, SyntaxError) as e:
-        return problem(png_rel, f"unreadable PNG: {e}")
+    except Exception as e:  # corrupt, or a decompression bomb
+        return problem(png_rel, f"unreadable PNG: {type(e).__name__}: {e}")
     masks = []
     for obj in kept:
         mask = labels == obj.index + 1  # 255 is VOC's void band: no object's pixels
@@ -179,8 +181,8 @@ def extract_image(devkit: Devkit, rules: VocRules, source: str, image_id: str) -
         rgb = _read_rgb(devkit, jpg_rel)
     except FileNotFoundError:
         return problem(jpg_rel, "missing file")
-    except (OSError, ValueError, SyntaxError) as e:
-        return problem(jpg_rel, f"unreadable JPEG: {e}")
+    except Exception as e:  # corrupt, or a decompression bomb
+        return problem(jpg_rel, f"unreadable JPEG: {type(e).__name__}: {e}")
     if rgb.shape[:2] != labels.shape:
         return problem(
             png_rel,
@@ -188,6 +190,15 @@ def extract_image(devkit: Devkit, rules: VocRules, source: str, image_id: str) -
             f"{rgb.shape[1]}x{rgb.shape[0]}",
         )
     options = rules.cut_options()
+    try:
+        _cut_all(res, masks, rgb, options, source, image_id)
+    except Exception as e:
+        return problem(jpg_rel, f"cannot cut its objects: {type(e).__name__}: {e}")
+    res.used = True
+    return res
+
+
+def _cut_all(res, masks, rgb, options, source: str, image_id: str) -> None:
     for obj, mask, area in masks:
         cut = cut_segment(rgb, mask.view(np.uint8), options)
         if cut is None:  # pragma: no cover (area > 0 above)
@@ -196,8 +207,6 @@ def extract_image(devkit: Devkit, rules: VocRules, source: str, image_id: str) -
         res.cuts.append(
             _Cut(f"{source}/{image_id}/{obj.index}", image_id, obj.index, obj.name, box, area, rgba)
         )
-    res.used = True
-    return res
 
 
 def _source_name(devkit: Devkit) -> str:
@@ -255,4 +264,5 @@ def extract_voc(
         progress=progress,
         strict=strict,
         desc=f"extracting {source}",
+        problems=getattr(devkit, "rejected", ()),
     )
