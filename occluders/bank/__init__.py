@@ -61,7 +61,15 @@ from .format import (
 )
 from .reader import SegmentBank, as_bank
 from .split import assign_split, format_counts, split_bank
-from .writer import BankWriteError, BankWriter, Leftover, leftovers, recover, segment_geometry
+from .writer import (
+    BankWriteError,
+    BankWriter,
+    Leftover,
+    leftovers,
+    recover,
+    restore,
+    segment_geometry,
+)
 
 __all__ = [
     "COLUMNS",
@@ -96,6 +104,7 @@ __all__ = [
     "manifest_bytes",
     "mask_box",
     "recover",
+    "restore",
     "run_guarded",
     "segment_geometry",
     "soft_alpha",

@@ -82,7 +82,13 @@ class _BankData:
         for attempt in range(3):
             try:
                 dfd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-            except (FileNotFoundError, NotADirectoryError):
+            except FileNotFoundError:
+                from .writer import restore  # an interrupted rebuild may have moved it aside
+
+                if attempt < 2 and restore(path):
+                    continue
+                raise BankError(f"no segment bank at {str(path)!r}: not a directory") from None
+            except NotADirectoryError:
                 raise BankError(f"no segment bank at {str(path)!r}: not a directory") from None
             except OSError as e:
                 raise BankError(f"cannot open the segment bank {str(path)!r}: {e}") from None

@@ -166,6 +166,29 @@ def _complete_bank(path: Path) -> bool:
     return True
 
 
+def restore(out: str | os.PathLike[str]) -> bool:
+    """Put back the bank an interrupted rebuild moved aside, if ``out`` is missing.
+
+    Only the fallback install (where directories cannot be exchanged) moves a bank aside; a kill
+    between its two renames leaves ``out`` missing and the complete previous bank in
+    ``.OUT.old-*``. Return whether a bank was put back. Opening a missing bank calls this.
+    """
+    out = Path(out)
+    for item in leftovers(out):
+        if out.exists():
+            return False
+        if item.kind != "old" or item.active:
+            continue
+        inner = item.path / "bank" if (item.path / "bank").is_dir() else item.path
+        if _complete_bank(inner):
+            try:
+                os.rename(inner, out)
+            except OSError:
+                continue
+            return True
+    return False
+
+
 def recover(out: str | os.PathLike[str]) -> list[str]:
     """Clean up after interrupted builds and splits of the bank at ``out``; return what was done.
 
@@ -175,15 +198,11 @@ def recover(out: str | os.PathLike[str]) -> list[str]:
     """
     out = Path(out)
     done = []
+    if not out.exists() and restore(out):
+        done.append(f"restored the previous bank at {out}")
     for item in leftovers(out):
         if item.active:
             continue
-        if item.kind == "old" and not out.exists():
-            inner = item.path / "bank" if (item.path / "bank").is_dir() else item.path
-            if _complete_bank(inner):
-                with contextlib.suppress(OSError):
-                    os.rename(inner, out)
-                    done.append(f"restored the previous bank from {item.path}")
         if item.kind == "split":
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(item.path)

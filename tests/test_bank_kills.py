@@ -1,0 +1,150 @@
+"""Builds and splits killed at every step: the bank is the old one or the new one, never a mix.
+
+Each run is a subprocess whose k-th step of the install (or the split) sends it SIGKILL; k goes
+up until a run finishes. After every kill the bank opens as one of the two builds, no leftover
+opens as a bank, and the next build or split removes the leftovers.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import vocgen
+
+from occluders.bank import BankError, SegmentBank, leftovers, split_bank
+from occluders.voc import VocRules, extract_voc
+
+_KILLER = """
+    import json, os, shutil, signal, sys
+    import occluders.bank.split as S
+    import occluders.bank.writer as W
+    from occluders.cli import main
+
+    k, mode, argv = int(sys.argv[1]), sys.argv[2], json.loads(sys.argv[3])
+    count = 0
+
+    def step():
+        global count
+        count += 1
+        if count == k:
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    def wrap(mod, name):
+        f = getattr(mod, name)
+
+        def g(*a, **kw):
+            step()
+            return f(*a, **kw)
+
+        setattr(mod, name, g)
+
+    if mode == "no-exchange":  # the fallback of file systems that cannot exchange directories
+        W._exchange = lambda a, b: False
+    for name in ("_fsync", "_exchange", "_discard"):
+        wrap(W, name)
+    wrap(S, "_fsync")
+    for name in ("rename", "replace"):
+        wrap(os, name)
+    rmtree = shutil.rmtree
+
+    def half_rmtree(path, *a, **kw):  # killed in the middle of a removal
+        files = sorted(p for p in os.listdir(path) if os.path.isfile(os.path.join(path, p)))
+        for p in files[: len(files) // 2]:
+            os.unlink(os.path.join(path, p))
+        step()
+        return rmtree(path, *a, **kw)
+
+    shutil.rmtree = half_rmtree
+    code = main(argv)
+    print("finished", count)
+    sys.exit(code)
+"""
+
+
+def _kill_at(k: int, mode: str, argv: list[str]) -> bool:
+    """Run ``occluders argv`` killed at step k; return True if it finished instead."""
+    proc = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(_KILLER), str(k), mode, json.dumps(argv)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    if proc.returncode == -9:
+        return False
+    assert proc.returncode == 0 and "finished" in proc.stdout, (k, proc.returncode, proc.stderr)
+    return True
+
+
+def _check_state(out: Path, builds: set[str]) -> None:
+    for item in leftovers(out):
+        assert not item.active
+        if item.path.is_dir():
+            with pytest.raises(BankError):
+                SegmentBank(item.path)
+    bank = SegmentBank(out)  # puts back a bank an interrupted fallback install moved aside
+    assert bank.meta["build"] in builds
+    assert len(list(bank)) == len(bank)
+
+
+@pytest.fixture(scope="module")
+def small_devkit(tmp_path_factory):
+    root = tmp_path_factory.mktemp("voc")
+    vocgen.make_devkit(root, 3, seed=4, special=False)
+    return root
+
+
+@pytest.mark.parametrize("mode", ["exchange", "no-exchange"])
+def test_extract_killed_at_every_install_step(small_devkit, tmp_path, mode):
+    out = tmp_path / "bank"
+    old = extract_voc(small_devkit, out, VocRules(scale=1.0), workers=1)
+    assert old.segments > 0
+    old_build = SegmentBank(out).meta["build"]
+    probe = tmp_path / "probe"
+    extract_voc(small_devkit, probe, VocRules(scale=0.5), workers=1)
+    new_build = SegmentBank(probe).meta["build"]
+    argv = ["voc", "extract", str(small_devkit), "--out", str(out), "--workers", "1"]
+    argv += ["--scale", "0.5", "--no-progress"]
+    kills = 0
+    for k in range(1, 40):
+        finished = _kill_at(k, mode, argv)
+        _check_state(out, {old_build, new_build})
+        if finished:
+            break
+        kills += 1
+        if SegmentBank(out).meta["build"] == new_build:  # back to the old bank for the next k
+            extract_voc(small_devkit, out, VocRules(scale=1.0), workers=1)
+            assert leftovers(out) == []
+    else:
+        raise AssertionError("the extraction never finished")
+    assert kills >= 6
+    assert SegmentBank(out).meta["build"] == new_build
+    assert leftovers(out) == []
+
+
+def test_split_killed_at_every_step(small_devkit, tmp_path):
+    out = tmp_path / "bank"
+    extract_voc(small_devkit, out, VocRules(scale=1.0), workers=1)
+    before = (out / "manifest.csv").read_bytes()
+    build = SegmentBank(out).meta["build"]
+    kills = 0
+    for k in range(1, 20):
+        finished = _kill_at(k, "exchange", ["bank", "split", str(out), "--seed", "3"])
+        _check_state(out, {build})
+        manifest = (out / "manifest.csv").read_bytes()
+        splits = set(SegmentBank(out).column("split").tolist())
+        assert manifest == before or splits <= {"train", "test"}  # the old manifest or the new
+        if finished:
+            break
+        kills += 1
+    else:
+        raise AssertionError("the split never finished")
+    assert kills >= 2
+    stray = out / ".manifest.csv.x1y2z3.csv"  # an older version's temporary manifest
+    stray.write_text("half")
+    split_bank(out, seed=3)
+    assert not stray.exists() and leftovers(out) == []
