@@ -292,7 +292,12 @@ def corruptions() -> Iterator[tuple[str, str, tuple[int, str] | None, Mutate]]:
     for pos in (0, 1, 5, 6, 7, 8, 9, 10, 12, 20, 40, 55, 60, 126, 127):
         yield f"header byte {pos} flipped", p, None, flip_byte(pos)
     yield "pixels truncated by 1", p, None, resize_pixels(-1)
-    yield "pixels truncated to the header", p, None, resize_pixels(-sum(h * w * 4 for h, w in SIZES))
+    yield (
+        "pixels truncated to the header",
+        p,
+        None,
+        resize_pixels(-sum(h * w * 4 for h, w in SIZES)),
+    )
     yield "pixels extended", p, None, resize_pixels(7)
     d = "{'descr': %s, 'fortran_order': %s, 'shape': %s, }"
     yield "dtype <u2", p, None, replace_header(d % ("'<u2'", "False", "(2,)"))

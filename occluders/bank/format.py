@@ -10,7 +10,8 @@ import csv
 import io
 import json
 import re
-from collections.abc import Iterable, Mapping
+import warnings
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -109,7 +110,6 @@ _HEADER_RE = re.compile(
 _BUILD_RE = re.compile(r"[0-9a-f]{32}")
 # 18 digits at most: every accepted integer fits int64, and so do sums of two of them.
 _INT_RE = re.compile(r"-?(?:0|[1-9]\d{0,17})")
-_FLOAT_RE = re.compile(r"(?:0|[1-9]\d{0,8})(?:\.\d{1,9})?")
 
 
 class BankError(ValueError):
@@ -261,63 +261,186 @@ def parse_manifest(raw: bytes, count: int, where: str) -> dict[str, np.ndarray]:
     """Return the manifest's columns (text as ``str`` arrays, numbers as int64 / float64).
 
     Checks the structure and each column's syntax; :func:`check_columns` checks the values.
+    A manifest without quoted fields (what :class:`~occluders.bank.BankWriter` writes for
+    ordinary ids and class names) is split and converted in numpy, a few operations per
+    column group; any other goes through the ``csv`` module, and so does locating a bad field.
     """
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise BankError(f"cannot read {where}: not UTF-8 ({e})") from None
-    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
-    try:
-        header = next(reader, None)
-        if header is None:
-            raise BankError(f"{where} is empty (no header row)")
-        rows = list(reader)
-    except csv.Error as e:
-        raise BankError(f"{where}, line {reader.line_num}: {e}") from None
+    if not text:
+        raise BankError(f"{where} is empty (no header row)")
+    grid = _Grid.of(raw) if b'"' not in raw and b"\r" not in raw else None
+    if grid is not None:
+        header, nrows = grid.header, grid.nrows
+    else:
+        header, rows = _read_csv(text, where)
+        nrows = len(rows)
+        for i, row in enumerate(rows):
+            if len(row) != len(header):
+                why = f"{len(row)} fields, expected {len(header)}"
+                raise BankError(f"{where}, row {i} (line {i + 2}): {why}")
     missing = [c for c in COLUMNS if c not in header]
     if missing:
         raise BankError(f"{where} lacks the column(s) {', '.join(missing)}")
     if len(set(header)) != len(header):
         raise BankError(f"{where}: the header repeats a column name")
-    if len(rows) != count:
-        raise BankError(f"{where} has {len(rows)} rows but {META} says {count} segments")
-    n = len(header)
-    for i, row in enumerate(rows):
-        if len(row) != n:
-            raise BankError(f"{where}, row {i} (line {i + 2}): {len(row)} fields, expected {n}")
-    by_name = dict(zip(header, zip(*rows, strict=True), strict=True)) if rows else {}
+    if nrows != count:
+        raise BankError(f"{where} has {nrows} rows but {META} says {count} segments")
+    if nrows == 0:
+        empty = {c: np.zeros(0, np.int64) for c in _INT_COLUMNS}
+        empty.update({c: np.zeros(0, "<U1") for c in _TEXT_COLUMNS})
+        empty["inradius"] = np.zeros(0, np.float64)
+        return {c: empty[c] for c in COLUMNS}
+    if grid is not None:
+        cols = grid.parse()
+        if cols is not None:
+            return cols
+        rows = grid.rows(text)
+    by_name = {name: [row[j] for row in rows] for j, name in enumerate(header)}
+    return _parse_strings(by_name, where)
+
+
+class _Grid:
+    """An unquoted CSV whose rows all have the header's number of fields, as bytes."""
+
+    def __init__(self, b: np.ndarray, seps: np.ndarray, n: int, header: list[str]) -> None:
+        self.b, self.seps, self.n, self.header = b, seps, n, header
+        self.nrows = len(seps) // n - 1
+        self._column: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, raw: bytes) -> _Grid | None:
+        """Return the grid of ``raw``, or None if it is not a plain CSV of equal rows."""
+        if not raw.endswith(b"\n"):
+            return None
+        b = np.frombuffer(raw, np.uint8)
+        seps = np.flatnonzero((b == 44) | (b == 10))
+        line_end = b[seps] == 10
+        first_end = int(seps[np.argmax(line_end)])
+        n = int(np.count_nonzero(b[:first_end] == 44)) + 1
+        # Every row has n fields: every n-th separator, and only those, ends a line.
+        if len(seps) != n * int(line_end.sum()) or not line_end[n - 1 :: n].all():
+            return None
+        if max(int(seps[0]), int(np.diff(seps).max(initial=0))) > MAX_FIELD_BYTES:
+            return None  # the csv module names the line
+        return cls(b, seps, n, raw[:first_end].decode("utf-8").split(","))
+
+    def select(self, names: Sequence[str]) -> bytes:
+        """Return the fields of the columns ``names`` (header order), row after row, "," joined."""
+        if self._column is None:  # the column of each byte (a separator: of the field it ends)
+            n, seps = self.n, self.seps
+            per_field = np.tile(np.arange(n, dtype=np.uint16), len(seps) // n)
+            per_field[:n] = n  # the header: no column
+            lengths = np.diff(seps, prepend=-1)  # each field's bytes and its separator
+            self._column = np.repeat(per_field, lengths)
+        wanted = np.zeros(self.n + 1, np.bool_)
+        wanted[[self.header.index(c) for c in names]] = True
+        out = self.b[wanted[self._column]]
+        out[out == 10] = 44
+        return out[:-1].tobytes()
+
+    def parse(self) -> dict[str, np.ndarray] | None:
+        """Return the columns, or None if a numeric field is malformed."""
+        ints_order = [c for c in self.header if c in _INT_COLUMNS]
+        ints = _parse_ints(self.select(ints_order), len(ints_order) * self.nrows)
+        radius = _parse_floats(self.select(["inradius"]), self.nrows)
+        if ints is None or radius is None:
+            return None
+        ints = ints.reshape(self.nrows, len(ints_order))
+        out = {c: np.ascontiguousarray(ints[:, k]) for k, c in enumerate(ints_order)}
+        out["inradius"] = radius
+        text_order = [c for c in self.header if c in _TEXT_COLUMNS]
+        texts = self.select(text_order).decode("utf-8").split(",")
+        for k, c in enumerate(text_order):
+            out[c] = np.array(texts[k :: len(text_order)], dtype=np.str_)
+        return {c: out[c] for c in COLUMNS}
+
+    def rows(self, text: str) -> list[list[str]]:
+        """Return the rows as lists of strings (the slow path)."""
+        return [line.split(",") for line in text[:-1].split("\n")[1:]]
+
+
+def _parse_strings(by_name: dict[str, list[str]], where: str) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
-    for name in COLUMNS:
-        values: tuple[str, ...] = by_name.get(name, ())
-        if name in _INT_COLUMNS:
-            joined = "\n".join(values)
-            if values and not _fullmatch_lines(_INT_RE, joined):
-                i = next(k for k, v in enumerate(values) if not _INT_RE.fullmatch(v))
-                raise _bad(
-                    where,
-                    i,
-                    name,
-                    f"must be an integer of at most 18 digits; got {values[i][:40]!r}",
-                )
-            out[name] = np.array(list(map(int, values)), np.int64)
-        elif name == "inradius":
-            if values and not _fullmatch_lines(_FLOAT_RE, "\n".join(values)):
-                i = next(k for k, v in enumerate(values) if not _FLOAT_RE.fullmatch(v))
-                raise _bad(
-                    where,
-                    i,
-                    name,
-                    f"must be a plain non-negative decimal number; got {values[i][:40]!r}",
-                )
-            out[name] = np.array(list(map(float, values)), np.float64)
-        else:
-            out[name] = np.array(values, dtype=np.str_) if values else np.zeros(0, "<U1")
-    return out
+    for name in _INT_COLUMNS:
+        values = by_name[name]
+        for i, v in enumerate(values):
+            if not _INT_RE.fullmatch(v):
+                why = f"must be an integer of at most 18 digits; got {v[:40]!r}"
+                raise _bad(where, i, name, why)
+        out[name] = np.array(list(map(int, values)), np.int64)
+    values = by_name["inradius"]
+    for i, v in enumerate(values):
+        if not _is_float(v):
+            raise _bad(where, i, "inradius", f"must be a number; got {v[:40]!r}")
+    out["inradius"] = np.array(list(map(float, values)), np.float64)
+    for name in _TEXT_COLUMNS:
+        out[name] = np.array(by_name[name], dtype=np.str_)
+    return {c: out[c] for c in COLUMNS}
 
 
-def _fullmatch_lines(pattern: re.Pattern[str], joined: str) -> bool:
-    # One regular expression over the whole column: every line must match.
-    return re.fullmatch(f"(?:{pattern.pattern})(?:\\n(?:{pattern.pattern}))*", joined) is not None
+def _read_csv(text: str, where: str) -> tuple[list[str], list[list[str]]]:
+    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
+    try:
+        header = next(reader, None)
+        if header is None:
+            raise BankError(f"{where} is empty (no header row)")
+        return header, list(reader)
+    except csv.Error as e:
+        raise BankError(f"{where}, line {reader.line_num}: {e}") from None
+
+
+_FLOAT_BYTES = np.zeros(256, np.bool_)
+_FLOAT_BYTES[list(b"0123456789.,-+eE")] = True
+
+
+def _parse_ints(joined: bytes, count: int) -> np.ndarray | None:
+    """Parse ``count`` comma-separated integers; None if any is not in canonical form.
+
+    Canonical: decimal digits only, at most 18 (so that values and their sums fit int64), an
+    optional leading ``-``, no leading zero, no ``-0``.
+    """
+    b = np.frombuffer(joined, np.uint8)
+    digit, comma, minus = (b - 48) < 10, b == 44, b == 45  # uint8: b < 48 wraps around
+    if not (digit | comma | minus).all():
+        return None
+    starts = np.concatenate(([0], np.flatnonzero(comma) + 1))
+    ends = np.concatenate((np.flatnonzero(comma), [len(b)]))
+    if len(starts) != count or (ends <= starts).any():
+        return None
+    neg = minus[starts]
+    first = starts + neg  # the first digit
+    width = ends - first
+    if (width < 1).any() or (width > 18).any() or int(minus.sum()) != int(neg.sum()):
+        return None  # empty, too long, or a "-" elsewhere than first
+    if ((b[np.minimum(first, len(b) - 1)] == 48) & ((width > 1) | neg)).any():
+        return None  # a leading zero, or "-0"
+    out = np.fromstring(joined, dtype=np.int64, sep=",")
+    return out if out.size == count else None
+
+
+def _parse_floats(joined: bytes, count: int) -> np.ndarray | None:
+    """Parse ``count`` comma-separated decimal numbers; None if any is not one."""
+    b = np.frombuffer(joined, np.uint8)
+    if not _FLOAT_BYTES[b].all() or int((b == 44).sum()) != count - 1:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)  # numpy's warning for bad text
+        try:
+            out = np.fromstring(joined, dtype=np.float64, sep=",")
+        except (ValueError, DeprecationWarning):
+            return None
+    return out if out.size == count else None
+
+
+def _is_float(v: str) -> bool:
+    try:
+        float(v)
+    except ValueError:
+        return False
+    return True
 
 
 def check_columns(cols: dict[str, np.ndarray], nbytes: int, where: str) -> None:
