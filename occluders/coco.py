@@ -133,7 +133,7 @@ def _image_task(
     except FileNotFoundError:
         res.problems.append((file_name, "missing file"))
         return res
-    except (OSError, ValueError, SyntaxError) as e:
+    except Exception as e:  # corrupt, truncated, or a decompression bomb
         res.problems.append((file_name, f"unreadable image: {e}"))
         return res
     h, w = rgb.shape[:2]

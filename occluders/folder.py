@@ -76,7 +76,7 @@ def _cutout_task(root: Path, rules: FolderRules, rel: str) -> TaskResult:
     except FileNotFoundError:
         res.problems.append((rel, "missing file"))
         return res
-    except (OSError, ValueError, SyntaxError) as e:
+    except Exception as e:  # corrupt, truncated, or a decompression bomb
         res.problems.append(
             (rel, f"unreadable PNG: {e}" if not isinstance(e, ValueError) else str(e))
         )

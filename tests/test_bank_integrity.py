@@ -32,7 +32,7 @@ def test_the_generator_makes_over_100_distinct_corruptions():
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_every_corruption_is_a_bank_error_naming_the_file(good_bank, tmp_path, case):
-    name, file, where, mutate = case
+    _name, file, where, mutate = case
     path = bankgen.copy_bank(good_bank[0], tmp_path / "bank")
     mutate(path)
     with pytest.raises(BankError) as info:
@@ -308,3 +308,22 @@ def test_a_bank_moved_aside_by_an_interrupted_rebuild_is_restored(tmp_path):
     assert any("restored" in line for line in recover(out))
     assert all(np.array_equal(SegmentBank(out)[i], a) for i, a in enumerate(arrays))
     assert not old.exists()
+
+
+def test_a_version_1_bank_still_opens(tmp_path):
+    """Banks of format version 1 have no build id; they open and read as before."""
+    path = tmp_path / "bank"
+    arrays = bankgen.write_bank(path)
+    meta = __import__("json").loads((path / "bank.json").read_text())
+    del meta["build"]
+    meta["version"] = 1
+    (path / "bank.json").write_text(__import__("json").dumps(meta))
+    raw = (path / "pixels.npy").read_bytes()
+    text = f"{{'descr': '|u1', 'fortran_order': False, 'shape': ({len(raw) - 128},), }}"
+    body = text.ljust(117) + "\n"
+    head = b"\x93NUMPY\x01\x00" + len(body).to_bytes(2, "little") + body.encode("latin1")
+    (path / "pixels.npy").write_bytes(head + raw[128:])
+    bank = SegmentBank(path)
+    assert bank.meta["version"] == 1
+    assert all(np.array_equal(bank[i], a) for i, a in enumerate(arrays))
+    assert len(pickle.loads(pickle.dumps(bank))) == len(arrays)

@@ -108,7 +108,7 @@ def test_a_bad_file_is_skipped_named_and_counted(clean, tmp_path, case, capsys):
 
 
 def test_unsafe_tar_members_are_skipped_and_reported(clean, tmp_path, capsys):
-    root, ids = clean
+    root, _ids = clean
     tar_path = tmp_path / "VOCtrainval_11-May-2012.tar"
     vocgen.make_tar(root, tar_path)
     with tarfile.open(tar_path, "a") as tar:
@@ -146,3 +146,17 @@ def test_any_exception_of_a_worker_skips_its_task(tmp_path, workers):
         ("3", "MemoryError: too big"),
     ]
     assert json.loads((tmp_path / "b" / "report.json").read_text())["problem_files"] == 2
+
+
+def test_a_folder_cutout_declaring_200_mpx_is_skipped(tmp_path, capsys):
+    folder = tmp_path / "cut"
+    (folder / "cls").mkdir(parents=True)
+    Image.new("RGBA", (8, 8), (1, 2, 3, 255)).save(folder / "cls" / "good.png")
+    (folder / "cls" / "bomb.png").write_bytes(_png_declaring(20000, 10000))
+    out = tmp_path / "bank"
+    argv = ["bank", "from-folder", str(folder), "--out", str(out), "--no-progress"]
+    assert main(argv) == 0
+    assert "cls/bomb.png" in capsys.readouterr().err
+    assert len(SegmentBank(out)) == 1
+    shutil.rmtree(out)
+    assert main([*argv, "--strict"]) == 1

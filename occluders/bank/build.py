@@ -134,11 +134,19 @@ def run_guarded(work: Callable[[Any], TaskResult], task: Any) -> TaskResult:
     """
     try:
         result = work(task)
-    except Exception as e:
-        return TaskResult(problems=[(str(task), f"{type(e).__name__}: {e}")])
+    except Exception as e:  # one bad input must never stop the build
+        return TaskResult(problems=[(_task_name(task), f"{type(e).__name__}: {e}")])
     if not isinstance(result, TaskResult):
-        return TaskResult(problems=[(str(task), f"the worker returned {type(result).__name__}")])
+        why = f"the worker returned {type(result).__name__}"
+        return TaskResult(problems=[(_task_name(task), why)])
     return result
+
+
+def _task_name(task: Any) -> str:
+    """Name a task in a report: its first item if it is a tuple (a file name), else itself."""
+    if isinstance(task, tuple | list) and task:
+        task = task[0]
+    return str(task)[:300]
 
 
 class _Guarded:
