@@ -206,7 +206,11 @@ def _run_info(args: argparse.Namespace) -> int:
             if skipped:
                 print(f"{skipped} input file(s) were skipped as missing or corrupt")
     for item in found:
-        state = "its process is still running" if item.active else "removed by the next build"
+        state = (
+            "in use by a running build, or made on another machine: left alone"
+            if item.active
+            else "removed by the next build"
+        )
         print(f"leftover of an interrupted {_LEFTOVER_KIND[item.kind]}: {item.path} ({state})")
     return 0
 
