@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import shutil
 import zipfile
 from collections.abc import Callable, Iterator
@@ -116,6 +117,14 @@ def make_dir(name: str) -> Mutate:
     def mutate(path: Path) -> None:
         (path / name).unlink()
         (path / name).mkdir()
+
+    return mutate
+
+
+def make_fifo(name: str) -> Mutate:
+    def mutate(path: Path) -> None:
+        (path / name).unlink()
+        os.mkfifo(path / name)
 
     return mutate
 
@@ -253,6 +262,7 @@ def corruptions() -> Iterator[tuple[str, str, tuple[int, str] | None, Mutate]]:
     yield "binary manifest", m, None, write_file(m, bytes(range(256)) * 4)
     yield "manifest missing", m, None, remove(m)
     yield "manifest is a directory", m, None, make_dir(m)
+    yield "manifest is a FIFO", m, None, make_fifo(m)
     yield "meta missing", b, None, remove(b)
     yield "meta empty", b, None, write_file(b, b"")
     yield "meta not JSON", b, None, write_file(b, b"{format: bank}")
@@ -263,6 +273,7 @@ def corruptions() -> Iterator[tuple[str, str, tuple[int, str] | None, Mutate]]:
     yield "meta a list", b, None, write_file(b, b"[1, 2]")
     yield "meta over 1 MiB", b, None, write_file(b, b" " * (2 << 20) + b"{}")
     yield "meta is a directory", b, None, make_dir(b)
+    yield "meta is a FIFO", b, None, make_fifo(b)
     yield "format other", b, None, set_meta(format="something-else")
     yield "format missing", b, None, set_meta(format=_DELETE)
     yield "version 99", b, None, set_meta(version=99)
@@ -289,6 +300,13 @@ def corruptions() -> Iterator[tuple[str, str, tuple[int, str] | None, Mutate]]:
     yield "pixels 10 bytes", p, None, write_file(p, b"\x93NUMPY\x01\x00\x76\x00")
     yield "pixels an npz", p, None, _npz
     yield "pixels is a directory", p, None, make_dir(p)
+    yield "pixels is a FIFO", p, None, make_fifo(p)
+    yield (
+        "pixels is /dev/zero",
+        p,
+        None,
+        lambda path: ((path / p).unlink(), (path / p).symlink_to("/dev/zero")),
+    )
     for pos in (0, 1, 5, 6, 7, 8, 9, 10, 12, 20, 40, 55, 60, 126, 127):
         yield f"header byte {pos} flipped", p, None, flip_byte(pos)
     yield "pixels truncated by 1", p, None, resize_pixels(-1)

@@ -32,11 +32,14 @@ from .format import (
 LEFTOVER_RE = re.compile(r"\..+\.(partial|old)-.*")
 """Names of the directories a build works in beside its target (never a bank)."""
 MAX_MANIFEST_BYTES = 1 << 31
+# Non-blocking: a FIFO or device in place of a bank file must not block the open (it is then
+# refused as not a regular file); no effect on regular files.
+_OPEN_FLAGS = os.O_RDONLY | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NONBLOCK", 0)
 
 
 def _read_all(name: str, dir_fd: int, limit: int, where: str) -> bytes:
     try:
-        fd = os.open(name, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0), dir_fd=dir_fd)
+        fd = os.open(name, _OPEN_FLAGS, dir_fd=dir_fd)
     except FileNotFoundError:
         raise BankError(f"segment bank file {where!r} is missing") from None
     except OSError as e:
@@ -81,7 +84,7 @@ class _BankData:
             )
         for attempt in range(3):
             try:
-                dfd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+                dfd = os.open(path, _OPEN_FLAGS | getattr(os, "O_DIRECTORY", 0))
             except FileNotFoundError:
                 from .writer import restore  # an interrupted rebuild may have moved it aside
 
@@ -142,7 +145,7 @@ class _BankData:
     def _open_pixels(self, dfd: int) -> int:
         where = str(self.path / PIXELS)
         try:
-            fd = os.open(PIXELS, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0), dir_fd=dfd)
+            fd = os.open(PIXELS, _OPEN_FLAGS, dir_fd=dfd)
         except FileNotFoundError:
             raise BankError(f"segment bank file {where!r} is missing") from None
         except OSError as e:

@@ -19,6 +19,7 @@ import re
 import secrets
 import shutil
 import socket
+import stat
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -82,10 +83,17 @@ def _pid_alive(pid: int) -> bool:
 def has_marker(path: Path) -> bool:
     """Return whether ``path`` holds a ``bank.json`` naming this library's bank format."""
     try:
-        with open(path / META, "rb") as f:
-            raw = f.read(MAX_META_BYTES + 1)
+        fd = os.open(path / META, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except OSError:
         return False
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return False
+        raw = os.read(fd, MAX_META_BYTES + 1)
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
     return len(raw) <= MAX_META_BYTES and is_marker(raw)
 
 
