@@ -26,7 +26,7 @@ nav:
       - Segment sources: api/sources.md
       - occluders.albumentations: api/albumentations.md
       - occluders.torch: api/torch.md
-      - Robustness evaluation: api/robustness.md
+      - occluders.robustness: api/robustness.md
       - Previews and helpers: api/helpers.md
   - Changelog: changelog.md
 
