@@ -1,0 +1,372 @@
+"""Batched occlusion on the tensor's device: :func:`occlude_batch`.
+
+The numpy kinds occlude one HWC image at a time on the CPU. :func:`occlude_batch` occludes a
+whole ``(B, C, H, W)`` batch where it lives (CPU or GPU), each sample with its own random layout
+and its own target degree, with the same degree contract and the same shape distributions as
+the numpy kinds: it reads the kind's layout parameters (:mod:`occluders.torch.batch_layouts`)
+and sizes all samples' layouts together with the batched degree controller
+(:mod:`occluders.torch.batch_control`). No Python code runs per sample.
+"""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..fill import Constant, Fill, Mean, Noise, RandomColour
+from ..occluder import Occluder, make_occluder
+from ..policy import Mixture, build_occluder
+from ..shapes import GEOMETRIC_KINDS
+from .batch_control import covered_in_box, solve
+from .batch_layouts import LAYOUTS
+
+DegreeSpec = float | torch.Tensor | tuple[float, float]
+"""A target degree: one number, a (B,) tensor, or a range ``(lo, hi)`` drawn per sample."""
+
+_FLOATS = (torch.float16, torch.bfloat16, torch.float32, torch.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class BatchOcclusion:
+    """The result of :func:`occlude_batch`.
+
+    Attributes
+    ----------
+    images : torch.Tensor
+        The occluded batch: a new ``(B, C, H, W)`` tensor of the input's dtype and device.
+    masks : torch.Tensor
+        ``(B, H, W)`` bool, True where a pixel is occluded.
+    degrees : torch.Tensor
+        ``(B,)`` float32: each sample's achieved degree of occlusion, the mean of its mask
+        inside its (clipped) box, as :func:`occluders.degree_of_occlusion` defines it.
+    boxes : torch.Tensor
+        ``(B, 4)`` int64 clipped boxes ``x0, y0, x1, y1`` (exclusive ends) the degrees refer to.
+    targets : torch.Tensor
+        ``(B,)`` float32 requested degrees.
+    kinds : tuple of str
+        Name of the kind that occluded each sample (the picked one, under a mixture).
+    """
+
+    images: torch.Tensor
+    masks: torch.Tensor
+    degrees: torch.Tensor
+    boxes: torch.Tensor
+    targets: torch.Tensor
+    kinds: tuple[str, ...]
+
+
+def _check_images(images: object) -> torch.Tensor:
+    if not isinstance(images, torch.Tensor):
+        raise TypeError(f"images must be a torch.Tensor (B, C, H, W); got {type(images).__name__}")
+    if images.ndim != 4 or 0 in images.shape:
+        raise ValueError(
+            f"images must have shape (B, C, H, W) with no zero dimension; got {tuple(images.shape)}"
+        )
+    if images.dtype != torch.uint8 and images.dtype not in _FLOATS:
+        raise TypeError(
+            "images dtype must be torch.uint8 (0..255) or a float dtype (0..1: float16, "
+            f"bfloat16, float32, float64); got {images.dtype}"
+        )
+    return images
+
+
+def clip_boxes(boxes: object, images: torch.Tensor) -> torch.Tensor:
+    """Validate person boxes, round them to integers and clip them to the images.
+
+    The batched form of :func:`occluders.occlusion.clip_box`.
+
+    Parameters
+    ----------
+    boxes : torch.Tensor or array_like
+        ``(B, 4)`` boxes ``x0, y0, x1, y1`` in pixels, ``x1``, ``y1`` exclusive; floats are
+        rounded to the nearest integer (halves up).
+    images : torch.Tensor
+        The ``(B, C, H, W)`` batch the boxes belong to.
+
+    Returns
+    -------
+    torch.Tensor
+        ``(B, 4)`` float64 integer-valued clipped boxes on the images' device.
+
+    Raises
+    ------
+    TypeError
+        If ``boxes`` is not numeric.
+    ValueError
+        If its shape is not ``(B, 4)``, a coordinate is not finite, or a box is empty or does not
+        overlap its image (the message names the first such sample).
+    """
+    b, _, h, w = images.shape
+    if not isinstance(boxes, torch.Tensor):
+        try:
+            boxes = torch.as_tensor(np.asarray(boxes, dtype=np.float64))
+        except (TypeError, ValueError) as e:
+            raise TypeError(f"boxes must be a (B, 4) tensor of numbers; got {boxes!r}") from e
+    if boxes.dtype == torch.bool or boxes.is_complex():
+        raise TypeError(f"boxes must be a real-valued (B, 4) tensor; got dtype {boxes.dtype}")
+    if tuple(boxes.shape) != (b, 4):
+        raise ValueError(
+            f"boxes must have shape (B, 4) = ({b}, 4), one x0, y0, x1, y1 per image; "
+            f"got {tuple(boxes.shape)}"
+        )
+    boxes = boxes.to(device=images.device, dtype=torch.float64)
+    finite = torch.isfinite(boxes).all(1)
+    r = torch.floor(boxes + 0.5)
+    clipped = torch.stack(
+        [r[:, 0].clamp(min=0), r[:, 1].clamp(min=0), r[:, 2].clamp(max=w), r[:, 3].clamp(max=h)],
+        1,
+    )
+    empty = (r[:, 2] <= r[:, 0]) | (r[:, 3] <= r[:, 1])
+    outside = (clipped[:, 2] <= clipped[:, 0]) | (clipped[:, 3] <= clipped[:, 1])
+    bad = ~finite | empty | outside
+    if bool(bad.any()):
+        i = int(bad.nonzero()[0, 0])
+        box = tuple(boxes[i].tolist())
+        if not bool(finite[i]):
+            why = "has a coordinate that is not finite"
+        elif bool(empty[i]):
+            why = "is empty after rounding: it needs x1 > x0 and y1 > y0 (x1, y1 exclusive)"
+        else:
+            why = f"does not overlap the {w}x{h} image"
+        raise ValueError(f"boxes[{i}] = {box} {why}")
+    return clipped
+
+
+def _targets(
+    degree: object, b: int, device: torch.device, generator: torch.Generator | None
+) -> torch.Tensor:
+    """Return (B,) float64 target degrees in [0, 1] from a degree specification."""
+    if isinstance(degree, torch.Tensor):
+        if degree.ndim == 0:
+            degree = degree.reshape(1).expand(b)
+        if tuple(degree.shape) != (b,) or degree.dtype == torch.bool or degree.is_complex():
+            raise ValueError(
+                f"degree as a tensor must be a scalar or have shape (B,) = ({b},) of real "
+                f"numbers; got shape {tuple(degree.shape)} and dtype {degree.dtype}"
+            )
+        t = degree.to(device=device, dtype=torch.float64)
+        if not bool(((t >= 0) & (t <= 1)).all()):
+            raise ValueError("degree values must be in [0, 1]")
+        return t
+    if isinstance(degree, numbers.Real) and not isinstance(degree, bool):
+        d = float(degree)
+        if not 0.0 <= d <= 1.0:
+            raise ValueError(f"degree must be in [0, 1]; got {degree!r}")
+        return torch.full((b,), d, dtype=torch.float64, device=device)
+    if isinstance(degree, Sequence) and not isinstance(degree, str) and len(degree) == 2:
+        lo, hi = degree
+        for v in (lo, hi):
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not 0 <= v <= 1:
+                raise ValueError(f"degree range must be two numbers in [0, 1]; got {degree!r}")
+        if lo > hi:
+            raise ValueError(f"degree range must have lo <= hi; got {tuple(degree)!r}")
+        u = torch.rand(b, generator=generator, device=device, dtype=torch.float64)
+        return lo + (hi - lo) * u
+    raise TypeError(
+        f"degree must be a number in [0, 1], a (B,) tensor or a range (lo, hi); got {degree!r}"
+    )
+
+
+def _check_generator(generator: object, device: torch.device) -> torch.Generator | None:
+    if generator is None:
+        return None
+    if not isinstance(generator, torch.Generator):
+        raise TypeError(f"generator must be a torch.Generator or None; got {generator!r}")
+    if torch.device(generator.device).type != device.type:
+        raise ValueError(
+            f"generator must be on the images' device type ({device.type}); it is on "
+            f"{generator.device}: make it with torch.Generator(device=images.device)"
+        )
+    return generator
+
+
+def _as_kind(kind: object) -> Occluder | Mixture:
+    if isinstance(kind, str):
+        return build_occluder(kind) if kind == "mixture" else make_occluder(kind)
+    if isinstance(kind, Occluder | Mixture):
+        return kind
+    raise TypeError(
+        f"kind must be a kind name ({', '.join(GEOMETRIC_KINDS)}, mixture) or an occluder "
+        f"object such as occluders.Circles(); got {type(kind).__name__}"
+    )
+
+
+def _check_supported(kind: Occluder | Mixture) -> None:
+    if isinstance(kind, Mixture):
+        for k in kind.kinds:
+            _check_supported(k)
+        return
+    if type(kind) not in LAYOUTS:
+        raise TypeError(
+            f"occlude_batch supports the geometric kinds ({', '.join(GEOMETRIC_KINDS)}) and "
+            f"mixtures of them; got {type(kind).__name__}"
+        )
+
+
+def _leaves(kind: Occluder | Mixture) -> list[tuple[Occluder, float]]:
+    """The mixture's plain kinds with their overall probabilities (nested mixtures flattened)."""
+    if not isinstance(kind, Mixture):
+        return [(kind, 1.0)]
+    w = kind.weights or (1.0,) * len(kind.kinds)
+    total = sum(w)
+    return [(leaf, p * wi / total) for k, wi in zip(kind.kinds, w) for leaf, p in _leaves(k)]
+
+
+def _fill_values(
+    fill: Fill, images: torch.Tensor, generator: torch.Generator | None
+) -> torch.Tensor:
+    """The fill of each pixel: a tensor broadcastable to ``images``, of its dtype."""
+    b, c = images.shape[:2]
+    device, dtype = images.device, images.dtype
+    integer = dtype == torch.uint8
+    if isinstance(fill, Constant):
+        probe = np.empty((1, 1, c), np.uint8 if integer else np.float32)
+        values = fill.channel_values(probe)  # checked against the channels and the dtype's range
+        v = torch.tensor(values, dtype=torch.float64, device=device).reshape(1, -1, 1, 1)
+        return v.to(dtype)
+    if isinstance(fill, Mean):
+        mean = images.to(torch.float64).mean((2, 3), keepdim=True)
+        return (torch.floor(mean + 0.5) if integer else mean).to(dtype)
+    if isinstance(fill, RandomColour):
+        if integer:
+            return torch.randint(0, 256, (b, c, 1, 1), generator=generator, device=device).to(
+                dtype
+            )
+        return torch.rand((b, c, 1, 1), generator=generator, device=device).to(dtype)
+    if isinstance(fill, Noise):
+        if integer:
+            return torch.randint(
+                0, 256, images.shape, generator=generator, device=device, dtype=torch.uint8
+            )
+        return torch.rand(images.shape, generator=generator, device=device).to(dtype)
+    raise TypeError(
+        f"occlude_batch paints the fills black, white, a number per channel, mean, random and "
+        f"noise; got {fill!r}"
+    )
+
+
+def _gather_fills(
+    fills: list[tuple[torch.Tensor | None, torch.Tensor]], images: torch.Tensor
+) -> torch.Tensor:
+    """One fill tensor for the batch from each kind's fill of its samples (``index``)."""
+    if len(fills) == 1 and fills[0][0] is None:
+        return fills[0][1]
+    b, c, h, w = images.shape
+    full = any(f.shape[2:] != (1, 1) for _, f in fills)
+    out = torch.empty((b, c, h, w) if full else (b, c, 1, 1), dtype=images.dtype,
+                      device=images.device)  # fmt: skip
+    for index, f in fills:
+        out[index] = f.expand(index.numel(), *out.shape[1:])
+    return out
+
+
+def occlude_batch(
+    images: torch.Tensor,
+    boxes: torch.Tensor | Sequence[Sequence[float]],
+    *,
+    degree: DegreeSpec,
+    kind: str | Occluder | Mixture,
+    generator: torch.Generator | None = None,
+) -> BatchOcclusion:
+    """Occlude each image of a batch to its own target degree, on the batch's device.
+
+    Parameters
+    ----------
+    images : torch.Tensor
+        ``(B, C, H, W)`` batch, uint8 (0..255) or float (0..1), on any device; not modified.
+    boxes : torch.Tensor or array_like
+        ``(B, 4)`` person boxes ``x0, y0, x1, y1`` in pixels, ``x1``, ``y1`` exclusive; floats
+        are rounded (halves up) and boxes are clipped to the image.
+    degree : float, torch.Tensor or (float, float)
+        Target degree of occlusion per sample, in [0, 1]: one number for all, a ``(B,)``
+        tensor, or a range ``(lo, hi)`` from which each sample's is drawn uniformly.
+    kind : str, Occluder or Mixture
+        ``"circles"``, ``"rectangle"``, ``"rectangles"``, ``"bars"``, ``"mixture"`` (one of the
+        four per sample, uniformly), or an occluder object such as
+        ``occluders.Circles(count=(2, 4), fill="noise")`` or an ``occluders.Mixture`` of them:
+        its layout parameters, fill and tolerance are used.
+    generator : torch.Generator, optional
+        Source of all randomness, on the images' device type. Default: torch's default
+        generator of that device, so ``torch.manual_seed`` makes a run reproducible.
+
+    Returns
+    -------
+    BatchOcclusion
+        The occluded images, the masks, and the achieved degrees, each exactly the mean of
+        its mask inside its clipped box. For boxes of at least 64x64 pixels and targets in
+        [0.05, 0.7], ``abs(degree - target) <= 0.005`` in at least 99% of samples and never
+        more than 0.02, as for the numpy kinds.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For arguments that are not as described, naming the argument.
+
+    Examples
+    --------
+    >>> import torch
+    >>> from occluders.torch import occlude_batch
+    >>> images = torch.full((4, 3, 128, 128), 200, dtype=torch.uint8)
+    >>> boxes = torch.tensor([[16, 16, 112, 112]] * 4)
+    >>> g = torch.Generator().manual_seed(0)
+    >>> res = occlude_batch(images, boxes, degree=0.3, kind="circles", generator=g)
+    >>> bool(((res.degrees - 0.3).abs() <= 0.005).all())
+    True
+    """
+    images = _check_images(images)
+    clipped = clip_boxes(boxes, images)
+    b, _, h, w = images.shape
+    device = images.device
+    generator = _check_generator(generator, device)
+    occluder = _as_kind(kind)
+    _check_supported(occluder)
+    targets = _targets(degree, b, device, generator)
+    area = (clipped[:, 2] - clipped[:, 0]) * (clipped[:, 3] - clipped[:, 1])
+
+    leaves = _leaves(occluder)
+    if len(leaves) == 1:
+        picks = torch.zeros(b, dtype=torch.int64, device=device)
+    else:
+        probs = torch.tensor([p for _, p in leaves], dtype=torch.float64, device=device)
+        cumulative = torch.cumsum(probs, 0) / probs.sum()
+        u = torch.rand(b, generator=generator, device=device, dtype=torch.float64)
+        picks = torch.searchsorted(cumulative, u, right=True).clamp(max=len(leaves) - 1)
+
+    masks = torch.empty((b, h, w), dtype=torch.bool, device=device)
+    fills = []
+    for k, (leaf, _) in enumerate(leaves):  # one pass per kind, never per sample
+        index = (picks == k).nonzero()[:, 0] if len(leaves) > 1 else None
+        if index is not None and index.numel() == 0:
+            continue
+        sub = clipped if index is None else clipped[index]
+        layout = LAYOUTS[type(leaf)].draw(leaf, sub, generator)
+        tgt = (targets if index is None else targets[index]) * (
+            (sub[:, 2] - sub[:, 0]) * (sub[:, 3] - sub[:, 1])
+        )
+        m = solve(layout, tgt, leaf.tolerance, h, w)
+        if index is None:
+            masks = m
+        else:
+            masks[index] = m
+        src = images if index is None else images[index]
+        fills.append((index, _fill_values(leaf._fill, src, generator)))
+    out = torch.where(masks[:, None], _gather_fills(fills, images), images)
+    degrees = (covered_in_box(masks, clipped) / area).float()
+    names = [leaf.name for leaf, _ in leaves]
+    kinds = tuple(names[i] for i in picks.tolist())
+    return BatchOcclusion(
+        images=out,
+        masks=masks,
+        degrees=degrees,
+        boxes=clipped.to(torch.int64),
+        targets=targets.float(),
+        kinds=kinds,
+    )
+
+
+__all__ = ["BatchOcclusion", "DegreeSpec", "clip_boxes", "occlude_batch"]
+

@@ -1,0 +1,215 @@
+"""The degree controller, batched: every sample's scale searched at once, on the tensor's device.
+
+This is :mod:`occluders.control` for a batch of :class:`~occluders.torch.batch_layouts.
+BatchLayout`: the same two steps, run for all samples together.
+
+1. **Common scale.** Bracketed regula falsi (Illinois variant) on each sample's scale, in the
+   same coordinates as the numpy controller (nominal area against the area ``n`` independent
+   shapes need for a coverage), starting from the model's answer. Coverage is *measured* at
+   every step: the layout's row spans inside the box are merged and counted, so a step costs
+   ``O(rows x shapes)`` per sample, not a drawing. A sample stops once its count is within the
+   tolerance; the batch stops when every sample has, or after :data:`MAX_EVALS` steps.
+2. **Fine-tuning.** Where coverage moves in steps larger than the tolerance (an axis-aligned
+   side adds a whole row at once), the search ends on a bracket ``s_lo < s_hi`` whose counts
+   straddle the target. The mask is then the shapes at ``s_lo`` plus, inside the box, the first
+   missing pixels (in raster order) of those the shapes add up to ``s_hi``: exactly the target
+   count, with the shapes' outline changed by at most part of one row or column.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .batch_layouts import BatchLayout
+
+MAX_EVALS = 24
+"""Most coverage evaluations of the common-scale search."""
+
+
+def _rows(layout: BatchLayout) -> tuple[torch.Tensor, torch.Tensor]:
+    """Rows of each sample's box, padded to the tallest: (B, R) indices and validity."""
+    boxes = layout.boxes
+    heights = boxes[:, 3] - boxes[:, 1]
+    r = int(heights.max().item())
+    j = torch.arange(r, device=boxes.device, dtype=torch.float64)
+    rows = boxes[:, 1:2] + j[None, :]
+    return rows.float(), j[None, :] < heights[:, None]
+
+
+def count_in_box(
+    layout: BatchLayout, rows: torch.Tensor, row_valid: torch.Tensor, scale: torch.Tensor
+) -> torch.Tensor:
+    """Return (B,) the number of pixels in each sample's box the layout covers at ``scale``.
+
+    The union of the shapes' spans per row (sorted by start, merged with a running maximum of
+    the ends) clipped to the box's columns, summed over the box's rows.
+    """
+    lo, hi = layout.spans(rows, scale.float())
+    x0 = layout.boxes[:, 0, None, None].float()
+    x1 = layout.boxes[:, 2, None, None].float()
+    lo = torch.minimum(torch.maximum(lo, x0), x1)
+    hi = torch.minimum(torch.maximum(hi, x0), x1)
+    hi = torch.where(row_valid[:, :, None], torch.maximum(hi, lo), lo)
+    if lo.shape[2] > 1:
+        lo, order = lo.sort(2)
+        hi = hi.gather(2, order)
+        reach = hi.cummax(2).values
+        before = torch.cat([x0.expand(-1, lo.shape[1], 1), reach[:, :, :-1]], 2)
+        added = (hi - torch.maximum(lo, before)).clamp(min=0.0)
+    else:
+        added = hi - lo
+    return added.sum((1, 2)).to(torch.int64)
+
+
+def rasterise(layout: BatchLayout, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """Return the (B, H, W) bool masks of the layout at ``scale`` (B,) over whole images.
+
+    Each span adds 1 at its first column and -1 past its last in a per-row difference array;
+    a running sum along the rows then counts the shapes over each pixel.
+    """
+    b = scale.shape[0]
+    device = scale.device
+    rows = torch.arange(height, device=device, dtype=torch.float32)[None, :]
+    lo, hi = layout.spans(rows, scale.float())
+    lo = lo.clamp(0.0, float(width)).to(torch.int64)
+    hi = torch.maximum(hi.clamp(0.0, float(width)).to(torch.int64), lo)
+    depth = torch.int8 if lo.shape[2] < 127 else torch.int32
+    edges = torch.zeros((b, height, width + 1), dtype=depth, device=device)
+    one = torch.ones(lo.shape, dtype=depth, device=device)
+    edges.scatter_add_(2, lo, one)
+    edges.scatter_add_(2, hi, -one)
+    return edges[:, :, :width].cumsum(2, dtype=depth) > 0
+
+
+def covered_in_box(masks: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+    """Return (B,) float64: the number of True pixels of each mask inside its box.
+
+    The batched count of :func:`occluders.occlusion.covered_pixels`; with the box's area it
+    gives the degree of occlusion exactly as :func:`occluders.degree_of_occlusion` defines it.
+    """
+    _, height, width = masks.shape
+    device = masks.device
+    exact = torch.float32 if height * width < 1 << 24 else torch.float64
+    ys = torch.arange(height, device=device)[None, :]
+    xs = torch.arange(width, device=device)[None, :]
+    b = boxes.to(torch.int64)
+    rows = ((ys >= b[:, 1:2]) & (ys < b[:, 3:4])).to(exact)
+    cols = ((xs >= b[:, 0:1]) & (xs < b[:, 2:3])).to(exact)
+    per_row = torch.bmm(masks.to(exact), cols[:, :, None])[:, :, 0]
+    return (per_row * rows).sum(1, dtype=torch.float64)
+
+
+def in_box(boxes: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """Return (B, H, W) bool, True on the pixels of each sample's box."""
+    device = boxes.device
+    ys = torch.arange(height, device=device)[None, :]
+    xs = torch.arange(width, device=device)[None, :]
+    b = boxes.to(torch.int64)
+    rows = (ys >= b[:, 1:2]) & (ys < b[:, 3:4])
+    cols = (xs >= b[:, 0:1]) & (xs < b[:, 2:3])
+    return rows[:, :, None] & cols[:, None, :]
+
+
+def _to_y(c: torch.Tensor, area: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
+    # Nominal area n independent shapes need to cover c pixels (exact for n == 1).
+    return n * area * (1.0 - (1.0 - c / area).clamp(min=0.0) ** (1.0 / n))
+
+
+def solve(
+    layout: BatchLayout, target: torch.Tensor, tolerance: float, height: int, width: int
+) -> torch.Tensor:
+    """Size every layout so it covers ``target`` pixels of its box; return the (B, H, W) masks.
+
+    Parameters
+    ----------
+    layout : BatchLayout
+        The batch's layouts.
+    target : torch.Tensor
+        (B,) float64 target count of occluded pixels inside each box.
+    tolerance : float
+        The search stops for a sample once its count is within ``tolerance`` times the box's
+        pixels of the target (at least half a pixel).
+    height, width : int
+        The images' size.
+
+    Returns
+    -------
+    torch.Tensor
+        (B, H, W) bool masks; inside its box, each holds the measured count the search ended on
+        (or, where it fine-tuned, the target count rounded to a pixel).
+    """
+    boxes = layout.boxes
+    area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+    n = layout.counts.to(torch.float64)
+    p = layout.exponent
+    nominal = layout.nominal
+    tol = torch.clamp(tolerance * area, min=0.5)
+    rows, row_valid = _rows(layout)
+
+    def scale_of(x: torch.Tensor) -> torch.Tensor:
+        return (x / nominal).clamp(min=0.0) ** (1.0 / p)
+
+    y_target = _to_y(target, area, n)
+    x_max = nominal * layout.max_scale**p
+    # Bracket: nothing covered at 0, the whole box at max_scale.
+    x_lo, y_lo, c_lo = torch.zeros_like(area), torch.zeros_like(area), torch.zeros_like(area)
+    x_hi, y_hi, c_hi = x_max.clone(), n * area, area.clone()
+    side = torch.zeros_like(area)
+    x = torch.minimum(y_target, x_max)
+    x = torch.where(target <= 0, 0.0, x)
+    best_x, best_err = torch.zeros_like(area), target.clone()
+    done = best_err <= tol
+    for _ in range(MAX_EVALS):
+        c = count_in_box(layout, rows, row_valid, scale_of(x).float()).to(torch.float64)
+        err = c - target
+        better = err.abs() < best_err
+        best_x = torch.where(better, x, best_x)
+        best_err = torch.where(better, err.abs(), best_err)
+        done = done | (err.abs() <= tol)
+        y = _to_y(c, area, n)
+        below = err < 0
+        # Illinois: an end that stays put twice running has its value halved toward the target.
+        y_hi = torch.where(below & (side == -1), y_target + 0.5 * (y_hi - y_target), y_hi)
+        y_lo = torch.where(~below & (side == 1), y_target + 0.5 * (y_lo - y_target), y_lo)
+        x_lo, y_lo, c_lo = (torch.where(below, a, b) for a, b in ((x, x_lo), (y, y_lo), (c, c_lo)))
+        x_hi, y_hi, c_hi = (torch.where(below, b, a) for a, b in ((x, x_hi), (y, y_hi), (c, c_hi)))
+        side = torch.where(below, -1.0, 1.0)
+        done = done | (x_hi - x_lo <= 1e-7 * x_hi)  # the bracket is on one step of coverage
+        if bool(done.all()):
+            break
+        step = torch.where(y_hi > y_lo, (y_target - y_lo) / (y_hi - y_lo), 0.5)
+        x_new = x_lo + step * (x_hi - x_lo)
+        x_new = torch.where((x_new > x_lo) & (x_new < x_hi), x_new, 0.5 * (x_lo + x_hi))
+        x = torch.where(done, x, x_new)
+    met = best_err <= tol
+    scale = torch.where(met, scale_of(best_x), scale_of(x_lo)).float()
+    masks = rasterise(layout, scale, height, width)
+    missed = (~met).nonzero()[:, 0]
+    if missed.numel():
+        masks[missed] = _fine_tune(
+            layout.select(missed),
+            masks[missed],
+            scale_of(x_hi)[missed].float(),
+            target[missed],
+            height,
+            width,
+        )
+    return masks
+
+
+def _fine_tune(
+    layout: BatchLayout,
+    masks: torch.Tensor,
+    scale_hi: torch.Tensor,
+    target: torch.Tensor,
+    height: int,
+    width: int,
+) -> torch.Tensor:
+    """Step 2: add to ``masks`` (the shapes at ``s_lo``) the target's missing pixels in the box."""
+    inside = in_box(layout.boxes, height, width)
+    have = covered_in_box(masks, layout.boxes).to(torch.int64)
+    want = torch.floor(target + 0.5).to(torch.int64)
+    extra = rasterise(layout, scale_hi, height, width) & inside & ~masks
+    order = extra.flatten(1).cumsum(1)
+    take = extra.flatten(1) & (order <= (want - have)[:, None])
+    return masks | take.view_as(masks)
