@@ -3,6 +3,7 @@
 Needs PyTorch (``pip install 'occluders[torch]'``); the rest of the library does not.
 """
 
+from .batch import BatchOcclusion, occlude_batch
 from .dataset import (
     DictItems,
     ItemAdapter,
@@ -17,6 +18,7 @@ from .dataset import (
 )
 
 __all__ = [
+    "BatchOcclusion",
     "DictItems",
     "ItemAdapter",
     "Occluded",
@@ -25,6 +27,7 @@ __all__ = [
     "default_adapter",
     "item_generator",
     "item_seed",
+    "occlude_batch",
     "reseed_albumentations",
     "worker_init_fn",
 ]

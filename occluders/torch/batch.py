@@ -15,13 +15,19 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import torch
+
+try:
+    import torch
+except ImportError as e:  # pragma: no cover - exercised in a subprocess test
+    raise ImportError(
+        "occluders.torch needs PyTorch; install it with: pip install 'occluders[torch]'"
+    ) from e
 
 from ..fill import Constant, Fill, Mean, Noise, RandomColour
 from ..occluder import Occluder, make_occluder
 from ..policy import Mixture, build_occluder
 from ..shapes import GEOMETRIC_KINDS
-from .batch_control import covered_in_box, solve
+from .batch_control import solve
 from .batch_layouts import LAYOUTS
 
 DegreeSpec = float | torch.Tensor | tuple[float, float]
@@ -208,18 +214,22 @@ def _check_supported(kind: Occluder | Mixture) -> None:
 
 
 def _leaves(kind: Occluder | Mixture) -> list[tuple[Occluder, float]]:
-    """The mixture's plain kinds with their overall probabilities (nested mixtures flattened)."""
+    """Return the mixture's plain kinds with their overall probabilities (nesting flattened)."""
     if not isinstance(kind, Mixture):
         return [(kind, 1.0)]
     w = kind.weights or (1.0,) * len(kind.kinds)
     total = sum(w)
-    return [(leaf, p * wi / total) for k, wi in zip(kind.kinds, w) for leaf, p in _leaves(k)]
+    return [
+        (leaf, p * wi / total)
+        for k, wi in zip(kind.kinds, w, strict=True)
+        for leaf, p in _leaves(k)
+    ]
 
 
 def _fill_values(
     fill: Fill, images: torch.Tensor, generator: torch.Generator | None
 ) -> torch.Tensor:
-    """The fill of each pixel: a tensor broadcastable to ``images``, of its dtype."""
+    """Return the fill of each pixel: a tensor broadcastable to ``images``, of its dtype."""
     b, c = images.shape[:2]
     device, dtype = images.device, images.dtype
     integer = dtype == torch.uint8
@@ -233,9 +243,7 @@ def _fill_values(
         return (torch.floor(mean + 0.5) if integer else mean).to(dtype)
     if isinstance(fill, RandomColour):
         if integer:
-            return torch.randint(0, 256, (b, c, 1, 1), generator=generator, device=device).to(
-                dtype
-            )
+            return torch.randint(0, 256, (b, c, 1, 1), generator=generator, device=device).to(dtype)
         return torch.rand((b, c, 1, 1), generator=generator, device=device).to(dtype)
     if isinstance(fill, Noise):
         if integer:
@@ -337,6 +345,7 @@ def occlude_batch(
         picks = torch.searchsorted(cumulative, u, right=True).clamp(max=len(leaves) - 1)
 
     masks = torch.empty((b, h, w), dtype=torch.bool, device=device)
+    covered = torch.empty(b, dtype=torch.float64, device=device)
     fills = []
     for k, (leaf, _) in enumerate(leaves):  # one pass per kind, never per sample
         index = (picks == k).nonzero()[:, 0] if len(leaves) > 1 else None
@@ -347,15 +356,15 @@ def occlude_batch(
         tgt = (targets if index is None else targets[index]) * (
             (sub[:, 2] - sub[:, 0]) * (sub[:, 3] - sub[:, 1])
         )
-        m = solve(layout, tgt, leaf.tolerance, h, w)
+        m, c = solve(layout, tgt, leaf.tolerance, h, w)
         if index is None:
-            masks = m
+            masks, covered = m, c
         else:
-            masks[index] = m
+            masks[index], covered[index] = m, c
         src = images if index is None else images[index]
         fills.append((index, _fill_values(leaf._fill, src, generator)))
     out = torch.where(masks[:, None], _gather_fills(fills, images), images)
-    degrees = (covered_in_box(masks, clipped) / area).float()
+    degrees = (covered / area).float()
     names = [leaf.name for leaf, _ in leaves]
     kinds = tuple(names[i] for i in picks.tolist())
     return BatchOcclusion(
@@ -369,4 +378,3 @@ def occlude_batch(
 
 
 __all__ = ["BatchOcclusion", "DegreeSpec", "clip_boxes", "occlude_batch"]
-

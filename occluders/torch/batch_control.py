@@ -117,7 +117,7 @@ def _to_y(c: torch.Tensor, area: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
 
 def solve(
     layout: BatchLayout, target: torch.Tensor, tolerance: float, height: int, width: int
-) -> torch.Tensor:
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Size every layout so it covers ``target`` pixels of its box; return the (B, H, W) masks.
 
     Parameters
@@ -134,9 +134,12 @@ def solve(
 
     Returns
     -------
-    torch.Tensor
+    masks : torch.Tensor
         (B, H, W) bool masks; inside its box, each holds the measured count the search ended on
         (or, where it fine-tuned, the target count rounded to a pixel).
+    counts : torch.Tensor
+        (B,) float64: the number of True pixels of each mask inside its box. The mask is drawn
+        from the very spans that were counted, so this is its count exactly.
     """
     boxes = layout.boxes
     area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
@@ -157,13 +160,14 @@ def solve(
     side = torch.zeros_like(area)
     x = torch.minimum(y_target, x_max)
     x = torch.where(target <= 0, 0.0, x)
-    best_x, best_err = torch.zeros_like(area), target.clone()
+    best_x, best_err, best_c = torch.zeros_like(area), target.clone(), torch.zeros_like(area)
     done = best_err <= tol
     for _ in range(MAX_EVALS):
         c = count_in_box(layout, rows, row_valid, scale_of(x).float()).to(torch.float64)
         err = c - target
         better = err.abs() < best_err
         best_x = torch.where(better, x, best_x)
+        best_c = torch.where(better, c, best_c)
         best_err = torch.where(better, err.abs(), best_err)
         done = done | (err.abs() <= tol)
         y = _to_y(c, area, n)
@@ -184,9 +188,10 @@ def solve(
     met = best_err <= tol
     scale = torch.where(met, scale_of(best_x), scale_of(x_lo)).float()
     masks = rasterise(layout, scale, height, width)
+    counts = best_c
     missed = (~met).nonzero()[:, 0]
     if missed.numel():
-        masks[missed] = _fine_tune(
+        masks[missed], counts[missed] = _fine_tune(
             layout.select(missed),
             masks[missed],
             scale_of(x_hi)[missed].float(),
@@ -194,7 +199,7 @@ def solve(
             height,
             width,
         )
-    return masks
+    return masks, counts
 
 
 def _fine_tune(
@@ -204,7 +209,7 @@ def _fine_tune(
     target: torch.Tensor,
     height: int,
     width: int,
-) -> torch.Tensor:
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Step 2: add to ``masks`` (the shapes at ``s_lo``) the target's missing pixels in the box."""
     inside = in_box(layout.boxes, height, width)
     have = covered_in_box(masks, layout.boxes).to(torch.int64)
@@ -212,4 +217,4 @@ def _fine_tune(
     extra = rasterise(layout, scale_hi, height, width) & inside & ~masks
     order = extra.flatten(1).cumsum(1)
     take = extra.flatten(1) & (order <= (want - have)[:, None])
-    return masks | take.view_as(masks)
+    return masks | take.view_as(masks), (have + take.sum(1)).to(torch.float64)

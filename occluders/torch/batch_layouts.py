@@ -35,7 +35,7 @@ def _uniform(
 def _draw_counts(
     count: tuple[int, int], b: int, generator: torch.Generator | None, device: torch.device
 ) -> torch.Tensor:
-    """Counts uniform in the inclusive range ``count``, as ``rng.integers(lo, hi + 1)``."""
+    """Draw counts uniform in the inclusive range ``count``, as ``rng.integers(lo, hi + 1)``."""
     lo, hi = count
     u = _uniform((b,), generator, device)
     return (lo + torch.floor(u * (hi - lo + 1))).clamp(max=hi).to(torch.int64)

@@ -1,0 +1,356 @@
+"""occluders.torch.occlude_batch: batched geometric kinds on the tensor's device."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+import occluders as occ  # noqa: E402
+from occluders.occlusion import degree_of_occlusion  # noqa: E402
+from occluders.torch import BatchOcclusion, occlude_batch  # noqa: E402
+from occluders.torch.batch_control import MAX_EVALS  # noqa: E402
+
+KINDS = ["circles", "rectangle", "rectangles", "bars", "mixture"]
+
+CUDA = pytest.mark.skipif(
+    not torch.cuda.is_available(), reason="needs a CUDA GPU (torch.cuda.is_available() is False)"
+)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    # Small batches run fastest on one thread (and a shared CI machine is not slowed down).
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def _gen(seed: int = 0, device: str = "cpu") -> torch.Generator:
+    return torch.Generator(device=device).manual_seed(seed)
+
+
+def _contract_batch(b, seed, device="cpu", h=150, w=170):
+    """Random boxes of at least 64x64 in (h, w) images, targets uniform in [0.05, 0.7]."""
+    g = torch.Generator().manual_seed(seed)
+    bw = torch.randint(64, w + 1, (b,), generator=g)
+    bh = torch.randint(64, h + 1, (b,), generator=g)
+    x0 = (torch.rand(b, generator=g) * (w - bw + 1)).floor()
+    y0 = (torch.rand(b, generator=g) * (h - bh + 1)).floor()
+    boxes = torch.stack([x0, y0, x0 + bw, y0 + bh], 1).to(device)
+    targets = (0.05 + 0.65 * torch.rand(b, generator=g, dtype=torch.float64)).to(device)
+    images = torch.randint(0, 256, (b, 3, h, w), generator=g, dtype=torch.uint8).to(device)
+    return images, boxes, targets
+
+
+def _check_contract(errors: np.ndarray) -> None:
+    assert np.mean(errors <= 0.005) >= 0.99, np.sort(errors)[-10:]
+    assert errors.max() <= 0.02
+
+
+def _box_degrees(res: BatchOcclusion) -> np.ndarray:
+    masks, boxes = res.masks.cpu().numpy(), res.boxes.cpu().numpy()
+    return np.array(
+        [
+            degree_of_occlusion(m, tuple(int(v) for v in b))
+            for m, b in zip(masks, boxes, strict=True)
+        ]
+    )
+
+
+# -- the degree contract -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_degree_contract_on_cpu_tensors(kind):
+    errors = []
+    for seed in range(3):
+        images, boxes, targets = _contract_batch(100, seed)
+        res = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(seed))
+        errors.append((res.degrees.double() - targets).abs().numpy())
+        np.testing.assert_allclose(res.degrees.numpy(), _box_degrees(res), rtol=0, atol=1e-7)
+    _check_contract(np.concatenate(errors))
+
+
+@pytest.mark.parametrize("kind", ["rectangles", "circles"])
+def test_contract_holds_for_small_boxes_where_a_row_is_a_large_step(kind):
+    # In a 64x64 box one row of a rectangle is 1/64 of the box: fine-tuning must split it.
+    b = 200
+    images = torch.zeros((b, 1, 64, 64), dtype=torch.uint8)
+    boxes = torch.tensor([[0, 0, 64, 64]] * b)
+    targets = torch.linspace(0.05, 0.7, b, dtype=torch.float64)
+    res = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(1))
+    errors = (res.degrees.double() - targets).abs().numpy()
+    _check_contract(errors)
+    np.testing.assert_allclose(res.degrees.numpy(), _box_degrees(res), rtol=0, atol=1e-7)
+
+
+def test_tolerance_zero_gets_each_degree_to_the_pixel():
+    b = 64
+    images = torch.zeros((b, 3, 96, 96), dtype=torch.uint8)
+    boxes = torch.tensor([[8, 8, 88, 88]] * b)
+    for cls in (occ.Circles, occ.Rectangles, occ.Bars):
+        res = occlude_batch(images, boxes, degree=0.3, kind=cls(tolerance=0), generator=_gen(2))
+        assert torch.all((res.degrees * 6400 - 1920).abs() <= 0.5 + 1e-3), cls
+
+
+# -- what comes back ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("dtype", [torch.uint8, torch.float32])
+@pytest.mark.parametrize("kind", KINDS)
+def test_result_pixels_masks_and_input_untouched(kind, dtype):
+    images, boxes, _ = _contract_batch(12, 5)
+    if dtype == torch.float32:
+        images = images.float() / 255
+    before = images.clone()
+    res = occlude_batch(images, boxes, degree=0.4, kind=kind, generator=_gen(3))
+    assert torch.equal(images, before)
+    assert res.images.dtype == dtype and res.images.shape == images.shape
+    assert res.images.data_ptr() != images.data_ptr()
+    assert res.masks.dtype == torch.bool and res.masks.shape == (12, 150, 170)
+    assert res.degrees.shape == (12,) and res.degrees.dtype == torch.float32
+    m = res.masks[:, None].expand_as(images)
+    assert torch.equal(res.images[~m], images[~m])  # untouched outside the mask
+    assert torch.all(res.images[m] == 0)  # black under it
+    assert len(res.kinds) == 12
+    if kind == "mixture":
+        assert set(res.kinds) <= {"circles", "rectangle", "rectangles", "bars"}
+    else:
+        assert set(res.kinds) == {kind}
+
+
+def test_rectangles_stay_in_the_box_and_circles_and_bars_may_leave_it():
+    images = torch.zeros((40, 1, 120, 120), dtype=torch.uint8)
+    boxes = torch.tensor([[30, 30, 90, 90]] * 40)
+    inside = torch.zeros((120, 120), dtype=torch.bool)
+    inside[30:90, 30:90] = True
+    for kind, leaves in (("rectangle", False), ("rectangles", False), ("circles", True),
+                         ("bars", True)):  # fmt: skip
+        res = occlude_batch(images, boxes, degree=0.5, kind=kind, generator=_gen(4))
+        outside = res.masks & ~inside
+        assert bool(outside.any()) == leaves, kind
+
+
+def test_rectangle_is_one_rectangle_of_the_drawn_aspect():
+    kind = occ.Rectangle(aspect=(2.0, 2.0))  # height = 2 x width
+    images = torch.zeros((30, 1, 200, 200), dtype=torch.uint8)
+    res = occlude_batch(images, [[20, 10, 180, 190]] * 30, degree=0.2, kind=kind, generator=_gen(5))
+    for m in res.masks.numpy():
+        ys, xs = np.nonzero(m)
+        w, h = xs.max() - xs.min() + 1, ys.max() - ys.min() + 1
+        assert m.sum() >= w * h - max(w, h)  # a full rectangle, at most one partial row
+        # As the numpy kind: of the heights within 16 of the ideal one, the best area wins.
+        assert abs(h - np.sqrt(m.sum() * 2.0)) <= 16.5
+
+
+def test_layout_parameters_are_read_from_the_occluder():
+    images = torch.zeros((30, 1, 160, 160), dtype=torch.uint8)
+    boxes = [[20, 20, 140, 140]] * 30
+    one = occlude_batch(images, boxes, degree=0.2, kind=occ.Circles(count=1), generator=_gen(6))
+    many = occlude_batch(
+        images, boxes, degree=0.2, kind=occ.Circles(count=(8, 8), size=(1.0, 1.0)),
+        generator=_gen(6),
+    )  # fmt: skip
+
+    def components(masks):
+        return [cv2.connectedComponents(m.astype(np.uint8))[0] - 1 for m in masks.numpy()]
+
+    assert set(components(one.masks)) == {1}
+    assert np.mean(components(many.masks)) > 3
+    bars = occlude_batch(images, boxes, degree=0.05, kind=occ.Bars(count=1), generator=_gen(6))
+    for m in bars.masks.numpy():  # one straight bar: its pixels lie along a line
+        ys, xs = np.nonzero(m)
+        pts = np.stack([xs, ys], 1).astype(np.float64)
+        evals = np.linalg.eigvalsh(np.cov(pts.T))
+        assert evals[1] > 10 * evals[0]
+
+
+@pytest.mark.parametrize("kind", [occ.Circles(), occ.Rectangles(), occ.Bars()])
+def test_shape_statistics_match_the_numpy_kind(kind):
+    h, w, box = 140, 160, (20, 25, 140, 125)
+    n = 150
+    numpy_masks = [kind(np.zeros((h, w), np.uint8), box, degree=0.3, rng=i).mask for i in range(n)]
+    res = occlude_batch(
+        torch.zeros((n, 1, h, w), dtype=torch.uint8), [box] * n, degree=0.3, kind=kind,
+        generator=_gen(7),
+    )  # fmt: skip
+
+    def stats(masks):
+        out = []
+        for m in masks:
+            m = np.asarray(m, np.uint8)
+            inside = m[box[1] : box[3], box[0] : box[2]].sum()
+            ys, xs = np.nonzero(m)
+            bbox = (xs.max() - xs.min() + 1) * (ys.max() - ys.min() + 1)
+            out.append(((m.sum() - inside) / inside, m.sum() / bbox))
+        return np.mean(out, 0)
+
+    np.testing.assert_allclose(stats(res.masks.numpy()), stats(numpy_masks), atol=0.06)
+
+
+@pytest.mark.parametrize("fill", ["white", 77, (10, 20, 30), "mean", "random", "noise"], ids=str)
+def test_fills(fill):
+    images, boxes, _ = _contract_batch(6, 8, h=100, w=100)
+    res = occlude_batch(
+        images, boxes, degree=0.4, kind=occ.Rectangles(fill=fill), generator=_gen(8)
+    )
+    for img, out, m in zip(images, res.images, res.masks, strict=True):
+        painted = out[:, m]  # (C, covered pixels)
+        if fill == "white":
+            assert torch.all(painted == 255)
+        elif fill == 77:
+            assert torch.all(painted == 77)
+        elif fill == (10, 20, 30):
+            assert painted.T.unique(dim=0).tolist() == [[10, 20, 30]]
+        elif fill == "mean":
+            mean = torch.floor(img.double().mean((1, 2)) + 0.5)
+            assert torch.equal(painted.T.unique(dim=0)[0].double(), mean)
+        elif fill == "random":
+            assert painted.T.unique(dim=0).shape[0] == 1
+        else:
+            assert painted.unique().numel() > 100
+
+
+def test_float_fill_is_in_zero_to_one():
+    images = torch.full((4, 3, 80, 80), 0.5)
+    res = occlude_batch(images, [[0, 0, 80, 80]] * 4, degree=0.5, kind=occ.Bars(fill="white"))
+    assert torch.all(res.images[res.masks[:, None].expand_as(images)] == 1.0)
+    with pytest.raises(ValueError, match="fill values must lie in"):
+        occlude_batch(images, [[0, 0, 80, 80]] * 4, degree=0.5, kind=occ.Bars(fill=3))
+
+
+# -- degrees, boxes, seeding ------------------------------------------------------------------
+
+
+def test_degree_specs():
+    images = torch.zeros((50, 1, 100, 100), dtype=torch.uint8)
+    boxes = [[10, 10, 90, 90]] * 50
+    res = occlude_batch(images, boxes, degree=(0.2, 0.4), kind="circles", generator=_gen(9))
+    assert torch.all((res.targets >= 0.2) & (res.targets <= 0.4))
+    assert res.targets.unique().numel() == 50
+    assert torch.all((res.degrees - res.targets).abs() <= 0.005)
+    t = torch.linspace(0, 1, 50)
+    res = occlude_batch(images, boxes, degree=t, kind="bars", generator=_gen(9))
+    assert res.degrees[0] == 0 and not res.masks[0].any()
+    assert res.degrees[-1] == 1.0
+    assert torch.all((res.degrees - t).abs() <= 0.005)
+    res = occlude_batch(images, boxes, degree=torch.tensor(0.25), kind="rectangle")
+    assert torch.all((res.degrees - 0.25).abs() <= 0.005)
+
+
+def test_boxes_are_rounded_and_clipped_per_sample():
+    images = torch.zeros((3, 1, 100, 120), dtype=torch.uint8)
+    boxes = torch.tensor([[-20.0, -5, 60, 50], [10.4, 20.5, 200, 300], [0, 0, 120, 100]])
+    res = occlude_batch(images, boxes, degree=0.3, kind="rectangles", generator=_gen(10))
+    assert res.boxes.tolist() == [[0, 0, 60, 50], [10, 21, 120, 100], [0, 0, 120, 100]]
+    np.testing.assert_allclose(res.degrees.numpy(), _box_degrees(res), rtol=0, atol=1e-7)
+    assert torch.all((res.degrees - 0.3).abs() <= 0.005)
+
+
+def test_a_generator_makes_it_reproducible_and_manual_seed_too():
+    images, boxes, _ = _contract_batch(8, 11)
+    a = occlude_batch(images, boxes, degree=(0.1, 0.6), kind="mixture", generator=_gen(12))
+    b = occlude_batch(images, boxes, degree=(0.1, 0.6), kind="mixture", generator=_gen(12))
+    assert torch.equal(a.images, b.images) and a.kinds == b.kinds
+    c = occlude_batch(images, boxes, degree=(0.1, 0.6), kind="mixture", generator=_gen(13))
+    assert not torch.equal(a.masks, c.masks)
+    torch.manual_seed(5)
+    d = occlude_batch(images, boxes, degree=0.3, kind="circles")
+    torch.manual_seed(5)
+    e = occlude_batch(images, boxes, degree=0.3, kind="circles")
+    assert torch.equal(d.masks, e.masks)
+
+
+def test_the_search_is_batched():
+    # The controller evaluates all samples together: its evaluations do not grow with B.
+    from occluders.torch import batch_control
+
+    calls = []
+    original = batch_control.count_in_box
+
+    def counting(*args):
+        calls.append(args[3].shape[0])
+        return original(*args)
+
+    images, boxes, targets = _contract_batch(64, 14)
+    batch_control.count_in_box = counting
+    try:
+        occlude_batch(images, boxes, degree=targets, kind="circles", generator=_gen(14))
+    finally:
+        batch_control.count_in_box = original
+    assert 1 <= len(calls) <= MAX_EVALS and set(calls) == {64}
+
+
+def test_mixture_weights_are_followed():
+    images = torch.zeros((400, 1, 64, 64), dtype=torch.uint8)
+    mix = occ.Mixture([occ.Circles(), occ.Bars()], weights=[3, 1])
+    res = occlude_batch(images, [[0, 0, 64, 64]] * 400, degree=0.2, kind=mix, generator=_gen(15))
+    assert 0.65 < res.kinds.count("circles") / 400 < 0.85
+
+
+# -- bad input --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"images": np.zeros((1, 3, 8, 8))}, TypeError, "images must be a torch.Tensor"),
+        ({"images": torch.zeros(3, 8, 8)}, ValueError, r"images must have shape \(B, C, H, W\)"),
+        ({"images": torch.zeros(1, 3, 8, 8, dtype=torch.int32)}, TypeError, "images dtype"),
+        ({"boxes": torch.zeros(2, 4)}, ValueError, r"boxes must have shape \(B, 4\)"),
+        ({"boxes": [[5, 5, 5, 8]]}, ValueError, r"boxes\[0\].*empty"),
+        ({"boxes": [[50, 0, 60, 8]]}, ValueError, r"boxes\[0\].*does not overlap"),
+        ({"boxes": [[0, 0, float("nan"), 8]]}, ValueError, "not finite"),
+        ({"boxes": "box"}, TypeError, "boxes must be"),
+        ({"degree": 1.5}, ValueError, r"degree must be in \[0, 1\]"),
+        ({"degree": (0.5, 0.2)}, ValueError, "lo <= hi"),
+        ({"degree": torch.zeros(3)}, ValueError, r"shape \(B,\)"),
+        ({"degree": "half"}, TypeError, "degree must be"),
+        ({"kind": "blobs"}, ValueError, "unknown occluder kind"),
+        ({"kind": 3}, TypeError, "kind must be a kind name"),
+        ({"generator": 0}, TypeError, "generator must be a torch.Generator"),
+    ],
+)
+def test_bad_arguments(kwargs, error, match):
+    args = {"images": torch.zeros(1, 3, 8, 8), "boxes": [[0, 0, 8, 8]], "degree": 0.3,
+            "kind": "circles", **kwargs}  # fmt: skip
+    images, boxes = args.pop("images"), args.pop("boxes")
+    with pytest.raises(error, match=match):
+        occlude_batch(images, boxes, **args)
+
+
+def test_kinds_without_a_batched_form_are_refused_by_name():
+    class Blobs(occ.Occluder):
+        name = "blobs"
+
+        def layout(self, rng, box):
+            raise NotImplementedError
+
+    with pytest.raises(TypeError, match=r"geometric kinds.*got Blobs"):
+        occlude_batch(torch.zeros(1, 3, 8, 8), [[0, 0, 8, 8]], degree=0.3, kind=Blobs())
+
+
+# -- CUDA -----------------------------------------------------------------------------------------
+
+
+@CUDA
+@pytest.mark.parametrize("kind", KINDS)
+def test_degree_contract_on_cuda_tensors(kind):
+    images, boxes, targets = _contract_batch(300, 20, device="cuda")
+    res = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(20, "cuda"))
+    assert res.images.device.type == "cuda" and res.masks.device.type == "cuda"
+    _check_contract((res.degrees.double() - targets).abs().cpu().numpy())
+    np.testing.assert_allclose(res.degrees.cpu().numpy(), _box_degrees(res), rtol=0, atol=1e-7)
+
+
+@CUDA
+def test_a_cpu_generator_is_refused_for_cuda_images():
+    with pytest.raises(ValueError, match="generator must be on the images' device"):
+        occlude_batch(
+            torch.zeros(1, 3, 8, 8, device="cuda"), [[0, 0, 8, 8]], degree=0.3, kind="bars",
+            generator=torch.Generator(),
+        )  # fmt: skip
