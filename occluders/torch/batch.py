@@ -257,6 +257,19 @@ def _fill_values(
     )
 
 
+def _composite(images: torch.Tensor, masks: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
+    """Return a new batch: ``fill`` where ``masks`` is True, ``images`` elsewhere.
+
+    Written as ``images * keep + fill * cover`` (one term is always zero, so integers cannot
+    overflow): on the CPU this is many times faster than ``torch.where`` with a broadcast mask.
+    """
+    cover = masks[:, None].to(images.dtype)
+    out = images * (1 - cover)
+    if fill.shape[2:] != (1, 1) or bool((fill != 0).any()):
+        out += fill * cover
+    return out
+
+
 def _gather_fills(
     fills: list[tuple[torch.Tensor | None, torch.Tensor]], images: torch.Tensor
 ) -> torch.Tensor:
@@ -363,7 +376,7 @@ def occlude_batch(
             masks[index], covered[index] = m, c
         src = images if index is None else images[index]
         fills.append((index, _fill_values(leaf._fill, src, generator)))
-    out = torch.where(masks[:, None], _gather_fills(fills, images), images)
+    out = _composite(images, masks, _gather_fills(fills, images))
     degrees = (covered / area).float()
     names = [leaf.name for leaf, _ in leaves]
     kinds = tuple(names[i] for i in picks.tolist())

@@ -49,7 +49,7 @@ def count_in_box(
     x1 = layout.boxes[:, 2, None, None].float()
     lo = torch.minimum(torch.maximum(lo, x0), x1)
     hi = torch.minimum(torch.maximum(hi, x0), x1)
-    hi = torch.where(row_valid[:, :, None], torch.maximum(hi, lo), lo)
+    hi = lo + (hi - lo).clamp(min=0.0) * row_valid[:, :, None].to(lo.dtype)
     if lo.shape[2] > 1:
         lo, order = lo.sort(2)
         hi = hi.gather(2, order)

@@ -87,8 +87,8 @@ class BatchLayout:
             (empty where ``hi <= lo``). Padding shapes are empty.
         """
         lo, hi = self._spans(rows[:, :, None], scale[:, None, None])
-        empty = ~self.valid[:, None, :] | (scale <= 0)[:, None, None]
-        return lo, torch.where(empty, lo, hi)
+        keep = (self.valid & (scale > 0)[:, None]).to(lo.dtype)[:, None, :]
+        return lo, lo + (hi - lo).clamp(min=0.0) * keep
 
     def _spans(self, y: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         raise NotImplementedError

@@ -1,0 +1,157 @@
+"""Throughput of occluders.torch.occlude_batch against torchvision's and kornia's RandomErasing.
+
+Batches of 256x256 RGB images (uint8 and float32), the person box covering 80% of each side
+(harness.BOX) in every sample, degree 0.3, on the CPU with one thread and with all threads, or
+on a GPU with ``--device cuda``. In the same run, interleaved (pass ``k`` of every row before
+pass ``k + 1`` of any, harness-style), the per-image numpy kinds occlude the same images one
+by one on one thread: the "per core" reference the batched kinds are compared with.
+
+    python benchmarks/bench_torch.py [--device cpu] [--batch 64 256] [--repeats 5]
+        [--batches 2] [--threads 1 0]
+
+``--threads 0`` means all of torch's threads (``torch.get_num_threads()`` at start-up before
+the harness pins it). Peers: ``torchvision.transforms.v2.RandomErasing(p=1)`` called on the
+whole batch (one erased region shared by all samples: what a batched call does) and on each
+image in turn; ``kornia.augmentation.RandomErasing(p=1)`` on the batch (a region per sample;
+float images only). Neither peer controls the degree of occlusion.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+_ALL_THREADS = os.cpu_count() or 1
+
+import harness  # noqa: F401 (first: pins threads before numpy and OpenCV load)
+import numpy as np
+import torch
+from harness import BOX, environment, load_average, make_images
+
+import occluders as occ
+from occluders.torch import occlude_batch
+
+KINDS = ("circles", "rectangle", "rectangles", "bars", "mixture")
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def _interleaved(fns: dict, repeats: int, device: torch.device) -> dict[str, tuple[float, float]]:
+    """Seconds per call of each ``fn()`` over ``repeats`` passes, the passes taken in turn."""
+    for fn in fns.values():  # warm-up
+        fn()
+    _sync(device)
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            _sync(device)
+            t0 = time.perf_counter()
+            fn()
+            _sync(device)
+            times[name].append(time.perf_counter() - t0)
+    return {n: (statistics.median(t), statistics.pstdev(t)) for n, t in times.items()}
+
+
+def _rows(
+    batch: torch.Tensor,
+    boxes: torch.Tensor,
+    np_images: list[np.ndarray],
+    args: argparse.Namespace,
+    gen: torch.Generator,
+) -> tuple[dict, dict[str, str]]:
+    """The timed calls of one table block, and the numpy row of each kind."""
+    import kornia.augmentation as K
+    from torchvision.transforms import v2
+
+    fns = {}
+    for name in KINDS:
+        fns[f"occlude_batch kind={name}"] = lambda name=name: occlude_batch(
+            batch, boxes, degree=args.degree, kind=name, generator=gen
+        )
+    kinds = {
+        "circles": occ.Circles(),
+        "rectangle": occ.Rectangle(),
+        "rectangles": occ.Rectangles(),
+        "bars": occ.Bars(),
+    }
+    kinds["mixture"] = occ.Mixture(list(kinds.values()))
+    rng = np.random.default_rng(args.seed)
+    numpy_names = {}
+    for name, kind in kinds.items():
+        row = numpy_names[name] = f"numpy occ.{type(kind).__name__}, per image, 1 thread"
+        fns[row] = lambda kind=kind: [
+            kind(im, BOX, degree=args.degree, rng=rng) for im in np_images
+        ]
+    erase = v2.RandomErasing(p=1.0)
+    fns["v2.RandomErasing on the batch"] = lambda: erase(batch)
+    fns["v2.RandomErasing per image"] = lambda: [erase(x) for x in batch]
+    if batch.dtype != torch.uint8:  # kornia erases float images only
+        kerase = K.RandomErasing(p=1.0).to(batch.device)
+        fns["K.RandomErasing on the batch"] = lambda: kerase(batch)
+    return fns, numpy_names
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--batch", type=int, nargs="+", default=[64, 256])
+    parser.add_argument("--dtype", nargs="+", default=["uint8", "float32"])
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--degree", type=float, default=0.3)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    import kornia
+    import torchvision
+
+    device = torch.device(args.device)
+    print(environment())
+    print(
+        f"# torch {torch.__version__}, torchvision {torchvision.__version__}, "
+        f"kornia {kornia.__version__}, device {device}"
+        + (f" ({torch.cuda.get_device_name(device)})" if device.type == "cuda" else "")
+        + f", {_ALL_THREADS} CPU threads, load average {load_average()}"
+    )
+    print(
+        f"# 256x256 RGB, box {BOX} in every sample, degree {args.degree}, median of "
+        f"{args.repeats} interleaved passes; images/s = batch size / seconds per batch call"
+    )
+    print()
+    print("| threads | batch | dtype | transform | images/s | ± sd | × numpy per core |")
+    print("|---:|---:|---|---|---:|---:|---:|")
+    gen = torch.Generator(device=device).manual_seed(args.seed)
+    for threads in args.threads:
+        n_threads = _ALL_THREADS if threads == 0 else threads
+        if device.type == "cpu":
+            torch.set_num_threads(n_threads)
+        for b in args.batch:
+            hwc = make_images(b, args.seed)
+            batch_u8 = torch.from_numpy(np.stack(hwc)).permute(0, 3, 1, 2).contiguous().to(device)
+            boxes = torch.tensor([BOX] * b, device=device)
+            for dtype in args.dtype:
+                batch = batch_u8 if dtype == "uint8" else batch_u8.float() / 255
+                np_images = hwc if dtype == "uint8" else [im.astype(np.float32) / 255 for im in hwc]
+                fns, numpy_names = _rows(batch, boxes, np_images, args, gen)
+                timed = _interleaved(fns, args.repeats, device)
+                per_core = {name: b / timed[row][0] for name, row in numpy_names.items()}
+                for name, (t, sd) in timed.items():
+                    rate, spread = b / t, b * sd / (t * t)
+                    ratio = ""
+                    if name.startswith("occlude_batch"):
+                        ratio = f"{rate / per_core[name.split('=')[1]]:.2f}"
+                    print(
+                        f"| {n_threads if device.type == 'cpu' else 'GPU'} | {b} | {dtype} | "
+                        f"{name} | {rate:,.0f} | {spread:,.0f} | {ratio} |"
+                    )
+        if device.type != "cpu":
+            break  # the thread count does not matter on a GPU
+
+
+if __name__ == "__main__":
+    main()
