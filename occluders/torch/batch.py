@@ -369,7 +369,8 @@ def occlude_batch(
         tgt = (targets if index is None else targets[index]) * (
             (sub[:, 2] - sub[:, 0]) * (sub[:, 3] - sub[:, 1])
         )
-        m, c = solve(layout, tgt, leaf.tolerance, h, w)
+        solution = solve(layout, tgt, leaf.tolerance, h, w)
+        m, c = solution.masks, solution.counts
         if index is None:
             masks, covered = m, c
         else:

@@ -7,7 +7,8 @@ BatchLayout`: the same two steps, run for all samples together.
    same coordinates as the numpy controller (nominal area against the area ``n`` independent
    shapes need for a coverage), starting from the model's answer. Coverage is *measured* at
    every step: the layout's row spans inside the box are merged and counted, so a step costs
-   ``O(rows x shapes)`` per sample, not a drawing. A sample stops once its count is within the
+   ``O(rows x shapes)`` per sample, not a drawing (layouts that are not spans, such as object
+   segments, count and draw themselves). A sample stops once its count is within the
    tolerance; the batch stops when every sample has, or after :data:`MAX_EVALS` steps.
 2. **Fine-tuning.** Where coverage moves in steps larger than the tolerance (an axis-aligned
    side adds a whole row at once), the search ends on a bracket ``s_lo < s_hi`` whose counts
@@ -17,6 +18,8 @@ BatchLayout`: the same two steps, run for all samples together.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 
@@ -42,8 +45,12 @@ def count_in_box(
     """Return (B,) the number of pixels in each sample's box the layout covers at ``scale``.
 
     The union of the shapes' spans per row (sorted by start, merged with a running maximum of
-    the ends) clipped to the box's columns, summed over the box's rows.
+    the ends) clipped to the box's columns, summed over the box's rows. A layout with a
+    ``cover_in_box(scale)`` method of its own counts itself.
     """
+    own = getattr(layout, "cover_in_box", None)
+    if own is not None:
+        return own(scale)
     lo, hi = layout.spans(rows, scale.float())
     x0 = layout.boxes[:, 0, None, None].float()
     x1 = layout.boxes[:, 2, None, None].float()
@@ -65,8 +72,12 @@ def rasterise(layout: BatchLayout, scale: torch.Tensor, height: int, width: int)
     """Return the (B, H, W) bool masks of the layout at ``scale`` (B,) over whole images.
 
     Each span adds 1 at its first column and -1 past its last in a per-row difference array;
-    a running sum along the rows then counts the shapes over each pixel.
+    a running sum along the rows then counts the shapes over each pixel. A layout with a
+    ``cover(scale, height, width)`` method of its own draws itself.
     """
+    own = getattr(layout, "cover", None)
+    if own is not None:
+        return own(scale, height, width)
     b = scale.shape[0]
     device = scale.device
     rows = torch.arange(height, device=device, dtype=torch.float32)[None, :]
@@ -115,9 +126,36 @@ def _to_y(c: torch.Tensor, area: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
     return n * area * (1.0 - (1.0 - c / area).clamp(min=0.0) ** (1.0 / n))
 
 
+@dataclass(frozen=True)
+class BatchSolution:
+    """Where the batched controller ended.
+
+    Attributes
+    ----------
+    masks : torch.Tensor
+        (B, H, W) bool masks; inside its box, each holds the measured count the search ended
+        on (or, where it fine-tuned, the target count rounded to a pixel).
+    counts : torch.Tensor
+        (B,) float64: the number of True pixels of each mask inside its box. The mask is drawn
+        from the very shapes that were counted, so this is its count exactly.
+    scale : torch.Tensor
+        (B,) float32 scale the masks were drawn at (``s_lo`` where fine-tuned).
+    scale_hi : torch.Tensor
+        (B,) float32 scale whose extra pixels fine-tuning took (equal to ``scale`` elsewhere).
+    tuned : torch.Tensor
+        (B,) bool, True where fine-tuning added pixels of ``scale_hi``.
+    """
+
+    masks: torch.Tensor
+    counts: torch.Tensor
+    scale: torch.Tensor
+    scale_hi: torch.Tensor
+    tuned: torch.Tensor
+
+
 def solve(
     layout: BatchLayout, target: torch.Tensor, tolerance: float, height: int, width: int
-) -> tuple[torch.Tensor, torch.Tensor]:
+) -> BatchSolution:
     """Size every layout so it covers ``target`` pixels of its box; return the (B, H, W) masks.
 
     Parameters
@@ -134,12 +172,7 @@ def solve(
 
     Returns
     -------
-    masks : torch.Tensor
-        (B, H, W) bool masks; inside its box, each holds the measured count the search ended on
-        (or, where it fine-tuned, the target count rounded to a pixel).
-    counts : torch.Tensor
-        (B,) float64: the number of True pixels of each mask inside its box. The mask is drawn
-        from the very spans that were counted, so this is its count exactly.
+    BatchSolution
     """
     boxes = layout.boxes
     area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
@@ -199,7 +232,8 @@ def solve(
             height,
             width,
         )
-    return masks, counts
+    scale_hi = torch.where(met, scale, scale_of(x_hi).float())
+    return BatchSolution(masks, counts, scale, scale_hi, ~met)
 
 
 def _fine_tune(
