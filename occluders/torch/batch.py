@@ -24,14 +24,18 @@ except ImportError as e:  # pragma: no cover - exercised in a subprocess test
     ) from e
 
 from ..fill import Constant, Fill, Mean, Noise, RandomColour
+from ..objects import Objects
 from ..occluder import Occluder, make_occluder
 from ..policy import Mixture, build_occluder
 from ..shapes import GEOMETRIC_KINDS
-from .batch_control import solve
-from .batch_layouts import LAYOUTS
+from .batch_control import BatchSolution, solve
+from .batch_layouts import LAYOUTS, BatchLayout
+from .batch_objects import ObjectLayout
 
 DegreeSpec = float | torch.Tensor | tuple[float, float]
 """A target degree: one number, a (B,) tensor, or a range ``(lo, hi)`` drawn per sample."""
+
+_LAYOUTS: dict[type, type[BatchLayout]] = {**LAYOUTS, Objects: ObjectLayout}
 
 _FLOATS = (torch.float16, torch.bfloat16, torch.float32, torch.float64)
 
@@ -206,10 +210,10 @@ def _check_supported(kind: Occluder | Mixture) -> None:
         for k in kind.kinds:
             _check_supported(k)
         return
-    if type(kind) not in LAYOUTS:
+    if type(kind) not in _LAYOUTS:
         raise TypeError(
-            f"occlude_batch supports the geometric kinds ({', '.join(GEOMETRIC_KINDS)}) and "
-            f"mixtures of them; got {type(kind).__name__}"
+            f"occlude_batch supports the geometric kinds ({', '.join(GEOMETRIC_KINDS)}), "
+            f"objects, and mixtures of them; got {type(kind).__name__}"
         )
 
 
@@ -255,6 +259,21 @@ def _fill_values(
         f"occlude_batch paints the fills black, white, a number per channel, mean, random and "
         f"noise; got {fill!r}"
     )
+
+
+def _paste_objects(
+    layout: BatchLayout, solution: BatchSolution, images: torch.Tensor, bgr: bool
+) -> torch.Tensor:
+    """Blend the segments at the solved scale; pixels fine-tuning added show the larger scale."""
+    out = layout.paste(images, solution.scale, bgr)  # type: ignore[attr-defined]
+    tuned = solution.tuned.nonzero()[:, 0]
+    if tuned.numel():
+        sub = layout.select(tuned)
+        h, w = images.shape[2:]
+        added = solution.masks[tuned] & ~sub.cover(solution.scale[tuned], h, w)  # type: ignore[attr-defined]
+        larger = sub.paste(images[tuned], solution.scale_hi[tuned], bgr)  # type: ignore[attr-defined]
+        out[tuned] = torch.where(added[:, None], larger, out[tuned])
+    return out
 
 
 def _composite(images: torch.Tensor, masks: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
@@ -359,13 +378,13 @@ def occlude_batch(
 
     masks = torch.empty((b, h, w), dtype=torch.bool, device=device)
     covered = torch.empty(b, dtype=torch.float64, device=device)
-    fills = []
+    fills, pasted = [], []
     for k, (leaf, _) in enumerate(leaves):  # one pass per kind, never per sample
         index = (picks == k).nonzero()[:, 0] if len(leaves) > 1 else None
         if index is not None and index.numel() == 0:
             continue
         sub = clipped if index is None else clipped[index]
-        layout = LAYOUTS[type(leaf)].draw(leaf, sub, generator)
+        layout = _LAYOUTS[type(leaf)].draw(leaf, sub, generator)
         tgt = (targets if index is None else targets[index]) * (
             (sub[:, 2] - sub[:, 0]) * (sub[:, 3] - sub[:, 1])
         )
@@ -376,8 +395,17 @@ def occlude_batch(
         else:
             masks[index], covered[index] = m, c
         src = images if index is None else images[index]
-        fills.append((index, _fill_values(leaf._fill, src, generator)))
+        if isinstance(leaf, Objects):
+            fills.append((index, torch.zeros_like(src[:, :, :1, :1])))
+            pasted.append((index, _paste_objects(layout, solution, src, leaf.bgr)))
+        else:
+            fills.append((index, _fill_values(leaf._fill, src, generator)))
     out = _composite(images, masks, _gather_fills(fills, images))
+    for index, painted in pasted:
+        if index is None:
+            out = painted
+        else:
+            out[index] = painted
     degrees = (covered / area).float()
     names = [leaf.name for leaf, _ in leaves]
     kinds = tuple(names[i] for i in picks.tolist())

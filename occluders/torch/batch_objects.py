@@ -1,0 +1,206 @@
+"""Object segments on the device: :class:`occluders.Objects` for :func:`occlude_batch`.
+
+A bank's segments are uploaded once per bank and device into an *atlas*: one
+``(S, 4, T, T)`` uint8 tensor holding every segment's RGBA pixels at the top-left of a
+``T x T`` tile (:data:`ATLAS_SIDE`; larger segments are reduced by area averaging to fit, which
+keeps their shape but limits their detail when pasted large). A batch's layouts are drawn with
+the distributions of :meth:`occluders.Objects.layout` (count, relative sizes, anchor positions
+uniform in the box, flips, picks with replacement); at a scale, each segment slot of every
+sample is resampled into the image with one :func:`torch.nn.functional.grid_sample` call
+(bilinear, zero outside the segment), a pixel being covered where the resampled opacity is at
+least 0.5; the pasted colours are alpha-blended from the same samples, later segments on top.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..bank import OPAQUE
+from ..objects import Objects
+from .batch_layouts import BatchLayout, _box_sizes, _draw_counts, _uniform
+
+ATLAS_SIDE = 160
+"""Side in pixels of each segment's tile in the device atlas."""
+
+_ATLASES: dict[tuple[str, bytes, str], tuple[torch.Tensor, torch.Tensor]] = {}
+
+
+def atlas(kind: Objects, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """Return the device atlas of ``kind``'s bank: ``(S, 4, T, T)`` uint8 and ``(S, 2)`` ratios.
+
+    The ratios are tile pixels per stored pixel along x and y (1 unless the segment was
+    reduced). Built once per bank view and device, then reused.
+    """
+    bank = kind.bank
+    key = (str(bank.path), np.asarray(bank.rows).tobytes(), str(device))
+    cached = _ATLASES.get(key)
+    if cached is not None:
+        return cached
+    side = ATLAS_SIDE
+    tiles = np.zeros((len(bank), side, side, 4), np.uint8)
+    ratios = np.ones((len(bank), 2), np.float64)
+    for j in range(len(bank)):  # once per bank and device
+        rgba = bank.rgba_at(j)
+        h, w = rgba.shape[:2]
+        if max(h, w) > side:
+            f = side / max(h, w)
+            nw, nh = max(1, min(side, round(w * f))), max(1, min(side, round(h * f)))
+            rgba = cv2.resize(rgba, (nw, nh), interpolation=cv2.INTER_AREA)
+            ratios[j] = (nw / w, nh / h)
+        tiles[j, : rgba.shape[0], : rgba.shape[1]] = rgba
+    result = (
+        torch.from_numpy(tiles).permute(0, 3, 1, 2).contiguous().to(device),
+        torch.from_numpy(ratios).to(device),
+    )
+    _ATLASES[key] = result
+    return result
+
+
+@dataclass(frozen=True)
+class ObjectLayout(BatchLayout):
+    """Segments of a bank (see :class:`occluders.Objects`), anchored in the box.
+
+    At scale ``s`` one stored pixel of a segment spans ``factor * s`` image pixels, and the
+    segment's anchor (its deepest opaque pixel) sits at ``cx, cy``.
+    """
+
+    tiles: torch.Tensor = None  # type: ignore[assignment]
+    ratios: torch.Tensor = None  # type: ignore[assignment]
+    picks: torch.Tensor = None  # type: ignore[assignment]
+    cx: torch.Tensor = None  # type: ignore[assignment]
+    cy: torch.Tensor = None  # type: ignore[assignment]
+    factor: torch.Tensor = None  # type: ignore[assignment]
+    ax: torch.Tensor = None  # type: ignore[assignment]
+    ay: torch.Tensor = None  # type: ignore[assignment]
+    flip: torch.Tensor = None  # type: ignore[assignment]
+
+    @classmethod
+    def draw(
+        cls, kind: Objects, boxes: torch.Tensor, generator: torch.Generator | None
+    ) -> ObjectLayout:
+        """Draw one layout of ``kind`` per box, with the numpy kind's distributions."""
+        b, device = boxes.shape[0], boxes.device
+        tiles, ratios = atlas(kind, device)
+        meta = torch.from_numpy(kind._meta).to(device)  # opaque, anchor x, anchor y, inradius
+        n = _draw_counts(kind.count, b, generator, device)
+        top = kind.count[1]
+        valid = torch.arange(top, device=device)[None, :] < n[:, None]
+        u = _uniform((b, top, 5), generator, device)
+        picks = (u[..., 4] * len(kind.bank)).long().clamp(max=len(kind.bank) - 1)
+        opaque, ax, ay, inradius = meta[picks].unbind(-1)
+        bx0, by0, bw, bh = (t[:, None] for t in _box_sizes(boxes))
+        lo, hi = kind.size
+        unit = torch.sqrt(bw * bh)  # relative size 1: opaque area equal to the box's at scale 1
+        factor = unit * ((lo + (hi - lo) * u[..., 2]) / hi) / torch.sqrt(opaque)
+        factor = torch.where(valid, factor, 0.0)
+        reach = (torch.clamp(inradius - 1.0, min=0.5) * factor).amax(1)
+        return cls(
+            boxes=boxes,
+            valid=valid,
+            exponent=2.0,
+            nominal=(opaque * factor * factor).sum(1),
+            # The opaque disk around an anchor covers the box once it reaches the diagonal.
+            max_scale=(torch.hypot(bw, bh)[:, 0] + 2.0) / reach,
+            tiles=tiles,
+            ratios=ratios,
+            picks=picks,
+            cx=bx0 + u[..., 0] * bw,
+            cy=by0 + u[..., 1] * bh,
+            factor=factor,
+            ax=ax + 0.5,
+            ay=ay + 0.5,
+            flip=(u[..., 3] < 0.5) & kind.flip,
+        )
+
+    def select(self, index: torch.Tensor) -> ObjectLayout:  # noqa: D102
+        fields = {
+            name: (value[index] if isinstance(value, torch.Tensor) else value)
+            for name, value in self.__dict__.items()
+            if name not in ("tiles", "ratios")
+        }
+        return type(self)(tiles=self.tiles, ratios=self.ratios, **fields)
+
+    def _sample(
+        self, j: int, scale: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, h: int, w: int,
+        channels: slice,
+    ) -> torch.Tensor:  # fmt: skip
+        """Resample slot ``j`` of every sample over windows ``(x0, y0)`` of ``h x w`` pixels.
+
+        Returns ``(B, c, h, w)`` float32 in 0..255 (zero outside the segment and for padding
+        slots or a scale of 0).
+        """
+        device = scale.device
+        k = (self.factor[:, j] * scale.double()).clamp(min=1e-12)
+        r = self.ratios[self.picks[:, j]]
+        sign = torch.where(self.flip[:, j], -1.0, 1.0)
+        px = x0[:, None] + torch.arange(w, device=device, dtype=torch.float64)[None, :] + 0.5
+        py = y0[:, None] + torch.arange(h, device=device, dtype=torch.float64)[None, :] + 0.5
+        # Image point -> stored segment point (about the anchor) -> tile -> grid_sample's [-1, 1].
+        qx = self.ax[:, j, None] + sign[:, None] * (px - self.cx[:, j, None]) / k[:, None]
+        qy = self.ay[:, j, None] + (py - self.cy[:, j, None]) / k[:, None]
+        gx = (2.0 * qx * r[:, 0:1] / ATLAS_SIDE - 1.0).float()
+        gy = (2.0 * qy * r[:, 1:2] / ATLAS_SIDE - 1.0).float()
+        grid = torch.stack(torch.broadcast_tensors(gx[:, None, :], gy[:, :, None]), -1)
+        tiles = self.tiles[self.picks[:, j], channels].float()
+        out = F.grid_sample(tiles, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+        keep = (self.valid[:, j] & (scale > 0)).to(out.dtype)
+        return out * keep[:, None, None, None]
+
+    def _covered(self, scale: torch.Tensor, x0, y0, h: int, w: int) -> torch.Tensor:
+        covered = torch.zeros((scale.shape[0], h, w), dtype=torch.bool, device=scale.device)
+        for j in range(self.valid.shape[1]):  # the slots; every sample at once
+            covered |= self._sample(j, scale, x0, y0, h, w, slice(3, 4))[:, 0] >= OPAQUE - 0.5
+        return covered
+
+    def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
+        """Return (B,) int64: the box pixels whose opacity at ``scale`` is at least 0.5."""
+        x0, y0, bw, bh = _box_sizes(self.boxes)
+        h, w = int(bh.max()), int(bw.max())
+        covered = self._covered(scale, x0, y0, h, w)
+        device = scale.device
+        rows = torch.arange(h, device=device)[None, :] < bh[:, None]
+        cols = torch.arange(w, device=device)[None, :] < bw[:, None]
+        per_row = torch.bmm(covered.float(), cols.float()[:, :, None])[:, :, 0]
+        return (per_row * rows.float()).sum(1).round().to(torch.int64)
+
+    def cover(self, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
+        """Return (B, H, W) bool: the pixels whose opacity at ``scale`` is at least 0.5."""
+        zero = torch.zeros_like(self.boxes[:, 0])
+        return self._covered(scale, zero, zero, height, width)
+
+    def paste(self, images: torch.Tensor, scale: torch.Tensor, bgr: bool) -> torch.Tensor:
+        """Return ``images`` with the segments at ``scale`` alpha-blended in, later on top."""
+        b, c, h, w = images.shape
+        zero = torch.zeros_like(self.boxes[:, 0])
+        work = torch.float64 if images.dtype == torch.float64 else torch.float32
+        top = 255.0 if images.dtype == torch.uint8 else 1.0
+        out = images.to(work)
+        for j in range(self.valid.shape[1]):
+            rgba = self._sample(j, scale, zero, zero, h, w, slice(0, 4)).to(work)
+            alpha = rgba[:, 3:4] / 255.0
+            colour = _to_channels(rgba[:, :3].flip(1) if bgr else rgba[:, :3], c) * (top / 255.0)
+            out = out + alpha * (colour - out)
+        if images.dtype == torch.uint8:
+            out = torch.floor(out + 0.5)
+        return out.to(images.dtype)
+
+
+def _to_channels(rgb: torch.Tensor, channels: int) -> torch.Tensor:
+    """RGB (B, 3, H, W) in 0..255 as the image's channels, as :mod:`occluders.objects` pastes."""
+    if channels >= 3:
+        if channels == 3:
+            return rgb
+        full = torch.full_like(rgb[:, :1], 255.0).expand(-1, channels - 3, -1, -1)
+        return torch.cat([rgb, full], 1)
+    weights = torch.tensor([0.299, 0.587, 0.114], dtype=rgb.dtype, device=rgb.device)
+    gray = (rgb * weights[None, :, None, None]).sum(1, keepdim=True)
+    return gray if channels == 1 else torch.cat([gray, torch.full_like(gray, 255.0)], 1)
+
+
+__all__ = ["ATLAS_SIDE", "ObjectLayout", "atlas"]
+
