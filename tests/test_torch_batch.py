@@ -354,3 +354,106 @@ def test_a_cpu_generator_is_refused_for_cuda_images():
             torch.zeros(1, 3, 8, 8, device="cuda"), [[0, 0, 8, 8]], degree=0.3, kind="bars",
             generator=torch.Generator(),
         )  # fmt: skip
+
+
+# -- Objects on the device ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def bank_path(tmp_path_factory):
+    """A small bank of ellipses, stars, rectangles and rings."""
+    import vocgen
+
+    from occluders.voc import VocRules, extract_voc
+
+    root = tmp_path_factory.mktemp("torchvoc")
+    vocgen.make_devkit(root, 12, seed=3, size=(240, 180), special=False)
+    out = root / "bank"
+    rules = VocRules(
+        include_truncated=True, include_difficult=True, exclude_classes=(), min_area=300
+    )
+    extract_voc(root, out, rules, workers=1)
+    return out
+
+
+def _red_square_bank(path):
+    from occluders.bank import BankWriter
+
+    rgba = np.zeros((40, 40, 4), np.uint8)
+    rgba[..., 0] = 255
+    rgba[..., 3] = 255
+    with BankWriter(path, "test") as w:
+        w.add(
+            segment_id="r", image_id="r", object_index=0, class_name="red",
+            box=(0, 0, 40, 40), area=1600, rgba=rgba,
+        )  # fmt: skip
+        w.commit()
+    return path
+
+
+def test_objects_meet_the_degree_contract(bank_path):
+    kind = occ.Objects(bank_path)
+    errors = []
+    for seed in range(2):
+        images, boxes, targets = _contract_batch(80, 30 + seed, h=72, w=80)
+        res = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(seed))
+        errors.append((res.degrees.double() - targets).abs().numpy())
+        np.testing.assert_allclose(res.degrees.numpy(), _box_degrees(res), rtol=0, atol=1e-7)
+        assert set(res.kinds) == {"objects"}
+    _check_contract(np.concatenate(errors))
+
+
+def test_objects_paste_the_segments_and_leave_other_pixels_alone(bank_path, tmp_path):
+    images, boxes, _ = _contract_batch(16, 40, h=90, w=100)
+    before = images.clone()
+    res = occlude_batch(images, boxes, degree=0.3, kind=occ.Objects(bank_path), generator=_gen(40))
+    assert torch.equal(images, before)
+    changed = (res.images != images).any(1)
+    assert changed[res.masks].float().mean() > 0.9  # occluded pixels show the objects
+    # An opaque square about its own size: only a pixel-wide soft edge lies outside the mask.
+    red = occ.Objects(_red_square_bank(tmp_path / "red"), count=1)
+    res = occlude_batch(images, [[20, 20, 70, 70]] * 16, degree=0.4, kind=red, generator=_gen(4))
+    changed = (res.images != images).any(1)
+    near = torch.nn.functional.max_pool2d(res.masks[:, None].float(), 5, 1, 2)[:, 0] > 0
+    assert not changed[~near].any()
+
+
+def test_objects_colours_channels_and_bgr(tmp_path):
+    red = occ.Objects(_red_square_bank(tmp_path / "red"), count=1)
+    images = torch.zeros((8, 3, 96, 96), dtype=torch.uint8)
+    boxes = [[16, 16, 80, 80]] * 8
+    res = occlude_batch(images, boxes, degree=0.3, kind=red, generator=_gen(41))
+    inner = res.images.permute(0, 2, 3, 1)[res.masks]
+    assert (inner[:, 0] >= 128).all() and (inner[:, 1:] <= 127).all()
+    assert torch.all((res.degrees - 0.3).abs() <= 0.005)
+    bgr = occ.Objects(tmp_path / "red", count=1, bgr=True)
+    res = occlude_batch(images, boxes, degree=0.3, kind=bgr, generator=_gen(41))
+    inner = res.images.permute(0, 2, 3, 1)[res.masks]
+    assert (inner[:, 2] >= 128).all() and (inner[:, :2] <= 127).all()
+    gray = occlude_batch(
+        torch.zeros((4, 1, 96, 96)), boxes[:4], degree=0.3, kind=red, generator=_gen(41)
+    )
+    v = gray.images[:, 0][gray.masks]
+    assert gray.images.dtype == torch.float32 and torch.all((v > 0.14) & (v <= 0.3))
+
+
+def test_the_atlas_is_uploaded_once_per_bank_and_device(bank_path):
+    from occluders.torch.batch_objects import atlas
+
+    kind = occ.Objects(bank_path)
+    tiles, ratios = atlas(kind, torch.device("cpu"))
+    again, _ = atlas(occ.Objects(bank_path), torch.device("cpu"))
+    assert again is tiles
+    assert tiles.dtype == torch.uint8 and tiles.shape[:2] == (len(kind.bank), 4)
+    assert ratios.shape == (len(kind.bank), 2)
+
+
+def test_objects_in_a_mixture_with_geometric_kinds(bank_path):
+    mix = occ.Mixture([occ.Objects(bank_path), occ.Circles(fill="white")])
+    images, boxes, _ = _contract_batch(30, 42, h=80, w=90)
+    res = occlude_batch(images, boxes, degree=0.25, kind=mix, generator=_gen(42))
+    assert set(res.kinds) == {"objects", "circles"}
+    assert torch.all((res.degrees - 0.25).abs() <= 0.005)
+    for i, name in enumerate(res.kinds):
+        if name == "circles":
+            assert torch.all(res.images[i][:, res.masks[i]] == 255)

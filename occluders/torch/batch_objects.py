@@ -1,14 +1,17 @@
 """Object segments on the device: :class:`occluders.Objects` for :func:`occlude_batch`.
 
 A bank's segments are uploaded once per bank and device into an *atlas*: one
-``(S, 4, T, T)`` uint8 tensor holding every segment's RGBA pixels at the top-left of a
+``(S, 4, T, T)`` uint8 tensor holding every segment's premultiplied RGBA pixels at the top-left of a
 ``T x T`` tile (:data:`ATLAS_SIDE`; larger segments are reduced by area averaging to fit, which
 keeps their shape but limits their detail when pasted large). A batch's layouts are drawn with
 the distributions of :meth:`occluders.Objects.layout` (count, relative sizes, anchor positions
 uniform in the box, flips, picks with replacement); at a scale, each segment slot of every
 sample is resampled into the image with one :func:`torch.nn.functional.grid_sample` call
 (bilinear, zero outside the segment), a pixel being covered where the resampled opacity is at
-least 0.5; the pasted colours are alpha-blended from the same samples, later segments on top.
+least 0.5; the pasted colours are alpha-blended from the same samples (premultiplied, so no
+colour bleeds in from transparent pixels), later segments on top. Unlike the numpy kind,
+segments shrunk by more than 2x are resampled without an area-averaged reduction first, and
+fine-tuning adds part of the next scale's pixels rather than tilting a segment.
 """
 
 from __future__ import annotations
@@ -33,8 +36,9 @@ _ATLASES: dict[tuple[str, bytes, str], tuple[torch.Tensor, torch.Tensor]] = {}
 def atlas(kind: Objects, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     """Return the device atlas of ``kind``'s bank: ``(S, 4, T, T)`` uint8 and ``(S, 2)`` ratios.
 
-    The ratios are tile pixels per stored pixel along x and y (1 unless the segment was
-    reduced). Built once per bank view and device, then reused.
+    The colours are premultiplied by the opacity. The ratios are tile pixels per stored pixel
+    along x and y (1 unless the segment was reduced). Built once per bank view and device,
+    then reused.
     """
     bank = kind.bank
     key = (str(bank.path), np.asarray(bank.rows).tobytes(), str(device))
@@ -52,7 +56,10 @@ def atlas(kind: Objects, device: torch.device) -> tuple[torch.Tensor, torch.Tens
             nw, nh = max(1, min(side, round(w * f))), max(1, min(side, round(h * f)))
             rgba = cv2.resize(rgba, (nw, nh), interpolation=cv2.INTER_AREA)
             ratios[j] = (nw / w, nh / h)
-        tiles[j, : rgba.shape[0], : rgba.shape[1]] = rgba
+        # Premultiplied colour: resampling then mixes no colour in from transparent pixels.
+        a = rgba[..., 3:].astype(np.float32) / 255.0
+        rgba = np.concatenate([np.floor(rgba[..., :3] * a + 0.5), rgba[..., 3:]], 2)
+        tiles[j, : rgba.shape[0], : rgba.shape[1]] = rgba.astype(np.uint8)
     result = (
         torch.from_numpy(tiles).permute(0, 3, 1, 2).contiguous().to(device),
         torch.from_numpy(ratios).to(device),
@@ -182,25 +189,28 @@ class ObjectLayout(BatchLayout):
         out = images.to(work)
         for j in range(self.valid.shape[1]):
             rgba = self._sample(j, scale, zero, zero, h, w, slice(0, 4)).to(work)
-            alpha = rgba[:, 3:4] / 255.0
-            colour = _to_channels(rgba[:, :3].flip(1) if bgr else rgba[:, :3], c) * (top / 255.0)
-            out = out + alpha * (colour - out)
+            alpha = rgba[:, 3:4]
+            rgb = rgba[:, :3].flip(1) if bgr else rgba[:, :3]
+            colour = _to_channels(rgb, alpha, c) * (top / 255.0)  # premultiplied
+            out = out * (1.0 - alpha / 255.0) + colour
         if images.dtype == torch.uint8:
             out = torch.floor(out + 0.5)
         return out.to(images.dtype)
 
 
-def _to_channels(rgb: torch.Tensor, channels: int) -> torch.Tensor:
-    """RGB (B, 3, H, W) in 0..255 as the image's channels, as :mod:`occluders.objects` pastes."""
+def _to_channels(rgb: torch.Tensor, alpha: torch.Tensor, channels: int) -> torch.Tensor:
+    """Premultiplied RGB (B, 3, H, W) as the image's channels, as :mod:`occluders.objects` pastes.
+
+    One channel gets the luminance, two the luminance and full intensity, more than three RGB
+    and full intensity (premultiplied, full intensity is the opacity itself).
+    """
     if channels >= 3:
         if channels == 3:
             return rgb
-        full = torch.full_like(rgb[:, :1], 255.0).expand(-1, channels - 3, -1, -1)
-        return torch.cat([rgb, full], 1)
+        return torch.cat([rgb, alpha.expand(-1, channels - 3, -1, -1)], 1)
     weights = torch.tensor([0.299, 0.587, 0.114], dtype=rgb.dtype, device=rgb.device)
     gray = (rgb * weights[None, :, None, None]).sum(1, keepdim=True)
-    return gray if channels == 1 else torch.cat([gray, torch.full_like(gray, 255.0)], 1)
+    return gray if channels == 1 else torch.cat([gray, alpha], 1)
 
 
 __all__ = ["ATLAS_SIDE", "ObjectLayout", "atlas"]
-
