@@ -441,11 +441,11 @@ def test_the_atlas_is_uploaded_once_per_bank_and_device(bank_path):
     from occluders.torch.batch_objects import atlas
 
     kind = occ.Objects(bank_path)
-    tiles, ratios = atlas(kind, torch.device("cpu"))
-    again, _ = atlas(occ.Objects(bank_path), torch.device("cpu"))
-    assert again is tiles
-    assert tiles.dtype == torch.uint8 and tiles.shape[:2] == (len(kind.bank), 4)
-    assert ratios.shape == (len(kind.bank), 2)
+    first = atlas(kind, torch.device("cpu"))
+    assert atlas(occ.Objects(bank_path), torch.device("cpu")) is first
+    assert first.tiles.dtype == torch.uint8 and first.tiles.shape[:2] == (len(kind.bank), 4)
+    assert first.alpha.shape[:2] == (len(kind.bank), 1)
+    assert first.ratios.shape == (len(kind.bank), 2)
 
 
 def test_objects_in_a_mixture_with_geometric_kinds(bank_path):

@@ -30,22 +30,42 @@ from .batch_layouts import BatchLayout, _box_sizes, _draw_counts, _uniform
 ATLAS_SIDE = 160
 """Side in pixels of each segment's tile in the device atlas."""
 
-_ATLASES: dict[tuple[str, bytes, str], tuple[torch.Tensor, torch.Tensor]] = {}
+
+@dataclass(frozen=True)
+class Atlas:
+    """A bank's segments on one device.
+
+    Attributes
+    ----------
+    tiles : torch.Tensor
+        ``(S, 4, T, T)`` uint8 premultiplied RGBA, each segment at the top-left of its tile;
+        ``T`` is :data:`ATLAS_SIDE` or the bank's largest segment side if smaller.
+    alpha : torch.Tensor
+        ``(S, 1, T, T)`` float32 opacity in 0..255 (what the degree controller resamples).
+    ratios : torch.Tensor
+        ``(S, 2)`` float64 tile pixels per stored pixel along x and y (1 unless reduced).
+    """
+
+    tiles: torch.Tensor
+    alpha: torch.Tensor
+    ratios: torch.Tensor
 
 
-def atlas(kind: Objects, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-    """Return the device atlas of ``kind``'s bank: ``(S, 4, T, T)`` uint8 and ``(S, 2)`` ratios.
+_ATLASES: dict[tuple[str, bytes, str], Atlas] = {}
 
-    The colours are premultiplied by the opacity. The ratios are tile pixels per stored pixel
-    along x and y (1 unless the segment was reduced). Built once per bank view and device,
-    then reused.
+
+def atlas(kind: Objects, device: torch.device) -> Atlas:
+    """Return the :class:`Atlas` of ``kind``'s bank on ``device``.
+
+    Built once per bank view and device, then reused.
     """
     bank = kind.bank
     key = (str(bank.path), np.asarray(bank.rows).tobytes(), str(device))
     cached = _ATLASES.get(key)
     if cached is not None:
         return cached
-    side = ATLAS_SIDE
+    heights, widths = bank.column("height"), bank.column("width")
+    side = int(min(ATLAS_SIDE, max(heights.max(), widths.max()))) if len(bank) else 1
     tiles = np.zeros((len(bank), side, side, 4), np.uint8)
     ratios = np.ones((len(bank), 2), np.float64)
     for j in range(len(bank)):  # once per bank and device
@@ -60,10 +80,8 @@ def atlas(kind: Objects, device: torch.device) -> tuple[torch.Tensor, torch.Tens
         a = rgba[..., 3:].astype(np.float32) / 255.0
         rgba = np.concatenate([np.floor(rgba[..., :3] * a + 0.5), rgba[..., 3:]], 2)
         tiles[j, : rgba.shape[0], : rgba.shape[1]] = rgba.astype(np.uint8)
-    result = (
-        torch.from_numpy(tiles).permute(0, 3, 1, 2).contiguous().to(device),
-        torch.from_numpy(ratios).to(device),
-    )
+    upload = torch.from_numpy(tiles).permute(0, 3, 1, 2).contiguous().to(device)
+    result = Atlas(upload, upload[:, 3:4].float(), torch.from_numpy(ratios).to(device))
     _ATLASES[key] = result
     return result
 
@@ -76,8 +94,7 @@ class ObjectLayout(BatchLayout):
     segment's anchor (its deepest opaque pixel) sits at ``cx, cy``.
     """
 
-    tiles: torch.Tensor = None  # type: ignore[assignment]
-    ratios: torch.Tensor = None  # type: ignore[assignment]
+    atlas: Atlas = None  # type: ignore[assignment]
     picks: torch.Tensor = None  # type: ignore[assignment]
     cx: torch.Tensor = None  # type: ignore[assignment]
     cy: torch.Tensor = None  # type: ignore[assignment]
@@ -92,7 +109,7 @@ class ObjectLayout(BatchLayout):
     ) -> ObjectLayout:
         """Draw one layout of ``kind`` per box, with the numpy kind's distributions."""
         b, device = boxes.shape[0], boxes.device
-        tiles, ratios = atlas(kind, device)
+        segments = atlas(kind, device)
         meta = torch.from_numpy(kind._meta).to(device)  # opaque, anchor x, anchor y, inradius
         n = _draw_counts(kind.count, b, generator, device)
         top = kind.count[1]
@@ -113,8 +130,7 @@ class ObjectLayout(BatchLayout):
             nominal=(opaque * factor * factor).sum(1),
             # The opaque disk around an anchor covers the box once it reaches the diagonal.
             max_scale=(torch.hypot(bw, bh)[:, 0] + 2.0) / reach,
-            tiles=tiles,
-            ratios=ratios,
+            atlas=segments,
             picks=picks,
             cx=bx0 + u[..., 0] * bw,
             cy=by0 + u[..., 1] * bh,
@@ -128,32 +144,36 @@ class ObjectLayout(BatchLayout):
         fields = {
             name: (value[index] if isinstance(value, torch.Tensor) else value)
             for name, value in self.__dict__.items()
-            if name not in ("tiles", "ratios")
+            if name != "atlas"
         }
-        return type(self)(tiles=self.tiles, ratios=self.ratios, **fields)
+        return type(self)(atlas=self.atlas, **fields)
 
     def _sample(
         self, j: int, scale: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, h: int, w: int,
-        channels: slice,
+        alpha_only: bool,
     ) -> torch.Tensor:  # fmt: skip
         """Resample slot ``j`` of every sample over windows ``(x0, y0)`` of ``h x w`` pixels.
 
-        Returns ``(B, c, h, w)`` float32 in 0..255 (zero outside the segment and for padding
-        slots or a scale of 0).
+        Returns ``(B, 1, h, w)`` opacity (``alpha_only``) or ``(B, 4, h, w)`` premultiplied
+        RGBA, float32 in 0..255, zero outside the segment and for padding slots or a scale of 0.
         """
         device = scale.device
         k = (self.factor[:, j] * scale.double()).clamp(min=1e-12)
-        r = self.ratios[self.picks[:, j]]
+        r = self.atlas.ratios[self.picks[:, j]]
+        side = self.atlas.tiles.shape[-1]
         sign = torch.where(self.flip[:, j], -1.0, 1.0)
         px = x0[:, None] + torch.arange(w, device=device, dtype=torch.float64)[None, :] + 0.5
         py = y0[:, None] + torch.arange(h, device=device, dtype=torch.float64)[None, :] + 0.5
         # Image point -> stored segment point (about the anchor) -> tile -> grid_sample's [-1, 1].
         qx = self.ax[:, j, None] + sign[:, None] * (px - self.cx[:, j, None]) / k[:, None]
         qy = self.ay[:, j, None] + (py - self.cy[:, j, None]) / k[:, None]
-        gx = (2.0 * qx * r[:, 0:1] / ATLAS_SIDE - 1.0).float()
-        gy = (2.0 * qy * r[:, 1:2] / ATLAS_SIDE - 1.0).float()
+        gx = (2.0 * qx * r[:, 0:1] / side - 1.0).float()
+        gy = (2.0 * qy * r[:, 1:2] / side - 1.0).float()
         grid = torch.stack(torch.broadcast_tensors(gx[:, None, :], gy[:, :, None]), -1)
-        tiles = self.tiles[self.picks[:, j], channels].float()
+        if alpha_only:
+            tiles = self.atlas.alpha[self.picks[:, j]]
+        else:
+            tiles = self.atlas.tiles[self.picks[:, j]].float()
         out = F.grid_sample(tiles, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
         keep = (self.valid[:, j] & (scale > 0)).to(out.dtype)
         return out * keep[:, None, None, None]
@@ -161,7 +181,7 @@ class ObjectLayout(BatchLayout):
     def _covered(self, scale: torch.Tensor, x0, y0, h: int, w: int) -> torch.Tensor:
         covered = torch.zeros((scale.shape[0], h, w), dtype=torch.bool, device=scale.device)
         for j in range(self.valid.shape[1]):  # the slots; every sample at once
-            covered |= self._sample(j, scale, x0, y0, h, w, slice(3, 4))[:, 0] >= OPAQUE - 0.5
+            covered |= self._sample(j, scale, x0, y0, h, w, True)[:, 0] >= OPAQUE - 0.5
         return covered
 
     def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
@@ -182,13 +202,13 @@ class ObjectLayout(BatchLayout):
 
     def paste(self, images: torch.Tensor, scale: torch.Tensor, bgr: bool) -> torch.Tensor:
         """Return ``images`` with the segments at ``scale`` alpha-blended in, later on top."""
-        b, c, h, w = images.shape
+        c, h, w = images.shape[1:]
         zero = torch.zeros_like(self.boxes[:, 0])
         work = torch.float64 if images.dtype == torch.float64 else torch.float32
         top = 255.0 if images.dtype == torch.uint8 else 1.0
         out = images.to(work)
         for j in range(self.valid.shape[1]):
-            rgba = self._sample(j, scale, zero, zero, h, w, slice(0, 4)).to(work)
+            rgba = self._sample(j, scale, zero, zero, h, w, False).to(work)
             alpha = rgba[:, 3:4]
             rgb = rgba[:, :3].flip(1) if bgr else rgba[:, :3]
             colour = _to_channels(rgb, alpha, c) * (top / 255.0)  # premultiplied
@@ -213,4 +233,4 @@ def _to_channels(rgb: torch.Tensor, alpha: torch.Tensor, channels: int) -> torch
     return gray if channels == 1 else torch.cat([gray, alpha], 1)
 
 
-__all__ = ["ATLAS_SIDE", "ObjectLayout", "atlas"]
+__all__ = ["ATLAS_SIDE", "Atlas", "ObjectLayout", "atlas"]
