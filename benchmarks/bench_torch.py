@@ -7,7 +7,7 @@ pass ``k + 1`` of any, harness-style), the per-image numpy kinds occlude the sam
 by one on one thread: the "per core" reference the batched kinds are compared with.
 
     python benchmarks/bench_torch.py [--device cpu] [--batch 64 256] [--repeats 5]
-        [--batches 2] [--threads 1 0]
+        [--threads 1 0] [--bank BANK]
 
 ``--threads 0`` means all of torch's threads (``torch.get_num_threads()`` at start-up before
 the harness pins it). Peers: ``torchvision.transforms.v2.RandomErasing(p=1)`` called on the
@@ -80,6 +80,11 @@ def _rows(
         "bars": occ.Bars(),
     }
     kinds["mixture"] = occ.Mixture(list(kinds.values()))
+    if args.bank is not None:
+        kinds["objects"] = occ.Objects(args.bank)
+        fns["occlude_batch kind=Objects(bank)"] = lambda: occlude_batch(
+            batch, boxes, degree=args.degree, kind=kinds["objects"], generator=gen
+        )
     rng = np.random.default_rng(args.seed)
     numpy_names = {}
     for name, kind in kinds.items():
@@ -105,6 +110,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--degree", type=float, default=0.3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--bank", default=None, help="segment bank: adds rows for Objects")
     args = parser.parse_args()
 
     import kornia
@@ -144,7 +150,10 @@ def main() -> None:
                     rate, spread = b / t, b * sd / (t * t)
                     ratio = ""
                     if name.startswith("occlude_batch"):
-                        ratio = f"{rate / per_core[name.split('=')[1]]:.2f}"
+                        key = name.split("=")[1]
+                        ratio = (
+                            f"{rate / per_core['objects' if key == 'Objects(bank)' else key]:.2f}"
+                        )
                     print(
                         f"| {n_threads if device.type == 'cpu' else 'GPU'} | {b} | {dtype} | "
                         f"{name} | {rate:,.0f} | {spread:,.0f} | {ratio} |"

@@ -279,12 +279,19 @@ def _paste_objects(
 def _composite(images: torch.Tensor, masks: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
     """Return a new batch: ``fill`` where ``masks`` is True, ``images`` elsewhere.
 
-    Written as ``images * keep + fill * cover`` (one term is always zero, so integers cannot
-    overflow): on the CPU this is many times faster than ``torch.where`` with a broadcast mask.
+    Written with bit masks (uint8) or as ``images * keep + fill * cover`` (floats): on the
+    CPU these are many times faster than ``torch.where`` with a broadcast mask.
     """
+    painted = fill.shape[2:] != (1, 1) or bool((fill != 0).any())
+    if images.dtype == torch.uint8:
+        keep = (masks.view(torch.uint8) - 1)[:, None].expand_as(images)  # 0xFF where kept
+        out = images & keep
+        if painted:
+            out |= fill & ~keep
+        return out
     cover = masks[:, None].to(images.dtype)
     out = images * (1 - cover)
-    if fill.shape[2:] != (1, 1) or bool((fill != 0).any()):
+    if painted:
         out += fill * cover
     return out
 

@@ -85,11 +85,11 @@ def rasterise(layout: BatchLayout, scale: torch.Tensor, height: int, width: int)
     lo = lo.clamp(0.0, float(width)).to(torch.int64)
     hi = torch.maximum(hi.clamp(0.0, float(width)).to(torch.int64), lo)
     depth = torch.int8 if lo.shape[2] < 127 else torch.int32
-    edges = torch.zeros((b, height, width + 1), dtype=depth, device=device)
+    edges = torch.empty((b, height, width + 1), dtype=depth, device=device).zero_()
     one = torch.ones(lo.shape, dtype=depth, device=device)
     edges.scatter_add_(2, lo, one)
     edges.scatter_add_(2, hi, -one)
-    return edges[:, :, :width].cumsum(2, dtype=depth) > 0
+    return edges[:, :, :width].cumsum(2, dtype=depth).bool()  # counts are never negative
 
 
 def covered_in_box(masks: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
