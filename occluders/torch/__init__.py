@@ -1,4 +1,4 @@
-"""PyTorch integration: a dataset wrapper that occludes each item, and DataLoader seeding.
+"""PyTorch integration: a dataset wrapper, DataLoader seeding, and batched device-side occlusion.
 
 Needs PyTorch (``pip install 'occluders[torch]'``); the rest of the library does not.
 """
