@@ -334,8 +334,9 @@ def occlude_batch(
     kind : str, Occluder or Mixture
         ``"circles"``, ``"rectangle"``, ``"rectangles"``, ``"bars"``, ``"mixture"`` (one of the
         four per sample, uniformly), or an occluder object such as
-        ``occluders.Circles(count=(2, 4), fill="noise")`` or an ``occluders.Mixture`` of them:
-        its layout parameters, fill and tolerance are used.
+        ``occluders.Circles(count=(2, 4), fill="noise")``, ``occluders.Objects(bank)`` or an
+        ``occluders.Mixture`` of them: its layout parameters, fill and tolerance are used
+        (for ``Objects``, see :mod:`occluders.torch.batch_objects`).
     generator : torch.Generator, optional
         Source of all randomness, on the images' device type. Default: torch's default
         generator of that device, so ``torch.manual_seed`` makes a run reproducible.
