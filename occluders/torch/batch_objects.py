@@ -44,11 +44,14 @@ class Atlas:
         ``(S, 1, T, T)`` float32 opacity in 0..255 (what the degree controller resamples).
     ratios : torch.Tensor
         ``(S, 2)`` float64 tile pixels per stored pixel along x and y (1 unless reduced).
+    sizes : torch.Tensor
+        ``(S, 2)`` float64 stored width and height of each segment, in pixels.
     """
 
     tiles: torch.Tensor
     alpha: torch.Tensor
     ratios: torch.Tensor
+    sizes: torch.Tensor
 
 
 _ATLASES: dict[tuple[str, bytes, str], Atlas] = {}
@@ -81,7 +84,13 @@ def atlas(kind: Objects, device: torch.device) -> Atlas:
         rgba = np.concatenate([np.floor(rgba[..., :3] * a + 0.5), rgba[..., 3:]], 2)
         tiles[j, : rgba.shape[0], : rgba.shape[1]] = rgba.astype(np.uint8)
     upload = torch.from_numpy(tiles).permute(0, 3, 1, 2).contiguous().to(device)
-    result = Atlas(upload, upload[:, 3:4].float(), torch.from_numpy(ratios).to(device))
+    sizes = np.stack([widths, heights], 1).astype(np.float64).reshape(-1, 2)
+    result = Atlas(
+        upload,
+        upload[:, 3:4].float(),
+        torch.from_numpy(ratios).to(device),
+        torch.from_numpy(sizes).to(device),
+    )
     _ATLASES[key] = result
     return result
 
@@ -178,10 +187,58 @@ class ObjectLayout(BatchLayout):
         keep = (self.valid[:, j] & (scale > 0)).to(out.dtype)
         return out * keep[:, None, None, None]
 
+    def _footprint(
+        self, j: int, scale: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, h: int, w: int
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, int, int]:
+        """Where slot ``j`` can be nonzero inside windows ``(x0, y0, h, w)``.
+
+        Returns per-sample crop origins (window-relative, int64, and absolute, float64) and
+        one crop size for the batch: resampling outside the crop gives zeros anyway.
+        """
+        k = self.factor[:, j] * scale.double()
+        r = self.atlas.ratios[self.picks[:, j]].amin(1)
+        sw, sh = self.atlas.sizes[self.picks[:, j]].unbind(1)
+        ax, ay = self.ax[:, j], self.ay[:, j]
+        left = torch.where(self.flip[:, j], sw - ax, ax)
+        margin = k / r + 2.0  # bilinear reach of the segment's border pixels, and rounding
+        fx0 = torch.floor(self.cx[:, j] - left * k - margin)
+        fx1 = torch.ceil(self.cx[:, j] + (sw - left) * k + margin)
+        fy0 = torch.floor(self.cy[:, j] - ay * k - margin)
+        fy1 = torch.ceil(self.cy[:, j] + (sh - ay) * k + margin)
+        fx0, fx1 = torch.maximum(fx0, x0), torch.minimum(fx1, x0 + w)
+        fy0, fy1 = torch.maximum(fy0, y0), torch.minimum(fy1, y0 + h)
+        live = self.valid[:, j] & (scale > 0)
+        cw = int(torch.where(live, fx1 - fx0, 0.0).clamp(0, w).max())
+        ch = int(torch.where(live, fy1 - fy0, 0.0).clamp(0, h).max())
+        ox = torch.minimum(fx0, x0 + w - cw).clamp(min=0) if cw else x0
+        oy = torch.minimum(fy0, y0 + h - ch).clamp(min=0) if ch else y0
+        ox, oy = torch.maximum(ox, x0), torch.maximum(oy, y0)
+        return (ox - x0).long(), (oy - y0).long(), ox, oy, ch, cw
+
+    def _crops(
+        self, j: int, scale: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, h: int, w: int,
+        alpha_only: bool,
+    ) -> tuple[tuple[torch.Tensor, ...], torch.Tensor] | None:  # fmt: skip
+        """Slot ``j`` resampled over its crop, and the indices of the crop in the windows."""
+        rx, ry, ox, oy, ch, cw = self._footprint(j, scale, x0, y0, h, w)
+        if ch == 0 or cw == 0:
+            return None
+        device = scale.device
+        b = scale.shape[0]
+        index = (
+            torch.arange(b, device=device)[:, None, None],
+            ry[:, None, None] + torch.arange(ch, device=device)[None, :, None],
+            rx[:, None, None] + torch.arange(cw, device=device)[None, None, :],
+        )
+        return index, self._sample(j, scale, ox, oy, ch, cw, alpha_only)
+
     def _covered(self, scale: torch.Tensor, x0, y0, h: int, w: int) -> torch.Tensor:
         covered = torch.zeros((scale.shape[0], h, w), dtype=torch.bool, device=scale.device)
         for j in range(self.valid.shape[1]):  # the slots; every sample at once
-            covered |= self._sample(j, scale, x0, y0, h, w, True)[:, 0] >= OPAQUE - 0.5
+            crop = self._crops(j, scale, x0, y0, h, w, True)
+            if crop is not None:
+                index, alpha = crop
+                covered[index] = covered[index] | (alpha[:, 0] >= OPAQUE - 0.5)
         return covered
 
     def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
@@ -206,16 +263,22 @@ class ObjectLayout(BatchLayout):
         zero = torch.zeros_like(self.boxes[:, 0])
         work = torch.float64 if images.dtype == torch.float64 else torch.float32
         top = 255.0 if images.dtype == torch.uint8 else 1.0
-        out = images.to(work)
+        out = images.to(work, copy=True).permute(0, 2, 3, 1)  # (B, H, W, C), crops index pixels
         for j in range(self.valid.shape[1]):
-            rgba = self._sample(j, scale, zero, zero, h, w, False).to(work)
+            crop = self._crops(j, scale, zero, zero, h, w, False)
+            if crop is None:
+                continue
+            index, rgba = crop
+            rgba = rgba.to(work)
             alpha = rgba[:, 3:4]
             rgb = rgba[:, :3].flip(1) if bgr else rgba[:, :3]
             colour = _to_channels(rgb, alpha, c) * (top / 255.0)  # premultiplied
-            out = out * (1.0 - alpha / 255.0) + colour
+            mixed = out[index] * (1.0 - alpha / 255.0).permute(0, 2, 3, 1)
+            out[index] = mixed + colour.permute(0, 2, 3, 1)
+        out = out.permute(0, 3, 1, 2)
         if images.dtype == torch.uint8:
             out = torch.floor(out + 0.5)
-        return out.to(images.dtype)
+        return out.to(images.dtype).contiguous()
 
 
 def _to_channels(rgb: torch.Tensor, alpha: torch.Tensor, channels: int) -> torch.Tensor:
