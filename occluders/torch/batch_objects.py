@@ -218,18 +218,17 @@ class ObjectLayout(BatchLayout):
     def _crops(
         self, j: int, scale: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, h: int, w: int,
         alpha_only: bool,
-    ) -> tuple[tuple[torch.Tensor, ...], torch.Tensor] | None:  # fmt: skip
-        """Slot ``j`` resampled over its crop, and the indices of the crop in the windows."""
+    ) -> tuple[torch.Tensor, torch.Tensor] | None:  # fmt: skip
+        """Slot ``j`` resampled over its crop, and the crop's pixels' flat window indices."""
         rx, ry, ox, oy, ch, cw = self._footprint(j, scale, x0, y0, h, w)
         if ch == 0 or cw == 0:
             return None
         device = scale.device
         b = scale.shape[0]
-        index = (
-            torch.arange(b, device=device)[:, None, None],
-            ry[:, None, None] + torch.arange(ch, device=device)[None, :, None],
-            rx[:, None, None] + torch.arange(cw, device=device)[None, None, :],
-        )
+        rows = ry[:, None, None] + torch.arange(ch, device=device)[None, :, None]
+        cols = rx[:, None, None] + torch.arange(cw, device=device)[None, None, :]
+        base = torch.arange(b, device=device)[:, None, None] * (h * w)
+        index = (base + rows * w + cols).reshape(-1)  # into the windows' flattened pixels
         return index, self._sample(j, scale, ox, oy, ch, cw, alpha_only)
 
     def _covered(self, scale: torch.Tensor, x0, y0, h: int, w: int) -> torch.Tensor:
@@ -238,7 +237,9 @@ class ObjectLayout(BatchLayout):
             crop = self._crops(j, scale, x0, y0, h, w, True)
             if crop is not None:
                 index, alpha = crop
-                covered[index] = covered[index] | (alpha[:, 0] >= OPAQUE - 0.5)
+                flat = covered.view(-1)
+                hit = flat.index_select(0, index) | (alpha.reshape(-1) >= OPAQUE - 0.5)
+                flat.index_copy_(0, index, hit)
         return covered
 
     def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
@@ -263,7 +264,7 @@ class ObjectLayout(BatchLayout):
         zero = torch.zeros_like(self.boxes[:, 0])
         work = torch.float64 if images.dtype == torch.float64 else torch.float32
         top = 255.0 if images.dtype == torch.uint8 else 1.0
-        out = images.to(work, copy=True).permute(0, 2, 3, 1)  # (B, H, W, C), crops index pixels
+        out = images.to(work).permute(0, 2, 3, 1).contiguous()  # (B, H, W, C): a new tensor
         for j in range(self.valid.shape[1]):
             crop = self._crops(j, scale, zero, zero, h, w, False)
             if crop is None:
@@ -273,8 +274,10 @@ class ObjectLayout(BatchLayout):
             alpha = rgba[:, 3:4]
             rgb = rgba[:, :3].flip(1) if bgr else rgba[:, :3]
             colour = _to_channels(rgb, alpha, c) * (top / 255.0)  # premultiplied
-            mixed = out[index] * (1.0 - alpha / 255.0).permute(0, 2, 3, 1)
-            out[index] = mixed + colour.permute(0, 2, 3, 1)
+            pixels = out.view(-1, c)
+            keep = (1.0 - alpha / 255.0).permute(0, 2, 3, 1).reshape(-1, 1)
+            mixed = pixels.index_select(0, index) * keep + colour.permute(0, 2, 3, 1).reshape(-1, c)
+            pixels.index_copy_(0, index, mixed)
         out = out.permute(0, 3, 1, 2)
         if images.dtype == torch.uint8:
             out = torch.floor(out + 0.5)
