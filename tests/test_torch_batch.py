@@ -457,3 +457,14 @@ def test_objects_in_a_mixture_with_geometric_kinds(bank_path):
     for i, name in enumerate(res.kinds):
         if name == "circles":
             assert torch.all(res.images[i][:, res.masks[i]] == 255)
+
+
+@CUDA
+def test_objects_meet_the_degree_contract_on_cuda_tensors(bank_path):
+    images, boxes, targets = _contract_batch(200, 43, device="cuda", h=72, w=80)
+    res = occlude_batch(
+        images, boxes, degree=targets, kind=occ.Objects(bank_path), generator=_gen(43, "cuda")
+    )
+    assert res.images.device.type == "cuda"
+    _check_contract((res.degrees.double() - targets).abs().cpu().numpy())
+    np.testing.assert_allclose(res.degrees.cpu().numpy(), _box_degrees(res), rtol=0, atol=1e-7)
