@@ -1,8 +1,9 @@
-"""PyTorch integration: a dataset wrapper that occludes each item, and DataLoader seeding.
+"""PyTorch integration: a dataset wrapper, DataLoader seeding, and batched device-side occlusion.
 
 Needs PyTorch (``pip install 'occluders[torch]'``); the rest of the library does not.
 """
 
+from .batch import BatchOcclusion, occlude_batch
 from .dataset import (
     DictItems,
     ItemAdapter,
@@ -18,6 +19,7 @@ from .dataset import (
 from .transforms import DEGREE_KEY, FLAGS_KEY, OCCLUSION_MASK_KEY, Occlude
 
 __all__ = [
+    "BatchOcclusion",
     "DEGREE_KEY",
     "FLAGS_KEY",
     "OCCLUSION_MASK_KEY",
@@ -30,6 +32,7 @@ __all__ = [
     "default_adapter",
     "item_generator",
     "item_seed",
+    "occlude_batch",
     "reseed_albumentations",
     "worker_init_fn",
 ]

@@ -1,0 +1,302 @@
+"""Object segments on the device: :class:`occluders.Objects` for :func:`occlude_batch`.
+
+A bank's segments are uploaded once per bank and device into an *atlas*: one
+``(S, 4, T, T)`` uint8 tensor holding every segment's premultiplied RGBA pixels at the top-left of a
+``T x T`` tile (:data:`ATLAS_SIDE`; larger segments are reduced by area averaging to fit, which
+keeps their shape but limits their detail when pasted large). A batch's layouts are drawn with
+the distributions of :meth:`occluders.Objects.layout` (count, relative sizes, anchor positions
+uniform in the box, flips, picks with replacement); at a scale, each segment slot of every
+sample is resampled into the image with one :func:`torch.nn.functional.grid_sample` call
+(bilinear, zero outside the segment), a pixel being covered where the resampled opacity is at
+least 0.5; the pasted colours are alpha-blended from the same samples (premultiplied, so no
+colour bleeds in from transparent pixels), later segments on top. Unlike the numpy kind,
+segments shrunk by more than 2x are resampled without an area-averaged reduction first, and
+fine-tuning adds part of the next scale's pixels rather than tilting a segment.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..bank import OPAQUE
+from ..objects import Objects
+from .batch_layouts import BatchLayout, _box_sizes, _draw_counts, _uniform
+
+ATLAS_SIDE = 160
+"""Side in pixels of each segment's tile in the device atlas."""
+
+
+@dataclass(frozen=True)
+class Atlas:
+    """A bank's segments on one device.
+
+    Attributes
+    ----------
+    tiles : torch.Tensor
+        ``(S, 4, T, T)`` uint8 premultiplied RGBA, each segment at the top-left of its tile;
+        ``T`` is :data:`ATLAS_SIDE` or the bank's largest segment side if smaller.
+    alpha : torch.Tensor
+        ``(S, 1, T, T)`` float32 opacity in 0..255 (what the degree controller resamples).
+    ratios : torch.Tensor
+        ``(S, 2)`` float64 tile pixels per stored pixel along x and y (1 unless reduced).
+    sizes : torch.Tensor
+        ``(S, 2)`` float64 stored width and height of each segment, in pixels.
+    """
+
+    tiles: torch.Tensor
+    alpha: torch.Tensor
+    ratios: torch.Tensor
+    sizes: torch.Tensor
+
+
+_ATLASES: dict[tuple[str, bytes, str], Atlas] = {}
+
+
+def atlas(kind: Objects, device: torch.device) -> Atlas:
+    """Return the :class:`Atlas` of ``kind``'s bank on ``device``.
+
+    Built once per bank view and device, then reused.
+    """
+    bank = kind.bank
+    key = (str(bank.path), np.asarray(bank.rows).tobytes(), str(device))
+    cached = _ATLASES.get(key)
+    if cached is not None:
+        return cached
+    heights, widths = bank.column("height"), bank.column("width")
+    side = int(min(ATLAS_SIDE, max(heights.max(), widths.max()))) if len(bank) else 1
+    tiles = np.zeros((len(bank), side, side, 4), np.uint8)
+    ratios = np.ones((len(bank), 2), np.float64)
+    for j in range(len(bank)):  # once per bank and device
+        rgba = bank.rgba_at(j)
+        h, w = rgba.shape[:2]
+        if max(h, w) > side:
+            f = side / max(h, w)
+            nw, nh = max(1, min(side, round(w * f))), max(1, min(side, round(h * f)))
+            rgba = cv2.resize(rgba, (nw, nh), interpolation=cv2.INTER_AREA)
+            ratios[j] = (nw / w, nh / h)
+        # Premultiplied colour: resampling then mixes no colour in from transparent pixels.
+        a = rgba[..., 3:].astype(np.float32) / 255.0
+        rgba = np.concatenate([np.floor(rgba[..., :3] * a + 0.5), rgba[..., 3:]], 2)
+        tiles[j, : rgba.shape[0], : rgba.shape[1]] = rgba.astype(np.uint8)
+    upload = torch.from_numpy(tiles).permute(0, 3, 1, 2).contiguous().to(device)
+    sizes = np.stack([widths, heights], 1).astype(np.float64).reshape(-1, 2)
+    result = Atlas(
+        upload,
+        upload[:, 3:4].float(),
+        torch.from_numpy(ratios).to(device),
+        torch.from_numpy(sizes).to(device),
+    )
+    _ATLASES[key] = result
+    return result
+
+
+@dataclass(frozen=True)
+class ObjectLayout(BatchLayout):
+    """Segments of a bank (see :class:`occluders.Objects`), anchored in the box.
+
+    At scale ``s`` one stored pixel of a segment spans ``factor * s`` image pixels, and the
+    segment's anchor (its deepest opaque pixel) sits at ``cx, cy``.
+    """
+
+    atlas: Atlas = None  # type: ignore[assignment]
+    picks: torch.Tensor = None  # type: ignore[assignment]
+    cx: torch.Tensor = None  # type: ignore[assignment]
+    cy: torch.Tensor = None  # type: ignore[assignment]
+    factor: torch.Tensor = None  # type: ignore[assignment]
+    ax: torch.Tensor = None  # type: ignore[assignment]
+    ay: torch.Tensor = None  # type: ignore[assignment]
+    flip: torch.Tensor = None  # type: ignore[assignment]
+
+    @classmethod
+    def draw(
+        cls, kind: Objects, boxes: torch.Tensor, generator: torch.Generator | None
+    ) -> ObjectLayout:
+        """Draw one layout of ``kind`` per box, with the numpy kind's distributions."""
+        b, device = boxes.shape[0], boxes.device
+        segments = atlas(kind, device)
+        meta = torch.from_numpy(kind._meta).to(device)  # opaque, anchor x, anchor y, inradius
+        n = _draw_counts(kind.count, b, generator, device)
+        top = kind.count[1]
+        valid = torch.arange(top, device=device)[None, :] < n[:, None]
+        u = _uniform((b, top, 5), generator, device)
+        picks = (u[..., 4] * len(kind.bank)).long().clamp(max=len(kind.bank) - 1)
+        opaque, ax, ay, inradius = meta[picks].unbind(-1)
+        bx0, by0, bw, bh = (t[:, None] for t in _box_sizes(boxes))
+        lo, hi = kind.size
+        unit = torch.sqrt(bw * bh)  # relative size 1: opaque area equal to the box's at scale 1
+        factor = unit * ((lo + (hi - lo) * u[..., 2]) / hi) / torch.sqrt(opaque)
+        factor = torch.where(valid, factor, 0.0)
+        reach = (torch.clamp(inradius - 1.0, min=0.5) * factor).amax(1)
+        return cls(
+            boxes=boxes,
+            valid=valid,
+            exponent=2.0,
+            nominal=(opaque * factor * factor).sum(1),
+            # The opaque disk around an anchor covers the box once it reaches the diagonal.
+            max_scale=(torch.hypot(bw, bh)[:, 0] + 2.0) / reach,
+            atlas=segments,
+            picks=picks,
+            cx=bx0 + u[..., 0] * bw,
+            cy=by0 + u[..., 1] * bh,
+            factor=factor,
+            ax=ax + 0.5,
+            ay=ay + 0.5,
+            flip=(u[..., 3] < 0.5) & kind.flip,
+        )
+
+    def select(self, index: torch.Tensor) -> ObjectLayout:  # noqa: D102
+        fields = {
+            name: (value[index] if isinstance(value, torch.Tensor) else value)
+            for name, value in self.__dict__.items()
+            if name != "atlas"
+        }
+        return type(self)(atlas=self.atlas, **fields)
+
+    def _sample(
+        self, j: int, scale: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, h: int, w: int,
+        alpha_only: bool,
+    ) -> torch.Tensor:  # fmt: skip
+        """Resample slot ``j`` of every sample over windows ``(x0, y0)`` of ``h x w`` pixels.
+
+        Returns ``(B, 1, h, w)`` opacity (``alpha_only``) or ``(B, 4, h, w)`` premultiplied
+        RGBA, float32 in 0..255, zero outside the segment and for padding slots or a scale of 0.
+        """
+        device = scale.device
+        k = (self.factor[:, j] * scale.double()).clamp(min=1e-12)
+        r = self.atlas.ratios[self.picks[:, j]]
+        side = self.atlas.tiles.shape[-1]
+        sign = torch.where(self.flip[:, j], -1.0, 1.0)
+        px = x0[:, None] + torch.arange(w, device=device, dtype=torch.float64)[None, :] + 0.5
+        py = y0[:, None] + torch.arange(h, device=device, dtype=torch.float64)[None, :] + 0.5
+        # Image point -> stored segment point (about the anchor) -> tile -> grid_sample's [-1, 1].
+        qx = self.ax[:, j, None] + sign[:, None] * (px - self.cx[:, j, None]) / k[:, None]
+        qy = self.ay[:, j, None] + (py - self.cy[:, j, None]) / k[:, None]
+        gx = (2.0 * qx * r[:, 0:1] / side - 1.0).float()
+        gy = (2.0 * qy * r[:, 1:2] / side - 1.0).float()
+        grid = torch.stack(torch.broadcast_tensors(gx[:, None, :], gy[:, :, None]), -1)
+        if alpha_only:
+            tiles = self.atlas.alpha[self.picks[:, j]]
+        else:
+            tiles = self.atlas.tiles[self.picks[:, j]].float()
+        out = F.grid_sample(tiles, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+        keep = (self.valid[:, j] & (scale > 0)).to(out.dtype)
+        return out * keep[:, None, None, None]
+
+    def _footprint(
+        self, j: int, scale: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, h: int, w: int
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, int, int]:
+        """Where slot ``j`` can be nonzero inside windows ``(x0, y0, h, w)``.
+
+        Returns per-sample crop origins (window-relative, int64, and absolute, float64) and
+        one crop size for the batch: resampling outside the crop gives zeros anyway.
+        """
+        k = self.factor[:, j] * scale.double()
+        r = self.atlas.ratios[self.picks[:, j]].amin(1)
+        sw, sh = self.atlas.sizes[self.picks[:, j]].unbind(1)
+        ax, ay = self.ax[:, j], self.ay[:, j]
+        left = torch.where(self.flip[:, j], sw - ax, ax)
+        margin = k / r + 2.0  # bilinear reach of the segment's border pixels, and rounding
+        fx0 = torch.floor(self.cx[:, j] - left * k - margin)
+        fx1 = torch.ceil(self.cx[:, j] + (sw - left) * k + margin)
+        fy0 = torch.floor(self.cy[:, j] - ay * k - margin)
+        fy1 = torch.ceil(self.cy[:, j] + (sh - ay) * k + margin)
+        fx0, fx1 = torch.maximum(fx0, x0), torch.minimum(fx1, x0 + w)
+        fy0, fy1 = torch.maximum(fy0, y0), torch.minimum(fy1, y0 + h)
+        live = self.valid[:, j] & (scale > 0)
+        cw = int(torch.where(live, fx1 - fx0, 0.0).clamp(0, w).max())
+        ch = int(torch.where(live, fy1 - fy0, 0.0).clamp(0, h).max())
+        ox = torch.minimum(fx0, x0 + w - cw).clamp(min=0) if cw else x0
+        oy = torch.minimum(fy0, y0 + h - ch).clamp(min=0) if ch else y0
+        ox, oy = torch.maximum(ox, x0), torch.maximum(oy, y0)
+        return (ox - x0).long(), (oy - y0).long(), ox, oy, ch, cw
+
+    def _crops(
+        self, j: int, scale: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, h: int, w: int,
+        alpha_only: bool,
+    ) -> tuple[torch.Tensor, torch.Tensor] | None:  # fmt: skip
+        """Slot ``j`` resampled over its crop, and the crop's pixels' flat window indices."""
+        rx, ry, ox, oy, ch, cw = self._footprint(j, scale, x0, y0, h, w)
+        if ch == 0 or cw == 0:
+            return None
+        device = scale.device
+        b = scale.shape[0]
+        rows = ry[:, None, None] + torch.arange(ch, device=device)[None, :, None]
+        cols = rx[:, None, None] + torch.arange(cw, device=device)[None, None, :]
+        base = torch.arange(b, device=device)[:, None, None] * (h * w)
+        index = (base + rows * w + cols).reshape(-1)  # into the windows' flattened pixels
+        return index, self._sample(j, scale, ox, oy, ch, cw, alpha_only)
+
+    def _covered(self, scale: torch.Tensor, x0, y0, h: int, w: int) -> torch.Tensor:
+        covered = torch.zeros((scale.shape[0], h, w), dtype=torch.bool, device=scale.device)
+        for j in range(self.valid.shape[1]):  # the slots; every sample at once
+            crop = self._crops(j, scale, x0, y0, h, w, True)
+            if crop is not None:
+                index, alpha = crop
+                flat = covered.view(-1)
+                hit = flat.index_select(0, index) | (alpha.reshape(-1) >= OPAQUE - 0.5)
+                flat.index_copy_(0, index, hit)
+        return covered
+
+    def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
+        """Return (B,) int64: the box pixels whose opacity at ``scale`` is at least 0.5."""
+        x0, y0, bw, bh = _box_sizes(self.boxes)
+        h, w = int(bh.max()), int(bw.max())
+        covered = self._covered(scale, x0, y0, h, w)
+        device = scale.device
+        rows = torch.arange(h, device=device)[None, :] < bh[:, None]
+        cols = torch.arange(w, device=device)[None, :] < bw[:, None]
+        per_row = torch.bmm(covered.float(), cols.float()[:, :, None])[:, :, 0]
+        return (per_row * rows.float()).sum(1).round().to(torch.int64)
+
+    def cover(self, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
+        """Return (B, H, W) bool: the pixels whose opacity at ``scale`` is at least 0.5."""
+        zero = torch.zeros_like(self.boxes[:, 0])
+        return self._covered(scale, zero, zero, height, width)
+
+    def paste(self, images: torch.Tensor, scale: torch.Tensor, bgr: bool) -> torch.Tensor:
+        """Return ``images`` with the segments at ``scale`` alpha-blended in, later on top."""
+        c, h, w = images.shape[1:]
+        zero = torch.zeros_like(self.boxes[:, 0])
+        work = torch.float64 if images.dtype == torch.float64 else torch.float32
+        top = 255.0 if images.dtype == torch.uint8 else 1.0
+        out = images.to(work).permute(0, 2, 3, 1).contiguous()  # (B, H, W, C): a new tensor
+        for j in range(self.valid.shape[1]):
+            crop = self._crops(j, scale, zero, zero, h, w, False)
+            if crop is None:
+                continue
+            index, rgba = crop
+            rgba = rgba.to(work)
+            alpha = rgba[:, 3:4]
+            rgb = rgba[:, :3].flip(1) if bgr else rgba[:, :3]
+            colour = _to_channels(rgb, alpha, c) * (top / 255.0)  # premultiplied
+            pixels = out.view(-1, c)
+            keep = (1.0 - alpha / 255.0).permute(0, 2, 3, 1).reshape(-1, 1)
+            mixed = pixels.index_select(0, index) * keep + colour.permute(0, 2, 3, 1).reshape(-1, c)
+            pixels.index_copy_(0, index, mixed)
+        out = out.permute(0, 3, 1, 2)
+        if images.dtype == torch.uint8:
+            out = torch.floor(out + 0.5)
+        return out.to(images.dtype).contiguous()
+
+
+def _to_channels(rgb: torch.Tensor, alpha: torch.Tensor, channels: int) -> torch.Tensor:
+    """Premultiplied RGB (B, 3, H, W) as the image's channels, as :mod:`occluders.objects` pastes.
+
+    One channel gets the luminance, two the luminance and full intensity, more than three RGB
+    and full intensity (premultiplied, full intensity is the opacity itself).
+    """
+    if channels >= 3:
+        if channels == 3:
+            return rgb
+        return torch.cat([rgb, alpha.expand(-1, channels - 3, -1, -1)], 1)
+    weights = torch.tensor([0.299, 0.587, 0.114], dtype=rgb.dtype, device=rgb.device)
+    gray = (rgb * weights[None, :, None, None]).sum(1, keepdim=True)
+    return gray if channels == 1 else torch.cat([gray, alpha], 1)
+
+
+__all__ = ["ATLAS_SIDE", "Atlas", "ObjectLayout", "atlas"]
