@@ -19,10 +19,10 @@ from .dataset import (
 from .transforms import DEGREE_KEY, FLAGS_KEY, OCCLUSION_MASK_KEY, Occlude
 
 __all__ = [
-    "BatchOcclusion",
     "DEGREE_KEY",
     "FLAGS_KEY",
     "OCCLUSION_MASK_KEY",
+    "BatchOcclusion",
     "DictItems",
     "ItemAdapter",
     "Occlude",
