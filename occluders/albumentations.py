@@ -339,7 +339,7 @@ class Occlude(DualTransform):
             return [None]
         if self.bbox != "bboxes":
             box = data.get(self.bbox)
-            if hasattr(box, "tolist"):  # numpy array or tensor
+            if box is not None and hasattr(box, "tolist"):  # numpy array or tensor
                 box = box.tolist()
             return [box]
         bboxes = data.get("bboxes")

@@ -40,6 +40,7 @@ import sys
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import FrameType
 
 import numpy as np
 
@@ -83,7 +84,8 @@ def _caller_stacklevel() -> int:
 
     That is the user's call, through any kind, policy or adapter.
     """
-    level, frame = 2, sys._getframe(2)  # 1 is _warn_miss, 2 the controller
+    level = 2
+    frame: FrameType | None = sys._getframe(2)  # 1 is _warn_miss, 2 the controller
     while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE):
         level, frame = level + 1, frame.f_back
     return level
@@ -137,7 +139,6 @@ class _Canvas:
     def __init__(self, layout: Layout, box: Box) -> None:
         self.layout = layout
         self.shapes = layout.shapes
-        self.fine = layout.fine
         self.ox, self.oy = box[0], box[1]
         self.work = np.zeros((box[3] - box[1], box[2] - box[0]), np.uint8)
         self.evaluations = 0
@@ -151,18 +152,18 @@ class _Canvas:
         # From a cleared canvas, the pixels the drawing turned on are all it covers.
         return covered_pixels(work) if turned is None else turned
 
-    def prepare_fine(self, scale: float) -> int:
-        """Draw all shapes but the fine one at ``scale``, keep that base; return its coverage."""
-        work, ox, oy, fine = self.work, self.ox, self.oy, self.fine
+    def prepare_fine(self, fine: int, scale: float) -> int:
+        """Draw all shapes but ``shapes[fine]`` at ``scale``, keep that base; return its count."""
+        work, ox, oy = self.work, self.ox, self.oy
         work.fill(0)
         self.layout.draw(work, scale, ox, oy, skip=fine)
         self.base = work.copy()
         return covered_pixels(work)
 
-    def render_fine(self, scale: float) -> int:
-        """Draw the fine shape at ``scale`` over the base; return the covered pixels."""
+    def render_fine(self, fine: int, scale: float) -> int:
+        """Draw ``shapes[fine]`` at ``scale`` over the base; return the covered pixels."""
         np.copyto(self.work, self.base)
-        self.shapes[self.fine].draw(self.work, scale, self.ox, self.oy)
+        self.shapes[fine].draw(self.work, scale, self.ox, self.oy)
         self.evaluations += 1
         return covered_pixels(self.work)
 
@@ -218,7 +219,7 @@ def search(
             if last_side == 1:
                 ylo = y_target + 0.5 * (ylo - y_target)
             last_side = 1
-        if xhi is None:
+        if xhi is None or yhi is None:  # set together: no point above the target yet
             if x >= x_max:
                 break  # the layout cannot cover more
             # Secant through the last two points below the target, at most 16x their spacing.
@@ -235,17 +236,24 @@ def search(
 
 
 def _fine_tune(
-    layout: Layout, canvas: _Canvas, box: Box, s: float, c: int, target: float, tol: float
+    layout: Layout,
+    fine: int,
+    canvas: _Canvas,
+    box: Box,
+    s: float,
+    c: int,
+    target: float,
+    tol: float,
 ) -> tuple[int, float]:
-    """Step 2: resize the fine shape alone; the canvas ends with the best state.
+    """Step 2: resize ``layout.shapes[fine]`` alone; the canvas ends with the best state.
 
     Returns the covered count and the fine shape's scale.
     """
     p = layout.exponent
-    shape = layout.shapes[layout.fine]
-    base = canvas.prepare_fine(s)
+    shape = layout.shapes[fine]
+    base = canvas.prepare_fine(fine, s)
     if shape.fit(canvas.base, box, target - base, s):
-        fitted = canvas.render_fine(s)
+        fitted = canvas.render_fine(fine, s)
         if abs(fitted - target) < abs(c - target):
             return fitted, s
         shape.unfit()
@@ -260,15 +268,15 @@ def _fine_tune(
             lo, hi, below = (0.0, base), (1.0, c), None
             z0 = (target - base) / marginal
         z, cz, last_z, _ = search(
-            lambda z: canvas.render_fine(s * z ** (1.0 / p)),
+            lambda z: canvas.render_fine(fine, s * z ** (1.0 / p)),
             float, target, tol, lo, hi, min(z0, z_max), z_max, MAX_FINE_EVALS, below,
         )  # fmt: skip
         if abs(cz - target) < abs(c - target):
             fine_s = s * z ** (1.0 / p)
             if last_z != z:
-                canvas.render_fine(fine_s)
+                canvas.render_fine(fine, fine_s)
             return cz, fine_s
-    canvas.render_fine(s)  # back to step 1's best
+    canvas.render_fine(fine, s)  # back to step 1's best
     return c, s
 
 
@@ -318,12 +326,25 @@ def solve(
     Returns
     -------
     Solution
+
+    Raises
+    ------
+    TypeError
+        If a shape of the layout does not set its nominal ``area``.
+    ValueError
+        If the shapes' total nominal area is not a positive finite number.
     """
     area = box_area(box)
     target = degree * area
     tol = max(tolerance * area, 0.5)
     p = layout.exponent
     n = len(layout.shapes)
+    for shape in layout.shapes:
+        if not hasattr(shape, "area"):
+            raise TypeError(
+                f"every Shape must set its nominal area (self.area, a number of square pixels "
+                f"at scale 1); {type(shape).__name__} does not set area"
+            )
     nominal = sum(shape.area for shape in layout.shapes)
     if not nominal > 0 or not math.isfinite(nominal):
         raise ValueError(f"a Layout's shapes must have a positive total area; got {nominal}")
@@ -340,7 +361,7 @@ def solve(
     )  # fmt: skip
     s = fine_s = (x / nominal) ** inv_p
     if abs(c - target) > tol and layout.fine is not None:
-        c, fine_s = _fine_tune(layout, canvas, box, s, c, target, tol)
+        c, fine_s = _fine_tune(layout, layout.fine, canvas, box, s, c, target, tol)
     elif last_x != x:
         canvas.render(s)  # the search's last draw was not its best
     extent = _extent(layout, s, fine_s, mask.shape) if outside else None

@@ -39,6 +39,7 @@ class Shape(ABC):
     """
 
     __slots__ = ("area",)
+    area: float
 
     @abstractmethod
     def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> None:

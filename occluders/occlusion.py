@@ -209,9 +209,21 @@ def clip_box(bbox: Sequence[float] | np.ndarray | None, shape: tuple[int, ...]) 
     h, w = shape[0], shape[1]
     if bbox is None:
         return (0, 0, w, h)
-    if type(bbox) is tuple and len(bbox) == 4 and all(type(v) is int for v in bbox):
-        x0, y0, x1, y1 = bbox  # the common case, checked the same way below but faster
-        if x0 < x1 and y0 < y1 and x0 < w and y0 < h and x1 > 0 and y1 > 0:
+    if type(bbox) is tuple and len(bbox) == 4:
+        # The common case, four ints, is checked the same way below but faster.
+        x0, y0, x1, y1 = bbox
+        if (
+            type(x0) is int
+            and type(y0) is int
+            and type(x1) is int
+            and type(y1) is int
+            and x0 < x1
+            and y0 < y1
+            and x0 < w
+            and y0 < h
+            and x1 > 0
+            and y1 > 0
+        ):
             return (max(x0, 0), max(y0, 0), min(x1, w), min(y1, h))
     if isinstance(bbox, np.ndarray):
         if bbox.shape != (4,) or not (

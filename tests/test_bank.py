@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pickle
 from collections import Counter
@@ -95,6 +96,10 @@ def test_roundtrip_and_indexing(bank_path):
     r = bank.record(1)
     assert (r.image_id, r.class_name, r.object_index, r.split) == ("a", "dog", 1, "")
     assert r.box == (1, 2, 1 + r.width, 2 + r.height)
+    for f in dataclasses.fields(r):
+        value = getattr(r, f.name)
+        assert type(value) is {"str": str, "int": int, "float": float}[f.type], f.name
+        assert value == bank.column(f.name)[1], f.name
     assert bank.class_names == ("bird", "cat", "dog")
     assert bank.counts() == {("bird", ""): 1, ("cat", ""): 3, ("dog", ""): 2}
     assert bank.meta["source"] == "test" and bank.meta["options"] == {"seed": 0}

@@ -178,3 +178,24 @@ def test_solve_without_outside_fills_only_the_box():
     outside = np.ones((80, 80), bool)
     outside[20:60, 20:60] = False
     assert full[outside].any() and not inner[outside].any()
+
+
+class Unsized(occ.Shape):
+    """A shape of one's own that never sets its nominal ``area``."""
+
+    __slots__ = ()
+
+    def draw(self, canvas, scale, ox=0, oy=0):
+        cv2.circle(canvas, (50 - ox, 50 - oy), max(round(10 * scale), 1), 1, -1)
+
+    def bounds(self, scale):
+        r = 10 * scale + 1
+        return (50 - r, 50 - r, 50 + r, 50 + r)
+
+
+def test_shape_without_area_is_refused_by_name():
+    layout = occ.Layout((occ.Disk(20, 20, 5.0), Unsized()), exponent=2.0, max_scale=10.0)
+    mask = np.zeros((100, 100), np.uint8)
+    with pytest.raises(TypeError, match=r"Unsized does not set .*area"):
+        control.solve(layout, (0, 0, 100, 100), 0.3, 0.002, mask)
+    assert not mask.any()

@@ -40,6 +40,20 @@ class TestClipBox:
 
     @pytest.mark.parametrize(
         "bbox",
+        [
+            (1, 2, 30, 20),
+            (-4, 2, 90, 20),
+            (1.4, 2, 30, 20),
+            [1, 2, 30, 20],
+            np.array([1, 2, 30, 20]),
+        ],
+    )
+    def test_returns_python_ints(self, bbox):
+        box = clip_box(bbox, (40, 60))
+        assert type(box) is tuple and [type(v) for v in box] == [int] * 4
+
+    @pytest.mark.parametrize(
+        "bbox",
         [(0, 0, math.nan, 5), (0, 0, math.inf, 5), (-math.inf, 0, 5, 5)],
     )
     def test_non_finite(self, bbox):

@@ -198,6 +198,8 @@ def test_samples_as_tuples_and_mappings():
         ({"kinds": [3]}, TypeError, "kind name"),
         ({"degrees": [0.2, 1.5]}, ValueError, "degrees"),
         ({"degrees": []}, ValueError, "degrees"),
+        ({"degrees": "0.5"}, TypeError, r"degrees must be a number in \[0, 1\] or an iterable"),
+        ({"degrees": None}, TypeError, r"degrees must be a number in \[0, 1\]; got None"),
         ({"batch_size": 0}, ValueError, "batch_size"),
         ({"seed": -1}, TypeError, "seed"),
         ({"change": "yes"}, TypeError, "change"),

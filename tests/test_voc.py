@@ -350,3 +350,25 @@ def test_progress_bar(devkit, tmp_path, capsys):
     extract_voc(root, tmp_path / "b", RAW, workers=1, progress=True)
     err = capsys.readouterr().err
     assert "extracting voc2012" in err and "img" in err
+
+
+def test_source_name_from_folder_tar_or_own_devkit(devkit, tmp_path):
+    from occluders.voc import Devkit
+    from occluders.voc.extract import _source_name
+
+    root, _, tar = devkit
+    assert _source_name(open_devkit(root)) == "voc2012"
+    assert _source_name(open_devkit(tar)) == "voc2012"
+    (tmp_path / "VOC2007" / "Annotations").mkdir(parents=True)
+    assert _source_name(open_devkit(tmp_path / "VOC2007")) == "voc2007"
+
+    class InMemory(Devkit):
+        description = "in memory"
+
+        def annotation_ids(self):
+            return []
+
+        def read(self, relpath):
+            raise FileNotFoundError(relpath)
+
+    assert _source_name(InMemory()) == "voc2012"

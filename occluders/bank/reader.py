@@ -412,11 +412,33 @@ class SegmentBank(Sequence):
         """Return the manifest row of segment ``i`` of this view."""
         row = int(self._rows[self._index(i)])
         cols = self._data.columns
-        values = {}
-        for c in COLUMNS:
-            v = cols[c][row]
-            values[c] = str(v) if v.dtype.kind == "U" else (float(v) if c == "inradius" else int(v))
-        return SegmentRecord(**values)
+
+        def text(c: str) -> str:
+            return str(cols[c][row])
+
+        def integer(c: str) -> int:
+            return int(cols[c][row])
+
+        return SegmentRecord(
+            segment_id=text("segment_id"),
+            source=text("source"),
+            image_id=text("image_id"),
+            object_index=integer("object_index"),
+            class_name=text("class_name"),
+            x0=integer("x0"),
+            y0=integer("y0"),
+            x1=integer("x1"),
+            y1=integer("y1"),
+            height=integer("height"),
+            width=integer("width"),
+            area=integer("area"),
+            split=text("split"),
+            offset=integer("offset"),
+            opaque=integer("opaque"),
+            anchor_x=integer("anchor_x"),
+            anchor_y=integer("anchor_y"),
+            inradius=float(cols["inradius"][row]),
+        )
 
     def records(self) -> Iterator[SegmentRecord]:
         """Yield the manifest rows of this view, in order."""

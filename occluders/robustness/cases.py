@@ -187,6 +187,7 @@ def resolve_kinds(
         kinds = [*GEOMETRIC_KINDS, *(["objects"] if bank is not None else [])]
     if isinstance(kinds, str | Occluder | Mixture):
         kinds = [kinds]
+    items: list[tuple[str | None, object]]
     if isinstance(kinds, Mapping):
         items = list(kinds.items())
     elif isinstance(kinds, Sequence):
@@ -236,9 +237,12 @@ def check_degrees(degrees: float | Iterable[float]) -> tuple[float, ...]:
     ValueError
         If a degree is outside [0, 1] or none is given.
     """
-    if isinstance(degrees, numbers.Real):
-        degrees = [degrees]
-    out = sorted({check_fraction(d, "degrees") for d in degrees})
+    if isinstance(degrees, str | bytes):
+        raise TypeError(
+            f"degrees must be a number in [0, 1] or an iterable of them; got {degrees!r}"
+        )
+    values = degrees if isinstance(degrees, Iterable) else (degrees,)
+    out = sorted({check_fraction(d, "degrees") for d in values})
     if not out:
         raise ValueError("degrees must not be empty")
     return tuple(out)

@@ -95,7 +95,9 @@ class _Stats:
         if v.size:
             self.values.setdefault(metric, []).append((sample, v))
 
-    def rows(self, kind: str, degree: float, bootstrap: int, order: dict[str, int]) -> list[Row]:
+    def rows(
+        self, kind: str, degree: float, bootstrap: int, order: Mapping[str, float]
+    ) -> list[Row]:
         out = []
         for metric in sorted(self.values, key=lambda m: order.get(m, len(order))):
             parts = self.values[metric]
@@ -275,13 +277,16 @@ def evaluate(
         raise TypeError(f"predict must be callable; got {type(predict).__name__}")
     if error is not None and not callable(error):
         raise TypeError(f"error must be callable or None; got {type(error).__name__}")
+    change_fn: Callable[..., Any] | None
     if change is True:
-        change = keypoint_distance
+        change_fn = keypoint_distance
     elif change is False or change is None:
-        change = None
-    elif not callable(change):
+        change_fn = None
+    elif callable(change):
+        change_fn = change
+    else:
         raise TypeError(f"change must be a callable or a bool; got {type(change).__name__}")
-    if error is None and change is None:
+    if error is None and change_fn is None:
         raise ValueError("give an error function, change=True, or both")
     if on_failure not in FAILURE_MODES:
         raise ValueError(
@@ -325,12 +330,12 @@ def evaluate(
             raise TypeError(f"per_joint must be a bool or a sequence of names; got {per_joint!r}")
         else:
             joint_names = [str(j) for j in per_joint]
-    change_takes_sample = change is not None and _takes_sample(change)
+    change_takes_sample = change_fn is not None and _takes_sample(change_fn)
     positive = [d for d in degrees if d > 0]
     total = n * (1 + len(resolved) * len(positive) * repeats)
 
     pck_names = [pck_name(t) for t in thresholds]
-    order = {"degree": 0, "failure": 1}
+    order: dict[str, float] = {"degree": 0, "failure": 1}  # metric -> sort key
     for base in ("error", *pck_names):
         for suffix in ("", "_occluded", "_visible"):
             order[base + suffix] = len(order)
@@ -405,11 +410,11 @@ def evaluate(
                         per_joint_values(st, "error", penalty_value(sample, penalty), i)
                     for name in pck_names:
                         _record(st, name, penalty_value(sample, 0.0), i, sample, res)
-            if change is not None:
+            if change_fn is not None:
                 if not failed and not clean_failed[i]:
                     args = (pred, clean_pred[i], sample) if change_takes_sample else (
                         pred, clean_pred[i])  # fmt: skip
-                    value = _per_value("change", change(*args)) / scales[i]
+                    value = _per_value("change", change_fn(*args)) / scales[i]
                     chg = _record(st, "change", value, i, sample, res)
                 elif on_failure == "penalty":
                     chg = _record(st, "change", penalty_value(sample, penalty), i, sample, res)

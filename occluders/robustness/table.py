@@ -16,6 +16,7 @@ import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import overload
 
 import numpy as np
 
@@ -59,7 +60,7 @@ def is_fraction(metric: str) -> bool:
 
 
 def write_csv(
-    path: str | os.PathLike[str], header: Sequence[str], rows: Iterable[Sequence]
+    path: str | os.PathLike[str], header: Sequence[str], rows: Iterable[Iterable[object]]
 ) -> Path:
     """Write a CSV file atomically; floats are written losslessly (``repr``)."""
     path = Path(path)
@@ -214,7 +215,13 @@ class Table(Sequence[Row]):
     def __len__(self) -> int:
         return len(self.rows)
 
-    def __getitem__(self, i):  # type: ignore[override]
+    @overload
+    def __getitem__(self, i: int) -> Row: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> tuple[Row, ...]: ...
+
+    def __getitem__(self, i: int | slice) -> Row | tuple[Row, ...]:
         return self.rows[i]
 
     @property
@@ -235,7 +242,7 @@ class Table(Sequence[Row]):
         ordered = [m for m in known if m in present]
         extra = [m for m in dict.fromkeys(r.metric for r in self.rows) if m not in known]
         # A metric's _occluded and _visible splits follow it, in that order.
-        bases = {}
+        bases: dict[str, int] = {}
         for m in extra:
             bases.setdefault(_split(m)[0], len(bases))
         extra.sort(key=lambda m: (bases[_split(m)[0]], _split(m)[1]))

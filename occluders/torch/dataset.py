@@ -363,7 +363,7 @@ class OccludedDataset(Dataset):
         image, bbox, keypoints = adapter.read(item)
         array, kind = _to_numpy(image)
         res = self.occlusion(array, bbox, rng=item_generator(self.seed, self.epoch, index))
-        flags = None
+        flags: np.ndarray | None = None
         if keypoints is not None:
             flags = res.occluded(
                 np.asarray(keypoints, dtype=np.float64).reshape(len(keypoints), -1)
@@ -371,10 +371,11 @@ class OccludedDataset(Dataset):
         if self.to_tensor:
             out_image: Any = _chw_tensor(res.image)
             mask: Any = torch.from_numpy(res.mask.copy())
-            flags = None if flags is None else torch.from_numpy(flags)
+            out_flags: Any = None if flags is None else torch.from_numpy(flags)
         else:
             out_image, mask = _from_numpy(res.image, kind, image), res.mask
-        return adapter.write(item, Occluded(out_image, mask, float(res.degree), flags))
+            out_flags = flags
+        return adapter.write(item, Occluded(out_image, mask, float(res.degree), out_flags))
 
     def __repr__(self) -> str:
         return (

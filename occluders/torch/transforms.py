@@ -35,7 +35,7 @@ from ..occlusion import (
     keypoints_occluded,
 )
 from ..people import PersonStep, check_people, choose_people, occlude_people
-from ..policy import RandomOcclusion, build_occluder
+from ..policy import DegreeSpec, RandomOcclusion, build_occluder
 
 OCCLUSION_MASK_KEY = "occlusion_mask"
 """Sample key of the occlusion mask (``tv_tensors.Mask``, bool (H, W), True where occluded)."""
@@ -190,7 +190,7 @@ class Occlude(v2.Transform):
         self.fill_mask = fill_mask
         self.kind_params = kind_params
         self.generator = generator
-        self.degree = degree
+        self.degree: DegreeSpec = degree
         self._build()
         self.degree = self._policy.degree  # validated and normalised to (lo, hi)
         self.p = check_fraction(p, "p")
@@ -263,8 +263,9 @@ class Occlude(v2.Transform):
             for i in choose_people(len(boxes), self.people, rng):
                 target = self._policy.draw_degree(rng)
                 step_seed = int(rng.integers(0, _SEED_HIGH))
-                if clipped[i] is not None:
-                    steps.append(PersonStep(clipped[i], target, step_seed))
+                box = clipped[i]
+                if box is not None:
+                    steps.append(PersonStep(box, target, step_seed))
         if steps:
             frame = _first_frame(reference)
             occluded, mask, _ = occlude_people(self._policy.occluder, frame, steps)
@@ -385,8 +386,8 @@ class Occlude(v2.Transform):
             value = False if self.occluded_value is None else bool(self.occluded_value)
             lowered = torch.where(covered, tensor & value, tensor)
         else:
-            value = 1 if self.occluded_value is None else self.occluded_value
-            ceiling = torch.tensor(value, device=tensor.device).to(tensor.dtype)
+            limit = 1 if self.occluded_value is None else self.occluded_value
+            ceiling = torch.tensor(limit, device=tensor.device).to(tensor.dtype)
             lowered = torch.where(covered, torch.minimum(tensor, ceiling), tensor)
         return lowered.numpy() if isinstance(values, np.ndarray) else lowered
 

@@ -40,7 +40,7 @@ from ..bank import (
 )
 from ..bank import Cut as _Cut
 from .annotation import VOC_CLASSES, AnnotationError, parse_annotation
-from .devkit import Devkit, TarDevkit, open_devkit
+from .devkit import Devkit, DirDevkit, TarDevkit, open_devkit
 
 
 def _class_tuple(values: Iterable[str] | None, name: str) -> tuple[str, ...] | None:
@@ -210,7 +210,13 @@ def _cut_all(res, masks, rgb, options, source: str, image_id: str) -> None:
 
 
 def _source_name(devkit: Devkit) -> str:
-    name = devkit.prefix.rstrip("/") if isinstance(devkit, TarDevkit) else str(devkit.root)
+    """Return ``"voc"`` and the year of the devkit's ``VOCyyyy`` folder (default ``voc2012``)."""
+    if isinstance(devkit, TarDevkit):
+        name = devkit.prefix.rstrip("/")
+    elif isinstance(devkit, DirDevkit):
+        name = str(devkit.root)
+    else:  # a devkit of the caller's own, with no folder to name the year
+        name = ""
     m = re.search(r"VOC(\d{4})$", name)
     return f"voc{m.group(1)}" if m else "voc2012"
 
