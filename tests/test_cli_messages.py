@@ -47,6 +47,28 @@ def test_preview_messages_name_the_option(args, needle, tmp_path, capsys, monkey
     assert not list(tmp_path.glob("*.png"))
 
 
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--seed", "-1"], "argument --seed: must be a non-negative integer; got -1"),
+        (["--seed", "x"], "argument --seed: must be a non-negative integer; got x"),
+        (["--degrees", "1.5"], "argument --degrees: " + cli_args.degree_message("1.5")),
+        (["--degrees", "half"], "argument --degrees: " + cli_args.degree_message("half")),
+    ],
+)
+def test_preview_and_robustness_word_shared_options_alike(
+    args, needle, tmp_path, capsys, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "data.json").write_text("[]")
+    for command in (["preview"], ["robustness", "data.json"]):
+        status, err = _run([*command, *args], capsys)
+        assert status == 2
+        assert err.startswith(f"usage: occluders {command[0]}")
+        assert err.rstrip("\n").splitlines()[-1] == f"occluders {command[0]}: error: {needle}"
+    assert not list(tmp_path.glob("*.png")) and not (tmp_path / "robustness").exists()
+
+
 def test_the_shared_degree_validator_words_every_command_alike():
     with pytest.raises(argparse.ArgumentTypeError) as e:
         cli_args.degree("1.5")
@@ -138,6 +160,7 @@ def test_every_command_with_a_bar_takes_no_progress():
     for argv in (
         ["preview", "--no-progress"],
         ["bank", "from-folder", "DIR", "--out", "B", "--no-progress"],
+        ["robustness", "DATA", "--no-progress"],
     ):
         args = parser.parse_args(argv)
         assert args.no_progress is True

@@ -508,7 +508,6 @@ def test_cli_unlabelled_keypoints_and_change_only(dataset):
         (["--predict", "no_such_module_xyz:f"], "cannot import"),
         (["--predict", "json:no_such_function"], "no callable"),
         (["--error", "keypoints", "--predict", "json:dumps"], "JSON serializable"),
-        (["--predict", "json:dumps", "--seed", "-1"], "seed"),
     ],
 )
 def test_cli_errors(dataset, capsys, args, message):

@@ -202,3 +202,30 @@ def test_repeats_and_penalty_from_the_command_line(dataset):
     row = table.get("rectangle", 0.6, "error")
     assert (row.count, row.samples) == (12, 4)
     assert table.get("rectangle", 0.0, "error").count == 4
+
+
+@pytest.mark.parametrize(
+    ("tty", "args", "shown"),
+    [
+        (True, (), True),
+        (True, ("--no-progress",), False),
+        (True, ("--quiet",), False),
+        (False, (), False),
+    ],
+)
+def test_progress_bar_follows_the_rule_of_every_command(
+    dataset, monkeypatch, capsys, tty, args, shown
+):
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: tty)
+    rc = cli(dataset, "--predict", f"{dataset / 'model.py'}:predict", "--kinds", "bars",
+             "--degrees", "0", "0.3", "--no-plot", "--bootstrap", "0", *args)  # fmt: skip
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert ("robustness: " in err and "%|" in err) is shown
+
+
+def test_robustness_takes_the_shared_progress_option():
+    from occluders.cli import build_parser
+
+    args = build_parser().parse_args(["robustness", "data.json", "--no-progress"])
+    assert args.no_progress is True

@@ -31,7 +31,6 @@ import argparse
 import importlib
 import importlib.util
 import json
-import math
 import os
 import sys
 from collections.abc import Callable
@@ -40,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import cli_args
 from ..cli import CommandError, _fill_arg, _load_image
 from .cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
 
@@ -179,7 +179,7 @@ def _run_robustness(args: argparse.Namespace) -> int:
     samples = load_dataset(args.data)
     kinds = resolve_kinds(args.kinds, args.bank, args.fill)
     out = Path(args.out)
-    progress = not args.quiet and not args.no_progress and sys.stderr.isatty()
+    progress = not args.quiet and cli_args.progress_enabled(args.no_progress)
     predict = None if args.predict is None else load_callable(args.predict)
     has_keypoints = all(s.keypoints is not None for s in samples)
     error_name = args.error or ("keypoints" if has_keypoints else "none")
@@ -257,16 +257,6 @@ def _plots(table: Any, args: argparse.Namespace, out: Path, error_name: str) -> 
     return written
 
 
-def _degree_arg(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and 0.0 <= v <= 1.0):
-        raise argparse.ArgumentTypeError(f"a degree must be in [0, 1]; got {text}")
-    return v
-
-
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``robustness`` subcommand."""
     import occluders as occ
@@ -332,7 +322,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--degrees",
         nargs="+",
-        type=_degree_arg,
+        type=cli_args.degree,
         default=list(DEFAULT_DEGREES),
         metavar="D",
         help="target degrees in [0, 1] (default: 0 0.1 ... 0.7)",
@@ -343,7 +333,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default="black",
         help="fill of the geometric kinds: black, white, mean, random, noise or a number",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the test set (default: 0)")
+    p.add_argument(
+        "--seed", type=cli_args.seed, default=0, help="seed of the test set (default: 0)"
+    )
     p.add_argument("--batch-size", type=int, default=32, help="images per call (default: 32)")
     p.add_argument("--out", default="robustness", help="output directory (default: ./robustness)")
     p.add_argument(
@@ -400,9 +392,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--ylabel", help="y-axis label of the error plot (default: metric and unit)")
     p.add_argument("--no-plot", action="store_true", help="write no plots (no matplotlib needed)")
-    p.add_argument(
-        "--no-progress", action="store_true", help="no progress bar (shown only on a terminal)"
-    )
+    cli_args.add_progress_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(func=_run_robustness)
 
