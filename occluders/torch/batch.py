@@ -170,7 +170,7 @@ def _targets(
     if isinstance(degree, Sequence) and not isinstance(degree, str) and len(degree) == 2:
         lo, hi = degree
         for v in (lo, hi):
-            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not 0 <= v <= 1:
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not 0 <= float(v) <= 1:
                 raise ValueError(f"degree range must be two numbers in [0, 1]; got {degree!r}")
         if lo > hi:
             raise ValueError(f"degree range must have lo <= hi; got {tuple(degree)!r}")
@@ -307,7 +307,10 @@ def _gather_fills(
     out = torch.empty((b, c, h, w) if full else (b, c, 1, 1), dtype=images.dtype,
                       device=images.device)  # fmt: skip
     for index, f in fills:
-        out[index] = f.expand(index.numel(), *out.shape[1:])
+        if index is None:  # one kind for the whole batch
+            out.copy_(f.expand_as(out))
+        else:
+            out[index] = f.expand(index.numel(), *out.shape[1:])
     return out
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -65,6 +66,11 @@ class BatchLayout:
     nominal: torch.Tensor
     max_scale: torch.Tensor
 
+    @classmethod
+    def draw(cls, kind: Any, boxes: torch.Tensor, generator: torch.Generator | None) -> BatchLayout:
+        """Draw one layout of ``kind`` per box (each subclass for its own kind)."""
+        raise NotImplementedError
+
     @property
     def counts(self) -> torch.Tensor:
         """(B,) number of real shapes per sample."""
@@ -95,7 +101,7 @@ class BatchLayout:
 
     def select(self, index: torch.Tensor) -> BatchLayout:
         """Return the layouts of the samples at ``index`` (a 1-D long tensor)."""
-        fields = {
+        fields: dict[str, Any] = {
             name: (value[index] if isinstance(value, torch.Tensor) else value)
             for name, value in self.__dict__.items()
         }
@@ -208,7 +214,7 @@ class RectLayout(BatchLayout):
         """Draw one layout of ``kind`` per box, with the numpy kind's distributions."""
         b, device = boxes.shape[0], boxes.device
         single = isinstance(kind, Rectangle)
-        if single:
+        if isinstance(kind, Rectangle):
             n, top = torch.ones(b, dtype=torch.int64, device=device), 1
         else:
             n, top = _draw_counts(kind.count, b, generator, device), kind.count[1]
@@ -219,7 +225,7 @@ class RectLayout(BatchLayout):
         u = _uniform((b, top, 3), generator, device)
         _, _, bw, bh = _box_sizes(boxes)
         unit2 = (bw * bh)[:, None]  # relative size 1 -> the box's area at scale 1
-        if single:
+        if isinstance(kind, Rectangle):
             size = torch.ones((b, 1), dtype=torch.float64, device=device)
         else:
             lo, hi = kind.size

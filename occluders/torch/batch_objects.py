@@ -17,6 +17,7 @@ fine-tuning adds part of the next scale's pixels rather than tilting a segment.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -150,7 +151,7 @@ class ObjectLayout(BatchLayout):
         )
 
     def select(self, index: torch.Tensor) -> ObjectLayout:  # noqa: D102
-        fields = {
+        fields: dict[str, Any] = {
             name: (value[index] if isinstance(value, torch.Tensor) else value)
             for name, value in self.__dict__.items()
             if name != "atlas"
