@@ -412,6 +412,11 @@ def test_evaluate_reports_per_action_and_both_averages(trained, prepared, capsys
     )
     printed = capsys.readouterr().out
     assert "Avg" in printed and "AvgA" in printed and f"{table.mean_all:.1f}" in printed
+    # The paper's seven models are printed beside the model's row, with their Avg.
+    lines = printed.splitlines()
+    baseline = next(line for line in lines if line.startswith("paper: ours (no occlusion"))
+    assert baseline.split()[-2:] == ["63.3", "-"]
+    assert sum(line.startswith("paper: ") for line in lines) == 7
     assert csv_path.read_text().splitlines()[0] == "action,mpjpe_mm,poses"
 
 

@@ -5,7 +5,10 @@ Example::
     python examples/pose3d/evaluate.py --data data/h36m-prepared --model runs/objects/model.pt
 
 Protocol #1: root-aligned, no Procrustes, all 17 joints (pelvis included), known root depth.
-Both overall averages are printed: over all test poses (Avg) and over the actions (AvgA).
+Both overall averages are printed: over all test poses (Avg) and over the actions (AvgA). The
+rows of the paper's Table 1 (Sárándi et al. 2018) are printed below the model's: by default its
+seven models (--paper ours), or every row (--paper all), or the row of one training kind
+(--paper circles, ...). The paper reports Avg only.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import numpy as np
 from pose3d.cli import add_device_args, device_and_dtype, positive_int
 from pose3d.evaluation import evaluate
 from pose3d.metrics import format_table, write_table_csv
-from pose3d.paper import PAPER_TABLE1
+from pose3d.paper import PAPER_ROW_CHOICES, paper_rows
 from pose3d.training import load_model
 
 from occluders.atomic import atomic_path
@@ -43,6 +46,13 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--csv", type=Path, help="write the per-action table here")
     p.add_argument("--predictions", type=Path, help="write predictions and errors (.npz) here")
+    p.add_argument(
+        "--paper",
+        choices=PAPER_ROW_CHOICES,
+        default="ours",
+        help="rows of the paper's Table 1 to print beside the model's (default: ours, the "
+        "paper's seven models; all: every row; a kind: that model's row)",
+    )
     p.add_argument("--no-progress", action="store_true")
     add_device_args(p)
     return p
@@ -61,14 +71,13 @@ def main(argv: list[str] | None = None) -> int:
         dtype=dtype,
         progress=not args.no_progress,
     )
-    rows = {args.label: table, **{f"paper: {k}": v for k, v in PAPER_TABLE1.items()}}
+    rows = {args.label: table, **paper_rows(args.paper)}
     print(
         f"MPJPE (mm), {sum(table.counts)} test poses; Avg = mean over poses, "
         "AvgA = mean of action means"
     )
     print(format_table(rows))
-    if not PAPER_TABLE1:
-        print("(the paper's Table 1 rows are not in pose3d/paper.py in this checkout)")
+    print("(paper: Sárándi et al. 2018, Table 1; no synthetic occlusion at test time)")
     if args.csv:
         write_table_csv(args.csv, table)
     if args.predictions:
