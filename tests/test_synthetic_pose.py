@@ -15,7 +15,17 @@ torch = pytest.importorskip("torch")
 # examples/ is not a package of the library; make examples/synthetic_pose importable.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 
-from synthetic_pose import data, model, render, skeleton, study  # noqa: E402
+from synthetic_pose import (  # noqa: E402
+    augment,
+    data,
+    experiments,
+    model,
+    objects,
+    render,
+    robust,
+    skeleton,
+    study,
+)
 
 from occluders import eval as ev  # noqa: E402
 from occluders.occlusion import keypoints_occluded  # noqa: E402
@@ -60,7 +70,7 @@ def test_projection_and_back_projection_invert(pose_set):
         # The model's output format (u, v, z - z_root) with the known root depth.
         out = np.concatenate([uv, (joints[:, 2] - joints[0, 2])[:, None]], axis=1)
         assert np.allclose(data.back_project(out, cam.K, joints[0, 2]), joints, atol=1e-6)
-        sample = pose_set.samples()[i]
+        sample = robust.samples(pose_set)[i]
         assert np.abs(data.mpjpe_error(out, sample)).max() < 1e-6
 
 
@@ -187,14 +197,19 @@ def test_short_training_lowers_the_loss_and_evaluates():
     test_set = data.make_set(6, 22)
     m = model.make_model(0)
     log = model.train(
-        m, train_set, 30, batch_size=16, augment=study.augmentation(p=0.5), progress=False
+        m,
+        train_set,
+        30,
+        batch_size=16,
+        augment=augment.augmentation("rectangles", p=0.5),
+        progress=False,
     )
     assert log.steps == 30 and len(log.losses) == 10
     assert all(math.isfinite(v) for v in log.losses)
     assert np.mean(log.losses[-3:]) < np.mean(log.losses[:3])
     table = ev.evaluate(
         model.predictor(m),
-        test_set.samples(),
+        robust.samples(test_set),
         data.mpjpe_error,
         ["bars"],
         (0.0, 0.5),
@@ -206,15 +221,133 @@ def test_short_training_lowers_the_loss_and_evaluates():
     assert table.get("bars", 0.5, "degree").mean == pytest.approx(0.5, abs=0.01)
 
 
+def test_constant_schedule_and_bad_arguments():
+    train_set = data.make_set(16, 3)
+    m = model.make_model(0, width=8)
+    log = model.train(m, train_set, 4, batch_size=4, schedule="constant", progress=False)
+    assert log.steps == 4
+    with pytest.raises(ValueError, match="schedule must be one of cosine, constant"):
+        model.train(m, train_set, 4, schedule="step", progress=False)
+    with pytest.raises(ValueError, match="steps must be a positive int"):
+        model.train(m, train_set, 0, progress=False)
+
+
+# --- the generated object bank and the augmentations ----------------------------------------
+
+
+@pytest.fixture(scope="module")
+def bank(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bank") / "bank"
+    counts = objects.build_object_bank(path, n=30, seed=4, test_fraction=0.3)
+    return path, counts
+
+
+def test_cutouts_are_deterministic_rgba_with_soft_edges():
+    kind, a = objects.render_cutout(4, 7)
+    kind2, b = objects.render_cutout(4, 7)
+    assert kind == kind2 == objects.CLASSES[7 % 5] and np.array_equal(a, b)
+    assert a.dtype == np.uint8 and a.ndim == 3 and a.shape[2] == 4
+    alpha = a[..., 3]
+    assert (alpha == 255).any() and (alpha == 0).any() and ((alpha > 0) & (alpha < 255)).any()
+    assert not np.array_equal(objects.render_cutout(5, 7)[1], a)
+    with pytest.raises(ValueError, match="n must be a positive int"):
+        objects.write_cutouts("unused", 0)
+
+
+def test_object_bank_holds_out_test_objects(bank):
+    path, counts = bank
+    from occluders.bank import SegmentBank
+
+    train_ids = {SegmentBank(path, split="train").record(i).segment_id for i in
+                 range(len(SegmentBank(path, split="train")))}  # fmt: skip
+    test_bank = SegmentBank(path, split="test")
+    test_ids = {test_bank.record(i).segment_id for i in range(len(test_bank))}
+    assert train_ids and test_ids and not train_ids & test_ids
+    assert len(train_ids) + len(test_ids) == 30 == sum(counts.values())
+    assert set(SegmentBank(path).class_names) == set(objects.CLASSES)
+    # The test kind of the evaluation uses the test split only.
+    ((label, occluder),) = robust.test_kinds(path, ["objects"])
+    assert label == "objects" and occluder.split == "test"
+
+
+def test_augmentations_per_kind(bank):
+    path, _ = bank
+    assert augment.augmentation("none") is None
+    img = data.make_set(1, 2)
+    box = tuple(int(v) for v in img.boxes[0])
+    for kind in augment.TRAIN_KINDS[1:]:
+        policy = augment.augmentation(kind, path, p=1.0, degree=(0.3, 0.3))
+        res = policy(img.images[0], box, rng=np.random.default_rng(0))
+        assert res.degree == pytest.approx(0.3, abs=0.01), kind
+    assert augment.augmentation("objects", path).occluder.split == "train"
+    with pytest.raises(ValueError, match="kind must be one of none, circles"):
+        augment.augmentation("voc")
+    with pytest.raises(ValueError, match="needs a bank"):
+        augment.augmentation("objects")
+
+
+def test_experiment_trial_and_table(tmp_path, bank):
+    path, _ = bank
+    args = experiments.parse_args(
+        ["trial", "--kind", "circles", "--train-size", "16", "--steps", "2", "--batch-size", "4",
+         "--width", "8", "--test-size", "4", "--bank", str(path), "--json",
+         str(tmp_path / "a.json")]
+    )  # fmt: skip
+    row = experiments.trial(args)
+    assert json.loads((tmp_path / "a.json").read_text()) == json.loads(json.dumps(row))
+    assert row["setting"]["kind"] == "circles" and row["epochs"] == 0.5
+    assert set(row["occluded_mm"]) == {"circles", "rectangle", "rectangles", "bars", "objects"}
+    text = experiments.table(tmp_path, ["train_size"])
+    assert text.splitlines()[2].startswith("| 16 | circles | 0.5 |")
+    with pytest.raises(ValueError, match="no trial results"):
+        experiments.table(tmp_path / "empty", [])
+
+
+# --- the study --------------------------------------------------------------------------------
+
+
+def _docs_images_state():
+    return {p.name: p.stat().st_mtime_ns for p in study.DOCS_IMAGES.iterdir()}
+
+
+def test_quick_defaults_to_a_temporary_directory():
+    args = study.parse_args(["--quick"])
+    out = Path(args.out)
+    try:
+        assert out.is_dir() and not any(out.iterdir())
+        assert study.DOCS_IMAGES.resolve() not in out.resolve().parents
+        assert out.resolve() != study.DOCS_IMAGES.resolve()
+    finally:
+        out.rmdir()
+    assert Path(study.parse_args([]).out) == study.DOCS_IMAGES
+    full = study.parse_args(["--full"])
+    assert full.steps > study.parse_args([]).steps
+    assert study.parse_args(["--quick", "--steps", "5"]).steps == 5
+    with pytest.raises(SystemExit):
+        study.parse_args(["--quick", "--full"])
+    with pytest.raises(SystemExit):
+        study.parse_args(["--steps", "0"])
+
+
 def test_study_quick_run_writes_everything(tmp_path):
+    before = _docs_images_state()
     summary = study.run(study.parse_args(["--quick", "--out", str(tmp_path), "--no-progress"]))
-    prefix = "robustness_synthetic"
-    for suffix in ("curves.png", "curves.csv", "matrix.png", "matrix.csv", "baseline.csv",
-                   "augmented.csv", "summary.json"):  # fmt: skip
+    assert _docs_images_state() == before  # nothing under docs/images is touched
+    prefix = "synthetic"
+    names = ["curves.png", "curves.csv", "matrix.png", "matrix.csv", "clean.csv", "summary.json",
+             *(f"table_{k}.csv" for k in augment.TRAIN_KINDS)]  # fmt: skip
+    for suffix in names:
         assert (tmp_path / f"{prefix}_{suffix}").is_file(), suffix
     assert json.loads((tmp_path / f"{prefix}_summary.json").read_text()) == json.loads(
         json.dumps(summary)
     )
-    table = ev.Table.from_csv(tmp_path / f"{prefix}_baseline.csv")
-    assert table.kinds == ev.GEOMETRIC_KINDS and table.degrees == ev.DEFAULT_DEGREES
-    assert set(summary["mpjpe_mm"]) == {"baseline", "augmented"}
+    table = robust.load_table(tmp_path / f"{prefix}_table_objects.csv")
+    assert table.kinds == (*ev.GEOMETRIC_KINDS, "objects")
+    assert table.degrees == study.QUICK_DEGREES
+    assert list(summary["clean_mm"]) == list(augment.TRAIN_KINDS)
+    assert summary["train_kinds"] == list(augment.TRAIN_KINDS)
+    assert set(summary["matrix_mm"]) == set(augment.TRAIN_KINDS)
+    rows = (tmp_path / f"{prefix}_clean.csv").read_text().splitlines()
+    assert rows[0] == "train_kind,clean_mm,std_mm,sem_mm,paper_mm"
+    assert [r.split(",")[0] for r in rows[1:]] == list(augment.TRAIN_KINDS)
+    assert rows[1].endswith(",63.3") and rows[6].endswith(",55.8")

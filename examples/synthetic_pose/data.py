@@ -9,13 +9,12 @@ shift) and make its longer side 65..85 % of the image, like the 256 px crops of 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 
-from occluders import eval as ev
-
-from .render import HEAD_RADIUS, background, render_figure
+from .render import HEAD_RADIUS, LIMBS, background, render_figure
 from .skeleton import ROOT, Camera, mpjpe_per_joint, place_in_view, random_pose
 
 _MARGIN_MM = 110.0  # room for limb thickness and the head around the joints when framing
@@ -55,18 +54,6 @@ class PoseSet:
     def camera(self, i: int) -> Camera:
         """Return sample ``i``'s camera."""
         return Camera(self.K[i])
-
-    def samples(self) -> list[ev.Sample]:
-        """Return the samples for :func:`occluders.eval.evaluate`.
-
-        Keypoints are the projected joints (for the occluded/visible split); the target is
-        ``(joints, K)``, which :func:`mpjpe_error` uses.
-        """
-        return [
-            ev.Sample(self.images[i], tuple(int(v) for v in self.boxes[i]), self.keypoints[i],
-                      (self.joints[i], self.K[i]))
-            for i in range(len(self))
-        ]  # fmt: skip
 
 
 def render_sample(
@@ -142,10 +129,11 @@ def back_project(pred: np.ndarray, K: np.ndarray, root_depth: float) -> np.ndarr
     return Camera(K).back_project(pred[:, :2], root_depth + pred[:, 2])
 
 
-def mpjpe_error(prediction: np.ndarray, sample: ev.Sample) -> np.ndarray:
+def mpjpe_error(prediction: np.ndarray, sample: Any) -> np.ndarray:
     """Per-joint error (mm, root-aligned, 17 values with the root's 0) of one model output.
 
-    The ``error`` function for :func:`occluders.eval.evaluate`; its mean is MPJPE (protocol #1).
+    ``sample.target`` is ``(joints, K)`` (see :func:`robust.samples`). The ``error`` function of
+    the robustness evaluation; its mean is MPJPE (protocol #1).
     """
     joints, K = sample.target
     pred = back_project(np.asarray(prediction, np.float64), K, float(joints[ROOT, 2]))
@@ -156,8 +144,38 @@ __all__ = [
     "HEAD_RADIUS",
     "PoseSet",
     "back_project",
+    "hidden_joints",
     "make_set",
     "mask_box",
     "mpjpe_error",
     "render_sample",
 ]
+
+
+def hidden_joints(joints: np.ndarray, K: np.ndarray, margin_mm: float = 50.0) -> np.ndarray:
+    """Which joints a nearer body part hides (self-occlusion), from the geometry alone.
+
+    Joint ``j`` counts as hidden when its projection lies inside the drawn capsule of a limb
+    (:data:`render.LIMBS`) that does not end at ``j`` and whose mean depth is at least
+    ``margin_mm`` nearer than ``j``. A measure of how hard a clean image is, independent of any
+    model.
+
+    Returns
+    -------
+    numpy.ndarray
+        (17,) bool.
+    """
+    camera = Camera(K)
+    uv = camera.project(joints)
+    z = joints[:, 2]
+    f = float(K[0, 0])
+    hidden = np.zeros(len(joints), bool)
+    for a, b, radius, _ in LIMBS:
+        depth = 0.5 * (z[a] + z[b])
+        seg = uv[b] - uv[a]
+        t = np.clip(((uv - uv[a]) @ seg) / max(float(seg @ seg), 1e-12), 0.0, 1.0)
+        dist = np.linalg.norm(uv - (uv[a] + t[:, None] * seg), axis=1)
+        covered = (dist < radius * f / depth) & (depth < z - margin_mm)
+        covered[[a, b]] = False
+        hidden |= covered
+    return hidden

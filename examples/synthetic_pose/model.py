@@ -129,6 +129,10 @@ def pose_loss(pred: torch.Tensor, joints: torch.Tensor, K: torch.Tensor) -> torc
     return (rel - true).abs().mean() / 1000.0
 
 
+SCHEDULES = ("cosine", "constant")
+"""Learning-rate schedules of :func:`train` (after the warm-up)."""
+
+
 @dataclass
 class TrainLog:
     """What a training run did: steps, seconds, and the loss averaged over each tenth of the run."""
@@ -139,7 +143,10 @@ class TrainLog:
 
 
 def make_model(seed: int, **kwargs: int) -> VolumetricPose:
-    """Build a model whose initial weights depend only on ``seed`` (global torch RNG untouched)."""
+    """Build a model whose initial weights depend only on ``seed`` (global torch RNG untouched).
+
+    ``kwargs`` go to :class:`VolumetricPose` (e.g. ``width``).
+    """
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         return VolumetricPose(**kwargs)
@@ -154,26 +161,34 @@ def train(
     lr: float = 2e-3,
     augment: Callable[..., object] | None = None,
     seed: int = 0,
+    schedule: str = "cosine",
     progress: bool = True,
     desc: str = "train",
 ) -> TrainLog:
-    """Train ``model`` on ``data`` with AdamW and a cosine learning-rate schedule (1 % warm-up).
+    """Train ``model`` on ``data`` with AdamW (weight decay 1e-4) and a 1 % linear warm-up.
+
+    ``schedule`` is what follows the warm-up: ``"cosine"`` (decay to 0 at the last step) or
+    ``"constant"`` (``lr`` to the end).
 
     Batches are drawn from one generator (``seed``) and the augmentation from another
     (``seed + 1``), so two runs that differ only in ``augment`` see the same images in the same
     order. ``augment(image, bbox, rng=rng)`` returns an :class:`occluders.Occlusion`
     (e.g. :class:`occluders.RandomOcclusion`).
     """
+    if schedule not in SCHEDULES:
+        raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}; got {schedule!r}")
+    if not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"steps must be a positive int; got {steps!r}")
     batches = np.random.default_rng([seed, 0])
     aug_rng = np.random.default_rng([seed, 1])
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     warm = max(1, steps // 100)
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt,
-        lambda k: (
-            min(1.0, (k + 1) / warm) * 0.5 * (1.0 + math.cos(math.pi * min(k, steps) / steps))
-        ),
-    )
+
+    def factor(k: int) -> float:
+        decay = 0.5 * (1.0 + math.cos(math.pi * min(k, steps) / steps))
+        return min(1.0, (k + 1) / warm) * (decay if schedule == "cosine" else 1.0)
+
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
     joints_all = torch.from_numpy(data.joints).float()
     K_all = torch.from_numpy(data.K).float()
     model.train()
