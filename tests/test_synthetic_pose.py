@@ -348,6 +348,6 @@ def test_study_quick_run_writes_everything(tmp_path):
     assert summary["train_kinds"] == list(augment.TRAIN_KINDS)
     assert set(summary["matrix_mm"]) == set(augment.TRAIN_KINDS)
     rows = (tmp_path / f"{prefix}_clean.csv").read_text().splitlines()
-    assert rows[0] == "train_kind,clean_mm,std_mm,sem_mm,paper_mm"
+    assert rows[0].startswith("train_kind,clean_mm,std_mm,sem_mm,minus_none_mm,")
     assert [r.split(",")[0] for r in rows[1:]] == list(augment.TRAIN_KINDS)
     assert rows[1].endswith(",63.3") and rows[6].endswith(",55.8")

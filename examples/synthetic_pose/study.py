@@ -47,7 +47,7 @@ if __package__ in (None, ""):  # run as a script: make the package importable
 from occluders.atomic import atomic_path, write_image
 from synthetic_pose import robust
 from synthetic_pose.augment import TRAIN_KINDS, augmentation
-from synthetic_pose.data import PoseSet, make_set
+from synthetic_pose.data import PoseSet, hidden_joints, make_set
 from synthetic_pose.model import make_model, predictor, train
 from synthetic_pose.objects import build_object_bank
 from synthetic_pose.skeleton import PARENTS
@@ -62,7 +62,7 @@ PAPER_CLEAN_MM = {
 
 SCALES = {
     "default": {"train_size": 1000, "test_size": 400, "steps": 1500, "batch_size": 32,
-                "width": 32, "bank_size": 250},
+                "width": 16, "bank_size": 250},
     "full": {"train_size": 2000, "test_size": 600, "steps": 4000, "batch_size": 32,
              "width": 48, "bank_size": 400},
     "quick": {"train_size": 48, "test_size": 6, "steps": 3, "batch_size": 8, "width": 8,
@@ -71,6 +71,9 @@ SCALES = {
 """Sizes of the documented run, ``--full`` and ``--quick`` (each overridable by its option)."""
 
 QUICK_DEGREES = (0.0, 0.5)
+HARD_HIDDEN = 5
+"""A test image counts as *self-occluded* when at least this many joints are hidden by nearer
+body parts (:func:`data.hidden_joints`; about a fifth of the images)."""
 
 
 def cpu_seconds() -> float:
@@ -100,7 +103,13 @@ def run_kind(
         predictor(model), test_set, robust.test_kinds(bank), settings["degrees"],
         seed=settings["seed"] + 3, progress=settings["progress"], desc=f"eval {kind}",
     )  # fmt: skip
-    return model.state_dict(), table, log.losses, log.seconds
+    n = min(len(train_set), len(test_set))
+    seen = PoseSet(*(v[:n] for v in (train_set.images, train_set.boxes, train_set.joints,
+                                     train_set.keypoints, train_set.K)))  # fmt: skip
+    train_table = robust.evaluate(predictor(model), seen, robust.test_kinds(None)[:1], (0.0,),
+                                  seed=0)  # fmt: skip
+    train_clean = float(np.nanmean(robust.clean_errors(train_table, n)))
+    return model.state_dict(), table, log.losses, log.seconds, train_clean
 
 
 def _draw_skeleton(img: np.ndarray, kp: np.ndarray, scale: int, colour: tuple[int, ...]) -> None:
@@ -139,15 +148,39 @@ def example_figure(
     write_image(path, np.concatenate([header, grid], 0))
 
 
-def write_clean_table(path: Path, tables: dict[str, robust.Table], test_size: int) -> None:
-    """Table 1's analogue: ``train_kind, clean_mm, std_mm, sem_mm, paper_mm`` (atomic)."""
+def clean_rows(
+    tables: dict[str, robust.Table], test: PoseSet, train_clean: dict[str, float]
+) -> dict[str, dict[str, float]]:
+    """Table 1's analogue per training kind: unoccluded test MPJPE (mean, std, standard error),
+    its mean over the self-occluded test images (:data:`HARD_HIDDEN`), the paired difference to
+    the baseline with its standard error, and the unoccluded MPJPE on training images (mm)."""
+    hidden = np.array([hidden_joints(test.joints[i], test.K[i]).sum() for i in range(len(test))])
+    per = {k: robust.clean_errors(t, len(test)) for k, t in tables.items()}
+    base = per.get("none")
+    hard = hidden >= HARD_HIDDEN
+    out = {}
+    for kind, e in per.items():
+        diff = e - base if base is not None else np.full_like(e, np.nan)
+        out[kind] = {
+            "clean_mm": float(e.mean()), "std_mm": float(e.std()),
+            "sem_mm": float(e.std() / np.sqrt(len(e))),
+            "minus_none_mm": float(diff.mean()),
+            "minus_none_sem_mm": float(diff.std(ddof=1) / np.sqrt(len(e))) if len(e) > 1 else 0.0,
+            "self_occluded_mm": float(e[hard].mean()) if hard.any() else float("nan"),
+            "train_clean_mm": train_clean[kind], "paper_mm": PAPER_CLEAN_MM[kind],
+        }  # fmt: skip
+    return out
+
+
+def write_clean_table(path: Path, rows: dict[str, dict[str, float]]) -> None:
+    """Write :func:`clean_rows` as CSV, one row per training kind (atomic)."""
+    columns = ["clean_mm", "std_mm", "sem_mm", "minus_none_mm", "minus_none_sem_mm",
+               "self_occluded_mm", "train_clean_mm", "paper_mm"]  # fmt: skip
     with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
-        w.writerow(["train_kind", "clean_mm", "std_mm", "sem_mm", "paper_mm"])
-        for kind, table in tables.items():
-            row = table.get(table.kinds[0], 0.0)
-            w.writerow([kind, f"{row.mean:.2f}", f"{row.std:.2f}",
-                        f"{row.std / np.sqrt(test_size):.2f}", PAPER_CLEAN_MM[kind]])  # fmt: skip
+        w.writerow(["train_kind", *columns])
+        for kind, row in rows.items():
+            w.writerow([kind, *(f"{row[c]:.2f}" if c != "paper_mm" else row[c] for c in columns)])
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -200,7 +233,8 @@ def run(args: argparse.Namespace) -> dict:
     fig5 = tuple(d for d in robust.FIG5_DEGREES if d in degrees) or degrees[1:]
     matrix = robust.transfer_matrix(tables, degrees=fig5)
     robust.plot_transfer_matrix(matrix, out / f"{prefix}_matrix.png")
-    write_clean_table(out / f"{prefix}_clean.csv", tables, args.test_size)
+    clean = clean_rows(tables, test_set, {k: r[4] for k, r in results.items()})
+    write_clean_table(out / f"{prefix}_clean.csv", clean)
     if not args.quick:
         shown = {}
         for k in ("none", "mixture"):
@@ -244,7 +278,8 @@ def run(args: argparse.Namespace) -> dict:
         "cpu_seconds": round(cpu_seconds() - c_start, 1),
         "train_seconds": {k: round(r[3], 1) for k, r in results.items()},
         "final_train_loss_m": {k: round(r[2][-1], 5) for k, r in results.items()},
-        "clean_mm": {k: round(t.get(t.kinds[0], 0.0).mean, 2) for k, t in tables.items()},
+        "clean_mm": {k: round(r["clean_mm"], 2) for k, r in clean.items()},
+        "clean": clean,
         "paper_clean_mm": {k: PAPER_CLEAN_MM[k] for k in args.kinds},
         "matrix_mm": {
             tr: {
