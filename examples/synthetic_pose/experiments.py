@@ -120,9 +120,53 @@ def trial(args: argparse.Namespace) -> dict:
     return row
 
 
-def table(directory: str | Path, vary: Sequence[str]) -> str:
-    """Markdown table of the trials in ``directory``: one row per JSON file, sorted by ``vary``."""
-    rows = [json.loads(p.read_text()) for p in sorted(Path(directory).glob("*.json"))]
+def _mm(value: float | None, digits: int = 1) -> str:
+    return "–" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
+
+
+def study_rows(
+    directory: str | Path, kinds: Sequence[str] = ("none", "mixture"), prefix: str = "synthetic"
+) -> list[dict]:
+    """Rows in the trials' format for models of a study run (``study.py --out DIRECTORY``).
+
+    A trial with the study's settings trains the same model (same seeds, data and batches) and
+    tests it on the same images; these rows take its numbers from the study's outputs instead of
+    training it again. Their CPU time is not known per model (NaN).
+    """
+    directory = Path(directory)
+    summary = json.loads((directory / f"{prefix}_summary.json").read_text(encoding="utf-8"))
+    st = summary["settings"]
+    rows = []
+    for kind in kinds:
+        t = robust.load_table(directory / f"{prefix}_table_{kind}.csv")
+        occluded = {
+            k: float(np.mean([t.get(k, d).mean for d in TRIAL_DEGREES if d > 0])) for k in t.kinds
+        }
+        clean = summary["clean"][kind]
+        rows.append({
+            "setting": {"kind": kind, "train_size": st["train_size"], "steps": st["steps"],
+                        "batch_size": st["batch_size"], "lr": st["lr"], "schedule": "cosine",
+                        "width": st["width"], "p": st["p"] if kind != "none" else 0.5,
+                        "degree_lo": 0.0, "degree_hi": 0.7, "seed": st["seed"],
+                        "data_seed": st["seed"], "test_seed": st["seed"],
+                        "test_size": st["test_size"]},
+            "epochs": summary["epochs"], "clean_mm": clean["clean_mm"],
+            "clean_sem_mm": clean["sem_mm"], "clean_self_occluded_mm": clean["self_occluded_mm"],
+            "train_clean_mm": clean["train_clean_mm"], "occluded_mm": occluded,
+            "occluded_mean_mm": float(np.mean(list(occluded.values()))),
+            "final_loss_m": summary["final_train_loss_m"][kind],
+            "wall_s": summary["train_seconds"][kind], "cpu_s": float("nan"),
+        })  # fmt: skip
+    return rows
+
+
+def table(
+    directory: str | Path, vary: Sequence[str], extra: Sequence[dict] = (), match: str = "*"
+) -> str:
+    """Markdown table of the trials in ``directory`` (JSON files matching ``match``) and the
+    ``extra`` rows, sorted by the ``vary`` settings."""
+    rows = [json.loads(p.read_text()) for p in sorted(Path(directory).glob(f"{match}.json"))]
+    rows += list(extra)
     if not rows:
         raise ValueError(f"no trial results (*.json) in {str(directory)!r}")
     rows.sort(key=lambda r: (*tuple(str(r["setting"][v]) for v in vary), r["setting"]["kind"]))
@@ -133,8 +177,9 @@ def table(directory: str | Path, vary: Sequence[str]) -> str:
         s = r["setting"]
         cells = [*(str(s[v]) for v in vary), s["kind"], f"{r['epochs']:g}",
                  f"{r['train_clean_mm']:.1f}", f"{r['clean_mm']:.1f} ± {r['clean_sem_mm']:.1f}",
-                 f"{r['clean_self_occluded_mm']:.1f}", f"{r['occluded_mean_mm']:.1f}",
-                 f"{r['final_loss_m']:.4f}", f"{r['wall_s']:.0f} / {r['cpu_s']:.0f}"]  # fmt: skip
+                 _mm(r.get("clean_self_occluded_mm")), f"{r['occluded_mean_mm']:.1f}",
+                 f"{r['final_loss_m']:.4f}",
+                 f"{r['wall_s']:.0f} / {_mm(r['cpu_s'], 0)}"]  # fmt: skip
         out.append("| " + " | ".join(cells) + " |")
     return "\n".join(out)
 
@@ -165,6 +210,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     g = sub.add_parser("table", help="markdown table of a directory of trial results")
     g.add_argument("directory")
     g.add_argument("--vary", nargs="*", default=[], help="setting columns to show first")
+    g.add_argument("--match", default="*", help="glob of the JSON names, without .json")
+    g.add_argument("--study", help="also the none and mixture models of this study output")
     return p.parse_args(argv)
 
 
@@ -174,7 +221,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "trial":
         trial(args)
     else:
-        print(table(args.directory, args.vary))
+        extra = study_rows(args.study) if args.study else ()
+        print(table(args.directory, args.vary, extra, args.match))
     return 0
 
 

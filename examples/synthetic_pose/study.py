@@ -63,8 +63,8 @@ PAPER_CLEAN_MM = {
 SCALES = {
     "default": {"train_size": 1000, "test_size": 400, "steps": 1500, "batch_size": 32,
                 "width": 16, "bank_size": 250},
-    "full": {"train_size": 2000, "test_size": 600, "steps": 4000, "batch_size": 32,
-             "width": 48, "bank_size": 400},
+    "full": {"train_size": 2000, "test_size": 600, "steps": 3000, "batch_size": 32,
+             "width": 32, "bank_size": 400},
     "quick": {"train_size": 48, "test_size": 6, "steps": 3, "batch_size": 8, "width": 8,
               "bank_size": 20},
 }  # fmt: skip
