@@ -52,6 +52,10 @@ def cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def _mean(values: np.ndarray) -> float:
+    return float(values.mean()) if values.size else float("nan")
+
+
 def trial(args: argparse.Namespace) -> dict:
     """Train and evaluate one setting; return the result row."""
     t0, c0 = time.perf_counter(), cpu_seconds()
@@ -101,8 +105,8 @@ def trial(args: argparse.Namespace) -> dict:
         "epochs": round(args.steps * args.batch_size / args.train_size, 1),
         "clean_mm": table.get(kinds[0][0], 0.0).mean,
         "clean_sem_mm": table.get(kinds[0][0], 0.0).std / np.sqrt(args.test_size),
-        "clean_self_occluded_mm": float(clean[hidden >= HARD_HIDDEN].mean()),
-        "clean_unoccluded_mm": float(clean[hidden <= EASY_HIDDEN].mean()),
+        "clean_self_occluded_mm": _mean(clean[hidden >= HARD_HIDDEN]),
+        "clean_unoccluded_mm": _mean(clean[hidden <= EASY_HIDDEN]),
         "self_occluded_fraction": float((hidden >= HARD_HIDDEN).mean()),
         "train_clean_mm": train_table.get(kinds[0][0], 0.0).mean,
         "occluded_mm": occluded,
