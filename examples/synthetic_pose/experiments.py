@@ -173,7 +173,13 @@ def table(
     rows += list(extra)
     if not rows:
         raise ValueError(f"no trial results (*.json) in {str(directory)!r}")
-    rows.sort(key=lambda r: (*tuple(str(r["setting"][v]) for v in vary), r["setting"]["kind"]))
+
+    def key(r: dict) -> tuple:
+        values = [r["setting"][v] for v in vary]
+        return (*((0, v, "") if isinstance(v, int | float) else (1, 0, str(v)) for v in values),
+                r["setting"]["kind"])  # fmt: skip
+
+    rows.sort(key=key)
     heads = [*vary, "kind", "epochs", "train clean", "test clean (± s.e.)", "clean, self-occl.",
              "occluded 10-50%", "final loss (m)", "wall / CPU (s)"]  # fmt: skip
     out = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
