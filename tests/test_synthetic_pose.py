@@ -351,3 +351,18 @@ def test_study_quick_run_writes_everything(tmp_path):
     assert rows[0].startswith("train_kind,clean_mm,std_mm,sem_mm,minus_none_mm,")
     assert [r.split(",")[0] for r in rows[1:]] == list(augment.TRAIN_KINDS)
     assert rows[1].endswith(",63.3") and rows[6].endswith(",55.8")
+
+
+def test_study_page_quotes_the_committed_run():
+    """The tables of docs/synthetic_study.md are those of docs/images/synthetic_summary.json."""
+    root = Path(__file__).resolve().parents[1]
+    page = (root / "docs" / "synthetic_study.md").read_text(encoding="utf-8")
+    summary = json.loads((root / "docs" / "images" / "synthetic_summary.json").read_text())
+    assert summary["train_kinds"] == list(augment.TRAIN_KINDS)
+    for kind, row in summary["clean"].items():
+        line = f"| {kind} | {row['clean_mm']:.1f} ± {row['sem_mm']:.1f} |"
+        assert line in page, line
+    for train_kind, cells in summary["matrix_mm"].items():
+        values = " | ".join(f"{cells[k]:.1f}" for k in summary["test_kinds"])
+        assert f"| {train_kind} | {values} |" in page, train_kind
+    assert "issue" not in page.lower()
