@@ -27,7 +27,7 @@ from synthetic_pose import (  # noqa: E402
     study,
 )
 
-from occluders import eval as ev  # noqa: E402
+from occluders import robustness as ev  # noqa: E402
 from occluders.occlusion import keypoints_occluded  # noqa: E402
 
 SEED = 11

@@ -1,4 +1,4 @@
-"""The study's use of :mod:`occluders.eval`: samples, the occluded test set, tables and plots.
+"""The study's use of :mod:`occluders.robustness`: samples, the occluded test set, tables and plots.
 
 Every call of the library's robustness API in this example goes through this module.
 """
@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from occluders import eval as ev
-from occluders.eval_plots import plot_degree_curves, plot_transfer_matrix
+from occluders import robustness as ev
+from occluders.robustness.plots import plot_degree_curves, plot_transfer_matrix
 
 from .data import PoseSet, mpjpe_error
 
