@@ -15,7 +15,8 @@ from pose3d import paper  # noqa: E402
 from pose3d.h36m import ACTIONS, TEST_FRAME_STEP, TRAIN_MOTION_MM  # noqa: E402
 from pose3d.metrics import format_table  # noqa: E402
 
-TEX = Path("/work/shared/paper/sarandi2018_how_robust.tex")
+# The paper's LaTeX source, where a checkout has it beside the repository (shared/paper/).
+TEX = Path(__file__).resolve().parents[2] / "shared" / "paper" / "sarandi2018_how_robust.tex"
 
 
 def test_table1_has_every_row_with_15_actions_and_avg():
