@@ -276,23 +276,34 @@ def _paste_objects(
     return out
 
 
+_BITS = {1: torch.uint8, 2: torch.int16, 4: torch.int32, 8: torch.int64}
+
+
 def _composite(images: torch.Tensor, masks: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
     """Return a new batch: ``fill`` where ``masks`` is True, ``images`` elsewhere.
 
-    Written with bit masks (uint8) or as ``images * keep + fill * cover`` (floats): on the
-    CPU these are many times faster than ``torch.where`` with a broadcast mask.
+    Computed on the values' bit patterns (``a ^ ((a ^ fill) & cover)``, ``cover`` all ones on
+    masked pixels), one channel at a time: exact for every dtype (NaN and infinities are
+    copied, not multiplied), and on the CPU many times faster than ``torch.where`` or
+    arithmetic with a mask broadcast over the channels.
     """
+    bits = _BITS[images.element_size()]
+    src = images.view(bits)
+    cover = masks.to(bits).neg_()  # every bit set on masked pixels
+    fill = fill.expand(*images.shape[:2], -1, -1).view(bits)
     painted = fill.shape[2:] != (1, 1) or bool((fill != 0).any())
-    if images.dtype == torch.uint8:
-        keep = (masks.view(torch.uint8) - 1)[:, None].expand_as(images)  # 0xFF where kept
-        out = images & keep
+    out = torch.empty_like(images)
+    dst = out.view(bits)
+    if not painted:
+        keep = cover.bitwise_not_()
+    for c in range(images.shape[1]):  # a loop over channels, never over samples
+        a, o = src[:, c], dst[:, c]
         if painted:
-            out |= fill & ~keep
-        return out
-    cover = masks[:, None].to(images.dtype)
-    out = images * (1 - cover)
-    if painted:
-        out += fill * cover
+            torch.bitwise_xor(a, fill[:, c], out=o)
+            o &= cover
+            o ^= a
+        else:
+            torch.bitwise_and(a, keep, out=o)
     return out
 
 
