@@ -85,11 +85,16 @@ def rasterise(layout: BatchLayout, scale: torch.Tensor, height: int, width: int)
     lo = lo.clamp(0.0, float(width)).to(torch.int64)
     hi = torch.maximum(hi.clamp(0.0, float(width)).to(torch.int64), lo)
     depth = torch.int8 if lo.shape[2] < 127 else torch.int32
-    edges = torch.empty((b, height, width + 1), dtype=depth, device=device).zero_()
+    # One (B, H, W) buffer, summed and clipped in place (a span ending at the last column
+    # has no end to mark): on the CPU, every fresh image-sized tensor costs its page faults.
+    counts = torch.zeros((b, height, width), dtype=depth, device=device)
     one = torch.ones(lo.shape, dtype=depth, device=device)
-    edges.scatter_add_(2, lo, one)
-    edges.scatter_add_(2, hi, -one)
-    return edges[:, :, :width].cumsum(2, dtype=depth).bool()  # counts are never negative
+    counts.scatter_add_(2, lo.clamp(max=width - 1), torch.where(lo < width, one, 0))
+    counts.scatter_add_(2, hi.clamp(max=width - 1), torch.where(hi < width, -one, 0))
+    counts.cumsum_(2)  # the number of shapes over each pixel, never negative
+    if depth != torch.int8:
+        return counts.bool()
+    return counts.clamp_(max=1).view(torch.bool)
 
 
 def covered_in_box(masks: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
