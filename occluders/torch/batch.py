@@ -243,8 +243,11 @@ def _fill_values(
         v = torch.tensor(values, dtype=torch.float64, device=device).reshape(1, -1, 1, 1)
         return v.to(dtype)
     if isinstance(fill, Mean):
-        mean = images.to(torch.float64).mean((2, 3), keepdim=True)
-        return (torch.floor(mean + 0.5) if integer else mean).to(dtype)
+        pixels = images.shape[2] * images.shape[3]
+        if integer:  # an exact integer sum, without a float copy of the batch
+            total = images.sum((2, 3), keepdim=True, dtype=torch.int64).to(torch.float64)
+            return torch.floor(total / pixels + 0.5).to(dtype)
+        return images.to(torch.float64).mean((2, 3), keepdim=True).to(dtype)
     if isinstance(fill, RandomColour):
         if integer:
             return torch.randint(0, 256, (b, c, 1, 1), generator=generator, device=device).to(dtype)
@@ -416,7 +419,12 @@ def occlude_batch(
             masks, covered = m, c
         else:
             masks[index], covered[index] = m, c
-        src = images if index is None else images[index]
+        if index is None:
+            src = images
+        elif isinstance(leaf, Objects) or isinstance(leaf._fill, Mean):
+            src = images[index]  # these read the pixels
+        else:  # the others only need the shape: no copy of the samples
+            src = images[:1].expand(index.numel(), -1, -1, -1)
         if isinstance(leaf, Objects):
             fills.append((index, torch.zeros_like(src[:, :, :1, :1])))
             pasted.append((index, _paste_objects(layout, solution, src, leaf.bgr)))
