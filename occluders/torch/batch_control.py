@@ -29,43 +29,51 @@ MAX_EVALS = 24
 """Most coverage evaluations of the common-scale search."""
 
 
-def _rows(layout: BatchLayout) -> tuple[torch.Tensor, torch.Tensor]:
-    """Rows of each sample's box, padded to the tallest: (B, R) indices and validity."""
+def _rows(layout: BatchLayout) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Rows of each sample's box, padded to the tallest: (B, R) indices and validity.
+
+    The validity is None where every box has the same height (no row is padding).
+    """
     boxes = layout.boxes
     heights = boxes[:, 3] - boxes[:, 1]
     r = int(heights.max().item())
     j = torch.arange(r, device=boxes.device, dtype=torch.float64)
     rows = boxes[:, 1:2] + j[None, :]
+    if int(heights.min().item()) == r:
+        return rows.float(), None
     return rows.float(), j[None, :] < heights[:, None]
 
 
 def count_in_box(
-    layout: BatchLayout, rows: torch.Tensor, row_valid: torch.Tensor, scale: torch.Tensor
+    layout: BatchLayout,
+    rows: torch.Tensor,
+    row_valid: torch.Tensor | None,
+    scale: torch.Tensor,
 ) -> torch.Tensor:
     """Return (B,) the number of pixels in each sample's box the layout covers at ``scale``.
 
-    The union of the shapes' spans per row (sorted by start, merged with a running maximum of
-    the ends) clipped to the box's columns, summed over the box's rows. A layout with a
-    ``cover_in_box(scale)`` method of its own counts itself.
+    The union of the shapes' spans per row clipped to the box's columns, summed over the box's
+    rows (``row_valid``, (B, R) bool or None for all, marks the rows that are in the box).
+    With the spans sorted by start and ``reach`` the running maximum of their ends, a row's
+    union is ``reach[-1] - lo[0]`` less the gaps ``lo[i] - reach[i - 1]`` that are positive.
+    A layout with a ``cover_in_box(scale)`` method of its own counts itself.
     """
     own = getattr(layout, "cover_in_box", None)
     if own is not None:
         return own(scale)
-    lo, hi = layout.spans(rows, scale.float())
+    lo, hi = layout.spans(rows, scale.float())  # hi >= lo
     x0 = layout.boxes[:, 0, None, None].float()
     x1 = layout.boxes[:, 2, None, None].float()
-    lo = torch.minimum(torch.maximum(lo, x0), x1)
-    hi = torch.minimum(torch.maximum(hi, x0), x1)
-    hi = lo + (hi - lo).clamp(min=0.0) * row_valid[:, :, None].to(lo.dtype)
-    if lo.shape[2] > 1:
-        lo, order = lo.sort(2)
-        hi = hi.gather(2, order)
-        reach = hi.cummax(2).values
-        before = torch.cat([x0.expand(-1, lo.shape[1], 1), reach[:, :, :-1]], 2)
-        added = (hi - torch.maximum(lo, before)).clamp(min=0.0)
-    else:
-        added = hi - lo
-    return added.sum((1, 2)).to(torch.int64)
+    lo = torch.clamp(lo, x0, x1)
+    hi = torch.clamp(hi, x0, x1)
+    if row_valid is not None:
+        hi = torch.where(row_valid[:, :, None], hi, lo)
+    if lo.shape[2] == 1:
+        return (hi - lo).sum((1, 2)).to(torch.int64)
+    lo, order = lo.sort(2)
+    reach = hi.gather(2, order).cummax(2).values
+    gaps = (lo[:, :, 1:] - reach[:, :, :-1]).clamp_(min=0.0).sum((1, 2))
+    return ((reach[:, :, -1] - lo[:, :, 0]).sum(1) - gaps).to(torch.int64)
 
 
 def rasterise(layout: BatchLayout, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
