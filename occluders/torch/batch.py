@@ -243,8 +243,11 @@ def _fill_values(
         v = torch.tensor(values, dtype=torch.float64, device=device).reshape(1, -1, 1, 1)
         return v.to(dtype)
     if isinstance(fill, Mean):
-        mean = images.to(torch.float64).mean((2, 3), keepdim=True)
-        return (torch.floor(mean + 0.5) if integer else mean).to(dtype)
+        pixels = images.shape[2] * images.shape[3]
+        if integer:  # an exact integer sum, without a float copy of the batch
+            total = images.sum((2, 3), keepdim=True, dtype=torch.int64).to(torch.float64)
+            return torch.floor(total / pixels + 0.5).to(dtype)
+        return images.to(torch.float64).mean((2, 3), keepdim=True).to(dtype)
     if isinstance(fill, RandomColour):
         if integer:
             return torch.randint(0, 256, (b, c, 1, 1), generator=generator, device=device).to(dtype)
@@ -276,23 +279,34 @@ def _paste_objects(
     return out
 
 
+_BITS = {1: torch.uint8, 2: torch.int16, 4: torch.int32, 8: torch.int64}
+
+
 def _composite(images: torch.Tensor, masks: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
     """Return a new batch: ``fill`` where ``masks`` is True, ``images`` elsewhere.
 
-    Written with bit masks (uint8) or as ``images * keep + fill * cover`` (floats): on the
-    CPU these are many times faster than ``torch.where`` with a broadcast mask.
+    Computed on the values' bit patterns (``a ^ ((a ^ fill) & cover)``, ``cover`` all ones on
+    masked pixels), one channel at a time: exact for every dtype (NaN and infinities are
+    copied, not multiplied), and on the CPU many times faster than ``torch.where`` or
+    arithmetic with a mask broadcast over the channels.
     """
+    bits = _BITS[images.element_size()]
+    src = images.view(bits)
+    cover = masks.to(bits).neg_()  # every bit set on masked pixels
+    fill = fill.expand(*images.shape[:2], -1, -1).view(bits)
     painted = fill.shape[2:] != (1, 1) or bool((fill != 0).any())
-    if images.dtype == torch.uint8:
-        keep = (masks.view(torch.uint8) - 1)[:, None].expand_as(images)  # 0xFF where kept
-        out = images & keep
+    out = torch.empty_like(images)
+    dst = out.view(bits)
+    if not painted:
+        keep = cover.bitwise_not_()
+    for c in range(images.shape[1]):  # a loop over channels, never over samples
+        a, o = src[:, c], dst[:, c]
         if painted:
-            out |= fill & ~keep
-        return out
-    cover = masks[:, None].to(images.dtype)
-    out = images * (1 - cover)
-    if painted:
-        out += fill * cover
+            torch.bitwise_xor(a, fill[:, c], out=o)
+            o &= cover
+            o ^= a
+        else:
+            torch.bitwise_and(a, keep, out=o)
     return out
 
 
@@ -405,7 +419,12 @@ def occlude_batch(
             masks, covered = m, c
         else:
             masks[index], covered[index] = m, c
-        src = images if index is None else images[index]
+        if index is None:
+            src = images
+        elif isinstance(leaf, Objects) or isinstance(leaf._fill, Mean):
+            src = images[index]  # these read the pixels
+        else:  # the others only need the shape: no copy of the samples
+            src = images[:1].expand(index.numel(), -1, -1, -1)
         if isinstance(leaf, Objects):
             fills.append((index, torch.zeros_like(src[:, :, :1, :1])))
             pasted.append((index, _paste_objects(layout, solution, src, leaf.bgr)))
