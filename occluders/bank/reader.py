@@ -37,13 +37,18 @@ MAX_MANIFEST_BYTES = 1 << 31
 _OPEN_FLAGS = os.O_RDONLY | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NONBLOCK", 0)
 
 
-def _read_all(name: str, dir_fd: int, limit: int, where: str) -> bytes:
+def _open(name: str, dir_fd: int, where: str) -> int:
+    """Open bank file ``name`` in the directory ``dir_fd``; ``where`` names it in errors."""
     try:
-        fd = os.open(name, _OPEN_FLAGS, dir_fd=dir_fd)
+        return os.open(name, _OPEN_FLAGS, dir_fd=dir_fd)
     except FileNotFoundError:
         raise BankError(f"segment bank file {where!r} is missing") from None
     except OSError as e:
         raise BankError(f"cannot open {where}: {e}") from None
+
+
+def _read_all(name: str, dir_fd: int, limit: int, where: str) -> bytes:
+    fd = _open(name, dir_fd, where)
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
@@ -143,14 +148,7 @@ class _BankData:
         return _read_all(META, dfd, MAX_META_BYTES, str(self.path / META))
 
     def _open_pixels(self, dfd: int) -> int:
-        where = str(self.path / PIXELS)
-        try:
-            fd = os.open(PIXELS, _OPEN_FLAGS, dir_fd=dfd)
-        except FileNotFoundError:
-            raise BankError(f"segment bank file {where!r} is missing") from None
-        except OSError as e:
-            raise BankError(f"cannot open {where}: {e}") from None
-        return fd
+        return _open(PIXELS, dfd, str(self.path / PIXELS))
 
     def _check_pixels(self) -> None:
         where = str(self.path / PIXELS)
