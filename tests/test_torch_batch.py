@@ -266,23 +266,31 @@ def test_a_generator_makes_it_reproducible_and_manual_seed_too():
 
 
 def test_the_search_is_batched():
-    # The controller evaluates all samples together: its evaluations do not grow with B.
+    # The controller counts all samples together: the first count covers the whole batch, each
+    # later one every sample still searching at once, and the number of counts does not grow
+    # with B (no loop over samples).
     from occluders.torch import batch_control
 
     calls = []
     original = batch_control.count_in_box
 
-    def counting(*args):
-        calls.append(args[3].shape[0])
-        return original(*args)
+    def counting(layout, rows, scale):
+        calls.append(scale.shape[0])
+        return original(layout, rows, scale)
 
-    images, boxes, targets = _contract_batch(64, 14)
     batch_control.count_in_box = counting
     try:
-        occlude_batch(images, boxes, degree=targets, kind="circles", generator=_gen(14))
+        per_batch = {}
+        for b in (8, 256):
+            calls.clear()
+            images, boxes, targets = _contract_batch(b, 14)
+            occlude_batch(images, boxes, degree=targets, kind="circles", generator=_gen(14))
+            per_batch[b] = list(calls)
     finally:
         batch_control.count_in_box = original
-    assert 1 <= len(calls) <= MAX_EVALS and set(calls) == {64}
+    for b, sizes in per_batch.items():
+        assert 1 <= len(sizes) <= MAX_EVALS and sizes[0] == b
+        assert sizes == sorted(sizes, reverse=True)  # samples leave the search, none rejoin
 
 
 def test_mixture_weights_are_followed():

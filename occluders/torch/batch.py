@@ -146,6 +146,23 @@ def clip_boxes(boxes: object, images: torch.Tensor) -> torch.Tensor:
     return clipped
 
 
+def _check_out(out: object, images: torch.Tensor) -> torch.Tensor | None:
+    if out is None:
+        return None
+    if not isinstance(out, torch.Tensor):
+        raise TypeError(f"out must be a torch.Tensor or None; got {type(out).__name__}")
+    if out.shape != images.shape or out.dtype != images.dtype or out.device != images.device:
+        raise ValueError(
+            f"out must match the images: shape {tuple(images.shape)}, dtype {images.dtype}, "
+            f"device {images.device}; got shape {tuple(out.shape)}, dtype {out.dtype}, "
+            f"device {out.device}"
+        )
+    a, b = out.untyped_storage(), images.untyped_storage()
+    if a.data_ptr() < b.data_ptr() + b.nbytes() and b.data_ptr() < a.data_ptr() + a.nbytes():
+        raise ValueError("out must not share memory with images (the input is never modified)")
+    return out
+
+
 def _targets(
     degree: object, b: int, device: torch.device, generator: torch.Generator | None
 ) -> torch.Tensor:
@@ -273,7 +290,7 @@ def _paste_objects(
     if tuned.numel():
         sub = layout.select(tuned)
         h, w = images.shape[2:]
-        added = solution.masks[tuned] & ~sub.cover(solution.scale[tuned], h, w)  # type: ignore[attr-defined]
+        added = solution.masks[tuned] & ~sub.cover(solution.scale[tuned], h, w)
         larger = sub.paste(images[tuned], solution.scale_hi[tuned], bgr)  # type: ignore[attr-defined]
         out[tuned] = torch.where(added[:, None], larger, out[tuned])
     return out
@@ -282,31 +299,38 @@ def _paste_objects(
 _BITS = {1: torch.uint8, 2: torch.int16, 4: torch.int32, 8: torch.int64}
 
 
-def _composite(images: torch.Tensor, masks: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
-    """Return a new batch: ``fill`` where ``masks`` is True, ``images`` elsewhere.
+def _composite(
+    images: torch.Tensor, masks: torch.Tensor, fill: torch.Tensor, out: torch.Tensor
+) -> torch.Tensor:
+    """Write into ``out``: ``fill`` where ``masks`` is True, ``images`` elsewhere.
 
     Computed on the values' bit patterns (``a ^ ((a ^ fill) & cover)``, ``cover`` all ones on
-    masked pixels), one channel at a time: exact for every dtype (NaN and infinities are
-    copied, not multiplied), and on the CPU many times faster than ``torch.where`` or
-    arithmetic with a mask broadcast over the channels.
+    masked pixels): exact for every dtype (NaN and infinities are copied, not multiplied), and
+    on the CPU many times faster than ``torch.where`` or arithmetic with a bool mask, which
+    torch does not vectorise.
     """
     bits = _BITS[images.element_size()]
-    src = images.view(bits)
-    cover = masks.to(bits).neg_()  # every bit set on masked pixels
-    fill = fill.expand(*images.shape[:2], -1, -1).view(bits)
+    src, dst = images.view(bits), out.view(bits)
+    fill = fill.view(bits)
     painted = fill.shape[2:] != (1, 1) or bool((fill != 0).any())
-    out = torch.empty_like(images)
-    dst = out.view(bits)
-    if not painted:
-        keep = cover.bitwise_not_()
-    for c in range(images.shape[1]):  # a loop over channels, never over samples
-        a, o = src[:, c], dst[:, c]
+    # The mask's bytes (0 or 1), shifted in place, give the bit patterns: -1 (every bit set)
+    # on the pixels to paint, or to keep. No fresh image-sized buffer (on the CPU each costs
+    # its page faults); the shift is undone at the end.
+    shift = -1 if painted else 1
+    flags = masks.view(torch.int8).neg_() if painted else masks.view(torch.int8).sub_(1)
+    try:
+        bitmask = (flags if bits == torch.uint8 else flags.to(bits)).view(bits)[:, None]
+        if painted:  # a ^ ((a ^ fill) & cover)
+            torch.bitwise_xor(src, fill, out=dst)
+            dst &= bitmask
+            dst ^= src
+        else:  # a & keep
+            torch.bitwise_and(src, bitmask, out=dst)
+    finally:
         if painted:
-            torch.bitwise_xor(a, fill[:, c], out=o)
-            o &= cover
-            o ^= a
+            flags.neg_()
         else:
-            torch.bitwise_and(a, keep, out=o)
+            flags.add_(shift)
     return out
 
 
@@ -335,6 +359,7 @@ def occlude_batch(
     degree: DegreeSpec,
     kind: str | Occluder | Mixture,
     generator: torch.Generator | None = None,
+    out: torch.Tensor | None = None,
 ) -> BatchOcclusion:
     """Occlude each image of a batch to its own target degree, on the batch's device.
 
@@ -357,6 +382,11 @@ def occlude_batch(
     generator : torch.Generator, optional
         Source of all randomness, on the images' device type. Default: torch's default
         generator of that device, so ``torch.manual_seed`` makes a run reproducible.
+    out : torch.Tensor, optional
+        A tensor of the images' shape, dtype and device to write the occluded batch into
+        (returned as ``.images``); it must not share memory with ``images``. Reusing one
+        across calls saves allocating the batch each time, which on the CPU costs the page
+        faults of fresh memory for tensors over 32 MiB (see the benchmark in docs/torch.md).
 
     Returns
     -------
@@ -383,6 +413,7 @@ def occlude_batch(
     True
     """
     images = _check_images(images)
+    out = _check_out(out, images)
     clipped = clip_boxes(boxes, images)
     b, _, h, w = images.shape
     device = images.device
@@ -430,17 +461,18 @@ def occlude_batch(
             pasted.append((index, _paste_objects(layout, solution, src, leaf.bgr)))
         else:
             fills.append((index, _fill_values(leaf._fill, src, generator)))
-    out = _composite(images, masks, _gather_fills(fills, images))
-    for index, painted in pasted:
-        if index is None:
-            out = painted
-        else:
-            out[index] = painted
+    if len(pasted) == 1 and pasted[0][0] is None:  # objects alone: the paste is the result
+        result = pasted[0][1] if out is None else out.copy_(pasted[0][1])
+    else:
+        result = torch.empty_like(images) if out is None else out
+        _composite(images, masks, _gather_fills(fills, images), result)
+        for index, painted in pasted:
+            result[index] = painted
     degrees = (covered / area).float()
     names = [leaf.name for leaf, _ in leaves]
     kinds = tuple(names[i] for i in picks.tolist())
     return BatchOcclusion(
-        images=out,
+        images=result,
         masks=masks,
         degrees=degrees,
         boxes=clipped.to(torch.int64),

@@ -23,86 +23,72 @@ from dataclasses import dataclass
 
 import torch
 
-from .batch_layouts import BatchLayout
+from .batch_layouts import BatchLayout, RowSpans
+from .batch_spans import union_length
 
 MAX_EVALS = 24
 """Most coverage evaluations of the common-scale search."""
 
 
-def _rows(layout: BatchLayout) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """Rows of each sample's box, padded to the tallest: (B, R) indices and validity.
+def _clip(
+    lo: torch.Tensor, hi: torch.Tensor, x0: torch.Tensor, x1: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Clip spans to the columns ``[x0, x1)``, empty ones to ``lo == hi``."""
+    # maximum / minimum, not clamp with tensor bounds: on the CPU they are about 3x faster.
+    lo = torch.minimum(torch.maximum(lo, x0), x1)
+    hi = torch.maximum(torch.minimum(hi, x1), lo)
+    return lo, hi
 
-    The validity is None where every box has the same height (no row is padding).
+
+@dataclass(frozen=True)
+class BoxRows:
+    """The rows of each sample's box, and the columns each row is counted over.
+
+    Boxes of different heights are padded to the tallest; a padding row's columns are
+    ``[x0, x0)``, so it counts nothing.
     """
-    boxes = layout.boxes
-    heights = boxes[:, 3] - boxes[:, 1]
-    r = int(heights.max().item())
-    j = torch.arange(r, device=boxes.device, dtype=torch.float64)
-    rows = boxes[:, 1:2] + j[None, :]
-    if int(heights.min().item()) == r:
-        return rows.float(), None
-    return rows.float(), j[None, :] < heights[:, None]
+
+    spans: RowSpans
+    x0: torch.Tensor  # (1, B, 1) float32
+    x1: torch.Tensor  # (1, B, 1) or (1, B, R) float32
+
+    @classmethod
+    def of(cls, layout: BatchLayout) -> BoxRows:
+        """Return the box rows of ``layout``'s samples, with its spans on them."""
+        boxes = layout.boxes
+        heights = boxes[:, 3] - boxes[:, 1]
+        r = int(heights.max().item())
+        j = torch.arange(r, device=boxes.device, dtype=torch.float64)
+        rows = (boxes[:, 1:2] + j[None, :]).float()
+        x0 = boxes[:, 0].float()[None, :, None]
+        x1 = boxes[:, 2].float()[None, :, None]
+        if int(heights.min().item()) != r:
+            x1 = torch.where((j[None, :] < heights[:, None])[None], x1, x0)
+        return cls(layout.at_rows(rows), x0, x1)
+
+    def select(self, index: torch.Tensor) -> BoxRows:
+        """Return the box rows of the samples at ``index``."""
+        return BoxRows(self.spans.select(index), self.x0[:, index], self.x1[:, index])
 
 
-def count_in_box(
-    layout: BatchLayout,
-    rows: torch.Tensor,
-    row_valid: torch.Tensor | None,
-    scale: torch.Tensor,
-) -> torch.Tensor:
-    """Return (B,) the number of pixels in each sample's box the layout covers at ``scale``.
+def count_in_box(layout: BatchLayout, rows: BoxRows | None, scale: torch.Tensor) -> torch.Tensor:
+    """Return (B,) float64: the number of pixels in each sample's box the layout covers.
 
-    The union of the shapes' spans per row clipped to the box's columns, summed over the box's
-    rows (``row_valid``, (B, R) bool or None for all, marks the rows that are in the box).
-    With the spans sorted by start and ``reach`` the running maximum of their ends, a row's
-    union is ``reach[-1] - lo[0]`` less the gaps ``lo[i] - reach[i - 1]`` that are positive.
-    A layout with a ``cover_in_box(scale)`` method of its own counts itself.
+    The union of the shapes' spans on the box's rows (``rows``, from :meth:`BoxRows.of`),
+    clipped to the box's columns (:func:`union_length`). A layout with a
+    ``cover_in_box(scale)`` method of its own counts itself (``rows`` is then None).
     """
     own = getattr(layout, "cover_in_box", None)
     if own is not None:
-        return own(scale)
-    lo, hi = layout.spans(rows, scale.float())  # hi >= lo
-    x0 = layout.boxes[:, 0, None, None].float()
-    x1 = layout.boxes[:, 2, None, None].float()
-    lo = torch.clamp(lo, x0, x1)
-    hi = torch.clamp(hi, x0, x1)
-    if row_valid is not None:
-        hi = torch.where(row_valid[:, :, None], hi, lo)
-    if lo.shape[2] == 1:
-        return (hi - lo).sum((1, 2)).to(torch.int64)
-    lo, order = lo.sort(2)
-    reach = hi.gather(2, order).cummax(2).values
-    gaps = (lo[:, :, 1:] - reach[:, :, :-1]).clamp_(min=0.0).sum((1, 2))
-    return ((reach[:, :, -1] - lo[:, :, 0]).sum(1) - gaps).to(torch.int64)
+        return own(scale).to(torch.float64)
+    assert rows is not None
+    lo, hi = _clip(*rows.spans(scale), rows.x0, rows.x1)
+    return union_length(lo, hi)
 
 
 def rasterise(layout: BatchLayout, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
-    """Return the (B, H, W) bool masks of the layout at ``scale`` (B,) over whole images.
-
-    Each span adds 1 at its first column and -1 past its last in a per-row difference array;
-    a running sum along the rows then counts the shapes over each pixel. A layout with a
-    ``cover(scale, height, width)`` method of its own draws itself.
-    """
-    own = getattr(layout, "cover", None)
-    if own is not None:
-        return own(scale, height, width)
-    b = scale.shape[0]
-    device = scale.device
-    rows = torch.arange(height, device=device, dtype=torch.float32)[None, :]
-    lo, hi = layout.spans(rows, scale.float())
-    lo = lo.clamp(0.0, float(width)).to(torch.int64)
-    hi = torch.maximum(hi.clamp(0.0, float(width)).to(torch.int64), lo)
-    depth = torch.int8 if lo.shape[2] < 127 else torch.int32
-    # One (B, H, W) buffer, summed and clipped in place (a span ending at the last column
-    # has no end to mark): on the CPU, every fresh image-sized tensor costs its page faults.
-    counts = torch.zeros((b, height, width), dtype=depth, device=device)
-    one = torch.ones(lo.shape, dtype=depth, device=device)
-    counts.scatter_add_(2, lo.clamp(max=width - 1), torch.where(lo < width, one, 0))
-    counts.scatter_add_(2, hi.clamp(max=width - 1), torch.where(hi < width, -one, 0))
-    counts.cumsum_(2)  # the number of shapes over each pixel, never negative
-    if depth != torch.int8:
-        return counts.bool()
-    return counts.clamp_(max=1).view(torch.bool)
+    """Return the (B, H, W) bool masks of the layout at ``scale`` (B,) over whole images."""
+    return layout.cover(scale, height, width)
 
 
 def covered_in_box(masks: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
@@ -193,44 +179,66 @@ def solve(
     p = layout.exponent
     nominal = layout.nominal
     tol = torch.clamp(tolerance * area, min=0.5)
-    rows, row_valid = _rows(layout)
+    own = getattr(layout, "cover_in_box", None) is not None
+    rows = None if own else BoxRows.of(layout)
 
     def scale_of(x: torch.Tensor) -> torch.Tensor:
         return (x / nominal).clamp(min=0.0) ** (1.0 / p)
 
     y_target = _to_y(target, area, n)
     x_max = nominal * layout.max_scale**p
-    # Bracket: nothing covered at 0, the whole box at max_scale.
-    x_lo, y_lo, c_lo = torch.zeros_like(area), torch.zeros_like(area), torch.zeros_like(area)
-    x_hi, y_hi, c_hi = x_max.clone(), n * area, area.clone()
-    side = torch.zeros_like(area)
+    zero = torch.zeros_like(area)
+    # The lower end starts at the origin (nothing covered at scale 0). The upper end is
+    # unknown until a count lands above the target; until then a secant through the last two
+    # points below extrapolates, as in the numpy controller. Its placeholder, max_scale,
+    # covers the whole box.
+    x_lo, y_lo, x_prev, y_prev = zero, zero, zero, zero
+    x_hi, y_hi = x_max.clone(), n * area
+    has_hi = torch.zeros_like(area, dtype=torch.bool)
+    side = zero
     x = torch.minimum(y_target, x_max)
     x = torch.where(target <= 0, 0.0, x)
-    best_x, best_err, best_c = torch.zeros_like(area), target.clone(), torch.zeros_like(area)
+    best_x, best_err, best_c = zero, target.clone(), zero
     done = best_err <= tol
+    c = zero
     for _ in range(MAX_EVALS):
-        c = count_in_box(layout, rows, row_valid, scale_of(x).float()).to(torch.float64)
+        # Only the samples still searching are counted, all of them in one batched count.
+        searching = (~done).nonzero()[:, 0]
+        if searching.numel() == 0:
+            break
+        if searching.numel() == target.numel():
+            c = count_in_box(layout, rows, scale_of(x).float())
+        else:
+            sub = layout.select(searching) if own else layout
+            sub_rows = None if rows is None else rows.select(searching)
+            counted = count_in_box(sub, sub_rows, scale_of(x).float()[searching])
+            c = c.index_put((searching,), counted)
+        active = ~done
         err = c - target
-        better = err.abs() < best_err
+        better = active & (err.abs() < best_err)
         best_x = torch.where(better, x, best_x)
         best_c = torch.where(better, c, best_c)
         best_err = torch.where(better, err.abs(), best_err)
         done = done | (err.abs() <= tol)
         y = _to_y(c, area, n)
-        below = err < 0
+        to_lo, to_hi = active & (err < 0), active & (err >= 0)
         # Illinois: an end that stays put twice running has its value halved toward the target.
-        y_hi = torch.where(below & (side == -1), y_target + 0.5 * (y_hi - y_target), y_hi)
-        y_lo = torch.where(~below & (side == 1), y_target + 0.5 * (y_lo - y_target), y_lo)
-        x_lo, y_lo, c_lo = (torch.where(below, a, b) for a, b in ((x, x_lo), (y, y_lo), (c, c_lo)))
-        x_hi, y_hi, c_hi = (torch.where(below, b, a) for a, b in ((x, x_hi), (y, y_hi), (c, c_hi)))
-        side = torch.where(below, -1.0, 1.0)
-        done = done | (x_hi - x_lo <= 1e-7 * x_hi)  # the bracket is on one step of coverage
-        if bool(done.all()):
-            break
-        step = torch.where(y_hi > y_lo, (y_target - y_lo) / (y_hi - y_lo), 0.5)
-        x_new = x_lo + step * (x_hi - x_lo)
-        x_new = torch.where((x_new > x_lo) & (x_new < x_hi), x_new, 0.5 * (x_lo + x_hi))
-        x = torch.where(done, x, x_new)
+        y_hi = torch.where(to_lo & (side == -1), y_target + 0.5 * (y_hi - y_target), y_hi)
+        y_lo = torch.where(to_hi & (side == 1), y_target + 0.5 * (y_lo - y_target), y_lo)
+        x_prev, y_prev = torch.where(to_lo, x_lo, x_prev), torch.where(to_lo, y_lo, y_prev)
+        x_lo, y_lo = torch.where(to_lo, x, x_lo), torch.where(to_lo, y, y_lo)
+        x_hi, y_hi = torch.where(to_hi, x, x_hi), torch.where(to_hi, y, y_hi)
+        has_hi = has_hi | to_hi
+        side = torch.where(to_lo, -1.0, torch.where(to_hi, 1.0, side))
+        # Below the target at max_scale: the layout cannot cover more.
+        done = done | (~has_hi & (x >= x_max)) | (has_hi & (x_hi - x_lo <= 1e-7 * x_hi))
+        dx = x_lo - x_prev
+        secant = torch.where(y_lo > y_prev, (y_target - y_lo) * dx / (y_lo - y_prev), 16.0 * dx)
+        outward = torch.minimum(x_lo + torch.minimum(secant, 16.0 * dx), x_max)
+        step = torch.where(y_hi > y_lo, (y_target - y_lo) / (y_hi - y_lo), 0.0)
+        inward = x_lo + step * (x_hi - x_lo)
+        inward = torch.where((inward > x_lo) & (inward < x_hi), inward, 0.5 * (x_lo + x_hi))
+        x = torch.where(done, x, torch.where(has_hi, inward, outward))
     met = best_err <= tol
     scale = torch.where(met, scale_of(best_x), scale_of(x_lo)).float()
     masks = rasterise(layout, scale, height, width)

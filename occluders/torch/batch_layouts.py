@@ -23,6 +23,7 @@ from typing import Any
 import torch
 
 from ..shapes import Bars, Circles, Rectangle, Rectangles
+from .batch_spans import NETWORK_MAX, row_unions
 
 _WIDE = 1.0e7  # a column bound standing for "unbounded" in span arithmetic
 
@@ -76,28 +77,44 @@ class BatchLayout:
         """(B,) number of real shapes per sample."""
         return self.valid.sum(1)
 
-    def spans(self, rows: torch.Tensor, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Return ``lo, hi``: (B, R, N) float32 column ranges of each shape on ``rows``.
+    def at_rows(self, rows: torch.Tensor) -> RowSpans:
+        """Return the layout's shapes on ``rows``, ready to give their spans at any scale.
 
         Parameters
         ----------
         rows : torch.Tensor
             (B, R) or (1, R) float32 row indices (pixel ``y``; centres at ``y + 0.5``).
-        scale : torch.Tensor
-            (B,) float32 scale per sample; a scale of 0 or below covers nothing.
-
-        Returns
-        -------
-        lo, hi : torch.Tensor
-            Integer-valued float32 tensors; a shape covers columns ``lo <= x < hi`` of a row
-            (empty where ``hi <= lo``). Padding shapes are empty.
         """
-        lo, hi = self._spans(rows[:, :, None], scale[:, None, None])
-        keep = (self.valid & (scale > 0)[:, None]).to(lo.dtype)[:, None, :]
-        return lo, lo + (hi - lo).clamp(min=0.0) * keep
-
-    def _spans(self, y: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         raise NotImplementedError
+
+    def cover(self, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
+        """Return the (B, H, W) bool masks of the layouts at ``scale`` (B,) over whole images.
+
+        Each span adds 1 at its first column and -1 past its last in a per-row difference
+        array; a running sum along the rows then counts the shapes over each pixel.
+        """
+        b, device = scale.shape[0], scale.device
+        rows = torch.arange(height, device=device, dtype=torch.float32)[None, :]
+        lo, hi = self.at_rows(rows)(scale)
+        lo = lo.clamp(0.0, float(width))
+        hi = torch.maximum(hi.clamp(0.0, float(width)), lo)
+        n = lo.shape[0]
+        # Both ends as one (B, H, 2N) index, contiguous: scatter_add_ is several times slower
+        # on a permuted one.
+        ends = torch.stack([lo, hi]).permute(2, 3, 0, 1)
+        ends = ends.to(torch.int64, memory_format=torch.contiguous_format).view(b, height, 2 * n)
+        depth = torch.int8 if n < 127 else torch.int32
+        marks = torch.tensor([[1], [-1]], dtype=depth, device=device).expand(2, n)
+        # A span that reaches the last column has no end to mark: its mark becomes 0.
+        marks = torch.where(ends < width, marks.reshape(1, 1, 2 * n), 0).to(depth)
+        # One (B, H, W) buffer, summed and clipped in place: on the CPU, a fresh image-sized
+        # tensor costs its page faults, so the mask is the very buffer the marks went into.
+        counts = torch.zeros((b, height, width), dtype=depth, device=device)
+        counts.scatter_add_(2, ends.clamp_(max=width - 1), marks)
+        counts.cumsum_(2)  # the number of shapes over each pixel, never negative
+        if depth != torch.int8:
+            return counts.bool()
+        return counts.clamp_(max=1).view(torch.bool)
 
     def select(self, index: torch.Tensor) -> BatchLayout:
         """Return the layouts of the samples at ``index`` (a 1-D long tensor)."""
@@ -108,14 +125,63 @@ class BatchLayout:
         return type(self)(**fields)
 
 
+@dataclass(frozen=True)
+class RowSpans:
+    """A batch's shapes on fixed rows: each shape's column span on each row, at any scale.
+
+    What does not depend on the scale (a circle's ``dy``, a bar's extent along its length) is
+    worked out once, when the rows are given; a call then costs a few elementwise operations.
+    Tensors are shape-major, ``(N, B, R)`` (shape, sample, row) or broadcastable to it, so that
+    the union of the spans (:func:`occluders.torch.batch_control.union_length`) works on
+    contiguous ``(B, R)`` slices.
+    """
+
+    def __call__(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Return ``lo, hi``: (N, B, R) float32 column ranges of every shape on every row.
+
+        Parameters
+        ----------
+        scale : torch.Tensor
+            (B,) float32 scale per sample; a scale of 0 or below covers nothing.
+
+        Returns
+        -------
+        lo, hi : torch.Tensor
+            Integer-valued float32 tensors; a shape covers columns ``lo <= x < hi`` of a row,
+            none where ``hi <= lo`` (as padding shapes do).
+        """
+        raise NotImplementedError
+
+    def select(self, index: torch.Tensor) -> RowSpans:
+        """Return the spans of the samples at ``index`` (a 1-D long tensor)."""
+        fields: dict[str, Any] = {}
+        for name, value in self.__dict__.items():
+            if isinstance(value, BatchLayout):
+                value = value.select(index)
+            elif isinstance(value, torch.Tensor) and value.ndim == 3 and value.shape[1] != 1:
+                value = value.index_select(1, index)
+            fields[name] = value
+        return type(self)(**fields)
+
+
+def _shape_major(t: torch.Tensor) -> torch.Tensor:
+    """(B, N) per-shape values as (N, B, 1) float32."""
+    return t.float().t()[:, :, None]
+
+
+def _rows3(rows: torch.Tensor) -> torch.Tensor:
+    """(B, R) or (1, R) rows as (1, B, R) or (1, 1, R) float32."""
+    return rows.float()[None]
+
+
+def _per_sample(scale: torch.Tensor) -> torch.Tensor:
+    """(B,) scale as (1, B, 1) float32."""
+    return scale.float()[None, :, None]
+
+
 def _box_sizes(boxes: torch.Tensor) -> tuple[torch.Tensor, ...]:
     bx0, by0, bx1, by1 = boxes.unbind(1)
     return bx0, by0, bx1 - bx0, by1 - by0
-
-
-def _centre_span(centre: torch.Tensor, half: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Columns whose pixel centre lies in ``[centre - half, centre + half]``."""
-    return torch.ceil(centre - half - 0.5), torch.floor(centre + half - 0.5) + 1.0
 
 
 @dataclass(frozen=True)
@@ -154,13 +220,32 @@ class CircleLayout(BatchLayout):
             radius=radius.float(),
         )
 
-    def _spans(self, y: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        dy = y + 0.5 - self.cy[:, None, :]
-        r = self.radius[:, None, :] * s
-        half2 = r * r - dy * dy
-        half = torch.sqrt(half2.clamp(min=0.0))
-        lo, hi = _centre_span(self.cx[:, None, :], half)
-        return lo, torch.where(half2 >= 0, hi, lo)
+    def at_rows(self, rows: torch.Tensor) -> CircleSpans:  # noqa: D102
+        dy = _rows3(rows) + 0.5 - _shape_major(self.cy)
+        return CircleSpans(
+            dy2=dy * dy,
+            left=_shape_major(self.cx) - 0.5,
+            right=_shape_major(self.cx) + 0.5,
+            r2=_shape_major(torch.where(self.valid, self.radius * self.radius, -1.0)),
+        )
+
+
+@dataclass(frozen=True)
+class CircleSpans(RowSpans):
+    """Circles on fixed rows: a pixel centre is in a disk if ``dx**2 <= (r s)**2 - dy**2``."""
+
+    dy2: torch.Tensor  # (N, B, R) squared row offsets of the pixel centres from each centre
+    left: torch.Tensor  # (N, B, 1) cx - 0.5
+    right: torch.Tensor  # (N, B, 1) cx + 0.5
+    r2: torch.Tensor  # (N, B, 1) squared radius at scale 1; -1 for padding
+
+    def __call__(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # noqa: D102
+        s = _per_sample(scale)
+        half2 = torch.where(s > 0, self.r2 * (s * s), -1.0) - self.dy2
+        # A row that misses the disk gets a negative half-width, so hi < lo. (Not sqrt of a
+        # clamped square: on the CPU, torch's sqrt of zeros is several times slower.)
+        half = torch.copysign(torch.sqrt(half2.abs()), half2)
+        return torch.ceil(self.left - half), torch.floor(self.right + half)
 
 
 def _rect_sides(
@@ -256,9 +341,55 @@ class RectLayout(BatchLayout):
         y0 = by0 + torch.floor(self.v * (bh - h) + 0.5)
         return x0, y0, x0 + w, y0 + h
 
-    def _spans(self, y: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x0, y0, x1, y1 = (t.float()[:, None, :] for t in self.rects(s[:, 0, 0]))
-        inside = (y >= y0) & (y < y1)
+    def at_rows(self, rows: torch.Tensor) -> RectSpans:  # noqa: D102
+        return RectSpans(layout=self, y=_rows3(rows))
+
+    def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
+        """Return (B,) float64: the box pixels the rectangles cover at ``scale``.
+
+        Rectangles stay in their box, and the set of rectangles a row meets changes only at
+        their top and bottom edges: the union is measured once per band between consecutive
+        edges (at most ``2N - 1`` of them) and weighted by the band's height, instead of once
+        per row of the box.
+        """
+        x0, y0, x1, y1 = self.rects(scale)  # (B, N)
+        edges = torch.cat([y0, y1], 1).sort(1).values  # (B, 2N)
+        top, height = edges[:, :-1], edges[:, 1:] - edges[:, :-1]  # (B, K) bands
+        meets = (y0[:, None, :] <= top[:, :, None]) & (top[:, :, None] < y1[:, None, :])
+        lo = x0[:, None, :].expand(meets.shape)
+        hi = torch.where(meets, x1[:, None, :], lo)
+        unions = row_unions(lo.permute(2, 0, 1), hi.permute(2, 0, 1))  # (B, K)
+        return (unions * height).sum(1)
+
+    def cover(self, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:  # noqa: D102
+        n = self.valid.shape[1]
+        if n > NETWORK_MAX:
+            return super().cover(scale, height, width)
+        # Each rectangle is its rows times its columns; their union needs no running sum.
+        # On uint8, not bool: torch's CPU kernels do not vectorise bool operands.
+        x0, y0, x1, y1 = (t.t()[:, :, None] for t in self.rects(scale))  # (N, B, 1)
+        device = scale.device
+        ys = torch.arange(height, device=device, dtype=torch.float64)
+        xs = torch.arange(width, device=device, dtype=torch.float64)
+        rows, cols = ((ys >= y0) & (ys < y1)).byte(), ((xs >= x0) & (xs < x1)).byte()
+        mask = rows[0, :, :, None] & cols[0, :, None, :]
+        if n > 1:  # summed in place (no image-sized temporary), then clipped to 0/1
+            for k in range(1, n):  # a loop over the shapes, never over the samples
+                mask.addcmul_(rows[k, :, :, None], cols[k, :, None, :])
+            mask.clamp_(max=1)
+        return mask.view(torch.bool)
+
+
+@dataclass(frozen=True)
+class RectSpans(RowSpans):
+    """Rectangles on fixed rows: each covers ``[x0, x1)`` on the rows ``y0 <= y < y1``."""
+
+    layout: RectLayout
+    y: torch.Tensor  # (1, B, R) or (1, 1, R) rows
+
+    def __call__(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # noqa: D102
+        x0, y0, x1, y1 = (_shape_major(t) for t in self.layout.rects(scale))
+        inside = (self.y >= y0) & (self.y < y1)
         return x0.expand(inside.shape), torch.where(inside, x1, x0)
 
 
@@ -342,35 +473,63 @@ class BarLayout(BatchLayout):
             thickness=thickness.float(),
         )
 
-    def _spans(self, y: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def at_rows(self, rows: torch.Tensor) -> BarSpans:  # noqa: D102
         # With X = x + 0.5 - cx and e = y + 0.5 - cy, a pixel centre is in the bar if
         # |cos * e - sin * X| <= t / 2 (across) and |cos * X + sin * e| <= half (along).
-        c, n = self.cos[:, None, :], self.sin[:, None, :]
-        e = y + 0.5 - self.cy[:, None, :]
-        t = 0.5 * self.thickness[:, None, :] * s
-        half = self.half_length[:, None, :]
-        big = torch.full_like(e, _WIDE)
-        # Across: sin * X in [cos * e - t, cos * e + t].
-        flat = n.abs() < 1e-9
+        # Only the first depends on the scale, and only through t.
+        c, n = _shape_major(self.cos), _shape_major(self.sin)
+        cx, half = _shape_major(self.cx), _shape_major(self.half_length)
+        e = _rows3(rows) + 0.5 - _shape_major(self.cy)
+        flat = n.abs() < 1e-9  # horizontal: the across test does not depend on X
         inv = 1.0 / torch.where(flat, 1.0, n)
-        a1, a2 = (c * e - t) * inv, (c * e + t) * inv
-        open_across = (c * e).abs() <= t
-        lo = torch.where(flat, torch.where(open_across, -big, big), torch.minimum(a1, a2))
-        hi = torch.where(flat, torch.where(open_across, big, -big), torch.maximum(a1, a2))
-        # Along: cos * X in [-half - sin * e, half - sin * e].
-        upright = c.abs() < 1e-9
-        inv = 1.0 / torch.where(upright, 1.0, c)
-        b1, b2 = (-half - n * e) * inv, (half - n * e) * inv
+        centre = c * e * inv
+        upright = c.abs() < 1e-9  # vertical: the along test does not depend on X
+        inv_c = 1.0 / torch.where(upright, 1.0, c)
+        b1, b2 = (-half - n * e) * inv_c, (half - n * e) * inv_c
         open_along = (n * e).abs() <= half
-        lo = torch.maximum(
-            lo, torch.where(upright, torch.where(open_along, -big, big), torch.minimum(b1, b2))
+        big = torch.full_like(e, _WIDE)
+        along_lo = torch.where(upright, torch.where(open_along, -big, big), torch.minimum(b1, b2))
+        along_hi = torch.where(upright, torch.where(open_along, big, -big), torch.maximum(b1, b2))
+        return BarSpans(
+            left=cx - 0.5 + centre,
+            right=cx + 0.5 + centre,
+            along_left=cx - 0.5 + along_lo,
+            along_right=cx + 0.5 + along_hi,
+            half_thick=_shape_major(0.5 * self.thickness),
+            real=self.valid.t()[:, :, None],
+            inv=inv.abs(),
+            flat=flat if bool(flat.any()) else None,
+            across=(c * e).abs(),
         )
-        hi = torch.minimum(
-            hi, torch.where(upright, torch.where(open_along, big, -big), torch.maximum(b1, b2))
+
+
+@dataclass(frozen=True)
+class BarSpans(RowSpans):
+    """Bars on fixed rows: the across range ``centre -+ t / (2 |sin|)`` within the along range."""
+
+    left: torch.Tensor  # (N, B, R) cx - 0.5 + the across range's centre
+    right: torch.Tensor  # (N, B, R) cx + 0.5 + the across range's centre
+    along_left: torch.Tensor  # (N, B, R) cx - 0.5 + the along range's start
+    along_right: torch.Tensor  # (N, B, R) cx + 0.5 + the along range's end
+    half_thick: torch.Tensor  # (N, B, 1) half the thickness at scale 1
+    real: torch.Tensor  # (N, B, 1) bool, False for padding shapes
+    inv: torch.Tensor  # (N, B, 1) 1 / |sin| (1 for horizontal bars)
+    flat: torch.Tensor | None  # (N, B, 1) True for horizontal bars, None if there are none
+    across: torch.Tensor  # (N, B, R) |cos * e|, for horizontal bars
+
+    def __call__(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # noqa: D102
+        s = _per_sample(scale)
+        # Far below zero for padding and for a scale of 0: an empty span on every row.
+        t = torch.where(self.real & (s > 0), self.half_thick * s, -_WIDE)
+        w = t * self.inv
+        lo, hi = self.left - w, self.right + w
+        if self.flat is not None:
+            inside = self.across <= t
+            lo = torch.where(self.flat, torch.where(inside, -_WIDE, _WIDE), lo)
+            hi = torch.where(self.flat, torch.where(inside, _WIDE, -_WIDE), hi)
+        return torch.ceil(torch.maximum(lo, self.along_left)), torch.floor(
+            torch.minimum(hi, self.along_right)
         )
-        cx = self.cx[:, None, :]
-        first, last = torch.ceil(cx + lo - 0.5), torch.floor(cx + hi - 0.5) + 1.0
-        return first, torch.where(hi >= lo, last, first)
 
 
 LAYOUTS: dict[type, type[BatchLayout]] = {
