@@ -293,6 +293,32 @@ def test_the_search_is_batched():
         assert sizes == sorted(sizes, reverse=True)  # samples leave the search, none rejoin
 
 
+def test_a_mixture_is_sized_by_one_search():
+    # Every kind of a mixture is searched together: one controller run for the whole batch,
+    # and each of its counts covers every sample.
+    from occluders.torch import batch, batch_control
+
+    solves, sizes = [], []
+    original_solve, original_count = batch.solve, batch_control.count_in_box
+
+    def solving(layout, *args):
+        solves.append(layout.boxes.shape[0])
+        return original_solve(layout, *args)
+
+    def counting(layout, rows, scale):
+        sizes.append(scale.shape[0])
+        return original_count(layout, rows, scale)
+
+    batch.solve, batch_control.count_in_box = solving, counting
+    try:
+        images, boxes, targets = _contract_batch(64, 21)
+        res = occlude_batch(images, boxes, degree=targets, kind="mixture", generator=_gen(21))
+    finally:
+        batch.solve, batch_control.count_in_box = original_solve, original_count
+    assert len(set(res.kinds)) == 4 and solves == [64]
+    assert 1 <= len(sizes) <= MAX_EVALS and set(sizes) == {64}
+
+
 def test_mixture_weights_are_followed():
     images = torch.zeros((400, 1, 64, 64), dtype=torch.uint8)
     mix = occ.Mixture([occ.Circles(), occ.Bars()], weights=[3, 1])
@@ -321,6 +347,9 @@ def test_mixture_weights_are_followed():
         ({"kind": "blobs"}, ValueError, "unknown occluder kind"),
         ({"kind": 3}, TypeError, "kind must be a kind name"),
         ({"generator": 0}, TypeError, "generator must be a torch.Generator"),
+        ({"out": np.zeros((1, 3, 8, 8))}, TypeError, "out must be a torch.Tensor"),
+        ({"out": torch.zeros(1, 3, 8, 9)}, ValueError, "out must match the images"),
+        ({"out": torch.zeros(1, 3, 8, 8, dtype=torch.float64)}, ValueError, "dtype"),
     ],
 )
 def test_bad_arguments(kwargs, error, match):
@@ -329,6 +358,26 @@ def test_bad_arguments(kwargs, error, match):
     images, boxes = args.pop("images"), args.pop("boxes")
     with pytest.raises(error, match=match):
         occlude_batch(images, boxes, **args)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_out_receives_the_same_result(kind):
+    images, boxes, targets = _contract_batch(16, 8)
+    fresh = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(8))
+    out = torch.full_like(images, 7)
+    res = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(8), out=out)
+    assert res.images is out
+    assert torch.equal(out, fresh.images) and torch.equal(res.masks, fresh.masks)
+
+
+def test_out_may_not_share_storage_with_the_images():
+    whole = torch.zeros((4, 3, 8, 8), dtype=torch.uint8)
+    for images, out in ((whole, whole), (whole, whole.view(4, 3, 64).view(4, 3, 8, 8)),
+                        (whole[:2], whole[2:])):  # fmt: skip
+        with pytest.raises(ValueError, match="must not share storage with images"):
+            occlude_batch(images, [[0, 0, 8, 8]] * len(images), degree=0.3, kind="circles",
+                          out=out)  # fmt: skip
+    assert not bool(whole.any())
 
 
 def test_kinds_without_a_batched_form_are_refused_by_name():

@@ -30,6 +30,7 @@ from ..policy import Mixture, build_occluder
 from ..shapes import GEOMETRIC_KINDS
 from .batch_control import BatchSolution, solve
 from .batch_layouts import LAYOUTS, BatchLayout
+from .batch_mixture import MixedLayout
 from .batch_objects import ObjectLayout
 
 DegreeSpec = float | torch.Tensor | tuple[float, float]
@@ -159,7 +160,7 @@ def _check_out(out: object, images: torch.Tensor) -> torch.Tensor | None:
         )
     a, b = out.untyped_storage(), images.untyped_storage()
     if a.data_ptr() < b.data_ptr() + b.nbytes() and b.data_ptr() < a.data_ptr() + a.nbytes():
-        raise ValueError("out must not share memory with images (the input is never modified)")
+        raise ValueError("out must not share storage with images (the input is never modified)")
     return out
 
 
@@ -313,11 +314,14 @@ def _composite(
     src, dst = images.view(bits), out.view(bits)
     fill = fill.view(bits)
     painted = fill.shape[2:] != (1, 1) or bool((fill != 0).any())
-    # The mask's bytes (0 or 1), shifted in place, give the bit patterns: -1 (every bit set)
-    # on the pixels to paint, or to keep. No fresh image-sized buffer (on the CPU each costs
-    # its page faults); the shift is undone at the end.
-    shift = -1 if painted else 1
-    flags = masks.view(torch.int8).neg_() if painted else masks.view(torch.int8).sub_(1)
+    # The mask's bytes (0 or 1) turned in place into bit patterns, -1 (every bit set) on the
+    # pixels to paint (negated) or on those to keep (less 1): no fresh image-sized buffer (on
+    # the CPU each costs its page faults). Undone at the end.
+    flags = masks.view(torch.int8)
+    if painted:
+        flags.neg_()
+    else:
+        flags.sub_(1)
     try:
         bitmask = (flags if bits == torch.uint8 else flags.to(bits)).view(bits)[:, None]
         if painted:  # a ^ ((a ^ fill) & cover)
@@ -330,7 +334,7 @@ def _composite(
         if painted:
             flags.neg_()
         else:
-            flags.add_(shift)
+            flags.add_(1)
     return out
 
 
@@ -384,7 +388,7 @@ def occlude_batch(
         generator of that device, so ``torch.manual_seed`` makes a run reproducible.
     out : torch.Tensor, optional
         A tensor of the images' shape, dtype and device to write the occluded batch into
-        (returned as ``.images``); it must not share memory with ``images``. Reusing one
+        (returned as ``.images``); it must not share storage with ``images``. Reusing one
         across calls saves allocating the batch each time, which on the CPU costs the page
         faults of fresh memory for tensors over 32 MiB (see the benchmark in docs/torch.md).
 
@@ -432,24 +436,29 @@ def occlude_batch(
         u = torch.rand(b, generator=generator, device=device, dtype=torch.float64)
         picks = torch.searchsorted(cumulative, u, right=True).clamp(max=len(leaves) - 1)
 
-    masks = torch.empty((b, h, w), dtype=torch.bool, device=device)
-    covered = torch.empty(b, dtype=torch.float64, device=device)
-    fills, pasted = [], []
+    # One layout per kind present, for its samples; under a mixture they are sized together.
+    drawn: list[tuple[torch.Tensor | None, Occluder, BatchLayout]] = []
     for k, (leaf, _) in enumerate(leaves):  # one pass per kind, never per sample
         index = (picks == k).nonzero()[:, 0] if len(leaves) > 1 else None
         if index is not None and index.numel() == 0:
             continue
         sub = clipped if index is None else clipped[index]
-        layout = _LAYOUTS[type(leaf)].draw(leaf, sub, generator)
-        tgt = (targets if index is None else targets[index]) * (
-            (sub[:, 2] - sub[:, 0]) * (sub[:, 3] - sub[:, 1])
-        )
-        solution = solve(layout, tgt, leaf.tolerance, h, w)
-        m, c = solution.masks, solution.counts
-        if index is None:
-            masks, covered = m, c
-        else:
-            masks[index], covered[index] = m, c
+        drawn.append((index, leaf, _LAYOUTS[type(leaf)].draw(leaf, sub, generator)))
+    if len(drawn) == 1:
+        layout: BatchLayout | MixedLayout = drawn[0][2]
+        tolerance: float | torch.Tensor = drawn[0][1].tolerance
+        drawn = [(None, drawn[0][1], drawn[0][2])]  # one kind: it has every sample
+    else:
+        parts = [(index, part) for index, _, part in drawn if index is not None]
+        layout = MixedLayout.of(parts, clipped)
+        tolerance = torch.empty(b, dtype=torch.float64, device=device)
+        for index, leaf, _ in drawn:
+            tolerance[index] = leaf.tolerance
+    solution = solve(layout, targets * area, tolerance, h, w)
+    masks, covered = solution.masks, solution.counts
+
+    fills, pasted = [], []
+    for index, leaf, part in drawn:
         if index is None:
             src = images
         elif isinstance(leaf, Objects) or isinstance(leaf._fill, Mean):
@@ -458,7 +467,8 @@ def occlude_batch(
             src = images[:1].expand(index.numel(), -1, -1, -1)
         if isinstance(leaf, Objects):
             fills.append((index, torch.zeros_like(src[:, :, :1, :1])))
-            pasted.append((index, _paste_objects(layout, solution, src, leaf.bgr)))
+            mine = solution if index is None else solution.select(index)
+            pasted.append((index, _paste_objects(part, mine, src, leaf.bgr)))
         else:
             fills.append((index, _fill_values(leaf._fill, src, generator)))
     if len(pasted) == 1 and pasted[0][0] is None:  # objects alone: the paste is the result

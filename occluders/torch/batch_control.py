@@ -19,7 +19,8 @@ BatchLayout`: the same two steps, run for all samples together.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import Protocol
 
 import torch
 
@@ -71,7 +72,7 @@ class BoxRows:
         return BoxRows(self.spans.select(index), self.x0[:, index], self.x1[:, index])
 
 
-def count_in_box(layout: BatchLayout, rows: BoxRows | None, scale: torch.Tensor) -> torch.Tensor:
+def count_in_box(layout: Sizable, rows: BoxRows | None, scale: torch.Tensor) -> torch.Tensor:
     """Return (B,) float64: the number of pixels in each sample's box the layout covers.
 
     The union of the shapes' spans on the box's rows (``rows``, from :meth:`BoxRows.of`),
@@ -86,7 +87,7 @@ def count_in_box(layout: BatchLayout, rows: BoxRows | None, scale: torch.Tensor)
     return union_length(lo, hi)
 
 
-def rasterise(layout: BatchLayout, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
+def rasterise(layout: Sizable, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """Return the (B, H, W) bool masks of the layout at ``scale`` (B,) over whole images."""
     return layout.cover(scale, height, width)
 
@@ -151,21 +152,56 @@ class BatchSolution:
     scale_hi: torch.Tensor
     tuned: torch.Tensor
 
+    def select(self, index: torch.Tensor) -> BatchSolution:
+        """Return the solution of the samples at ``index`` (a 1-D long tensor)."""
+        return BatchSolution(*(getattr(self, f.name)[index] for f in fields(self)))
+
+
+class Sizable(Protocol):
+    """What the controller needs of a batch's layouts.
+
+    A :class:`BatchLayout`, or several kinds' joined
+    (:class:`occluders.torch.batch_mixture.MixedLayout`).
+    """
+
+    @property
+    def boxes(self) -> torch.Tensor: ...  # noqa: D102
+
+    @property
+    def counts(self) -> torch.Tensor: ...  # noqa: D102
+
+    @property
+    def exponent(self) -> float | torch.Tensor: ...  # noqa: D102
+
+    @property
+    def nominal(self) -> torch.Tensor: ...  # noqa: D102
+
+    @property
+    def max_scale(self) -> torch.Tensor: ...  # noqa: D102
+
+    def select(self, index: torch.Tensor) -> Sizable: ...  # noqa: D102
+
+    def cover(self, scale: torch.Tensor, height: int, width: int) -> torch.Tensor: ...  # noqa: D102
+
 
 def solve(
-    layout: BatchLayout, target: torch.Tensor, tolerance: float, height: int, width: int
+    layout: Sizable,
+    target: torch.Tensor,
+    tolerance: float | torch.Tensor,
+    height: int,
+    width: int,
 ) -> BatchSolution:
     """Size every layout so it covers ``target`` pixels of its box; return the (B, H, W) masks.
 
     Parameters
     ----------
-    layout : BatchLayout
+    layout : BatchLayout or MixedLayout
         The batch's layouts.
     target : torch.Tensor
         (B,) float64 target count of occluded pixels inside each box.
-    tolerance : float
-        The search stops for a sample once its count is within ``tolerance`` times the box's
-        pixels of the target (at least half a pixel).
+    tolerance : float or torch.Tensor
+        The search stops for a sample once its count is within ``tolerance`` (one number, or
+        (B,) per sample) times the box's pixels of the target (at least half a pixel).
     height, width : int
         The images' size.
 
@@ -180,7 +216,7 @@ def solve(
     nominal = layout.nominal
     tol = torch.clamp(tolerance * area, min=0.5)
     own = getattr(layout, "cover_in_box", None) is not None
-    rows = None if own else BoxRows.of(layout)
+    rows = BoxRows.of(layout) if isinstance(layout, BatchLayout) and not own else None
 
     def scale_of(x: torch.Tensor) -> torch.Tensor:
         return (x / nominal).clamp(min=0.0) ** (1.0 / p)
@@ -206,8 +242,8 @@ def solve(
         searching = (~done).nonzero()[:, 0]
         if searching.numel() == 0:
             break
-        if searching.numel() == target.numel():
-            c = count_in_box(layout, rows, scale_of(x).float())
+        if searching.numel() == target.numel() or not getattr(layout, "counts_subsets", True):
+            c = count_in_box(layout, rows, scale_of(x).float())  # the others count unchanged
         else:
             sub = layout.select(searching) if own else layout
             sub_rows = None if rows is None else rows.select(searching)
@@ -258,7 +294,7 @@ def solve(
 
 
 def _fine_tune(
-    layout: BatchLayout,
+    layout: Sizable,
     masks: torch.Tensor,
     scale_hi: torch.Tensor,
     target: torch.Tensor,

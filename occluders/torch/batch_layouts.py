@@ -77,13 +77,16 @@ class BatchLayout:
         """(B,) number of real shapes per sample."""
         return self.valid.sum(1)
 
-    def at_rows(self, rows: torch.Tensor) -> RowSpans:
+    def at_rows(self, rows: torch.Tensor, shapes_last: bool = False) -> RowSpans:
         """Return the layout's shapes on ``rows``, ready to give their spans at any scale.
 
         Parameters
         ----------
         rows : torch.Tensor
             (B, R) or (1, R) float32 row indices (pixel ``y``; centres at ``y + 0.5``).
+        shapes_last : bool
+            Give the spans as (B, R, N) instead of (N, B, R): the order a per-row drawing
+            indexes them in.
         """
         raise NotImplementedError
 
@@ -95,23 +98,24 @@ class BatchLayout:
         """
         b, device = scale.shape[0], scale.device
         rows = torch.arange(height, device=device, dtype=torch.float32)[None, :]
-        lo, hi = self.at_rows(rows)(scale)
+        lo, hi = self.at_rows(rows, shapes_last=True)(scale)  # (B, H, N)
         lo = lo.clamp(0.0, float(width))
         hi = torch.maximum(hi.clamp(0.0, float(width)), lo)
-        n = lo.shape[0]
-        # Both ends as one (B, H, 2N) index, contiguous: scatter_add_ is several times slower
-        # on a permuted one.
-        ends = torch.stack([lo, hi]).permute(2, 3, 0, 1)
-        ends = ends.to(torch.int64, memory_format=torch.contiguous_format).view(b, height, 2 * n)
+        n = lo.shape[2]
+        # Marks at flat positions, each row after the last: a span's end past the last
+        # column lands on the next row's first pixel, where a running sum over the whole
+        # buffer still subtracts it at the right place (each row's marks sum to zero).
+        first = torch.arange(b * height, device=device).view(b, height, 1) * width
+        ends = (torch.cat([lo, hi], 2).to(torch.int64) + first).view(-1)  # (B * H * 2N,)
         depth = torch.int8 if n < 127 else torch.int32
         marks = torch.tensor([[1], [-1]], dtype=depth, device=device).expand(2, n)
-        # A span that reaches the last column has no end to mark: its mark becomes 0.
-        marks = torch.where(ends < width, marks.reshape(1, 1, 2 * n), 0).to(depth)
-        # One (B, H, W) buffer, summed and clipped in place: on the CPU, a fresh image-sized
-        # tensor costs its page faults, so the mask is the very buffer the marks went into.
-        counts = torch.zeros((b, height, width), dtype=depth, device=device)
-        counts.scatter_add_(2, ends.clamp_(max=width - 1), marks)
-        counts.cumsum_(2)  # the number of shapes over each pixel, never negative
+        marks = marks.reshape(1, 2 * n).expand(b * height, 2 * n).reshape(-1)
+        # One buffer (and one spare element), summed and clipped in place: on the CPU, a
+        # fresh image-sized tensor costs its page faults, so the mask is this very buffer.
+        counts = torch.zeros(b * height * width + 1, dtype=depth, device=device)
+        counts.scatter_add_(0, ends, marks)
+        counts.cumsum_(0)  # the number of shapes over each pixel, never negative
+        counts = counts[:-1].view(b, height, width)
         if depth != torch.int8:
             return counts.bool()
         return counts.clamp_(max=1).view(torch.bool)
@@ -132,8 +136,8 @@ class RowSpans:
     What does not depend on the scale (a circle's ``dy``, a bar's extent along its length) is
     worked out once, when the rows are given; a call then costs a few elementwise operations.
     Tensors are shape-major, ``(N, B, R)`` (shape, sample, row) or broadcastable to it, so that
-    the union of the spans (:func:`occluders.torch.batch_control.union_length`) works on
-    contiguous ``(B, R)`` slices.
+    the union of the spans (:mod:`occluders.torch.batch_spans`) works on contiguous ``(B, R)``
+    slices; or, with ``last``, ``(B, R, N)``, the order a per-row drawing indexes them in.
     """
 
     def __call__(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -164,19 +168,19 @@ class RowSpans:
         return type(self)(**fields)
 
 
-def _shape_major(t: torch.Tensor) -> torch.Tensor:
-    """(B, N) per-shape values as (N, B, 1) float32."""
-    return t.float().t()[:, :, None]
+def _per_shape(t: torch.Tensor, last: bool) -> torch.Tensor:
+    """(B, N) per-shape values as (N, B, 1), or as (B, 1, N) with the shapes last."""
+    return t[:, None, :] if last else t.t()[:, :, None]
 
 
-def _rows3(rows: torch.Tensor) -> torch.Tensor:
-    """(B, R) or (1, R) rows as (1, B, R) or (1, 1, R) float32."""
-    return rows.float()[None]
+def _rows3(rows: torch.Tensor, last: bool) -> torch.Tensor:
+    """(B, R) or (1, R) rows as (1, B or 1, R), or as (B or 1, R, 1) with the shapes last."""
+    return rows.float()[:, :, None] if last else rows.float()[None]
 
 
-def _per_sample(scale: torch.Tensor) -> torch.Tensor:
-    """(B,) scale as (1, B, 1) float32."""
-    return scale.float()[None, :, None]
+def _per_sample(scale: torch.Tensor, last: bool) -> torch.Tensor:
+    """(B,) scale as (1, B, 1), or as (B, 1, 1) with the shapes last."""
+    return scale.float()[:, None, None] if last else scale.float()[None, :, None]
 
 
 def _box_sizes(boxes: torch.Tensor) -> tuple[torch.Tensor, ...]:
@@ -220,13 +224,15 @@ class CircleLayout(BatchLayout):
             radius=radius.float(),
         )
 
-    def at_rows(self, rows: torch.Tensor) -> CircleSpans:  # noqa: D102
-        dy = _rows3(rows) + 0.5 - _shape_major(self.cy)
+    def at_rows(self, rows: torch.Tensor, shapes_last: bool = False) -> CircleSpans:  # noqa: D102
+        last = shapes_last
+        dy = _rows3(rows, last) + 0.5 - _per_shape(self.cy, last)
         return CircleSpans(
             dy2=dy * dy,
-            left=_shape_major(self.cx) - 0.5,
-            right=_shape_major(self.cx) + 0.5,
-            r2=_shape_major(torch.where(self.valid, self.radius * self.radius, -1.0)),
+            left=_per_shape(self.cx, last) - 0.5,
+            right=_per_shape(self.cx, last) + 0.5,
+            r2=_per_shape(torch.where(self.valid, self.radius * self.radius, -1.0), last),
+            last=last,
         )
 
 
@@ -238,9 +244,10 @@ class CircleSpans(RowSpans):
     left: torch.Tensor  # (N, B, 1) cx - 0.5
     right: torch.Tensor  # (N, B, 1) cx + 0.5
     r2: torch.Tensor  # (N, B, 1) squared radius at scale 1; -1 for padding
+    last: bool = False  # the shapes on the last axis: (B, R, N) and (B, 1, N)
 
     def __call__(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # noqa: D102
-        s = _per_sample(scale)
+        s = _per_sample(scale, self.last)
         half2 = torch.where(s > 0, self.r2 * (s * s), -1.0) - self.dy2
         # A row that misses the disk gets a negative half-width, so hi < lo. (Not sqrt of a
         # clamped square: on the CPU, torch's sqrt of zeros is several times slower.)
@@ -257,12 +264,12 @@ def _rect_sides(
     box and the other grows to keep the area; ``exact`` picks, among heights within 16 of the
     ideal one, the integer sides whose product is closest to the area.
     """
-    h = torch.sqrt(area * q)
-    w = torch.where(h > 0, area / h.clamp(min=1e-30), 0.0)
-    over = w > bw
-    w, h = torch.where(over, bw, w), torch.where(over, area / bw, h)
-    over = h > bh
-    h, w = torch.where(over, bh, h), torch.where(over, torch.minimum(area / bh, bw), w)
+    # Clamping the width to the box raises the height to area / bw, and so on: with
+    # w * h == area throughout, each clamp is a minimum and a maximum.
+    w = torch.minimum(torch.sqrt(area / q), bw)
+    h = torch.maximum(torch.sqrt(area * q), area / bw)
+    w = torch.maximum(w, torch.minimum(area / bh, bw))
+    h = torch.minimum(h, bh)
     if not exact:
         return torch.minimum(torch.floor(w + 0.5), bw), torch.minimum(torch.floor(h + 0.5), bh)
     hc = torch.minimum(torch.floor(h + 0.5).clamp(min=1.0), bh)
@@ -335,14 +342,30 @@ class RectLayout(BatchLayout):
         """Return ``x0, y0, x1, y1``, (B, N) float64 integer pixel bounds at ``scale`` (B,)."""
         bx0, by0, bw, bh = (t[:, None] for t in _box_sizes(self.boxes))
         s = scale.to(torch.float64)[:, None]
-        w, h = _rect_sides(self.area * s * s, self.ratio, bw, bh, self.exact)
-        w = torch.where(self.valid & (s > 0), w, 0.0)
+        # Padding has no area, and neither has any rectangle at a scale of 0 or below.
+        w, h = _rect_sides(
+            self.area * torch.where(s > 0, s * s, 0.0), self.ratio, bw, bh, self.exact
+        )
         x0 = bx0 + torch.floor(self.u * (bw - w) + 0.5)
         y0 = by0 + torch.floor(self.v * (bh - h) + 0.5)
         return x0, y0, x0 + w, y0 + h
 
-    def at_rows(self, rows: torch.Tensor) -> RectSpans:  # noqa: D102
-        return RectSpans(layout=self, y=_rows3(rows))
+    def at_rows(self, rows: torch.Tensor, shapes_last: bool = False) -> RectSpans:  # noqa: D102
+        return RectSpans(layout=self, y=_rows3(rows, shapes_last), last=shapes_last)
+
+    def _bands(self, scale: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Return the bands between consecutive rectangle edges, each met by fixed rectangles.
+
+        Returns ``edges`` (B, 2N) sorted rows, and ``lo, hi`` (B, 2N - 1, N) float64: the
+        column span of each rectangle on the band that starts at ``edges[:, k]`` (empty on
+        the bands it does not meet).
+        """
+        x0, y0, x1, y1 = self.rects(scale)  # (B, N)
+        edges = torch.cat([y0, y1], 1).sort(1).values
+        top = edges[:, :-1, None]
+        meets = (y0[:, None, :] <= top) & (top < y1[:, None, :])
+        lo = x0[:, None, :].expand(meets.shape)
+        return edges, lo, torch.where(meets, x1[:, None, :], lo)
 
     def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
         """Return (B,) float64: the box pixels the rectangles cover at ``scale``.
@@ -352,32 +375,37 @@ class RectLayout(BatchLayout):
         edges (at most ``2N - 1`` of them) and weighted by the band's height, instead of once
         per row of the box.
         """
-        x0, y0, x1, y1 = self.rects(scale)  # (B, N)
-        edges = torch.cat([y0, y1], 1).sort(1).values  # (B, 2N)
-        top, height = edges[:, :-1], edges[:, 1:] - edges[:, :-1]  # (B, K) bands
-        meets = (y0[:, None, :] <= top[:, :, None]) & (top[:, :, None] < y1[:, None, :])
-        lo = x0[:, None, :].expand(meets.shape)
-        hi = torch.where(meets, x1[:, None, :], lo)
+        edges, lo, hi = self._bands(scale)
         unions = row_unions(lo.permute(2, 0, 1), hi.permute(2, 0, 1))  # (B, K)
-        return (unions * height).sum(1)
+        return (unions * (edges[:, 1:] - edges[:, :-1])).sum(1)
 
     def cover(self, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:  # noqa: D102
         n = self.valid.shape[1]
         if n > NETWORK_MAX:
             return super().cover(scale, height, width)
-        # Each rectangle is its rows times its columns; their union needs no running sum.
-        # On uint8, not bool: torch's CPU kernels do not vectorise bool operands.
-        x0, y0, x1, y1 = (t.t()[:, :, None] for t in self.rects(scale))  # (N, B, 1)
-        device = scale.device
-        ys = torch.arange(height, device=device, dtype=torch.float64)
-        xs = torch.arange(width, device=device, dtype=torch.float64)
-        rows, cols = ((ys >= y0) & (ys < y1)).byte(), ((xs >= x0) & (xs < x1)).byte()
-        mask = rows[0, :, :, None] & cols[0, :, None, :]
-        if n > 1:  # summed in place (no image-sized temporary), then clipped to 0/1
-            for k in range(1, n):  # a loop over the shapes, never over the samples
-                mask.addcmul_(rows[k, :, :, None], cols[k, :, None, :])
-            mask.clamp_(max=1)
-        return mask.view(torch.bool)
+        b, device = scale.shape[0], scale.device
+        if n == 1:  # its rows times its columns (on uint8: torch does not vectorise bool)
+            x0, y0, x1, y1 = (t[:, :1] for t in self.rects(scale))
+            ys = torch.arange(height, device=device, dtype=torch.float64)
+            xs = torch.arange(width, device=device, dtype=torch.float64)
+            rows, cols = ((ys >= y0) & (ys < y1)).byte(), ((xs >= x0) & (xs < x1)).byte()
+            return (rows[:, :, None] & cols[:, None, :]).view(torch.bool)
+        # Every row of a band is the same: draw one row per band (a difference array and a
+        # running sum over (B, 2N, W) only), and copy each image row from its band's.
+        edges, lo, hi = self._bands(scale)
+        k = lo.shape[1] + 1  # the bands, and one empty row for the rows outside them all
+        ends = torch.cat([lo, hi], 2).clamp(0, width).to(torch.int64)  # (B, K - 1, 2N)
+        marks = torch.tensor([[1], [-1]], dtype=torch.int8, device=device).expand(2, n)
+        marks = marks.reshape(1, 1, 2 * n).expand(ends.shape)
+        band_rows = torch.zeros((b, k, width + 1), dtype=torch.int8, device=device)
+        band_rows[:, :-1].scatter_add_(2, ends, marks)
+        band_rows = band_rows.cumsum_(2)[:, :, :width].clamp(max=1).view(torch.uint8)
+        ys = torch.arange(height, device=device, dtype=edges.dtype).expand(b, height)
+        band = torch.searchsorted(edges, ys.contiguous(), right=True) - 1  # (B, H)
+        band = torch.where((band >= 0) & (band < k - 1), band, k - 1)
+        band += torch.arange(b, device=device)[:, None] * k
+        mask = band_rows.reshape(b * k, width).index_select(0, band.view(-1))
+        return mask.view(b, height, width).view(torch.bool)
 
 
 @dataclass(frozen=True)
@@ -386,9 +414,10 @@ class RectSpans(RowSpans):
 
     layout: RectLayout
     y: torch.Tensor  # (1, B, R) or (1, 1, R) rows
+    last: bool = False  # the shapes on the last axis
 
     def __call__(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # noqa: D102
-        x0, y0, x1, y1 = (_shape_major(t) for t in self.layout.rects(scale))
+        x0, y0, x1, y1 = (_per_shape(t.float(), self.last) for t in self.layout.rects(scale))
         inside = (self.y >= y0) & (self.y < y1)
         return x0.expand(inside.shape), torch.where(inside, x1, x0)
 
@@ -473,33 +502,41 @@ class BarLayout(BatchLayout):
             thickness=thickness.float(),
         )
 
-    def at_rows(self, rows: torch.Tensor) -> BarSpans:  # noqa: D102
+    def at_rows(self, rows: torch.Tensor, shapes_last: bool = False) -> BarSpans:  # noqa: D102
         # With X = x + 0.5 - cx and e = y + 0.5 - cy, a pixel centre is in the bar if
         # |cos * e - sin * X| <= t / 2 (across) and |cos * X + sin * e| <= half (along).
-        # Only the first depends on the scale, and only through t.
-        c, n = _shape_major(self.cos), _shape_major(self.sin)
-        cx, half = _shape_major(self.cx), _shape_major(self.half_length)
-        e = _rows3(rows) + 0.5 - _shape_major(self.cy)
+        # Only the first depends on the scale, and only through t. Per row, each is a range
+        # of X: centre -+ width. Terms of one shape, (N, B, 1), are folded first, so each
+        # (N, B, R) term costs one operation.
+        last = shapes_last
+        c, n = _per_shape(self.cos, last), _per_shape(self.sin, last)
+        cx, half = _per_shape(self.cx, last), _per_shape(self.half_length, last)
+        e = _rows3(rows, last) + 0.5 - _per_shape(self.cy, last)
         flat = n.abs() < 1e-9  # horizontal: the across test does not depend on X
         inv = 1.0 / torch.where(flat, 1.0, n)
-        centre = c * e * inv
         upright = c.abs() < 1e-9  # vertical: the along test does not depend on X
         inv_c = 1.0 / torch.where(upright, 1.0, c)
-        b1, b2 = (-half - n * e) * inv_c, (half - n * e) * inv_c
-        open_along = (n * e).abs() <= half
-        big = torch.full_like(e, _WIDE)
-        along_lo = torch.where(upright, torch.where(open_along, -big, big), torch.minimum(b1, b2))
-        along_hi = torch.where(upright, torch.where(open_along, big, -big), torch.maximum(b1, b2))
+        along = half * inv_c.abs()  # the along range: X in -n e / c -+ half / |c|
+        centre = (c * inv) * e  # the across range's centre, X = c e / n
+        start = (-n * inv_c) * e  # the along range's centre
+        along_left = start + (cx - 0.5 - along)
+        along_right = start + (cx + 0.5 + along)
+        if bool(upright.any()):  # the along test holds on a whole row or on none of it
+            whole = (n * e).abs() <= half
+            along_left = torch.where(upright, torch.where(whole, -_WIDE, _WIDE), along_left)
+            along_right = torch.where(upright, torch.where(whole, _WIDE, -_WIDE), along_right)
+        has_flat = bool(flat.any())
         return BarSpans(
-            left=cx - 0.5 + centre,
-            right=cx + 0.5 + centre,
-            along_left=cx - 0.5 + along_lo,
-            along_right=cx + 0.5 + along_hi,
-            half_thick=_shape_major(0.5 * self.thickness),
-            real=self.valid.t()[:, :, None],
+            left=centre + (cx - 0.5),
+            right=centre + (cx + 0.5),
+            along_left=along_left,
+            along_right=along_right,
+            half_thick=_per_shape(0.5 * self.thickness, last),
+            real=_per_shape(self.valid, last),
             inv=inv.abs(),
-            flat=flat if bool(flat.any()) else None,
-            across=(c * e).abs(),
+            flat=flat if has_flat else None,
+            across=(c * e).abs() if has_flat else None,
+            last=last,
         )
 
 
@@ -515,15 +552,16 @@ class BarSpans(RowSpans):
     real: torch.Tensor  # (N, B, 1) bool, False for padding shapes
     inv: torch.Tensor  # (N, B, 1) 1 / |sin| (1 for horizontal bars)
     flat: torch.Tensor | None  # (N, B, 1) True for horizontal bars, None if there are none
-    across: torch.Tensor  # (N, B, R) |cos * e|, for horizontal bars
+    across: torch.Tensor | None  # (N, B, R) |cos * e|, for horizontal bars (None likewise)
+    last: bool = False  # the shapes on the last axis: (B, R, N) and (B, 1, N)
 
     def __call__(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # noqa: D102
-        s = _per_sample(scale)
+        s = _per_sample(scale, self.last)
         # Far below zero for padding and for a scale of 0: an empty span on every row.
         t = torch.where(self.real & (s > 0), self.half_thick * s, -_WIDE)
         w = t * self.inv
         lo, hi = self.left - w, self.right + w
-        if self.flat is not None:
+        if self.flat is not None and self.across is not None:
             inside = self.across <= t
             lo = torch.where(self.flat, torch.where(inside, -_WIDE, _WIDE), lo)
             hi = torch.where(self.flat, torch.where(inside, _WIDE, -_WIDE), hi)
