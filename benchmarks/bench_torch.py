@@ -14,6 +14,11 @@ the harness pins it). Peers: ``torchvision.transforms.v2.RandomErasing(p=1)`` ca
 whole batch (one erased region shared by all samples: what a batched call does) and on each
 image in turn; ``kornia.augmentation.RandomErasing(p=1)`` on the batch (a region per sample;
 float images only). Neither peer controls the degree of occlusion.
+
+Each kind has two rows: ``occlude_batch`` returning a new batch (the default), and with
+``out=`` writing every call into one preallocated batch. On the CPU the difference is the cost
+of fresh memory: glibc returns freed blocks over 32 MiB (and, depending on what was freed
+before, smaller ones) to the operating system, and each new batch then page-faults in again.
 """
 
 from __future__ import annotations
@@ -69,9 +74,13 @@ def _rows(
     from torchvision.transforms import v2
 
     fns = {}
+    out = torch.empty_like(batch)  # the out= rows write every call into this one buffer
     for name in KINDS:
         fns[f"occlude_batch kind={name}"] = lambda name=name: occlude_batch(
             batch, boxes, degree=args.degree, kind=name, generator=gen
+        )
+        fns[f"occlude_batch kind={name}, out="] = lambda name=name: occlude_batch(
+            batch, boxes, degree=args.degree, kind=name, generator=gen, out=out
         )
     kinds = {
         "circles": occ.Circles(),
@@ -150,7 +159,7 @@ def main() -> None:
                     rate, spread = b / t, b * sd / (t * t)
                     ratio = ""
                     if name.startswith("occlude_batch"):
-                        key = name.split("=")[1]
+                        key = name.split("=")[1].removesuffix(", out")
                         ratio = (
                             f"{rate / per_core['objects' if key == 'Objects(bank)' else key]:.2f}"
                         )

@@ -294,29 +294,23 @@ def test_the_search_is_batched():
 
 
 def test_a_mixture_is_sized_by_one_search():
-    # Every kind of a mixture is searched together: one controller run for the whole batch,
-    # and each of its counts covers every sample.
-    from occluders.torch import batch, batch_control
+    # Every kind of a mixture is searched together: one controller run for the whole batch.
+    from occluders.torch import batch
 
-    solves, sizes = [], []
-    original_solve, original_count = batch.solve, batch_control.count_in_box
+    solves = []
+    original = batch.solve
 
     def solving(layout, *args):
         solves.append(layout.boxes.shape[0])
-        return original_solve(layout, *args)
+        return original(layout, *args)
 
-    def counting(layout, rows, scale):
-        sizes.append(scale.shape[0])
-        return original_count(layout, rows, scale)
-
-    batch.solve, batch_control.count_in_box = solving, counting
+    batch.solve = solving
     try:
         images, boxes, targets = _contract_batch(64, 21)
         res = occlude_batch(images, boxes, degree=targets, kind="mixture", generator=_gen(21))
     finally:
-        batch.solve, batch_control.count_in_box = original_solve, original_count
+        batch.solve = original
     assert len(set(res.kinds)) == 4 and solves == [64]
-    assert 1 <= len(sizes) <= MAX_EVALS and set(sizes) == {64}
 
 
 def test_mixture_weights_are_followed():

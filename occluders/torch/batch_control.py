@@ -242,8 +242,11 @@ def solve(
         searching = (~done).nonzero()[:, 0]
         if searching.numel() == 0:
             break
-        if searching.numel() == target.numel() or not getattr(layout, "counts_subsets", True):
-            c = count_in_box(layout, rows, scale_of(x).float())  # the others count unchanged
+        by_kind = getattr(layout, "cover_in_box_where", None)
+        if by_kind is not None:  # several kinds: each counted whole, or not at all
+            c = by_kind(scale_of(x).float(), ~done, c)
+        elif searching.numel() == target.numel():
+            c = count_in_box(layout, rows, scale_of(x).float())
         else:
             sub = layout.select(searching) if own else layout
             sub_rows = None if rows is None else rows.select(searching)

@@ -47,10 +47,6 @@ class MixedLayout:
     max_scale: torch.Tensor
     counts: torch.Tensor
 
-    counts_subsets = False
-    """The controller counts the whole batch at every step: selecting the searching samples
-    of every kind costs more than counting the others again (at their unchanged scale)."""
-
     @classmethod
     def of(cls, parts: list[tuple[torch.Tensor, BatchLayout]], boxes: torch.Tensor) -> MixedLayout:
         """Join ``(members, layout)`` pairs that together hold every sample of ``boxes``."""
@@ -114,6 +110,21 @@ class MixedLayout:
         covered = torch.empty(scale.shape[0], dtype=torch.float64, device=scale.device)
         for layout, members, rows in zip(self.parts, self.members, self.rows, strict=True):
             if members.numel():
+                covered[members] = count_in_box(layout, rows, scale[members])
+        return covered
+
+    def cover_in_box_where(
+        self, scale: torch.Tensor, searching: torch.Tensor, counted: torch.Tensor
+    ) -> torch.Tensor:
+        """Return ``counted`` (B,), each kind with a ``searching`` sample counted again.
+
+        The controller's step, at ``scale``: a kind is counted whole or not at all, since
+        selecting the searching samples of every kind costs more than counting the others
+        again at their unchanged scale.
+        """
+        covered = counted.clone()
+        for layout, members, rows in zip(self.parts, self.members, self.rows, strict=True):
+            if members.numel() and bool(searching[members].any()):
                 covered[members] = count_in_box(layout, rows, scale[members])
         return covered
 
