@@ -5,11 +5,14 @@ BatchLayout`: the same two steps, run for all samples together.
 
 1. **Common scale.** Bracketed regula falsi (Illinois variant) on each sample's scale, in the
    same coordinates as the numpy controller (nominal area against the area ``n`` independent
-   shapes need for a coverage), starting from the model's answer. Coverage is *measured* at
-   every step: the layout's row spans inside the box are merged and counted, so a step costs
-   ``O(rows x shapes)`` per sample, not a drawing (layouts that are not spans, such as object
-   segments, count and draw themselves). A sample stops once its count is within the
-   tolerance; the batch stops when every sample has, or after :data:`MAX_EVALS` steps.
+   shapes need for a coverage), starting from the model's answer, with a secant through the
+   points below the target until one lands above it. Coverage is *measured* at every step:
+   the union of the layout's row spans inside the box (:mod:`occluders.torch.batch_spans`),
+   so a step costs ``O(rows x shapes)`` per sample, not a drawing (layouts that are not spans,
+   such as rectangles counted per band of rows or object segments, count themselves). Each
+   step counts the samples still searching, all in one call. A sample stops once its count
+   is within the tolerance; the batch stops when every sample has, or after
+   :data:`MAX_EVALS` steps.
 2. **Fine-tuning.** Where coverage moves in steps larger than the tolerance (an axis-aligned
    side adds a whole row at once), the search ends on a bracket ``s_lo < s_hi`` whose counts
    straddle the target. The mask is then the shapes at ``s_lo`` plus, inside the box, the first
@@ -121,9 +124,17 @@ def in_box(boxes: torch.Tensor, height: int, width: int) -> torch.Tensor:
     return rows[:, :, None] & cols[:, None, :]
 
 
-def _to_y(c: torch.Tensor, area: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
-    # Nominal area n independent shapes need to cover c pixels (exact for n == 1).
-    return n * area * (1.0 - (1.0 - c / area).clamp(min=0.0) ** (1.0 / n))
+class _Model:
+    """The nominal area ``n`` independent shapes need to cover ``c`` pixels (exact for n == 1).
+
+    ``y(c) = n A (1 - (1 - c / A) ** (1 / n))`` for a box of ``A`` pixels.
+    """
+
+    def __init__(self, area: torch.Tensor, n: torch.Tensor) -> None:
+        self.inv_area, self.inv_n, self.scale = 1.0 / area, 1.0 / n, n * area
+
+    def __call__(self, c: torch.Tensor) -> torch.Tensor:
+        return self.scale * (1.0 - (1.0 - c * self.inv_area).clamp_(min=0.0) ** self.inv_n)
 
 
 @dataclass(frozen=True)
@@ -216,12 +227,16 @@ def solve(
     nominal = layout.nominal
     tol = torch.clamp(tolerance * area, min=0.5)
     own = getattr(layout, "cover_in_box", None) is not None
+    by_kind = getattr(layout, "cover_in_box_where", None)
     rows = BoxRows.of(layout) if isinstance(layout, BatchLayout) and not own else None
+    inv_p = 1.0 / p
+    inv_nominal = 1.0 / nominal
 
     def scale_of(x: torch.Tensor) -> torch.Tensor:
-        return (x / nominal).clamp(min=0.0) ** (1.0 / p)
+        return ((x * inv_nominal).clamp(min=0.0) ** inv_p).float()
 
-    y_target = _to_y(target, area, n)
+    to_y = _Model(area, n)
+    y_target = to_y(target)
     x_max = nominal * layout.max_scale**p
     zero = torch.zeros_like(area)
     # The lower end starts at the origin (nothing covered at scale 0). The upper end is
@@ -232,54 +247,54 @@ def solve(
     x_hi, y_hi = x_max.clone(), n * area
     has_hi = torch.zeros_like(area, dtype=torch.bool)
     side = zero
-    x = torch.minimum(y_target, x_max)
-    x = torch.where(target <= 0, 0.0, x)
+    x = torch.where(target <= 0, 0.0, torch.minimum(y_target, x_max))
     best_x, best_err, best_c = zero, target.clone(), zero
     done = best_err <= tol
     c = zero
     for _ in range(MAX_EVALS):
         # Only the samples still searching are counted, all of them in one batched count.
-        searching = (~done).nonzero()[:, 0]
+        active = ~done
+        searching = active.nonzero()[:, 0]
         if searching.numel() == 0:
             break
-        by_kind = getattr(layout, "cover_in_box_where", None)
         if by_kind is not None:  # several kinds: each counted whole, or not at all
-            c = by_kind(scale_of(x).float(), ~done, c)
+            c = by_kind(scale_of(x), active, c)
         elif searching.numel() == target.numel():
-            c = count_in_box(layout, rows, scale_of(x).float())
+            c = count_in_box(layout, rows, scale_of(x))
         else:
             sub = layout.select(searching) if own else layout
             sub_rows = None if rows is None else rows.select(searching)
-            counted = count_in_box(sub, sub_rows, scale_of(x).float()[searching])
+            counted = count_in_box(sub, sub_rows, scale_of(x)[searching])
             c = c.index_put((searching,), counted)
-        active = ~done
         err = c - target
-        better = active & (err.abs() < best_err)
+        miss = err.abs()
+        better = active & (miss < best_err)
         best_x = torch.where(better, x, best_x)
         best_c = torch.where(better, c, best_c)
-        best_err = torch.where(better, err.abs(), best_err)
-        done = done | (err.abs() <= tol)
-        y = _to_y(c, area, n)
-        to_lo, to_hi = active & (err < 0), active & (err >= 0)
+        best_err = torch.where(better, miss, best_err)
+        y = to_y(c)
+        below = err < 0
+        to_lo, to_hi = active & below, active & ~below
         # Illinois: an end that stays put twice running has its value halved toward the target.
-        y_hi = torch.where(to_lo & (side == -1), y_target + 0.5 * (y_hi - y_target), y_hi)
-        y_lo = torch.where(to_hi & (side == 1), y_target + 0.5 * (y_lo - y_target), y_lo)
+        y_hi = torch.where(to_lo & (side < 0), 0.5 * (y_hi + y_target), y_hi)
+        y_lo = torch.where(to_hi & (side > 0), 0.5 * (y_lo + y_target), y_lo)
         x_prev, y_prev = torch.where(to_lo, x_lo, x_prev), torch.where(to_lo, y_lo, y_prev)
         x_lo, y_lo = torch.where(to_lo, x, x_lo), torch.where(to_lo, y, y_lo)
         x_hi, y_hi = torch.where(to_hi, x, x_hi), torch.where(to_hi, y, y_hi)
         has_hi = has_hi | to_hi
-        side = torch.where(to_lo, -1.0, torch.where(to_hi, 1.0, side))
-        # Below the target at max_scale: the layout cannot cover more.
-        done = done | (~has_hi & (x >= x_max)) | (has_hi & (x_hi - x_lo <= 1e-7 * x_hi))
+        side = torch.where(active, torch.where(below, -1.0, 1.0), side)
+        # Within the tolerance; or below the target at max_scale (the layout cannot cover
+        # more); or on a bracket of one step of coverage.
+        stuck = torch.where(has_hi, x_hi - x_lo <= 1e-7 * x_hi, x >= x_max)
+        done = done | (miss <= tol) | stuck
         dx = x_lo - x_prev
         secant = torch.where(y_lo > y_prev, (y_target - y_lo) * dx / (y_lo - y_prev), 16.0 * dx)
         outward = torch.minimum(x_lo + torch.minimum(secant, 16.0 * dx), x_max)
-        step = torch.where(y_hi > y_lo, (y_target - y_lo) / (y_hi - y_lo), 0.0)
-        inward = x_lo + step * (x_hi - x_lo)
+        inward = x_lo + (y_target - y_lo) * (x_hi - x_lo) / (y_hi - y_lo)
         inward = torch.where((inward > x_lo) & (inward < x_hi), inward, 0.5 * (x_lo + x_hi))
         x = torch.where(done, x, torch.where(has_hi, inward, outward))
     met = best_err <= tol
-    scale = torch.where(met, scale_of(best_x), scale_of(x_lo)).float()
+    scale = torch.where(met, scale_of(best_x), scale_of(x_lo))
     masks = rasterise(layout, scale, height, width)
     counts = best_c
     missed = (~met).nonzero()[:, 0]
@@ -287,12 +302,12 @@ def solve(
         masks[missed], counts[missed] = _fine_tune(
             layout.select(missed),
             masks[missed],
-            scale_of(x_hi)[missed].float(),
+            scale_of(x_hi)[missed],
             target[missed],
             height,
             width,
         )
-    scale_hi = torch.where(met, scale, scale_of(x_hi).float())
+    scale_hi = torch.where(met, scale, scale_of(x_hi))
     return BatchSolution(masks, counts, scale, scale_hi, ~met)
 
 
