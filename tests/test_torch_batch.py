@@ -313,6 +313,19 @@ def test_a_mixture_is_sized_by_one_search():
     assert len(set(res.kinds)) == 4 and solves == [64]
 
 
+def test_each_kind_of_a_mixture_keeps_its_own_tolerance():
+    images = torch.zeros((120, 1, 96, 96), dtype=torch.uint8)
+    boxes = torch.tensor([[8, 8, 88, 88]] * 120)  # 6400 pixels
+    mix = occ.Mixture([occ.Circles(tolerance=0), occ.Bars(tolerance=0.01)])
+    res = occlude_batch(images, boxes, degree=0.3, kind=mix, generator=_gen(16))
+    covered = res.degrees.double() * 6400
+    circles = torch.tensor([k == "circles" for k in res.kinds])
+    assert 0 < int(circles.sum()) < 120
+    assert torch.all((covered[circles] - 1920).abs() <= 0.5 + 1e-3)  # to the pixel
+    assert torch.all((covered[~circles] - 1920).abs() <= 64 + 1e-3)  # within 1%
+    assert bool(((covered[~circles] - 1920).abs() > 0.5).any())  # and not all to the pixel
+
+
 def test_mixture_weights_are_followed():
     images = torch.zeros((400, 1, 64, 64), dtype=torch.uint8)
     mix = occ.Mixture([occ.Circles(), occ.Bars()], weights=[3, 1])
@@ -508,6 +521,15 @@ def test_objects_in_a_mixture_with_geometric_kinds(bank_path):
     for i, name in enumerate(res.kinds):
         if name == "circles":
             assert torch.all(res.images[i][:, res.masks[i]] == 255)
+
+
+def test_objects_write_into_out_alone_and_in_a_mixture(bank_path):
+    images, boxes, _ = _contract_batch(12, 44, h=80, w=90)
+    for kind in (occ.Objects(bank_path), occ.Mixture([occ.Objects(bank_path), occ.Bars()])):
+        fresh = occlude_batch(images, boxes, degree=0.3, kind=kind, generator=_gen(44))
+        out = torch.zeros_like(images)
+        res = occlude_batch(images, boxes, degree=0.3, kind=kind, generator=_gen(44), out=out)
+        assert res.images is out and torch.equal(out, fresh.images)
 
 
 @CUDA

@@ -16,6 +16,7 @@ from occluders.torch.batch_control import BoxRows, count_in_box, covered_in_box 
 from occluders.torch.batch_layouts import LAYOUTS, BarLayout, CircleLayout  # noqa: E402
 from occluders.torch.batch_spans import (  # noqa: E402
     NETWORK_MAX,
+    network_sort,
     row_unions,
     sort_shapes,
     sorting_network,
@@ -38,15 +39,18 @@ def _one_thread():
 def test_the_network_sorts_every_zero_one_input(n):
     # The 0-1 principle: a comparator network that sorts every 0/1 input sorts every input.
     inputs = torch.tensor(list(itertools.product((0.0, 1.0), repeat=n))).t()  # (n, 2**n)
-    assert torch.equal(sort_shapes(inputs), inputs.sort(0).values)
+    assert torch.equal(network_sort(inputs), inputs.sort(0).values)
     assert all(i < j < n for i, j in sorting_network(n))
 
 
-@pytest.mark.parametrize("n", [13, 16, NETWORK_MAX + 1, 40])
-def test_longer_rows_are_sorted_too(n):
+@pytest.mark.parametrize("n", [2, 8, 13, 16, NETWORK_MAX + 1, 40])
+@pytest.mark.parametrize("size", [(3, 50), (64, 200)])  # by torch.sort, and by the network
+def test_longer_rows_are_sorted_too(n, size):
     g = torch.Generator().manual_seed(n)
-    values = torch.randint(-5, 6, (n, 3, 50), generator=g).float()  # many ties
+    values = torch.randint(-5, 6, (n, *size), generator=g).float()  # many ties
     assert torch.equal(sort_shapes(values), values.sort(0).values)
+    if n <= NETWORK_MAX:
+        assert torch.equal(network_sort(values), values.sort(0).values)
 
 
 # -- the union of spans --------------------------------------------------------------------------

@@ -41,15 +41,26 @@ def sorting_network(n: int) -> tuple[tuple[int, int], ...]:
     return tuple(pairs)
 
 
-def sort_shapes(values: torch.Tensor) -> torch.Tensor:
-    """Return ``values`` (N, ...) sorted along dim 0."""
-    n = values.shape[0]
-    if n > NETWORK_MAX:
-        return values.sort(0).values
+def network_sort(values: torch.Tensor) -> torch.Tensor:
+    """Return ``values`` (N, ...) sorted along dim 0 by :func:`sorting_network`."""
     v = list(values.unbind(0))
-    for i, j in sorting_network(n):
+    for i, j in sorting_network(values.shape[0]):
         v[i], v[j] = torch.minimum(v[i], v[j]), torch.maximum(v[i], v[j])
     return torch.stack(v)
+
+
+def sort_shapes(values: torch.Tensor) -> torch.Tensor:
+    """Return ``values`` (N, ...) sorted along dim 0.
+
+    By the sorting network, except for more than :data:`NETWORK_MAX` shapes or for small
+    tensors: there one ``torch.sort`` costs less than the network's two operations per
+    comparator (on a CPU, about 250 elements sort in the time of one operation's overhead).
+    """
+    n = values.shape[0]
+    pairs = len(sorting_network(n)) if n <= NETWORK_MAX else 0
+    if pairs == 0 or values.numel() <= 250 * pairs:
+        return values.sort(0).values
+    return network_sort(values)
 
 
 def row_unions(lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
