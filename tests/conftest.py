@@ -27,3 +27,16 @@ def photo() -> np.ndarray:
     """A 256x256 RGB uint8 image whose pixels are never 0 (so black fill is visible)."""
     rng = np.random.default_rng(1234)
     return rng.integers(1, 256, (256, 256, 3), dtype=np.uint8)
+
+
+@pytest.fixture
+def one_torch_thread():
+    """Run the test with torch on one thread, as small batches run fastest.
+
+    (A shared CI machine is not slowed down either.) The thread count is restored after it.
+    """
+    torch = pytest.importorskip("torch")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

@@ -20,13 +20,7 @@ CUDA = pytest.mark.skipif(
 )
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # Small batches run fastest on one thread (and a shared CI machine is not slowed down).
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _gen(seed: int = 0, device: str = "cpu") -> torch.Generator:

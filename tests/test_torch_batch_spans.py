@@ -23,13 +23,7 @@ from occluders.torch.batch_spans import (  # noqa: E402
     union_length,
 )
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 # -- the sorting network -------------------------------------------------------------------------
