@@ -131,10 +131,10 @@ class _Model:
     """
 
     def __init__(self, area: torch.Tensor, n: torch.Tensor) -> None:
-        self.inv_area, self.inv_n, self.scale = 1.0 / area, 1.0 / n, n * area
+        self.inv_area, self.inv_n, self.n_area = 1.0 / area, 1.0 / n, n * area
 
     def __call__(self, c: torch.Tensor) -> torch.Tensor:
-        return self.scale * (1.0 - (1.0 - c * self.inv_area).clamp_(min=0.0) ** self.inv_n)
+        return self.n_area * (1.0 - (1.0 - c * self.inv_area).clamp_(min=0.0) ** self.inv_n)
 
 
 @dataclass(frozen=True)

@@ -107,11 +107,11 @@ class MixedLayout:
 
     def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
         """Return (B,) float64: each sample's covered box pixels, counted by its kind."""
-        covered = torch.empty(scale.shape[0], dtype=torch.float64, device=scale.device)
-        for layout, members, rows in zip(self.parts, self.members, self.rows, strict=True):
-            if members.numel():
-                covered[members] = count_in_box(layout, rows, scale[members])
-        return covered
+        b = scale.shape[0]
+        every = torch.ones(b, dtype=torch.bool, device=scale.device)
+        return self.cover_in_box_where(
+            scale, every, torch.empty(b, dtype=torch.float64, device=scale.device)
+        )
 
     def cover_in_box_where(
         self, scale: torch.Tensor, searching: torch.Tensor, counted: torch.Tensor

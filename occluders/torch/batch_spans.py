@@ -83,9 +83,4 @@ def row_unions(lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
 
 def union_length(lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
     """Return (B,) float64: the total over all rows of :func:`row_unions`."""
-    if lo.shape[0] == 1:
-        return (hi - lo)[0].sum(1, dtype=torch.float64)
-    both = sort_shapes(torch.stack([lo, hi], 1))
-    first, last = both[0, 0], both[-1, 1]
-    gaps = (both[1:, 0] - both[:-1, 1]).clamp_(min=0.0)
-    return (last - first).sum(1, dtype=torch.float64) - gaps.sum((0, 2), dtype=torch.float64)
+    return row_unions(lo, hi).sum(1, dtype=torch.float64)
