@@ -227,3 +227,23 @@ def test_nothing_is_drawn_at_scale_zero_or_by_padding_even_through_pixel_centres
         assert int(masks[1].sum()) == real, type(layout).__name__
         rows = BoxRows.of(layout)
         assert count_in_box(layout, rows, scale).tolist() == [0.0, float(real)]
+
+
+@pytest.mark.parametrize("n", [255, 256, 300])
+def test_pixels_under_hundreds_of_shapes_are_drawn_once(n):
+    # The drawing counts shapes per pixel modulo 256 below 256 shapes, in int32 from 256 on:
+    # n copies of one disk (and of one with its right half off the image) draw just that disk.
+    boxes = torch.tensor([[0.0, 0.0, 20.0, 20.0]] * 2)
+    single = dataclasses.replace(
+        _layout(occ.Circles(count=1), b=2), boxes=boxes, valid=torch.ones((2, 1), dtype=bool),
+        cx=torch.tensor([[8.3], [19.0]]), cy=torch.tensor([[9.6], [10.0]]),
+        radius=torch.tensor([[5.2], [4.0]]),
+    )  # fmt: skip
+    stacked = dataclasses.replace(
+        single, valid=torch.ones((2, n), dtype=bool),
+        cx=single.cx.expand(2, n), cy=single.cy.expand(2, n), radius=single.radius.expand(2, n),
+    )  # fmt: skip
+    scale = torch.ones(2)
+    expected = single.cover(scale, 20, 20)
+    assert int(expected[0].sum()) > 50 and int(expected[1].sum()) > 20
+    assert torch.equal(stacked.cover(scale, 20, 20), expected)

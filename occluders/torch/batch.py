@@ -30,6 +30,7 @@ from ..policy import Mixture, build_occluder
 from ..shapes import GEOMETRIC_KINDS
 from .batch_control import BatchSolution, solve
 from .batch_layouts import LAYOUTS, BatchLayout
+from .batch_memory import empty, empty_like
 from .batch_mixture import MixedLayout
 from .batch_objects import ObjectLayout
 
@@ -323,7 +324,10 @@ def _composite(
     else:
         flags.sub_(1)
     try:
-        bitmask = (flags if bits == torch.uint8 else flags.to(bits)).view(bits)[:, None]
+        if bits == torch.uint8:
+            bitmask = flags.view(bits)[:, None]
+        else:
+            bitmask = empty(tuple(flags.shape), bits, flags.device).copy_(flags)[:, None]
         if painted:  # a ^ ((a ^ fill) & cover)
             torch.bitwise_xor(src, fill, out=dst)
             dst &= bitmask
@@ -474,7 +478,7 @@ def occlude_batch(
     if len(pasted) == 1 and pasted[0][0] is None:  # objects alone: the paste is the result
         result = pasted[0][1] if out is None else out.copy_(pasted[0][1])
     else:
-        result = torch.empty_like(images) if out is None else out
+        result = empty_like(images) if out is None else out
         _composite(images, masks, _gather_fills(fills, images), result)
         for index, painted in pasted:
             result[index] = painted

@@ -23,6 +23,7 @@ from typing import Any
 import torch
 
 from ..shapes import Bars, Circles, Rectangle, Rectangles
+from .batch_memory import zeros
 from .batch_spans import NETWORK_MAX, row_unions
 
 _WIDE = 1.0e7  # a column bound standing for "unbounded" in span arithmetic
@@ -107,16 +108,18 @@ class BatchLayout:
         # buffer still subtracts it at the right place (each row's marks sum to zero).
         first = torch.arange(b * height, device=device).view(b, height, 1) * width
         ends = (torch.cat([lo, hi], 2).to(torch.int64) + first).view(-1)  # (B * H * 2N,)
-        depth = torch.int8 if n < 127 else torch.int32
-        marks = torch.tensor([[1], [-1]], dtype=depth, device=device).expand(2, n)
+        # Counted modulo 256 in uint8 (-1 is 255): exact, as no pixel is under more than
+        # n < 256 shapes, and on the CPU torch's uint8 running sum is 1.5x its int8 one.
+        depth, down = (torch.uint8, 255) if n < 256 else (torch.int32, -1)
+        marks = torch.tensor([[1], [down]], dtype=depth, device=device).expand(2, n)
         marks = marks.reshape(1, 2 * n).expand(b * height, 2 * n).reshape(-1)
-        # One buffer (and one spare element), summed and clipped in place: on the CPU, a
-        # fresh image-sized tensor costs its page faults, so the mask is this very buffer.
-        counts = torch.zeros(b * height * width + 1, dtype=depth, device=device)
+        # One buffer (and one spare element), summed and clipped in place: the mask is this
+        # very buffer, not a fresh image-sized tensor.
+        counts = zeros((b * height * width + 1,), depth, device)
         counts.scatter_add_(0, ends, marks)
-        counts.cumsum_(0)  # the number of shapes over each pixel, never negative
+        counts.cumsum_(0)  # the number of shapes over each pixel
         counts = counts[:-1].view(b, height, width)
-        if depth != torch.int8:
+        if depth != torch.uint8:
             return counts.bool()
         return counts.clamp_(max=1).view(torch.bool)
 
@@ -395,11 +398,11 @@ class RectLayout(BatchLayout):
         edges, lo, hi = self._bands(scale)
         k = lo.shape[1] + 1  # the bands, and one empty row for the rows outside them all
         ends = torch.cat([lo, hi], 2).clamp(0, width).to(torch.int64)  # (B, K - 1, 2N)
-        marks = torch.tensor([[1], [-1]], dtype=torch.int8, device=device).expand(2, n)
+        marks = torch.tensor([[1], [255]], dtype=torch.uint8, device=device).expand(2, n)
         marks = marks.reshape(1, 1, 2 * n).expand(ends.shape)
-        band_rows = torch.zeros((b, k, width + 1), dtype=torch.int8, device=device)
+        band_rows = torch.zeros((b, k, width + 1), dtype=torch.uint8, device=device)
         band_rows[:, :-1].scatter_add_(2, ends, marks)
-        band_rows = band_rows.cumsum_(2)[:, :, :width].clamp(max=1).view(torch.uint8)
+        band_rows = band_rows.cumsum_(2)[:, :, :width].clamp(max=1)  # modulo 256, as above
         ys = torch.arange(height, device=device, dtype=edges.dtype).expand(b, height)
         band = torch.searchsorted(edges, ys.contiguous(), right=True) - 1  # (B, H)
         band = torch.where((band >= 0) & (band < k - 1), band, k - 1)
