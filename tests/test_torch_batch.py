@@ -287,6 +287,21 @@ def test_the_search_is_batched():
         assert sizes == sorted(sizes, reverse=True)  # samples leave the search, none rejoin
 
 
+@pytest.mark.parametrize("kind", ["circles", "rectangle", "rectangles", "bars", "mixture"])
+def test_the_search_on_the_device_is_the_search_on_the_host(kind, monkeypatch):
+    # On the CPU the controller's arithmetic runs in numpy; on a GPU the very same steps run
+    # in torch. Run here with torch, they end on the same scales, masks and counts.
+    from occluders.torch import batch, batch_control
+
+    images, boxes, targets = _contract_batch(48, 21)
+    host = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(5))
+    monkeypatch.setattr(batch, "solve", lambda *args: batch_control._solve(*args, torch))
+    device = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(5))
+    assert torch.equal(host.masks, device.masks)
+    assert torch.equal(host.degrees, device.degrees)
+    assert torch.equal(host.images, device.images)
+
+
 def test_a_mixture_is_sized_by_one_search():
     # Every kind of a mixture is searched together: one controller run for the whole batch.
     from occluders.torch import batch

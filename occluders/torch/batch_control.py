@@ -23,8 +23,9 @@ BatchLayout`: the same two steps, run for all samples together.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import Protocol
+from typing import Any, Protocol
 
+import numpy as np
 import torch
 
 from .batch_layouts import BatchLayout, RowSpans
@@ -130,11 +131,12 @@ class _Model:
     ``y(c) = n A (1 - (1 - c / A) ** (1 / n))`` for a box of ``A`` pixels.
     """
 
-    def __init__(self, area: torch.Tensor, n: torch.Tensor) -> None:
+    def __init__(self, area: Any, n: Any) -> None:
         self.inv_area, self.inv_n, self.n_area = 1.0 / area, 1.0 / n, n * area
 
-    def __call__(self, c: torch.Tensor) -> torch.Tensor:
-        return self.n_area * (1.0 - (1.0 - c * self.inv_area).clamp_(min=0.0) ** self.inv_n)
+    def __call__(self, c: Any) -> Any:
+        # numpy arrays or torch tensors alike (both have clip)
+        return self.n_area * (1.0 - (1.0 - c * self.inv_area).clip(min=0.0) ** self.inv_n)
 
 
 @dataclass(frozen=True)
@@ -220,95 +222,129 @@ def solve(
     -------
     BatchSolution
     """
+    if layout.boxes.device.type != "cpu":
+        return _solve(layout, target, tolerance, height, width, torch)
+    # Divisions by zero in branches not taken give infinities, silently as in torch.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return _solve(layout, target, tolerance, height, width, np)
+
+
+def _solve(
+    layout: Sizable,
+    target: torch.Tensor,
+    tolerance: float | torch.Tensor,
+    height: int,
+    width: int,
+    xp: Any,
+) -> BatchSolution:
+    """:func:`solve`, its search's arithmetic done by ``xp``, numpy or torch."""
     boxes = layout.boxes
-    area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
-    n = layout.counts.to(torch.float64)
-    p = layout.exponent
-    nominal = layout.nominal
-    tol = torch.clamp(tolerance * area, min=0.5)
+
+    # The search's own arithmetic is some 60 operations on (B,) vectors per step. On the CPU
+    # it runs in numpy on the tensors' memory (no copies), where such an operation costs
+    # about a microsecond, not torch's several; on a GPU it stays on the device.
+    def host(t: torch.Tensor | float) -> Any:
+        return t.numpy() if xp is np and isinstance(t, torch.Tensor) else t
+
+    def tensor(a: Any) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(a)) if xp is np else a
+
+    def where_true(a: Any) -> Any:
+        return np.flatnonzero(a) if xp is np else a.nonzero()[:, 0]
+
+    def scale_of(x: Any) -> torch.Tensor:
+        return tensor((x * inv_nominal).clip(min=0.0) ** inv_p).float()
+
+    area = host((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]))
+    n = host(layout.counts.to(torch.float64))
+    p = host(layout.exponent)
+    nominal = host(layout.nominal)
+    tol = (host(tolerance) * area).clip(min=0.5)
+    target_t, target = target, host(target)
     own = getattr(layout, "cover_in_box", None) is not None
     by_kind = getattr(layout, "cover_in_box_where", None)
     rows = BoxRows.of(layout) if isinstance(layout, BatchLayout) and not own else None
     inv_p = 1.0 / p
     inv_nominal = 1.0 / nominal
 
-    def scale_of(x: torch.Tensor) -> torch.Tensor:
-        return ((x * inv_nominal).clamp(min=0.0) ** inv_p).float()
-
     to_y = _Model(area, n)
     y_target = to_y(target)
-    x_max = nominal * layout.max_scale**p
-    zero = torch.zeros_like(area)
+    x_max = nominal * host(layout.max_scale) ** p
+    zero = area * 0.0
     # The lower end starts at the origin (nothing covered at scale 0). The upper end is
     # unknown until a count lands above the target; until then a secant through the last two
     # points below extrapolates, as in the numpy controller. Its placeholder, max_scale,
     # covers the whole box.
     x_lo, y_lo, x_prev, y_prev = zero, zero, zero, zero
-    x_hi, y_hi = x_max.clone(), n * area
-    has_hi = torch.zeros_like(area, dtype=torch.bool)
+    x_hi, y_hi = x_max + 0.0, n * area
+    has_hi = zero > 0
     side = zero
-    x = torch.where(target <= 0, 0.0, torch.minimum(y_target, x_max))
-    best_x, best_err, best_c = zero, target.clone(), zero
+    x = xp.where(target <= 0, 0.0, xp.minimum(y_target, x_max))
+    best_x, best_err, best_c = zero, target + 0.0, zero
     done = best_err <= tol
     c = zero
     for _ in range(MAX_EVALS):
         # Only the samples still searching are counted, all of them in one batched count.
         active = ~done
-        searching = active.nonzero()[:, 0]
-        if searching.numel() == 0:
+        searching = where_true(active)
+        if len(searching) == 0:
             break
+        scale = scale_of(x)
         if by_kind is not None:  # several kinds: each counted whole, or not at all
-            c = by_kind(scale_of(x), active, c)
-        elif searching.numel() == target.numel():
-            c = count_in_box(layout, rows, scale_of(x))
+            c = host(by_kind(scale, tensor(active), tensor(c)))
+        elif len(searching) == len(target):
+            c = host(count_in_box(layout, rows, scale))
         else:
-            sub = layout.select(searching) if own else layout
-            sub_rows = None if rows is None else rows.select(searching)
-            counted = count_in_box(sub, sub_rows, scale_of(x)[searching])
-            c = c.index_put((searching,), counted)
+            index = tensor(searching)
+            sub = layout.select(index) if own else layout
+            sub_rows = None if rows is None else rows.select(index)
+            c = c + 0.0
+            c[searching] = host(count_in_box(sub, sub_rows, scale[index]))
         err = c - target
-        miss = err.abs()
+        miss = abs(err)
         better = active & (miss < best_err)
-        best_x = torch.where(better, x, best_x)
-        best_c = torch.where(better, c, best_c)
-        best_err = torch.where(better, miss, best_err)
+        best_x = xp.where(better, x, best_x)
+        best_c = xp.where(better, c, best_c)
+        best_err = xp.where(better, miss, best_err)
         y = to_y(c)
         below = err < 0
         to_lo, to_hi = active & below, active & ~below
         # Illinois: an end that stays put twice running has its value halved toward the target.
-        y_hi = torch.where(to_lo & (side < 0), 0.5 * (y_hi + y_target), y_hi)
-        y_lo = torch.where(to_hi & (side > 0), 0.5 * (y_lo + y_target), y_lo)
-        x_prev, y_prev = torch.where(to_lo, x_lo, x_prev), torch.where(to_lo, y_lo, y_prev)
-        x_lo, y_lo = torch.where(to_lo, x, x_lo), torch.where(to_lo, y, y_lo)
-        x_hi, y_hi = torch.where(to_hi, x, x_hi), torch.where(to_hi, y, y_hi)
+        y_hi = xp.where(to_lo & (side < 0), 0.5 * (y_hi + y_target), y_hi)
+        y_lo = xp.where(to_hi & (side > 0), 0.5 * (y_lo + y_target), y_lo)
+        x_prev, y_prev = xp.where(to_lo, x_lo, x_prev), xp.where(to_lo, y_lo, y_prev)
+        x_lo, y_lo = xp.where(to_lo, x, x_lo), xp.where(to_lo, y, y_lo)
+        x_hi, y_hi = xp.where(to_hi, x, x_hi), xp.where(to_hi, y, y_hi)
         has_hi = has_hi | to_hi
-        side = torch.where(active, torch.where(below, -1.0, 1.0), side)
+        side = xp.where(active, xp.where(below, -1.0, 1.0), side)
         # Within the tolerance; or below the target at max_scale (the layout cannot cover
         # more); or on a bracket of one step of coverage.
-        stuck = torch.where(has_hi, x_hi - x_lo <= 1e-7 * x_hi, x >= x_max)
+        stuck = xp.where(has_hi, x_hi - x_lo <= 1e-7 * x_hi, x >= x_max)
         done = done | (miss <= tol) | stuck
         dx = x_lo - x_prev
-        secant = torch.where(y_lo > y_prev, (y_target - y_lo) * dx / (y_lo - y_prev), 16.0 * dx)
-        outward = torch.minimum(x_lo + torch.minimum(secant, 16.0 * dx), x_max)
+        secant = xp.where(y_lo > y_prev, (y_target - y_lo) * dx / (y_lo - y_prev), 16.0 * dx)
+        outward = xp.minimum(x_lo + xp.minimum(secant, 16.0 * dx), x_max)
         inward = x_lo + (y_target - y_lo) * (x_hi - x_lo) / (y_hi - y_lo)
-        inward = torch.where((inward > x_lo) & (inward < x_hi), inward, 0.5 * (x_lo + x_hi))
-        x = torch.where(done, x, torch.where(has_hi, inward, outward))
+        inward = xp.where((inward > x_lo) & (inward < x_hi), inward, 0.5 * (x_lo + x_hi))
+        x = xp.where(done, x, xp.where(has_hi, inward, outward))
     met = best_err <= tol
-    scale = torch.where(met, scale_of(best_x), scale_of(x_lo))
+    scale = scale_of(xp.where(met, best_x, x_lo))
+    scale_hi = scale_of(x_hi)
     masks = rasterise(layout, scale, height, width)
-    counts = best_c
-    missed = (~met).nonzero()[:, 0]
+    counts = tensor(best_c)
+    met_t = tensor(met)
+    missed = (~met_t).nonzero()[:, 0]
     if missed.numel():
         masks[missed], counts[missed] = _fine_tune(
             layout.select(missed),
             masks[missed],
-            scale_of(x_hi)[missed],
-            target[missed],
+            scale_hi[missed],
+            target_t[missed],
             height,
             width,
         )
-    scale_hi = torch.where(met, scale, scale_of(x_hi))
-    return BatchSolution(masks, counts, scale, scale_hi, ~met)
+    scale_hi = torch.where(met_t, scale, scale_hi)
+    return BatchSolution(masks, counts, scale, scale_hi, ~met_t)
 
 
 def _fine_tune(
