@@ -341,14 +341,18 @@ class RectLayout(BatchLayout):
             exact=single,
         )
 
+    def sides(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Return ``w, h``, (B, N) float64 integer sides of the rectangles at ``scale`` (B,)."""
+        _, _, bw, bh = (t[:, None] for t in _box_sizes(self.boxes))
+        s = scale.to(torch.float64)[:, None]
+        # Padding has no area, and neither has any rectangle at a scale of 0 or below.
+        area = self.area * torch.where(s > 0, s * s, 0.0)
+        return _rect_sides(area, self.ratio, bw, bh, self.exact)
+
     def rects(self, scale: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Return ``x0, y0, x1, y1``, (B, N) float64 integer pixel bounds at ``scale`` (B,)."""
         bx0, by0, bw, bh = (t[:, None] for t in _box_sizes(self.boxes))
-        s = scale.to(torch.float64)[:, None]
-        # Padding has no area, and neither has any rectangle at a scale of 0 or below.
-        w, h = _rect_sides(
-            self.area * torch.where(s > 0, s * s, 0.0), self.ratio, bw, bh, self.exact
-        )
+        w, h = self.sides(scale)
         x0 = bx0 + torch.floor(self.u * (bw - w) + 0.5)
         y0 = by0 + torch.floor(self.v * (bh - h) + 0.5)
         return x0, y0, x0 + w, y0 + h
@@ -378,6 +382,9 @@ class RectLayout(BatchLayout):
         edges (at most ``2N - 1`` of them) and weighted by the band's height, instead of once
         per row of the box.
         """
+        if self.valid.shape[1] == 1:  # one rectangle, in the box: its area
+            w, h = self.sides(scale)
+            return (w * h)[:, 0]
         edges, lo, hi = self._bands(scale)
         unions = row_unions(lo.permute(2, 0, 1), hi.permute(2, 0, 1))  # (B, K)
         return (unions * (edges[:, 1:] - edges[:, :-1])).sum(1)

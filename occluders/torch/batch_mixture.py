@@ -123,8 +123,12 @@ class MixedLayout:
         again at their unchanged scale.
         """
         covered = counted.clone()
-        for layout, members, rows in zip(self.parts, self.members, self.rows, strict=True):
-            if members.numel() and bool(searching[members].any()):
+        busy = torch.zeros(len(self.parts), dtype=torch.int64, device=scale.device)
+        busy.index_add_(0, self.part_of, searching.to(torch.int64))  # searching, per kind
+        for layout, members, rows, n in zip(
+            self.parts, self.members, self.rows, busy.tolist(), strict=True
+        ):
+            if n:
                 covered[members] = count_in_box(layout, rows, scale[members])
         return covered
 
