@@ -18,7 +18,8 @@ float images only). Neither peer controls the degree of occlusion.
 Each kind has two rows: ``occlude_batch`` returning a new batch (the default), and with
 ``out=`` writing every call into one preallocated batch. On the CPU the difference is the cost
 of fresh memory: glibc returns freed blocks over 32 MiB (and, depending on what was freed
-before, smaller ones) to the operating system, and each new batch then page-faults in again.
+before, smaller ones) to the operating system, and each new batch then page-faults in again
+(in 2 MiB pages where transparent huge pages are enabled: occluders.torch.batch_memory).
 """
 
 from __future__ import annotations

@@ -393,8 +393,8 @@ def occlude_batch(
     out : torch.Tensor, optional
         A tensor of the images' shape, dtype and device to write the occluded batch into
         (returned as ``.images``); it must not share storage with ``images``. Reusing one
-        across calls saves allocating the batch each time, which on the CPU costs the page
-        faults of fresh memory for tensors over 32 MiB (see the benchmark in docs/torch.md).
+        across calls saves allocating the batch each time (on the CPU, the page faults of
+        fresh memory; see :mod:`occluders.torch.batch_memory`).
 
     Returns
     -------

@@ -2,14 +2,14 @@
 
 On the CPU, a tensor of a few MiB or more usually comes straight from the operating system
 (glibc maps blocks over its threshold, at most 32 MiB, afresh and unmaps them when freed),
-and the first write to each 4 KiB page then costs a page fault: a new 50 MB batch took about
-38 ms to fill where reusing one took 5 ms (``benchmarks/bench_torch.py``, docs/torch.md).
-numpy asks the kernel for transparent huge pages for its arrays of 4 MiB and more
-(``madvise(MADV_HUGEPAGE)`` on Linux, where ``/sys/kernel/mm/transparent_hugepage/enabled``
-allows it), which cuts the faults 512-fold; the same batch allocated by numpy filled in
-about 9 ms. The large buffers here are therefore numpy arrays seen as tensors
-(``torch.from_numpy``: the same memory, an ordinary CPU tensor whose storage cannot be
-resized). On other devices, and for dtypes numpy lacks, they are plain ``torch.empty``.
+and the first write to each 4 KiB page then costs a page fault. numpy asks the kernel for
+transparent huge pages for its arrays of 4 MiB and more (``madvise(MADV_HUGEPAGE)`` on Linux,
+where ``/sys/kernel/mm/transparent_hugepage/enabled`` allows it), which cuts the faults by up
+to 512 times: filling a fresh 50 MB batch took 40 ms from ``torch.empty`` and 9 ms from numpy
+(``benchmarks/bench_fresh_memory.py``; docs/torch.md). The large buffers here are therefore
+numpy arrays seen as tensors (``torch.from_numpy``: the same memory, an ordinary CPU tensor
+whose storage cannot be resized). On other devices, and for dtypes numpy lacks, they are
+plain ``torch.empty``.
 """
 
 from __future__ import annotations
