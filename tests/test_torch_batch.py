@@ -302,6 +302,35 @@ def test_the_search_on_the_device_is_the_search_on_the_host(kind, monkeypatch):
     assert torch.equal(host.images, device.images)
 
 
+@pytest.mark.parametrize("kind", ["rectangles", "mixture"])
+def test_a_bracket_one_step_wide_ends_the_search_with_the_same_result(kind, monkeypatch):
+    # Rectangles' coverage is a staircase: a target inside a step is bracketed, then reached
+    # by fine-tuning. Stopping once the bracket is one step wide (its ends' levels one
+    # apart) gives the very masks that narrowing the bracket to nothing gave, in fewer steps.
+    from occluders.torch.batch_layouts import RectLayout
+
+    images, boxes, targets = _contract_batch(96, 31)
+    original = RectLayout.count_and_level
+    counts = []
+
+    def counting(self, scale):
+        counts.append(scale.shape[0])
+        return original(self, scale)
+
+    monkeypatch.setattr(RectLayout, "count_and_level", counting)
+    stepped = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(8))
+    with_levels = len(counts)
+    counts.clear()
+    monkeypatch.setattr(
+        RectLayout, "count_and_level", lambda self, scale: (counting(self, scale)[0], None)
+    )
+    narrowed = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(8))
+    assert torch.equal(stepped.masks, narrowed.masks)
+    assert torch.equal(stepped.degrees, narrowed.degrees)
+    assert torch.equal(stepped.images, narrowed.images)
+    assert with_levels < len(counts), (with_levels, len(counts))
+
+
 def test_a_mixture_is_sized_by_one_search():
     # Every kind of a mixture is searched together: one controller run for the whole batch.
     from occluders.torch import batch

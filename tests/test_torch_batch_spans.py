@@ -247,3 +247,32 @@ def test_pixels_under_hundreds_of_shapes_are_drawn_once(n):
     expected = single.cover(scale, 20, 20)
     assert int(expected[0].sum()) > 50 and int(expected[1].sum()) > 20
     assert torch.equal(stacked.cover(scale, 20, 20), expected)
+
+
+def test_a_rectangle_level_one_apart_is_one_row_or_column_of_one_rectangle():
+    # count_and_level: the level is the sum of the sides, never falls as the scale grows, and
+    # two scales one level apart differ by one row or one column of one rectangle.
+    layout = _layout(KINDS["rectangles"], b=24, seed=3)
+    scales = torch.linspace(0.0, 1.0, 400)
+    previous_level, previous_masks = None, None
+    pairs = 0
+    for s in scales:
+        scale = torch.full((24,), float(s))
+        count, level = layout.count_and_level(scale)
+        x0, y0, x1, y1 = layout.rects(scale)
+        assert torch.equal(level, ((x1 - x0) + (y1 - y0)).sum(1))
+        masks = layout.cover(scale, 64, 80)
+        np.testing.assert_array_equal(count.numpy(), covered_in_box(masks, layout.boxes).numpy())
+        if previous_level is not None:
+            assert bool((level >= previous_level).all())
+            for i in torch.nonzero(level - previous_level == 1)[:, 0].tolist():
+                added = (masks[i] & ~previous_masks[i]).numpy()
+                assert not (previous_masks[i] & ~masks[i]).any()  # nothing is taken away
+                ys, xs = np.nonzero(added)
+                if len(ys):  # within one row or one column (other rectangles may cover part)
+                    assert len(set(ys)) == 1 or len(set(xs)) == 1, (float(s), i)
+                    pairs += 1
+        previous_level, previous_masks = level, masks
+    assert pairs > 50
+    single = _layout(KINDS["rectangle"])  # sized exactly: its sides are not monotone
+    assert single.count_and_level(torch.ones(24))[1] is None

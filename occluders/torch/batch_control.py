@@ -15,13 +15,17 @@ BatchLayout`: the same two steps, run for all samples together.
    :data:`MAX_EVALS` steps.
 2. **Fine-tuning.** Where coverage moves in steps larger than the tolerance (an axis-aligned
    side adds a whole row at once), the search ends on a bracket ``s_lo < s_hi`` whose counts
-   straddle the target. The mask is then the shapes at ``s_lo`` plus, inside the box, the first
-   missing pixels (in raster order) of those the shapes add up to ``s_hi``: exactly the target
-   count, with the shapes' outline changed by at most part of one row or column.
+   straddle the target: once it is one step of that staircase wide (a layout that knows its
+   steps, as rectangles do, gives each count a level, and levels one apart are one row or
+   column apart), or else once it has narrowed to nothing. The mask is then the shapes at
+   ``s_lo`` plus, inside the box, the first missing pixels (in raster order) of those the
+   shapes add up to ``s_hi``: exactly the target count, with the shapes' outline changed by
+   at most part of one row or column.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from typing import Any, Protocol
 
@@ -263,6 +267,7 @@ def _solve(
     target_t, target = target, host(target)
     own = getattr(layout, "cover_in_box", None) is not None
     by_kind = getattr(layout, "cover_in_box_where", None)
+    with_level = getattr(layout, "count_and_level", None)
     rows = BoxRows.of(layout) if isinstance(layout, BatchLayout) and not own else None
     inv_p = 1.0 / p
     inv_nominal = 1.0 / nominal
@@ -283,6 +288,10 @@ def _solve(
     best_x, best_err, best_c = zero, target + 0.0, zero
     done = best_err <= tol
     c = zero
+    # Staircase levels (see RectLayout.count_and_level) at the last count and at the bracket's
+    # ends; NaN where the layout has none. Scale 0, the lower end's start, is level 0.
+    level = zero + math.nan
+    level_lo, level_hi = zero, zero + math.nan
     for _ in range(MAX_EVALS):
         # Only the samples still searching are counted, all of them in one batched count.
         active = ~done
@@ -291,15 +300,29 @@ def _solve(
             break
         scale = scale_of(x)
         if by_kind is not None:  # several kinds: each counted whole, or not at all
-            c = host(by_kind(scale, tensor(active), tensor(c)))
+            counted, levels = by_kind(scale, tensor(active), tensor(c), tensor(level))
+            c, level = host(counted), host(levels)
         elif len(searching) == len(target):
-            c = host(count_in_box(layout, rows, scale))
+            if with_level is None:
+                c = host(count_in_box(layout, rows, scale))
+            else:
+                counted, levels = with_level(scale)
+                c = host(counted)
+                if levels is not None:
+                    level = host(levels)
         else:
             index = tensor(searching)
             sub = layout.select(index) if own else layout
             sub_rows = None if rows is None else rows.select(index)
             c = c + 0.0
-            c[searching] = host(count_in_box(sub, sub_rows, scale[index]))
+            if with_level is None:
+                c[searching] = host(count_in_box(sub, sub_rows, scale[index]))
+            else:
+                counted, levels = getattr(sub, "count_and_level")(scale[index])  # noqa: B009
+                c[searching] = host(counted)
+                if levels is not None:
+                    level = level + 0.0
+                    level[searching] = host(levels)
         err = c - target
         miss = abs(err)
         better = active & (miss < best_err)
@@ -315,11 +338,14 @@ def _solve(
         x_prev, y_prev = xp.where(to_lo, x_lo, x_prev), xp.where(to_lo, y_lo, y_prev)
         x_lo, y_lo = xp.where(to_lo, x, x_lo), xp.where(to_lo, y, y_lo)
         x_hi, y_hi = xp.where(to_hi, x, x_hi), xp.where(to_hi, y, y_hi)
+        level_lo = xp.where(to_lo, level, level_lo)
+        level_hi = xp.where(to_hi, level, level_hi)
         has_hi = has_hi | to_hi
         side = xp.where(active, xp.where(below, -1.0, 1.0), side)
         # Within the tolerance; or below the target at max_scale (the layout cannot cover
-        # more); or on a bracket of one step of coverage.
-        stuck = xp.where(has_hi, x_hi - x_lo <= 1e-7 * x_hi, x >= x_max)
+        # more); or on a bracket one step of the staircase wide.
+        one_step = (level_hi - level_lo <= 1.0) | (x_hi - x_lo <= 1e-7 * x_hi)
+        stuck = xp.where(has_hi, one_step, x >= x_max)
         done = done | (miss <= tol) | stuck
         dx = x_lo - x_prev
         secant = xp.where(y_lo > y_prev, (y_target - y_lo) * dx / (y_lo - y_prev), 16.0 * dx)

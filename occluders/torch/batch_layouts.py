@@ -360,14 +360,14 @@ class RectLayout(BatchLayout):
     def at_rows(self, rows: torch.Tensor, shapes_last: bool = False) -> RectSpans:  # noqa: D102
         return RectSpans(layout=self, y=_rows3(rows, shapes_last), last=shapes_last)
 
-    def _bands(self, scale: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """Return the bands between consecutive rectangle edges, each met by fixed rectangles.
+    def _bands(self, x0: torch.Tensor, y0: torch.Tensor, x1: torch.Tensor, y1: torch.Tensor
+               ) -> tuple[torch.Tensor, ...]:  # fmt: skip
+        """Return the bands between consecutive edges of the rectangles ``x0, y0, x1, y1``.
 
         Returns ``edges`` (B, 2N) sorted rows, and ``lo, hi`` (B, 2N - 1, N) float64: the
         column span of each rectangle on the band that starts at ``edges[:, k]`` (empty on
         the bands it does not meet).
         """
-        x0, y0, x1, y1 = self.rects(scale)  # (B, N)
         edges = torch.cat([y0, y1], 1).sort(1).values
         top = edges[:, :-1, None]
         meets = (y0[:, None, :] <= top) & (top < y1[:, None, :])
@@ -382,12 +382,27 @@ class RectLayout(BatchLayout):
         edges (at most ``2N - 1`` of them) and weighted by the band's height, instead of once
         per row of the box.
         """
+        return self.count_and_level(scale)[0]
+
+    def count_and_level(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Return :meth:`cover_in_box` at ``scale``, and where on its staircase that scale is.
+
+        Coverage moves in steps: a side one pixel longer adds one row or column to its
+        rectangle (whose position follows its sides). The level, (B,) float64, is the sum of
+        all sides. Sides never shrink as the scale grows, so two scales whose levels differ
+        by one are one row or column of one rectangle apart, and the controller stops
+        narrowing a bracket that narrow. The exactly sized single rectangle
+        (:class:`occluders.Rectangle`), whose sides are picked for their product, has no
+        level (None).
+        """
+        x0, y0, x1, y1 = self.rects(scale)  # (B, N)
+        w, h = x1 - x0, y1 - y0
+        level = None if self.exact else (w + h).sum(1)
         if self.valid.shape[1] == 1:  # one rectangle, in the box: its area
-            w, h = self.sides(scale)
-            return (w * h)[:, 0]
-        edges, lo, hi = self._bands(scale)
+            return (w * h)[:, 0], level
+        edges, lo, hi = self._bands(x0, y0, x1, y1)
         unions = row_unions(lo.permute(2, 0, 1), hi.permute(2, 0, 1))  # (B, K)
-        return (unions * (edges[:, 1:] - edges[:, :-1])).sum(1)
+        return (unions * (edges[:, 1:] - edges[:, :-1])).sum(1), level
 
     def cover(self, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:  # noqa: D102
         n = self.valid.shape[1]
@@ -402,7 +417,7 @@ class RectLayout(BatchLayout):
             return (rows[:, :, None] & cols[:, None, :]).view(torch.bool)
         # Every row of a band is the same: draw one row per band (a difference array and a
         # running sum over (B, 2N, W) only), and copy each image row from its band's.
-        edges, lo, hi = self._bands(scale)
+        edges, lo, hi = self._bands(*self.rects(scale))
         k = lo.shape[1] + 1  # the bands, and one empty row for the rows outside them all
         ends = torch.cat([lo, hi], 2).clamp(0, width).to(torch.int64)  # (B, K - 1, 2N)
         marks = torch.tensor([[1], [255]], dtype=torch.uint8, device=device).expand(2, n)

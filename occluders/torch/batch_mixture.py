@@ -109,28 +109,41 @@ class MixedLayout:
         """Return (B,) float64: each sample's covered box pixels, counted by its kind."""
         b = scale.shape[0]
         every = torch.ones(b, dtype=torch.bool, device=scale.device)
-        return self.cover_in_box_where(
-            scale, every, torch.empty(b, dtype=torch.float64, device=scale.device)
-        )
+        nothing = torch.empty(b, dtype=torch.float64, device=scale.device)
+        return self.cover_in_box_where(scale, every, nothing, nothing.clone())[0]
 
     def cover_in_box_where(
-        self, scale: torch.Tensor, searching: torch.Tensor, counted: torch.Tensor
-    ) -> torch.Tensor:
-        """Return ``counted`` (B,), each kind with a ``searching`` sample counted again.
+        self,
+        scale: torch.Tensor,
+        searching: torch.Tensor,
+        counted: torch.Tensor,
+        levels: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Return ``counted`` and ``levels`` (B,), each kind with a searching sample counted again.
 
         The controller's step, at ``scale``: a kind is counted whole or not at all, since
         selecting the searching samples of every kind costs more than counting the others
-        again at their unchanged scale.
+        again at their unchanged scale. A kind with a staircase level
+        (:meth:`occluders.torch.batch_layouts.RectLayout.count_and_level`) gives its samples'
+        levels; the others' stay as they were.
         """
-        covered = counted.clone()
+        covered, levels = counted.clone(), levels.clone()
         busy = torch.zeros(len(self.parts), dtype=torch.int64, device=scale.device)
         busy.index_add_(0, self.part_of, searching.to(torch.int64))  # searching, per kind
         for layout, members, rows, n in zip(
             self.parts, self.members, self.rows, busy.tolist(), strict=True
         ):
-            if n:
+            if not n:
+                continue
+            with_level = getattr(layout, "count_and_level", None)
+            if with_level is None:
                 covered[members] = count_in_box(layout, rows, scale[members])
-        return covered
+                continue
+            count, level = with_level(scale[members])
+            covered[members] = count
+            if level is not None:
+                levels[members] = level
+        return covered, levels
 
     def cover(self, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
         """Return the (B, H, W) bool masks, each drawn by its sample's kind."""
