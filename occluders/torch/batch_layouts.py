@@ -300,6 +300,7 @@ class RectLayout(BatchLayout):
     v: torch.Tensor = None  # type: ignore[assignment]
     area: torch.Tensor = None  # type: ignore[assignment]
     ratio: torch.Tensor = None  # type: ignore[assignment]
+    frame: torch.Tensor = None  # type: ignore[assignment]  # (B, 4, 1) box x0, y0, width, height
     exact: bool = False
 
     @classmethod
@@ -338,20 +339,20 @@ class RectLayout(BatchLayout):
             v=u[..., 1],
             area=area,
             ratio=ratio,
+            frame=torch.stack(_box_sizes(boxes), 1)[:, :, None],
             exact=single,
         )
 
     def sides(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Return ``w, h``, (B, N) float64 integer sides of the rectangles at ``scale`` (B,)."""
-        _, _, bw, bh = (t[:, None] for t in _box_sizes(self.boxes))
-        s = scale.to(torch.float64)[:, None]
+        _, _, bw, bh = self.frame.unbind(1)
         # Padding has no area, and neither has any rectangle at a scale of 0 or below.
-        area = self.area * torch.where(s > 0, s * s, 0.0)
-        return _rect_sides(area, self.ratio, bw, bh, self.exact)
+        s = scale.to(torch.float64)[:, None].clamp(min=0.0)
+        return _rect_sides(self.area * (s * s), self.ratio, bw, bh, self.exact)
 
     def rects(self, scale: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Return ``x0, y0, x1, y1``, (B, N) float64 integer pixel bounds at ``scale`` (B,)."""
-        bx0, by0, bw, bh = (t[:, None] for t in _box_sizes(self.boxes))
+        bx0, by0, bw, bh = self.frame.unbind(1)
         w, h = self.sides(scale)
         x0 = bx0 + torch.floor(self.u * (bw - w) + 0.5)
         y0 = by0 + torch.floor(self.v * (bh - h) + 0.5)
