@@ -1,13 +1,14 @@
 """Throughput of occluders.torch.occlude_batch against torchvision's and kornia's RandomErasing.
 
 Batches of 256x256 RGB images (uint8 and float32), the person box covering 80% of each side
-(harness.BOX) in every sample, degree 0.3, on the CPU with one thread and with all threads, or
+(harness.BOX) in every sample, degree 0.3 (or, with ``--degree LO HI``, each sample's drawn
+uniformly from a range, as in training), on the CPU with one thread and with all threads, or
 on a GPU with ``--device cuda``. In the same run, interleaved (pass ``k`` of every row before
 pass ``k + 1`` of any, harness-style), the per-image numpy kinds occlude the same images one
 by one on one thread: the "per core" reference the batched kinds are compared with.
 
     python benchmarks/bench_torch.py [--device cpu] [--batch 64 256] [--repeats 5]
-        [--threads 1 0] [--bank BANK]
+        [--threads 1 0] [--degree 0.3 | --degree LO HI] [--bank BANK]
 
 ``--threads 0`` means all of torch's threads (``torch.get_num_threads()`` at start-up before
 the harness pins it). Peers: ``torchvision.transforms.v2.RandomErasing(p=1)`` called on the
@@ -76,12 +77,14 @@ def _rows(
 
     fns = {}
     out = torch.empty_like(batch)  # the out= rows write every call into this one buffer
+    ranged = len(args.degree) == 2  # a range (lo, hi): each sample draws its own degree
+    degree = tuple(args.degree) if ranged else args.degree[0]
     for name in KINDS:
         fns[f"occlude_batch kind={name}"] = lambda name=name: occlude_batch(
-            batch, boxes, degree=args.degree, kind=name, generator=gen
+            batch, boxes, degree=degree, kind=name, generator=gen
         )
         fns[f"occlude_batch kind={name}, out="] = lambda name=name: occlude_batch(
-            batch, boxes, degree=args.degree, kind=name, generator=gen, out=out
+            batch, boxes, degree=degree, kind=name, generator=gen, out=out
         )
     kinds = {
         "circles": occ.Circles(),
@@ -93,14 +96,15 @@ def _rows(
     if args.bank is not None:
         kinds["objects"] = occ.Objects(args.bank)
         fns["occlude_batch kind=Objects(bank)"] = lambda: occlude_batch(
-            batch, boxes, degree=args.degree, kind=kinds["objects"], generator=gen
+            batch, boxes, degree=degree, kind=kinds["objects"], generator=gen
         )
     rng = np.random.default_rng(args.seed)
     numpy_names = {}
     for name, kind in kinds.items():
         row = numpy_names[name] = f"numpy occ.{type(kind).__name__}, per image, 1 thread"
         fns[row] = lambda kind=kind: [
-            kind(im, BOX, degree=args.degree, rng=rng) for im in np_images
+            kind(im, BOX, degree=float(rng.uniform(*degree)) if ranged else degree, rng=rng)
+            for im in np_images
         ]
     erase = v2.RandomErasing(p=1.0)
     fns["v2.RandomErasing on the batch"] = lambda: erase(batch)
@@ -118,10 +122,14 @@ def main() -> None:
     parser.add_argument("--dtype", nargs="+", default=["uint8", "float32"])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--degree", type=float, default=0.3)
+    parser.add_argument(
+        "--degree", type=float, nargs="+", default=[0.3], help="one degree, or a range LO HI"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--bank", default=None, help="segment bank: adds rows for Objects")
     args = parser.parse_args()
+    if len(args.degree) not in (1, 2):
+        parser.error("--degree takes one degree or a range LO HI")
 
     import kornia
     import torchvision
@@ -135,7 +143,8 @@ def main() -> None:
         + f", {_ALL_THREADS} CPU threads, load average {load_average()}"
     )
     print(
-        f"# 256x256 RGB, box {BOX} in every sample, degree {args.degree}, median of "
+        f"# 256x256 RGB, box {BOX} in every sample, degree "
+        f"{' to '.join(map(str, args.degree))}, median of "
         f"{args.repeats} interleaved passes; images/s = batch size / seconds per batch call"
     )
     print()
