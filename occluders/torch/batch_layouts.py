@@ -361,8 +361,9 @@ class RectLayout(BatchLayout):
     def at_rows(self, rows: torch.Tensor, shapes_last: bool = False) -> RectSpans:  # noqa: D102
         return RectSpans(layout=self, y=_rows3(rows, shapes_last), last=shapes_last)
 
-    def _bands(self, x0: torch.Tensor, y0: torch.Tensor, x1: torch.Tensor, y1: torch.Tensor
-               ) -> tuple[torch.Tensor, ...]:  # fmt: skip
+    def _bands(
+        self, x0: torch.Tensor, y0: torch.Tensor, x1: torch.Tensor, y1: torch.Tensor
+    ) -> tuple[torch.Tensor, ...]:
         """Return the bands between consecutive edges of the rectangles ``x0, y0, x1, y1``.
 
         Returns ``edges`` (B, 2N) sorted rows, and ``lo, hi`` (B, 2N - 1, N) float64: the

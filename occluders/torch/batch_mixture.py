@@ -8,6 +8,7 @@ search then runs once for the whole batch instead of once per kind.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -109,8 +110,8 @@ class MixedLayout:
         """Return (B,) float64: each sample's covered box pixels, counted by its kind."""
         b = scale.shape[0]
         every = torch.ones(b, dtype=torch.bool, device=scale.device)
-        nothing = torch.empty(b, dtype=torch.float64, device=scale.device)
-        return self.cover_in_box_where(scale, every, nothing, nothing.clone())[0]
+        nothing = torch.full((b,), math.nan, dtype=torch.float64, device=scale.device)
+        return self.cover_in_box_where(scale, every, nothing, nothing)[0]
 
     def cover_in_box_where(
         self,
