@@ -331,6 +331,21 @@ def test_a_bracket_one_step_wide_ends_the_search_with_the_same_result(kind, monk
     assert with_levels < len(counts), (with_levels, len(counts))
 
 
+@pytest.mark.parametrize("kind", ["circles", "rectangles", "mixture"])
+def test_boxes_and_degrees_that_require_grad_are_read_as_values(kind):
+    images, boxes, targets = _contract_batch(8, 41)
+    plain = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(2))
+    res = occlude_batch(
+        images,
+        boxes.float().requires_grad_(True),
+        degree=targets.clone().requires_grad_(True),
+        kind=kind,
+        generator=_gen(2),
+    )
+    assert torch.equal(res.masks, plain.masks) and torch.equal(res.degrees, plain.degrees)
+    assert not res.degrees.requires_grad and not res.images.requires_grad
+
+
 def test_a_mixture_is_sized_by_one_search():
     # Every kind of a mixture is searched together: one controller run for the whole batch.
     from occluders.torch import batch

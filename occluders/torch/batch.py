@@ -125,7 +125,9 @@ def clip_boxes(boxes: object, images: torch.Tensor) -> torch.Tensor:
             f"boxes must have shape (B, 4) = ({b}, 4), one x0, y0, x1, y1 per image; "
             f"got {tuple(boxes.shape)}"
         )
-    boxes = boxes.to(device=images.device, dtype=torch.float64)
+    # Boxes are data: nothing downstream is differentiable (a tensor that requires grad is
+    # read as its values).
+    boxes = boxes.detach().to(device=images.device, dtype=torch.float64)
     finite = torch.isfinite(boxes).all(1)
     r = torch.floor(boxes + 0.5)
     clipped = torch.stack(
@@ -177,7 +179,7 @@ def _targets(
                 f"degree as a tensor must be a scalar or have shape (B,) = ({b},) of real "
                 f"numbers; got shape {tuple(degree.shape)} and dtype {degree.dtype}"
             )
-        t = degree.to(device=device, dtype=torch.float64)
+        t = degree.detach().to(device=device, dtype=torch.float64)
         if not bool(((t >= 0) & (t <= 1)).all()):
             raise ValueError("degree values must be in [0, 1]")
         return t

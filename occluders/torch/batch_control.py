@@ -248,7 +248,7 @@ def _solve(
     # it runs in numpy on the tensors' memory (no copies), where such an operation costs
     # about a microsecond, not torch's several; on a GPU it stays on the device.
     def host(t: torch.Tensor | float) -> Any:
-        return t.numpy() if xp is np and isinstance(t, torch.Tensor) else t
+        return t.detach().numpy() if xp is np and isinstance(t, torch.Tensor) else t
 
     def tensor(a: Any) -> torch.Tensor:
         return torch.from_numpy(np.ascontiguousarray(a)) if xp is np else a
