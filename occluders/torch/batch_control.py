@@ -95,6 +95,21 @@ def count_in_box(layout: Sizable, rows: BoxRows | None, scale: torch.Tensor) -> 
     return union_length(lo, hi)
 
 
+def count_and_level(
+    layout: Sizable, rows: BoxRows | None, scale: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Return :func:`count_in_box`, and the staircase level of each count (None if unknown).
+
+    A layout whose coverage moves in steps may give each count a level
+    (:meth:`occluders.torch.batch_layouts.RectLayout.count_and_level`); two counts whose
+    levels differ by one are one row or column apart.
+    """
+    own = getattr(layout, "count_and_level", None)
+    if own is None:
+        return count_in_box(layout, rows, scale), None
+    return own(scale)
+
+
 def rasterise(layout: Sizable, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """Return the (B, H, W) bool masks of the layout at ``scale`` (B,) over whole images."""
     return layout.cover(scale, height, width)
@@ -267,7 +282,6 @@ def _solve(
     target_t, target = target, host(target)
     own = getattr(layout, "cover_in_box", None) is not None
     by_kind = getattr(layout, "cover_in_box_where", None)
-    with_level = getattr(layout, "count_and_level", None)
     rows = BoxRows.of(layout) if isinstance(layout, BatchLayout) and not own else None
     inv_p = 1.0 / p
     inv_nominal = 1.0 / nominal
@@ -303,26 +317,20 @@ def _solve(
             counted, levels = by_kind(scale, tensor(active), tensor(c), tensor(level))
             c, level = host(counted), host(levels)
         elif len(searching) == len(target):
-            if with_level is None:
-                c = host(count_in_box(layout, rows, scale))
-            else:
-                counted, levels = with_level(scale)
-                c = host(counted)
-                if levels is not None:
-                    level = host(levels)
+            counted, levels = count_and_level(layout, rows, scale)
+            c = host(counted)
+            if levels is not None:
+                level = host(levels)
         else:
             index = tensor(searching)
             sub = layout.select(index) if own else layout
             sub_rows = None if rows is None else rows.select(index)
+            counted, levels = count_and_level(sub, sub_rows, scale[index])
             c = c + 0.0
-            if with_level is None:
-                c[searching] = host(count_in_box(sub, sub_rows, scale[index]))
-            else:
-                counted, levels = getattr(sub, "count_and_level")(scale[index])  # noqa: B009
-                c[searching] = host(counted)
-                if levels is not None:
-                    level = level + 0.0
-                    level[searching] = host(levels)
+            c[searching] = host(counted)
+            if levels is not None:
+                level = level + 0.0
+                level[searching] = host(levels)
         err = c - target
         miss = abs(err)
         better = active & (miss < best_err)

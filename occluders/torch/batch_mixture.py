@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .batch_control import BoxRows, count_in_box
+from .batch_control import BoxRows, count_and_level
 from .batch_layouts import BatchLayout
 
 
@@ -136,11 +136,7 @@ class MixedLayout:
         ):
             if not n:
                 continue
-            with_level = getattr(layout, "count_and_level", None)
-            if with_level is None:
-                covered[members] = count_in_box(layout, rows, scale[members])
-                continue
-            count, level = with_level(scale[members])
+            count, level = count_and_level(layout, rows, scale[members])
             covered[members] = count
             if level is not None:
                 levels[members] = level
