@@ -554,6 +554,53 @@ def test_objects_colours_channels_and_bgr(tmp_path):
     assert gray.images.dtype == torch.float32 and torch.all((v > 0.14) & (v <= 0.3))
 
 
+def test_objects_are_resampled_per_footprint_class_with_the_same_result(bank_path, monkeypatch):
+    """Grouping a slot's segments by footprint size changes the work, not a pixel."""
+    import torch.nn.functional as F
+
+    from occluders.torch import batch_objects
+
+    sampled = []
+    grid_sample = F.grid_sample
+
+    def counting(tiles, grid, **kw):
+        sampled.append(grid.shape[0] * grid.shape[1] * grid.shape[2])
+        return grid_sample(tiles, grid, **kw)
+
+    monkeypatch.setattr(batch_objects.F, "grid_sample", counting)
+    kind = occ.Objects(bank_path)
+    images, boxes, targets = _contract_batch(40, 45, h=120, w=140)
+    runs = {}
+    default = batch_objects.FOOTPRINT_RATIO
+    for ratio in (default, 1.05, 1e300):  # the default, many classes, one class per slot
+        monkeypatch.setattr(batch_objects, "FOOTPRINT_RATIO", ratio)
+        sampled.clear()
+        for dtype in (torch.uint8, torch.float32):
+            batch = images if dtype == torch.uint8 else images.float() / 255
+            res = occlude_batch(batch, boxes, degree=targets, kind=kind, generator=_gen(45))
+            runs.setdefault(ratio, []).append(res)
+        runs[ratio].append(sum(sampled))
+    for ratio in (1.05, 1e300):
+        for a, b in zip(runs[default][:2], runs[ratio][:2], strict=True):
+            assert torch.equal(a.masks, b.masks) and torch.equal(a.images, b.images)
+            assert torch.equal(a.degrees, b.degrees)
+    # One crop per slot for the whole batch resamples every segment over the largest one's
+    # footprint: several times the pixels.
+    assert runs[default][2] < 0.6 * runs[1e300][2]
+    assert runs[1.05][2] <= runs[default][2]
+
+
+@pytest.mark.parametrize("dtype", [torch.uint8, torch.float32])
+def test_a_channels_last_batch_is_occluded_as_the_contiguous_one(bank_path, dtype):
+    images, boxes, _ = _contract_batch(10, 46, h=90, w=100)
+    images = images if dtype == torch.uint8 else images.float() / 255
+    strided = images.contiguous(memory_format=torch.channels_last)
+    for kind in ("circles", "mixture", occ.Objects(bank_path)):
+        a = occlude_batch(images, boxes, degree=0.3, kind=kind, generator=_gen(46))
+        b = occlude_batch(strided, boxes, degree=0.3, kind=kind, generator=_gen(46))
+        assert torch.equal(a.images, b.images) and torch.equal(a.masks, b.masks)
+
+
 def test_the_atlas_is_uploaded_once_per_bank_and_device(bank_path):
     from occluders.torch.batch_objects import atlas
 

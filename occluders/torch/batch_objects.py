@@ -1,17 +1,20 @@
 """Object segments on the device: :class:`occluders.Objects` for :func:`occlude_batch`.
 
 A bank's segments are uploaded once per bank and device into an *atlas*: one
-``(S, 4, T, T)`` uint8 tensor holding every segment's premultiplied RGBA pixels at the top-left of a
-``T x T`` tile (:data:`ATLAS_SIDE`; larger segments are reduced by area averaging to fit, which
-keeps their shape but limits their detail when pasted large). A batch's layouts are drawn with
-the distributions of :meth:`occluders.Objects.layout` (count, relative sizes, anchor positions
-uniform in the box, flips, picks with replacement); at a scale, each segment slot of every
-sample is resampled into the image with one :func:`torch.nn.functional.grid_sample` call
-(bilinear, zero outside the segment), a pixel being covered where the resampled opacity is at
-least 0.5; the pasted colours are alpha-blended from the same samples (premultiplied, so no
-colour bleeds in from transparent pixels), later segments on top. Unlike the numpy kind,
-segments shrunk by more than 2x are resampled without an area-averaged reduction first, and
-fine-tuning adds part of the next scale's pixels rather than tilting a segment.
+``(S, 4, T, T)`` uint8 tensor holding every segment's premultiplied RGBA pixels at the top-left
+of a ``T x T`` tile (:data:`ATLAS_SIDE`; larger segments are reduced by area averaging to fit,
+which keeps their shape but limits their detail when pasted large). A batch's layouts are drawn
+with the distributions of :meth:`occluders.Objects.layout` (count, relative sizes, anchor
+positions uniform in the box, flips, picks with replacement). At a scale, each segment slot of
+every sample is resampled into the image with :func:`torch.nn.functional.grid_sample`
+(bilinear, zero outside the segment), one call per slot and footprint size class: a segment is
+resampled over a crop shared only with segments whose footprints have about its area (within
+:data:`FOOTPRINT_RATIO`), and padding slots not at all. A pixel is covered where the resampled
+opacity is at least 0.5; the pasted colours are alpha-blended from the same samples
+(premultiplied, so no colour bleeds in from transparent pixels), later segments on top. Unlike
+the numpy kind, segments shrunk by more than 2x are resampled without an area-averaged
+reduction first, and fine-tuning adds part of the next scale's pixels rather than tilting a
+segment.
 """
 
 from __future__ import annotations
@@ -30,6 +33,9 @@ from .batch_layouts import BatchLayout, _box_sizes, _draw_counts, _uniform
 
 ATLAS_SIDE = 160
 """Side in pixels of each segment's tile in the device atlas."""
+
+FOOTPRINT_RATIO = 1.4
+"""Segments of one slot are resampled together if their footprints' areas differ by less."""
 
 
 @dataclass(frozen=True)
@@ -159,42 +165,48 @@ class ObjectLayout(BatchLayout):
         return type(self)(atlas=self.atlas, **fields)
 
     def _sample(
-        self, j: int, scale: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, h: int, w: int,
-        alpha_only: bool,
+        self, j: int, members: torch.Tensor, scale: torch.Tensor, x0: torch.Tensor,
+        y0: torch.Tensor, h: int, w: int, alpha_only: bool,
     ) -> torch.Tensor:  # fmt: skip
-        """Resample slot ``j`` of every sample over windows ``(x0, y0)`` of ``h x w`` pixels.
+        """Resample slot ``j`` of the samples ``members`` over windows ``(x0, y0)`` of ``h x w``.
 
-        Returns ``(B, 1, h, w)`` opacity (``alpha_only``) or ``(B, 4, h, w)`` premultiplied
-        RGBA, float32 in 0..255, zero outside the segment and for padding slots or a scale of 0.
+        ``x0, y0`` are the members' window origins. Returns ``(M, 1, h, w)`` opacity
+        (``alpha_only``) or ``(M, 4, h, w)`` premultiplied RGBA, float32 in 0..255, zero
+        outside the segment. Each output pixel depends only on its own sample and position,
+        not on the window or on the other members.
         """
         device = scale.device
-        k = (self.factor[:, j] * scale.double()).clamp(min=1e-12)
-        r = self.atlas.ratios[self.picks[:, j]]
+        picks = self.picks[members, j]
+        k = (self.factor[members, j] * scale[members].double()).clamp(min=1e-12)
+        r = self.atlas.ratios[picks]
         side = self.atlas.tiles.shape[-1]
-        sign = torch.where(self.flip[:, j], -1.0, 1.0)
+        sign = torch.where(self.flip[members, j], -1.0, 1.0)
         px = x0[:, None] + torch.arange(w, device=device, dtype=torch.float64)[None, :] + 0.5
         py = y0[:, None] + torch.arange(h, device=device, dtype=torch.float64)[None, :] + 0.5
         # Image point -> stored segment point (about the anchor) -> tile -> grid_sample's [-1, 1].
-        qx = self.ax[:, j, None] + sign[:, None] * (px - self.cx[:, j, None]) / k[:, None]
-        qy = self.ay[:, j, None] + (py - self.cy[:, j, None]) / k[:, None]
+        cx, cy = self.cx[members, j, None], self.cy[members, j, None]
+        qx = self.ax[members, j, None] + sign[:, None] * (px - cx) / k[:, None]
+        qy = self.ay[members, j, None] + (py - cy) / k[:, None]
         gx = (2.0 * qx * r[:, 0:1] / side - 1.0).float()
         gy = (2.0 * qy * r[:, 1:2] / side - 1.0).float()
         grid = torch.stack(torch.broadcast_tensors(gx[:, None, :], gy[:, :, None]), -1)
-        if alpha_only:
-            tiles = self.atlas.alpha[self.picks[:, j]]
-        else:
-            tiles = self.atlas.tiles[self.picks[:, j]].float()
-        out = F.grid_sample(tiles, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
-        keep = (self.valid[:, j] & (scale > 0)).to(out.dtype)
-        return out * keep[:, None, None, None]
+        tiles = self.atlas.alpha[picks] if alpha_only else self.atlas.tiles[picks].float()
+        return F.grid_sample(
+            tiles, grid, mode="bilinear", padding_mode="zeros", align_corners=False
+        )
 
-    def _footprint(
+    def _groups(
         self, j: int, scale: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, h: int, w: int
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, int, int]:
-        """Where slot ``j`` can be nonzero inside windows ``(x0, y0, h, w)``.
+    ) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor, int, int]]:
+        """Where slot ``j`` can be nonzero inside windows ``(x0, y0, h, w)``, in size classes.
 
-        Returns per-sample crop origins (window-relative, int64, and absolute, float64) and
-        one crop size for the batch: resampling outside the crop gives zeros anyway.
+        Samples whose slot ``j`` is padding, or at a scale of 0, are left out. The others are
+        grouped by the area of their footprint (the segment's extent plus the reach of
+        bilinear sampling, clipped to the window), each class within a factor of
+        :data:`FOOTPRINT_RATIO` of the largest: one crop size per class, so a small segment
+        is not resampled over the largest segment's footprint. Returns per class the member
+        samples, their crop origins (absolute, float64) and the crop's height and width;
+        resampling outside the crop gives zeros anyway.
         """
         k = self.factor[:, j] * scale.double()
         r = self.atlas.ratios[self.picks[:, j]].amin(1)
@@ -209,39 +221,63 @@ class ObjectLayout(BatchLayout):
         fx0, fx1 = torch.maximum(fx0, x0), torch.minimum(fx1, x0 + w)
         fy0, fy1 = torch.maximum(fy0, y0), torch.minimum(fy1, y0 + h)
         live = self.valid[:, j] & (scale > 0)
-        cw = int(torch.where(live, fx1 - fx0, 0.0).clamp(0, w).max())
-        ch = int(torch.where(live, fy1 - fy0, 0.0).clamp(0, h).max())
-        ox = torch.minimum(fx0, x0 + w - cw).clamp(min=0) if cw else x0
-        oy = torch.minimum(fy0, y0 + h - ch).clamp(min=0) if ch else y0
-        ox, oy = torch.maximum(ox, x0), torch.maximum(oy, y0)
-        return (ox - x0).long(), (oy - y0).long(), ox, oy, ch, cw
+        fw = torch.where(live, fx1 - fx0, 0.0).clamp(0, w)
+        fh = torch.where(live, fy1 - fy0, 0.0).clamp(0, h)
+        # The classes are picked on the host: one transfer per slot.
+        sizes = torch.stack([fw, fh]).cpu().numpy()
+        area = sizes[0] * sizes[1]
+        present = np.flatnonzero(area > 0)
+        if present.size == 0:
+            return []
+        steps = np.floor(np.log(area.max() / area[present]) / np.log(FOOTPRINT_RATIO))
+        groups = []
+        for step in np.unique(steps):
+            mine = present[steps == step]
+            cw, ch = (int(v) for v in sizes[:, mine].max(1))
+            members = torch.from_numpy(mine).to(scale.device)
+            gx0, gy0 = x0[members], y0[members]
+            # The crop holds the footprint and stays in the window.
+            ox = torch.maximum(torch.minimum(fx0[members], gx0 + w - cw).clamp(min=0), gx0)
+            oy = torch.maximum(torch.minimum(fy0[members], gy0 + h - ch).clamp(min=0), gy0)
+            groups.append((members, ox, oy, ch, cw))
+        return groups
 
     def _crops(
         self, j: int, scale: torch.Tensor, x0: torch.Tensor, y0: torch.Tensor, h: int, w: int,
-        alpha_only: bool,
-    ) -> tuple[torch.Tensor, torch.Tensor] | None:  # fmt: skip
-        """Slot ``j`` resampled over its crop, and the crop's pixels' flat window indices."""
-        rx, ry, ox, oy, ch, cw = self._footprint(j, scale, x0, y0, h, w)
-        if ch == 0 or cw == 0:
-            return None
+        channels: int | None = None,
+    ) -> list[tuple[torch.Tensor, torch.Tensor]]:  # fmt: skip
+        """Slot ``j`` resampled over its crops, each with its pixels' flat indices.
+
+        With ``channels`` None, the opacity ``(M, 1, h, w)`` and indices into the windows'
+        flattened pixels ``(B, h, w)``; with ``channels = C``, the premultiplied RGBA and, for
+        each of the C channels, indices into flattened ``(B, C, h, w)`` images, laid out
+        ``(M, C, h, w)``.
+        """
         device = scale.device
-        b = scale.shape[0]
-        rows = ry[:, None, None] + torch.arange(ch, device=device)[None, :, None]
-        cols = rx[:, None, None] + torch.arange(cw, device=device)[None, None, :]
-        base = torch.arange(b, device=device)[:, None, None] * (h * w)
-        index = (base + rows * w + cols).reshape(-1)  # into the windows' flattened pixels
-        return index, self._sample(j, scale, ox, oy, ch, cw, alpha_only)
+        planes = 1 if channels is None else channels
+        crops = []
+        for members, ox, oy, ch, cw in self._groups(j, scale, x0, y0, h, w):
+            ry, rx = (oy - y0[members]).long(), (ox - x0[members]).long()  # window-relative
+            rows = ry[:, None, None, None] + torch.arange(ch, device=device)[None, None, :, None]
+            cols = rx[:, None, None, None] + torch.arange(cw, device=device)[None, None, None, :]
+            plane = members[:, None, None, None] * planes
+            plane = plane + torch.arange(planes, device=device)[None, :, None, None]
+            index = (plane * (h * w) + rows * w + cols).reshape(-1)
+            rgba = self._sample(j, members, scale, ox, oy, ch, cw, channels is None)
+            crops.append((index, rgba))
+        return crops
 
     def _covered(self, scale: torch.Tensor, x0, y0, h: int, w: int) -> torch.Tensor:
-        covered = torch.zeros((scale.shape[0], h, w), dtype=torch.bool, device=scale.device)
-        for j in range(self.valid.shape[1]):  # the slots; every sample at once
-            crop = self._crops(j, scale, x0, y0, h, w, True)
-            if crop is not None:
-                index, alpha = crop
-                flat = covered.view(-1)
-                hit = flat.index_select(0, index) | (alpha.reshape(-1) >= OPAQUE - 0.5)
-                flat.index_copy_(0, index, hit)
-        return covered
+        # The number of segments over each pixel, by a scatter-add: on the CPU it costs less
+        # than reading, or-ing and writing back bools.
+        slots = self.valid.shape[1]
+        dtype = torch.uint8 if slots < 256 else torch.int32
+        depth = torch.zeros((scale.shape[0], h, w), dtype=dtype, device=scale.device)
+        flat = depth.view(-1)
+        for j in range(slots):  # every sample at once
+            for index, alpha in self._crops(j, scale, x0, y0, h, w):
+                flat.scatter_add_(0, index, (alpha.reshape(-1) >= OPAQUE - 0.5).to(dtype))
+        return depth.bool() if slots >= 256 else depth.clamp_(max=1).view(torch.bool)
 
     def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
         """Return (B,) int64: the box pixels whose opacity at ``scale`` is at least 0.5."""
@@ -265,24 +301,26 @@ class ObjectLayout(BatchLayout):
         zero = torch.zeros_like(self.boxes[:, 0])
         work = torch.float64 if images.dtype == torch.float64 else torch.float32
         top = 255.0 if images.dtype == torch.uint8 else 1.0
-        out = images.to(work).permute(0, 2, 3, 1).contiguous()  # (B, H, W, C): a new tensor
+        # (B, C, H, W), a new contiguous tensor: blended in place, rounded once at the end
+        out = images.to(work, memory_format=torch.contiguous_format, copy=True)
         for j in range(self.valid.shape[1]):
-            crop = self._crops(j, scale, zero, zero, h, w, False)
-            if crop is None:
-                continue
-            index, rgba = crop
-            rgba = rgba.to(work)
-            alpha = rgba[:, 3:4]
-            rgb = rgba[:, :3].flip(1) if bgr else rgba[:, :3]
-            colour = _to_channels(rgb, alpha, c) * (top / 255.0)  # premultiplied
-            pixels = out.view(-1, c)
-            keep = (1.0 - alpha / 255.0).permute(0, 2, 3, 1).reshape(-1, 1)
-            mixed = pixels.index_select(0, index) * keep + colour.permute(0, 2, 3, 1).reshape(-1, c)
-            pixels.index_copy_(0, index, mixed)
-        out = out.permute(0, 3, 1, 2)
+            for index, rgba in self._crops(j, scale, zero, zero, h, w, c):
+                _blend(out, index, rgba.to(work), c, top, bgr)
         if images.dtype == torch.uint8:
-            out = torch.floor(out + 0.5)
-        return out.to(images.dtype).contiguous()
+            out.add_(0.5).floor_()
+        return out.to(images.dtype)
+
+
+def _blend(
+    out: torch.Tensor, index: torch.Tensor, rgba: torch.Tensor, c: int, top: float, bgr: bool
+) -> None:
+    """Blend premultiplied ``rgba`` (M, 4, h, w) into ``out`` at ``index`` (M, C, h, w)."""
+    alpha = rgba[:, 3:4]
+    rgb = rgba[:, :3].flip(1) if bgr else rgba[:, :3]
+    colour = _to_channels(rgb, alpha, c) * (top / 255.0)  # premultiplied
+    flat = out.view(-1)
+    pixels = flat.index_select(0, index).view(colour.shape)
+    flat.index_copy_(0, index, (pixels * (1.0 - alpha / 255.0) + colour).reshape(-1))
 
 
 def _to_channels(rgb: torch.Tensor, alpha: torch.Tensor, channels: int) -> torch.Tensor:
