@@ -269,15 +269,14 @@ class ObjectLayout(BatchLayout):
 
     def _covered(self, scale: torch.Tensor, x0, y0, h: int, w: int) -> torch.Tensor:
         # The number of segments over each pixel, by a scatter-add: on the CPU it costs less
-        # than reading, or-ing and writing back bools.
-        slots = self.valid.shape[1]
-        dtype = torch.uint8 if slots < 256 else torch.int32
-        depth = torch.zeros((scale.shape[0], h, w), dtype=dtype, device=scale.device)
+        # than reading, or-ing and writing back bools. uint8 holds it: Objects.MAX_COUNT
+        # (100) caps the slots.
+        depth = torch.zeros((scale.shape[0], h, w), dtype=torch.uint8, device=scale.device)
         flat = depth.view(-1)
-        for j in range(slots):  # every sample at once
+        for j in range(self.valid.shape[1]):  # every sample at once
             for index, alpha in self._crops(j, scale, x0, y0, h, w):
-                flat.scatter_add_(0, index, (alpha.reshape(-1) >= OPAQUE - 0.5).to(dtype))
-        return depth.bool() if slots >= 256 else depth.clamp_(max=1).view(torch.bool)
+                flat.scatter_add_(0, index, (alpha.reshape(-1) >= OPAQUE - 0.5).view(torch.uint8))
+        return depth.clamp_(max=1).view(torch.bool)
 
     def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
         """Return (B,) int64: the box pixels whose opacity at ``scale`` is at least 0.5."""
