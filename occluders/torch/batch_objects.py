@@ -237,8 +237,8 @@ class ObjectLayout(BatchLayout):
             members = torch.from_numpy(mine).to(scale.device)
             gx0, gy0 = x0[members], y0[members]
             # The crop holds the footprint and stays in the window.
-            ox = torch.maximum(torch.minimum(fx0[members], gx0 + w - cw).clamp(min=0), gx0)
-            oy = torch.maximum(torch.minimum(fy0[members], gy0 + h - ch).clamp(min=0), gy0)
+            ox = torch.maximum(torch.minimum(fx0[members], gx0 + w - cw), gx0)
+            oy = torch.maximum(torch.minimum(fy0[members], gy0 + h - ch), gy0)
             groups.append((members, ox, oy, ch, cw))
         return groups
 
@@ -304,19 +304,19 @@ class ObjectLayout(BatchLayout):
         out = images.to(work, memory_format=torch.contiguous_format, copy=True)
         for j in range(self.valid.shape[1]):
             for index, rgba in self._crops(j, scale, zero, zero, h, w, c):
-                _blend(out, index, rgba.to(work), c, top, bgr)
+                _blend(out, index, rgba.to(work), top, bgr)
         if images.dtype == torch.uint8:
             out.add_(0.5).floor_()
         return out.to(images.dtype)
 
 
 def _blend(
-    out: torch.Tensor, index: torch.Tensor, rgba: torch.Tensor, c: int, top: float, bgr: bool
+    out: torch.Tensor, index: torch.Tensor, rgba: torch.Tensor, top: float, bgr: bool
 ) -> None:
     """Blend premultiplied ``rgba`` (M, 4, h, w) into ``out`` at ``index`` (M, C, h, w)."""
     alpha = rgba[:, 3:4]
     rgb = rgba[:, :3].flip(1) if bgr else rgba[:, :3]
-    colour = _to_channels(rgb, alpha, c) * (top / 255.0)  # premultiplied
+    colour = _to_channels(rgb, alpha, out.shape[1]) * (top / 255.0)  # premultiplied
     flat = out.view(-1)
     pixels = flat.index_select(0, index).view(colour.shape)
     flat.index_copy_(0, index, (pixels * (1.0 - alpha / 255.0) + colour).reshape(-1))
