@@ -25,15 +25,30 @@ from .occlusion import (
 from .shapes import GEOMETRIC_KINDS
 
 
-def _as_occluder(kind: Occluder | Mixture | str, name: str) -> Occluder | Mixture:
-    if isinstance(kind, str):
-        return make_occluder(kind)
-    if not isinstance(kind, Occluder | Mixture):
-        raise TypeError(
-            f"{name} must be an occluder (e.g. occluders.Circles()), a Mixture or a kind name; "
-            f"got {type(kind).__name__}"
+def from_kind_names(kind: str | Sequence[str], name: str) -> Occluder | Mixture:
+    """Return :func:`build_occluder` of ``kind`` for an argument ``name`` that takes no bank.
+
+    Kind names then mean what they mean everywhere (``"mixture"`` the geometric kinds, a list a
+    uniform mixture); ``"objects"`` needs its bank, so it is refused with what to pass instead.
+    """
+    if "objects" in _kind_names(kind):
+        raise ValueError(
+            f"{name}={kind!r}: the 'objects' kind needs a segment bank; pass "
+            f"occluders.Objects(bank) instead of its name"
         )
-    return kind
+    return build_occluder(kind)
+
+
+def _as_occluder(kind: Occluder | Mixture | str | Sequence[str], name: str) -> Occluder | Mixture:
+    if isinstance(kind, Occluder | Mixture):
+        return kind
+    # A name is a sequence of strings too.
+    if isinstance(kind, Sequence) and kind and all(isinstance(k, str) for k in kind):
+        return from_kind_names(kind, name)
+    raise TypeError(
+        f"{name} must be an occluder (e.g. occluders.Circles()), a Mixture, a kind name or a "
+        f"list of kind names; got {kind!r}"
+    )
 
 
 class Mixture:
@@ -123,8 +138,10 @@ class RandomOcclusion:
 
     Parameters
     ----------
-    occluder : Occluder, Mixture or str
-        What to apply (a kind name is constructed with its defaults).
+    occluder : Occluder, Mixture, str or sequence of str
+        What to apply. Kind names are built with their defaults by :func:`build_occluder`, as
+        in the albumentations and torchvision ``Occlude``: ``"mixture"`` is the geometric
+        kinds, a list of names a uniform mixture of them.
     degree : float, (float, float) or callable
         A fixed degree, a range ``(lo, hi)`` drawn uniformly, or ``f(rng) -> float``.
         Default (0.0, 0.7), the range the paper studies.
@@ -142,7 +159,7 @@ class RandomOcclusion:
 
     def __init__(
         self,
-        occluder: Occluder | Mixture | str,
+        occluder: Occluder | Mixture | str | Sequence[str],
         degree: DegreeSpec = (0.0, 0.7),
         p: float = 0.5,
     ) -> None:

@@ -54,6 +54,19 @@ def test_mixture_errors(kwargs, error, match):
         occ.Mixture(**kwargs)
 
 
+def test_kind_names_mean_what_they_mean_everywhere(photo):
+    # As occluders.build_occluder builds them for the albumentations and torchvision Occlude.
+    mixed = occ.RandomOcclusion("mixture", degree=0.3, p=1.0).occluder
+    assert isinstance(mixed, occ.Mixture)
+    assert [k.name for k in mixed.kinds] == list(occ.GEOMETRIC_KINDS)
+    listed = occ.RandomOcclusion(["circles", "bars"], degree=0.3, p=1.0)
+    assert [k.name for k in listed.occluder.kinds] == ["circles", "bars"]
+    res = listed(photo, BOX, rng=0)
+    assert res.kind in {"circles", "bars"} and abs(res.degree - 0.3) <= 0.005
+    inner = occ.Mixture(["mixture"]).kinds[0]
+    assert [k.name for k in inner.kinds] == list(occ.GEOMETRIC_KINDS)
+
+
 def test_policy_probability(photo):
     policy = occ.RandomOcclusion(occ.Circles(), degree=(0.2, 0.4), p=0.5)
     results = [policy(photo, BOX, rng=s) for s in range(400)]
@@ -112,6 +125,9 @@ def test_policy_is_deterministic_and_validates_even_when_skipping(photo):
         ({"degree": (0.1, 0.2, 0.3)}, TypeError, "degree must be a number, a pair"),
         ({"degree": "0.3"}, TypeError, "degree must be a number, a pair"),
         ({"occluder": 5}, TypeError, "occluder must be an occluder"),
+        ({"occluder": "squares"}, ValueError, "unknown occluder kind 'squares'"),
+        ({"occluder": "objects"}, ValueError, r"^occluder='objects': .*bank.*Objects\(bank\)"),
+        ({"occluder": ["circles", 3]}, TypeError, "kind names"),
     ],
 )
 def test_policy_errors(kwargs, error, match):

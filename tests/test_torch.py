@@ -81,6 +81,14 @@ def _masks(loader):
 # -- the wrapper ------------------------------------------------------------------------------
 
 
+def test_a_kind_name_is_wrapped_in_the_papers_policy():
+    ds = OccludedDataset(Items(16), "mixture", seed=0)
+    assert isinstance(ds.occlusion, occ.RandomOcclusion) and ds.occlusion.p == 0.5
+    assert [k.name for k in ds.occlusion.occluder.kinds] == list(occ.GEOMETRIC_KINDS)
+    degrees = np.array([ds[i]["occlusion_degree"] for i in range(16)])
+    assert 0 < np.count_nonzero(degrees) < 16 and degrees.max() <= 0.7 + occ.DEFAULT_TOLERANCE
+
+
 def test_dict_items_are_occluded_in_their_box():
     items = Items(3)
     ds = OccludedDataset(items, occ.RandomOcclusion("circles", degree=0.4, p=1.0), seed=0)

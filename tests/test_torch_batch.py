@@ -406,6 +406,7 @@ def test_mixture_weights_are_followed():
         ({"degree": "half"}, TypeError, "degree must be"),
         ({"kind": "blobs"}, ValueError, "unknown occluder kind"),
         ({"kind": 3}, TypeError, "kind must be a kind name"),
+        ({"kind": "objects"}, ValueError, r"^kind='objects': .*segment bank.*Objects\(bank\)"),
         ({"generator": 0}, TypeError, "generator must be a torch.Generator"),
         ({"out": np.zeros((1, 3, 8, 8))}, TypeError, "out must be a torch.Tensor"),
         ({"out": torch.zeros(1, 3, 8, 9)}, ValueError, "out must match the images"),
@@ -428,6 +429,21 @@ def test_out_receives_the_same_result(kind):
     res = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(8), out=out)
     assert res.images is out
     assert torch.equal(out, fresh.images) and torch.equal(res.masks, fresh.masks)
+
+
+@pytest.mark.parametrize(
+    "kind", ["circles", "rectangle", occ.Rectangles(tolerance=0.0), "bars", "mixture"]
+)
+def test_autocast_leaves_the_result_and_the_degrees_exact(kind):
+    # Under autocast, torch runs matrix products in bfloat16: the counts must not be.
+    images, boxes, targets = _contract_batch(12, 9, h=400, w=600)
+    boxes[:, 2:] = torch.minimum(boxes[:, :2] + 300, torch.tensor([600.0, 400.0]))
+    plain = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(9))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        res = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(9))
+    assert torch.equal(res.masks, plain.masks) and torch.equal(res.images, plain.images)
+    assert torch.equal(res.degrees, plain.degrees)
+    np.testing.assert_allclose(res.degrees.numpy(), _box_degrees(res), rtol=0, atol=1e-7)
 
 
 def test_out_may_not_share_storage_with_the_images():
@@ -599,6 +615,17 @@ def test_a_channels_last_batch_is_occluded_as_the_contiguous_one(bank_path, dtyp
         a = occlude_batch(images, boxes, degree=0.3, kind=kind, generator=_gen(46))
         b = occlude_batch(strided, boxes, degree=0.3, kind=kind, generator=_gen(46))
         assert torch.equal(a.images, b.images) and torch.equal(a.masks, b.masks)
+
+
+def test_objects_under_autocast_give_the_same_result(bank_path):
+    images, boxes, targets = _contract_batch(12, 11, h=400, w=600)
+    boxes[:, 2:] = torch.minimum(boxes[:, :2] + 300, torch.tensor([600.0, 400.0]))
+    kind = occ.Objects(bank_path)
+    plain = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(11))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        res = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(11))
+    assert torch.equal(res.masks, plain.masks) and torch.equal(res.images, plain.images)
+    np.testing.assert_allclose(res.degrees.numpy(), _box_degrees(res), rtol=0, atol=1e-7)
 
 
 def test_the_atlas_is_uploaded_once_per_bank_and_device(bank_path):

@@ -423,6 +423,8 @@ def test_pickles_and_repr():
         ({"p": -0.1}, ValueError, "p must be in"),
         ({"kind": "blobs"}, ValueError, "unknown occluder kind 'blobs'"),
         ({"kind": "objects"}, ValueError, "needs a segment bank"),
+        ({"kind": 3}, TypeError, "kind must be a kind name"),
+        ({"kind": ["circles", 3]}, TypeError, "kind must be a kind name"),
         ({"visibility": 3}, TypeError, "visibility must be a sample key"),
         ({"occluded_value": "1"}, TypeError, "occluded_value must be a number"),
         ({"fill_mask": [1]}, TypeError, "fill_mask must be a number"),

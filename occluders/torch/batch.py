@@ -10,6 +10,7 @@ and sizes all samples' layouts together with the batched degree controller
 
 from __future__ import annotations
 
+import contextlib
 import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -25,8 +26,8 @@ except ImportError as e:  # pragma: no cover - exercised in a subprocess test
 
 from ..fill import Constant, Fill, Mean, Noise, RandomColour
 from ..objects import Objects
-from ..occluder import Occluder, make_occluder
-from ..policy import Mixture, build_occluder
+from ..occluder import Occluder
+from ..policy import Mixture, from_kind_names
 from ..shapes import GEOMETRIC_KINDS
 from .batch_control import BatchSolution, solve
 from .batch_layouts import LAYOUTS, BatchLayout
@@ -217,7 +218,7 @@ def _check_generator(generator: object, device: torch.device) -> torch.Generator
 
 def _as_kind(kind: object) -> Occluder | Mixture:
     if isinstance(kind, str):
-        return build_occluder(kind) if kind == "mixture" else make_occluder(kind)
+        return from_kind_names(kind, "kind")
     if isinstance(kind, Occluder | Mixture):
         return kind
     raise TypeError(
@@ -423,6 +424,28 @@ def occlude_batch(
     True
     """
     images = _check_images(images)
+    # Counts and blends are products of exact values in float32 (a mask's 0/1 pixels times a
+    # box's): under autocast, matrix products would run in bfloat16 or float16 and round them.
+    with _without_autocast(images.device.type):
+        return _occlude_batch(images, boxes, degree, kind, generator, out)
+
+
+def _without_autocast(device_type: str) -> contextlib.AbstractContextManager[object]:
+    try:
+        return torch.autocast(device_type, enabled=False)
+    except RuntimeError:  # a device type autocast does not know has no autocast to turn off
+        return contextlib.nullcontext()
+
+
+def _occlude_batch(
+    images: torch.Tensor,
+    boxes: torch.Tensor | Sequence[Sequence[float]],
+    degree: DegreeSpec,
+    kind: str | Occluder | Mixture,
+    generator: torch.Generator | None,
+    out: torch.Tensor | None,
+) -> BatchOcclusion:
+    """:func:`occlude_batch` with autocast off."""
     out = _check_out(out, images)
     clipped = clip_boxes(boxes, images)
     b, _, h, w = images.shape

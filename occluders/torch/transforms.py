@@ -180,7 +180,9 @@ class Occlude(v2.Transform):
             raise TypeError(
                 f"generator must be a torch.Generator or None; got {type(generator).__name__}"
             )
-        self.kind = kind if isinstance(kind, str) else tuple(kind)
+        # A list is kept as a tuple (hashable, printable); anything else build_occluder checks.
+        listed = isinstance(kind, Sequence) and not isinstance(kind, str)
+        self.kind = tuple(kind) if listed else kind
         self.bank = None if bank is None else os.fspath(bank)
         self.fill = fill
         self.people = check_people(people)
