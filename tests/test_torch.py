@@ -81,6 +81,29 @@ def _masks(loader):
 # -- the wrapper ------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize(
+    "keypoints",
+    [
+        np.array([[[5.0, 8.0], [12.0, 20.0], [30.0, 40.0], [20.0, 30.0], [39.5, 47.5]]]),
+        np.array([[[5.0, 8.0, 2.0], [20.0, 30.0, 1.0]], [[12.0, 20.0, 2.0], [1.0, 1.0, 0.0]]]),
+        np.zeros((0, 3)),
+        [],
+    ],
+)
+def test_keypoint_flags_keep_the_keypoints_layout(keypoints):
+    # (persons, joints, 2+) as in COCO; an image without annotated joints gets no flags.
+    policy = occ.RandomOcclusion("rectangle", degree=0.9, p=1.0)
+    items = [{"image": _image(), "bbox": BOX, "keypoints": keypoints}]
+    out = OccludedDataset(items, policy, seed=0)[0]
+    flags = out["keypoints_occluded"]
+    expected = occ.keypoints_occluded(out["occlusion_mask"], keypoints)
+    assert flags.dtype == np.bool_ and flags.shape == expected.shape
+    assert flags.shape == (np.asarray(keypoints).shape[:-1] if len(keypoints) else (0,))
+    np.testing.assert_array_equal(flags, expected)
+    if flags.size:
+        assert flags.any()
+
+
 def test_a_kind_name_is_wrapped_in_the_papers_policy():
     ds = OccludedDataset(Items(16), "mixture", seed=0)
     assert isinstance(ds.occlusion, occ.RandomOcclusion) and ds.occlusion.p == 0.5
@@ -167,6 +190,31 @@ def test_pil_images_stay_pil_images():
     assert isinstance(out["image"], Image.Image) and out["image"].size == (W, H)
     changed = (np.asarray(out["image"]) != _image()).any(axis=2)
     np.testing.assert_array_equal(changed, out["occlusion_mask"])
+
+
+def test_pil_images_keep_their_mode_where_the_occluders_take_it():
+    deep = (_image()[..., 0].astype(np.uint16) * 257 + 7).astype(np.uint16)  # > 255
+    out = OccludedDataset([{"image": Image.fromarray(deep), "bbox": BOX}], POLICY, seed=0)[0]
+    assert out["image"].mode == "I;16"
+    back = np.asarray(out["image"])
+    np.testing.assert_array_equal(back[~out["occlusion_mask"]], deep[~out["occlusion_mask"]])
+    gray_alpha = Image.fromarray(_image()[..., :2], mode="LA")
+    assert OccludedDataset([{"image": gray_alpha}], POLICY, seed=0)[0]["image"].mode == "LA"
+    palette = Image.fromarray(_image()).convert("P")
+    out = OccludedDataset([{"image": palette, "bbox": BOX}], POLICY, seed=0)[0]
+    assert out["image"].mode == "RGB"  # colours, not palette indices, are occluded
+
+
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16])
+@pytest.mark.parametrize("to_tensor", [False, True])
+def test_half_precision_tensors_come_back_in_their_dtype(dtype, to_tensor):
+    chw = torch.from_numpy(_image()).permute(2, 0, 1).to(dtype) / 255
+    ds = OccludedDataset([{"image": chw, "bbox": BOX}], POLICY, seed=0, to_tensor=to_tensor)
+    out = ds[0]
+    assert out["image"].dtype == dtype and out["image"].shape == chw.shape
+    changed = (out["image"] != chw).any(0).numpy()
+    np.testing.assert_array_equal(changed, out["occlusion_mask"])
+    assert abs(out["occlusion_degree"] - occ.degree_of_occlusion(changed, BOX)) < 1e-6
 
 
 def test_to_tensor_gives_chw_image_and_bool_tensors():
@@ -389,3 +437,25 @@ def test_every_code_block_of_the_torch_page_runs(tmp_path, monkeypatch):
     # out their 5 s status timeout; dropping the loaders first shuts them down at once.
     for name in [k for k, v in namespace.items() if isinstance(v, DataLoader)]:
         del namespace[name]
+
+
+_OLD_TORCHVISION = """
+from torchvision import tv_tensors
+del tv_tensors.KeyPoints  # as in torchvision before 0.23
+try:
+    import occluders.torch
+except ImportError as e:
+    assert "torchvision >= 0.23" in str(e) and "pip install" in str(e), e
+else:
+    raise AssertionError("occluders.torch imported with a torchvision without KeyPoints")
+print("ok")
+"""
+
+
+def test_a_torchvision_without_keypoints_is_named_at_import():
+    env = {**os.environ, "NO_ALBUMENTATIONS_UPDATE": "1"}
+    run = subprocess.run(
+        [sys.executable, "-c", _OLD_TORCHVISION], capture_output=True, text=True, env=env,
+        check=False,
+    )  # fmt: skip
+    assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr

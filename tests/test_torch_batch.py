@@ -236,6 +236,27 @@ def test_degree_specs():
     assert torch.all((res.degrees - 0.25).abs() <= 0.005)
 
 
+@pytest.mark.parametrize(
+    ("fmt", "coords"),
+    [
+        ("XYXY", [[10, 12, 50, 44], [0, 0, 64, 64]]),
+        ("XYWH", [[10, 12, 40, 32], [0, 0, 64, 64]]),
+        ("CXCYWH", [[30, 28, 40, 32], [32, 32, 64, 64]]),
+        ("CXCYWHR", [[30, 28, 40, 32, 0], [32, 32, 64, 64, 0]]),
+    ],
+)
+def test_bounding_boxes_are_read_in_their_format(fmt, coords):
+    from torchvision import tv_tensors
+
+    boxes = tv_tensors.BoundingBoxes(
+        torch.tensor(coords, dtype=torch.float32), format=fmt, canvas_size=(64, 64)
+    )
+    images = torch.zeros(2, 3, 64, 64, dtype=torch.uint8)
+    res = occlude_batch(images, boxes, degree=0.5, kind="rectangle", generator=_gen())
+    assert res.boxes.tolist() == [[10, 12, 50, 44], [0, 0, 64, 64]]
+    np.testing.assert_allclose(_box_degrees(res), [0.5, 0.5], atol=0.005)
+
+
 def test_boxes_are_rounded_and_clipped_per_sample():
     images = torch.zeros((3, 1, 100, 120), dtype=torch.uint8)
     boxes = torch.tensor([[-20.0, -5, 60, 50], [10.4, 20.5, 200, 300], [0, 0, 120, 100]])

@@ -306,6 +306,17 @@ def test_two_occludes_add_up():
     assert out[DEGREE_KEY].item() == pytest.approx(degree_of_occlusion(_mask(out), BOX))
 
 
+def test_a_later_occlude_updates_the_mask_it_finds_without_return_mask():
+    white = torch.full((3, H, W), 255, dtype=torch.uint8)
+    first = _seeded(1, kind="rectangle", degree=0.3, return_mask=True)(_sample(white))
+    out = _seeded(2, kind="bars", degree=0.3)(first)
+    painted = (out["image"] != 255).any(0).numpy()
+    assert painted.sum() > _mask(first).sum()
+    np.testing.assert_array_equal(_mask(out), painted)
+    assert out[DEGREE_KEY].item() == pytest.approx(degree_of_occlusion(painted, BOX))
+    np.testing.assert_array_equal(out[FLAGS_KEY].numpy(), keypoints_occluded(painted, GRID.numpy()))
+
+
 def test_not_applied():
     sample = _sample(visibility=torch.full((len(GRID),), 2))
     out = Occlude(p=0.0, return_mask=True)(sample)
@@ -414,6 +425,47 @@ def test_pickles_and_repr():
     a = t(_sample())
     torch.manual_seed(0)
     assert torch.equal(u(_sample())["image"], a["image"])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "sample", "error", "match"),
+    [
+        ({}, {"boxes": (BOX, (0, float("nan"), 20, 20))}, ValueError, r"boxes\[1\].*not finite"),
+        ({}, {"image": torch.zeros(0, 3, H, W, dtype=torch.uint8)}, ValueError, "no zero dim"),
+        (
+            {"visibility": "vis", "occluded_value": -1},
+            {"vis": torch.full((len(GRID),), 2, dtype=torch.uint8)},
+            ValueError,
+            r"occluded_value=-1 .*'vis'.*uint8.*\[0, 255\]",
+        ),
+        (
+            {"visibility": "vis", "occluded_value": 0.5},
+            {"vis": torch.full((len(GRID),), 2)},
+            ValueError,
+            "occluded_value=0.5 .*int64",
+        ),
+        (
+            {"fill_mask": 0},
+            {"seg": tv.Mask(torch.zeros(H, W + 1, dtype=torch.uint8))},
+            ValueError,
+            r"Mask.*\(96, 129\).*image.*\(96, 128\)",
+        ),
+        (
+            {"fill_mask": 300},
+            {"seg": tv.Mask(torch.zeros(H, W, dtype=torch.uint8))},
+            ValueError,
+            r"fill_mask=300 .*uint8.*\[0, 255\]",
+        ),
+    ],
+)
+def test_bad_samples_are_named(kwargs, sample, error, match):
+    boxes = sample.pop("boxes", (BOX,))
+    image = sample.pop("image", None)
+    data = _sample(boxes=boxes, **sample)
+    if image is not None:
+        data["image"] = tv.Video(image)
+    with pytest.raises(error, match=match):
+        _seeded(0, kind="rectangle", degree=0.9, **kwargs)(data)
 
 
 @pytest.mark.parametrize(

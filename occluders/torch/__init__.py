@@ -1,7 +1,23 @@
 """PyTorch integration: a dataset wrapper, DataLoader seeding, and batched device-side occlusion.
 
-Needs PyTorch (``pip install 'occluders[torch]'``); the rest of the library does not.
+Needs PyTorch and torchvision >= 0.23 (``pip install 'occluders[torch]'``); the rest of the
+library does not.
 """
+
+try:
+    import torch  # noqa: F401
+    import torchvision
+    from torchvision import tv_tensors
+except ImportError as e:  # pragma: no cover - exercised in a subprocess test
+    raise ImportError(
+        "occluders.torch needs PyTorch and torchvision; install them with: "
+        "pip install 'occluders[torch]'"
+    ) from e
+if not hasattr(tv_tensors, "KeyPoints"):  # pragma: no cover - exercised in a subprocess test
+    raise ImportError(
+        f"occluders.torch needs torchvision >= 0.23 (for tv_tensors.KeyPoints); found "
+        f"{torchvision.__version__}. Upgrade with: pip install 'occluders[torch]'"
+    )
 
 from .batch import BatchOcclusion, occlude_batch
 from .dataset import (

@@ -16,13 +16,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-try:
-    import torch
-except ImportError as e:  # pragma: no cover - exercised in a subprocess test
-    raise ImportError(
-        "occluders.torch needs PyTorch; install it with: pip install 'occluders[torch]'"
-    ) from e
+import torch
 
 from ..fill import Constant, Fill, Mean, Noise, RandomColour
 from ..objects import Objects
@@ -34,6 +28,7 @@ from .batch_layouts import LAYOUTS, BatchLayout
 from .batch_memory import empty, empty_like
 from .batch_mixture import MixedLayout
 from .batch_objects import ObjectLayout
+from .boxes import xyxy_boxes
 
 DegreeSpec = float | torch.Tensor | tuple[float, float]
 """A target degree: one number, a (B,) tensor, or a range ``(lo, hi)`` drawn per sample."""
@@ -96,7 +91,8 @@ def clip_boxes(boxes: object, images: torch.Tensor) -> torch.Tensor:
     ----------
     boxes : torch.Tensor or array_like
         ``(B, 4)`` boxes ``x0, y0, x1, y1`` in pixels, ``x1``, ``y1`` exclusive; floats are
-        rounded to the nearest integer (halves up).
+        rounded to the nearest integer (halves up). A ``tv_tensors.BoundingBoxes`` is read in
+        its own format (a rotated box as the axis-aligned box around it).
     images : torch.Tensor
         The ``(B, C, H, W)`` batch the boxes belong to.
 
@@ -114,6 +110,7 @@ def clip_boxes(boxes: object, images: torch.Tensor) -> torch.Tensor:
         overlap its image (the message names the first such sample).
     """
     b, _, h, w = images.shape
+    boxes = xyxy_boxes(boxes) if isinstance(boxes, torch.Tensor) else boxes
     if not isinstance(boxes, torch.Tensor):
         try:
             boxes = torch.as_tensor(np.asarray(boxes, dtype=np.float64))
@@ -380,7 +377,8 @@ def occlude_batch(
         ``(B, C, H, W)`` batch, uint8 (0..255) or float (0..1), on any device; not modified.
     boxes : torch.Tensor or array_like
         ``(B, 4)`` person boxes ``x0, y0, x1, y1`` in pixels, ``x1``, ``y1`` exclusive; floats
-        are rounded (halves up) and boxes are clipped to the image.
+        are rounded (halves up) and boxes are clipped to the image. A
+        ``tv_tensors.BoundingBoxes`` is read in its own format.
     degree : float, torch.Tensor or (float, float)
         Target degree of occlusion per sample, in [0, 1]: one number for all, a ``(B,)``
         tensor, or a range ``(lo, hi)`` from which each sample's is drawn uniformly.

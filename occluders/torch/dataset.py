@@ -132,7 +132,8 @@ class DictItems:
         Key of the person box in pixels; a missing key or None value means the whole image.
         Default ``"bbox"``.
     keypoints : str or None
-        Key of the (N, 2+) keypoints ``x, y`` in pixels, if any. Default ``"keypoints"``.
+        Key of the keypoints, (K, 2+) or (..., K, 2+) such as (persons, joints, 3), ``x, y`` in
+        pixels first, if any. Default ``"keypoints"``.
     bbox_format : str
         ``"xyxy"`` (x0, y0, x1, y1; x1, y1 exclusive) or ``"xywh"`` (COCO). Default ``"xyxy"``.
     mask_key, degree_key, flags_key : str
@@ -185,7 +186,7 @@ class TupleItems:
     bbox : int or None
         Position of the person box in pixels (None value: the whole image). Default 1.
     keypoints : int or None
-        Position of the (N, 2+) keypoints, if any. Default None.
+        Position of the keypoints, (K, 2+) or (..., K, 2+), if any. Default None.
     bbox_format : str
         ``"xyxy"`` or ``"xywh"``. Default ``"xyxy"``.
     """
@@ -232,6 +233,10 @@ def default_adapter(item: Any) -> ItemAdapter:
     )
 
 
+_PIL_MODES = ("L", "LA", "RGB", "RGBA", "I;16")
+"""PIL modes occluded as they are (8-bit, or 16-bit grey)."""
+
+
 def _to_numpy(image: Any) -> tuple[np.ndarray, str]:
     """Return the image as an (H, W[, C]) array and the name of its original type."""
     if isinstance(image, np.ndarray):
@@ -240,11 +245,15 @@ def _to_numpy(image: Any) -> tuple[np.ndarray, str]:
         if image.ndim not in (2, 3):
             raise ValueError(f"tensor images must be (C, H, W) or (H, W); got {tuple(image.shape)}")
         array = image.detach().cpu()
+        if array.dtype in (torch.float16, torch.bfloat16):  # occluded as float32, returned as given
+            array = array.float()
         array = array.permute(1, 2, 0) if array.ndim == 3 else array
         return np.ascontiguousarray(array.numpy()), "tensor"
     pil = sys.modules.get("PIL.Image")
     if pil is not None and isinstance(image, pil.Image):
-        if image.mode not in ("L", "RGB", "RGBA"):  # palette, binary, 32-bit: occlude as RGB
+        # Modes whose pixels are not a dtype the occluders take (palette indices, 1-bit,
+        # 32-bit integer or float) are occluded, and returned, as RGB.
+        if image.mode not in _PIL_MODES:
             image = image.convert("RGB")
         return np.asarray(image), "pil"
     raise TypeError(
@@ -263,7 +272,7 @@ def _from_numpy(image: np.ndarray, kind: str, like: Any) -> Any:
         tensor = torch.from_numpy(np.ascontiguousarray(image))
         if like.ndim == 3:
             tensor = tensor.permute(2, 0, 1).contiguous()
-        return tensor.to(like.device)
+        return tensor.to(device=like.device, dtype=like.dtype)
     if kind == "pil":
         from PIL import Image
 
@@ -365,11 +374,11 @@ class OccludedDataset(Dataset):
         res = self.occlusion(array, bbox, rng=item_generator(self.seed, self.epoch, index))
         flags: np.ndarray | None = None
         if keypoints is not None:
-            flags = res.occluded(
-                np.asarray(keypoints, dtype=np.float64).reshape(len(keypoints), -1)
-            )
+            flags = res.occluded(np.asarray(keypoints, dtype=np.float64))
         if self.to_tensor:
             out_image: Any = _chw_tensor(res.image)
+            if isinstance(image, torch.Tensor):
+                out_image = out_image.to(image.dtype)
             mask: Any = torch.from_numpy(res.mask.copy())
             out_flags: Any = None if flags is None else torch.from_numpy(flags)
         else:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import collections
 import contextvars
+import math
 import os
 import sys
 from collections.abc import Sequence
@@ -24,7 +25,6 @@ import numpy as np
 import torch
 from torchvision import tv_tensors
 from torchvision.transforms import v2
-from torchvision.transforms.v2 import functional as F
 
 from ..occlusion import (
     Box,
@@ -36,6 +36,7 @@ from ..occlusion import (
 )
 from ..people import PersonStep, check_people, choose_people, occlude_people
 from ..policy import DegreeSpec, RandomOcclusion, build_occluder
+from .boxes import xyxy_boxes
 
 OCCLUSION_MASK_KEY = "occlusion_mask"
 """Sample key of the occlusion mask (``tv_tensors.Mask``, bool (H, W), True where occluded)."""
@@ -85,7 +86,8 @@ class Occlude(v2.Transform):
       ``"occlusion_degree"`` (float32, the degree of the mask in each row of
       ``BoundingBoxes``, or one value for the whole image without boxes).
 
-    A later ``Occlude`` in the same pipeline adds its occlusion to the mask and flags it finds.
+    A later ``Occlude`` in the same pipeline adds its occlusion to the mask and flags it finds
+    (and updates the degrees), with or without ``return_mask``.
     A sample without a dict cannot carry these results: ``return_mask=True`` then raises, and
     keypoint flags are not returned.
 
@@ -256,7 +258,7 @@ class Occlude(v2.Transform):
                     )
         bboxes = next((x for x in flat_inputs if isinstance(x, tv_tensors.BoundingBoxes)), None)
         boxes = [None] if bboxes is None or len(bboxes) == 0 else _pixel_boxes(bboxes)
-        clipped = [_clip(b, size) for b in boxes]
+        clipped = [_clip(b, size, i) for i, b in enumerate(boxes)]
         steps: list[PersonStep] = []
         g = self.generator
         if torch.rand((), generator=g).item() < self.p:
@@ -327,6 +329,12 @@ class Occlude(v2.Transform):
     def _paint_mask(self, inpt: tv_tensors.Mask, mask: np.ndarray) -> tv_tensors.Mask:
         if self.fill_mask is None:
             return inpt
+        if tuple(inpt.shape[-2:]) != mask.shape:
+            raise ValueError(
+                f"a Mask of shape {tuple(inpt.shape)} cannot be painted: its last two axes must "
+                f"be the image's (H, W) = {mask.shape}"
+            )
+        _check_value_of(self.fill_mask, inpt.dtype, f"fill_mask={self.fill_mask!r}", "a Mask")
         where = torch.from_numpy(mask).to(inpt.device)
         painted = inpt.as_subclass(torch.Tensor).masked_fill(where, self.fill_mask)
         return tv_tensors.wrap(painted, like=inpt)
@@ -355,7 +363,8 @@ class Occlude(v2.Transform):
             target[FLAGS_KEY] = flags
             if self.visibility is not None and self.visibility in target:
                 target[self.visibility] = self._lower_visibility(target[self.visibility], flags)
-        if self.return_mask:
+        # A mask an earlier Occlude returned is kept in step with the image, asked for or not.
+        if self.return_mask or OCCLUSION_MASK_KEY in target:
             device = _device(params["reference"])
             previous = target.get(OCCLUSION_MASK_KEY)
             if previous is not None:
@@ -389,6 +398,8 @@ class Occlude(v2.Transform):
             lowered = torch.where(covered, tensor & value, tensor)
         else:
             limit = 1 if self.occluded_value is None else self.occluded_value
+            where = f"the sample's {self.visibility!r}"
+            _check_value_of(limit, tensor.dtype, f"occluded_value={limit!r}", where)
             ceiling = torch.tensor(limit, device=tensor.device).to(tensor.dtype)
             lowered = torch.where(covered, torch.minimum(tensor, ceiling), tensor)
         return lowered.numpy() if isinstance(values, np.ndarray) else lowered
@@ -436,9 +447,8 @@ def _frames(x: torch.Tensor) -> list[np.ndarray]:
     if x.dtype not in _NUMPY_DTYPES + _WIDENED_DTYPES:
         names = ", ".join(str(d).removeprefix("torch.") for d in _NUMPY_DTYPES + _WIDENED_DTYPES)
         raise TypeError(f"image tensors must have dtype {names}; got {x.dtype}")
+    _check_nonempty(x)
     c, h, w = x.shape[-3:]
-    if 0 in (c, h, w):
-        raise ValueError(f"image tensors must have no zero dimension; got {tuple(x.shape)}")
     flat = x.detach().as_subclass(torch.Tensor).reshape(-1, c, h, w).cpu()
     if x.dtype in _WIDENED_DTYPES:
         flat = flat.to(torch.float32)
@@ -446,31 +456,41 @@ def _frames(x: torch.Tensor) -> list[np.ndarray]:
     return [np.ascontiguousarray(frame) for frame in array]
 
 
+def _check_value_of(value: float, dtype: torch.dtype, what: str, where: str) -> None:
+    """Refuse to write ``value`` into an integer tensor that cannot hold it exactly."""
+    if dtype.is_floating_point or dtype == torch.bool:
+        return
+    info = torch.iinfo(dtype)
+    if not math.isfinite(value) or value != int(value) or not info.min <= value <= info.max:
+        name = str(dtype).removeprefix("torch.")
+        raise ValueError(
+            f"{what} is not a value of {where} ({name}): give an integer in "
+            f"[{info.min}, {info.max}]"
+        )
+
+
+def _check_nonempty(x: torch.Tensor) -> None:
+    if 0 in x.shape:
+        raise ValueError(f"image tensors must have no zero dimension; got {tuple(x.shape)}")
+
+
 def _first_frame(x: Any) -> np.ndarray:
     if _is_pil(x):
         return _pil_array(x)
     _size(x)
+    _check_nonempty(x)
     return _frames(x[(0,) * (x.ndim - 3)] if x.ndim > 3 else x)[0]
 
 
 def _pixel_boxes(bboxes: tv_tensors.BoundingBoxes) -> list[tuple[float, float, float, float]]:
-    """Return every row as an axis-aligned pixel box (x0, y0, x1, y1), x1 and y1 exclusive.
-
-    A rotated box is replaced by the smallest axis-aligned box holding its corners.
-    """
-    if tv_tensors.is_rotated_bounding_format(bboxes.format):
-        corners = F.convert_bounding_box_format(bboxes, new_format="XYXYXYXY")
-        corners = corners.as_subclass(torch.Tensor).reshape(-1, 4, 2).to(torch.float64)
-        low, high = corners.amin(dim=1), corners.amax(dim=1)
-        xyxy = torch.cat([low, high], dim=1)
-    else:
-        xyxy = F.convert_bounding_box_format(bboxes, new_format="XYXY")
-        xyxy = xyxy.as_subclass(torch.Tensor).reshape(-1, 4).to(torch.float64)
-    return [tuple(row) for row in xyxy.cpu().tolist()]
+    """Return every row as an axis-aligned pixel box (x0, y0, x1, y1), x1 and y1 exclusive."""
+    return [tuple(row) for row in xyxy_boxes(bboxes).cpu().tolist()]
 
 
-def _clip(box: Sequence[float] | None, size: tuple[int, int]) -> Box | None:
-    """Clip a box to the image; None for a box that covers no pixel (after a crop, say)."""
+def _clip(box: Sequence[float] | None, size: tuple[int, int], i: int) -> Box | None:
+    """Clip box ``i`` to the image; None for a box that covers no pixel (after a crop, say)."""
+    if box is not None and not all(math.isfinite(v) for v in box):
+        raise ValueError(f"boxes[{i}] = {tuple(box)} has a coordinate that is not finite")
     try:
         return clip_box(box, size)
     except ValueError:
