@@ -32,6 +32,7 @@ from albumentations.core.transforms_interface import BaseTransformInitSchema, Du
 from albumentations.core.type_definitions import ALL_TARGETS
 
 from .occlusion import Box, Occlusion, check_image, clip_box, empty_occlusion, keypoints_occluded
+from .params import check_fits
 from .people import PersonStep, check_people, choose_people, occlude_people
 from .policy import RandomOcclusion, build_occluder
 
@@ -194,7 +195,8 @@ class Occlude(DualTransform):
         people: str = "first",
     ) -> None:
         for name, key in (("bbox", bbox), ("visibility", visibility)):
-            if key is not None and key != "bboxes" and key in _STANDARD_KEYS:
+            # bbox="bboxes" reads the person box from albumentations' own boxes
+            if key is not None and key in _STANDARD_KEYS and (name, key) != ("bbox", "bboxes"):
                 raise ValueError(
                     f"{name}={key!r} is a standard albumentations target; choose another name"
                 )
@@ -264,9 +266,10 @@ class Occlude(DualTransform):
         """Apply the transform to named targets, adding the occlusion mask when asked."""
         out = super().__call__(*args, force_apply=force_apply, **kwargs)
         if self.return_mask and OCCLUSION_MASK_KEY not in out:
-            occlusion = self.params.get("occlusion")
-            applied = occlusion is not None and (not self.replay_mode or self.applied_in_replay)
-            if applied:
+            # A ReplayCompose replaying a call that did not apply this transform sets no params.
+            occlusion: Occlusion | None = (self.params or {}).get("occlusion")
+            applied = not self.replay_mode or self.applied_in_replay
+            if occlusion is not None and applied:
                 out[OCCLUSION_MASK_KEY] = occlusion.mask.astype(np.uint8)
             else:
                 out[OCCLUSION_MASK_KEY] = np.zeros(_reference_image(out).shape[:2], np.uint8)
@@ -363,7 +366,11 @@ class Occlude(DualTransform):
                 "pixel box under another keyword (Occlude(bbox='person_box'))."
             )
         h, w = shape[0], shape[1]
-        return (x0 * w, y0 * h, x1 * w, y1 * h)
+        # albumentations keeps boxes normalised in float32: back in pixels, a box edge given
+        # at x.5 can land a hair below it and round down. Snapped to a thousandth of a pixel
+        # (below float32's error for images up to 8,000 pixels), it rounds up, as clip_box
+        # rounds the same box given in pixels.
+        return tuple(round(v * s, 3) for v, s in ((x0, w), (y0, h), (x1, w), (y1, h)))
 
     # -- targets -----------------------------------------------------------------------------
 
@@ -407,6 +414,7 @@ class Occlude(DualTransform):
         """Return the mask, painted with ``fill_mask`` under the occlusion if that is set."""
         if self.fill_mask is None or occlusion.kind == "none":
             return mask
+        check_fits(self.fill_mask, mask.dtype, "fill_mask", "the mask")
         out = mask.copy()
         out[occlusion.mask] = self.fill_mask
         return out
@@ -432,6 +440,7 @@ class Occlude(DualTransform):
         if self.fill_mask is None or occlusion.kind == "none":
             return masks
         out = np.array(masks, copy=True)
+        check_fits(self.fill_mask, out.dtype, "fill_mask", "the masks")
         out[(slice(None),) * lead + (occlusion.mask,)] = self.fill_mask
         return out
 
@@ -474,6 +483,11 @@ class Occlude(DualTransform):
         manager = getattr(processor, "label_manager", None)
         for per_field in getattr(manager, "metadata", {}).values():
             meta = per_field.get(self.visibility)
+            if meta is not None and getattr(meta, "is_numerical", True) and meta.dtype is not None:
+                # albumentations gives the labels back in their own dtype: 0.5 in an int
+                # field would come back as 0, "not labelled".
+                where = f"the keypoint label field {self.visibility!r}"
+                check_fits(self._occluded_number(), meta.dtype, "occluded_value", where)
             if meta is None or getattr(meta, "is_numerical", True):
                 continue
             encoder = getattr(meta, "encoder", None)
@@ -512,6 +526,8 @@ class Occlude(DualTransform):
             value = False if self.occluded_value is None else bool(self.occluded_value)
             array[keypoints_occluded] &= value
         else:
+            where = f"{self.visibility!r}"
+            check_fits(self._occluded_number(), array.dtype, "occluded_value", where)
             lowered = np.minimum(array[keypoints_occluded], self._occluded_number())
             array[keypoints_occluded] = lowered
         return array.tolist() if isinstance(values, list | tuple) else array

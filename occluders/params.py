@@ -7,6 +7,8 @@ import numbers
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 
 def _is_real(v: object) -> bool:
     return isinstance(v, numbers.Real) and not isinstance(v, bool)
@@ -111,3 +113,21 @@ def tolerance(value: float) -> float:
     if not 0.0 <= value <= 0.1:
         raise ValueError(f"tolerance must be in [0, 0.1] (a fraction of the box); got {value}")
     return value
+
+
+def check_fits(value: float, dtype: Any, name: str, where: str) -> None:
+    """Raise a ValueError if ``value`` goes into an integer ``dtype`` that cannot hold it.
+
+    ``dtype`` is a numpy dtype (or anything :class:`numpy.dtype` takes); float and bool
+    dtypes take any number. ``name`` is the argument the value came from, ``where`` what it
+    is written into, for the message.
+    """
+    dtype = np.dtype(dtype)
+    if dtype.kind not in "iu":
+        return
+    info = np.iinfo(dtype)
+    if not math.isfinite(value) or value != int(value) or not info.min <= value <= info.max:
+        raise ValueError(
+            f"{name}={value:g} is not a value of {where} ({dtype.name}): give an integer in "
+            f"[{info.min}, {info.max}]"
+        )

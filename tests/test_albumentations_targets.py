@@ -181,6 +181,8 @@ def test_invalid_constructor_arguments_raise_value_errors():
         Occlude(bbox="mask")
     with pytest.raises(ValueError, match="standard albumentations target"):
         Occlude(visibility="keypoints")
+    with pytest.raises(ValueError, match="visibility='bboxes' is a standard albumentations"):
+        Occlude(bbox=None, visibility="bboxes")
     with pytest.raises(ValueError, match="count"):
         Occlude(kind="circles", kind_params={"circles": {"count": 0}})
 
@@ -496,6 +498,52 @@ def test_replay_compose_replays_the_same_occlusion():
     again = A.ReplayCompose.replay(out["replay"], image=IMAGE)
     np.testing.assert_array_equal(out["image"], again["image"])
     np.testing.assert_array_equal(out[OCCLUSION_MASK_KEY], again[OCCLUSION_MASK_KEY])
+
+
+def test_replay_of_an_occlude_that_was_not_applied_gives_an_empty_mask():
+    pipeline = A.ReplayCompose([Occlude(kind="bars", degree=0.4, p=0.0, return_mask=True)])
+    out = pipeline(image=IMAGE)
+    again = A.ReplayCompose.replay(out["replay"], image=IMAGE)
+    np.testing.assert_array_equal(again["image"], IMAGE)
+    assert again[OCCLUSION_MASK_KEY].shape == IMAGE.shape[:2]
+    assert not again[OCCLUSION_MASK_KEY].any()
+
+
+def test_half_pixel_boxes_are_rounded_as_everywhere():
+    # albumentations keeps boxes normalised in float32: x.5 must still round up, as clip_box
+    # rounds the same box given in pixels.
+    rng = np.random.default_rng(4)
+    image = np.zeros((97, 131, 3), np.uint8)
+    for _ in range(40):
+        x0, y0 = rng.integers(0, 60) + 0.5, rng.integers(0, 30) + 0.5
+        w, h = rng.integers(20, 60, 2)
+        box = [float(x0), float(y0), float(x0 + w), float(y0 + h)]  # inside the 131x97 image
+        pipeline = A.Compose(
+            [_occlude(kind="rectangle", degree=0.5, p=1.0, return_mask=True)],
+            bbox_params=A.BboxParams(format="pascal_voc", label_fields=["labels"]),
+            seed=0,
+        )
+        out = pipeline(image=image, bboxes=[box], labels=[0])
+        pixel = occ.clip_box(box, image.shape)
+        assert degree_of_occlusion(out[OCCLUSION_MASK_KEY] > 0, pixel) == pytest.approx(
+            0.5, abs=0.005
+        ), box
+
+
+@pytest.mark.parametrize(
+    ("visibility", "value"), [([2, 1], 0.5), (np.array([2, 1]), 1.5), (np.array([2], np.uint8), -1)]
+)
+def test_an_occluded_value_an_integer_field_cannot_hold_is_refused(visibility, value):
+    t = _occlude(kind="rectangle", degree=1.0, p=1.0, occluded_value=value)
+    with pytest.raises(ValueError, match=rf"occluded_value={value!r} .*'visibility'"):
+        t(image=IMAGE, keypoints=[[5.0, 5.0]] * len(visibility), visibility=visibility)
+
+
+@pytest.mark.parametrize("fill_mask", [-1, 0.5, 300])
+def test_a_fill_mask_the_mask_dtype_cannot_hold_is_refused(fill_mask):
+    t = _occlude(kind="rectangle", degree=0.5, p=1.0, fill_mask=fill_mask)
+    with pytest.raises(ValueError, match=rf"fill_mask={fill_mask!r} .*uint8"):
+        t(image=IMAGE, mask=np.zeros(IMAGE.shape[:2], np.uint8))
 
 
 def test_saved_applied_params_report_the_occlusion():

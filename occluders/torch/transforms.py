@@ -34,6 +34,7 @@ from ..occlusion import (
     degree_of_occlusion,
     keypoints_occluded,
 )
+from ..params import check_fits
 from ..people import PersonStep, check_people, choose_people, occlude_people
 from ..policy import DegreeSpec, RandomOcclusion, build_occluder
 from .boxes import xyxy_boxes
@@ -334,7 +335,7 @@ class Occlude(v2.Transform):
                 f"a Mask of shape {tuple(inpt.shape)} cannot be painted: its last two axes must "
                 f"be the image's (H, W) = {mask.shape}"
             )
-        _check_value_of(self.fill_mask, inpt.dtype, f"fill_mask={self.fill_mask!r}", "a Mask")
+        _check_value_of(self.fill_mask, inpt.dtype, "fill_mask", "a Mask")
         where = torch.from_numpy(mask).to(inpt.device)
         painted = inpt.as_subclass(torch.Tensor).masked_fill(where, self.fill_mask)
         return tv_tensors.wrap(painted, like=inpt)
@@ -399,7 +400,7 @@ class Occlude(v2.Transform):
         else:
             limit = 1 if self.occluded_value is None else self.occluded_value
             where = f"the sample's {self.visibility!r}"
-            _check_value_of(limit, tensor.dtype, f"occluded_value={limit!r}", where)
+            _check_value_of(limit, tensor.dtype, "occluded_value", where)
             ceiling = torch.tensor(limit, device=tensor.device).to(tensor.dtype)
             lowered = torch.where(covered, torch.minimum(tensor, ceiling), tensor)
         return lowered.numpy() if isinstance(values, np.ndarray) else lowered
@@ -456,17 +457,10 @@ def _frames(x: torch.Tensor) -> list[np.ndarray]:
     return [np.ascontiguousarray(frame) for frame in array]
 
 
-def _check_value_of(value: float, dtype: torch.dtype, what: str, where: str) -> None:
-    """Refuse to write ``value`` into an integer tensor that cannot hold it exactly."""
-    if dtype.is_floating_point or dtype == torch.bool:
-        return
-    info = torch.iinfo(dtype)
-    if not math.isfinite(value) or value != int(value) or not info.min <= value <= info.max:
-        name = str(dtype).removeprefix("torch.")
-        raise ValueError(
-            f"{what} is not a value of {where} ({name}): give an integer in "
-            f"[{info.min}, {info.max}]"
-        )
+def _check_value_of(value: float, dtype: torch.dtype, name: str, where: str) -> None:
+    """:func:`occluders.params.check_fits` for a tensor's dtype."""
+    if not dtype.is_floating_point and dtype != torch.bool:
+        check_fits(value, torch.empty((), dtype=dtype).numpy().dtype, name, where)
 
 
 def _check_nonempty(x: torch.Tensor) -> None:
