@@ -174,7 +174,27 @@ def degree_of_occlusion(mask: np.ndarray, box: Box) -> float:
     -------
     float
         A value in [0, 1].
+
+    Raises
+    ------
+    TypeError, ValueError
+        If ``mask`` is not an (H, W) array, or ``box`` is not a non-empty integer box inside it
+        (clip a person box with :func:`clip_box` first).
     """
+    if not isinstance(mask, np.ndarray):
+        raise TypeError(f"mask must be a numpy array (H, W); got {type(mask).__name__}")
+    if mask.ndim != 2:
+        raise ValueError(f"mask must have shape (H, W); got {mask.shape}")
+    if len(box) != 4 or not all(isinstance(v, numbers.Integral) for v in box):
+        raise TypeError(f"box must be 4 integers (x0, y0, x1, y1); got {box!r}")
+    x0, y0, x1, y1 = box
+    h, w = mask.shape
+    if not (x0 < x1 and y0 < y1):
+        raise ValueError(f"box must be non-empty (x1 > x0, y1 > y0; exclusive ends); got {box!r}")
+    if not (0 <= x0 and 0 <= y0 and x1 <= w and y1 <= h):
+        raise ValueError(
+            f"box {box!r} must lie inside the {w}x{h} mask; clip it with occluders.clip_box"
+        )
     return covered_pixels(mask, box) / box_area(box)
 
 

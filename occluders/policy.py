@@ -96,6 +96,9 @@ class Mixture:
                 raise ValueError(f"weights must have a positive sum; got {weights!r}")
             self.weights = tuple(float(v) for v in weights)
             w = list(self.weights)
+        # Relative to the largest first: a sum of huge finite weights would overflow to inf.
+        top = max(w)
+        w = [v / top for v in w]
         total = sum(w)
         self._cumulative = [c / total for c in itertools.accumulate(w)]
 

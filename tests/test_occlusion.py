@@ -152,6 +152,24 @@ def test_degree_definition_counts_box_only():
     assert covered_pixels(mask) == 11
 
 
+@pytest.mark.parametrize(
+    ("mask", "box", "error", "match"),
+    [
+        (np.ones((10, 10), bool), (-5, -5, 5, 5), ValueError, r"box .*inside the 10x10 mask"),
+        (np.ones((10, 10), bool), (0, 0, 20, 20), ValueError, "inside the 10x10 mask"),
+        (np.ones((10, 10), bool), (8, 8, 2, 2), ValueError, "non-empty"),
+        (np.ones((10, 10), bool), (0, 0, 0, 10), ValueError, "non-empty"),
+        (np.ones((10, 10), bool), (0.0, 0, 5, 5), TypeError, "integers"),
+        (np.ones((1, 10, 10), bool), (0, 0, 10, 10), ValueError, r"mask must have shape \(H, W\)"),
+        ([[1, 0], [0, 1]], (0, 0, 2, 2), TypeError, "mask must be a numpy array"),
+    ],
+)
+def test_degree_of_a_box_outside_its_mask_is_refused(mask, box, error, match):
+    # Slicing would silently count another region (or divide by zero).
+    with pytest.raises(error, match=match):
+        degree_of_occlusion(mask, box)
+
+
 class TestKeypoints:
     def setup_method(self):
         self.mask = np.zeros((10, 20), bool)

@@ -29,6 +29,13 @@ def test_mixture_uniform_by_default_and_meets_degree(photo):
     assert all(abs(r.degree - 0.35) <= 0.005 for r in results)
 
 
+def test_huge_weights_keep_their_proportions(photo):
+    mixture = occ.Mixture(["circles", "bars", "rectangle"], weights=[1e308, 1e308, 1])
+    rng = np.random.default_rng(0)
+    names = [mixture.pick(rng).name for _ in range(400)]
+    assert names.count("rectangle") == 0 and 150 < names.count("circles") < 250
+
+
 def test_nested_mixture(photo):
     inner = occ.Mixture(["circles"])
     res = occ.Mixture([inner])(photo, BOX, degree=0.3, rng=0)
