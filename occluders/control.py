@@ -19,6 +19,13 @@ Method, with a bounded number of rasterisations:
    resized on its own while the others stay fixed: exactly, if the shape implements
    :meth:`~occluders.layout.Shape.fit`, otherwise by the same search over its own area factor
    in ``[0, FINE_MAX_FACTOR**exponent]`` (at most :data:`MAX_FINE_EVALS` rasterisations).
+3. **Topping up.** Where a single shape still moves coverage in steps larger than the tolerance
+   (a bar a pixel thick across a small box), the box's pixels are made exact: the shapes at
+   a scale covering less than the target, plus the first pixels, in raster order, of those
+   the shapes add at a scale covering more (the two found by bisection on the scale, at most
+   :data:`MAX_TOP_UP_EVALS` rasterisations and one at ``max_scale``); the shapes' outline
+   changes only there. For kinds painted from the mask only (not ``Objects``). The count is
+   then the target rounded to a pixel.
 
 The search stops as soon as the covered pixel count is within ``tolerance * A`` of the target
 (or within half a pixel, the best a count can do). Whatever happens, the best coverage seen is
@@ -58,6 +65,9 @@ MAX_FINE_EVALS = 12
 
 FINE_MAX_FACTOR = 3.0
 """Largest factor by which step 2 may scale the fine shape relative to the others."""
+
+MAX_TOP_UP_EVALS = 12
+"""Most rasterisations of step 3's bisection (one more draws the layout at ``max_scale``)."""
 
 MISS_WARNING = 0.02
 """A result farther than this from its target (a fraction of the box's pixels) warns."""
@@ -280,6 +290,50 @@ def _fine_tune(
     return c, s
 
 
+def _top_up(layout: Layout, canvas: _Canvas, s: float, fine_s: float, target: float) -> int:
+    """Step 3: make the canvas cover ``target`` pixels (rounded); return the count.
+
+    The canvas holds steps 1 and 2's best. Starting from it and from a state on the target's
+    other side (nothing drawn, or the whole layout at ``max_scale``, which covers the box),
+    bisection on the scale narrows the pair to two states, one below the target and one
+    above; the one below is topped up with the first of the other's extra pixels in raster
+    order. The canvas is left as it was if ``max_scale`` does not reach the target.
+    """
+    want = math.floor(target + 0.5)
+    best = canvas.work.copy()
+    have = covered_pixels(best)
+    if have < want:
+        a, b = max(s, fine_s), layout.max_scale
+        low, n_low = best, have
+        n_high = canvas.render(b)
+        if n_high < want:  # the layout cannot cover that much
+            np.copyto(canvas.work, best)
+            return have
+        high = canvas.work.copy()
+    else:
+        a, b = 0.0, min(s, fine_s)
+        low, n_low = np.zeros_like(best), 0  # nothing drawn is below any target
+        high, n_high = best, have
+    for _ in range(MAX_TOP_UP_EVALS):
+        if n_high == want:
+            break
+        m = 0.5 * (a + b)
+        if not a < m < b:
+            break
+        count = canvas.render(m)
+        if count >= want:
+            b, high, n_high = m, canvas.work.copy(), count
+        else:
+            a, low, n_low = m, canvas.work.copy(), count
+    if n_high == want:
+        np.copyto(canvas.work, high)
+        return want
+    extra = np.flatnonzero((high.ravel() != 0) & (low.ravel() == 0))[: want - n_low]
+    low.ravel()[extra] = 1
+    np.copyto(canvas.work, low)
+    return n_low + len(extra)
+
+
 def _extent(layout: Layout, scale: float, fine_scale: float, shape: tuple[int, ...]) -> Box | None:
     x0 = y0 = math.inf
     x1 = y1 = -math.inf
@@ -364,6 +418,9 @@ def solve(
         c, fine_s = _fine_tune(layout, layout.fine, canvas, box, s, c, target, tol)
     elif last_x != x:
         canvas.render(s)  # the search's last draw was not its best
+    topped = abs(c - target) > tol and outside
+    if topped:
+        c = _top_up(layout, canvas, s, fine_s, target)
     extent = _extent(layout, s, fine_s, mask.shape) if outside else None
     if extent is not None and not (
         box[0] <= extent[0] and box[1] <= extent[1] and extent[2] <= box[2] and extent[3] <= box[3]
@@ -371,6 +428,11 @@ def solve(
         for i, shape in enumerate(layout.shapes):
             shape.draw(mask, fine_s if i == layout.fine else s, 0, 0)
     mask[box[1] : box[3], box[0] : box[2]] = canvas.work
+    if topped and c:  # step 3's pixels may lie beyond the shapes' extent, never the box's
+        extent = box if extent is None else (
+            min(extent[0], box[0]), min(extent[1], box[1]),
+            max(extent[2], box[2]), max(extent[3], box[3]),
+        )  # fmt: skip
     if abs(c / area - degree) > max(MISS_WARNING, tolerance):  # as the caller sees it
         _warn_miss(c, area, degree, box)
     return Solution(s, fine_s, c, extent, canvas.evaluations)

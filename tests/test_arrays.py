@@ -312,18 +312,19 @@ def test_no_warning_within_the_tolerance_the_caller_chose():
 
 
 @pytest.mark.parametrize(("cls", "bound"), [(occ.Circles, 1000), (occ.Bars, 100)])
-def test_many_shapes_on_small_boxes_never_miss_silently(cls, bound):
+def test_many_shapes_on_small_boxes_are_topped_up_to_the_pixel(cls, bound):
+    # Boxes of 6 to 48 pixels, where one shape's smallest step is many times the tolerance:
+    # the controller's step 3 still lands on the target rounded to a pixel, without a warning.
     occluder = cls(count=bound)
     rng = np.random.default_rng(5)
     image = np.zeros((48, 48), np.uint8)
-    missed = 0
     for i in range(30):
         s = int(rng.integers(6, 48))
         degree = float(rng.uniform(0.02, 0.9))
-        with warnings.catch_warnings(record=True) as record:
-            warnings.simplefilter("always")
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", occ.DegreeWarning)
             res = occluder(image, (0, 0, s, s), degree=degree, rng=i)
-        warned = any(issubclass(r.category, occ.DegreeWarning) for r in record)
-        assert warned == (abs(res.degree - degree) > 0.02), (s, degree, res.degree)
-        missed += warned
-    assert missed > 0  # the case exists: the warning is exercised
+        covered = np.count_nonzero(res.mask[:s, :s])
+        allowed = max(occluder.tolerance * s * s, 0.5)  # the controller's stopping rule
+        assert abs(covered - degree * s * s) <= allowed, (s, degree, res.degree)
+        assert res.degree == covered / (s * s)

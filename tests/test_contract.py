@@ -55,6 +55,20 @@ def test_contract_in_range(kind, image):
 
 
 @pytest.mark.parametrize("kind", sorted(KINDS))
+@pytest.mark.parametrize("degree", [0.05, 0.06])
+def test_contract_at_the_smallest_box_and_degree(kind, degree, image):
+    # A 64x64 box at 5%: about 200 pixels, where a bar a pixel thick already adds some 70.
+    errors = np.array(
+        [
+            abs(KINDS[kind](image, (0, 0, 64, 64), degree=degree, rng=seed).degree - degree)
+            for seed in range(300)
+        ]
+    )
+    assert np.mean(errors <= 0.005) >= 0.99, np.sort(errors)[-10:]
+    assert errors.max() <= 0.02
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS))
 def test_above_range_gets_close(kind, image):
     errors = [
         abs(KINDS[kind](image, box, degree=d, rng=seed).degree - d)
@@ -77,7 +91,8 @@ def test_evaluations_are_bounded(kind, image, monkeypatch):
     occluder = type(KINDS[kind])(tolerance=0.0)  # never satisfied: runs to the bounds
     for box, d, seed in draws(100, 0.05, 1.0, seed=3):
         occluder(image, box, degree=d, rng=seed)
-    assert max(seen) <= control.MAX_COARSE_EVALS + control.MAX_FINE_EVALS + 1
+    bound = control.MAX_COARSE_EVALS + control.MAX_FINE_EVALS + control.MAX_TOP_UP_EVALS
+    assert max(seen) <= bound + 2  # and step 3's draw at max_scale, and the final one
 
 
 @pytest.mark.parametrize("tolerance", [0.0, 0.001, 0.01])

@@ -159,11 +159,11 @@ def test_a_layout_drawer_draws_the_whole_layout():
     plain = occ.Layout(disks, exponent=2.0, max_scale=10.0)
     with_drawer = occ.Layout(disks, exponent=2.0, max_scale=10.0, drawer=drawer)
     a, b = np.zeros((60, 90), np.uint8), np.zeros((60, 90), np.uint8)
-    with pytest.warns(occ.DegreeWarning):  # integer radii: the nearest coverage is 0.279
-        sa = control.solve(plain, box, 0.3, 0.002, a)
-    with pytest.warns(occ.DegreeWarning):
-        sb = control.solve(with_drawer, box, 0.3, 0.002, b)
+    # Integer radii: the nearest coverage of the disks alone is 0.279; step 3 tops it up.
+    sa = control.solve(plain, box, 0.3, 0.002, a)
+    sb = control.solve(with_drawer, box, 0.3, 0.002, b)
     assert (sa.scale, sa.covered) == (sb.scale, sb.covered) and np.array_equal(a, b)
+    assert sa.covered == round(0.3 * 70 * 40) == np.count_nonzero(a[10:50, 10:80])
     assert len(drawer.calls) == 1 + sb.evaluations
     assert occ.Layout(disks, 2.0, 10.0) == occ.Layout(disks, 2.0, 10.0, drawer=drawer)
 

@@ -128,7 +128,19 @@ def test_seed_changes_the_test_set(table):
     other = ev.evaluate(
         toy_predict, make_samples(), toy_error, KINDS, DEGREES, seed=4, progress=False
     )
-    assert [c.degree for c in other.cases] != [c.degree for c in table.cases]
+    assert [c.seed for c in other.cases] != [c.seed for c in table.cases]
+    # The seeds give other layouts: the same kind and target, other occluded pixels.
+    sample = make_samples()[0]
+    a, b = (
+        next(c for c in t.cases if c.sample == 0 and c.kind == "circles" and c.target == 0.5)
+        for t in (table, other)
+    )
+    masks = [
+        occ.make_occluder("circles")(sample.image, sample.bbox, degree=0.5,
+                                     rng=np.random.default_rng(c.seed)).mask
+        for c in (a, b)
+    ]  # fmt: skip
+    assert not np.array_equal(*masks)
 
 
 def test_predict_sees_batches_and_boxes():
