@@ -48,7 +48,7 @@ def _load_image(path: str) -> np.ndarray:
                 image = np.asarray(im.convert("RGBA" if "transparency" in im.info else "RGB"))
             else:  # CMYK, YCbCr, HSV, LAB, floating point: shown as RGB
                 image = np.asarray(im.convert("RGB"))
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, Image.DecompressionBombError) as e:
         raise CommandError(f"cannot read image {path!r}: {e}") from e
     return np.ascontiguousarray(image.astype(image.dtype.newbyteorder("=")))
 
@@ -206,9 +206,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=cli_args.seed, default=0, help="random seed (default: 0)")
     p.add_argument(
         "--cell",
-        type=cli_args.int_at_least(16),
+        type=cli_args.int_at_least(16, maximum=4096),
         default=256,
-        help="longer side of each cell in pixels, at least 16 (default: 256)",
+        help="longer side of each cell in pixels, 16 to 4096 (default: 256)",
     )
     p.add_argument("--out", default="preview.png", help="output image file (default: preview.png)")
     p.add_argument(

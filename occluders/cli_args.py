@@ -30,16 +30,24 @@ def degree(text: str) -> float:
     return value
 
 
-def int_at_least(minimum: int) -> Callable[[str], int]:
-    """Return an argument type that parses an integer of at least ``minimum``."""
+def int_at_least(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    """Return an argument type that parses an integer of at least ``minimum``.
+
+    With ``maximum``, the integer must also be at most that.
+    """
 
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             value = None
-        if value is None or value < minimum:
-            what = "a non-negative integer" if minimum == 0 else f"an integer of at least {minimum}"
+        if value is None or value < minimum or (maximum is not None and value > maximum):
+            if maximum is not None:
+                what = f"an integer from {minimum} to {maximum}"
+            elif minimum == 0:
+                what = "a non-negative integer"
+            else:
+                what = f"an integer of at least {minimum}"
             raise argparse.ArgumentTypeError(f"must be {what}; got {text}")
         return value
 

@@ -371,3 +371,26 @@ def test_format_counts():
     assert lines[0].split() == ["class", "train", "test", "total"]
     assert lines[1].split() == ["cat", "3", "1", "4"]
     assert lines[-1].split() == ["total", "5", "1", "6"]
+
+
+def test_a_border_wider_than_the_segment_softens_all_of_it_with_a_bounded_kernel(monkeypatch):
+    # An erosion whose ellipse reaches past the array from every pixel leaves nothing, so any
+    # larger border gives the same alpha: the kernel is never built larger than that.
+    import cv2
+
+    from occluders.bank import cut
+
+    hard = np.zeros((20, 30), bool)
+    hard[3:17, 4:26] = True
+    widest = cut.soft_alpha(hard, 2 * 30 + 1, 0.75)
+    assert set(np.unique(widest)) == {0, 192}
+    sizes = []
+    build = cv2.getStructuringElement
+
+    def recording(shape, ksize):
+        sizes.append(ksize)
+        return build(shape, ksize)
+
+    monkeypatch.setattr(cut.cv2, "getStructuringElement", recording)
+    np.testing.assert_array_equal(cut.soft_alpha(hard, 100_000, 0.75), widest)
+    assert sizes == [(61, 61)]

@@ -30,7 +30,8 @@ def _run(args, capsys):
     [
         (["--seed", "-1"], "argument --seed: must be a non-negative integer; got -1"),
         (["--degrees", "1.5"], "argument --degrees: " + cli_args.degree_message("1.5")),
-        (["--cell", "0"], "argument --cell: must be an integer of at least 16; got 0"),
+        (["--cell", "0"], "argument --cell: must be an integer from 16 to 4096; got 0"),
+        (["--cell", "100000"], "argument --cell: must be an integer from 16 to 4096; got 100000"),
         (["--kinds", "objects"], "--kinds objects needs --bank BANK"),
         (["--samples", "3"], "--samples applies only to --albumentations previews"),
     ],
@@ -85,6 +86,15 @@ def test_out_in_a_missing_directory_names_the_users_path(tmp_path, capsys):
     assert f"cannot write {str(target)!r}" in err and "does not exist" in err
     assert ".x.png." not in err  # not the temporary file's name
     assert not (tmp_path / "nonexistent_dir").exists()
+
+
+def test_a_decompression_bomb_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "big.png"
+    Image.fromarray(np.zeros((100, 100), np.uint8)).save(path)
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 1000)  # 10,000 pixels: over twice the limit
+    status, err = _run(["preview", str(path), "--out", str(tmp_path / "p.png")], capsys)
+    assert status == 2 and f"cannot read image {str(path)!r}" in err and "Traceback" not in err
+    assert not (tmp_path / "p.png").exists()
 
 
 def test_a_keypoint_file_without_keypoints_is_rejected(tmp_path, capsys):

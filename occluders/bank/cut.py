@@ -100,6 +100,9 @@ def soft_alpha(hard: np.ndarray, border: int, opacity: float) -> np.ndarray:
     hard = hard.astype(np.uint8)
     alpha = hard * np.uint8(255)
     if border > 0:
+        # From every pixel, an ellipse this wide reaches past the array (background) along an
+        # axis, so it erodes everything, as any wider one does: a huge border costs no more.
+        border = min(border, 2 * max(hard.shape) + 1)
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (border, border))
         eroded = cv2.erode(hard, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
         alpha[hard > eroded] = min(math.ceil(opacity * 255 - 1e-9), 255)
