@@ -304,16 +304,19 @@ def load_pipeline(path: str | os.PathLike[str]) -> Any:
     """
     os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")  # no network check at import
     import albumentations as A
+    import yaml  # albumentations' own dependency, for its YAML files
 
     from . import albumentations as _plugin  # noqa: F401  (registers Occlude)
 
     path = Path(path)
     data_format = "yaml" if path.suffix.lower() in (".yaml", ".yml") else "json"
+    if path.is_dir():
+        raise ValueError(f"{str(path)!r} is a directory, not a pipeline file")
     if not path.is_file():
         raise ValueError(f"pipeline file {str(path)!r} does not exist")
     try:
         return A.load(str(path), data_format=data_format)
-    except (KeyError, TypeError, AttributeError, ValueError) as e:
+    except (KeyError, TypeError, AttributeError, ValueError, RecursionError, yaml.YAMLError) as e:
         raise ValueError(
             f"cannot load the albumentations pipeline {str(path)!r} ({data_format}): {e!r}"
         ) from e

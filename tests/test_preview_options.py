@@ -193,6 +193,12 @@ def test_pipeline_errors_exit_with_status_2(tmp_path, capsys):
     garbage = _write(tmp_path, "garbage.json", json.dumps({"transform": {"x": 1}}))
     assert main(["preview", "--albumentations", garbage, "--out", str(out)]) == 2
     assert "cannot load the albumentations pipeline" in capsys.readouterr().err
+    for name, text in (("broken.yaml", "a: ["), ("deep.json", "[" * 100_000 + "]" * 100_000)):
+        bad = _write(tmp_path, name, text)
+        assert main(["preview", "--albumentations", bad, "--out", str(out)]) == 2
+        assert "cannot load the albumentations pipeline" in capsys.readouterr().err
+    assert main(["preview", "--albumentations", str(tmp_path), "--out", str(out)]) == 2
+    assert "is a directory, not a pipeline file" in capsys.readouterr().err
     path = tmp_path / "pipe.json"
     A.save(_pipeline(), str(path))
     args = ["preview", "--albumentations", str(path), "--out", str(out)]
