@@ -401,12 +401,17 @@ print("ok")
 """
 
 
-def test_core_imports_without_torch():
+def _prints_ok(code: str) -> None:
+    """Run ``code`` in a fresh interpreter; it must print ok."""
     env = {**os.environ, "NO_ALBUMENTATIONS_UPDATE": "1"}
     run = subprocess.run(
-        [sys.executable, "-c", _WITHOUT_TORCH], capture_output=True, text=True, env=env, check=False
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=False
     )
     assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr
+
+
+def test_core_imports_without_torch():
+    _prints_ok(_WITHOUT_TORCH)
 
 
 def test_importing_the_core_loads_neither_torch_nor_albumentations():
@@ -453,9 +458,4 @@ print("ok")
 
 
 def test_a_torchvision_without_keypoints_is_named_at_import():
-    env = {**os.environ, "NO_ALBUMENTATIONS_UPDATE": "1"}
-    run = subprocess.run(
-        [sys.executable, "-c", _OLD_TORCHVISION], capture_output=True, text=True, env=env,
-        check=False,
-    )  # fmt: skip
-    assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr
+    _prints_ok(_OLD_TORCHVISION)
