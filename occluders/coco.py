@@ -171,7 +171,41 @@ def _load_json(path: Path) -> dict[str, Any]:
         raise ValueError(f"{str(path)!r} is not a COCO instances file (no 'annotations' list)")
     if not isinstance(data.get("images"), list) or not isinstance(data.get("categories"), list):
         raise ValueError(f"{str(path)!r} is not a COCO instances file (no images/categories)")
+    _check_entries(data, str(path))
     return data
+
+
+_REQUIRED = {"categories": ("id", "name"), "images": ("id", "file_name"), "annotations": ()}
+"""The fields every entry of each list must have."""
+
+_KEYS = {"categories": ("id",), "images": ("id",), "annotations": ("image_id", "category_id")}
+"""The fields entries are looked up by: integers or strings where present."""
+
+
+def _check_entries(data: dict[str, Any], where: str) -> None:
+    """Name the first entry of the file that is not an object with the fields it needs."""
+    for name, fields in _REQUIRED.items():
+        for i, entry in enumerate(data[name]):
+            if not isinstance(entry, dict):
+                raise ValueError(
+                    f"{where!r}: {name}[{i}] must be an object; got {type(entry).__name__}"
+                )
+            for field in fields:
+                if field not in entry:
+                    raise ValueError(f"{where!r}: {name}[{i}] has no {field!r}")
+            for field in _KEYS[name]:
+                value = entry.get(field)
+                keyable = isinstance(value, int | str) and not isinstance(value, bool)
+                if value is not None and not keyable:
+                    raise ValueError(
+                        f"{where!r}: {name}[{i}] {field!r} must be an integer or a string; "
+                        f"got {value!r}"
+                    )
+            if name == "images" and not isinstance(entry["file_name"], str):
+                raise ValueError(
+                    f"{where!r}: images[{i}] 'file_name' must be a string; "
+                    f"got {entry['file_name']!r}"
+                )
 
 
 def extract_coco(

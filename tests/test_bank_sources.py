@@ -122,6 +122,34 @@ def test_coco_cli_and_errors(coco, tmp_path, capsys):
     assert not (tmp_path / "s").exists()
 
 
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (lambda d: d["categories"][0].pop("id"), r"categories\[0\] .*'id'"),
+        (lambda d: d["images"][1].pop("file_name"), r"images\[1\] .*'file_name'"),
+        (lambda d: d["images"][0].pop("id"), r"images\[0\] .*'id'"),
+        (lambda d: d["images"].__setitem__(0, "x.jpg"), r"images\[0\] must be an object"),
+        (lambda d: d["annotations"].__setitem__(2, 7), r"annotations\[2\] must be an object"),
+        (
+            lambda d: d["annotations"][0].__setitem__("image_id", [1]),
+            r"annotations\[0\] .*'image_id'",
+        ),
+    ],
+)
+def test_a_malformed_entry_of_a_coco_file_is_named(coco, tmp_path, capsys, edit, match):
+    path, images_dir, _ = coco
+    data = json.loads(Path(path).read_text())
+    edit(data)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=match):
+        extract_coco(bad, images_dir, tmp_path / "c")
+    assert main(["bank", "from-coco", str(bad), str(images_dir), "--out", str(tmp_path / "d")]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "bad.json" in err
+    assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
+
+
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory):
     root = tmp_path_factory.mktemp("cutouts")
