@@ -27,6 +27,7 @@ from .bank import (
     build_bank,
     cut_segment,
     soft_alpha,
+    storable_names,
 )
 
 
@@ -136,6 +137,7 @@ def extract_folder(
     )
     if not files:
         raise ValueError(f"no .png files below {str(root)!r}")
+    files, unnamed = storable_names(files)
     return build_bank(
         out,
         "folder",
@@ -146,4 +148,5 @@ def extract_folder(
         progress=progress,
         strict=strict,
         desc="reading cut-outs",
+        problems=unnamed,
     )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -148,6 +149,34 @@ def test_a_malformed_entry_of_a_coco_file_is_named(coco, tmp_path, capsys, edit,
     err = capsys.readouterr().err
     assert "Traceback" not in err and "bad.json" in err
     assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
+
+
+def _non_utf8_copy(path: Path, name: bytes) -> None:
+    """Copy ``path`` beside itself under a file name that is not valid UTF-8."""
+    with open(os.path.join(os.fsencode(path.parent), name), "wb") as f:
+        f.write(path.read_bytes())
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="needs a file system that takes any bytes")
+def test_a_file_name_that_is_not_utf8_is_skipped_and_named(tmp_path, capsys):
+    from PIL import Image
+
+    root = tmp_path / "cuts"
+    (root / "cup").mkdir(parents=True)
+    rgba = np.zeros((20, 20, 4), np.uint8)
+    rgba[4:16, 4:16] = 200
+    Image.fromarray(rgba, mode="RGBA").save(root / "cup" / "ok.png")
+    _non_utf8_copy(root / "cup" / "ok.png", b"bad\xff.png")
+    report = extract_folder(root, tmp_path / "bank", workers=1)
+    assert [r.image_id for r in SegmentBank(tmp_path / "bank").records()] == ["cup/ok"]
+    assert report.problems == [("cup/bad\\xff.png", "the file name is not valid UTF-8")]
+    devkit = tmp_path / "voc"
+    vocgen.make_devkit(devkit, 3, seed=1, size=(120, 90), special=False)
+    first = sorted((devkit / "VOCdevkit" / "VOC2012" / "Annotations").iterdir())[0]
+    _non_utf8_copy(first, b"x\xfe.xml")
+    assert main(["voc", "extract", str(devkit), "--out", str(tmp_path / "v")]) == 0
+    assert "Annotations/x\\xfe.xml" in capsys.readouterr().err
+    assert len(SegmentBank(tmp_path / "v")) > 0
 
 
 @pytest.fixture(scope="module")

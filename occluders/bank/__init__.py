@@ -43,6 +43,7 @@ from .build import (
     available_cpus,
     build_bank,
     run_guarded,
+    storable_names,
 )
 from .cut import CutOptions, SourceRules, bleed, cut_segment, mask_box, soft_alpha
 from .format import (
@@ -109,4 +110,5 @@ __all__ = [
     "segment_geometry",
     "soft_alpha",
     "split_bank",
+    "storable_names",
 ]

@@ -170,6 +170,28 @@ def _pool_context() -> Any:
     return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
+def storable_names(
+    names: Sequence[str], shown: Callable[[str], str] = lambda name: name
+) -> tuple[list[str], list[tuple[str, str]]]:
+    """Split input names into those a manifest can store and problems for the others.
+
+    A file name that is not valid UTF-8 comes from the file system as a string with
+    surrogate escapes, which no UTF-8 manifest or report can hold: its file is skipped and
+    named (its bytes escaped) instead of failing the build. ``shown`` gives the path reported
+    for a name.
+    """
+    kept, problems = [], []
+    for name in names:
+        try:
+            name.encode("utf-8")
+        except UnicodeEncodeError:
+            printable = os.fsencode(shown(name)).decode("utf-8", "backslashreplace")
+            problems.append((printable, "the file name is not valid UTF-8"))
+        else:
+            kept.append(name)
+    return kept, problems
+
+
 def available_cpus() -> int:
     """Return the number of CPUs this process may run on."""
     try:

@@ -37,6 +37,7 @@ from ..bank import (
     available_cpus,
     build_bank,
     cut_segment,
+    storable_names,
 )
 from ..bank import Cut as _Cut
 from .annotation import VOC_CLASSES, AnnotationError, parse_annotation
@@ -259,6 +260,7 @@ def extract_voc(
     ids = devkit.annotation_ids()
     if not ids:
         raise ValueError(f"no annotation files in {devkit.description}/Annotations")
+    ids, unnamed = storable_names(ids, lambda i: f"Annotations/{i}.xml")
     options = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(rules).items()}
     return build_bank(
         out,
@@ -270,5 +272,5 @@ def extract_voc(
         progress=progress,
         strict=strict,
         desc=f"extracting {source}",
-        problems=getattr(devkit, "rejected", ()),
+        problems=[*getattr(devkit, "rejected", ()), *unnamed],
     )
