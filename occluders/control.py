@@ -290,30 +290,36 @@ def _fine_tune(
     return c, s
 
 
-def _top_up(layout: Layout, canvas: _Canvas, s: float, fine_s: float, target: float) -> int:
-    """Step 3: make the canvas cover ``target`` pixels (rounded); return the count.
+def _top_up(
+    layout: Layout, canvas: _Canvas, s: float, fine_s: float, target: float
+) -> tuple[int, float | None]:
+    """Step 3: make the canvas cover ``target`` pixels (rounded).
 
     The canvas holds steps 1 and 2's best. Starting from it and from a state on the target's
     other side (nothing drawn, or the whole layout at ``max_scale``, which covers the box),
     bisection on the scale narrows the pair to two states, one below the target and one
     above; the one below is topped up with the first of the other's extra pixels in raster
     order. The canvas is left as it was if ``max_scale`` does not reach the target.
+
+    Returns the count, and the scale of all shapes in the state the result is built on,
+    which the shapes outside the box are then drawn at (None: steps 1 and 2's scales).
     """
     want = math.floor(target + 0.5)
     best = canvas.work.copy()
     have = covered_pixels(best)
+    # Each state with the scale all its shapes are at (None: steps 1 and 2's own scales).
     if have < want:
         a, b = max(s, fine_s), layout.max_scale
-        low, n_low = best, have
+        low, n_low, low_scale = best, have, None
         n_high = canvas.render(b)
         if n_high < want:  # the layout cannot cover that much
             np.copyto(canvas.work, best)
-            return have
-        high = canvas.work.copy()
+            return have, None
+        high, high_scale = canvas.work.copy(), b
     else:
         a, b = 0.0, min(s, fine_s)
-        low, n_low = np.zeros_like(best), 0  # nothing drawn is below any target
-        high, n_high = best, have
+        low, n_low, low_scale = np.zeros_like(best), 0, 0.0  # nothing is below any target
+        high, n_high, high_scale = best, have, None
     for _ in range(MAX_TOP_UP_EVALS):
         if n_high == want:
             break
@@ -322,16 +328,16 @@ def _top_up(layout: Layout, canvas: _Canvas, s: float, fine_s: float, target: fl
             break
         count = canvas.render(m)
         if count >= want:
-            b, high, n_high = m, canvas.work.copy(), count
+            b, high, n_high, high_scale = m, canvas.work.copy(), count, m
         else:
-            a, low, n_low = m, canvas.work.copy(), count
+            a, low, n_low, low_scale = m, canvas.work.copy(), count, m
     if n_high == want:
         np.copyto(canvas.work, high)
-        return want
+        return want, high_scale
     extra = np.flatnonzero((high.ravel() != 0) & (low.ravel() == 0))[: want - n_low]
     low.ravel()[extra] = 1
     np.copyto(canvas.work, low)
-    return n_low + len(extra)
+    return n_low + len(extra), low_scale
 
 
 def _extent(layout: Layout, scale: float, fine_scale: float, shape: tuple[int, ...]) -> Box | None:
@@ -420,8 +426,10 @@ def solve(
         canvas.render(s)  # the search's last draw was not its best
     topped = abs(c - target) > tol and outside
     if topped:
-        c = _top_up(layout, canvas, s, fine_s, target)
-    extent = _extent(layout, s, fine_s, mask.shape) if outside else None
+        c, low_scale = _top_up(layout, canvas, s, fine_s, target)
+        if low_scale is not None:  # outside the box too, the shapes of the state kept
+            s = fine_s = low_scale
+    extent = _extent(layout, s, fine_s, mask.shape) if outside and s > 0 else None
     if extent is not None and not (
         box[0] <= extent[0] and box[1] <= extent[1] and extent[2] <= box[2] and extent[3] <= box[3]
     ):  # the shapes reach outside the box: draw them there too

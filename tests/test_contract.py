@@ -105,3 +105,27 @@ def test_tolerance_is_honoured(tolerance, image):
     )
     assert np.mean(errors <= max(tolerance, 0.0005)) >= 0.97
     assert errors.max() <= max(tolerance, 0.005)
+
+
+def test_a_topped_up_box_continues_the_shapes_drawn_outside_it():
+    # Step 3 keeps the state below the target inside the box and adds pixels to it; outside the
+    # box the shapes are drawn at that state's scale, so bars do not change width at its edge.
+    box, image = (16, 16, 80, 80), np.zeros((96, 96), np.uint8)
+    topped = 0
+    for seed in range(100):
+        layout = occ.Bars().layout(np.random.default_rng(seed), box)
+        mask = np.zeros(image.shape, np.uint8)
+        solution = control.solve(layout, box, 0.05, occ.DEFAULT_TOLERANCE, mask)
+        # Drawn as the controller draws: the image outside the box, a box-sized canvas inside.
+        drawn, in_box = np.zeros(image.shape, np.uint8), np.zeros((64, 64), np.uint8)
+        for i, shape in enumerate(layout.shapes):
+            scale = solution.fine_scale if i == layout.fine else solution.scale
+            shape.draw(drawn, scale)
+            shape.draw(in_box, scale, 16, 16)
+        inside = np.zeros(image.shape, bool)
+        inside[16:80, 16:80] = True
+        np.testing.assert_array_equal(mask[~inside], drawn[~inside])
+        assert (mask[16:80, 16:80] >= in_box).all()  # only pixels added
+        topped += int((mask[16:80, 16:80] != in_box).any())
+        assert abs(solution.covered - 0.05 * 64 * 64) <= occ.DEFAULT_TOLERANCE * 64 * 64
+    assert topped > 0  # the case is exercised
