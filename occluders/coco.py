@@ -29,6 +29,7 @@ from .bank import (
     available_cpus,
     build_bank,
     cut_segment,
+    storable_names,
 )
 
 
@@ -270,6 +271,9 @@ def extract_coco(
         im = images[image_key]
         tasks.append((str(im["file_name"]), im.get("height"), im.get("width"), anns))
     tasks.sort(key=lambda t: t[0])
+    storable, unnamed = storable_names([t[0] for t in tasks])
+    kept = set(storable)
+    tasks = [t for t in tasks if t[0] in kept]
     options = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(rules).items()}
     return build_bank(
         out,
@@ -282,4 +286,5 @@ def extract_coco(
         strict=strict,
         desc="extracting coco",
         prefilter=skipped,
+        problems=unnamed,
     )

@@ -123,6 +123,17 @@ def test_coco_cli_and_errors(coco, tmp_path, capsys):
     assert not (tmp_path / "s").exists()
 
 
+def test_a_coco_file_name_that_is_not_utf8_is_skipped_and_named(coco, tmp_path):
+    path, images_dir, _ = coco
+    data = json.loads(Path(path).read_text())
+    data["images"][0]["file_name"] = "x\udcff.jpg"  # JSON can escape a lone surrogate
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    report = extract_coco(bad, images_dir, tmp_path / "c", workers=1)
+    assert ("x\\xff.jpg", "the file name is not valid UTF-8") in report.problems  # its byte
+    assert len(SegmentBank(tmp_path / "c")) > 0
+
+
 @pytest.mark.parametrize(
     ("edit", "match"),
     [
