@@ -83,6 +83,8 @@ def _load_keypoints(path: str) -> np.ndarray:
 
 def _check_output_directory(out: str) -> None:
     parent = Path(out).parent
+    if parent.exists() and not parent.is_dir():
+        raise CommandError(f"cannot write {out!r}: {str(parent)!r} is a file, not a directory")
     if not parent.is_dir():
         raise CommandError(f"cannot write {out!r}: the directory {str(parent)!r} does not exist")
 

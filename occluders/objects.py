@@ -527,11 +527,14 @@ class Objects(Occluder):
             raise TypeError(f"bgr must be True or False; got {bgr!r}")
         self.flip, self.bgr = flip, bgr
         full = as_bank(bank)
-        self.classes = (
-            None
-            if classes is None
-            else ((classes,) if isinstance(classes, str) else tuple(classes))
-        )
+        names = (classes,) if isinstance(classes, str) else classes
+        if names is not None:
+            names = tuple(names) if isinstance(names, Iterable) else None
+            if names is None or not all(isinstance(c, str) for c in names):
+                raise TypeError(
+                    f"classes must be a class name or a sequence of class names; got {classes!r}"
+                )
+        self.classes = names
         self.split = split
         self.bank = full.filter(classes=self.classes, split=split)
         if len(self.bank) == 0:

@@ -88,6 +88,13 @@ def test_out_in_a_missing_directory_names_the_users_path(tmp_path, capsys):
     assert not (tmp_path / "nonexistent_dir").exists()
 
 
+def test_out_below_a_file_says_it_is_not_a_directory(tmp_path, capsys):
+    (tmp_path / "afile").write_text("x")
+    target = tmp_path / "afile" / "x.png"
+    status, err = _run(["preview", "--out", str(target)], capsys)
+    assert status == 2 and f"{str(tmp_path / 'afile')!r} is a file, not a directory" in err
+
+
 def test_a_decompression_bomb_is_a_clear_error(tmp_path, capsys, monkeypatch):
     path = tmp_path / "big.png"
     Image.fromarray(np.zeros((100, 100), np.uint8)).save(path)

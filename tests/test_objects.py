@@ -263,6 +263,9 @@ def test_options_and_filters(bank_path):
         Objects(bank, flip="yes")
     with pytest.raises(ValueError, match="not in bank"):
         Objects(bank, classes="unicorn")
+    for classes in (5, ["cat", 5]):
+        with pytest.raises(TypeError, match="classes must be a class name or a sequence of"):
+            Objects(bank, classes=classes)
     with pytest.raises(TypeError, match="bank"):
         Objects(42)
     with pytest.raises(ValueError, match="degree"):

@@ -53,6 +53,26 @@ def _jpeg(root: Path, image_id: str) -> np.ndarray:
     return np.asarray(Image.open(path).convert("RGB"))
 
 
+def test_an_object_numbered_255_is_not_the_void_band(tmp_path):
+    # The PNG numbers objects 1..254; 255 is the void band. An annotation listing 255 objects
+    # or more must not take the void band for its 255th.
+    vocgen.make_devkit(tmp_path, 1, seed=1, size=(120, 90), special=False)
+    voc = tmp_path / "VOCdevkit" / "VOC2012"
+    xml = next((voc / "Annotations").iterdir())
+    text = xml.read_text()
+    first = text.index("<object>")
+    one = text[first : text.index("</object>") + len("</object>")]
+    xml.write_text(text[:first] + one * 256 + text[text.rindex("</object>") + 9 :])
+    png = voc / "SegmentationObject" / (xml.stem + ".png")
+    labels = np.asarray(Image.open(png)).copy()
+    labels[:40, 60:] = 255  # a wide void band
+    Image.fromarray(labels).save(png)  # an 8-bit (L) PNG of instance ids
+    report = extract_voc(tmp_path, tmp_path / "bank", RAW, workers=1)
+    indices = [r.object_index for r in SegmentBank(tmp_path / "bank").records()]
+    assert indices and max(indices) < 254
+    assert report.skipped["numbered 255 or more (the PNG's void label)"] == 256 - 254
+
+
 def test_kept_set_boxes_and_areas(devkit, raw_bank):
     _root, images, _ = devkit
     bank = SegmentBank(raw_bank[0])

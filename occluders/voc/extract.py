@@ -7,7 +7,7 @@ The default :class:`VocRules` are those of Sárándi et al. (2018):
    ``truncated``;
 3. object ``i`` (0-based, in XML order) is the value ``i + 1`` of the palette PNG
    ``SegmentationObject/<id>.png``; the value 255 is VOC's void band around objects and belongs
-   to no object;
+   to no object (so an annotation's 255th object and later ones are skipped);
 4. segments with fewer than 500 object pixels (at full resolution) are skipped;
 5. the edge gets a soft border: pixels removed by an erosion with an 8x8 ellipse (a band about
    4 px wide) get opacity 0.75;
@@ -113,6 +113,10 @@ def _decode(data: bytes, what: str) -> Image.Image:
     return im
 
 
+_VOID = 255
+"""The label of VOC's void band in ``SegmentationObject`` PNGs; objects are 1 to 254."""
+
+
 def _read_labels(devkit: Devkit, rel: str) -> np.ndarray:
     im = _decode(devkit.read(rel), rel)
     if im.mode not in ("P", "L"):
@@ -167,7 +171,10 @@ def extract_image(devkit: Devkit, rules: VocRules, source: str, image_id: str) -
         return problem(png_rel, f"unreadable PNG: {type(e).__name__}: {e}")
     masks = []
     for obj in kept:
-        mask = labels == obj.index + 1  # 255 is VOC's void band: no object's pixels
+        if obj.index + 1 >= _VOID:  # the PNG cannot number it: 255 is the void band
+            res.skipped["numbered 255 or more (the PNG's void label)"] += 1
+            continue
+        mask = labels == obj.index + 1
         area = int(np.count_nonzero(mask))
         if area == 0:
             res.skipped["no pixels in SegmentationObject"] += 1
