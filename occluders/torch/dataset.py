@@ -35,6 +35,7 @@ except ImportError as e:  # pragma: no cover - exercised in a subprocess test
 
 from ..occluder import Occluder
 from ..policy import Mixture, RandomOcclusion
+from .transforms import WIDENED_DTYPES
 
 _SEED_BITS = 64
 
@@ -245,7 +246,7 @@ def _to_numpy(image: Any) -> tuple[np.ndarray, str]:
         if image.ndim not in (2, 3):
             raise ValueError(f"tensor images must be (C, H, W) or (H, W); got {tuple(image.shape)}")
         array = image.detach().cpu()
-        if array.dtype in (torch.float16, torch.bfloat16):  # occluded as float32, returned as given
+        if array.dtype in WIDENED_DTYPES:
             array = array.float()
         array = array.permute(1, 2, 0) if array.ndim == 3 else array
         return np.ascontiguousarray(array.numpy()), "tensor"

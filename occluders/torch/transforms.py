@@ -50,7 +50,8 @@ FLAGS_KEY = "keypoints_occluded"
 
 _SEED_HIGH = 2**63 - 1
 _NUMPY_DTYPES = (torch.uint8, torch.uint16, torch.float32, torch.float64)
-_WIDENED_DTYPES = (torch.float16, torch.bfloat16)  # occluded as float32, returned as given
+WIDENED_DTYPES = (torch.float16, torch.bfloat16)
+"""Image dtypes the numpy kinds lack: occluded in float32, returned in their own dtype."""
 _DICTS = (dict, collections.OrderedDict, collections.defaultdict)  # new objects after a call
 
 # The parameters of the call in progress, handed from make_params() to forward() (per thread and
@@ -445,13 +446,13 @@ def _pil_array(image: Any) -> np.ndarray:
 
 def _frames(x: torch.Tensor) -> list[np.ndarray]:
     """Return every (H, W, C) frame of a (..., C, H, W) tensor as a numpy image the kinds take."""
-    if x.dtype not in _NUMPY_DTYPES + _WIDENED_DTYPES:
-        names = ", ".join(str(d).removeprefix("torch.") for d in _NUMPY_DTYPES + _WIDENED_DTYPES)
+    if x.dtype not in _NUMPY_DTYPES + WIDENED_DTYPES:
+        names = ", ".join(str(d).removeprefix("torch.") for d in _NUMPY_DTYPES + WIDENED_DTYPES)
         raise TypeError(f"image tensors must have dtype {names}; got {x.dtype}")
     _check_nonempty(x)
     c, h, w = x.shape[-3:]
     flat = x.detach().as_subclass(torch.Tensor).reshape(-1, c, h, w).cpu()
-    if x.dtype in _WIDENED_DTYPES:
+    if x.dtype in WIDENED_DTYPES:
         flat = flat.to(torch.float32)
     array = flat.permute(0, 2, 3, 1).numpy()
     return [np.ascontiguousarray(frame) for frame in array]
