@@ -105,9 +105,11 @@ def test_table_structure(table):
     assert table.kinds == KINDS
     assert table.degrees == DEGREES
     assert table.metrics == (
-        "degree", "failure", "error", "error_occluded", "error_visible", "change",
-        "change_occluded", "change_visible",
+        "degree", "failure", "failure_joint", "failure_joint_occluded", "failure_joint_visible",
+        "error", "error_occluded", "error_visible", "change", "change_occluded", "change_visible",
     )  # fmt: skip
+    # Every keypoint error of this model is finite: the joint failure rates are all 0.
+    assert {r.mean for r in table.select(metric="failure_joint").rows} == {0.0}
     kinds_in_order = [r.kind for r in table]
     assert kinds_in_order == sorted(kinds_in_order, key=KINDS.index)
     text = table.format("error")
@@ -515,19 +517,20 @@ def test_cli_unlabelled_keypoints_and_change_only(dataset):
 
 
 @pytest.mark.parametrize(
-    ("args", "message"),
+    ("args", "message", "status"),
     [
-        (["--predict", "no_such_module_xyz:f"], "cannot import"),
-        (["--predict", "json:no_such_function"], "no callable"),
-        (["--error", "keypoints", "--predict", "json:dumps"], "JSON serializable"),
+        (["--predict", "no_such_module_xyz:f"], "cannot import", 2),
+        (["--predict", "json:no_such_function"], "no callable", 2),
+        # The model raised: its traceback and exit status 3.
+        (["--error", "keypoints", "--predict", "json:dumps"], "JSON serializable", 3),
     ],
 )
-def test_cli_errors(dataset, capsys, args, message):
+def test_cli_errors(dataset, capsys, args, message, status):
     out = str(dataset / "out")
     rc = main(
         ["robustness", str(dataset / "data.json"), "--out", out, "--quiet", "--no-plot", *args]
     )
-    assert rc == 2
+    assert rc == status
     assert message in capsys.readouterr().err
 
 

@@ -82,7 +82,7 @@ def test_a_run_with_failures_prints_and_writes_the_failure_rate(dataset, capsys)
     assert out.startswith("warning: ") and "predictions failed" in out.splitlines()[0]
     blocks = out.split("\n\n")
     names = [b.split()[0] for b in blocks[1:]]
-    assert names[:3] == ["error", "failure", "error_occluded"]
+    assert names[:6] == ["error", *rb.FAILURE_METRICS, "error_occluded"]
     assert "%" in blocks[2]
     for name in ("error.png", "error.csv", "change.png", "cases.csv"):
         assert (dataset / "out" / name).exists()
@@ -128,16 +128,17 @@ def test_without_matplotlib_a_warning_and_exit_zero(dataset, monkeypatch, capsys
 
 
 @pytest.mark.parametrize(
-    "args",
+    ("args", "status"),
     [
-        ["--predict", "no_such_module_xyz:f"],
-        ["--predict", "json:dumps", "--error", "keypoints"],
-        ["--predict", "json:dumps", "--on-failure", "penalty"],
+        (["--predict", "no_such_module_xyz:f"], 2),
+        (["--predict", "json:dumps", "--error", "keypoints"], 3),  # the "model" raises
+        (["--predict", "json:dumps", "--on-failure", "penalty"], 2),
     ],
 )
-def test_no_empty_out_folder_after_an_early_failure(dataset, args):
-    assert cli(dataset, "--quiet", *args) == 2
+def test_no_empty_out_folder_after_an_early_failure(dataset, args, status):
+    assert cli(dataset, "--quiet", *args) == status
     assert not (dataset / "out").exists()
+    assert not list(dataset.glob(".out.partial-*"))
 
 
 def test_precision_normalize_and_labels(dataset, monkeypatch, capsys):

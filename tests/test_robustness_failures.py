@@ -286,8 +286,10 @@ def test_pck(samples, expected):
         if target:
             assert t.get(kind, target, low + "_occluded").mean == 0.0
             assert t.get(kind, target, low + "_visible").mean == 1.0
-    assert t.metrics[:5] == ("degree", "failure", "error", "error_occluded", "error_visible")
-    assert t.metrics[5:8] == (low, low + "_occluded", low + "_visible")
+    assert t.metrics[:8] == (
+        "degree", "failure", *rb.FAILURE_METRICS[1:], "error", "error_occluded", "error_visible"
+    )  # fmt: skip
+    assert t.metrics[8:11] == (low, low + "_occluded", low + "_visible")
     assert rb.metric_bounds(low) == (0.0, 1.0)
     assert "%" in t.format(low).splitlines()[1]
 

@@ -37,6 +37,7 @@ from .evaluate import FAILURE_MODES, PredictionFailed, evaluate, failure_reason
 from .metrics import NORMALIZERS, keypoint_distance, keypoint_error, mpjpe, sample_scale
 from .table import (
     CASE_COLUMNS,
+    FAILURE_METRICS,
     METRICS,
     ROW_COLUMNS,
     CaseResult,
@@ -58,6 +59,7 @@ from .test_set import (
 __all__ = [
     "CASE_COLUMNS",
     "DEFAULT_DEGREES",
+    "FAILURE_METRICS",
     "FAILURE_MODES",
     "GEOMETRIC_KINDS",
     "MANIFEST",

@@ -9,7 +9,8 @@ optionally, ground-truth keypoints. The dataset is a JSON file::
         ...
     ]}
 
-(or just the list). Image paths are relative to the JSON file; images are read as RGB uint8.
+(or just the list). Image paths are relative to the JSON file; every image is read as RGB uint8
+``(H, W, 3)`` (see :func:`as_rgb8` for grey, 16-bit, palette and alpha images).
 ``bbox`` (``box`` is accepted too) is in pixels with exclusive ``x1``, ``y1`` (default: the
 whole image). ``keypoints`` are pixel positions; ``null``, or a third value of 0 (COCO's "not
 labelled"), marks a missing keypoint. ``target`` is handed to a custom error function as
@@ -21,18 +22,27 @@ prediction per image out (for ``--error keypoints``, a (K, 2+) array of pixel po
 prediction that is ``None`` or all NaN, or an image for which FUNCTION raises
 ``occluders.robustness.PredictionFailed``, is a failure (see ``--on-failure``).
 
-Results (``table.csv``, ``cases.csv``) are written and printed before any plot. The exit
-status is 0 on success, 1 when every prediction failed, 2 for bad input.
+``OUT`` is checked before the first prediction and written by this command only (see
+:mod:`occluders.robustness.output`). Results (``table.csv``, ``cases.csv``) are written and
+printed before any plot. The exit status is :data:`EXIT_OK` (0) on success,
+:data:`EXIT_ALL_FAILED` (1) when every prediction failed, :data:`EXIT_BAD_INPUT` (2) for bad input
+(a module that cannot be imported included), and :data:`EXIT_USER_CODE` (3) when the model's
+own code (the predict or error function, or its module while it is imported) raised an
+exception; its traceback is printed.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import importlib.util
+import inspect
 import json
 import os
 import sys
+import sysconfig
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -41,7 +51,112 @@ import numpy as np
 
 from .. import cli_args
 from ..cli import CommandError, _fill_arg, _load_image
-from .cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
+from .cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample, check_bbox
+
+EXIT_OK = 0
+"""Exit status of a run that wrote its results."""
+
+EXIT_ALL_FAILED = 1
+"""Exit status when every prediction failed (the failure table is still written)."""
+
+EXIT_BAD_INPUT = 2
+"""Exit status for bad input: arguments, the dataset, ``--out``, a module that cannot be
+imported."""
+
+EXIT_USER_CODE = 3
+"""Exit status when the model's code raised: the predict or error function, or its module while
+being imported."""
+
+
+class UserCodeError(Exception):
+    """An exception raised inside the user's code (``--predict``, ``--error``, their modules).
+
+    Attributes
+    ----------
+    what : str
+        Whose code raised, e.g. ``"predict"`` or ``"module model.py"``.
+    error : BaseException
+        The exception it raised (also ``__cause__``).
+    """
+
+    def __init__(self, what: str, error: BaseException) -> None:
+        super().__init__(f"your {what} raised {type(error).__name__}: {error}")
+        self.what, self.error = what, error
+
+    def report(self) -> str:
+        """Return the user's traceback and a last line ``occluders: error: your ... raised``."""
+        tb = self.error.__traceback__
+        # Drop the frames of this library (the guard, the import machinery) at the top.
+        while tb is not None and _library_frame(tb.tb_frame.f_code.co_filename):
+            tb = tb.tb_next
+        frames = traceback.extract_tb(tb)
+        lines = traceback.format_exception(type(self.error), self.error, tb)
+        where = ""
+        if frames:
+            user = [f for f in frames if _user_frame(f.filename)]
+            frame = user[-1] if user else frames[0]  # else where the function was entered
+            where = f" ({_short(frame.filename)}:{frame.lineno})"
+        message = f"{type(self.error).__name__}: {self.error}".rstrip(": ")
+        return (
+            "".join(lines).rstrip("\n")
+            + f"\noccluders: error: your {self.what}{where} raised {message}"
+        )
+
+
+_LIBRARY = (str(Path(__file__).resolve().parents[1]), os.path.dirname(importlib.__file__))
+_INSTALLED = tuple(
+    {sysconfig.get_paths()[k] for k in ("stdlib", "platstdlib", "purelib", "platlib")}
+)
+
+
+def _library_frame(filename: str) -> bool:
+    """Whether a traceback frame is this library's or the import machinery's."""
+    return filename.startswith(_LIBRARY) or filename.startswith("<frozen ")
+
+
+def _user_frame(filename: str) -> bool:
+    """Whether a frame is the user's own code (not a library, not Python's)."""
+    return not _library_frame(filename) and not filename.startswith(_INSTALLED)
+
+
+def _short(filename: str) -> str:
+    try:
+        rel = os.path.relpath(filename)
+    except ValueError:
+        return filename
+    return rel if not rel.startswith("..") else filename
+
+
+def _guard(fn: Callable[..., Any], what: str) -> Callable[..., Any]:
+    """Wrap the user's ``fn`` so that an exception it raises is a :class:`UserCodeError`.
+
+    :class:`~occluders.robustness.PredictionFailed` passes through: it is how a model reports
+    a failure.
+    """
+    from .evaluate import PredictionFailed
+
+    @functools.wraps(fn)
+    def call(*args: Any) -> Any:
+        try:
+            return fn(*args)
+        except PredictionFailed:
+            raise
+        except Exception as e:
+            raise UserCodeError(what, e) from e
+
+    return call
+
+
+def source_files(fn: Callable[..., Any]) -> list[str]:
+    """Return the file that defines ``fn`` (a function, method or callable object), if any."""
+    for obj in (fn, type(fn)):
+        try:
+            path = inspect.getsourcefile(obj)
+        except TypeError:
+            continue
+        if path:
+            return [path]
+    return []
 
 
 def load_callable(spec: str, default: str = "predict") -> Callable[..., Any]:
@@ -54,7 +169,10 @@ def load_callable(spec: str, default: str = "predict") -> Callable[..., Any]:
     Raises
     ------
     CommandError
-        If the module cannot be imported or holds no callable of that name.
+        If the module cannot be imported (not found, a syntax error, a missing dependency) or
+        holds no callable of that name.
+    UserCodeError
+        If the module raised anything else while being imported.
     """
     target, _, name = spec.rpartition(":") if ":" in spec else (spec, "", default)
     name = name or default
@@ -86,6 +204,13 @@ def load_callable(spec: str, default: str = "predict") -> Callable[..., Any]:
                     sys.path.remove(cwd)
     except ImportError as e:
         raise CommandError(f"cannot import {target!r} (from {spec!r}): {e}") from e
+    except SyntaxError as e:
+        where = f" ({_short(e.filename)}, line {e.lineno})" if e.filename else ""
+        raise CommandError(f"cannot import {target!r}: {e.msg}{where}") from e
+    except CommandError:
+        raise
+    except Exception as e:
+        raise UserCodeError(f"module {target}", e) from e
     obj: Any = module
     for part in name.split("."):
         obj = getattr(obj, part, None)
@@ -114,8 +239,10 @@ def _keypoints(value: Any, where: str) -> np.ndarray:
     return out
 
 
-def load_dataset(path: str | Path) -> list[Sample]:
+def load_dataset(path: str | Path, image_paths: list[Path] | None = None) -> list[Sample]:
     """Read a robustness dataset JSON file (the format in this module's docstring) as samples.
+
+    The paths of the images read are appended to ``image_paths`` if given.
 
     Raises
     ------
@@ -144,17 +271,44 @@ def load_dataset(path: str | Path) -> list[Sample]:
             raise CommandError(f"{where}: give 'bbox' or 'box' (the same thing), not both")
         box = item.get("bbox", item.get("box"))
         if box is not None and not (
-            isinstance(box, list) and len(box) == 4 and all(isinstance(v, int | float) for v in box)
+            isinstance(box, list)
+            and len(box) == 4
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in box)
         ):
             raise CommandError(f"{where}: bbox must be [x0, y0, x1, y1]; got {box!r}")
         scale = item.get("scale")
         if scale is not None and (isinstance(scale, bool) or not isinstance(scale, int | float)):
             raise CommandError(f"{where}: scale must be a number; got {scale!r}")
         kp = item.get("keypoints")
-        image = _load_image(str(path.parent / item["image"]))
         keypoints = None if kp is None else _keypoints(kp, where)
+        image_path = path.parent / item["image"]
+        image = as_rgb8(_load_image(str(image_path)))
+        if image_paths is not None:
+            image_paths.append(image_path)
+        try:
+            check_bbox(box, image.shape)
+        except ValueError as e:
+            raise CommandError(f"{where} ({item['image']}): {e}") from None
         samples.append(Sample(image, box, keypoints, item.get("target"), scale))
     return samples
+
+
+def as_rgb8(image: np.ndarray) -> np.ndarray:
+    """Return an image as read from a file as RGB uint8 ``(H, W, 3)``, what ``predict`` gets.
+
+    Grey (``(H, W)``, or grey and alpha) is repeated in the three channels; 16-bit values are
+    scaled to 8 bits (``round(v / 257)``, so 65535 is 255); an alpha channel is dropped (the
+    colour channels as stored, not composited); palette images arrive here as their colours.
+    """
+    if image.dtype == np.uint16:
+        image = ((image.astype(np.uint32) + 128) // 257).astype(np.uint8)
+    if image.dtype != np.uint8:
+        raise ValueError(f"cannot read an image of dtype {image.dtype} as RGB uint8")
+    if image.ndim == 3 and image.shape[2] in (1, 2):  # grey, grey and alpha
+        image = image[..., 0]
+    if image.ndim == 2:
+        return np.repeat(image[:, :, None], 3, axis=2)
+    return np.ascontiguousarray(image[..., :3])
 
 
 UNITS = {"keypoints": "px", "mpjpe": "units of the targets"}
@@ -164,10 +318,34 @@ NORMALIZE_UNITS = {"height": "box heights", "diagonal": "box diagonals", "scale"
 """Units of the errors divided by ``--normalize``'s length."""
 
 
+def _check_kinds(kinds: list[str] | None, bank: str | None) -> None:
+    """Refuse what a command line can get wrong in ``--kinds``, in its own terms."""
+    if kinds is None:
+        return
+    twice = sorted({k for k in kinds if kinds.count(k) > 1})
+    if twice:
+        raise CommandError(f"--kinds: {', '.join(twice)} given more than once")
+    needs_bank = [k for k in kinds if k in ("objects", "mixture+objects")]
+    if needs_bank and bank is None:
+        raise CommandError(
+            f"--kinds {needs_bank[0]} needs --bank BANK, a segment bank directory (make one with "
+            "`occluders voc extract` or `occluders bank`)"
+        )
+
+
 def _run_robustness(args: argparse.Namespace) -> int:
+    try:
+        return _robustness(args)
+    except UserCodeError as e:
+        print(e.report(), file=sys.stderr)
+        return EXIT_USER_CODE
+
+
+def _robustness(args: argparse.Namespace) -> int:
     from .cases import resolve_kinds
     from .evaluate import evaluate
     from .metrics import keypoint_error, mpjpe
+    from .output import ResultsDir
     from .test_set import write_test_set
 
     if args.precision is not None and args.precision < 0:
@@ -176,11 +354,19 @@ def _run_robustness(args: argparse.Namespace) -> int:
         raise CommandError("--repeats must be at least 1")
     if (args.failure_error is not None) != (args.on_failure == "penalty"):
         raise CommandError("--on-failure penalty needs --failure-error, and only it takes one")
-    samples = load_dataset(args.data)
+    _check_kinds(args.kinds, args.bank)
+    images: list[Path] = []
+    samples = load_dataset(args.data, images)
     kinds = resolve_kinds(args.kinds, args.bank, args.fill)
-    out = Path(args.out)
     progress = not args.quiet and cli_args.progress_enabled(args.no_progress)
-    predict = None if args.predict is None else load_callable(args.predict)
+    inputs: list[Any] = [args.data, *images]
+    if args.bank is not None:
+        inputs.append(args.bank)
+    predict = None
+    if args.predict is not None:
+        loaded = load_callable(args.predict)
+        inputs += source_files(loaded)
+        predict = _guard(loaded, "predict")
     has_keypoints = all(s.keypoints is not None for s in samples)
     error_name = args.error or ("keypoints" if has_keypoints else "none")
     error: Callable[..., Any] | None
@@ -193,54 +379,74 @@ def _run_robustness(args: argparse.Namespace) -> int:
     elif error_name == "none":
         error = None
     else:
-        error = load_callable(error_name, default="error")
-    if args.write_test_set or predict is None:
-        write_test_set(
-            out / "test_set", samples, dict(kinds), args.degrees, seed=args.seed, progress=progress
-        )
-        if not args.quiet:
-            print(f"wrote {out / 'test_set'} ({len(samples)} samples, {len(kinds)} kinds)")
-        if predict is None:
-            return 0
-    change = args.change or error is None
-    table = evaluate(
-        predict, samples, error, dict(kinds), args.degrees, change=change, seed=args.seed,
-        on_failure=args.on_failure, failure_error=args.failure_error, normalize=args.normalize,
-        pck=args.pck, per_joint=args.per_joint, repeats=args.repeats, bootstrap=args.bootstrap,
-        batch_size=args.batch_size, with_boxes=args.with_boxes, progress=progress,
-    )  # fmt: skip
-    # Results first (the CSVs and the printed table), then the plots.
-    out.mkdir(parents=True, exist_ok=True)
-    written = [table.to_csv(out / "table.csv"), table.cases_to_csv(out / "cases.csv")]
-    if any(c.drawn for c in table.cases):
-        by_drawn = table.by_drawn_kind(args.bootstrap)
-        written.append(by_drawn.to_csv(out / "table_by_drawn_kind.csv"))
+        loaded = load_callable(error_name, default="error")
+        inputs += source_files(loaded)
+        error = _guard(loaded, "error function")
+    # Every check of OUT before the first prediction: a bad --out costs no model time.
+    with ResultsDir(args.out, overwrite=args.overwrite, inputs=inputs) as out:
+        meta = {"data": str(args.data), "kinds": [k for k, _ in kinds], "seed": args.seed}
+        if args.write_test_set or predict is None:
+            write_test_set(
+                out.path("test_set"), samples, dict(kinds), args.degrees, seed=args.seed,
+                progress=progress,
+            )  # fmt: skip
+            if predict is None:
+                out.install(meta)
+                if not args.quiet:
+                    print(
+                        f"wrote {out.path('test_set')} ({len(samples)} samples, {len(kinds)} kinds)"
+                    )
+                return EXIT_OK
+        change = args.change or error is None
+        table = evaluate(
+            predict, samples, error, dict(kinds), args.degrees, change=change, seed=args.seed,
+            on_failure=args.on_failure, failure_error=args.failure_error,
+            normalize=args.normalize, pck=args.pck, per_joint=args.per_joint,
+            repeats=args.repeats, bootstrap=args.bootstrap, batch_size=args.batch_size,
+            with_boxes=args.with_boxes, progress=progress,
+        )  # fmt: skip
+        # Results first (the CSVs and the printed table), then the plots.
+        table.to_csv(out.path("table.csv"))
+        table.cases_to_csv(out.path("cases.csv"))
+        names = ["table.csv", "cases.csv"]
+        if any(c.drawn for c in table.cases):
+            table.by_drawn_kind(args.bootstrap).to_csv(out.path("table_by_drawn_kind.csv"))
+            names.append("table_by_drawn_kind.csv")
+        every_failed = all(c.failed for c in table.cases)
+        metrics = [] if every_failed or args.no_plot else _plot_metrics(table, args)
+        out.install(meta, later=[f"{m}.{ext}" for m in metrics for ext in ("png", "csv")])
     precision = args.precision if args.precision is not None else (3 if args.normalize else 1)
-    every_failed = all(c.failed for c in table.cases)
     if not args.quiet or every_failed:
         print(table.summary(precision))
-        print("wrote " + ", ".join(str(p) for p in written))
+        print("wrote " + ", ".join(str(out.path(name)) for name in names))
     if every_failed:
         print(
             "occluders: error: every prediction failed, so there is no error to report and no "
             "plot; check the model on the clean images first",
             file=sys.stderr,
         )
-        return 1
-    if not args.no_plot:
-        written = _plots(table, args, out, error_name)
+        return EXIT_ALL_FAILED
+    if metrics:
+        written = _plots(table, args, out.out, error_name, metrics)
         if written and not args.quiet:
             print("wrote " + ", ".join(str(p) for p in written))
-    return 0
+    return EXIT_OK
 
 
-def _plots(table: Any, args: argparse.Namespace, out: Path, error_name: str) -> list[Path]:
+def _plot_metrics(table: Any, args: argparse.Namespace) -> list[str]:
+    """Return the metrics that get a plot: the error, each PCK and the change, where present."""
+    metrics = ["error", *(f"pck@{t:g}" for t in sorted(set(args.pck or ()))), "change"]
+    return [m for m in metrics if table.select(metric=m).rows]
+
+
+def _plots(
+    table: Any, args: argparse.Namespace, out: Path, error_name: str, metrics: list[str]
+) -> list[Path]:
     from .plots import MissingMatplotlib, default_ylabel, plot_degree_curves
 
     unit = NORMALIZE_UNITS.get(args.normalize) or UNITS.get(error_name)
-    metrics = ["error", *(f"pck@{t:g}" for t in sorted(set(args.pck or ()))), "change"]
     written: list[Path] = []
-    for metric in (m for m in metrics if table.select(metric=m).rows):
+    for metric in metrics:
         # The change of an MPJPE model is in the units of its predictions, like its error.
         ylabel = args.ylabel if args.ylabel and metric == "error" else None
         try:
@@ -277,9 +483,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         ),
         epilog=(
             'DATA is a JSON file: {"samples": [{"image": "a.jpg", "bbox": [x0, y0, x1, '
-            'y1], "keypoints": [[x, y], ...]}, ...]}; paths relative to the file. Exit status: '
-            "0 on success, 1 when every prediction failed, 2 for bad input. See "
-            "docs/robustness.md."
+            'y1], "keypoints": [[x, y], ...]}, ...]}; paths relative to the file; images are '
+            "read as RGB uint8. Exit status: 0 on success, 1 when every prediction failed, 2 "
+            "for bad input, 3 when the model's code raised. See docs/robustness.md."
         ),
     )
     p.add_argument("data", metavar="DATA", help="dataset JSON file (format: see below)")
@@ -337,7 +543,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--seed", type=cli_args.seed, default=0, help="seed of the test set (default: 0)"
     )
     p.add_argument("--batch-size", type=int, default=32, help="images per call (default: 32)")
-    p.add_argument("--out", default="robustness", help="output directory (default: ./robustness)")
+    p.add_argument(
+        "--out",
+        default="robustness",
+        help="output directory (default: ./robustness); written by this command only: an "
+        "existing one must be empty or hold an earlier run's results",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace --out even if it holds other files (everything in it is removed)",
+    )
     p.add_argument(
         "--write-test-set",
         action="store_true",
@@ -397,4 +613,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run_robustness)
 
 
-__all__ = ["add_parser", "load_callable", "load_dataset"]
+__all__ = [
+    "EXIT_ALL_FAILED",
+    "EXIT_BAD_INPUT",
+    "EXIT_OK",
+    "EXIT_USER_CODE",
+    "UserCodeError",
+    "add_parser",
+    "as_rgb8",
+    "load_callable",
+    "load_dataset",
+    "source_files",
+]

@@ -1,10 +1,13 @@
 """Evaluate a model on the occluded test set: errors, failures and their uncertainty.
 
-A **failure** is a prediction that is ``None``, an array of only NaN, an instance of
-:class:`PredictionFailed`, or an image for which ``predict`` raises :class:`PredictionFailed`
-(the batch is then retried one image at a time, so only that image fails). Every table has the
-metric ``failure`` per kind and degree: the fraction of failed predictions. What happens to the
-error of a failed case is chosen with ``on_failure``.
+A **failure** is a prediction that is ``None``, an array without a finite value, an instance
+of :class:`PredictionFailed`, an image for which ``predict`` raises :class:`PredictionFailed`
+(the batch is then retried one image at a time, so only that image fails), or a prediction
+whose error has no finite value. Every table has the metric ``failure`` per kind and degree:
+the fraction of failed cases. A per-keypoint error that is not finite at some labelled keypoints
+only (``inf``, or NaN where the ground truth is labelled) is a **joint failure**, reported as
+the metric ``failure_joint``. What happens to the error of a failed case or joint is chosen
+with ``on_failure``; neither is ever dropped silently.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from .cases import (
     Case,
     KindSpec,
     Sample,
-    as_sample,
+    as_samples,
     case_seed,
     check_count,
     check_degrees,
@@ -49,7 +52,10 @@ class PredictionFailed(Exception):
 
 
 def failure_reason(prediction: Any) -> str | None:
-    """Why ``prediction`` is a failure (``None``, all NaN, a :class:`PredictionFailed`), or None."""
+    """Why ``prediction`` is a failure (``None``, no finite value, a :class:`PredictionFailed`).
+
+    Returns None for a prediction that is not a failure.
+    """
     if prediction is None:
         return "the prediction is None"
     if isinstance(prediction, PredictionFailed):
@@ -58,8 +64,9 @@ def failure_reason(prediction: Any) -> str | None:
         values = np.asarray(prediction, dtype=np.float64)
     except (TypeError, ValueError):
         return None  # not numeric: the error function judges it
-    if values.size and np.isnan(values).all():
-        return "the prediction is all NaN"
+    if values.size and not np.isfinite(values).any():
+        return "the prediction is all NaN" if np.isnan(values).all() else (
+            "the prediction has no finite value")  # fmt: skip
     return None
 
 
@@ -81,6 +88,23 @@ def _per_value(name: str, value: Any) -> np.ndarray:
             f"{name} must return a number or a 1-D array (one per keypoint); got {v.shape}"
         )
     return v
+
+
+def _failed_entries(value: np.ndarray, sample: Sample) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``(expected, failed)``: where ``value`` should hold a number, and where it does not.
+
+    A scalar is always expected. A per-keypoint entry is expected unless it is NaN at a keypoint
+    the ground truth does not label (``sample.keypoints`` NaN there, or no keypoints given): an
+    unlabelled keypoint has no error. ``inf`` is never "unlabelled". A failed entry is an
+    expected one that is not finite.
+    """
+    expected = ~np.isnan(value)
+    kp = sample.keypoints
+    if value.ndim == 0:
+        expected = np.ones((), dtype=bool)
+    elif kp is not None and len(kp) == len(value):
+        expected |= np.isfinite(kp[:, :2]).all(axis=1)
+    return expected, expected & ~np.isfinite(value)
 
 
 class _Stats:
@@ -193,18 +217,22 @@ def evaluate(
     predict : callable
         ``predict(images) -> predictions``: ``images`` is a list of up to ``batch_size`` image
         arrays (the occluded samples, same dtype and shape as the sample images); it returns a
-        sequence (list, array, tensor) with one prediction per image. With ``with_boxes``, it
-        is called as ``predict(images, boxes)`` with the clipped integer person boxes. A
-        prediction that is ``None``, all NaN or a :class:`PredictionFailed`, or an image for
-        which ``predict`` raises :class:`PredictionFailed`, is a **failure**.
+        sequence (list, array, tensor) with one prediction per image. The images are copies
+        that ``predict`` may modify in place. With ``with_boxes``, it is called as
+        ``predict(images, boxes)`` with the clipped integer person boxes. A prediction that is
+        ``None``, without a finite value or a :class:`PredictionFailed`, or an image for which
+        ``predict`` raises :class:`PredictionFailed`, is a **failure**.
     samples : sequence of Sample (or what :func:`as_sample` accepts)
     error : callable, optional
         ``error(prediction, sample) -> float or (K,) array``: the error of one prediction
         against the sample's ground truth (e.g. :func:`keypoint_error`, :func:`mpjpe`). A
-        per-keypoint array is averaged for the sample's error (NaN entries ignored, e.g.
-        unlabelled keypoints) and, when the sample has ``keypoints``, also pooled into
-        ``error_occluded`` and ``error_visible`` according to the occlusion mask. None for a
-        model without ground truth (then give ``change``).
+        per-keypoint array is averaged for the sample's error (NaN at an unlabelled keypoint
+        ignored) and, when the sample has ``keypoints``, also pooled into ``error_occluded``
+        and ``error_visible`` according to the occlusion mask. An error with no finite value
+        makes the case a failure; one that is not finite (inf, or NaN where the keypoint is
+        labelled) at some keypoints is a joint failure of those, reported as
+        ``failure_joint`` and handled as ``on_failure`` says. None for a model without ground
+        truth (then give ``change``, to which the same rules apply).
     kinds, bank
         See :func:`resolve_kinds`. Default: the geometric kinds (and objects with a bank).
     degrees : float or iterable of float
@@ -215,11 +243,12 @@ def evaluate(
         clean_prediction)``) ``-> float or (K,) array``, split like ``error``. True uses
         :func:`keypoint_distance`. Not computed where either prediction failed. Default False.
     on_failure : {"count", "penalty", "raise"}
-        ``"count"`` (default): failures are counted in the ``failure`` rows and left out of
-        the error and change, which average the other cases (the table's notes say so).
-        ``"penalty"``: a failure's error and change (and those of each of its labelled
-        keypoints; PCK counts none of them correct) are ``failure_error``. ``"raise"``: raise
-        :class:`PredictionFailed` at the first failure, naming the case.
+        ``"count"`` (default): failures are counted in the ``failure`` rows (failed keypoints
+        in the ``failure_joint`` rows) and left out of the error and change, which average
+        the other cases and keypoints (the table's notes say so). ``"penalty"``: a failure's
+        error and change (and those of each of its labelled keypoints, and of each failed
+        keypoint; PCK counts none of them correct) are ``failure_error``. ``"raise"``: raise
+        :class:`PredictionFailed` at the first failed case or keypoint, naming it.
     failure_error : float, optional
         The penalty of ``on_failure="penalty"``, in the units of the table's error (after
         ``normalize``). Required with it, refused otherwise.
@@ -258,10 +287,12 @@ def evaluate(
     -------
     Table
         Rows (kind, degree, metric, mean, std, count, samples, sem, ci_low, ci_high) for the
-        metrics ``degree`` (achieved), ``failure``, ``error`` and/or ``change``, their
+        metrics ``degree`` (achieved), ``failure``, ``failure_joint`` (for a per-keypoint
+        error, with its ``_occluded``/``_visible`` splits), ``error`` and/or ``change``, their
         ``_occluded``/``_visible`` splits, and the PCK and per-joint metrics asked for (rows
         with no values are left out, e.g. occluded keypoints at degree 0); the per-case values
-        in :attr:`Table.cases`; a warning in :attr:`Table.notes` when any prediction failed.
+        in :attr:`Table.cases`; a warning in :attr:`Table.notes` when any case or keypoint
+        failed.
         Degree 0 is the unoccluded image; it is predicted once per sample and reported under
         every kind.
 
@@ -313,7 +344,7 @@ def evaluate(
         raise ValueError("pck needs an error function (per-keypoint distances)")
     if per_joint and error is None:
         raise ValueError("per_joint needs an error function")
-    samples = [as_sample(s) for s in samples]
+    samples = as_samples(samples)
     if not samples:
         raise ValueError("samples must not be empty")
     resolved = resolve_kinds(kinds, bank)
@@ -336,6 +367,8 @@ def evaluate(
 
     pck_names = [pck_name(t) for t in thresholds]
     order: dict[str, float] = {"degree": 0, "failure": 1}  # metric -> sort key
+    for suffix in ("", "_occluded", "_visible"):
+        order["failure_joint" + suffix] = len(order)
     for base in ("error", *pck_names):
         for suffix in ("", "_occluded", "_visible"):
             order[base + suffix] = len(order)
@@ -370,8 +403,40 @@ def evaluate(
             order.setdefault(key, joint_slot + 0.5 + len(order) / 10**4)
             st.add(key, i, v)
 
-    def score_error(st: _Stats, i: int, value: np.ndarray, res: Occlusion) -> float:
+    # Non-finite values of the metric that judges a case (the error, else the change).
+    joint_counts = {"failed": 0, "expected": 0, "cases": 0, "case_failures": 0}
+
+    def joint_failures(
+        st: _Stats, metric: str, case: Case, measured: tuple[np.ndarray, ...], res: Occlusion
+    ) -> np.ndarray:
+        """Apply ``on_failure`` to the failed keypoints of a measured value; return the value."""
+        value, expected, bad = measured
+        i = case.sample
+        judges = metric == ("error" if error is not None else "change")
+        if bad.any():
+            if on_failure == "raise":
+                raise PredictionFailed(
+                    f"the {metric} is not finite at keypoint(s) "
+                    f"{', '.join(map(str, np.flatnonzero(bad)))} on {_where(case)} "
+                    "(on_failure='raise'; use 'count' or 'penalty' to report them as results)"
+                )
+            value = np.where(bad, penalty, value)  # penalty is NaN with "count": left out
+        if judges and value.ndim == 1:
+            joint_counts["failed"] += int(bad.sum())
+            joint_counts["expected"] += int(expected.sum())
+            joint_counts["cases"] += int(bad.any())
+            failed_joint = np.where(expected, bad.astype(np.float64), np.nan)
+            _record(st, "failure_joint", failed_joint, i, samples[i], res)
+            if metric == "error":
+                per_joint_values(st, "failure_joint", failed_joint, i)
+        return value
+
+    def score_error(
+        st: _Stats, case: Case, measured: tuple[np.ndarray, ...], res: Occlusion
+    ) -> float:
+        i = case.sample
         sample = samples[i]
+        value = joint_failures(st, "error", case, measured, res)
         err = _record(st, "error", value, i, sample, res)
         per_joint_values(st, "error", value, i)
         if thresholds:
@@ -380,6 +445,8 @@ def evaluate(
             ratio = value * scales[i] / references[i]
             for t, name in zip(thresholds, pck_names, strict=True):
                 hit = np.where(np.isfinite(ratio), (ratio <= t).astype(np.float64), np.nan)
+                if on_failure == "penalty":
+                    hit[measured[2]] = 0.0  # a failed keypoint is never correct
                 _record(st, name, hit, i, sample, res)
                 per_joint_values(st, name, hit, i)
         return err
@@ -390,20 +457,33 @@ def evaluate(
     def score(case: Case, pred: Any, reason: str | None, res: Occlusion, st: _Stats):
         i = case.sample
         sample = samples[i]
-        failed = reason is not None
-        st.add("degree", i, res.degree)
-        st.add("failure", i, float(failed))
-        if failed and on_failure == "raise":
-            raise PredictionFailed(
-                f"the prediction failed on {_where(case)}: {reason} (on_failure='raise'; use "
-                "'count' or 'penalty' to report failures as results)"
-            )
         err = chg = math.nan
         try:
+            measured_error = measured_change = None
+            if reason is None and error is not None:
+                value = _per_value("error", error(pred, sample)) / scales[i]
+                measured_error = (value, *_failed_entries(value, sample))
+            if reason is None and change_fn is not None and not clean_failed[i]:
+                args = (pred, clean_pred[i], sample) if change_takes_sample else (
+                    pred, clean_pred[i])  # fmt: skip
+                value = _per_value("change", change_fn(*args)) / scales[i]
+                measured_change = (value, *_failed_entries(value, sample))
+            judge = measured_error if error is not None else measured_change
+            if judge is not None and judge[2].any() and not np.isfinite(judge[0]).any():
+                what = "error" if error is not None else "change"
+                reason = f"the {what} has no finite value"
+                joint_counts["case_failures"] += 1
+            failed = reason is not None
+            st.add("degree", i, res.degree)
+            st.add("failure", i, float(failed))
+            if failed and on_failure == "raise":
+                raise PredictionFailed(
+                    f"the prediction failed on {_where(case)}: {reason} (on_failure='raise'; use "
+                    "'count' or 'penalty' to report failures as results)"
+                )
             if error is not None:
-                if not failed:
-                    value = _per_value("error", error(pred, sample)) / scales[i]
-                    err = score_error(st, i, value, res)
+                if measured_error is not None and not failed:
+                    err = score_error(st, case, measured_error, res)
                 elif on_failure == "penalty":
                     err = _record(st, "error", penalty_value(sample, penalty), i, sample, res)
                     if per_joint and sample.keypoints is not None:
@@ -411,13 +491,13 @@ def evaluate(
                     for name in pck_names:
                         _record(st, name, penalty_value(sample, 0.0), i, sample, res)
             if change_fn is not None:
-                if not failed and not clean_failed[i]:
-                    args = (pred, clean_pred[i], sample) if change_takes_sample else (
-                        pred, clean_pred[i])  # fmt: skip
-                    value = _per_value("change", change_fn(*args)) / scales[i]
+                if measured_change is not None and not failed:
+                    value = joint_failures(st, "change", case, measured_change, res)
                     chg = _record(st, "change", value, i, sample, res)
                 elif on_failure == "penalty":
                     chg = _record(st, "change", penalty_value(sample, penalty), i, sample, res)
+        except PredictionFailed:
+            raise
         except Exception as e:
             if hasattr(e, "add_note"):
                 e.add_note(f"(while scoring the prediction on {_where(case)})")
@@ -434,9 +514,10 @@ def evaluate(
         clean_stats = _Stats()
         for start in range(0, n, batch_size):
             idx = range(start, min(start + batch_size, n))
+            # Copies: a model may normalise its input in place; the samples must stay as given.
             out = _call_predict(
                 predict,
-                [samples[i].image for i in idx],
+                [samples[i].image.copy() for i in idx],
                 [clean_boxes[i] for i in idx],
                 with_boxes,
             )
@@ -448,6 +529,7 @@ def evaluate(
                 res = empty_occlusion(samples[i].image, clean_boxes[i])
                 case = Case(-1, i, "", 0.0, 0.0, 0, clean_boxes[i])
                 clean_values.append(score(case, pred, reason, res, clean_stats))
+                clean_failed[i] = clean_values[i][2]  # a clean error with no finite value too
 
         batch: list[tuple[Case, Occlusion]] = []
 
@@ -493,6 +575,7 @@ def evaluate(
     failed_count = sum(clean_failed) + sum(c.failed for c in cases if c.target > 0)
     predicted = n + sum(1 for c in cases if c.target > 0)
     notes: tuple[str, ...] = ()
+    judged = "error" if error is not None else "change"
     if failed_count == predicted:
         notes = (
             f"warning: every prediction failed ({failed_count} of {predicted}): there is no "
@@ -504,10 +587,24 @@ def evaluate(
             if on_failure == "count"
             else f"each is given the error {penalty:g}"
         )
+        by_value = joint_counts["case_failures"]
+        why = f", {by_value} of them because the {judged} has no finite value" if by_value else ""
         notes = (
             f"warning: {failed_count} of {predicted} predictions failed "
-            f"({failed_count / predicted:.1%}; see the failure rows); {what} "
+            f"({failed_count / predicted:.1%}{why}; see the failure rows); {what} "
             f"(on_failure={on_failure!r})",
+        )
+    if joint_counts["failed"]:
+        what = (
+            f"left out of the {judged}"
+            if on_failure == "count"
+            else f"each is given the {judged} {penalty:g}"
+        )
+        bad, total, where = (joint_counts[k] for k in ("failed", "expected", "cases"))
+        notes += (
+            f"warning: {bad} of {total} keypoint {judged}s ({bad / total:.1%}) are not finite "
+            f"(inf, or NaN at a labelled keypoint), in {where} cases that did not fail; they "
+            f"are counted in the failure_joint rows and {what} (on_failure={on_failure!r})",
         )
     return Table(tuple(rows), tuple(cases), notes)
 

@@ -23,8 +23,17 @@ import numpy as np
 from ..atomic import atomic_path
 from .cases import check_degrees
 
-METRICS = (
+FAILURE_METRICS = (
     "failure",
+    "failure_joint",
+    "failure_joint_occluded",
+    "failure_joint_visible",
+)
+"""The failure rates: of cases (``failure``), and of the labelled keypoints of the cases that did
+not fail whose error is not finite (``failure_joint``, split into occluded and visible ones)."""
+
+METRICS = (
+    *FAILURE_METRICS,
     "error",
     "error_occluded",
     "error_visible",
@@ -83,7 +92,10 @@ class Row:
     degree : float
         Target degree of occlusion.
     metric : str
-        ``"failure"`` (1 for a failed prediction, 0 otherwise: the mean is the failure rate),
+        ``"failure"`` (1 for a failed case, 0 otherwise: the mean is the failure rate),
+        ``"failure_joint"`` (the fraction of a case's labelled keypoints whose error is not
+        finite, over the cases that did not fail; ``_occluded`` / ``_visible`` pooled over the
+        keypoints that are / are not occluded),
         ``"error"`` (per-sample error), ``"error_occluded"`` / ``"error_visible"`` (per-keypoint
         error over keypoints that are / are not occluded, pooled over samples), ``"change"``,
         ``"change_occluded"``, ``"change_visible"`` (the same for the prediction change against
@@ -382,11 +394,13 @@ class Table(Sequence[Row]):
         return "\n".join(lines)
 
     def summary(self, precision: int | None = None) -> str:
-        """Return the notes, then one grid per metric (``failure`` right after ``error``)."""
+        """Return the notes, then one grid per metric (the failure rates right after ``error``)."""
         metrics = [m for m in self.metrics if m != "degree"]
-        if "failure" in metrics and "error" in metrics:
-            metrics.remove("failure")
-            metrics.insert(metrics.index("error") + 1, "failure")
+        if "error" in metrics:
+            rates = [m for m in FAILURE_METRICS if m in metrics]
+            metrics = [m for m in metrics if m not in rates]
+            at = metrics.index("error") + 1
+            metrics[at:at] = rates
         return "\n\n".join([*self.notes, *(self.format(m, precision) for m in metrics)])
 
     def __str__(self) -> str:

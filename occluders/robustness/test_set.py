@@ -26,7 +26,7 @@ from .cases import (
     Case,
     KindSpec,
     Sample,
-    as_sample,
+    as_samples,
     check_degrees,
     check_seed,
     occluded_test_set,
@@ -131,7 +131,7 @@ def write_test_set(
         The manifest's entries.
     """
     root = Path(directory)
-    samples = [as_sample(s) for s in samples]
+    samples = as_samples(samples)
     resolved = resolve_kinds(kinds, bank)
     degrees = check_degrees(degrees)
     seed = check_seed(seed)
