@@ -23,6 +23,7 @@ Conventions (albumentations' own, summarised):
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -109,7 +110,9 @@ class Occlude(DualTransform):
     visibility : str or None
         Name of the keypoint label field (in ``KeypointParams(label_fields=[...])``) that holds
         visibility. Called standalone, a keyword of that name in the call (one number per
-        keypoint) is updated instead. Default ``"visibility"``; None turns this off.
+        keypoint) is updated instead. Default ``"visibility"``; None turns this off. Keypoints
+        whose label fields do not include this name cannot be flagged: the transform warns
+        (``UserWarning``) the first time it sees them, naming this field and those declared.
     occluded_value : float, optional
         Visibility given to occluded keypoints; a keypoint's value only ever decreases
         (``min(v, occluded_value)``). Default None: COCO's convention, 1 ("labelled, not
@@ -213,6 +216,7 @@ class Occlude(DualTransform):
         self.fill_mask = fill_mask
         self.kind_params = kind_params
         self.people = check_people(people)
+        self._warned_visibility = False
         self.degree: Any = degree
         self._build()
         self.degree = self._policy.degree  # validated and normalised to (lo, hi)
@@ -313,6 +317,8 @@ class Occlude(DualTransform):
             occlusion = empty_occlusion(reference, full)
         flags = None
         keypoints = data.get("keypoints")
+        if keypoints is not None:
+            self._warn_if_visibility_undeclared(data)
         if keypoints is not None and len(keypoints) > 0:
             flags = keypoints_occluded(occlusion.mask, np.asarray(keypoints, np.float64)[:, :2])
         elif keypoints is not None:
@@ -324,6 +330,28 @@ class Occlude(DualTransform):
             "occlusion_source": source,
             "keypoints_occluded": flags,
         }
+
+    def _warn_if_visibility_undeclared(self, data: Mapping[str, Any]) -> None:
+        """Warn, once per transform, when the keypoints' label fields lack ``visibility``.
+
+        Flagging then silently does nothing, usually because of a typo in one of the two names.
+        Keypoints declared with no label field at all carry no visibility: nothing to warn about.
+        A keyword of that name passed in the call is updated instead (:meth:`apply_to_visibility`).
+        """
+        processor = self.get_processor("keypoints")
+        if self._warned_visibility or self.visibility is None or processor is None:
+            return
+        fields = list(processor.params.label_fields or ())
+        if not fields or self.visibility in fields or self.visibility in data:
+            return
+        self._warned_visibility = True
+        warnings.warn(
+            f"Occlude(visibility={self.visibility!r}) flags no keypoint: the keypoint label "
+            f"fields are {fields}, without {self.visibility!r}; name the visibility field with "
+            "Occlude(visibility=...) (or set visibility=None if the keypoints carry none)",
+            UserWarning,
+            stacklevel=2,
+        )
 
     def _clip(self, box: Any, shape: tuple[int, ...]) -> Box | None:
         """Return the clipped pixel box, or None for a box of ``bboxes`` with nothing to occlude."""

@@ -53,6 +53,20 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         raise
 
 
+def image_format(path: str | os.PathLike[str]) -> str:
+    """Return the Pillow format :func:`write_image` writes ``path`` in, from its suffix.
+
+    Raises
+    ------
+    ValueError
+        If the suffix names no image format Pillow can write.
+    """
+    fmt = Image.registered_extensions().get(Path(path).suffix.lower())
+    if fmt is None or fmt not in Image.SAVE:
+        raise ValueError(f"cannot tell an image format from the file name {os.fspath(path)!r}")
+    return fmt
+
+
 def write_image(path: str | os.PathLike[str], image: np.ndarray) -> Path:
     """Write a uint8 (H, W), (H, W, 3) or (H, W, 4) image atomically; the format follows the suffix.
 
@@ -62,9 +76,7 @@ def write_image(path: str | os.PathLike[str], image: np.ndarray) -> Path:
         If the suffix names no image format Pillow can write, or the array is not an image.
     """
     path = Path(path)
-    fmt = Image.registered_extensions().get(path.suffix.lower())
-    if fmt is None or fmt not in Image.SAVE:
-        raise ValueError(f"cannot tell an image format from the file name {str(path)!r}")
+    fmt = image_format(path)
     if image.dtype != np.uint8 or image.ndim not in (2, 3):
         raise ValueError(f"image must be uint8 (H, W[, C]); got {image.dtype} {image.shape}")
     pil = Image.fromarray(image[..., 0] if image.ndim == 3 and image.shape[2] == 1 else image)

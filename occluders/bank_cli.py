@@ -18,7 +18,8 @@ from .bank import (
     leftovers,
     split_bank,
 )
-from .cli_args import add_progress_option, progress_enabled, seed
+from .bank.writer import check_target
+from .cli_args import add_progress_option, progress_enabled, refuse_output_onto_input, seed
 
 
 def _add_build_options(
@@ -124,11 +125,22 @@ def _cut_fields(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
-def _build(args: argparse.Namespace, extract: Callable[..., Any], *sources: Any, rules: Any) -> int:
-    """Run ``extract(*sources, out, rules, ...)`` with the common options and print its report."""
+def _build(
+    args: argparse.Namespace,
+    extract: Callable[..., Any],
+    *sources: tuple[str, str],
+    rules: Any,
+) -> int:
+    """Run ``extract(*paths, out, rules, ...)`` with the common options and print its report.
+
+    ``sources`` are the ``(name in the usage, path)`` of the inputs. ``--out`` is checked
+    first, as reading a large source (a devkit tar, a COCO json) takes a while.
+    """
+    refuse_output_onto_input(args.out, sources)
+    check_target(Path(args.out))
     return _finish(
         lambda: extract(
-            *sources,
+            *(path for _, path in sources),
             args.out,
             rules,
             workers=args.workers,
@@ -149,7 +161,7 @@ def _run_voc_extract(args: argparse.Namespace) -> int:
         exclude_classes=tuple(args.exclude_classes),
         **_cut_fields(args),
     )
-    return _build(args, extract_voc, args.root, rules=rules)
+    return _build(args, extract_voc, ("ROOT", args.root), rules=rules)
 
 
 def _run_from_coco(args: argparse.Namespace) -> int:
@@ -167,14 +179,15 @@ def _run_from_coco(args: argparse.Namespace) -> int:
         exclude_classes=tuple(args.exclude_classes),
         **_cut_fields(args),
     )
-    return _build(args, extract_coco, args.instances, args.images, rules=rules)
+    instances, images = ("INSTANCES.json", args.instances), ("IMAGES_DIR", args.images)
+    return _build(args, extract_coco, instances, images, rules=rules)
 
 
 def _run_from_folder(args: argparse.Namespace) -> int:
     from .folder import FolderRules, extract_folder
 
     rules = FolderRules(class_name=args.class_name, **_cut_fields(args))
-    return _build(args, extract_folder, args.folder, rules=rules)
+    return _build(args, extract_folder, ("DIR", args.folder), rules=rules)
 
 
 def _run_info(args: argparse.Namespace) -> int:

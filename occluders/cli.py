@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -89,11 +90,35 @@ def _check_output_directory(out: str) -> None:
         raise CommandError(f"cannot write {out!r}: the directory {str(parent)!r} does not exist")
 
 
+def _check_preview_out(args: argparse.Namespace) -> None:
+    """Refuse an ``--out`` the grid cannot be written to, before any work is done."""
+    from .atomic import image_format
+
+    out = args.out
+    cli_args.refuse_output_onto_input(
+        out,
+        [
+            ("IMAGE", args.image),
+            ("--keypoints", args.keypoints),
+            ("--albumentations", args.albumentations),
+            ("--bank", args.bank),
+        ],
+    )
+    _check_output_directory(out)
+    if os.path.isdir(out):
+        example = os.path.join(out, "preview.png")
+        raise CommandError(
+            f"cannot write {out!r}: it is a directory (--out takes an image file name, "
+            f"e.g. {example!r})"
+        )
+    image_format(out)
+
+
 def _run_preview(args: argparse.Namespace) -> int:
     from .atomic import write_image
     from .preview import default_image, pipeline_grid, preview_grid
 
-    _check_output_directory(args.out)
+    _check_preview_out(args)
     if args.image is None:
         image, box = default_image()
         bbox = args.bbox if args.bbox is not None else box

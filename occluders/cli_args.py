@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import TextIO
 
 
@@ -77,11 +78,47 @@ def progress_enabled(no_progress: bool, stream: TextIO | None = None) -> bool:
     return bool(isatty is not None and isatty())
 
 
+def refuse_output_onto_input(
+    out: str, inputs: Iterable[tuple[str, str | None]], option: str = "--out"
+) -> None:
+    """Refuse an output path that names the same file or directory as one of the inputs.
+
+    Parameters
+    ----------
+    out : str
+        The output path as the user gave it.
+    inputs : iterable of (str, str or None)
+        ``(name, path)`` of each input, named as in the usage (``"IMAGE"``, ``"--keypoints"``);
+        a None path (an option not given) is skipped.
+    option : str
+        The output option's name, for the message.
+
+    Raises
+    ------
+    ValueError
+        If ``out`` is an input, however spelled: relative or absolute, through a symbolic link,
+        or as another hard link to the same file.
+    """
+    for name, path in inputs:
+        if path is None:
+            continue
+        try:
+            same = os.path.samefile(out, path)
+        except (OSError, ValueError):  # one of them is missing (or unnamable): not the same
+            same = False
+        if same:
+            what = "directory" if os.path.isdir(path) else "file"
+            raise ValueError(
+                f"{option} {out!r} is the same {what} as {name} {path!r}; choose another {option}"
+            )
+
+
 __all__ = [
     "add_progress_option",
     "degree",
     "degree_message",
     "int_at_least",
     "progress_enabled",
+    "refuse_output_onto_input",
     "seed",
 ]

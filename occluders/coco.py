@@ -8,7 +8,6 @@ mirror the VOC rules: ``person`` excluded, crowd annotations (``iscrowd = 1``) s
 from __future__ import annotations
 
 import functools
-import io
 import json
 import os
 import warnings
@@ -19,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from PIL import Image
 
 from .bank import (
     BuildReport,
@@ -29,6 +27,7 @@ from .bank import (
     available_cpus,
     build_bank,
     cut_segment,
+    open_image,
     storable_names,
 )
 
@@ -128,8 +127,7 @@ def _image_task(
     path = images_dir / file_name
     image_id = Path(file_name).stem
     try:
-        with Image.open(io.BytesIO(path.read_bytes())) as im:
-            im.load()
+        with open_image(path.read_bytes(), str(path)) as im:
             rgb = np.asarray(im.convert("RGB"))
     except FileNotFoundError:
         res.problems.append((file_name, "missing file"))

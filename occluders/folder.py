@@ -9,13 +9,11 @@ class. The cut-out is cropped to its non-transparent pixels; its alpha is kept a
 from __future__ import annotations
 
 import functools
-import io
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 from .bank import (
     OPAQUE,
@@ -26,6 +24,7 @@ from .bank import (
     available_cpus,
     build_bank,
     cut_segment,
+    open_image,
     soft_alpha,
     storable_names,
 )
@@ -62,8 +61,7 @@ class FolderRules(SourceRules):
 
 
 def _read_rgba(path: Path) -> np.ndarray:
-    with Image.open(io.BytesIO(path.read_bytes())) as im:
-        im.load()
+    with open_image(path.read_bytes(), str(path)) as im:
         has_alpha = im.mode in ("RGBA", "LA", "PA") or "transparency" in im.info
         if not has_alpha:
             raise ValueError(f"has no alpha channel (mode {im.mode}); save it as RGBA")

@@ -341,18 +341,21 @@ def _as_preview_pipeline(loaded: Any) -> tuple[Any, list[Any]]:
 
     transforms = list(loaded.transforms) if isinstance(loaded, A.Compose) else [loaded]
     processors = getattr(loaded, "processors", {}) if isinstance(loaded, A.Compose) else {}
+    occluders = _occluders_in(loaded)
     bbox_params = None  # a pipeline without boxes occludes the whole image, here as in training
-    keypoint_params = A.KeypointParams(format="xy", remove_invisible=False, label_fields=[_V_FIELD])
+    d: dict[str, Any] = {"remove_invisible": False}
     if "bboxes" in processors:
-        d = processors["bboxes"].params.to_dict_private()
-        bbox_params = A.BboxParams(**{**d, "format": "pascal_voc"})
+        bd = processors["bboxes"].params.to_dict_private()
+        bbox_params = A.BboxParams(**{**bd, "format": "pascal_voc"})
     if "keypoints" in processors:
         d = processors["keypoints"].params.to_dict_private()
-        fields = [*(d.get("label_fields") or ()), _V_FIELD]
-        keypoint_params = A.KeypointParams(**{**d, "format": "xy", "label_fields": fields})
+    fields = [*(d.get("label_fields") or ()), _V_FIELD]
+    # The preview marks keypoints from the moved mask; every Occlude is also given its own
+    # visibility field, so that none warns about a field that only this preview lacks.
+    fields += sorted({t.visibility for t in occluders if t.visibility is not None} - set(fields))
+    keypoint_params = A.KeypointParams(**{**d, "format": "xy", "label_fields": fields})
     additional = dict(getattr(loaded, "additional_targets", {}) or {})
     additional[OCCLUSION_MASK_KEY] = "mask"
-    occluders = _occluders_in(loaded)
     for t in occluders:
         t.return_mask = True
     pipeline = A.Compose(

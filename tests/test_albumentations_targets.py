@@ -301,9 +301,10 @@ def test_visibility_none_and_an_undeclared_field_leave_labels_alone():
     )
     assert out["visibility"] == [2] * len(GRID)
     t = _occlude(kind="circles", degree=0.5, p=1.0, visibility="vis")
-    out = _pose_pipeline(t, seed=0)(
-        image=IMAGE, bboxes=[], labels=[], keypoints=GRID, visibility=[2] * len(GRID)
-    )
+    with pytest.warns(UserWarning, match=r"label fields are \['visibility'\], without 'vis'"):
+        out = _pose_pipeline(t, seed=0)(
+            image=IMAGE, bboxes=[], labels=[], keypoints=GRID, visibility=[2] * len(GRID)
+        )
     assert out["visibility"] == [2] * len(GRID)
 
 

@@ -118,3 +118,55 @@ def test_the_default_serializes_and_loads_back():
     loaded = A.from_dict(A.to_dict(A.Compose([t])))
     assert loaded.transforms[0].occluded_value is None
     assert A.to_dict(A.Compose([t]))["transform"]["transforms"][0]["occluded_value"] is None
+
+
+# -- a visibility field the pipeline does not declare --------------------------------------------
+
+
+def _declaring(label_fields, **occlude):
+    t = Occlude(kind="rectangle", degree=0.5, p=1.0, **occlude)
+    pipeline = A.Compose(
+        [t],
+        keypoint_params=A.KeypointParams(
+            format="xy", label_fields=label_fields, remove_invisible=False
+        ),
+        seed=0,
+    )
+    return t, pipeline
+
+
+def test_a_visibility_name_missing_from_label_fields_warns_once_naming_both():
+    t, pipeline = _declaring(["vis"])
+    expected = (
+        "Occlude(visibility='visibility') flags no keypoint: the keypoint label fields are "
+        "['vis'], without 'visibility'; name the visibility field with Occlude(visibility=...) "
+        "(or set visibility=None if the keypoints carry none)"
+    )
+    with pytest.warns(UserWarning) as caught:
+        for _ in range(3):
+            out = pipeline(image=IMAGE, keypoints=GRID, vis=COCO_V)
+    assert [str(w.message) for w in caught] == [expected]  # once per transform, not per call
+    assert _flags(t).any()  # the occlusion happened; only the labels were not lowered
+    np.testing.assert_array_equal(out["vis"], COCO_V)
+    _, pipeline = _declaring(["vis"])  # each transform warns for itself
+    with pytest.warns(UserWarning, match=r"\['vis'\], without 'visibility'"):
+        pipeline(image=IMAGE, keypoints=GRID, vis=COCO_V)
+
+
+@pytest.mark.parametrize(
+    ("label_fields", "occlude", "call"),
+    [
+        (["visibility"], {}, {"visibility": COCO_V}),
+        (["vis"], {"visibility": "vis"}, {"vis": COCO_V}),
+        (["vis"], {"visibility": None}, {"vis": COCO_V}),
+        ([], {}, {}),  # keypoints with no labels at all: nothing to flag, nothing mismatched
+        (["vis"], {}, {"vis": COCO_V, "visibility": COCO_V}),  # given as its own keyword
+    ],
+)
+def test_no_warning_when_the_visibility_field_is_found_or_off(label_fields, occlude, call):
+    import warnings
+
+    _, pipeline = _declaring(label_fields, **occlude)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pipeline(image=IMAGE, keypoints=GRID, **call)

@@ -185,6 +185,24 @@ def test_pipeline_grid_runs_the_pipeline_with_pixel_boxes_and_moves_the_mask():
     assert single.dtype == np.uint8
 
 
+@pytest.mark.parametrize(
+    "keypoint_params",
+    [None, A.KeypointParams(format="xy")],
+    ids=["none", "no label fields"],
+)
+def test_previewing_a_pipeline_warns_of_no_field_the_preview_adds(keypoint_params):
+    import warnings
+
+    pipeline = A.Compose(
+        [Occlude(kind="bars", degree=0.5, p=1.0), Occlude(kind="circles", visibility="v", p=1.0)],
+        keypoint_params=keypoint_params,
+    )
+    keypoints = np.array([[20.0, 30.0, 2.0], [40.0, 50.0, 1.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pipeline_grid(GREY, pipeline, samples=2, cell=40, bbox=BOX, keypoints=keypoints)
+
+
 def test_pipeline_errors_exit_with_status_2(tmp_path, capsys):
     out = tmp_path / "p.png"
     missing = str(tmp_path / "none.yaml")

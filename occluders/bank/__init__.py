@@ -42,6 +42,7 @@ from .build import (
     TaskResult,
     available_cpus,
     build_bank,
+    open_image,
     run_guarded,
     storable_names,
 )
@@ -104,6 +105,7 @@ __all__ = [
     "leftovers",
     "manifest_bytes",
     "mask_box",
+    "open_image",
     "recover",
     "restore",
     "run_guarded",

@@ -6,6 +6,7 @@ report; only a failure of the whole source stops the build.
 
 from __future__ import annotations
 
+import io
 import os
 import sys
 from collections import Counter
@@ -15,6 +16,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from PIL import Image, UnidentifiedImageError
 
 from .writer import BankWriter
 
@@ -190,6 +192,27 @@ def storable_names(
         else:
             kept.append(name)
     return kept, problems
+
+
+def open_image(data: bytes, name: str) -> Image.Image:
+    """Decode a source image from its bytes, fully loaded; ``name`` names it in errors.
+
+    Pillow names a file it cannot identify by the object it read, which for bytes is an
+    in-memory buffer; here the message names the file instead.
+
+    Raises
+    ------
+    PIL.UnidentifiedImageError
+        If Pillow knows no format for the bytes.
+    OSError
+        If the file is truncated or corrupt.
+    """
+    try:
+        im = Image.open(io.BytesIO(data))
+    except UnidentifiedImageError:
+        raise UnidentifiedImageError(f"cannot identify image file {name!r}") from None
+    im.load()
+    return im
 
 
 def available_cpus() -> int:

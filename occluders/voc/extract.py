@@ -21,14 +21,12 @@ colour under transparent pixels is the nearest object colour (no background halo
 from __future__ import annotations
 
 import functools
-import io
 import os
 import re
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from PIL import Image
 
 from ..bank import (
     BuildReport,
@@ -37,6 +35,7 @@ from ..bank import (
     available_cpus,
     build_bank,
     cut_segment,
+    open_image,
     storable_names,
 )
 from ..bank import Cut as _Cut
@@ -107,18 +106,12 @@ class VocRules(SourceRules):
         return None
 
 
-def _decode(data: bytes, what: str) -> Image.Image:
-    im = Image.open(io.BytesIO(data))
-    im.load()  # raises OSError for a truncated or corrupt file
-    return im
-
-
 _VOID = 255
 """The label of VOC's void band in ``SegmentationObject`` PNGs; objects are 1 to 254."""
 
 
 def _read_labels(devkit: Devkit, rel: str) -> np.ndarray:
-    im = _decode(devkit.read(rel), rel)
+    im = open_image(devkit.read(rel), devkit.display(rel))
     if im.mode not in ("P", "L"):
         raise ValueError(
             f"expected a palette (P) or 8-bit (L) PNG of instance ids; got mode {im.mode}"
@@ -127,7 +120,7 @@ def _read_labels(devkit: Devkit, rel: str) -> np.ndarray:
 
 
 def _read_rgb(devkit: Devkit, rel: str) -> np.ndarray:
-    im = _decode(devkit.read(rel), rel)
+    im = open_image(devkit.read(rel), devkit.display(rel))
     return np.asarray(im.convert("RGB"))
 
 
