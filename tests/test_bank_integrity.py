@@ -277,7 +277,7 @@ def test_leftovers_never_open_are_reported_and_removed_by_the_next_build(tmp_pat
     out = tmp_path / "bank"
     bankgen.write_bank(out)
     dead = 2**22 + 12345  # no such process
-    host = __import__("occluders.bank.writer", fromlist=["_host"])._host()
+    host = __import__("occluders.atomic", fromlist=["_host"])._host()
     partial = tmp_path / f".bank.partial-{host}-{dead}-abcd"
     old = tmp_path / f".bank.old-{host}-{dead}-abcd"
     bankgen.copy_bank(out, partial)
@@ -300,7 +300,7 @@ def test_leftovers_never_open_are_reported_and_removed_by_the_next_build(tmp_pat
 def test_a_bank_moved_aside_by_an_interrupted_rebuild_is_restored(tmp_path):
     out = tmp_path / "bank"
     arrays = bankgen.write_bank(out, tag=4)
-    host = __import__("occluders.bank.writer", fromlist=["_host"])._host()
+    host = __import__("occluders.atomic", fromlist=["_host"])._host()
     old = tmp_path / f".bank.old-{host}-{2**22 + 1}-abcd"
     os.rename(out, old)  # killed between the two renames of a fallback install
     from occluders.bank import recover

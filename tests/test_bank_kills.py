@@ -21,6 +21,7 @@ from occluders.voc import VocRules, extract_voc
 
 _KILLER = """
     import json, os, shutil, signal, sys
+    import occluders.atomic as A
     import occluders.bank.split as S
     import occluders.bank.writer as W
     from occluders.cli import main
@@ -44,10 +45,12 @@ _KILLER = """
         setattr(mod, name, g)
 
     if mode == "no-exchange":  # the fallback of file systems that cannot exchange directories
-        W._exchange = lambda a, b: False
-    for name in ("_fsync", "_exchange", "_discard"):
-        wrap(W, name)
-    wrap(S, "_fsync")
+        A.exchange_directories = lambda a, b: False
+    for name in ("fsync_path", "exchange_directories"):
+        wrap(A, name)  # as install_directory calls them
+    for mod in (W, S):
+        wrap(mod, "fsync_path")
+    wrap(W, "_discard")
     for name in ("rename", "replace"):
         wrap(os, name)
     rmtree = shutil.rmtree

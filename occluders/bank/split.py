@@ -11,9 +11,10 @@ from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from ..atomic import fsync_path, owner_tag
 from .format import COLUMNS, MANIFEST, manifest_bytes
 from .reader import SegmentBank
-from .writer import _fsync, _tag, recover
+from .writer import recover
 
 
 def _unit_hash(seed: int, source: str, image_id: str) -> float:
@@ -109,7 +110,7 @@ def _replace_manifest(bank: Path, content: bytes) -> None:
     before the rename, the next split or build removes it and ``occluders bank info`` lists it.
     """
     target = bank / MANIFEST
-    tmp = bank / f".{MANIFEST}.{_tag()}"
+    tmp = bank / f".{MANIFEST}.{owner_tag()}"
     try:
         with open(tmp, "xb") as f:
             f.write(content)
@@ -121,7 +122,7 @@ def _replace_manifest(bank: Path, content: bytes) -> None:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
-    _fsync(bank)
+    fsync_path(bank)
 
 
 def format_counts(counts: Mapping[tuple[str, str], int]) -> str:

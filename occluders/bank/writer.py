@@ -11,14 +11,10 @@ first, so a half-removed one is never taken for a bank.
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import errno
 import hashlib
 import os
 import re
-import secrets
 import shutil
-import socket
 import stat
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -28,6 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ..atomic import fsync_path, install_directory, owner_alive, owner_tag
 from .format import (
     BANK_FILES,
     FORMAT,
@@ -52,34 +49,6 @@ class BankWriteError(ValueError):
     """
 
 
-def _host() -> str:
-    return re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname()) or "host"
-
-
-def _tag() -> str:
-    """``<host>-<pid>-<random>``: whose temporary file or directory this is."""
-    return f"{_host()}-{os.getpid()}-{secrets.token_hex(4)}"
-
-
-def _fsync(path: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:
-        return True
-    return True
-
-
 def has_marker(path: Path) -> bool:
     """Return whether ``path`` holds a ``bank.json`` naming this library's bank format."""
     try:
@@ -101,7 +70,6 @@ def has_marker(path: Path) -> bool:
 # Leftovers of interrupted builds and splits
 
 
-_OWNED = re.compile(r"(?P<host>[A-Za-z0-9_]+)-(?P<pid>\d+)-[0-9a-f]+")
 _SPLIT_TMP = re.compile(r"\.manifest\.csv\..+")
 
 
@@ -125,15 +93,6 @@ class Leftover:
     active: bool
 
 
-def _owner_alive(tag: str) -> bool:
-    m = _OWNED.match(tag)
-    if m is None:
-        return False  # made by an older version of this library, which named no owner
-    if m["host"] != _host():
-        return True  # another machine's: it cannot be checked, so it is left alone
-    return _pid_alive(int(m["pid"]))
-
-
 def leftovers(out: str | os.PathLike[str]) -> list[Leftover]:
     """Return the leftovers of interrupted builds and splits of the bank at ``out``, sorted."""
     out = Path(out)
@@ -144,12 +103,12 @@ def leftovers(out: str | os.PathLike[str]) -> list[Leftover]:
                 prefix = f".{out.name}.{kind}-"
                 if entry.name.startswith(prefix):
                     tag = entry.name[len(prefix) :]
-                    found.append(Leftover(Path(entry.path), kind, _owner_alive(tag)))
+                    found.append(Leftover(Path(entry.path), kind, owner_alive(tag)))
     with contextlib.suppress(OSError):
         for entry in os.scandir(out):
             if _SPLIT_TMP.fullmatch(entry.name):
                 tag = entry.name[len(".manifest.csv.") :]
-                found.append(Leftover(Path(entry.path), "split", _owner_alive(tag)))
+                found.append(Leftover(Path(entry.path), "split", owner_alive(tag)))
     return sorted(found, key=lambda x: str(x.path))
 
 
@@ -220,52 +179,6 @@ def recover(out: str | os.PathLike[str]) -> list[str]:
     return done
 
 
-# ---------------------------------------------------------------------------------------------
-# Atomic install
-
-
-_RENAME_EXCHANGE = 2
-_AT_FDCWD = -100
-
-
-def _exchange(a: Path, b: Path) -> bool:
-    """Swap two directories atomically; return False where the system cannot."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        renameat2 = libc.renameat2
-    except (OSError, AttributeError):
-        return False
-    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p]
-    renameat2.argtypes += [ctypes.c_uint]
-    rc = renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE)
-    if rc == 0:
-        return True
-    err = ctypes.get_errno()
-    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP):
-        return False
-    raise OSError(err, os.strerror(err), str(b))
-
-
-def _install(tmp: Path, out: Path) -> None:
-    """Put the finished bank ``tmp`` at ``out``; an existing ``out`` is replaced in one step."""
-    if not out.exists():
-        os.rename(tmp, out)
-        return
-    if _exchange(tmp, out):  # tmp now holds the old bank
-        _fsync(out.parent)
-        _discard(tmp)
-        return
-    old = out.parent / f".{out.name}.old-{_tag()}"
-    os.rename(out, old)
-    try:
-        os.rename(tmp, out)
-    except BaseException:
-        os.rename(old, out)
-        raise
-    _fsync(out.parent)
-    _discard(old)
-
-
 def _make_dir(path: Path) -> None:
     """Create a directory with the umask's permissions."""
     os.mkdir(path, 0o777)
@@ -314,7 +227,7 @@ class BankWriter:
             check_target(self.out)  # a restored bank is a bank: still fine
             self.source, self.options = source, dict(options or {})
             self._hash = hashlib.blake2b(digest_size=16)
-            self.tmp = self.out.parent / f".{self.out.name}.partial-{_tag()}"
+            self.tmp = self.out.parent / f".{self.out.name}.partial-{owner_tag()}"
             _make_dir(self.tmp)
             self._pixels = open(self.tmp / PIXELS, "xb")
             self._pixels.write(npy_header(0, None))
@@ -412,13 +325,13 @@ class BankWriter:
             }
             for name in (MANIFEST, REPORT):
                 if (self.tmp / name).exists():
-                    _fsync(self.tmp / name)
+                    fsync_path(self.tmp / name)
             (self.tmp / META).write_text(dumps(meta), encoding="utf-8")  # last: the marker
-            _fsync(self.tmp / META)
-            _fsync(self.tmp)
+            fsync_path(self.tmp / META)
+            fsync_path(self.tmp)
             check_target(self.out)  # nothing else appeared there meanwhile
-            _install(self.tmp, self.out)
-            _fsync(self.out.parent)
+            install_directory(self.tmp, self.out, discard=_discard)
+            fsync_path(self.out.parent)
         except OSError as e:
             self.abort()
             raise BankWriteError(f"cannot write the bank {str(self.out)!r}: {e}") from e

@@ -19,10 +19,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from ..atomic import atomic_path
-from ..bank.writer import _install as install_directory
-from ..bank.writer import _owner_alive as owner_alive
-from ..bank.writer import _tag as owner_tag
+from ..atomic import atomic_path, install_directory, owner_alive, owner_tag
 from ..cli import CommandError
 
 MARKER = "robustness.json"
@@ -79,6 +76,7 @@ class ResultsDir:
     ) -> None:
         self.out = Path(out)
         self.overwrite = overwrite
+        self._restore()
         self._check(inputs)
         self._created: list[Path] = []  # parents this run made, removed again on abort
         missing = []
@@ -135,13 +133,34 @@ class ResultsDir:
                 "replace them: move them out, or pass --overwrite to replace everything"
             )
 
-    def _remove_leftovers(self) -> None:
-        """Remove the work directories of runs into ``OUT`` that were killed."""
-        prefix = f".{self.out.name}.partial-"
+    def _leftovers(self, kind: str) -> list[Path]:
+        """The ``.OUT.partial-*`` (or ``.OUT.old-*``) directories of killed runs into ``OUT``."""
+        prefix = f".{self.out.name}.{kind}-"
+        found = []
         with contextlib.suppress(OSError):
-            for entry in os.scandir(self.tmp.parent):
+            for entry in os.scandir(self.out.absolute().parent):
                 if entry.name.startswith(prefix) and not owner_alive(entry.name[len(prefix) :]):
-                    shutil.rmtree(entry.path, ignore_errors=True)
+                    found.append(Path(entry.path))
+        return sorted(found)
+
+    def _restore(self) -> None:
+        """Put back the results a run killed in the middle of its install moved aside.
+
+        Only where directories cannot be exchanged: between its two renames, ``OUT`` is
+        missing and the previous results are in ``.OUT.old-*``.
+        """
+        if self.out.exists() or self.out.is_symlink():
+            return
+        for old in self._leftovers("old"):
+            if _read_marker(old) is not None:
+                with contextlib.suppress(OSError):
+                    os.rename(old, self.out)
+                    return
+
+    def _remove_leftovers(self) -> None:
+        """Remove what runs into ``OUT`` that were killed left beside it."""
+        for path in (*self._leftovers("partial"), *self._leftovers("old")):
+            shutil.rmtree(path, ignore_errors=True)
 
     def _remove_created(self) -> None:
         for p in reversed(self._created):
