@@ -636,6 +636,24 @@ def test_a_channels_last_batch_is_occluded_as_the_contiguous_one(bank_path, dtyp
         a = occlude_batch(images, boxes, degree=0.3, kind=kind, generator=_gen(46))
         b = occlude_batch(strided, boxes, degree=0.3, kind=kind, generator=_gen(46))
         assert torch.equal(a.images, b.images) and torch.equal(a.masks, b.masks)
+        # The result keeps the input's memory format.
+        assert a.images.is_contiguous()
+        assert b.images.is_contiguous(memory_format=torch.channels_last)
+        assert not b.images.is_contiguous()
+
+
+def test_uint16_objects_blend_as_the_uint8_ones_at_257_times(bank_path):
+    images, boxes, targets = _contract_batch(10, 47, h=90, w=100)
+    deep = (images.to(torch.int32) * 257).to(torch.uint16)
+    objects = occ.Objects(bank_path)
+    for kind in (objects, occ.Mixture([objects, occ.Circles(fill="white")])):
+        a = occlude_batch(images, boxes, degree=targets, kind=kind, generator=_gen(47))
+        b = occlude_batch(deep, boxes, degree=targets, kind=kind, generator=_gen(47))
+        assert b.images.dtype == torch.uint16 and b.kinds == a.kinds
+        assert torch.equal(a.masks, b.masks) and torch.equal(a.degrees, b.degrees)
+        # Each is its own rounding of the same blend: within half a uint8 step.
+        gap = (b.images.to(torch.float64) / 257 - a.images.to(torch.float64)).abs()
+        assert gap.max() <= 0.51
 
 
 def test_objects_under_autocast_give_the_same_result(bank_path):

@@ -155,8 +155,9 @@ def test_plain_tensors_of_each_dtype(dtype):
     assert type(out["image"]) is torch.Tensor and out["image"].dtype == dtype
     white = 1.0 if dtype.is_floating_point else float(torch.iinfo(dtype).max)
     mask = torch.from_numpy(_mask(out))
-    assert (out["image"][:, mask].double() == white).all()
-    assert torch.equal(out["image"][:, ~mask], image[:, ~mask])
+    result = out["image"].double()  # torch 2.8 cannot index uint16
+    assert (result[:, mask] == white).all()
+    assert torch.equal(result[:, ~mask], image.double()[:, ~mask])
 
 
 def test_half_precision_and_a_single_channel():

@@ -32,7 +32,7 @@ from .dataset import (
     reseed_albumentations,
     worker_init_fn,
 )
-from .transforms import DEGREE_KEY, FLAGS_KEY, OCCLUSION_MASK_KEY, Occlude
+from .transforms import DEGREE_KEY, FLAGS_KEY, OCCLUSION_MASK_KEY, Occlude, PerBoxLabels
 
 __all__ = [
     "DEGREE_KEY",
@@ -44,6 +44,7 @@ __all__ = [
     "Occlude",
     "Occluded",
     "OccludedDataset",
+    "PerBoxLabels",
     "TupleItems",
     "default_adapter",
     "item_generator",

@@ -28,14 +28,21 @@ from .batch_layouts import LAYOUTS, BatchLayout
 from .batch_memory import empty, empty_like
 from .batch_mixture import MixedLayout
 from .batch_objects import ObjectLayout
-from .boxes import xyxy_boxes
+from .boxes import check_canvas, xyxy_boxes
+from .ranks import rank_generator
+from .tensors import (
+    IMAGE_DTYPES,
+    INTEGER_MAX,
+    check_channels_first,
+    check_no_grad,
+    like_input,
+    overlaps_itself,
+)
 
-DegreeSpec = float | torch.Tensor | tuple[float, float]
-"""A target degree: one number, a (B,) tensor, or a range ``(lo, hi)`` drawn per sample."""
+DegreeSpec = float | torch.Tensor | np.ndarray | tuple[float, float] | list[float]
+"""A target degree: one number, a (B,) tensor or array, or a range ``(lo, hi)`` drawn per sample."""
 
 _LAYOUTS: dict[type, type[BatchLayout]] = {**LAYOUTS, Objects: ObjectLayout}
-
-_FLOATS = (torch.float16, torch.bfloat16, torch.float32, torch.float64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,11 +81,13 @@ def _check_images(images: object) -> torch.Tensor:
         raise ValueError(
             f"images must have shape (B, C, H, W) with no zero dimension; got {tuple(images.shape)}"
         )
-    if images.dtype != torch.uint8 and images.dtype not in _FLOATS:
+    if images.dtype not in IMAGE_DTYPES:
         raise TypeError(
-            "images dtype must be torch.uint8 (0..255) or a float dtype (0..1: float16, "
-            f"bfloat16, float32, float64); got {images.dtype}"
+            "images dtype must be torch.uint8 (0..255), torch.uint16 (0..65535) or a float "
+            f"dtype (0..1: float16, bfloat16, float32, float64); got {images.dtype}"
         )
+    check_channels_first(images, "images")
+    check_no_grad(images)
     return images
 
 
@@ -106,11 +115,14 @@ def clip_boxes(boxes: object, images: torch.Tensor) -> torch.Tensor:
     TypeError
         If ``boxes`` is not numeric.
     ValueError
-        If its shape is not ``(B, 4)``, a coordinate is not finite, or a box is empty or does not
-        overlap its image (the message names the first such sample).
+        If its shape is not ``(B, 4)``, a ``BoundingBoxes``' ``canvas_size`` is not the images'
+        (H, W), a coordinate is not finite, or a box is reversed, empty or does not overlap its
+        image (the message names the first such sample).
     """
     b, _, h, w = images.shape
-    boxes = xyxy_boxes(boxes) if isinstance(boxes, torch.Tensor) else boxes
+    if isinstance(boxes, torch.Tensor):
+        check_canvas(boxes, (h, w))
+        boxes = xyxy_boxes(boxes)
     if not isinstance(boxes, torch.Tensor):
         try:
             boxes = torch.as_tensor(np.asarray(boxes, dtype=np.float64))
@@ -140,6 +152,8 @@ def clip_boxes(boxes: object, images: torch.Tensor) -> torch.Tensor:
         box = tuple(boxes[i].tolist())
         if not bool(finite[i]):
             why = "has a coordinate that is not finite"
+        elif box[2] < box[0] or box[3] < box[1]:
+            why = "is reversed: it needs x1 > x0 and y1 > y0 (x0, y0, x1, y1; x1, y1 exclusive)"
         elif bool(empty[i]):
             why = "is empty after rounding: it needs x1 > x0 and y1 > y0 (x1, y1 exclusive)"
         else:
@@ -162,13 +176,28 @@ def _check_out(out: object, images: torch.Tensor) -> torch.Tensor | None:
     a, b = out.untyped_storage(), images.untyped_storage()
     if a.data_ptr() < b.data_ptr() + b.nbytes() and b.data_ptr() < a.data_ptr() + a.nbytes():
         raise ValueError("out must not share storage with images (the input is never modified)")
+    if overlaps_itself(out):
+        raise ValueError(
+            f"out must not have overlapping memory (an expanded tensor, strides {out.stride()}): "
+            "each pixel needs its own element; pass e.g. torch.empty_like(images)"
+        )
+    if out.requires_grad:
+        raise ValueError("out must not require grad: the occluded batch is written into it")
     return out
 
 
 def _targets(
     degree: object, b: int, device: torch.device, generator: torch.Generator | None
 ) -> torch.Tensor:
-    """Return (B,) float64 target degrees in [0, 1] from a degree specification."""
+    """Return (B,) float64 target degrees in [0, 1] from a degree specification.
+
+    A list or tuple is a range ``(lo, hi)``, as for :class:`~occluders.RandomOcclusion`,
+    whatever B is; values per sample come as a tensor or a numpy array.
+    """
+    if isinstance(degree, np.ndarray):
+        if degree.dtype.kind not in "iuf":
+            raise ValueError(f"degree as an array must hold real numbers; got dtype {degree.dtype}")
+        degree = torch.from_numpy(degree)
     if isinstance(degree, torch.Tensor):
         if degree.ndim == 0:
             degree = degree.reshape(1).expand(b)
@@ -186,7 +215,13 @@ def _targets(
         if not 0.0 <= d <= 1.0:
             raise ValueError(f"degree must be in [0, 1]; got {degree!r}")
         return torch.full((b,), d, dtype=torch.float64, device=device)
-    if isinstance(degree, Sequence) and not isinstance(degree, str) and len(degree) == 2:
+    if isinstance(degree, Sequence) and not isinstance(degree, str):
+        if len(degree) != 2:
+            raise ValueError(
+                f"degree as a list or tuple is a range (lo, hi) of two numbers; got "
+                f"{len(degree)} values: for one degree per sample pass a (B,) tensor or numpy "
+                f"array, e.g. torch.tensor({list(degree)!r})"
+            )
         lo, hi = degree
         for v in (lo, hi):
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not 0 <= float(v) <= 1:
@@ -196,7 +231,8 @@ def _targets(
         u = torch.rand(b, generator=generator, device=device, dtype=torch.float64)
         return lo + (hi - lo) * u
     raise TypeError(
-        f"degree must be a number in [0, 1], a (B,) tensor or a range (lo, hi); got {degree!r}"
+        f"degree must be a number in [0, 1], a (B,) tensor or array, or a range (lo, hi); got "
+        f"{degree!r}"
     )
 
 
@@ -255,27 +291,37 @@ def _fill_values(
     """Return the fill of each pixel: a tensor broadcastable to ``images``, of its dtype."""
     b, c = images.shape[:2]
     device, dtype = images.device, images.dtype
-    integer = dtype == torch.uint8
+    top = INTEGER_MAX.get(dtype)  # None for floats
     if isinstance(fill, Constant):
-        probe = np.empty((1, 1, c), np.uint8 if integer else np.float32)
+        probe = np.empty(
+            (1, 1, c), {torch.uint8: np.uint8, torch.uint16: np.uint16}.get(dtype, np.float32)
+        )
         values = fill.channel_values(probe)  # checked against the channels and the dtype's range
         v = torch.tensor(values, dtype=torch.float64, device=device).reshape(1, -1, 1, 1)
         return v.to(dtype)
     if isinstance(fill, Mean):
         pixels = images.shape[2] * images.shape[3]
-        if integer:  # an exact integer sum, without a float copy of the batch
-            total = images.sum((2, 3), keepdim=True, dtype=torch.int64).to(torch.float64)
+        if top is not None:  # an exact integer sum, without a float copy of the batch
+            # torch has few uint16 kernels: summed from an int32 copy.
+            ints = images if dtype == torch.uint8 else images.to(torch.int32)
+            total = ints.sum((2, 3), keepdim=True, dtype=torch.int64).to(torch.float64)
             return torch.floor(total / pixels + 0.5).to(dtype)
         return images.to(torch.float64).mean((2, 3), keepdim=True).to(dtype)
     if isinstance(fill, RandomColour):
-        if integer:
-            return torch.randint(0, 256, (b, c, 1, 1), generator=generator, device=device).to(dtype)
+        if top is not None:
+            colours = torch.randint(0, top + 1, (b, c, 1, 1), generator=generator, device=device)
+            return colours.to(dtype)
         return torch.rand((b, c, 1, 1), generator=generator, device=device).to(dtype)
     if isinstance(fill, Noise):
-        if integer:
+        if dtype == torch.uint8:
             return torch.randint(
                 0, 256, images.shape, generator=generator, device=device, dtype=torch.uint8
             )
+        if top is not None:
+            noise = torch.randint(
+                0, top + 1, images.shape, generator=generator, device=device, dtype=torch.int32
+            )
+            return noise.to(dtype)
         return torch.rand(images.shape, generator=generator, device=device).to(dtype)
     raise TypeError(
         f"occlude_batch paints the fills black, white, a number per channel, mean, random and "
@@ -293,9 +339,23 @@ def _paste_objects(
         sub = layout.select(tuned)
         h, w = images.shape[2:]
         added = solution.masks[tuned] & ~sub.cover(solution.scale[tuned], h, w)
-        larger = sub.paste(images[tuned], solution.scale_hi[tuned], bgr)  # type: ignore[attr-defined]
-        out[tuned] = torch.where(added[:, None], larger, out[tuned])
+        larger = sub.paste(_take(images, tuned), solution.scale_hi[tuned], bgr)  # type: ignore[attr-defined]
+        bits = _signed(out)
+        bits[tuned] = torch.where(added[:, None], _signed(larger), bits[tuned])
     return out
+
+
+def _signed(t: torch.Tensor) -> torch.Tensor:
+    """``t`` itself, or the int16 view of a uint16 ``t``: the same bits, with indexing kernels.
+
+    torch has no uint16 index_put, and torch 2.8 no uint16 indexing or ``where`` either.
+    """
+    return t.view(torch.int16) if t.dtype == torch.uint16 else t
+
+
+def _take(t: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``t[index]`` for every image dtype (see :func:`_signed`)."""
+    return _signed(t)[index].view(t.dtype)
 
 
 _BITS = {1: torch.uint8, 2: torch.int16, 4: torch.int32, 8: torch.int64}
@@ -356,7 +416,7 @@ def _gather_fills(
         if index is None:  # one kind for the whole batch
             out.copy_(f.expand_as(out))
         else:
-            out[index] = f.expand(index.numel(), *out.shape[1:])
+            _signed(out)[index] = _signed(f.expand(index.numel(), *out.shape[1:]))
     return out
 
 
@@ -374,14 +434,20 @@ def occlude_batch(
     Parameters
     ----------
     images : torch.Tensor
-        ``(B, C, H, W)`` batch, uint8 (0..255) or float (0..1), on any device; not modified.
+        ``(B, C, H, W)`` batch, uint8 (0..255), uint16 (0..65535) or float (0..1), on any
+        device, in any memory format (the result has the same); not modified. A batch that
+        looks ``(B, H, W, C)`` is refused, and so are images that require grad (occlusion is
+        not differentiable: pass ``images.detach()`` or call under ``torch.no_grad()``).
     boxes : torch.Tensor or array_like
         ``(B, 4)`` person boxes ``x0, y0, x1, y1`` in pixels, ``x1``, ``y1`` exclusive; floats
         are rounded (halves up) and boxes are clipped to the image. A
-        ``tv_tensors.BoundingBoxes`` is read in its own format.
-    degree : float, torch.Tensor or (float, float)
+        ``tv_tensors.BoundingBoxes`` is read in its own format and must have the images'
+        ``canvas_size``.
+    degree : float, torch.Tensor, numpy.ndarray or (float, float)
         Target degree of occlusion per sample, in [0, 1]: one number for all, a ``(B,)``
-        tensor, or a range ``(lo, hi)`` from which each sample's is drawn uniformly.
+        tensor or array, or a range ``(lo, hi)`` from which each sample's is drawn uniformly.
+        A list or tuple is a range whatever B is (as for :class:`~occluders.RandomOcclusion`);
+        one of other than two values is a ``ValueError``.
     kind : str, Occluder or Mixture
         ``"circles"``, ``"rectangle"``, ``"rectangles"``, ``"bars"``, ``"mixture"`` (one of the
         four per sample, uniformly), or an occluder object such as
@@ -390,10 +456,13 @@ def occlude_batch(
         (for ``Objects``, see :mod:`occluders.torch.batch_objects`).
     generator : torch.Generator, optional
         Source of all randomness, on the images' device type. Default: torch's default
-        generator of that device, so ``torch.manual_seed`` makes a run reproducible.
+        generator of that device, so ``torch.manual_seed`` makes a run reproducible; where
+        ``torch.distributed`` is initialised each rank draws its own stream from it (see
+        :mod:`occluders.torch.ranks`). A generator passed here is used as it is.
     out : torch.Tensor, optional
         A tensor of the images' shape, dtype and device to write the occluded batch into
-        (returned as ``.images``); it must not share storage with ``images``. Reusing one
+        (returned as ``.images``); it must not share storage with ``images`` nor overlap
+        itself (as an expanded tensor does). Reusing one
         across calls saves allocating the batch each time (on the CPU, the page faults of
         fresh memory; see :mod:`occluders.torch.batch_memory`).
 
@@ -449,6 +518,8 @@ def _occlude_batch(
     b, _, h, w = images.shape
     device = images.device
     generator = _check_generator(generator, device)
+    if generator is None:  # each torch.distributed rank draws its own stream
+        generator = rank_generator(device)
     occluder = _as_kind(kind)
     _check_supported(occluder)
     targets = _targets(degree, b, device, generator)
@@ -489,7 +560,7 @@ def _occlude_batch(
         if index is None:
             src = images
         elif isinstance(leaf, Objects) or isinstance(leaf._fill, Mean):
-            src = images[index]  # these read the pixels
+            src = _take(images, index)  # these read the pixels
         else:  # the others only need the shape: no copy of the samples
             src = images[:1].expand(index.numel(), -1, -1, -1)
         if isinstance(leaf, Objects):
@@ -499,12 +570,12 @@ def _occlude_batch(
         else:
             fills.append((index, _fill_values(leaf._fill, src, generator)))
     if len(pasted) == 1 and pasted[0][0] is None:  # objects alone: the paste is the result
-        result = pasted[0][1] if out is None else out.copy_(pasted[0][1])
+        result = like_input(pasted[0][1], images) if out is None else out.copy_(pasted[0][1])
     else:
         result = empty_like(images) if out is None else out
         _composite(images, masks, _gather_fills(fills, images), result)
         for index, painted in pasted:
-            result[index] = painted
+            _signed(result)[index] = _signed(painted)
     degrees = (covered / area).float()
     names = [leaf.name for leaf, _ in leaves]
     kinds = tuple(names[i] for i in picks.tolist())

@@ -19,12 +19,15 @@ import math
 import numpy as np
 import torch
 
+from .tensors import is_channels_last
+
 LARGE = 4 << 20
 """Buffers of at least this many bytes are allocated through numpy on the CPU."""
 
 _NUMPY = {
     torch.bool: np.bool_,
     torch.uint8: np.uint8,
+    torch.uint16: np.uint16,
     torch.int8: np.int8,
     torch.int16: np.int16,
     torch.int32: np.int32,
@@ -50,5 +53,11 @@ def zeros(shape: tuple[int, ...], dtype: torch.dtype, device: torch.device) -> t
 
 
 def empty_like(t: torch.Tensor) -> torch.Tensor:
-    """Return an uninitialised contiguous tensor of ``t``'s shape, dtype and device."""
+    """Return an uninitialised tensor of ``t``'s shape, dtype, device and memory format.
+
+    Contiguous, or channels-last where ``t`` is a channels-last (B, C, H, W) batch.
+    """
+    if is_channels_last(t):
+        b, c, h, w = t.shape
+        return empty((b, h, w, c), t.dtype, t.device).permute(0, 3, 1, 2)
     return empty(tuple(t.shape), t.dtype, t.device)

@@ -30,6 +30,7 @@ import torch.nn.functional as F
 from ..bank import OPAQUE
 from ..objects import Objects
 from .batch_layouts import BatchLayout, _box_sizes, _draw_counts, _uniform
+from .tensors import INTEGER_MAX
 
 ATLAS_SIDE = 160
 """Side in pixels of each segment's tile in the device atlas."""
@@ -299,13 +300,13 @@ class ObjectLayout(BatchLayout):
         c, h, w = images.shape[1:]
         zero = torch.zeros_like(self.boxes[:, 0])
         work = torch.float64 if images.dtype == torch.float64 else torch.float32
-        top = 255.0 if images.dtype == torch.uint8 else 1.0
+        top = float(INTEGER_MAX.get(images.dtype, 1.0))
         # (B, C, H, W), a new contiguous tensor: blended in place, rounded once at the end
         out = images.to(work, memory_format=torch.contiguous_format, copy=True)
         for j in range(self.valid.shape[1]):
             for index, rgba in self._crops(j, scale, zero, zero, h, w, c):
                 _blend(out, index, rgba.to(work), top, bgr)
-        if images.dtype == torch.uint8:
+        if images.dtype in INTEGER_MAX:
             out.add_(0.5).floor_()
         return out.to(images.dtype)
 

@@ -2,7 +2,8 @@
 
 The library's boxes are ``x0, y0, x1, y1`` in pixels, ``x1`` and ``y1`` exclusive. A
 ``BoundingBoxes`` tensor carries its own format (``XYXY``, ``XYWH``, ``CXCYWH`` or a rotated
-one); it is converted here, once, for the v2 transform and for :func:`occlude_batch` alike.
+one); it is converted here, once, for the v2 transform and for :func:`occlude_batch` alike,
+after the same check that its ``canvas_size`` is the image's.
 """
 
 from __future__ import annotations
@@ -10,6 +11,22 @@ from __future__ import annotations
 import torch
 from torchvision import tv_tensors
 from torchvision.transforms.v2 import functional as F
+
+
+def check_canvas(x: torch.Tensor, size: tuple[int, int]) -> None:
+    """Refuse ``BoundingBoxes`` or ``KeyPoints`` drawn on a canvas other than the image's.
+
+    Raises
+    ------
+    ValueError
+        If ``x.canvas_size`` is not ``size`` (H, W); the message names both sizes.
+    """
+    if isinstance(x, tv_tensors.BoundingBoxes | tv_tensors.KeyPoints):
+        if tuple(x.canvas_size) != tuple(size):
+            raise ValueError(
+                f"{type(x).__name__} have canvas_size {tuple(x.canvas_size)} but the image is "
+                f"{tuple(size)} (H, W)"
+            )
 
 
 def xyxy_boxes(boxes: torch.Tensor) -> torch.Tensor:

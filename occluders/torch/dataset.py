@@ -17,6 +17,7 @@ stream of their own, derived from the DataLoader's seed (``generator=torch.Gener
 
 from __future__ import annotations
 
+import numbers
 import operator
 import sys
 from collections.abc import Mapping, Sequence
@@ -35,9 +36,11 @@ except ImportError as e:  # pragma: no cover - exercised in a subprocess test
 
 from ..occluder import Occluder
 from ..policy import Mixture, RandomOcclusion
-from .transforms import WIDENED_DTYPES
+from .tensors import WIDENED_DTYPES, check_channels_first, check_no_grad, like_input
 
 _SEED_BITS = 64
+_EPOCH_LIMIT = 2**63
+"""Epochs are shared with the DataLoader's workers as an int64."""
 
 
 def item_generator(seed: int, epoch: int, index: int) -> np.random.Generator:
@@ -106,11 +109,21 @@ class ItemAdapter(Protocol):
 
 
 def _xyxy(bbox: Any, bbox_format: str) -> Any:
+    """Return ``bbox`` as x0, y0, x1, y1 (checked later, by the occluders' ``clip_box``)."""
     if bbox is None:
         return None
     if hasattr(bbox, "tolist"):  # numpy array or tensor
         bbox = bbox.tolist()
     if bbox_format == "xywh":
+        if (
+            isinstance(bbox, str | bytes)
+            or not isinstance(bbox, Sequence)
+            or len(bbox) != 4
+            or not all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in bbox)
+        ):
+            raise TypeError(
+                f"bbox must be 4 numbers (x, y, w, h) with bbox_format='xywh'; got {bbox!r}"
+            )
         x, y, w, h = bbox
         return (x, y, x + w, y + h)
     return bbox
@@ -185,7 +198,8 @@ class TupleItems:
     image : int
         Position of the image. Default 0.
     bbox : int or None
-        Position of the person box in pixels (None value: the whole image). Default 1.
+        Position of the person box in pixels; a None value, or an item too short to have that
+        position (``(image,)``), means the whole image. Default 1.
     keypoints : int or None
         Position of the keypoints, (K, 2+) or (..., K, 2+), if any. Default None.
     bbox_format : str
@@ -201,10 +215,28 @@ class TupleItems:
         _check_bbox_format(self.bbox_format)
 
     def read(self, item: Sequence[Any]) -> tuple[Any, Any, Any]:
-        """Return ``(image, bbox, keypoints)`` from the tuple."""
-        bbox = item[self.bbox] if self.bbox is not None else None
-        keypoints = item[self.keypoints] if self.keypoints is not None else None
-        return item[self.image], _xyxy(bbox, self.bbox_format), keypoints
+        """Return ``(image, bbox, keypoints)`` from the tuple.
+
+        Raises
+        ------
+        ValueError
+            If the item has no value at the image's or the keypoints' position.
+        """
+        image = item[self._position(item, "image")]
+        bbox = None  # a missing box is the whole image
+        if self.bbox is not None and -len(item) <= self.bbox < len(item):
+            bbox = item[self.bbox]
+        keypoints = None if self.keypoints is None else item[self._position(item, "keypoints")]
+        return image, _xyxy(bbox, self.bbox_format), keypoints
+
+    def _position(self, item: Sequence[Any], field: str) -> int:
+        position = getattr(self, field)
+        if not -len(item) <= position < len(item):
+            raise ValueError(
+                f"TupleItems({field}={position}) reads position {position}, but the dataset "
+                f"item has {len(item)} values"
+            )
+        return int(position)
 
     def write(self, item: Sequence[Any], result: Occluded) -> tuple[Any, ...]:
         """Return ``(*item with the occluded image, mask, degree[, flags])``."""
@@ -245,6 +277,8 @@ def _to_numpy(image: Any) -> tuple[np.ndarray, str]:
     if isinstance(image, torch.Tensor):
         if image.ndim not in (2, 3):
             raise ValueError(f"tensor images must be (C, H, W) or (H, W); got {tuple(image.shape)}")
+        check_channels_first(image, "image")
+        check_no_grad(image)
         array = image.detach().cpu()
         if array.dtype in WIDENED_DTYPES:
             array = array.float()
@@ -268,12 +302,32 @@ def _chw_tensor(image: np.ndarray) -> torch.Tensor:
     return tensor.permute(2, 0, 1).contiguous() if tensor.ndim == 3 else tensor[None]
 
 
+def _keypoint_array(keypoints: Any) -> np.ndarray:
+    """Return the item's keypoints as a float64 array, or say why they are not one."""
+    if isinstance(keypoints, torch.Tensor):
+        if keypoints.is_complex():
+            raise TypeError(f"keypoints must be real numbers; got dtype {keypoints.dtype}")
+        return keypoints.detach().cpu().to(torch.float64).numpy()
+    try:
+        array = np.asarray(keypoints)
+    except ValueError as e:  # a ragged nest of lists
+        raise ValueError(
+            "keypoints must be a rectangular array of numbers, (K, 2+) or (..., K, 2+); got a "
+            f"ragged {type(keypoints).__name__}: {e}"
+        ) from e
+    if array.dtype.kind not in "iuf":
+        raise TypeError(
+            f"keypoints must be numbers; got {type(keypoints).__name__} of dtype {array.dtype}"
+        )
+    return array.astype(np.float64, copy=False)
+
+
 def _from_numpy(image: np.ndarray, kind: str, like: Any) -> Any:
     if kind == "tensor":
         tensor = torch.from_numpy(np.ascontiguousarray(image))
         if like.ndim == 3:
-            tensor = tensor.permute(2, 0, 1).contiguous()
-        return tensor.to(device=like.device, dtype=like.dtype)
+            tensor = tensor.permute(2, 0, 1)
+        return like_input(tensor, like)
     if kind == "pil":
         from PIL import Image
 
@@ -289,7 +343,9 @@ class OccludedDataset(Dataset):
     dataset : map-style dataset
         Anything with ``__getitem__(int)`` and ``__len__``, whose items hold an image (numpy
         (H, W[, C]), PIL image, or (C, H, W) / (H, W) tensor, any dtype the occluders accept)
-        and optionally a person box and keypoints in pixels.
+        and optionally a person box and keypoints in pixels. A tensor image comes back on its
+        device, in its dtype and memory layout; one that looks (H, W, C) is refused, as are
+        tensors that require grad.
     occlusion : RandomOcclusion, Occluder, Mixture or str
         What to apply. An occluder or kind name is wrapped in
         ``RandomOcclusion(occlusion)`` (degree uniform in [0, 0.7], p = 0.5, the paper's policy).
@@ -301,7 +357,7 @@ class OccludedDataset(Dataset):
     adapter : ItemAdapter, optional
         Reads and writes items; default :func:`default_adapter` (dicts and tuples).
     to_tensor : bool
-        Return the image as a (C, H, W) tensor of the image's dtype (convert with
+        Return the image as a contiguous (C, H, W) tensor of the image's dtype (convert with
         ``torchvision.transforms.v2.ToDtype(torch.float32, scale=True)`` if needed), and the
         mask and keypoint flags as bool tensors. Default False: the image keeps its input type,
         mask and flags are numpy arrays (the default collate turns them into tensors).
@@ -353,9 +409,14 @@ class OccludedDataset(Dataset):
         Raises
         ------
         TypeError, ValueError
-            If ``epoch`` is not a non-negative int.
+            If ``epoch`` is not a non-negative int below 2**63.
         """
         item_generator(self.seed, epoch, 0)  # validates
+        if epoch >= _EPOCH_LIMIT:
+            raise ValueError(
+                f"epoch must be a non-negative int below 2**63; got {epoch} (the epoch is "
+                f"shared with the DataLoader's workers as an int64)"
+            )
         self._epoch.fill_(int(epoch))
 
     def __len__(self) -> int:
@@ -375,7 +436,7 @@ class OccludedDataset(Dataset):
         res = self.occlusion(array, bbox, rng=item_generator(self.seed, self.epoch, index))
         flags: np.ndarray | None = None
         if keypoints is not None:
-            flags = res.occluded(np.asarray(keypoints, dtype=np.float64))
+            flags = res.occluded(_keypoint_array(keypoints))
         if self.to_tensor:
             out_image: Any = _chw_tensor(res.image)
             if isinstance(image, torch.Tensor):

@@ -37,7 +37,15 @@ from ..occlusion import (
 from ..params import check_fits
 from ..people import PersonStep, check_people, choose_people, occlude_people
 from ..policy import DegreeSpec, RandomOcclusion, build_occluder
-from .boxes import xyxy_boxes
+from .boxes import check_canvas, xyxy_boxes
+from .ranks import SEED_HIGH, distributed_rank, rank_rng
+from .tensors import (
+    IMAGE_DTYPES,
+    WIDENED_DTYPES,
+    check_channels_first,
+    check_no_grad,
+    like_input,
+)
 
 OCCLUSION_MASK_KEY = "occlusion_mask"
 """Sample key of the occlusion mask (``tv_tensors.Mask``, bool (H, W), True where occluded)."""
@@ -48,10 +56,6 @@ DEGREE_KEY = "occlusion_degree"
 FLAGS_KEY = "keypoints_occluded"
 """Sample key of the keypoint flags (bool, the keypoints' shape without the last axis)."""
 
-_SEED_HIGH = 2**63 - 1
-_NUMPY_DTYPES = (torch.uint8, torch.uint16, torch.float32, torch.float64)
-WIDENED_DTYPES = (torch.float16, torch.bfloat16)
-"""Image dtypes the numpy kinds lack: occluded in float32, returned in their own dtype."""
 _DICTS = (dict, collections.OrderedDict, collections.defaultdict)  # new objects after a call
 
 # The parameters of the call in progress, handed from make_params() to forward() (per thread and
@@ -70,9 +74,16 @@ class Occlude(v2.Transform):
     tolerance). Every image of the sample (``tv_tensors.Image``, ``tv_tensors.Video``, a plain
     tensor treated as the image by v2's rules, or a PIL image) gets the same occlusion; every
     frame of a ``(..., C, H, W)`` tensor, a batch ``(B, C, H, W)`` or a ``Video`` too (as v2
-    transforms apply one set of parameters to a whole batch). ``BoundingBoxes`` and
-    ``KeyPoints`` come back unchanged; ``Mask`` inputs are painted with ``fill_mask`` under the
-    occlusion when it is set.
+    transforms apply one set of parameters to a whole batch). Tensors come back on their device,
+    in their dtype and memory layout; one that looks (H, W, C) is refused, as are images that
+    require grad (occlusion is not differentiable). ``BoundingBoxes`` and ``KeyPoints`` come
+    back unchanged; ``Mask`` inputs are painted with ``fill_mask`` under the occlusion when it
+    is set.
+
+    ``BoundingBoxes`` and ``KeyPoints`` must have the image's ``canvas_size``. A box outside the
+    image or empty (``x1 == x0``, as a crop leaves one) is skipped (degree 0); a reversed box
+    (``x1 < x0`` or ``y1 < y0``) is a ``ValueError``. After ``v2.SanitizeBoundingBoxes``, see
+    :class:`PerBoxLabels`.
 
     Results are written into the sample's dict that holds the ``KeyPoints`` (else the one
     holding the ``BoundingBoxes``, else the sample itself when it is a dict), which is a new
@@ -133,8 +144,11 @@ class Occlude(v2.Transform):
     generator : torch.Generator, optional
         Source of the transform's randomness. Default None: torch's default generator, so
         ``torch.manual_seed`` reproduces a run and DataLoader workers (which torch seeds apart)
-        draw different occlusions. A generator passed here is copied into every worker, which
-        then repeat each other: pass one only in the main process.
+        draw different occlusions; where ``torch.distributed`` is initialised, the rank is mixed
+        in, so each rank draws its own (rank 0 what a single process does; see
+        :mod:`occluders.torch.ranks`). A generator passed here is used as it is, on every rank,
+        and copied into every worker, which then repeat each other: pass one only in the main
+        process.
 
     Examples
     --------
@@ -196,6 +210,7 @@ class Occlude(v2.Transform):
         self.fill_mask = fill_mask
         self.kind_params = kind_params
         self.generator = generator
+        self._sender_rank = 0  # see __getstate__
         self.degree: DegreeSpec = degree
         self._build()
         self.degree = self._policy.degree  # validated and normalised to (lo, hi)
@@ -210,9 +225,13 @@ class Occlude(v2.Transform):
         # Rebuilt on unpickling: an objects bank reopens in the worker instead of being copied.
         state = self.__dict__.copy()
         state.pop("_policy", None)
+        # A DataLoader worker started by spawn or forkserver has no process group of its own:
+        # it draws as the rank that sent it the transform.
+        state["_sender_rank"] = distributed_rank(self._sender_rank)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        state.setdefault("_sender_rank", 0)  # pickled by a version without it
         super().__setstate__(state)
         self._build()
 
@@ -252,23 +271,25 @@ class Occlude(v2.Transform):
                 raise ValueError(
                     f"every image of a sample must have the same (H, W); got {size} and {_size(x)}"
                 )
-            if isinstance(x, tv_tensors.BoundingBoxes | tv_tensors.KeyPoints):
-                if tuple(x.canvas_size) != size:
-                    raise ValueError(
-                        f"{type(x).__name__} have canvas_size {tuple(x.canvas_size)} but the "
-                        f"image is {size} (H, W)"
-                    )
+            if isinstance(x, torch.Tensor) and _is_image(x):
+                check_no_grad(x)
+            check_canvas(x, size)
         bboxes = next((x for x in flat_inputs if isinstance(x, tv_tensors.BoundingBoxes)), None)
         boxes = [None] if bboxes is None or len(bboxes) == 0 else _pixel_boxes(bboxes)
         clipped = [_clip(b, size, i) for i, b in enumerate(boxes)]
         steps: list[PersonStep] = []
         g = self.generator
-        if torch.rand((), generator=g).item() < self.p:
-            seed = int(torch.randint(0, _SEED_HIGH, (), generator=g, dtype=torch.int64).item())
+        seed = int(torch.randint(0, SEED_HIGH, (), generator=g, dtype=torch.int64).item())
+        # Every rank of a distributed run seeds torch alike: mix the rank into the default
+        # generator's draws (a generator passed in is the caller's to seed per rank).
+        if g is None:
+            rng = rank_rng(seed, distributed_rank(self._sender_rank))
+        else:
             rng = np.random.default_rng(seed)
+        if rng.random() < self.p:  # as RandomOcclusion draws p: from the same stream
             for i in choose_people(len(boxes), self.people, rng):
                 target = self._policy.draw_degree(rng)
-                step_seed = int(rng.integers(0, _SEED_HIGH))
+                step_seed = int(rng.integers(0, SEED_HIGH))
                 box = clipped[i]
                 if box is not None:
                     steps.append(PersonStep(box, target, step_seed))
@@ -315,7 +336,7 @@ class Occlude(v2.Transform):
             else:
                 out.append(occlude_people(self._policy.occluder, frame, params["steps"])[0])
         stacked = torch.from_numpy(np.stack(out)).permute(0, 3, 1, 2)
-        result = stacked.reshape(inpt.shape).to(device=inpt.device, dtype=inpt.dtype)
+        result = like_input(stacked.reshape(inpt.shape), inpt)
         if isinstance(inpt, tv_tensors.TVTensor):
             return tv_tensors.wrap(result, like=inpt)
         return result
@@ -394,6 +415,11 @@ class Occlude(v2.Transform):
                 f"last axis, {tuple(flags.shape)}; got {tuple(values.shape)}"
             )
         tensor = torch.as_tensor(values)
+        if tensor.is_complex():
+            raise TypeError(
+                f"the sample's {self.visibility!r} must be bool, integer or float; got "
+                f"{tensor.dtype}"
+            )
         covered = flags.to(tensor.device)
         if tensor.dtype == torch.bool:
             value = False if self.occluded_value is None else bool(self.occluded_value)
@@ -405,6 +431,73 @@ class Occlude(v2.Transform):
             ceiling = torch.tensor(limit, device=tensor.device).to(tensor.dtype)
             lowered = torch.where(covered, torch.minimum(tensor, ceiling), tensor)
         return lowered.numpy() if isinstance(values, np.ndarray) else lowered
+
+
+class PerBoxLabels:
+    """A ``labels_getter`` for ``v2.SanitizeBoundingBoxes`` that keeps the degrees with their boxes.
+
+    ``v2.SanitizeBoundingBoxes`` drops degenerate boxes (after a crop, say), and with them the
+    entries of the tensors its ``labels_getter`` returns; by default only ``"labels"``.
+    ``v2.SanitizeBoundingBoxes(labels_getter=PerBoxLabels())`` also drops their
+    ``"occlusion_degree"`` entries, so that the degrees keep one entry per remaining box (a
+    sample without boxes keeps its one whole-image degree).
+
+    The keypoint flags and the visibility are left alone: they have one row per row of
+    ``KeyPoints``, which ``SanitizeBoundingBoxes`` keeps.
+
+    Parameters
+    ----------
+    *keys : str
+        Keys of the per-box tensors to filter too, in the dict holding the ``BoundingBoxes``,
+        e.g. ``PerBoxLabels("labels", "iscrowd", "area")``; each must be in the sample. Default:
+        ``"labels"`` where the sample has it.
+
+    Examples
+    --------
+    >>> from torchvision.transforms import v2
+    >>> from occluders.torch import Occlude, PerBoxLabels
+    >>> pipeline = v2.Compose([
+    ...     Occlude(people="all", return_mask=True),
+    ...     v2.RandomIoUCrop(),
+    ...     v2.SanitizeBoundingBoxes(labels_getter=PerBoxLabels()),
+    ... ])
+    """
+
+    def __init__(self, *keys: str) -> None:
+        for key in keys:
+            if not isinstance(key, str):
+                raise TypeError(f"PerBoxLabels keys must be str (sample keys); got {key!r}")
+        self.keys = keys or ("labels",)
+        self._required = bool(keys)
+
+    def __call__(self, inputs: Any) -> tuple[torch.Tensor, ...]:
+        """Return the per-box tensors of the sample ``inputs`` (a dict, or ``(image, target)``)."""
+        boxes = _dicts_holding(inputs).get(tv_tensors.BoundingBoxes)
+        found = []
+        for key in self.keys:
+            value = None if boxes is None else boxes.get(key)
+            if isinstance(value, torch.Tensor):
+                found.append(value)
+            elif self._required:
+                keys = [] if boxes is None else list(boxes)
+                raise ValueError(
+                    f"PerBoxLabels({', '.join(map(repr, self.keys))}): the sample's dict "
+                    f"holding the BoundingBoxes has no tensor under {key!r}; keys: {keys}"
+                )
+        # Without rows of boxes, Occlude wrote one degree for the whole image: not per box.
+        rows = (
+            0
+            if boxes is None
+            else max(len(v) for v in boxes.values() if isinstance(v, tv_tensors.BoundingBoxes))
+        )
+        results = _results_dict(inputs)
+        degrees = None if results is None else results.get(DEGREE_KEY)
+        if rows and isinstance(degrees, torch.Tensor):
+            found.append(degrees)
+        return tuple(found)
+
+    def __repr__(self) -> str:
+        return f"PerBoxLabels({', '.join(map(repr, self.keys))})"
 
 
 # -- helpers -----------------------------------------------------------------------------------
@@ -431,6 +524,7 @@ def _size(x: Any) -> tuple[int, int]:
         raise ValueError(
             f"image tensors must be (C, H, W) or (..., C, H, W); got shape {tuple(x.shape)}"
         )
+    check_channels_first(x, "image")
     return (int(x.shape[-2]), int(x.shape[-1]))
 
 
@@ -446,8 +540,8 @@ def _pil_array(image: Any) -> np.ndarray:
 
 def _frames(x: torch.Tensor) -> list[np.ndarray]:
     """Return every (H, W, C) frame of a (..., C, H, W) tensor as a numpy image the kinds take."""
-    if x.dtype not in _NUMPY_DTYPES + WIDENED_DTYPES:
-        names = ", ".join(str(d).removeprefix("torch.") for d in _NUMPY_DTYPES + WIDENED_DTYPES)
+    if x.dtype not in IMAGE_DTYPES:
+        names = ", ".join(str(d).removeprefix("torch.") for d in IMAGE_DTYPES)
         raise TypeError(f"image tensors must have dtype {names}; got {x.dtype}")
     _check_nonempty(x)
     c, h, w = x.shape[-3:]
@@ -483,9 +577,18 @@ def _pixel_boxes(bboxes: tv_tensors.BoundingBoxes) -> list[tuple[float, float, f
 
 
 def _clip(box: Sequence[float] | None, size: tuple[int, int], i: int) -> Box | None:
-    """Clip box ``i`` to the image; None for a box that covers no pixel (after a crop, say)."""
+    """Clip box ``i`` to the image; None for a box that covers no pixel (after a crop, say).
+
+    An empty box (``x1 == x0``, as a crop or ``ClampBoundingBoxes`` leaves one) is no person
+    to occlude; a reversed one (``x1 < x0`` or ``y1 < y0``) is an error, as everywhere else.
+    """
     if box is not None and not all(math.isfinite(v) for v in box):
         raise ValueError(f"boxes[{i}] = {tuple(box)} has a coordinate that is not finite")
+    if box is not None and (box[2] < box[0] or box[3] < box[1]):
+        raise ValueError(
+            f"boxes[{i}] = {tuple(box)} is reversed: it needs x1 >= x0 and y1 >= y0 "
+            f"(x0, y0, x1, y1; an empty box, x1 == x0 or y1 == y0, is skipped)"
+        )
     try:
         return clip_box(box, size)
     except ValueError:
@@ -496,6 +599,15 @@ def _clip(box: Sequence[float] | None, size: tuple[int, int], i: int) -> Box | N
 
 def _results_dict(out: Any) -> dict[str, Any] | None:
     """Return the output dict holding the KeyPoints, else the BoundingBoxes, else the top one."""
+    found = _dicts_holding(out)
+    for kind in (tv_tensors.KeyPoints, tv_tensors.BoundingBoxes):
+        if kind in found:
+            return found[kind]
+    return out if type(out) in _DICTS else None
+
+
+def _dicts_holding(out: Any) -> dict[type, dict[str, Any]]:
+    """Return the first dict of the sample holding KeyPoints, and the first holding boxes."""
     found: dict[type, dict[str, Any]] = {}
 
     def visit(node: Any, depth: int) -> None:
@@ -514,10 +626,7 @@ def _results_dict(out: Any) -> dict[str, Any] | None:
             visit(child, depth + 1)
 
     visit(out, 0)
-    for kind in (tv_tensors.KeyPoints, tv_tensors.BoundingBoxes):
-        if kind in found:
-            return found[kind]
-    return out if type(out) in _DICTS else None
+    return found
 
 
-__all__ = ["DEGREE_KEY", "FLAGS_KEY", "OCCLUSION_MASK_KEY", "Occlude"]
+__all__ = ["DEGREE_KEY", "FLAGS_KEY", "OCCLUSION_MASK_KEY", "Occlude", "PerBoxLabels"]
