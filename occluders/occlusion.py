@@ -223,8 +223,8 @@ def clip_box(bbox: Sequence[float] | np.ndarray | None, shape: tuple[int, ...]) 
     TypeError
         If ``bbox`` is not a sequence of four real numbers.
     ValueError
-        If a coordinate is not finite, the box is empty (``x1 <= x0`` or ``y1 <= y0``), or it
-        does not overlap the image.
+        If a coordinate is not finite, the box is reversed (``x1 < x0`` or ``y1 < y0``) or
+        empty (``x1 <= x0`` or ``y1 <= y0`` after rounding), or it does not overlap the image.
     """
     h, w = shape[0], shape[1]
     if bbox is None:
@@ -263,6 +263,13 @@ def clip_box(bbox: Sequence[float] | np.ndarray | None, shape: tuple[int, ...]) 
             raise TypeError(f"bbox must be 4 real numbers (x0, y0, x1, y1); got {bbox!r}")
         if not math.isfinite(v):
             raise ValueError(f"bbox coordinates must be finite; got {tuple(bbox)!r}")
+    if bbox[2] < bbox[0] or bbox[3] < bbox[1]:
+        axes = [a for a, bad in (("x1 < x0", bbox[2] < bbox[0]), ("y1 < y0", bbox[3] < bbox[1]))
+                if bad]  # fmt: skip
+        raise ValueError(
+            f"bbox (x0, y0, x1, y1) = {tuple(bbox)!r} is reversed ({' and '.join(axes)}): it "
+            "needs x1 > x0 and y1 > y0 (x1, y1 exclusive)"
+        )
     x0, y0, x1, y1 = (_round_half_up(float(v)) for v in bbox)
     if x1 <= x0 or y1 <= y0:
         raise ValueError(

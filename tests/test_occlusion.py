@@ -60,9 +60,16 @@ class TestClipBox:
         with pytest.raises(ValueError, match=r"bbox.*finite"):
             clip_box(bbox, (10, 10))
 
-    @pytest.mark.parametrize("bbox", [(5, 0, 5, 9), (0, 6, 9, 2), (3.2, 0, 3.4, 9)])
+    @pytest.mark.parametrize("bbox", [(5, 0, 5, 9), (3.2, 0, 3.4, 9)])
     def test_empty(self, bbox):
         with pytest.raises(ValueError, match="empty"):
+            clip_box(bbox, (10, 10))
+
+    @pytest.mark.parametrize(
+        ("bbox", "axes"), [((0, 6, 9, 2), "y1 < y0"), ((7, 0, 2.5, 9), "x1 < x0")]
+    )
+    def test_reversed(self, bbox, axes):
+        with pytest.raises(ValueError, match=rf"is reversed \({axes}\)"):
             clip_box(bbox, (10, 10))
 
     @pytest.mark.parametrize("bbox", [(10, 0, 20, 5), (-9, -9, 0, 0), (0, 10, 5, 20)])

@@ -422,8 +422,15 @@ def test_cli_a_reversed_box_names_the_sample(dataset, capsys):
 
 def test_api_a_reversed_box_names_the_sample(samples):
     bad = [*samples[:1], rb.Sample(samples[1].image, (20, 6, 4, 26), KP, KP)]
-    with pytest.raises(ValueError, match=r"sample 1: the bbox .* is reversed \(x1 < x0\)"):
+    with pytest.raises(ValueError, match=r"sample 1: bbox .* is reversed \(x1 < x0\)"):
         run(predict_found, bad)
+
+
+def test_every_kind_names_a_reversed_box_as_such(samples):
+    with pytest.raises(ValueError, match=r"is reversed \(x1 < x0 and y1 < y0\)"):
+        occ.Circles()(samples[0].image, bbox=(20, 26, 4, 6), degree=0.3)
+    with pytest.raises(ValueError, match="is empty after rounding"):
+        occ.Circles()(samples[0].image, bbox=(4, 6, 4.2, 26), degree=0.3)
 
 
 @pytest.mark.parametrize(

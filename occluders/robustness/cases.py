@@ -103,35 +103,6 @@ class Sample:
         return self.bbox
 
 
-def check_bbox(bbox: Any, shape: tuple[int, ...]) -> None:
-    """Check a sample's person box against its image shape (as :func:`~occluders.clip_box`).
-
-    A reversed box (``x1 < x0`` or ``y1 < y0``) is named as such.
-
-    Raises
-    ------
-    TypeError
-        If ``bbox`` is not None or four real numbers.
-    ValueError
-        If it is reversed, empty, not finite or outside the image.
-    """
-    if isinstance(bbox, Sequence | np.ndarray) and len(bbox) == 4:
-        try:
-            x0, y0, x1, y1 = (float(v) for v in bbox)
-        except (TypeError, ValueError):
-            pass  # clip_box names the problem
-        else:
-            if x1 < x0 or y1 < y0:
-                axes = " and ".join(
-                    a for a, bad in (("x1 < x0", x1 < x0), ("y1 < y0", y1 < y0)) if bad
-                )
-                raise ValueError(
-                    f"the bbox {[float(v) for v in bbox]} is reversed ({axes}): a box is "
-                    "[x0, y0, x1, y1] with x1 > x0 and y1 > y0 (x1, y1 exclusive)"
-                )
-    clip_box(bbox, shape)
-
-
 def as_samples(items: Iterable[Any]) -> list[Sample]:
     """Return ``items`` as :class:`Sample` objects; an error names the sample's index."""
     out = []
@@ -157,7 +128,7 @@ def as_sample(item: Sample | Mapping[str, Any] | Sequence[Any]) -> Sample:
         numbers.
     ValueError
         For keypoints that are not (K, 2+), a mapping with both ``bbox`` and ``box``, or a
-        bbox that is reversed, empty or outside the image (:func:`check_bbox`).
+        bbox that is reversed, empty or outside the image (:func:`~occluders.clip_box`).
     """
     if isinstance(item, Sample):
         sample = item
@@ -182,7 +153,7 @@ def as_sample(item: Sample | Mapping[str, Any] | Sequence[Any]) -> Sample:
             f"(image, bbox[, keypoints[, target[, scale]]]); got {type(item).__name__}"
         )
     check_image(sample.image)
-    check_bbox(sample.bbox, sample.image.shape)
+    clip_box(sample.bbox, sample.image.shape)  # a bad box is named now, not at occlusion
     if sample.keypoints is not None:
         kp = np.asarray(sample.keypoints, dtype=np.float64)
         if kp.ndim != 2 or kp.shape[1] < 2:

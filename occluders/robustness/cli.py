@@ -51,7 +51,8 @@ import numpy as np
 
 from .. import cli_args
 from ..cli import CommandError, _fill_arg, _load_image
-from .cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample, check_bbox
+from ..occlusion import clip_box
+from .cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
 
 EXIT_OK = 0
 """Exit status of a run that wrote its results."""
@@ -286,7 +287,7 @@ def load_dataset(path: str | Path, image_paths: list[Path] | None = None) -> lis
         if image_paths is not None:
             image_paths.append(image_path)
         try:
-            check_bbox(box, image.shape)
+            clip_box(box, image.shape)
         except ValueError as e:
             raise CommandError(f"{where} ({item['image']}): {e}") from None
         samples.append(Sample(image, box, keypoints, item.get("target"), scale))

@@ -134,7 +134,7 @@ class ResultsDir:
             )
 
     def _leftovers(self, kind: str) -> list[Path]:
-        """The ``.OUT.partial-*`` (or ``.OUT.old-*``) directories of killed runs into ``OUT``."""
+        """Return the ``.OUT.partial-*`` (or ``.OUT.old-*``) directories of killed runs."""
         prefix = f".{self.out.name}.{kind}-"
         found = []
         with contextlib.suppress(OSError):
