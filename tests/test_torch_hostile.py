@@ -323,7 +323,7 @@ def test_a_reversed_box_is_refused_everywhere_and_an_empty_one_skipped_by_the_tr
     images, _ = _batch(2)
     with pytest.raises(ValueError, match=message):
         occlude_batch(images, torch.tensor([BOX, reversed_box]), degree=0.3, kind="circles")
-    with pytest.raises(ValueError, match=r"empty"):
+    with pytest.raises(ValueError, match=r"\(50, 40, 10, 10\) is reversed"):
         POLICY(np.zeros((H, W, 3), np.uint8), reversed_box, rng=0)
     # An empty box, as a crop leaves one, is no person to occlude: the transform skips it.
     out = _occlude(people="all", return_mask=True)(_sample(boxes=(BOX, (30, 20, 30, 40))))
