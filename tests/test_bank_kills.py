@@ -7,80 +7,22 @@ opens as a bank, and the next build or split removes the leftovers.
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import pytest
 import vocgen
+from killsteps import INSTALL_STEPS, kill_at
 
 from occluders.bank import BankError, SegmentBank, leftovers, split_bank
 from occluders.voc import VocRules, extract_voc
 
-_KILLER = """
-    import json, os, shutil, signal, sys
-    import occluders.atomic as A
-    import occluders.bank.split as S
-    import occluders.bank.writer as W
-    from occluders.cli import main
-
-    k, mode, argv = int(sys.argv[1]), sys.argv[2], json.loads(sys.argv[3])
-    count = 0
-
-    def step():
-        global count
-        count += 1
-        if count == k:
-            os.kill(os.getpid(), signal.SIGKILL)
-
-    def wrap(mod, name):
-        f = getattr(mod, name)
-
-        def g(*a, **kw):
-            step()
-            return f(*a, **kw)
-
-        setattr(mod, name, g)
-
-    if mode == "no-exchange":  # the fallback of file systems that cannot exchange directories
-        A.exchange_directories = lambda a, b: False
-    for name in ("fsync_path", "exchange_directories"):
-        wrap(A, name)  # as install_directory calls them
-    for mod in (W, S):
-        wrap(mod, "fsync_path")
-    wrap(W, "_discard")
-    for name in ("rename", "replace"):
-        wrap(os, name)
-    rmtree = shutil.rmtree
-
-    def half_rmtree(path, *a, **kw):  # killed in the middle of a removal
-        files = sorted(p for p in os.listdir(path) if os.path.isfile(os.path.join(path, p)))
-        for p in files[: len(files) // 2]:
-            os.unlink(os.path.join(path, p))
-        step()
-        return rmtree(path, *a, **kw)
-
-    shutil.rmtree = half_rmtree
-    code = main(argv)
-    print("finished", count)
-    sys.exit(code)
-"""
+# Besides the install: the bank's own flushes and removals.
+_STEPS = (*INSTALL_STEPS, "occluders.bank.writer:fsync_path", "occluders.bank.split:fsync_path")
+_STEPS += ("occluders.bank.writer:_discard",)
 
 
 def _kill_at(k: int, mode: str, argv: list[str]) -> bool:
-    """Run ``occluders argv`` killed at step k; return True if it finished instead."""
-    proc = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(_KILLER), str(k), mode, json.dumps(argv)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    if proc.returncode == -9:
-        return False
-    assert proc.returncode == 0 and "finished" in proc.stdout, (k, proc.returncode, proc.stderr)
-    return True
+    return kill_at(k, mode, argv, _STEPS)
 
 
 def _check_state(out: Path, builds: set[str]) -> None:

@@ -448,48 +448,6 @@ def test_cli_kinds_errors_speak_of_the_command_line(dataset, capsys, kinds, mess
 
 # --- Killed at every step of the install: the old results or the new, never a mix -------------
 
-_KILLER = """
-import json, os, shutil, signal, sys
-import occluders.atomic as A
-from occluders.cli import main
-
-k, mode, argv = int(sys.argv[1]), sys.argv[2], json.loads(sys.argv[3])
-count = 0
-
-def step():
-    global count
-    count += 1
-    if count == k:
-        os.kill(os.getpid(), signal.SIGKILL)
-
-def wrap(mod, name):
-    f = getattr(mod, name)
-    def g(*a, **kw):
-        step()
-        return f(*a, **kw)
-    setattr(mod, name, g)
-
-if mode == "no-exchange":
-    A.exchange_directories = lambda a, b: False
-for name in ("fsync_path", "exchange_directories"):
-    wrap(A, name)
-for name in ("rename", "replace"):
-    wrap(os, name)
-rmtree = shutil.rmtree
-
-def half_rmtree(path, *a, **kw):
-    files = sorted(p for p in os.listdir(path) if os.path.isfile(os.path.join(path, p)))
-    for p in files[: len(files) // 2]:
-        os.unlink(os.path.join(path, p))
-    step()
-    return rmtree(path, *a, **kw)
-
-shutil.rmtree = half_rmtree
-code = main(argv)
-print("finished", count)
-sys.exit(code)
-"""
-
 
 def _snapshot(out):
     return {p.name: p.read_bytes() for p in sorted(out.iterdir())} if out.exists() else None
@@ -497,8 +455,7 @@ def _snapshot(out):
 
 @pytest.mark.parametrize("mode", ["exchange", "no-exchange"])
 def test_cli_killed_at_every_install_step(dataset, mode):
-    import subprocess
-    import sys
+    from killsteps import kill_at
 
     out = dataset / "out"
     base = ["robustness", str(dataset / "data.json"), "--out", str(out), "--quiet", "--no-plot",
@@ -513,12 +470,7 @@ def test_cli_killed_at_every_install_step(dataset, mode):
     assert old["table.csv"] != new["table.csv"]
     kills = missing = 0
     for k in range(1, 40):
-        proc = subprocess.run(
-            [sys.executable, "-c", _KILLER, str(k), mode, json.dumps([*base, "--seed", "2"])],
-            capture_output=True, text=True, timeout=120, cwd=dataset,
-        )  # fmt: skip
-        if proc.returncode != -9:
-            assert proc.returncode == 0 and "finished" in proc.stdout, proc.stderr
+        if kill_at(k, mode, [*base, "--seed", "2"], cwd=dataset):
             break
         kills += 1
         state = _snapshot(out)
