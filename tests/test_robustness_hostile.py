@@ -331,6 +331,9 @@ def test_cli_images_are_rgb_uint8_whatever_the_file(dataset, mode, make):
     np.testing.assert_array_equal(got, want)
 
 
+RESULTS = ["cases.csv", "robustness.json", "scores.csv", "table.csv"]  # with --no-plot
+
+
 def test_cli_refuses_a_directory_of_user_files_and_keeps_them(dataset, capsys):
     out = dataset / "results"
     out.mkdir()
@@ -343,7 +346,12 @@ def test_cli_refuses_a_directory_of_user_files_and_keeps_them(dataset, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "table.csv"]
     # --overwrite replaces the directory, with everything in it.
     assert cli(dataset, *model(dataset, "predict"), "--overwrite", out=out) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["cases.csv", "robustness.json", "table.csv"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "cases.csv",
+        "robustness.json",
+        "scores.csv",
+        "table.csv",
+    ]
     assert not list(dataset.glob(".results.*"))
 
 
@@ -353,7 +361,12 @@ def test_cli_reruns_replace_its_own_results_without_a_mix(dataset):
                "--degrees", "0", "0.3", "--write-test-set") == 0  # fmt: skip
     assert (out / "table_by_drawn_kind.csv").exists() and (out / "test_set").is_dir()
     assert cli(dataset, *model(dataset, "predict")) == 0  # its own results: replaced
-    assert sorted(p.name for p in out.iterdir()) == ["cases.csv", "robustness.json", "table.csv"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "cases.csv",
+        "robustness.json",
+        "scores.csv",
+        "table.csv",
+    ]
     (out / "mine.txt").write_text("a file of the user's")
     assert cli(dataset, *model(dataset, "called")) == 2
     assert (out / "mine.txt").exists() and (out / "table.csv").exists()

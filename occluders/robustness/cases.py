@@ -337,12 +337,13 @@ def occluded_test_set(
     *,
     seed: int = 0,
     bank: Any = None,
+    repeats: int = 1,
 ) -> Iterator[tuple[Case, Occlusion]]:
     """Yield the occluded test set on the fly: one ``(case, occlusion)`` per sample, kind, degree.
 
-    Order: kinds, then degrees (ascending), then samples. A target degree of 0 yields the
-    unoccluded image (kind ``"none"`` in the :class:`~occluders.Occlusion`, the kind label in
-    the case).
+    Order: kinds, then degrees (ascending), then samples, then repeats. A target degree of 0
+    yields the unoccluded image once per sample (kind ``"none"`` in the
+    :class:`~occluders.Occlusion`, the kind label in the case).
 
     Parameters
     ----------
@@ -353,17 +354,22 @@ def occluded_test_set(
         Target degrees in [0, 1]. Default :data:`DEFAULT_DEGREES`.
     seed : int
         Base seed; see :func:`case_seed`.
+    repeats : int
+        Independent layouts per sample, kind and positive degree, as in
+        :func:`~occluders.robustness.evaluate` (the same cases, seed for seed). Default 1.
     """
     samples = as_samples(samples)
     resolved = resolve_kinds(kinds, bank)
     degrees = check_degrees(degrees)
     seed = check_seed(seed)
+    repeats = check_count(repeats, "repeats")
     index = 0
     for label, occluder in resolved:
         for target in degrees:
             for i, sample in enumerate(samples):
-                yield occlude_case(occluder, sample, i, label, target, seed, index)
-                index += 1
+                for r in range(repeats if target > 0 else 1):
+                    yield occlude_case(occluder, sample, i, label, target, seed, index, r)
+                    index += 1
 
 
 def occlude_case(

@@ -347,6 +347,7 @@ def _robustness(args: argparse.Namespace) -> int:
     from .evaluate import evaluate
     from .metrics import keypoint_error, mpjpe
     from .output import ResultsDir
+    from .scores import scores_to_csv
     from .test_set import write_test_set
 
     if args.precision is not None and args.precision < 0:
@@ -389,7 +390,7 @@ def _robustness(args: argparse.Namespace) -> int:
         if args.write_test_set or predict is None:
             write_test_set(
                 out.path("test_set"), samples, dict(kinds), args.degrees, seed=args.seed,
-                progress=progress,
+                repeats=args.repeats, progress=progress,
             )  # fmt: skip
             if predict is None:
                 out.install(meta)
@@ -410,15 +411,19 @@ def _robustness(args: argparse.Namespace) -> int:
         table.to_csv(out.path("table.csv"))
         table.cases_to_csv(out.path("cases.csv"))
         names = ["table.csv", "cases.csv"]
+        every_failed = all(c.failed for c in table.cases)
+        scored = "error" if error is not None else "change"
+        if not every_failed:
+            scores_to_csv(table.scores(scored, args.bootstrap), out.path("scores.csv"))
+            names.append("scores.csv")
         if any(c.drawn for c in table.cases):
             table.by_drawn_kind(args.bootstrap).to_csv(out.path("table_by_drawn_kind.csv"))
             names.append("table_by_drawn_kind.csv")
-        every_failed = all(c.failed for c in table.cases)
         metrics = [] if every_failed or args.no_plot else _plot_metrics(table, args)
         out.install(meta, later=[f"{m}.{ext}" for m in metrics for ext in ("png", "csv")])
     precision = args.precision if args.precision is not None else (3 if args.normalize else 1)
     if not args.quiet or every_failed:
-        print(table.summary(precision))
+        print(table.summary(precision, args.bootstrap))
         print("wrote " + ", ".join(str(out.path(name)) for name in names))
     if every_failed:
         print(

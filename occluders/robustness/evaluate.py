@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from ..cli_args import progress_enabled
 from ..occlusion import Box, Occlusion, clip_box, empty_occlusion
 from .cases import (
     DEFAULT_DEGREES,
@@ -207,7 +208,7 @@ def evaluate(
     bank: Any = None,
     batch_size: int = 32,
     with_boxes: bool = False,
-    progress: bool = True,
+    progress: bool | None = None,
     desc: str = "robustness",
 ) -> Table:
     """Evaluate a model on the occluded test set; return a tidy :class:`Table`.
@@ -278,8 +279,9 @@ def evaluate(
         Images per ``predict`` call.
     with_boxes : bool
         Pass the boxes to ``predict`` too.
-    progress : bool
-        Show a tqdm progress bar (on stderr).
+    progress : bool, optional
+        Show a tqdm progress bar (on stderr). Default: when stderr is a terminal, as the
+        command line does.
     desc : str
         The progress bar's label.
 
@@ -306,6 +308,8 @@ def evaluate(
     """
     if not callable(predict):
         raise TypeError(f"predict must be callable; got {type(predict).__name__}")
+    if progress is None:
+        progress = progress_enabled(False)
     if error is not None and not callable(error):
         raise TypeError(f"error must be callable or None; got {type(error).__name__}")
     change_fn: Callable[..., Any] | None
@@ -582,10 +586,14 @@ def evaluate(
             "error to report (see the failure rows)",
         )
     elif failed_count:
+        measured = " and ".join(
+            m for m, fn in (("error", error), ("change", change_fn)) if fn is not None
+        )
+        verb = "average" if " and " in measured else "averages"
         what = (
-            "the error and change average the other cases"
+            f"the {measured} {verb} the other cases"
             if on_failure == "count"
-            else f"each is given the error {penalty:g}"
+            else f"each is given the {measured} {penalty:g}"
         )
         by_value = joint_counts["case_failures"]
         why = f", {by_value} of them because the {judged} has no finite value" if by_value else ""

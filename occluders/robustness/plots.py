@@ -88,9 +88,29 @@ def _band(rows: list[Row], band: str | None, metric: str) -> tuple[np.ndarray, n
     return np.clip(lo, low, high), np.clip(hi, low, high)
 
 
-def _counts(rows: list[Row]) -> str:
-    counts = sorted({r.samples or r.count for r in rows})
+def _counts(rows: list[Row], degrees: tuple[float, ...]) -> str:
+    """``n=16``, or ``n=0–16``: the samples behind each degree of the table (0 where none)."""
+    per = {r.degree: r.samples or r.count for r in rows}
+    counts = sorted({per.get(d, 0) for d in degrees})
     return f"n={counts[0]}" if len(counts) == 1 else f"n={counts[0]}–{counts[-1]}"
+
+
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">")
+LINESTYLES = ("-", "--", "-.", ":")
+
+
+def _dodge(kinds: list[str], degrees: tuple[float, ...]) -> dict[str, float]:
+    """Horizontal offsets (percentage points) that keep coinciding curves apart.
+
+    The kinds are spread over 15 % of the smallest gap between degrees; the CSV keeps the
+    true degrees.
+    """
+    if len(kinds) < 2:
+        return dict.fromkeys(kinds, 0.0)
+    gaps = np.diff(sorted({100.0 * d for d in degrees}))
+    spread = 0.15 * (float(gaps.min()) if gaps.size else 10.0)
+    step = spread / (len(kinds) - 1)
+    return {k: (i - (len(kinds) - 1) / 2) * step for i, k in enumerate(kinds)}
 
 
 def default_ylabel(metric: str, unit: str | None = None) -> str:
@@ -122,9 +142,13 @@ def plot_degree_curves(
     """Plot ``metric`` against the degree of occlusion, one line per kind (Fig. 4).
 
     Each line is the mean, shaded with its uncertainty (clipped to the metric's range, e.g. no
-    error below zero); the legend gives each kind's sample count (``n=``, a range when
-    failures leave fewer samples at some degrees). A second row of panels shows the failure
-    rate of each kind.
+    error below zero) and its band's edges drawn in the kind's line style, so that overlapping
+    bands stay apart; the legend gives each kind's sample count (``n=``, a range such as
+    ``n=0–16`` when failures leave fewer samples, or none, at some degrees). Every kind has
+    its own colour, marker and line style, and the kinds' points are spread a little
+    sideways (15 % of the smallest gap between degrees), so that curves that coincide
+    (several kinds at 0 % failure, say) all stay visible. A second row of panels shows the
+    failure rate of each kind.
 
     Parameters
     ----------
@@ -186,23 +210,29 @@ def plot_degree_curves(
         gridspec_kw={"height_ratios": heights},
     )  # fmt: skip
     colours = {k: f"C{i % 10}" for i, k in enumerate(kinds)}
+    markers = {k: MARKERS[i % len(MARKERS)] for i, k in enumerate(kinds)}
+    styles = {k: LINESTYLES[i % len(LINESTYLES)] for i, k in enumerate(kinds)}
     csv_rows = []
     for col, (label, t) in enumerate(panels.items()):
         for row, m in enumerate(plotted):
             ax = grid[row, col]
             scale = 100.0 if is_fraction(m) else 1.0
+            dodge = _dodge(kinds, t.degrees)
             for kind, rows in _panel_rows(t, m).items():
-                x = np.array([100.0 * r.degree for r in rows])
+                x = np.array([100.0 * r.degree for r in rows]) + dodge[kind]
                 y = np.array([r.mean for r in rows])
-                name = f"{kind} ({_counts(rows)})" if m == metric else kind
-                ax.plot(x, scale * y, marker="o", ms=3, color=colours[kind], label=name)
+                name = f"{kind} ({_counts(rows, t.degrees)})" if m == metric else kind
+                style = {"color": colours[kind], "ls": styles[kind]}
+                ax.plot(x, scale * y, marker=markers[kind], ms=4, alpha=0.9, label=name, **style)
                 shade = _band(rows, band, m)
                 if shade is not None:
                     lo, hi = shade
                     ok = np.isfinite(lo) & np.isfinite(hi)
                     ax.fill_between(
-                        x[ok], scale * lo[ok], scale * hi[ok], color=colours[kind], alpha=0.15, lw=0
+                        x[ok], scale * lo[ok], scale * hi[ok], color=colours[kind], alpha=0.1, lw=0
                     )
+                    for edge in (lo, hi):
+                        ax.plot(x[ok], scale * edge[ok], lw=0.6, alpha=0.6, **style)
                 csv_rows += [
                     (label, r.kind, r.degree, r.metric, r.mean, r.std, r.count, r.samples, r.sem,
                      r.ci_low, r.ci_high)

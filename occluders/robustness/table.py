@@ -16,12 +16,15 @@ import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import overload
+from typing import TYPE_CHECKING, overload
 
 import numpy as np
 
 from ..atomic import atomic_path
 from .cases import check_degrees
+
+if TYPE_CHECKING:
+    from .scores import Score
 
 FAILURE_METRICS = (
     "failure",
@@ -393,15 +396,38 @@ class Table(Sequence[Row]):
             lines.append(f"{kind:<{width}}" + "".join(cells))
         return "\n".join(lines)
 
-    def summary(self, precision: int | None = None) -> str:
-        """Return the notes, then one grid per metric (the failure rates right after ``error``)."""
+    def scores(self, metric: str = "error", bootstrap: int = 1000) -> tuple[Score, ...]:
+        """Return one :class:`~occluders.robustness.Score` per kind's curve of ``metric``.
+
+        The normalised area under the curve, its relative increase over the clean value and
+        the degree at which the failure rate reaches 50 %, with bootstrap 95 % intervals, for
+        every kind and their mean (see :mod:`occluders.robustness.scores`).
+        """
+        from .scores import table_scores
+
+        return table_scores(self, metric, bootstrap)
+
+    def summary(self, precision: int | None = None, bootstrap: int = 1000) -> str:
+        """Return the notes, one grid per metric, then the scores of the curves.
+
+        The failure rates come right after ``error``; the scores are those of the error's
+        curves (of the change's without an error), with ``bootstrap`` resamples for their
+        intervals.
+        """
+        from .scores import format_scores
+
         metrics = [m for m in self.metrics if m != "degree"]
         if "error" in metrics:
             rates = [m for m in FAILURE_METRICS if m in metrics]
             metrics = [m for m in metrics if m not in rates]
             at = metrics.index("error") + 1
             metrics[at:at] = rates
-        return "\n\n".join([*self.notes, *(self.format(m, precision) for m in metrics)])
+        blocks = [*self.notes, *(self.format(m, precision) for m in metrics)]
+        scored = next((m for m in ("error", "change") if m in metrics), None)
+        if scored is not None and "failure" in metrics:
+            scores = self.scores(scored, bootstrap)
+            blocks.append(format_scores(scores, 1 if precision is None else precision))
+        return "\n\n".join(blocks)
 
     def __str__(self) -> str:
         return self.summary()

@@ -21,12 +21,14 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ..atomic import atomic_path
+from ..cli_args import progress_enabled
 from .cases import (
     DEFAULT_DEGREES,
     Case,
     KindSpec,
     Sample,
     as_samples,
+    check_count,
     check_degrees,
     check_seed,
     occluded_test_set,
@@ -42,8 +44,13 @@ TEST_SET_INFO = "test_set.json"
 
 MANIFEST_COLUMNS = (
     "case", "sample", "kind", "target", "degree", "seed", "x0", "y0", "x1", "y1", "image", "mask",
+    "repeat", "drawn",
 )  # fmt: skip
-"""Columns of :data:`MANIFEST`; ``image`` and ``mask`` are paths relative to the test set."""
+"""Columns of :data:`MANIFEST`; ``image`` and ``mask`` are paths relative to the test set,
+``repeat`` and ``drawn`` as in :class:`~occluders.robustness.Case`. Manifests of earlier versions
+(without the last two) still read."""
+
+_OLD_MANIFEST_COLUMNS = MANIFEST_COLUMNS[:-2]
 
 PNG_COMPRESSION = 1
 """zlib level of the written PNGs (0-9): lossless at any level; level 1 with the "sub" row
@@ -94,7 +101,8 @@ def write_test_set(
     *,
     seed: int = 0,
     bank: Any = None,
-    progress: bool = True,
+    repeats: int = 1,
+    progress: bool | None = None,
     workers: int | None = None,
     compression: int = PNG_COMPRESSION,
 ) -> list[Case]:
@@ -116,10 +124,10 @@ def write_test_set(
     ----------
     directory : path
         Where to write (created if missing).
-    samples, kinds, degrees, seed, bank
+    samples, kinds, degrees, seed, bank, repeats
         As for :func:`occluded_test_set`.
-    progress : bool
-        Show a progress bar (on stderr).
+    progress : bool, optional
+        Show a progress bar (on stderr). Default: when stderr is a terminal.
     workers : int, optional
         Threads that encode and write the files. Default: the number of CPUs (at most 8).
     compression : int
@@ -135,6 +143,9 @@ def write_test_set(
     resolved = resolve_kinds(kinds, bank)
     degrees = check_degrees(degrees)
     seed = check_seed(seed)
+    repeats = check_count(repeats, "repeats")
+    if progress is None:
+        progress = progress_enabled(False)
     if isinstance(compression, bool) or compression not in range(10):
         raise ValueError(f"compression must be an int in 0..9; got {compression!r}")
     if workers is None:
@@ -146,7 +157,8 @@ def write_test_set(
     (root / MANIFEST).unlink(missing_ok=True)
     rows: list[tuple] = []
     cases: list[Case] = []
-    total = len(samples) * len(resolved) * len(degrees)
+    positive = sum(d > 0 for d in degrees)
+    total = len(samples) * len(resolved) * (len(degrees) - positive + positive * repeats)
     pending: list[Future] = []
 
     def drain(limit: int) -> None:
@@ -163,7 +175,9 @@ def write_test_set(
                 name = "clean/" + _name(f"{i:06d}", s.image)
                 pending.append(pool.submit(_save, root / name, s.image, compression))
                 clean.append(name)
-            for case, res in occluded_test_set(samples, dict(resolved), degrees, seed=seed):
+            for case, res in occluded_test_set(
+                samples, dict(resolved), degrees, seed=seed, repeats=repeats
+            ):
                 if case.target == 0.0:
                     image, mask = clean[case.sample], ""
                 else:
@@ -178,7 +192,7 @@ def write_test_set(
                 cases.append(case)
                 rows.append(
                     (case.index, case.sample, case.kind, case.target, case.degree, case.seed,
-                     *case.box, image, mask)
+                     *case.box, image, mask, case.repeat, case.drawn)
                 )  # fmt: skip
                 drain(4 * workers)  # bounded memory: a few images in flight per thread
                 bar.update()
@@ -192,6 +206,7 @@ def write_test_set(
         "degrees": list(degrees),
         "kinds": {label: repr(o) for label, o in resolved},
         "samples": len(samples),
+        "repeats": repeats,
     }
     with atomic_path(root / TEST_SET_INFO) as tmp:
         tmp.write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
@@ -222,7 +237,7 @@ def read_manifest(directory: str | os.PathLike[str]) -> list[ManifestEntry]:
     with open(root / MANIFEST, newline="", encoding="utf-8") as f:
         reader = csv.reader(f)
         header = next(reader, None)
-        if header is None or tuple(header) != MANIFEST_COLUMNS:
+        if header is None or tuple(header) not in (MANIFEST_COLUMNS, _OLD_MANIFEST_COLUMNS):
             raise ValueError(f"{root / MANIFEST} is not a test-set manifest (header {header})")
         out = []
         for r in reader:
@@ -234,6 +249,8 @@ def read_manifest(directory: str | os.PathLike[str]) -> list[ManifestEntry]:
                 degree=float(r[4]),
                 seed=int(r[5]),
                 box=(int(r[6]), int(r[7]), int(r[8]), int(r[9])),
+                repeat=int(r[12]) if len(r) > 12 else 0,
+                drawn=r[13] if len(r) > 13 else "",
             )
             out.append(ManifestEntry(case, root / r[10], root / r[11] if r[11] else None))
     return out
