@@ -20,7 +20,12 @@ from . import cli_args
 from .cli_args import progress_enabled
 from .shapes import GEOMETRIC_KINDS
 
-SUBCOMMAND_MODULES = ("occluders.cli", "occluders.bank_cli", "occluders.robustness.cli")
+SUBCOMMAND_MODULES = (
+    "occluders.cli",
+    "occluders.bank_cli",
+    "occluders.robustness.cli",
+    "occluders.robustness.sensitivity_cli",
+)
 """Modules whose ``add_parser`` adds a subcommand."""
 
 

@@ -10,7 +10,7 @@ import pytest
 import occluders as occ
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS_WITH_CODE = ["README.md", "docs/concepts.md", "docs/robustness.md"]
+DOCS_WITH_CODE = ["README.md", "docs/concepts.md", "docs/robustness.md", "docs/sensitivity.md"]
 
 
 def python_blocks(path: Path) -> list[str]:

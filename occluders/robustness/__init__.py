@@ -35,6 +35,15 @@ from .cases import (
 )
 from .evaluate import FAILURE_MODES, PredictionFailed, evaluate, failure_reason
 from .metrics import NORMALIZERS, keypoint_distance, keypoint_error, mpjpe, sample_scale
+from .sensitivity import (
+    SENSITIVITY_KINDS,
+    SensitivityCost,
+    SensitivityMap,
+    sensitivity,
+    sensitivity_cost,
+    sliding_occlusions,
+)
+from .sensitivity_plots import plot_sensitivity, plot_sensitivity_joints
 from .table import (
     CASE_COLUMNS,
     FAILURE_METRICS,
@@ -68,6 +77,7 @@ __all__ = [
     "MIXTURE_KINDS",
     "NORMALIZERS",
     "ROW_COLUMNS",
+    "SENSITIVITY_KINDS",
     "TEST_SET_INFO",
     "Case",
     "CaseResult",
@@ -77,6 +87,8 @@ __all__ = [
     "PredictionFailed",
     "Row",
     "Sample",
+    "SensitivityCost",
+    "SensitivityMap",
     "Table",
     "as_sample",
     "case_seed",
@@ -88,9 +100,14 @@ __all__ = [
     "metric_bounds",
     "mpjpe",
     "occluded_test_set",
+    "plot_sensitivity",
+    "plot_sensitivity_joints",
     "read_manifest",
     "resolve_kinds",
     "sample_scale",
+    "sensitivity",
+    "sensitivity_cost",
+    "sliding_occlusions",
     "transfer_matrix",
     "write_test_set",
 ]
