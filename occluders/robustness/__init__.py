@@ -35,6 +35,7 @@ from .cases import (
 )
 from .evaluate import FAILURE_MODES, PredictionFailed, evaluate, failure_reason
 from .metrics import NORMALIZERS, keypoint_distance, keypoint_error, mpjpe, sample_scale
+from .scores import SCORE_COLUMNS, Score, format_scores, scores_to_csv
 from .sensitivity import (
     SENSITIVITY_KINDS,
     SensitivityCost,
@@ -77,6 +78,7 @@ __all__ = [
     "MIXTURE_KINDS",
     "NORMALIZERS",
     "ROW_COLUMNS",
+    "SCORE_COLUMNS",
     "SENSITIVITY_KINDS",
     "TEST_SET_INFO",
     "Case",
@@ -87,6 +89,7 @@ __all__ = [
     "PredictionFailed",
     "Row",
     "Sample",
+    "Score",
     "SensitivityCost",
     "SensitivityMap",
     "Table",
@@ -95,6 +98,7 @@ __all__ = [
     "check_degrees",
     "evaluate",
     "failure_reason",
+    "format_scores",
     "keypoint_distance",
     "keypoint_error",
     "metric_bounds",
@@ -105,6 +109,7 @@ __all__ = [
     "read_manifest",
     "resolve_kinds",
     "sample_scale",
+    "scores_to_csv",
     "sensitivity",
     "sensitivity_cost",
     "sliding_occlusions",
