@@ -1,4 +1,10 @@
-"""The albumentations plug-in: :class:`Occlude`, a ``DualTransform`` for albumentations 2.0.8.
+"""The albumentations plug-in: :class:`Occlude`, a ``DualTransform`` for albumentations.
+
+Two distributions install that module, and ``Occlude`` works with either (tested with
+albumentations 2.0.8 and AlbumentationsX 2.5.x): albumentations 2.0.8 (MIT), the default, is
+installed by ``pip install "occluders[albumentations]"``; AlbumentationsX (AGPL-3.0), its
+maintained successor, by ``pip install "occluders[albumentationsx]"``, or kept as you installed
+it. occluders itself never requires AlbumentationsX.
 
 ``Occlude`` occludes a requested *degree* of the person box (the fraction of its pixels) with one
 of the library's kinds, leaves every geometric target where it is, lowers the visibility label of
@@ -12,10 +18,12 @@ is registered::
 Conventions (albumentations' own, summarised):
 
 * Inside ``A.Compose(bbox_params=...)`` albumentations hands every transform the boxes in its
-  internal format: ``x_min, y_min, x_max, y_max`` normalised to [0, 1], whatever
-  ``bbox_params.format`` says. Called on its own (outside ``A.Compose``) a transform gets the
-  boxes exactly as passed, and albumentations' convention for that case is the same normalised
-  format; ``Occlude`` rejects a standalone box outside [0, 1] instead of misreading pixels.
+  internal format: ``x_min, y_min, x_max, y_max`` normalised to [0, 1], whatever the declared
+  format (``BboxParams(format=...)`` in albumentations, ``coord_format=`` in AlbumentationsX;
+  given positionally, ``A.BboxParams("pascal_voc")`` works with both) says. Called on its own
+  (outside ``A.Compose``) a transform gets the boxes exactly as passed, and albumentations'
+  convention for that case is the same normalised format; ``Occlude`` rejects a standalone box
+  outside [0, 1] instead of misreading pixels.
 * Keypoints reach a transform as ``x, y, z, angle, scale`` in pixels, then any extra columns,
   then one column per label field of ``keypoint_params``.
 """
@@ -23,19 +31,51 @@ Conventions (albumentations' own, summarised):
 from __future__ import annotations
 
 import os
+import threading
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from albumentations.core.transforms_interface import BaseTransformInitSchema, DualTransform
-from albumentations.core.type_definitions import ALL_TARGETS
 
 from .occlusion import Box, Occlusion, check_image, clip_box, empty_occlusion, keypoints_occluded
 from .params import check_fits
 from .people import PersonStep, check_people, choose_people, occlude_people
 from .policy import RandomOcclusion, build_occluder
+
+_INSTALL_HINT = (
+    "install one of the two distributions of the albumentations module: "
+    "pip install 'occluders[albumentations]' (albumentations 2.0.8, MIT; the default) or "
+    "pip install 'occluders[albumentationsx]' (AlbumentationsX 2.5, AGPL-3.0, needs torch)"
+)
+
+try:
+    from albumentations.core.transforms_interface import (
+        BaseTransformInitSchema,
+        BasicTransform,
+        DualTransform,
+    )
+    from albumentations.core.type_definitions import ALL_TARGETS
+except ModuleNotFoundError as e:  # without either distribution
+    if e.name != "albumentations":
+        raise  # e.g. AlbumentationsX without torch, which explains that itself
+    raise ModuleNotFoundError(
+        f"occluders.albumentations needs albumentations, which is not installed; {_INSTALL_HINT}",
+        name=e.name,
+    ) from e
+
+ALBUMENTATIONSX = hasattr(BasicTransform, "sample_parameters")
+"""True when the installed ``albumentations`` module is AlbumentationsX's (2.5.x).
+
+AlbumentationsX samples through ``sample_parameters(params, data, targets, sampling)`` and keeps
+each call's parameters out of the transform; albumentations 2.0.8 samples through
+``get_params`` / ``get_params_dependent_on_data`` and stores them on it. ``Occlude`` branches on
+this flag only where the two differ.
+"""
+
+if ALBUMENTATIONSX:
+    from albumentations.core.transform_params import SampledParams
 
 OCCLUSION_MASK_KEY = "occlusion_mask"
 """Key of the occlusion mask in the output of a call (uint8 (H, W), 1 where occluded)."""
@@ -150,17 +190,23 @@ class Occlude(DualTransform):
     kind, and the degree of the call's whole mask in that box); ``"occlusion"`` is the first of
     them that occluded anything, its image and mask those of the whole call.
 
+    Works with albumentations 2.0.8 and AlbumentationsX 2.5 (see :data:`ALBUMENTATIONSX`); give
+    ``BboxParams`` / ``KeypointParams`` their format positionally to run on both. Under
+    AlbumentationsX, ``get_applied_params()`` is this thread's last call's, inside ``A.Compose``
+    too, and an occlusion mask added inside ``A.Compose`` carries the channel axis that
+    AlbumentationsX gives masks there, dropped again on the way out.
+
     Examples
     --------
     >>> import numpy as np, albumentations as A
     >>> from occluders.albumentations import Occlude
     >>> pipeline = A.Compose(
     ...     [Occlude(kind="circles", degree=0.3, p=1.0)],
-    ...     bbox_params=A.BboxParams(format="pascal_voc"),
+    ...     bbox_params=A.BboxParams("pascal_voc"),
     ...     seed=0,
     ... )
     >>> out = pipeline(image=np.full((100, 80, 3), 200, np.uint8), bboxes=[(10, 10, 70, 90)])
-    >>> round(pipeline.transforms[0].params["occlusion"].degree, 2)
+    >>> round(pipeline.transforms[0].get_applied_params()["occlusion"].degree, 2)
     0.3
     """
 
@@ -217,6 +263,7 @@ class Occlude(DualTransform):
         self.kind_params = kind_params
         self.people = check_people(people)
         self._warned_visibility = False
+        self._last_call = threading.local()  # AlbumentationsX: this thread's applied params
         self.degree: Any = degree
         self._build()
         self.degree = self._policy.degree  # validated and normalised to (lo, hi)
@@ -257,50 +304,106 @@ class Occlude(DualTransform):
 
     def __getstate__(self) -> dict[str, Any]:
         # Rebuilt on unpickling: an objects bank reopens in the worker instead of being copied.
-        state = self.__dict__.copy()
+        parent = getattr(super(), "__getstate__", None)
+        state = dict(parent() if ALBUMENTATIONSX and parent is not None else self.__dict__)
         state.pop("_policy", None)
-        state["params"] = {}
+        state.pop("_last_call", None)
+        if not ALBUMENTATIONSX:
+            state["params"] = {}
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
+        if ALBUMENTATIONSX:
+            super().__setstate__(state)  # AlbumentationsX restores its per-call machinery
+        else:
+            self.__dict__.update(state)
+        self._last_call = threading.local()
         self._build()
 
-    def __call__(self, *args: Any, force_apply: bool = False, **kwargs: Any) -> Any:
-        """Apply the transform to named targets, adding the occlusion mask when asked."""
-        out = super().__call__(*args, force_apply=force_apply, **kwargs)
+    def _with_occlusion_mask(self, out: dict[str, Any]) -> dict[str, Any]:
+        """Add an all-zero occlusion mask to the output of a call that did not occlude.
+
+        A call that occludes adds its mask in :meth:`apply_with_params`; a skipped one (``p``,
+        or a replay of a call that skipped it) never reaches it.
+        """
         if self.return_mask and OCCLUSION_MASK_KEY not in out:
-            # A ReplayCompose replaying a call that did not apply this transform sets no params.
-            occlusion: Occlusion | None = (self.params or {}).get("occlusion")
-            applied = not self.replay_mode or self.applied_in_replay
-            if occlusion is not None and applied:
-                out[OCCLUSION_MASK_KEY] = occlusion.mask.astype(np.uint8)
-            else:
-                out[OCCLUSION_MASK_KEY] = np.zeros(_reference_image(out).shape[:2], np.uint8)
+            empty = np.zeros(_reference_image(out).shape[:2], np.uint8)
+            out[OCCLUSION_MASK_KEY] = _new_pipeline_mask(empty)
         return out
+
+    def apply_with_params(self, params: Any, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        """Apply the sampled parameters to every target, adding the occlusion mask when asked."""
+        out = super().apply_with_params(params, *args, **kwargs)
+        if self.return_mask and OCCLUSION_MASK_KEY not in kwargs:
+            occlusion = _sampled_values(params).get("occlusion")
+            if occlusion is not None:
+                out[OCCLUSION_MASK_KEY] = _new_pipeline_mask(occlusion.mask.astype(np.uint8))
+        return out
+
+    if ALBUMENTATIONSX:
+
+        def apply_in_invocation(self, invocation: Any, /, *args: Any, **kwargs: Any) -> Any:
+            """Apply the transform within one AlbumentationsX call (its entry point for a leaf)."""
+            self._last_call.params = {}
+            out = super().apply_in_invocation(invocation, *args, **kwargs)
+            return self._with_occlusion_mask(out)
+
+    else:
+
+        def __call__(self, *args: Any, force_apply: bool = False, **kwargs: Any) -> Any:
+            """Apply the transform to named targets, adding the occlusion mask when asked."""
+            out = super().__call__(*args, force_apply=force_apply, **kwargs)
+            return self._with_occlusion_mask(out)
+
+    def get_applied_params(self) -> dict[str, Any]:
+        """Return the parameters of the last call (empty if it did not apply the transform).
+
+        Among them ``"occlusion"``, ``"occlusions"`` and ``"keypoints_occluded"`` (see the class
+        notes). With AlbumentationsX they are this thread's last call's, inside ``A.Compose``
+        too (where AlbumentationsX itself keeps no parameters on the transform).
+        """
+        if ALBUMENTATIONSX:
+            return dict(getattr(self._last_call, "params", {}))
+        return dict(self.params)
 
     # -- sampling ----------------------------------------------------------------------------
 
-    def get_params(self) -> dict[str, Any]:
-        """Draw the target degree and the seed of the occluder's generator."""
-        rng = self.random_generator
-        return {
-            "target_degree": self._policy.draw_degree(rng),
-            "occluder_seed": int(rng.integers(0, 2**63 - 1)),
-        }
+    if ALBUMENTATIONSX:
 
-    def get_params_dependent_on_data(
-        self, params: dict[str, Any], data: dict[str, Any]
+        def sample_parameters(
+            self, params: dict[str, Any], data: dict[str, Any], targets: Any, sampling: Any
+        ) -> Any:
+            """Draw the degrees and occlude the reference image (AlbumentationsX's hook)."""
+            sampled = self._sample(params, data, sampling.random_generator)
+            self._last_call.params = {**params, **sampled}
+            return SampledParams(params=sampled)
+
+    else:
+
+        def get_params_dependent_on_data(
+            self, params: dict[str, Any], data: dict[str, Any]
+        ) -> dict[str, Any]:
+            """Draw the degrees and occlude the reference image (albumentations 2.0.8's hook)."""
+            return self._sample(params, data, self.random_generator)
+
+    def _sample(
+        self, params: Mapping[str, Any], data: dict[str, Any], rng: np.random.Generator
     ) -> dict[str, Any]:
-        """Occlude the reference image (the image, or the first frame) and record the result."""
+        """Occlude the reference image (the image, or the first frame) and record the result.
+
+        The first person's target degree and occluder seed are drawn first, then one pair per
+        further person, all from ``rng``, the transform's generator for this call.
+        """
+        del params  # the shape and fill albumentations adds are read from the data
+        target_degree = self._policy.draw_degree(rng)
+        occluder_seed = int(rng.integers(0, 2**63 - 1))
         source = _reference_source(data)
         reference = check_image(_reference_image(data))
         boxes = self._person_boxes(data, reference.shape)
-        rng = self.random_generator
         steps = []
         for n, i in enumerate(choose_people(len(boxes), self.people, rng)):
             if n == 0:
-                target, seed = params["target_degree"], params["occluder_seed"]
+                target, seed = target_degree, occluder_seed
             else:
                 target, seed = self._policy.draw_degree(rng), int(rng.integers(0, 2**63 - 1))
             box = self._clip(boxes[i], reference.shape)
@@ -324,6 +427,8 @@ class Occlude(DualTransform):
         elif keypoints is not None:
             flags = np.zeros(0, np.bool_)
         return {
+            "target_degree": target_degree,
+            "occluder_seed": occluder_seed,
             "occlusion": occlusion,
             "occlusions": applied,
             "occlusion_steps": steps,
@@ -441,7 +546,9 @@ class Occlude(DualTransform):
     def apply_to_mask(self, mask: np.ndarray, occlusion: Occlusion, **params: Any) -> np.ndarray:
         """Return the mask, painted with ``fill_mask`` under the occlusion if that is set."""
         if self.fill_mask is None or occlusion.kind == "none":
-            return mask
+            # C-contiguous, as albumentations' outputs are (AlbumentationsX does not make the
+            # inputs so); a contiguous mask is returned as it is.
+            return np.ascontiguousarray(mask)
         check_fits(self.fill_mask, mask.dtype, "fill_mask", "the mask")
         out = mask.copy()
         out[occlusion.mask] = self.fill_mask
@@ -578,6 +685,47 @@ class Occlude(DualTransform):
         return out
 
 
+def _new_pipeline_mask(mask: np.ndarray) -> np.ndarray:
+    """Return a mask this transform adds to the call's data, in the layout of the call's masks.
+
+    albumentations 2.0.8 passes (H, W) masks from transform to transform. AlbumentationsX gives
+    every mask a channel axis, (H, W, 1), when it enters the outermost ``A.Compose`` and drops it
+    when it leaves; a mask added on the way gets the same treatment here, so that later
+    transforms (declared with ``additional_targets={"occlusion_mask": "mask"}``) move it and the
+    call still returns it as (H, W). Outside a Compose, and with albumentations 2.0.8, the mask is
+    returned as it is.
+    """
+    if not ALBUMENTATIONSX:
+        return mask
+    try:
+        from albumentations.core.invocation import ChannelRestorationState, get_current_invocation
+
+        invocation = get_current_invocation()
+        root_key = None if invocation is None else invocation.root_key
+        if root_key is None:
+            return mask
+        state = invocation.compose_state(_InvocationKey(root_key))
+        channelled = mask[..., None]
+        state.channel_restorations[OCCLUSION_MASK_KEY] = ChannelRestorationState(
+            canonical_target="mask", original_value=mask, normalized_value=channelled
+        )
+    except (ImportError, AttributeError, TypeError):  # pragma: no cover - another 2.5.x layout
+        return mask
+    return channelled
+
+
+class _InvocationKey:
+    """Stands for the outermost Compose when looking up its per-call state (by its key)."""
+
+    def __init__(self, invocation_key: object) -> None:
+        self.invocation_key = invocation_key
+
+
+def _sampled_values(params: Any) -> Mapping[str, Any]:
+    """Return the sampled values handed to ``apply_with_params`` (a dict, or SampledParams)."""
+    return params.params if ALBUMENTATIONSX else params
+
+
 def _reference_source(data: Mapping[str, Any]) -> Any:
     for key in ("image", "images", "volume", "volumes"):
         if key in data and data[key] is not None:
@@ -595,4 +743,4 @@ def _reference_image(data: Mapping[str, Any]) -> np.ndarray:
     return source[0]
 
 
-__all__ = ["COCO_OCCLUDED", "OCCLUSION_MASK_KEY", "Occlude", "build_occluder"]
+__all__ = ["ALBUMENTATIONSX", "COCO_OCCLUDED", "OCCLUSION_MASK_KEY", "Occlude", "build_occluder"]

@@ -333,6 +333,13 @@ def _occluders_in(transform: Any) -> list[Any]:
 _V_FIELD = "_preview_v"  # carries each keypoint's v through the pipeline
 
 
+def _format_key() -> str:
+    """Return the name of the coordinate format argument of BboxParams and KeypointParams."""
+    from .albumentations import ALBUMENTATIONSX  # AlbumentationsX renamed it coord_format
+
+    return "coord_format" if ALBUMENTATIONSX else "format"
+
+
 def _as_preview_pipeline(loaded: Any) -> tuple[Any, list[Any]]:
     """Rebuild ``loaded`` with pixel boxes and xy keypoints, returning the occlusion mask."""
     import albumentations as A
@@ -346,14 +353,14 @@ def _as_preview_pipeline(loaded: Any) -> tuple[Any, list[Any]]:
     d: dict[str, Any] = {"remove_invisible": False}
     if "bboxes" in processors:
         bd = processors["bboxes"].params.to_dict_private()
-        bbox_params = A.BboxParams(**{**bd, "format": "pascal_voc"})
+        bbox_params = A.BboxParams(**{**bd, _format_key(): "pascal_voc"})
     if "keypoints" in processors:
         d = processors["keypoints"].params.to_dict_private()
     fields = [*(d.get("label_fields") or ()), _V_FIELD]
     # The preview marks keypoints from the moved mask; every Occlude is also given its own
     # visibility field, so that none warns about a field that only this preview lacks.
     fields += sorted({t.visibility for t in occluders if t.visibility is not None} - set(fields))
-    keypoint_params = A.KeypointParams(**{**d, "format": "xy", "label_fields": fields})
+    keypoint_params = A.KeypointParams(**{**d, _format_key(): "xy", "label_fields": fields})
     additional = dict(getattr(loaded, "additional_targets", {}) or {})
     additional[OCCLUSION_MASK_KEY] = "mask"
     for t in occluders:
@@ -464,7 +471,7 @@ def pipeline_grid(
         out = run(**{k: (list(v) if isinstance(v, list) else v) for k, v in inputs.items()})
         label = f"sample {i + 1}"
         if occluders:
-            res = occluders[0].params.get("occlusion")
+            res = occluders[0].get_applied_params().get("occlusion")
             label += f": {res.degree:.1%}" if res is not None else ": none"
         shown = _display_image(out["image"])
         mask = out.get(OCCLUSION_MASK_KEY)

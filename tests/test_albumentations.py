@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import os
 
+# Offline: albumentations checks for updates at import; AlbumentationsX also sends telemetry.
 os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
+os.environ.setdefault("ALBUMENTATIONS_OFFLINE", "1")
+os.environ.setdefault("ALBUMENTATIONS_NO_TELEMETRY", "1")
 
 import io
 import json
@@ -23,7 +26,7 @@ import pytest
 from albumentations.core.serialization import SERIALIZABLE_REGISTRY
 from albumentations.core.type_definitions import ALL_TARGETS
 
-from occluders.albumentations import Occlude
+from occluders.albumentations import ALBUMENTATIONSX, Occlude
 
 KINDS = ["circles", "rectangle", "rectangles", "bars", "mixture", ["circles", "bars"]]
 KIND_IDS = ["circles", "rectangle", "rectangles", "bars", "mixture", "list"]
@@ -124,7 +127,7 @@ def test_save_and_load_to_file_with_custom_parameters(tmp_path, data_format):
 def test_pipeline_with_bboxes_round_trips_through_save_and_load(data_format, p):
     pipeline = A.Compose(
         [Occlude(degree=(0.2, 0.5), p=p)],
-        bbox_params=A.BboxParams(format="pascal_voc", label_fields=["labels"]),
+        bbox_params=A.BboxParams("pascal_voc", label_fields=["labels"]),
         seed=137,
     )
     buf = io.StringIO()
@@ -226,8 +229,8 @@ def test_random_fills_cover_the_same_pixels_in_both_dtypes(fill):
     t32 = A.Compose([_make("circles", fill=fill)], seed=5)
     t8(image=SQUARE_UINT8)
     t32(image=_to_float(SQUARE_UINT8))
-    m8 = t8.transforms[0].params["occlusion"].mask
-    m32 = t32.transforms[0].params["occlusion"].mask
+    m8 = t8.transforms[0].get_applied_params()["occlusion"].mask
+    m32 = t32.transforms[0].get_applied_params()["occlusion"].mask
     assert m8.any()
     np.testing.assert_array_equal(m8, m32)
 
@@ -242,8 +245,8 @@ def test_inputs_are_not_modified(kind, dtype):
     copies = [a.copy() for a in (image, mask, keypoints, bboxes)]
     pipeline = A.Compose(
         [_make(kind, fill_mask=9)],
-        bbox_params=A.BboxParams(format="pascal_voc"),
-        keypoint_params=A.KeypointParams(format="xy"),
+        bbox_params=A.BboxParams("pascal_voc"),
+        keypoint_params=A.KeypointParams("xy"),
         seed=0,
     )
     for _ in range(3):
@@ -304,6 +307,8 @@ def test_outputs_are_c_contiguous_for_non_contiguous_inputs(kind):
 @pytest.mark.parametrize("as_list", [False, True], ids=["array", "list"])
 @pytest.mark.parametrize("shape", [(40, 50, 3), (40, 50)], ids=["rgb", "gray"])
 def test_images_as_target(kind, as_list, shape):
+    if as_list and ALBUMENTATIONSX:
+        pytest.skip("AlbumentationsX accepts images only as an array (N, H, W[, C])")
     frame = _image(shape)
     images = [frame] * 3 if as_list else np.stack([frame] * 3)
     pipeline = A.Compose([_make(kind)], strict=True, seed=137)
@@ -320,7 +325,7 @@ def test_different_frames_get_the_same_layout_and_their_own_pixels():
     frames = np.stack([_image((40, 50, 3), seed=s) for s in range(3)])
     t = _make("circles", fill="mean")
     out = t(images=frames)["images"]
-    mask = t.params["occlusion"].mask
+    mask = t.get_applied_params()["occlusion"].mask
     assert mask.any()
     for frame, result in zip(frames, out, strict=True):
         np.testing.assert_array_equal(result[~mask], frame[~mask])
@@ -339,7 +344,7 @@ def test_masks_as_target(as_list):
         np.testing.assert_array_equal(before, after)
     t = _make("bars", fill_mask=5)
     out = t(image=SQUARE_UINT8, masks=np.stack(masks))["masks"]
-    occluded = t.params["occlusion"].mask
+    occluded = t.get_applied_params()["occlusion"].mask
     assert (out[:, occluded] == 5).all()
     np.testing.assert_array_equal(out[:, ~occluded], np.stack(masks)[:, ~occluded])
 
@@ -400,8 +405,8 @@ def test_image_changes_at_p_one_and_is_not_all_zero(kind):
 def test_empty_bboxes_and_keypoints(kind):
     pipeline = A.Compose(
         [_make(kind)],
-        bbox_params=A.BboxParams(format="pascal_voc"),
-        keypoint_params=A.KeypointParams(format="xy"),
+        bbox_params=A.BboxParams("pascal_voc"),
+        keypoint_params=A.KeypointParams("xy"),
         seed=137,
     )
     out = pipeline(image=SQUARE_UINT8, bboxes=np.zeros((0, 4)), keypoints=np.zeros((0, 2)))
@@ -416,9 +421,9 @@ def test_keypoints_and_bboxes_stay_matched(kind):
     pipeline = A.Compose(
         [_make(kind)],
         bbox_params=A.BboxParams(
-            format="pascal_voc", label_fields=["labels"], min_area=0, min_visibility=0
+            "pascal_voc", label_fields=["labels"], min_area=0, min_visibility=0
         ),
-        keypoint_params=A.KeypointParams(format="xy", remove_invisible=False),
+        keypoint_params=A.KeypointParams("xy", remove_invisible=False),
         seed=137,
     )
     for _ in range(5):
@@ -443,7 +448,7 @@ def test_pickling_and_a_spawn_pool():
     t = _make("mixture", return_mask=True)
     t(image=SQUARE_UINT8)  # the last call's params are not pickled
     t2 = pickle.loads(pickle.dumps(t))
-    assert t2.params == {}
+    assert t2.get_applied_params() == {}
     t.set_random_seed(7)
     expected = t(image=SQUARE_UINT8)["image"]
     np.testing.assert_array_equal(_run_in_worker((t2, SQUARE_UINT8)), expected)

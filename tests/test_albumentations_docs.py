@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import os
 
+# Offline: albumentations checks for updates at import; AlbumentationsX also sends telemetry.
 os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
+os.environ.setdefault("ALBUMENTATIONS_OFFLINE", "1")
+os.environ.setdefault("ALBUMENTATIONS_NO_TELEMETRY", "1")
 
 import re
 import shlex

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import os
 
+# Offline: albumentations checks for updates at import; AlbumentationsX also sends telemetry.
 os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
+os.environ.setdefault("ALBUMENTATIONS_OFFLINE", "1")
+os.environ.setdefault("ALBUMENTATIONS_NO_TELEMETRY", "1")
 
 import random
 
@@ -15,7 +18,7 @@ import pytest
 
 import occluders as occ
 import occluders.occluder
-from occluders.albumentations import OCCLUSION_MASK_KEY, Occlude, build_occluder
+from occluders.albumentations import ALBUMENTATIONSX, OCCLUSION_MASK_KEY, Occlude, build_occluder
 from occluders.occlusion import degree_of_occlusion, keypoints_occluded
 
 IMAGE = np.random.default_rng(0).integers(1, 256, (120, 100, 3), dtype=np.uint8)
@@ -32,9 +35,9 @@ def _occlude(seed=0, **kwargs):
 def _pose_pipeline(transform, remove_invisible=False, **kw):
     return A.Compose(
         [transform],
-        bbox_params=A.BboxParams(format="pascal_voc", label_fields=["labels"]),
+        bbox_params=A.BboxParams("pascal_voc", label_fields=["labels"]),
         keypoint_params=A.KeypointParams(
-            format="xy", label_fields=["visibility"], remove_invisible=remove_invisible
+            "xy", label_fields=["visibility"], remove_invisible=remove_invisible
         ),
         **kw,
     )
@@ -54,12 +57,12 @@ def _pose_pipeline(transform, remove_invisible=False, **kw):
 )
 def test_person_box_comes_from_the_first_bbox_in_the_declared_format(fmt, box):
     t = _occlude(kind="circles", degree=0.4, p=1.0)
-    pipeline = A.Compose([t], bbox_params=A.BboxParams(format=fmt), seed=0)
+    pipeline = A.Compose([t], bbox_params=A.BboxParams(fmt), seed=0)
     other = [0, 0, 0.05, 0.05] if fmt in ("yolo", "albumentations") else [0, 0, 5, 5]
     if fmt == "yolo":
         other = [0.025, 0.025, 0.05, 0.05]
     out = pipeline(image=IMAGE, bboxes=[box, other])
-    res = t.params["occlusion"]
+    res = t.get_applied_params()["occlusion"]
     assert res.box == (10, 20, 60, 100)
     assert abs(res.degree - 0.4) <= occ.DEFAULT_TOLERANCE
     assert res.degree == degree_of_occlusion(res.mask, res.box)
@@ -70,39 +73,39 @@ def test_person_box_comes_from_the_first_bbox_in_the_declared_format(fmt, box):
 def test_person_box_from_a_keyword_in_pixels():
     t = _occlude(kind="rectangle", degree=0.5, p=1.0, bbox="person_box")
     out = t(image=IMAGE, person_box=np.array([5.0, 6.0, 55.0, 106.0]))
-    assert t.params["occlusion"].box == (5, 6, 55, 106)
+    assert t.get_applied_params()["occlusion"].box == (5, 6, 55, 106)
     assert out["person_box"].tolist() == [5.0, 6.0, 55.0, 106.0]
     # Without the keyword: the whole image.
     t(image=IMAGE)
-    assert t.params["occlusion"].box == (0, 0, 100, 120)
+    assert t.get_applied_params()["occlusion"].box == (0, 0, 100, 120)
 
 
 @pytest.mark.parametrize("bboxes", [None, np.zeros((0, 4))], ids=["absent", "empty"])
 def test_no_box_means_the_whole_image(bboxes):
     t = _occlude(kind="bars", degree=0.3, p=1.0)
-    pipeline = A.Compose([t], bbox_params=A.BboxParams(format="pascal_voc"), seed=0)
+    pipeline = A.Compose([t], bbox_params=A.BboxParams("pascal_voc"), seed=0)
     pipeline(image=IMAGE, **({} if bboxes is None else {"bboxes": bboxes}))
-    assert t.params["occlusion"].box == (0, 0, 100, 120)
+    assert t.get_applied_params()["occlusion"].box == (0, 0, 100, 120)
     t2 = _occlude(kind="bars", degree=0.3, p=1.0, bbox=None)
-    A.Compose([t2], bbox_params=A.BboxParams(format="pascal_voc"), seed=0)(
+    A.Compose([t2], bbox_params=A.BboxParams("pascal_voc"), seed=0)(
         image=IMAGE, bboxes=[[10, 10, 20, 20]]
     )
-    assert t2.params["occlusion"].box == (0, 0, 100, 120)
+    assert t2.get_applied_params()["occlusion"].box == (0, 0, 100, 120)
 
 
 def test_standalone_bboxes_are_albumentations_normalised_boxes():
     t = _occlude(kind="circles", degree=0.3, p=1.0)
     t(image=IMAGE, bboxes=[[0.1, 0.25, 0.5, 0.75]])
-    assert t.params["occlusion"].box == (10, 30, 50, 90)
+    assert t.get_applied_params()["occlusion"].box == (10, 30, 50, 90)
     with pytest.raises(ValueError, match="normalised format"):
         t(image=IMAGE, bboxes=[[10, 30, 50, 90]])
 
 
 def test_a_box_thinner_than_a_pixel_is_left_alone():
     t = _occlude(kind="circles", degree=0.3, p=1.0)
-    pipeline = A.Compose([t], bbox_params=A.BboxParams(format="pascal_voc", min_area=0), seed=0)
+    pipeline = A.Compose([t], bbox_params=A.BboxParams("pascal_voc", min_area=0), seed=0)
     out = pipeline(image=IMAGE, bboxes=[[10.1, 10, 10.3, 50]])
-    assert t.params["occlusion"].kind == "none"
+    assert t.get_applied_params()["occlusion"].kind == "none"
     np.testing.assert_array_equal(out["image"], IMAGE)
 
 
@@ -124,7 +127,7 @@ def test_achieved_degree_is_the_target(kind, target):
     t.set_random_seed(11)
     for _ in range(3):
         t(image=IMAGE, person_box=(10, 15, 90, 110))
-        res = t.params["occlusion"]
+        res = t.get_applied_params()["occlusion"]
         assert res.target == target
         assert abs(res.degree - target) <= occ.DEFAULT_TOLERANCE
 
@@ -135,7 +138,7 @@ def test_degree_range_is_drawn_uniformly():
     targets = []
     for _ in range(40):
         t(image=IMAGE)
-        targets.append(t.params["target_degree"])
+        targets.append(t.get_applied_params()["target_degree"])
     assert 0.2 <= min(targets) < 0.25 and 0.35 < max(targets) <= 0.4
 
 
@@ -155,7 +158,7 @@ def test_fill_and_kind_params_reach_the_occluder():
     for seed in range(5):
         t.set_random_seed(seed)
         out = t(image=IMAGE)
-        res = t.params["occlusion"]
+        res = t.get_applied_params()["occlusion"]
         assert (out["image"][res.mask] == (255, 0, 0)).all()
         # One circle: one connected blob.
         n_labels, _ = cv2.connectedComponents(res.mask.astype(np.uint8))
@@ -224,7 +227,7 @@ def test_objects_kind_is_built_with_the_bank_path(monkeypatch, tmp_path):
         "bars",
     ]
     t(image=IMAGE)
-    assert t.params["occlusion"].kind == "objects"
+    assert t.get_applied_params()["occlusion"].kind == "objects"
 
 
 # -- keypoint visibility ----------------------------------------------------------------------
@@ -239,12 +242,12 @@ def test_occluded_keypoints_are_labelled_not_visible_none_deleted(as_array, remo
     out = pipeline(
         image=IMAGE, bboxes=[[0, 0, 100, 120]], labels=[1], keypoints=GRID, visibility=visibility
     )
-    flags = keypoints_occluded(t.params["occlusion"].mask, GRID)
+    flags = keypoints_occluded(t.get_applied_params()["occlusion"].mask, GRID)
     assert 0 < flags.sum() < len(GRID)
     np.testing.assert_array_equal(out["keypoints"], GRID)
     result = np.asarray(out["visibility"])
     np.testing.assert_array_equal(result, np.where(flags, 1, 2))
-    np.testing.assert_array_equal(t.params["keypoints_occluded"], flags)
+    np.testing.assert_array_equal(t.get_applied_params()["keypoints_occluded"], flags)
     if as_array:
         assert result.dtype == np.int64
 
@@ -254,7 +257,7 @@ def test_visibility_only_decreases_with_a_coco_occluded_value():
     pipeline = _pose_pipeline(t, seed=0)
     visibility = np.array([0, 1, 2] * (len(GRID) // 3) + [2] * (len(GRID) % 3))
     out = pipeline(image=IMAGE, bboxes=[], labels=[], keypoints=GRID, visibility=visibility)
-    flags = t.params["keypoints_occluded"]
+    flags = t.get_applied_params()["keypoints_occluded"]
     assert flags.any()
     expected = np.where(flags, np.minimum(visibility, 1), visibility)
     np.testing.assert_array_equal(out["visibility"], expected)
@@ -265,7 +268,7 @@ def test_visibility_field_is_found_among_several_label_fields_and_extra_columns(
     pipeline = A.Compose(
         [t],
         keypoint_params=A.KeypointParams(
-            format="xya", label_fields=["names", "v", "ids"], remove_invisible=False
+            "xya", label_fields=["names", "v", "ids"], remove_invisible=False
         ),
         seed=1,
     )
@@ -278,7 +281,7 @@ def test_visibility_field_is_found_among_several_label_fields_and_extra_columns(
         v=np.full(n, 2.0),
         ids=np.arange(n),
     )
-    flags = t.params["keypoints_occluded"]
+    flags = t.get_applied_params()["keypoints_occluded"]
     assert flags.any()
     np.testing.assert_array_equal(out["v"], np.where(flags, 1.0, 2.0))
     np.testing.assert_array_equal(out["ids"], np.arange(n))
@@ -312,7 +315,7 @@ def test_standalone_call_updates_the_visibility_keyword():
     t = _occlude(kind="bars", degree=0.5, p=1.0)
     keypoints = GRID.tolist()
     out = t(image=IMAGE, keypoints=keypoints, visibility=[2] * len(GRID))
-    flags = keypoints_occluded(t.params["occlusion"].mask, GRID)
+    flags = keypoints_occluded(t.get_applied_params()["occlusion"].mask, GRID)
     assert flags.any()
     assert out["visibility"] == np.where(flags, 1, 2).tolist()
     assert out["keypoints"] == keypoints
@@ -368,7 +371,7 @@ def test_occlusion_mask_is_returned_when_asked():
     out = t(image=IMAGE)
     m = out[OCCLUSION_MASK_KEY]
     assert m.dtype == np.uint8 and m.shape == (120, 100) and set(np.unique(m)) == {0, 1}
-    np.testing.assert_array_equal(m.astype(bool), t.params["occlusion"].mask)
+    np.testing.assert_array_equal(m.astype(bool), t.get_applied_params()["occlusion"].mask)
     assert OCCLUSION_MASK_KEY not in _occlude(kind="circles", degree=0.3, p=1.0)(image=IMAGE)
 
 
@@ -381,7 +384,7 @@ def test_occlusion_mask_follows_later_geometric_transforms():
     )
     out = pipeline(image=IMAGE)
     expected = A.Resize(60, 50, interpolation=0)(
-        image=t.params["occlusion"].mask[:, ::-1].astype(np.uint8)
+        image=t.get_applied_params()["occlusion"].mask[:, ::-1].astype(np.uint8)
     )
     np.testing.assert_array_equal(out[OCCLUSION_MASK_KEY], expected["image"])
 
@@ -391,9 +394,11 @@ def test_two_occluders_give_the_union_of_their_masks():
     second = _occlude(kind="bars", degree=0.2, p=1.0, return_mask=True, bbox="person_box")
     pipeline = A.Compose([first, second], seed=0)
     out = pipeline(image=IMAGE, person_box=(50, 60, 100, 120))
-    union = first.params["occlusion"].mask | second.params["occlusion"].mask
+    union = (
+        first.get_applied_params()["occlusion"].mask | second.get_applied_params()["occlusion"].mask
+    )
     np.testing.assert_array_equal(out[OCCLUSION_MASK_KEY], union.astype(np.uint8))
-    assert union.sum() > first.params["occlusion"].mask.sum()
+    assert union.sum() > first.get_applied_params()["occlusion"].mask.sum()
 
 
 def test_an_unmoved_mask_after_a_resize_is_a_clear_error():
@@ -414,7 +419,7 @@ def test_fill_mask_paints_every_mask_target():
         mask3d=np.stack([zeros] * 3),
         masks3d=np.stack([np.stack([zeros] * 3)] * 2),
     )
-    occluded = t.params["occlusion"].mask
+    occluded = t.get_applied_params()["occlusion"].mask
     for key in ("mask", "masks", "mask3d", "masks3d"):
         painted = out[key] == 255
         assert (painted == np.broadcast_to(occluded, painted.shape)).all(), key
@@ -434,7 +439,7 @@ def test_compose_seed_makes_runs_reproducible_and_seeds_differ():
     def make(seed):
         return A.Compose(
             [Occlude(p=0.7)],
-            bbox_params=A.BboxParams(format="pascal_voc", label_fields=["labels"]),
+            bbox_params=A.BboxParams("pascal_voc", label_fields=["labels"]),
             seed=seed,
         )
 
@@ -448,7 +453,7 @@ def test_compose_seed_makes_runs_reproducible_and_seeds_differ():
 
 def test_set_random_seed_restarts_the_stream():
     pipeline = A.Compose(
-        [Occlude(p=0.7)], bbox_params=A.BboxParams(format="pascal_voc", label_fields=["labels"])
+        [Occlude(p=0.7)], bbox_params=A.BboxParams("pascal_voc", label_fields=["labels"])
     )
     pipeline.set_random_seed(9)
     first = _outputs(pipeline)
@@ -479,15 +484,19 @@ def test_global_random_states_are_neither_used_nor_changed():
 
 
 def test_identical_transforms_in_one_seeded_compose_draw_the_same():
-    # albumentations seeds each child with the same seed; documented, not a bug of ours.
+    # albumentations 2.0.8 seeds each child with the same seed; documented, not a bug of ours.
+    # AlbumentationsX gives each child its own stream.
     pipeline = A.Compose([Occlude(p=1.0, return_mask=False), Occlude(p=1.0)], seed=3)
     pipeline(image=IMAGE)
-    a, b = (t.params["occlusion"] for t in pipeline.transforms)
+    a, b = (t.get_applied_params()["occlusion"] for t in pipeline.transforms)
+    if ALBUMENTATIONSX:
+        assert a.target != b.target
+        return
     assert a.target == b.target
     # Sharing one stream makes them differ.
     pipeline.set_random_state(np.random.default_rng(3), random.Random(3))
     pipeline(image=IMAGE)
-    a, b = (t.params["occlusion"] for t in pipeline.transforms)
+    a, b = (t.get_applied_params()["occlusion"] for t in pipeline.transforms)
     assert a.target != b.target
 
 
@@ -521,7 +530,7 @@ def test_half_pixel_boxes_are_rounded_as_everywhere():
         box = [float(x0), float(y0), float(x0 + w), float(y0 + h)]  # inside the 131x97 image
         pipeline = A.Compose(
             [_occlude(kind="rectangle", degree=0.5, p=1.0, return_mask=True)],
-            bbox_params=A.BboxParams(format="pascal_voc", label_fields=["labels"]),
+            bbox_params=A.BboxParams("pascal_voc", label_fields=["labels"]),
             seed=0,
         )
         out = pipeline(image=image, bboxes=[box], labels=[0])
@@ -553,7 +562,14 @@ def test_saved_applied_params_report_the_occlusion():
     )
     out = pipeline(image=IMAGE)
     ((name, params),) = out["applied_transforms"]
-    assert name == "Occlude"
+    if ALBUMENTATIONSX:
+        # AlbumentationsX saves the configuration that replays the call, under the full name;
+        # the occlusion itself is in get_applied_params().
+        assert name == "occluders.albumentations.Occlude"
+        assert params["kind"] == "bars" and params["degree"] == (0.25, 0.25)
+        params = pipeline.transforms[0].get_applied_params()
+    else:
+        assert name == "Occlude"
     res = params["occlusion"]
     assert isinstance(res, occ.Occlusion) and res.kind == "bars"
     assert abs(res.degree - 0.25) <= occ.DEFAULT_TOLERANCE
@@ -565,7 +581,7 @@ def test_uint16_and_float64_images(dtype):
     image = (IMAGE * scale).astype(dtype)
     t = _occlude(kind="circles", degree=0.3, p=1.0, fill="white")
     out = A.Compose([t], seed=0)(image=image)["image"]
-    res = t.params["occlusion"]
+    res = t.get_applied_params()["occlusion"]
     assert out.dtype == dtype and out.shape == image.shape
     top = 65535 if dtype == np.uint16 else 1.0
     assert (out[res.mask] == top).all()

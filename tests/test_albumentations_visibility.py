@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import os
 
+# Offline: albumentations checks for updates at import; AlbumentationsX also sends telemetry.
 os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
+os.environ.setdefault("ALBUMENTATIONS_OFFLINE", "1")
+os.environ.setdefault("ALBUMENTATIONS_NO_TELEMETRY", "1")
 
 import albumentations as A
 import numpy as np
@@ -22,18 +25,18 @@ def _pipeline(**occlude):
     t = Occlude(kind="rectangle", degree=0.5, p=1.0, **occlude)
     pipeline = A.Compose(
         [t],
-        keypoint_params=A.KeypointParams(
-            format="xy", label_fields=["visibility"], remove_invisible=False
-        ),
+        keypoint_params=A.KeypointParams("xy", label_fields=["visibility"], remove_invisible=False),
         seed=0,
     )
     return t, pipeline
 
 
 def _flags(t):
-    flags = t.params["keypoints_occluded"]
+    flags = t.get_applied_params()["keypoints_occluded"]
     assert 0 < flags.sum() < len(GRID)
-    np.testing.assert_array_equal(flags, keypoints_occluded(t.params["occlusion"].mask, GRID))
+    np.testing.assert_array_equal(
+        flags, keypoints_occluded(t.get_applied_params()["occlusion"].mask, GRID)
+    )
     return flags
 
 
@@ -63,7 +66,7 @@ def test_covered_boolean_flags_become_false_inside_compose(start):
     np.testing.assert_array_equal(out["visibility"], visible & ~flags)
     # The same pipeline, called again, keeps its label encoding consistent.
     out = pipeline(image=IMAGE, keypoints=GRID, visibility=np.ones(len(GRID), bool))
-    np.testing.assert_array_equal(out["visibility"], ~t.params["keypoints_occluded"])
+    np.testing.assert_array_equal(out["visibility"], ~t.get_applied_params()["keypoints_occluded"])
 
 
 @pytest.mark.parametrize("as_array", [False, True], ids=["list", "ndarray"])
@@ -73,7 +76,7 @@ def test_standalone_boolean_flags_become_false(as_array):
     visible = np.ones(len(GRID), bool)
     given = visible if as_array else visible.tolist()
     out = t(image=IMAGE, keypoints=GRID.tolist(), visibility=given)
-    flags = t.params["keypoints_occluded"]
+    flags = t.get_applied_params()["keypoints_occluded"]
     assert 0 < flags.sum() < len(GRID)
     assert np.asarray(out["visibility"]).dtype == np.bool_
     assert np.asarray(out["visibility"]).tolist() == (~flags).tolist()
@@ -83,7 +86,7 @@ def test_standalone_coco_field_uses_the_same_default():
     t = Occlude(kind="rectangle", degree=0.5, p=1.0)
     t.set_random_seed(0)
     out = t(image=IMAGE, keypoints=GRID.tolist(), visibility=COCO_V.tolist())
-    flags = t.params["keypoints_occluded"]
+    flags = t.get_applied_params()["keypoints_occluded"]
     assert out["visibility"] == np.where(flags, np.minimum(COCO_V, 1), COCO_V).tolist()
 
 
@@ -127,9 +130,7 @@ def _declaring(label_fields, **occlude):
     t = Occlude(kind="rectangle", degree=0.5, p=1.0, **occlude)
     pipeline = A.Compose(
         [t],
-        keypoint_params=A.KeypointParams(
-            format="xy", label_fields=label_fields, remove_invisible=False
-        ),
+        keypoint_params=A.KeypointParams("xy", label_fields=label_fields, remove_invisible=False),
         seed=0,
     )
     return t, pipeline
