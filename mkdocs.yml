@@ -16,6 +16,7 @@ nav:
       - Object occluders: objects.md
       - albumentations: albumentations.md
       - PyTorch: torch.md
+      - MMPose: mmpose.md
       - Robustness evaluation: robustness.md
       - Sensitivity maps: sensitivity.md
       - The synthetic study: synthetic_study.md
