@@ -469,13 +469,52 @@ def _plots(
     return written
 
 
+def add_failure_options(parser: argparse.ArgumentParser, units: str) -> None:
+    """Add ``--on-failure``, ``--failure-error`` and ``--normalize`` (units: "the table's")."""
+    from .evaluate import FAILURE_MODES
+    from .metrics import NORMALIZERS
+
+    parser.add_argument(
+        "--on-failure",
+        choices=FAILURE_MODES,
+        default="count",
+        help="a failed prediction (None, all NaN, or PredictionFailed raised): count it and "
+        "average the error over the others (default), give it the error --failure-error "
+        "(penalty), or stop (raise)",
+    )
+    parser.add_argument(
+        "--failure-error",
+        type=float,
+        metavar="E",
+        help=f"the error of a failed prediction with --on-failure penalty (in {units} units)",
+    )
+    parser.add_argument(
+        "--normalize",
+        choices=NORMALIZERS,
+        help="divide errors by the box height, the box diagonal or each sample's 'scale'",
+    )
+
+
+def add_out_option(parser: argparse.ArgumentParser, default: str) -> None:
+    """Add ``--out DIR`` (default ``./DEFAULT``) and ``--overwrite``: the ``ResultsDir`` rules."""
+    parser.add_argument(
+        "--out",
+        default=default,
+        help=f"output directory (default: ./{default}); written by this command only: an "
+        "existing one must be empty or hold an earlier run's results",
+    )
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace --out even if it holds other files (everything in it is removed)",
+    )
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``robustness`` subcommand."""
     import occluders as occ
 
     from .cases import MIXTURE_KINDS
-    from .evaluate import FAILURE_MODES
-    from .metrics import NORMALIZERS
 
     kinds = [*occ.kind_names(), *MIXTURE_KINDS]
     p = subparsers.add_parser(
@@ -549,41 +588,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--seed", type=cli_args.seed, default=0, help="seed of the test set (default: 0)"
     )
     p.add_argument("--batch-size", type=int, default=32, help="images per call (default: 32)")
-    p.add_argument(
-        "--out",
-        default="robustness",
-        help="output directory (default: ./robustness); written by this command only: an "
-        "existing one must be empty or hold an earlier run's results",
-    )
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace --out even if it holds other files (everything in it is removed)",
-    )
+    add_out_option(p, "robustness")
     p.add_argument(
         "--write-test-set",
         action="store_true",
         help="also write the occluded images, masks and manifest to OUT/test_set",
     )
-    p.add_argument(
-        "--on-failure",
-        choices=FAILURE_MODES,
-        default="count",
-        help="a failed prediction (None, all NaN, or PredictionFailed raised): count it and "
-        "average the error over the others (default), give it the error --failure-error "
-        "(penalty), or stop (raise)",
-    )
-    p.add_argument(
-        "--failure-error",
-        type=float,
-        metavar="E",
-        help="the error of a failed prediction with --on-failure penalty (in the table's units)",
-    )
-    p.add_argument(
-        "--normalize",
-        choices=NORMALIZERS,
-        help="divide errors by the box height, the box diagonal or each sample's 'scale'",
-    )
+    add_failure_options(p, "the table's")
     p.add_argument(
         "--pck",
         nargs="+",
@@ -625,6 +636,8 @@ __all__ = [
     "EXIT_OK",
     "EXIT_USER_CODE",
     "UserCodeError",
+    "add_failure_options",
+    "add_out_option",
     "add_parser",
     "as_rgb8",
     "load_callable",

@@ -71,6 +71,34 @@ def failure_reason(prediction: Any) -> str | None:
     return None
 
 
+def failure_penalty(on_failure: str, failure_error: float | None) -> float:
+    """Check ``on_failure`` and ``failure_error``; return the penalty (NaN unless "penalty").
+
+    Raises
+    ------
+    ValueError
+        If ``on_failure`` is not one of :data:`FAILURE_MODES`, ``failure_error`` is not finite,
+        or it is given without ``on_failure="penalty"``.
+    TypeError
+        If ``on_failure="penalty"`` comes without a number ``failure_error``.
+    """
+    if on_failure not in FAILURE_MODES:
+        raise ValueError(
+            f"on_failure must be one of {', '.join(FAILURE_MODES)}; got {on_failure!r}"
+        )
+    if on_failure == "penalty":
+        if isinstance(failure_error, bool) or not isinstance(failure_error, int | float):
+            raise TypeError(
+                f'on_failure="penalty" needs failure_error=, a number; got {failure_error!r}'
+            )
+        if not math.isfinite(failure_error):
+            raise ValueError(f"failure_error must be finite; got {failure_error}")
+        return float(failure_error)
+    if failure_error is not None:
+        raise ValueError('failure_error applies only with on_failure="penalty"')
+    return math.nan  # "count" leaves a failed value out; "raise" never uses it
+
+
 def _takes_sample(fn: Callable[..., Any]) -> bool:
     """Whether ``fn`` accepts a third positional argument (the sample)."""
     try:
@@ -323,22 +351,7 @@ def evaluate(
         raise TypeError(f"change must be a callable or a bool; got {type(change).__name__}")
     if error is None and change_fn is None:
         raise ValueError("give an error function, change=True, or both")
-    if on_failure not in FAILURE_MODES:
-        raise ValueError(
-            f"on_failure must be one of {', '.join(FAILURE_MODES)}; got {on_failure!r}"
-        )
-    if on_failure == "penalty":
-        if isinstance(failure_error, bool) or not isinstance(failure_error, int | float):
-            raise TypeError(
-                f'on_failure="penalty" needs failure_error=, a number; got {failure_error!r}'
-            )
-        if not math.isfinite(failure_error):
-            raise ValueError(f"failure_error must be finite; got {failure_error}")
-        penalty = float(failure_error)
-    elif failure_error is not None:
-        raise ValueError('failure_error applies only with on_failure="penalty"')
-    else:
-        penalty = math.nan
+    penalty = failure_penalty(on_failure, failure_error)
     batch_size = check_count(batch_size, "batch_size")
     repeats = check_count(repeats, "repeats")
     if isinstance(bootstrap, bool) or not isinstance(bootstrap, int) or bootstrap < 0:
@@ -617,4 +630,4 @@ def evaluate(
     return Table(tuple(rows), tuple(cases), notes)
 
 
-__all__ = ["FAILURE_MODES", "PredictionFailed", "evaluate", "failure_reason"]
+__all__ = ["FAILURE_MODES", "PredictionFailed", "evaluate", "failure_penalty", "failure_reason"]

@@ -53,11 +53,11 @@ from ..objects import Objects, Segment
 from ..occlusion import Box, Occlusion, clip_box, degree_of_occlusion
 from .cases import Sample, as_samples, case_seed, check_count, check_seed
 from .evaluate import (
-    FAILURE_MODES,
     PredictionFailed,
     _call_predict,
     _failed_entries,
     _per_value,
+    failure_penalty,
 )
 from .metrics import Normalize, sample_scale
 from .table import write_csv
@@ -667,22 +667,7 @@ def sensitivity(
     kind = _check_kind(kind)
     size = _check_size(size)
     rows, cols = _grid_shape(size, stride, grid)
-    if on_failure not in FAILURE_MODES:
-        raise ValueError(
-            f"on_failure must be one of {', '.join(FAILURE_MODES)}; got {on_failure!r}"
-        )
-    if on_failure == "penalty":
-        if isinstance(failure_error, bool) or not isinstance(failure_error, int | float):
-            raise TypeError(
-                f'on_failure="penalty" needs failure_error=, a number; got {failure_error!r}'
-            )
-        if not math.isfinite(failure_error):
-            raise ValueError(f"failure_error must be finite; got {failure_error}")
-        penalty = float(failure_error)
-    elif failure_error is not None:
-        raise ValueError('failure_error applies only with on_failure="penalty"')
-    else:
-        penalty = math.nan  # "count": a failed value is left out
+    penalty = failure_penalty(on_failure, failure_error)
     batch_size = check_count(batch_size, "batch_size")
     seed = check_seed(seed)
     parsed_fill = parse_fill(fill)

@@ -33,6 +33,8 @@ from .cli import (
     UNITS,
     UserCodeError,
     _guard,
+    add_failure_options,
+    add_out_option,
     load_callable,
     load_dataset,
     source_files,
@@ -229,8 +231,6 @@ def _plots(smap: SensitivityMap, sample: Sample, out: Path, unit: str | None) ->
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``sensitivity`` subcommand."""
-    from .evaluate import FAILURE_MODES
-    from .metrics import NORMALIZERS
     from .sensitivity import SENSITIVITY_KINDS
 
     p = subparsers.add_parser(
@@ -311,36 +311,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--seed", type=cli_args.seed, default=0, help="seed of the random draws (default: 0)"
     )
     p.add_argument("--batch-size", type=int, default=32, help="images per call (default: 32)")
-    p.add_argument(
-        "--on-failure",
-        choices=FAILURE_MODES,
-        default="count",
-        help="a failed prediction (None, all NaN, or PredictionFailed raised): count it and "
-        "average the error over the others (default), give it the error --failure-error "
-        "(penalty), or stop (raise)",
-    )
-    p.add_argument(
-        "--failure-error",
-        type=float,
-        metavar="E",
-        help="the error of a failed prediction with --on-failure penalty (in the map's units)",
-    )
-    p.add_argument(
-        "--normalize",
-        choices=NORMALIZERS,
-        help="divide errors by the box height, the box diagonal or each sample's 'scale'",
-    )
-    p.add_argument(
-        "--out",
-        default="sensitivity",
-        help="output directory (default: ./sensitivity); written by this command only: an "
-        "existing one must be empty or hold an earlier run's results",
-    )
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace --out even if it holds other files (everything in it is removed)",
-    )
+    add_failure_options(p, "the map's")
+    add_out_option(p, "sensitivity")
     p.add_argument(
         "--precision",
         type=cli_args.int_at_least(0),
