@@ -17,6 +17,7 @@ nav:
       - albumentations: albumentations.md
       - PyTorch: torch.md
       - MMPose: mmpose.md
+      - Ultralytics: ultralytics.md
       - Robustness evaluation: robustness.md
       - Sensitivity maps: sensitivity.md
       - The synthetic study: synthetic_study.md

@@ -39,6 +39,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .fill import Fill, FillSpec, parse_fill
 from .occlusion import Box, Occlusion, check_image, clip_box, empty_occlusion, keypoints_occluded
 from .params import check_fits
 from .people import PersonStep, check_people, choose_people, occlude_people
@@ -105,6 +106,24 @@ _STANDARD_KEYS = frozenset(
 _NORMALISED_SLACK = 1e-3
 
 
+def _serialisable_fill(fill: Any) -> Any:
+    """``fill`` as ``A.to_dict`` can save it: a list as a tuple, a library Fill as its spec.
+
+    A fill object whose spec does not parse back to its own class (one's own Fill subclass) is
+    kept as the object: it works, but a saved pipeline cannot hold it.
+    """
+    if isinstance(fill, list):
+        return tuple(fill)
+    if isinstance(fill, Fill):
+        spec = fill.spec
+        try:
+            same = type(parse_fill(spec)) is type(fill)
+        except (TypeError, ValueError):
+            same = False
+        return spec if same else fill
+    return fill
+
+
 class Occlude(DualTransform):
     """Occlude a degree of the person box: the library's occluders as an albumentations transform.
 
@@ -136,10 +155,13 @@ class Occlude(DualTransform):
     bank : str or path, optional
         Segment bank directory for the ``objects`` kind; stored as a path string, so the
         transform serializes.
-    fill : str, number or sequence of numbers
-        What the geometric kinds paint (``"black"``, ``"white"``, ``"mean"``, ``"random"``,
-        ``"noise"``, or values in the image's units); see :mod:`occluders.fill`. Default
-        ``"black"``, which is the same for every dtype.
+    fill : str, number, sequence of numbers, dict or Fill
+        What the geometric kinds paint: a name (``"black"``, ``"white"``, ``"mean"``,
+        ``"box_mean"``, ``"random"``, ``"random_per_shape"``, ``"noise"``, ``"gaussian"``,
+        ``"blur"``), values in the image's units, or a fill object such as
+        ``occluders.fill.Normalized(0)``; see :mod:`occluders.fill`. The library's fill objects
+        are stored as their dict form (:attr:`occluders.fill.Fill.spec`), so the transform
+        serializes. Default ``"black"``, which is the same for every dtype.
     bbox : str or None
         Where the person box comes from. ``"bboxes"`` (default): the first box of the
         ``bboxes`` target, in whatever format ``bbox_params`` declares (albumentations converts
@@ -218,7 +240,7 @@ class Occlude(DualTransform):
         kind: str | tuple[str, ...]
         degree: float | tuple[float, float]
         bank: str | Path | None
-        fill: str | float | tuple[float, ...]
+        fill: Any  # a name, numbers, a dict or a Fill: checked by occluders.fill.parse_fill
         bbox: str | None
         visibility: str | None
         occluded_value: float | None
@@ -233,7 +255,7 @@ class Occlude(DualTransform):
         degree: float | tuple[float, float] = (0.0, 0.7),
         p: float = 0.5,
         bank: str | os.PathLike[str] | None = None,
-        fill: str | float | Sequence[float] = "black",
+        fill: FillSpec | Fill = "black",
         bbox: str | None = "bboxes",
         *,
         visibility: str | None = "visibility",
@@ -254,7 +276,7 @@ class Occlude(DualTransform):
         # Every init argument is stored under its own name: albumentations serializes them so.
         self.kind = kind
         self.bank = None if bank is None else os.fspath(bank)
-        self.fill = fill
+        self.fill = _serialisable_fill(fill)
         self.bbox = bbox
         self.visibility = visibility
         self.occluded_value = None if occluded_value is None else float(occluded_value)

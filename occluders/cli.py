@@ -59,23 +59,34 @@ def _load_image(path: str) -> np.ndarray:
     return np.ascontiguousarray(image.astype(image.dtype.newbyteorder("=")))
 
 
+def _fill_label(fill: object) -> str:
+    """Return a short row label for a fill: ``blur(sigma=4)`` for its dict form."""
+    if isinstance(fill, dict):
+        args = ", ".join(f"{k}={v}" for k, v in fill.items() if k != "name")
+        return f"{fill.get('name')}({args})"
+    return str(fill)
+
+
 def make_row_occluders(
-    names: Sequence[str], fill: str | float, bank: str | None = None
+    names: Sequence[str],
+    fill: str | float | dict | Sequence[str | float | dict],
+    bank: str | None = None,
 ) -> list[tuple[str, object]]:
     """Build the preview rows, ``(label, occluder)``, with :func:`occluders.build_occluder`.
 
-    ``objects`` needs a segment ``bank``; with a bank, the mixture includes objects too.
+    ``fill`` is one fill, or several: then each kind has one row per fill, labelled
+    ``"KIND FILL"`` (``objects`` paints its segments, so it has one row). ``objects`` needs a
+    segment ``bank``; with a bank, the mixture includes objects too.
     """
     import occluders as occ
 
-    return [(name, occ.build_occluder(name, bank=bank, fill=fill)) for name in names]
-
-
-def _fill_arg(text: str) -> str | float:
-    try:
-        return float(text)
-    except ValueError:
-        return text
+    fills = list(fill) if isinstance(fill, list | tuple) else [fill]
+    rows: list[tuple[str, object]] = []
+    for name in names:
+        for f in fills[:1] if name == "objects" else fills:
+            label = name if len(fills) == 1 or name == "objects" else f"{name} {_fill_label(f)}"
+            rows.append((label, occ.build_occluder(name, bank=bank, fill=f)))
+    return rows
 
 
 def _load_keypoints(path: str) -> np.ndarray:
@@ -179,7 +190,8 @@ def _run_preview(args: argparse.Namespace) -> int:
         progress=progress,
     )
     write_image(args.out, grid)
-    print(f"wrote {args.out}: {len(rows)} kind(s) x {len(args.degrees)} degree(s)")
+    what = f"{len(rows)} kind(s)" if len(args.fill) == 1 else f"{len(rows)} row(s) of kind and fill"
+    print(f"wrote {args.out}: {what} x {len(args.degrees)} degree(s)")
     return 0
 
 
@@ -231,9 +243,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--fill",
-        type=_fill_arg,
-        default="black",
-        help="fill: black, white, mean, random, noise or a number (default: black)",
+        nargs="+",
+        type=cli_args.fill,
+        default=["black"],
+        metavar="FILL",
+        help=f"fill: {cli_args.FILL_HELP} (default: black); several give one row per kind and fill",
     )
     p.add_argument("--seed", type=cli_args.seed, default=0, help="random seed (default: 0)")
     p.add_argument(
@@ -289,6 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit status."""
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:2] == ["robustness", "merge"]:  # a subcommand of robustness, whose DATA is positional
+        argv[:2] = ["robustness-merge"]
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -8,6 +8,7 @@ status 2.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -29,6 +30,62 @@ def degree(text: str) -> float:
     if not (math.isfinite(value) and 0.0 <= value <= 1.0):
         raise argparse.ArgumentTypeError(degree_message(text))
     return value
+
+
+def fill(text: str) -> str | float | dict:
+    """Parse a fill: a named fill (:data:`occluders.fill.FILL_NAMES`), a number, or a JSON object.
+
+    The JSON object is a parametrised fill's dict form, e.g. ``{"name": "blur", "sigma": 4}``
+    (see :func:`occluders.fill.parse_fill`); it is checked here and returned as a dict.
+    """
+    from .fill import FILL_NAMES, parse_fill
+
+    if text in FILL_NAMES:
+        return text
+    if text.lstrip().startswith("{"):
+        try:
+            spec = json.loads(text)
+            if not isinstance(spec, dict):
+                raise ValueError(f"a fill in JSON must be an object; got {text!r}")
+            parse_fill(spec)
+        except (ValueError, TypeError) as e:
+            raise argparse.ArgumentTypeError(f"bad fill {text}: {e}") from None
+        return spec
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(
+            f"a fill is one of {', '.join(FILL_NAMES)}, a number in the image's units, or a "
+            f'JSON object such as \'{{"name": "blur", "sigma": 4}}\'; got {text!r}'
+        )
+    return value
+
+
+FILL_HELP = (
+    "black, white, mean, box_mean, random, random_per_shape, noise, gaussian, blur, a number "
+    'in the image\'s units, or a JSON object such as \'{"name": "normalized", "value": 0}\''
+)
+"""The ``--fill`` options' description of their values."""
+
+
+def shard(text: str) -> tuple[int, int] | str:
+    """Parse a shard: ``I/N`` with ``0 <= I < N`` (0-based), or ``auto`` (from torchrun)."""
+    if text == "auto":
+        return text
+    left, slash, right = text.partition("/")
+    try:
+        if not slash:
+            raise ValueError
+        i, n = int(left), int(right)
+    except ValueError:
+        i, n = -1, 0
+    if not 0 <= i < n:
+        raise argparse.ArgumentTypeError(
+            f"a shard is I/N with 0 <= I < N (0-based, e.g. 0/4 ... 3/4), or auto; got {text!r}"
+        )
+    return i, n
 
 
 def int_at_least(minimum: int, maximum: int | None = None) -> Callable[[str], int]:

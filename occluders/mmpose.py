@@ -47,6 +47,7 @@ except ImportError as error:  # pragma: no cover - exercised only without mmcv
         "pip install mmengine mmcv-lite (MMPose itself: pip install mmpose)"
     ) from error
 
+from .fill import Fill, FillSpec
 from .occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
 from .occlusion import keypoints_occluded as _keypoints_occluded
 from .params import check_fits
@@ -133,10 +134,12 @@ class OccluderOcclude(BaseTransform):
         Probability of occluding a sample. Default 0.5.
     bank : str or path, optional
         Segment bank directory for the ``objects`` kind.
-    fill : str, number or sequence of numbers
-        What the geometric kinds paint: ``"black"`` (default), ``"white"``, ``"mean"``,
-        ``"random"``, ``"noise"``, or values in the image's units and channel order (B, G, R
-        for MMPose's images; 0..255 for uint8). See :mod:`occluders.fill`.
+    fill : str, number, sequence of numbers, dict or Fill
+        What the geometric kinds paint: a named fill (``"black"``, the default, ``"white"``,
+        ``"mean"``, ``"box_mean"``, ``"random"``, ``"random_per_shape"``, ``"noise"``,
+        ``"gaussian"``, ``"blur"``), values in the image's units and channel order (B, G, R
+        for MMPose's images; 0..255 for uint8), or a fill object or its dict form (a config
+        holds ``dict(name="blur", sigma=4)``). See :mod:`occluders.fill`.
     people : {"first", "random", "all"}
         Which rows of ``bbox`` are people to occlude: the first (default; a top-down sample has
         one), one drawn uniformly, or every row (bottom-up samples), each to its own degree.
@@ -194,7 +197,7 @@ class OccluderOcclude(BaseTransform):
         degree: float | Sequence[float] = (0.0, 0.7),
         prob: float = 0.5,
         bank: str | os.PathLike[str] | None = None,
-        fill: str | float | Sequence[float] = "black",
+        fill: FillSpec | Fill = "black",
         *,
         people: str = "first",
         box: str = "auto",

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
 
+import cv2
 import numpy as np
 
 from . import params
-from .control import DEFAULT_TOLERANCE, solve
+from .control import DEFAULT_TOLERANCE, Solution, solve
 from .fill import Fill, FillSpec, composite, parse_fill
 from .layout import Layout
 from .occlusion import (
@@ -35,6 +37,31 @@ def prepare_call(
     return image, clip_box(bbox, image.shape), check_fraction(degree, "degree"), as_generator(rng)
 
 
+def shape_indices(layout: Layout, solution: Solution, extent: Box, mask: np.ndarray) -> np.ndarray:
+    """Return the index of the topmost shape over each pixel of ``extent``: int32 (h, w).
+
+    The shapes are drawn one by one at the solution's scales, later ones on top (the order
+    they are painted in). The few pixels the controller's top-up added beyond the shapes
+    take the index of the nearest shape pixel; pixels of ``extent`` outside the mask are 0.
+    """
+    x0, y0, x1, y1 = extent
+    h, w = y1 - y0, x1 - x0
+    labels = np.zeros((h, w), np.uint16)  # shape index + 1; 0 where no shape is
+    canvas = np.zeros((h, w), np.uint8)
+    for i, shape in enumerate(layout.shapes):
+        canvas.fill(0)
+        shape.draw(canvas, solution.fine_scale if i == layout.fine else solution.scale, x0, y0)
+        np.putmask(labels, canvas.view(np.bool_), i + 1)
+    missing = (mask[y0:y1, x0:x1] != 0) & (labels == 0)
+    for _ in range(h + w):  # top-up pixels border the shapes they extend: grow labels into them
+        if not missing.any() or not labels.any():
+            break
+        grown = cv2.dilate(labels, np.ones((3, 3), np.uint8))
+        labels[missing] = grown[missing]
+        missing &= labels == 0
+    return np.maximum(labels.astype(np.int32) - 1, 0)
+
+
 class Occluder(ABC):
     """Base class of the occluder kinds.
 
@@ -45,7 +72,7 @@ class Occluder(ABC):
 
     Parameters
     ----------
-    fill : str, number or sequence of numbers
+    fill : str, number, sequence of numbers, dict or Fill
         What to paint; see :mod:`occluders.fill`. Default ``"black"``.
     tolerance : float
         Stop sizing once the achieved degree is within this of the target (a fraction of the
@@ -55,7 +82,9 @@ class Occluder(ABC):
     name: ClassVar[str] = "custom"
     """Short name of the kind (``"circles"``, ...), reported in :attr:`Occlusion.kind`."""
 
-    def __init__(self, *, fill: FillSpec = "black", tolerance: float = DEFAULT_TOLERANCE) -> None:
+    def __init__(
+        self, *, fill: FillSpec | Fill = "black", tolerance: float = DEFAULT_TOLERANCE
+    ) -> None:
         self.fill = fill
         self._fill: Fill = parse_fill(fill)
         self.tolerance = params.tolerance(tolerance)
@@ -107,7 +136,13 @@ class Occluder(ABC):
         layout = self.layout(rng, box)
         mask = np.zeros(image.shape[:2], np.uint8)
         solution = solve(layout, box, degree, self.tolerance, mask)
-        out = composite(image, mask, solution.extent, self._fill, rng)
+        extent = solution.extent
+        shapes = (
+            None
+            if extent is None
+            else functools.partial(shape_indices, layout, solution, extent, mask)
+        )
+        out = composite(image, mask, extent, self._fill, rng, box=box, shapes=shapes)
         # solve() leaves exactly solution.covered occluded pixels in the box of the mask.
         achieved = solution.covered / box_area(box)
         return Occlusion(out, mask.view(np.bool_), achieved, box, degree, self.name)

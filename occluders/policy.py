@@ -251,7 +251,7 @@ def build_occluder(
         names to mix uniformly.
     bank : str, optional
         Segment bank directory, passed to the ``objects`` kind.
-    fill : str, number or sequence of numbers
+    fill : str, number, sequence of numbers, dict or Fill
         Fill of the non-``objects`` kinds; see :mod:`occluders.fill`.
     kind_params : mapping, optional
         Extra constructor arguments per kind name, e.g. ``{"circles": {"count": [2, 4]}}``.

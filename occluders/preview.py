@@ -262,7 +262,10 @@ def preview_grid(
     from tqdm import tqdm
 
     box = clip_box(bbox, image.shape)
-    label_w = 110
+    # Wide enough for the longest row label (at least 110 px, as for the kind names).
+    label_w = max(
+        [110, *(cv2.getTextSize(name, _FONT, 0.5, 1)[0][0] + 14 for name, _ in occluders)]
+    )
     first, _ = _fit(to_rgb8(image), box, cell)
     ch, cw = first.shape[:2]
     scale = cw / image.shape[1]

@@ -16,7 +16,7 @@ import numpy as np
 
 from . import params
 from .control import DEFAULT_TOLERANCE
-from .fill import FillSpec
+from .fill import Fill, FillSpec
 from .layout import Bar, Disk, Layout, Rect, segment_length_in_box
 from .occluder import Occluder, register
 from .occlusion import Box
@@ -69,7 +69,7 @@ class Circles(Occluder):
         count: int | Sequence[int] = (1, 8),
         size: float | Sequence[float] = (0.3, 1.0),
         *,
-        fill: FillSpec = "black",
+        fill: FillSpec | Fill = "black",
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(fill=fill, tolerance=tolerance)
@@ -123,7 +123,7 @@ class Rectangle(Occluder):
         self,
         aspect: float | Sequence[float] = (0.3, 1 / 0.3),
         *,
-        fill: FillSpec = "black",
+        fill: FillSpec | Fill = "black",
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(fill=fill, tolerance=tolerance)
@@ -169,7 +169,7 @@ class Rectangles(Occluder):
         size: float | Sequence[float] = (0.3, 1.0),
         aspect: float | Sequence[float] = (0.3, 1 / 0.3),
         *,
-        fill: FillSpec = "black",
+        fill: FillSpec | Fill = "black",
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(fill=fill, tolerance=tolerance)
@@ -233,7 +233,7 @@ class Bars(Occluder):
         count: int | Sequence[int] = (2, 5),
         thickness: float | Sequence[float] = (0.5, 1.0),
         *,
-        fill: FillSpec = "black",
+        fill: FillSpec | Fill = "black",
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(fill=fill, tolerance=tolerance)

@@ -45,6 +45,7 @@ from .sensitivity import (
     sliding_occlusions,
 )
 from .sensitivity_plots import plot_sensitivity, plot_sensitivity_joints
+from .shards import ShardPart, read_shard, write_shard
 from .table import (
     CASE_COLUMNS,
     FAILURE_METRICS,
@@ -92,6 +93,7 @@ __all__ = [
     "Score",
     "SensitivityCost",
     "SensitivityMap",
+    "ShardPart",
     "Table",
     "as_sample",
     "case_seed",
@@ -107,6 +109,7 @@ __all__ = [
     "plot_sensitivity",
     "plot_sensitivity_joints",
     "read_manifest",
+    "read_shard",
     "resolve_kinds",
     "sample_scale",
     "scores_to_csv",
@@ -114,5 +117,6 @@ __all__ = [
     "sensitivity_cost",
     "sliding_occlusions",
     "transfer_matrix",
+    "write_shard",
     "write_test_set",
 ]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numbers
 import os
+import sys
 import warnings
 import zlib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -276,6 +277,61 @@ def check_seed(seed: int) -> int:
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
         raise TypeError(f"seed must be a non-negative int; got {seed!r}")
     return int(seed)
+
+
+def check_shard(shard: tuple[int, int] | Sequence[int] | str) -> tuple[int, int]:
+    """Return a shard ``(i, n)`` (``0 <= i < n``), or resolve ``"auto"`` from the environment.
+
+    ``"auto"``: an initialised ``torch.distributed`` gives its rank and world size; else the
+    ``RANK`` and ``WORLD_SIZE`` environment variables (set by torchrun) are read.
+
+    Raises
+    ------
+    ValueError
+        For anything else, or ``"auto"`` with neither available.
+    """
+    if isinstance(shard, str):
+        if shard != "auto":
+            raise ValueError(f"shard must be (i, n) with 0 <= i < n, or 'auto'; got {shard!r}")
+        return shard_from_environment()
+    if (
+        not isinstance(shard, Sequence)
+        or len(shard) != 2
+        or not all(isinstance(v, int | np.integer) and not isinstance(v, bool) for v in shard)
+    ):
+        raise ValueError(f"shard must be (i, n) with 0 <= i < n, or 'auto'; got {shard!r}")
+    i, n = int(shard[0]), int(shard[1])
+    if not 0 <= i < n:
+        raise ValueError(f"shard must be (i, n) with 0 <= i < n, or 'auto'; got {shard!r}")
+    return i, n
+
+
+def shard_from_environment() -> tuple[int, int]:
+    """Return ``(rank, world size)``: of ``torch.distributed``, or of torchrun's variables.
+
+    An initialised ``torch.distributed`` is asked first; else the ``RANK`` and ``WORLD_SIZE``
+    environment variables are read.
+
+    Raises
+    ------
+    ValueError
+        If neither is there, or the variables are not ``0 <= RANK < WORLD_SIZE``.
+    """
+    dist = sys.modules.get("torch.distributed")  # only if the program imported torch
+    if dist is not None and dist.is_available() and dist.is_initialized():
+        return check_shard((dist.get_rank(), dist.get_world_size()))
+    rank, world = os.environ.get("RANK"), os.environ.get("WORLD_SIZE")
+    if rank is None or world is None:
+        raise ValueError(
+            "shard='auto' needs an initialised torch.distributed, or the RANK and WORLD_SIZE "
+            "environment variables (torchrun sets them); give shard=(i, n) otherwise"
+        )
+    try:
+        return check_shard((int(rank), int(world)))
+    except ValueError:
+        raise ValueError(
+            f"shard='auto': RANK={rank!r} and WORLD_SIZE={world!r} are not 0 <= RANK < WORLD_SIZE"
+        ) from None
 
 
 def case_seed(seed: int, sample: int, kind: str, repeat: int = 0) -> int:

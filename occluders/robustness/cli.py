@@ -44,13 +44,14 @@ import sys
 import sysconfig
 import traceback
 from collections.abc import Callable
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .. import cli_args
-from ..cli import CommandError, _fill_arg, _load_image
+from ..cli import CommandError, _load_image
 from ..occlusion import clip_box
 from .cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
 
@@ -347,7 +348,6 @@ def _robustness(args: argparse.Namespace) -> int:
     from .evaluate import evaluate
     from .metrics import keypoint_error, mpjpe
     from .output import ResultsDir
-    from .scores import scores_to_csv
     from .test_set import write_test_set
 
     if args.precision is not None and args.precision < 0:
@@ -357,6 +357,7 @@ def _robustness(args: argparse.Namespace) -> int:
     if (args.failure_error is not None) != (args.on_failure == "penalty"):
         raise CommandError("--on-failure penalty needs --failure-error, and only it takes one")
     _check_kinds(args.kinds, args.bank)
+    part = _check_shard_args(args)
     images: list[Path] = []
     samples = load_dataset(args.data, images)
     kinds = resolve_kinds(args.kinds, args.bank, args.fill)
@@ -384,9 +385,12 @@ def _robustness(args: argparse.Namespace) -> int:
         loaded = load_callable(error_name, default="error")
         inputs += source_files(loaded)
         error = _guard(loaded, "error function")
+    meta = {"data": str(args.data), "kinds": [k for k, _ in kinds], "seed": args.seed}
+    report = Report.of(args, error_name, has_error=error is not None)
+    if part is not None:
+        return _run_shard(args, part, samples, predict, error, kinds, meta, report, progress)
     # Every check of OUT before the first prediction: a bad --out costs no model time.
     with ResultsDir(args.out, overwrite=args.overwrite, inputs=inputs) as out:
-        meta = {"data": str(args.data), "kinds": [k for k, _ in kinds], "seed": args.seed}
         if args.write_test_set or predict is None:
             write_test_set(
                 out.path("test_set"), samples, dict(kinds), args.degrees, seed=args.seed,
@@ -407,23 +411,67 @@ def _robustness(args: argparse.Namespace) -> int:
             repeats=args.repeats, bootstrap=args.bootstrap, batch_size=args.batch_size,
             with_boxes=args.with_boxes, progress=progress,
         )  # fmt: skip
-        # Results first (the CSVs and the printed table), then the plots.
-        table.to_csv(out.path("table.csv"))
-        table.cases_to_csv(out.path("cases.csv"))
-        names = ["table.csv", "cases.csv"]
-        every_failed = all(c.failed for c in table.cases)
-        scored = "error" if error is not None else "change"
-        if not every_failed:
-            scores_to_csv(table.scores(scored, args.bootstrap), out.path("scores.csv"))
-            names.append("scores.csv")
-        if any(c.drawn for c in table.cases):
-            table.by_drawn_kind(args.bootstrap).to_csv(out.path("table_by_drawn_kind.csv"))
-            names.append("table_by_drawn_kind.csv")
-        metrics = [] if every_failed or args.no_plot else _plot_metrics(table, args)
-        out.install(meta, later=[f"{m}.{ext}" for m in metrics for ext in ("png", "csv")])
-    precision = args.precision if args.precision is not None else (3 if args.normalize else 1)
-    if not args.quiet or every_failed:
-        print(table.summary(precision, args.bootstrap))
+        return _write_results(table, out, meta, report)
+
+
+@dataclass(frozen=True)
+class Report:
+    """How a run's results are written and shown: what a merge of its shards repeats."""
+
+    error_name: str
+    scored: str
+    normalize: str | None
+    pck: tuple[float, ...]
+    bootstrap: int
+    ylabel: str | None
+    precision: int | None
+    no_plot: bool
+    quiet: bool
+
+    @classmethod
+    def of(cls, args: argparse.Namespace, error_name: str, *, has_error: bool) -> Report:
+        """Return the report settings of a run's command line."""
+        return cls(
+            error_name, "error" if has_error else "change", args.normalize,
+            tuple(args.pck or ()), args.bootstrap, args.ylabel, args.precision, args.no_plot,
+            args.quiet,
+        )  # fmt: skip
+
+    def to_json(self) -> dict[str, Any]:
+        """Return the settings as a JSON object (stored in each shard)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any], args: argparse.Namespace) -> Report:
+        """Return the settings a shard stored, with the merge command's display options."""
+        data = {**data, "pck": tuple(data["pck"]), "no_plot": args.no_plot, "quiet": args.quiet}
+        if args.precision is not None:
+            data["precision"] = args.precision
+        return cls(**data)
+
+
+def _write_results(table: Any, out: Any, meta: dict[str, Any], report: Report) -> int:
+    """Write a whole run's results into ``out`` (a ResultsDir), print them, then plot."""
+    from .scores import scores_to_csv
+
+    # Results first (the CSVs and the printed table), then the plots.
+    table.to_csv(out.path("table.csv"))
+    table.cases_to_csv(out.path("cases.csv"))
+    names = ["table.csv", "cases.csv"]
+    every_failed = all(c.failed for c in table.cases)
+    if not every_failed:
+        scores_to_csv(table.scores(report.scored, report.bootstrap), out.path("scores.csv"))
+        names.append("scores.csv")
+    if any(c.drawn for c in table.cases):
+        table.by_drawn_kind(report.bootstrap).to_csv(out.path("table_by_drawn_kind.csv"))
+        names.append("table_by_drawn_kind.csv")
+    metrics = [] if every_failed or report.no_plot else _plot_metrics(table, report.pck)
+    out.install(meta, later=[f"{m}.{ext}" for m in metrics for ext in ("png", "csv")])
+    precision = report.precision
+    if precision is None:
+        precision = 3 if report.normalize else 1
+    if not report.quiet or every_failed:
+        print(table.summary(precision, report.bootstrap))
         print("wrote " + ", ".join(str(out.path(name)) for name in names))
     if every_failed:
         print(
@@ -433,28 +481,110 @@ def _robustness(args: argparse.Namespace) -> int:
         )
         return EXIT_ALL_FAILED
     if metrics:
-        written = _plots(table, args, out.out, error_name, metrics)
-        if written and not args.quiet:
+        written = _plots(table, report, out.out, metrics)
+        if written and not report.quiet:
             print("wrote " + ", ".join(str(p) for p in written))
     return EXIT_OK
 
 
-def _plot_metrics(table: Any, args: argparse.Namespace) -> list[str]:
+def _check_shard_args(args: argparse.Namespace) -> tuple[int, int] | None:
+    """Resolve ``--shard`` (``auto`` from torchrun's environment); refuse what it cannot do."""
+    from .cases import check_shard
+
+    if args.shard is None:
+        return None
+    if args.predict is None or args.write_test_set:
+        raise CommandError(
+            "--shard evaluates a model (--predict); write the test set in one run without "
+            "--shard (--write-test-set, or no --predict)"
+        )
+    try:
+        return check_shard(args.shard)
+    except ValueError as e:
+        raise CommandError(f"--shard {args.shard}: {e}") from None
+
+
+def _run_shard(
+    args: argparse.Namespace, part: tuple[int, int], samples: list[Sample], predict: Any,
+    error: Any, kinds: list[Any], meta: dict[str, Any], report: Report, progress: bool,
+) -> int:  # fmt: skip
+    """Evaluate one shard of the run and write its file into ``OUT/shards``."""
+    from .evaluate import evaluate
+    from .output import shard_path
+    from .shards import write_shard
+
+    index, count = part
+    if count > len(samples):
+        raise CommandError(
+            f"--shard {index}/{count}: the dataset has {len(samples)} samples, so use at most "
+            f"{len(samples)} shards"
+        )
+    # Checked before the first prediction: a bad --out costs no model time.
+    path = shard_path(args.out, index, count, overwrite=args.overwrite)
+    table = evaluate(
+        predict, samples, error, dict(kinds), args.degrees, change=args.change or error is None,
+        seed=args.seed, on_failure=args.on_failure, failure_error=args.failure_error,
+        normalize=args.normalize, pck=args.pck, per_joint=args.per_joint, repeats=args.repeats,
+        bootstrap=args.bootstrap, batch_size=args.batch_size, with_boxes=args.with_boxes,
+        progress=progress, desc=f"shard {index}/{count}", shard=part,
+    )  # fmt: skip
+    assert table.shard is not None  # evaluate(shard=...) returns a shard's table
+    shard = table.shard.with_extra({"meta": meta, "report": report.to_json()})
+    write_shard(type(table)(table.rows, table.cases, table.notes, shard=shard), path)
+    if not args.quiet:
+        mine = len(range(index, len(samples), count))
+        print(
+            f"wrote {path}: shard {index} of {count} ({mine} of {len(samples)} samples, "
+            f"{len(table.cases)} cases); once every shard is written: occluders robustness "
+            f"merge {args.out}"
+        )
+    return EXIT_ALL_FAILED if all(c.failed for c in table.cases) else EXIT_OK
+
+
+def _run_merge(args: argparse.Namespace) -> int:
+    """``occluders robustness merge OUT``: the whole run's results from its shard files."""
+    from .output import SHARDS, ResultsDir
+    from .shards import read_shard, shard_files
+    from .table import Table
+
+    files = shard_files(Path(args.out) / SHARDS)
+    if not files:
+        raise CommandError(
+            f"{str(Path(args.out) / SHARDS)!r} holds no shard files (shard-I-of-N.npz): run "
+            "`occluders robustness ... --shard I/N --out OUT` for every shard first"
+        )
+    tables = []
+    for path in files:
+        try:
+            tables.append(read_shard(path))
+        except ValueError as e:
+            raise CommandError(str(e)) from None
+    try:
+        table = Table.merge(tables)
+    except ValueError as e:
+        raise CommandError(f"cannot merge {str(Path(args.out) / SHARDS)!r}: {e}") from None
+    extra = tables[0].shard.extra if tables[0].shard is not None else {}
+    if "meta" not in extra or "report" not in extra:
+        raise CommandError(f"{str(files[0])!r} was not written by `occluders robustness`")
+    report = Report.from_json(extra["report"], args)
+    with ResultsDir(args.out, overwrite=args.overwrite, keep_shards=True) as out:
+        return _write_results(table, out, dict(extra["meta"]), report)
+
+
+def _plot_metrics(table: Any, pck: tuple[float, ...]) -> list[str]:
     """Return the metrics that get a plot: the error, each PCK and the change, where present."""
-    metrics = ["error", *(f"pck@{t:g}" for t in sorted(set(args.pck or ()))), "change"]
+    metrics = ["error", *(f"pck@{t:g}" for t in sorted(set(pck))), "change"]
     return [m for m in metrics if table.select(metric=m).rows]
 
 
-def _plots(
-    table: Any, args: argparse.Namespace, out: Path, error_name: str, metrics: list[str]
-) -> list[Path]:
+def _plots(table: Any, report: Report, out: Path, metrics: list[str]) -> list[Path]:
     from .plots import MissingMatplotlib, default_ylabel, plot_degree_curves
 
-    unit = NORMALIZE_UNITS.get(args.normalize) or UNITS.get(error_name)
+    unit = NORMALIZE_UNITS.get(report.normalize or "") or UNITS.get(report.error_name)
     written: list[Path] = []
     for metric in metrics:
         # The change of an MPJPE model is in the units of its predictions, like its error.
-        ylabel = args.ylabel if args.ylabel and metric == "error" else None
+        ylabel = report.ylabel if report.ylabel and metric == "error" else None
         try:
             written += plot_degree_curves(
                 table, out / f"{metric}.png", metric, ylabel=ylabel or default_ylabel(metric, unit)
@@ -580,15 +710,23 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--fill",
-        type=_fill_arg,
+        type=cli_args.fill,
         default="black",
-        help="fill of the geometric kinds: black, white, mean, random, noise or a number",
+        help=f"fill of the geometric kinds: {cli_args.FILL_HELP} (default: black)",
     )
     p.add_argument(
         "--seed", type=cli_args.seed, default=0, help="seed of the test set (default: 0)"
     )
     p.add_argument("--batch-size", type=int, default=32, help="images per call (default: 32)")
     add_out_option(p, "robustness")
+    p.add_argument(
+        "--shard",
+        type=cli_args.shard,
+        metavar="I/N",
+        help="evaluate only shard I of N (0-based: the samples whose index is I modulo N), or "
+        "auto (RANK/WORLD_SIZE from torchrun), and write OUT/shards/shard-I-of-N.npz; then "
+        "`occluders robustness merge OUT` writes the results of the whole run",
+    )
     p.add_argument(
         "--write-test-set",
         action="store_true",
@@ -628,6 +766,37 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     cli_args.add_progress_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(func=_run_robustness)
+
+    # `occluders robustness merge OUT` (occluders.cli.main routes it here: DATA is positional).
+    m = subparsers.add_parser(
+        MERGE_COMMAND,
+        prog="occluders robustness merge",
+        description=(
+            "Write the results of a sharded run (table.csv, cases.csv, scores.csv, the plots) "
+            "from the shard files in OUT/shards, identical to those of one run over every "
+            "sample. Refuses shards of different runs, and names missing or duplicate ones."
+        ),
+    )
+    m.add_argument("out", metavar="OUT", help="the --out directory the shards were written to")
+    m.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace OUT's other files too (its shards are kept)",
+    )
+    m.add_argument("--precision", type=int, help="decimals of the printed errors")
+    m.add_argument("--no-plot", action="store_true", help="write no plots")
+    m.add_argument("--quiet", action="store_true", help="no summary")
+    m.set_defaults(func=_run_merge_command)
+
+
+MERGE_COMMAND = "robustness-merge"
+"""The parser name of ``occluders robustness merge``."""
+
+
+def _run_merge_command(args: argparse.Namespace) -> int:
+    if args.precision is not None and args.precision < 0:
+        raise CommandError("--precision must be a non-negative number of decimals")
+    return _run_merge(args)
 
 
 __all__ = [

@@ -15,6 +15,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import astuple, dataclass
 from typing import Any
 
 import numpy as np
@@ -32,6 +33,7 @@ from .cases import (
     check_count,
     check_degrees,
     check_seed,
+    check_shard,
     occlude_case,
     resolve_kinds,
 )
@@ -148,17 +150,6 @@ class _Stats:
         if v.size:
             self.values.setdefault(metric, []).append((sample, v))
 
-    def rows(
-        self, kind: str, degree: float, bootstrap: int, order: Mapping[str, float]
-    ) -> list[Row]:
-        out = []
-        for metric in sorted(self.values, key=lambda m: order.get(m, len(order))):
-            parts = self.values[metric]
-            v = np.concatenate([p for _, p in parts])
-            c = np.concatenate([np.full(p.size, i) for i, p in parts])
-            out.append(summarize(kind, degree, metric, v, c, bootstrap))
-        return out
-
 
 def _record(st: _Stats, metric: str, value: np.ndarray, i: int, sample: Sample, res: Occlusion):
     """Add one sample's metric value (scalar or per keypoint); return the sample-level value."""
@@ -238,6 +229,7 @@ def evaluate(
     with_boxes: bool = False,
     progress: bool | None = None,
     desc: str = "robustness",
+    shard: tuple[int, int] | str | None = None,
 ) -> Table:
     """Evaluate a model on the occluded test set; return a tidy :class:`Table`.
 
@@ -312,6 +304,16 @@ def evaluate(
         command line does.
     desc : str
         The progress bar's label.
+    shard : (int, int), "auto" or None
+        Evaluate only shard ``i`` of ``n``, ``(i, n)`` with ``0 <= i < n``: the samples whose
+        index is ``i`` modulo ``n``, each with all its kinds, degrees and repeats (so every
+        shard has its share of every kind and degree), drawn exactly as a whole run draws them.
+        ``"auto"`` takes ``i`` and ``n`` from an initialised ``torch.distributed`` (rank, world
+        size), else from the ``RANK`` and ``WORLD_SIZE`` environment variables torchrun sets.
+        The returned table summarises the shard alone and carries its values
+        (:attr:`Table.shard`): :meth:`Table.merge` of all ``n`` shards (or of their files, see
+        :func:`~occluders.robustness.write_shard`) equals the table of the whole run, to the
+        last digit. Default None: every sample.
 
     Returns
     -------
@@ -368,6 +370,14 @@ def evaluate(
     degrees = check_degrees(degrees)
     seed = check_seed(seed)
     n = len(samples)
+    part = None if shard is None else check_shard(shard)
+    mine = list(range(n)) if part is None else list(range(part[0], n, part[1]))
+    if not mine:
+        assert part is not None  # a whole run has every sample, and there is at least one
+        raise ValueError(
+            f"shard {part[0]} of {part[1]} has no samples: there are only {n}; use at most "
+            f"{n} shards"
+        )
     scales = [1.0 if normalize is None else sample_scale(normalize, s) for s in samples]
     references = scales if normalize is not None else [sample_scale("height", s) for s in samples]
     joint_names: list[str] | None = None
@@ -380,7 +390,7 @@ def evaluate(
             joint_names = [str(j) for j in per_joint]
     change_takes_sample = change_fn is not None and _takes_sample(change_fn)
     positive = [d for d in degrees if d > 0]
-    total = n * (1 + len(resolved) * len(positive) * repeats)
+    total = len(mine) * (1 + len(resolved) * len(positive) * repeats)
 
     pck_names = [pck_name(t) for t in thresholds]
     order: dict[str, float] = {"degree": 0, "failure": 1}  # metric -> sort key
@@ -389,10 +399,10 @@ def evaluate(
     for base in ("error", *pck_names):
         for suffix in ("", "_occluded", "_visible"):
             order[base + suffix] = len(order)
-    joint_slot = len(order)
     for base in ("change",):
         for suffix in ("", "_occluded", "_visible"):
             order[base + suffix] = len(order) + 10**6
+    realized_joints: list[str] = []  # the per-joint names, once the first value is seen
 
     def labelled(sample: Sample) -> np.ndarray | None:
         if sample.keypoints is None:
@@ -415,10 +425,10 @@ def evaluate(
             raise ValueError(
                 f"per_joint names {len(names)} joints but the error has {len(value)} values"
             )
+        if not realized_joints:
+            realized_joints.extend(names)
         for name, v in zip(names, value, strict=True):
-            key = f"{metric}[{name}]"
-            order.setdefault(key, joint_slot + 0.5 + len(order) / 10**4)
-            st.add(key, i, v)
+            st.add(f"{metric}[{name}]", i, v)
 
     # Non-finite values of the metric that judges a case (the error, else the change).
     joint_counts = {"failed": 0, "expected": 0, "cases": 0, "case_failures": 0}
@@ -468,8 +478,8 @@ def evaluate(
                 per_joint_values(st, name, hit, i)
         return err
 
-    clean_pred: list[Any] = []
-    clean_failed: list[bool] = []
+    clean_pred: list[Any] = [None] * n
+    clean_failed: list[bool] = [False] * n
 
     def score(case: Case, pred: Any, reason: str | None, res: Occlusion, st: _Stats):
         i = case.sample
@@ -524,13 +534,13 @@ def evaluate(
     stats: dict[tuple[str, float], _Stats] = {}
     cases: list[CaseResult] = []
     clean_boxes = [clip_box(s.bbox, s.image.shape) for s in samples]
-    clean_values: list[tuple[float, float, bool]] = []
+    clean_values: dict[int, tuple[float, float, bool]] = {}
 
     with tqdm(total=total, desc=desc, unit="img", disable=not progress) as bar:
         # The unoccluded predictions: degree-0 results of every kind and the change reference.
         clean_stats = _Stats()
-        for start in range(0, n, batch_size):
-            idx = range(start, min(start + batch_size, n))
+        for start in range(0, len(mine), batch_size):
+            idx = mine[start : start + batch_size]
             # Copies: a model may normalise its input in place; the samples must stay as given.
             out = _call_predict(
                 predict,
@@ -538,14 +548,14 @@ def evaluate(
                 [clean_boxes[i] for i in idx],
                 with_boxes,
             )
-            for pred, reason in out:
-                clean_pred.append(pred)
-                clean_failed.append(reason is not None)
+            for i, (pred, reason) in zip(idx, out, strict=True):
+                clean_pred[i] = pred
+                clean_failed[i] = reason is not None
             bar.update(len(idx))
             for i, (pred, reason) in zip(idx, out, strict=True):
                 res = empty_occlusion(samples[i].image, clean_boxes[i])
                 case = Case(-1, i, "", 0.0, 0.0, 0, clean_boxes[i])
-                clean_values.append(score(case, pred, reason, res, clean_stats))
+                clean_values[i] = score(case, pred, reason, res, clean_stats)
                 clean_failed[i] = clean_values[i][2]  # a clean error with no finite value too
 
         batch: list[tuple[Case, Occlusion]] = []
@@ -563,71 +573,184 @@ def evaluate(
             bar.update(len(batch))
             batch.clear()
 
-        index = 0
-        for label, occluder in resolved:
+        for a, (label, occluder) in enumerate(resolved):
             if 0.0 in degrees:
                 stats[(label, 0.0)] = clean_stats
-                for i in range(n):
+                for i in mine:
                     err, chg, failed = clean_values[i]
                     s = case_seed(seed, i, label)
                     cases.append(CaseResult(i, label, 0.0, 0.0, s, err, chg, failed))
-            for target in positive:
+            for t, target in enumerate(positive):
                 stats[(label, target)] = _Stats()
-                for i, sample in enumerate(samples):
+                for i in mine:
                     for r in range(repeats):
-                        case, res = occlude_case(occluder, sample, i, label, target, seed, index, r)
-                        index += 1
+                        # The case's number in a whole run, whichever shard draws it.
+                        index = ((a * len(positive) + t) * n + i) * repeats + r
+                        case, res = occlude_case(
+                            occluder, samples[i], i, label, target, seed, index, r
+                        )
                         batch.append((case, res))
                         if len(batch) == batch_size:
                             flush()
         if batch:
             flush()
 
+    run = RunSummary(
+        labels=tuple(label for label, _ in resolved),
+        degrees=tuple(degrees),
+        bootstrap=bootstrap,
+        order=order,
+        joints=tuple(realized_joints),
+        on_failure=on_failure,
+        penalty=penalty,
+        measured=tuple(m for m, fn in (("error", error), ("change", change_fn)) if fn is not None),
+    )
+    values = {key: st.values for key, st in stats.items()}
+    counts = Counts(
+        samples=len(mine),
+        clean_failed=sum(clean_failed[i] for i in mine),
+        joints_failed=joint_counts["failed"],
+        joints_expected=joint_counts["expected"],
+        joint_cases=joint_counts["cases"],
+        case_failures=joint_counts["case_failures"],
+    )
+    table = assemble(run, values, cases, counts)
+    if part is None:
+        return table
+    from .shards import ShardPart, run_fingerprint
+
+    fingerprint = run_fingerprint(
+        samples, run, seed=seed, repeats=repeats, kinds=[repr(k) for _, k in resolved],
+        normalize=normalize, pck=thresholds, error=error, change=change_fn,
+    )  # fmt: skip
+    shard_part = ShardPart(part[0], part[1], n, fingerprint, run, values, table.cases, counts)
+    return Table(table.rows, table.cases, table.notes, shard=shard_part)
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What turns an evaluation's values into its table, besides the values themselves.
+
+    Attributes
+    ----------
+    labels : tuple of str
+        The kinds' labels, in the table's order.
+    degrees : tuple of float
+        The target degrees, ascending.
+    bootstrap : int
+        Resamples of each row's interval.
+    order : dict
+        Sort key of each metric name (per-joint metrics sort by their base metric and joint).
+    joints : tuple of str
+        The per-joint names reported (empty without ``per_joint``).
+    on_failure : str
+        How failures were handled.
+    penalty : float
+        The failure penalty (NaN unless ``on_failure="penalty"``).
+    measured : tuple of str
+        ``"error"`` and/or ``"change"``: what was measured.
+    """
+
+    labels: tuple[str, ...]
+    degrees: tuple[float, ...]
+    bootstrap: int
+    order: dict[str, float]
+    joints: tuple[str, ...]
+    on_failure: str
+    penalty: float
+    measured: tuple[str, ...]
+
+    def sort_key(self, metric: str) -> float:
+        """Return where ``metric`` goes among a (kind, degree)'s rows."""
+        key = self.order.get(metric)
+        if key is not None:
+            return key
+        base, _, joint = metric.partition("[")
+        joint = joint[:-1]
+        if joint in self.joints:  # after every pooled metric, grouped by metric, then joint
+            return (
+                1000
+                + self.order.get(base, 999)
+                + (self.joints.index(joint) + 1) / (len(self.joints) + 2)
+            )
+        return float(len(self.order))
+
+
+@dataclass(frozen=True)
+class Counts:
+    """Counts an evaluation's notes are made of (sums over shards for a merged table)."""
+
+    samples: int
+    clean_failed: int
+    joints_failed: int
+    joints_expected: int
+    joint_cases: int
+    case_failures: int
+
+    def __add__(self, other: Counts) -> Counts:
+        return Counts(*(a + b for a, b in zip(astuple(self), astuple(other), strict=True)))
+
+
+def assemble(
+    run: RunSummary,
+    values: Mapping[tuple[str, float], Mapping[str, list[tuple[int, np.ndarray]]]],
+    cases: Sequence[CaseResult],
+    counts: Counts,
+) -> Table:
+    """Turn an evaluation's values into its :class:`Table`: rows, sorted cases and notes.
+
+    ``values`` holds per kind and degree: metric -> ``(sample, values)``, in the order they
+    were measured (the order the rows' statistics are computed in).
+    """
     rows: list[Row] = []
-    for label, _ in resolved:
-        for d in degrees:
-            rows.extend(stats[(label, d)].rows(label, d, bootstrap, order))
-    position = {label: k for k, (label, _) in enumerate(resolved)}
-    cases.sort(key=lambda c: (position[c.kind], c.target, c.sample, c.repeat))
-    failed_count = sum(clean_failed) + sum(c.failed for c in cases if c.target > 0)
-    predicted = n + sum(1 for c in cases if c.target > 0)
+    for label in run.labels:
+        for d in run.degrees:
+            by_metric = values[(label, d)]
+            for metric in sorted(by_metric, key=run.sort_key):
+                parts = by_metric[metric]
+                v = np.concatenate([p for _, p in parts])
+                c = np.concatenate([np.full(p.size, i) for i, p in parts])
+                rows.append(summarize(label, d, metric, v, c, run.bootstrap))
+    position = {label: k for k, label in enumerate(run.labels)}
+    ordered = sorted(cases, key=lambda c: (position[c.kind], c.target, c.sample, c.repeat))
+    failed_count = counts.clean_failed + sum(c.failed for c in ordered if c.target > 0)
+    predicted = counts.samples + sum(1 for c in ordered if c.target > 0)
     notes: tuple[str, ...] = ()
-    judged = "error" if error is not None else "change"
+    judged = run.measured[0]
+    on_failure, penalty = run.on_failure, run.penalty
     if failed_count == predicted:
         notes = (
             f"warning: every prediction failed ({failed_count} of {predicted}): there is no "
             "error to report (see the failure rows)",
         )
     elif failed_count:
-        measured = " and ".join(
-            m for m, fn in (("error", error), ("change", change_fn)) if fn is not None
-        )
+        measured = " and ".join(run.measured)
         verb = "average" if " and " in measured else "averages"
         what = (
             f"the {measured} {verb} the other cases"
             if on_failure == "count"
             else f"each is given the {measured} {penalty:g}"
         )
-        by_value = joint_counts["case_failures"]
+        by_value = counts.case_failures
         why = f", {by_value} of them because the {judged} has no finite value" if by_value else ""
         notes = (
             f"warning: {failed_count} of {predicted} predictions failed "
             f"({failed_count / predicted:.1%}{why}; see the failure rows); {what} "
             f"(on_failure={on_failure!r})",
         )
-    if joint_counts["failed"]:
+    if counts.joints_failed:
         what = (
             f"left out of the {judged}"
             if on_failure == "count"
             else f"each is given the {judged} {penalty:g}"
         )
-        bad, total, where = (joint_counts[k] for k in ("failed", "expected", "cases"))
+        bad, total, where = counts.joints_failed, counts.joints_expected, counts.joint_cases
         notes += (
             f"warning: {bad} of {total} keypoint {judged}s ({bad / total:.1%}) are not finite "
             f"(inf, or NaN at a labelled keypoint), in {where} cases that did not fail; they "
             f"are counted in the failure_joint rows and {what} (on_failure={on_failure!r})",
         )
-    return Table(tuple(rows), tuple(cases), notes)
+    return Table(tuple(rows), tuple(ordered), notes)
 
 
 __all__ = ["FAILURE_MODES", "PredictionFailed", "evaluate", "failure_penalty", "failure_reason"]

@@ -22,6 +22,9 @@ from typing import Any
 from ..atomic import atomic_path, install_directory, owner_alive, owner_tag
 from ..cli import CommandError
 
+SHARDS = "shards"
+"""The folder of ``OUT`` that sharded runs write their shard files into (kept by a merge)."""
+
 MARKER = "robustness.json"
 """The marker file of a results directory, written when the results are put in place."""
 
@@ -40,6 +43,74 @@ def _read_marker(out: Path) -> dict[str, Any] | None:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         return None
     return meta
+
+
+def _is_shards(path: Path) -> bool:
+    """Whether ``path`` is a folder of shard files only (and shard files being written)."""
+    from .shards import SHARD_FILE
+
+    try:
+        names = os.listdir(path)
+    except OSError:
+        return False
+    # A shard file is written as ".shard-...npz.<random>.npz" beside it, then renamed.
+    return all(SHARD_FILE.fullmatch(n) or (n.startswith(".shard-") and n.endswith(".npz"))
+               for n in names)  # fmt: skip
+
+
+def shard_path(
+    out: str | os.PathLike[str], index: int, count: int, *, overwrite: bool = False
+) -> Path:
+    """Check ``OUT`` for shard ``index`` of ``count`` and return the file to write it to.
+
+    ``OUT`` may be absent, empty, hold shards of this run (``OUT/shards/shard-I-of-N.npz``)
+    or an earlier run's results; nothing in it is removed. The shard's file must not exist
+    yet unless ``overwrite``. ``OUT/shards`` is made (concurrent shards may make it too).
+
+    Raises
+    ------
+    CommandError
+        If ``OUT`` is not a directory, holds other files, holds shards of a run in another
+        number of shards, or already holds this shard (without ``overwrite``).
+    """
+    from .shards import SHARD_FILE, shard_name
+
+    out = Path(out)
+    where = f"--out {str(out)!r}"
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise CommandError(f"{where} exists and is not a directory; not writing into it")
+    shards = out / SHARDS
+    if out.exists():
+        meta = _read_marker(out) or {}
+        names = set(os.listdir(out)) - set(meta.get("files", ())) - {MARKER, SHARDS}
+        if names:
+            shown = ", ".join(sorted(names)[:3]) + (", ..." if len(names) > 3 else "")
+            raise CommandError(
+                f"{where} holds files this command did not write ({shown}); a sharded run "
+                "writes into an empty directory or one of the same run's: choose another"
+            )
+        if shards.exists() and not (shards.is_dir() and _is_shards(shards)):
+            raise CommandError(f"{where}: {SHARDS} holds other files than shards")
+    others = sorted(
+        {int(m.group(2)) for n in (os.listdir(shards) if shards.is_dir() else ())
+         if (m := SHARD_FILE.fullmatch(n)) and int(m.group(2)) != count}
+    )  # fmt: skip
+    if others:
+        raise CommandError(
+            f"{where} holds the shards of a run in {others[0]} shards, not {count}: choose "
+            "another directory for this run"
+        )
+    path = shards / shard_name(index, count)
+    if path.exists() and not overwrite:
+        raise CommandError(
+            f"shard {index} of {count} is already written ({str(path)!r}): pass --overwrite to "
+            "evaluate it again"
+        )
+    try:
+        shards.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CommandError(f"cannot write {where}: {e.strerror or e}") from e
+    return path
 
 
 def _inside(path: Path, directory: Path) -> bool:
@@ -63,6 +134,9 @@ class ResultsDir:
     inputs : iterable of path
         The files and directories the run reads (dataset, images, model module, bank): ``OUT``
         may neither be one of them nor hold one, whatever ``overwrite`` says.
+    keep_shards : bool
+        Carry ``OUT/shards`` (a sharded run's shard files) into the new results: what
+        ``occluders robustness merge`` does.
 
     Raises
     ------
@@ -72,10 +146,16 @@ class ResultsDir:
     """
 
     def __init__(
-        self, out: str | os.PathLike[str], *, overwrite: bool = False, inputs: Iterable[Any] = ()
+        self,
+        out: str | os.PathLike[str],
+        *,
+        overwrite: bool = False,
+        inputs: Iterable[Any] = (),
+        keep_shards: bool = False,
     ) -> None:
         self.out = Path(out)
         self.overwrite = overwrite
+        self.keep_shards = keep_shards
         self._restore()
         self._check(inputs)
         self._created: list[Path] = []  # parents this run made, removed again on abort
@@ -119,19 +199,27 @@ class ResultsDir:
         if not names or self.overwrite:
             return
         meta = _read_marker(out)
+        if meta is None and names <= self._kept(out):
+            return
         if meta is None:
             raise CommandError(
                 f"{where} exists and holds files this command did not write (no {MARKER}); "
                 "refusing to replace them: choose a new directory, or pass --overwrite to "
                 "replace it and everything in it"
             )
-        foreign = sorted(names - set(meta.get("files", ())) - {MARKER})
+        foreign = sorted(names - set(meta.get("files", ())) - {MARKER} - self._kept(out))
         if foreign:
             shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
             raise CommandError(
                 f"{where} holds earlier results but also other files ({shown}); refusing to "
                 "replace them: move them out, or pass --overwrite to replace everything"
             )
+
+    def _kept(self, out: Path) -> set[str]:
+        """Return the names in ``out`` this run carries over: its shards folder, if asked."""
+        if self.keep_shards and _is_shards(out / SHARDS):
+            return {SHARDS}
+        return set()
 
     def _leftovers(self, kind: str) -> list[Path]:
         """Return the ``.OUT.partial-*`` (or ``.OUT.old-*``) directories of killed runs."""
@@ -178,6 +266,8 @@ class ResultsDir:
         ``later`` names the files still to be written into ``OUT`` afterwards (the plots), so
         that the marker lists them too.
         """
+        if self.keep_shards and (self.out / SHARDS).is_dir():
+            _link_tree(self.out / SHARDS, self.tmp / SHARDS)
         files = sorted({*os.listdir(self.tmp), *later} - {MARKER})
         marker = {"format": FORMAT, "version": 1, **meta, "files": files}
         try:
@@ -203,4 +293,16 @@ class ResultsDir:
         self.abort()
 
 
-__all__ = ["FORMAT", "MARKER", "ResultsDir"]
+def _link_tree(src: Path, dst: Path) -> None:
+    """Copy a folder of files, by hard links where the file system allows (no data copied)."""
+    dst.mkdir()
+    for entry in os.scandir(src):
+        if entry.name.startswith("."):
+            continue  # a shard file still being written is not the merge's
+        try:
+            os.link(entry.path, dst / entry.name)
+        except OSError:
+            shutil.copy2(entry.path, dst / entry.name)
+
+
+__all__ = ["FORMAT", "MARKER", "SHARDS", "ResultsDir", "shard_path"]

@@ -260,7 +260,8 @@ class _Slider:
                 extent = (max(math.floor(bx0), 0), max(math.floor(by0), 0),
                           min(math.ceil(bx1) + 1, w), min(math.ceil(by1) + 1, h))  # fmt: skip
             empty = extent[2] <= extent[0] or extent[3] <= extent[1]
-            out = composite(self.image, mask, None if empty else extent, self.fill, self.rng)
+            out = composite(self.image, mask, None if empty else extent, self.fill, self.rng,
+                            box=self.box)  # fmt: skip
         degree = degree_of_occlusion(mask, self.box)
         return Occlusion(out, mask.view(np.bool_), degree, self.box, 0.0, self.kind)
 
@@ -287,7 +288,7 @@ def sliding_occlusions(
     stride: float | None = None,
     grid: int | Sequence[int] | None = None,
     bank: SegmentBank | Objects | str | os.PathLike[str] | None = None,
-    fill: FillSpec = "black",
+    fill: FillSpec | Fill = "black",
     seed: int = 0,
 ) -> Iterator[tuple[int, int, Occlusion]]:
     """Yield ``(row, col, occlusion)`` for every grid position: the images the model is given.
@@ -575,7 +576,7 @@ def sensitivity(
     stride: float | None = None,
     grid: int | Sequence[int] | None = None,
     bank: SegmentBank | Objects | str | os.PathLike[str] | None = None,
-    fill: FillSpec = "black",
+    fill: FillSpec | Fill = "black",
     batch_size: int = 32,
     seed: int = 0,
     on_failure: str = "count",
@@ -678,8 +679,7 @@ def sensitivity(
     if objects is None:
         # A fill value the images cannot take is refused now, not after the clean predictions.
         for key in {(s.image.dtype, s.image.shape[2:]) for s in samples}:
-            parsed_fill.pixels(np.zeros((1, 1, *key[1]), key[0]), (1, 1, *key[1]),
-                               np.random.default_rng(0))  # fmt: skip
+            parsed_fill.check(key[0], key[1][0] if key[1] else None)
     scales = [1.0 if normalize is None else sample_scale(normalize, s) for s in samples]
     boxes = [clip_box(s.bbox, s.image.shape) for s in samples]
     cost = SensitivityCost(rows, cols, len(samples))

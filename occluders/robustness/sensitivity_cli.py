@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .. import cli_args
-from ..cli import CommandError, _fill_arg
+from ..cli import CommandError
 from .cli import (
     EXIT_ALL_FAILED,
     EXIT_OK,
@@ -303,9 +303,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--fill",
-        type=_fill_arg,
+        type=cli_args.fill,
         default="black",
-        help="fill of the square and disc: black, white, mean, random, noise or a number",
+        help=f"fill of the square and disc: {cli_args.FILL_HELP} (default: black)",
     )
     p.add_argument(
         "--seed", type=cli_args.seed, default=0, help="seed of the random draws (default: 0)"

@@ -25,6 +25,7 @@ from .cases import check_degrees
 
 if TYPE_CHECKING:
     from .scores import Score
+    from .shards import ShardPart
 
 FAILURE_METRICS = (
     "failure",
@@ -226,6 +227,40 @@ class Table(Sequence[Row]):
     rows: tuple[Row, ...]
     cases: tuple[CaseResult, ...] = field(default=(), repr=False)
     notes: tuple[str, ...] = ()
+    shard: ShardPart | None = field(default=None, repr=False, compare=False)
+    """For the table of one shard of a run (``evaluate(..., shard=(i, n))``): its values, which
+    :meth:`merge` combines with the other shards' into the whole run's table. None otherwise."""
+
+    @classmethod
+    def merge(cls, shards: Iterable[Table | str | os.PathLike[str]]) -> Table:
+        """Return the table of a whole run from the tables (or shard files) of its shards.
+
+        The result equals, to the last digit, the table one process evaluating every sample
+        would return (rows, intervals, cases and notes).
+
+        Parameters
+        ----------
+        shards : iterable of Table or path
+            Every shard of one run: tables returned by ``evaluate(..., shard=(i, n))``, or the
+            files :func:`~occluders.robustness.write_shard` wrote.
+
+        Raises
+        ------
+        ValueError
+            For a table that is not a shard, shards of different runs (other samples, kinds,
+            degrees, seeds or settings), a shard given twice, or missing shards (named).
+        """
+        from .shards import merge_shards, read_shard
+
+        parts = []
+        for item in shards:
+            table = item if isinstance(item, Table) else read_shard(item)
+            if table.shard is None:
+                raise ValueError(
+                    "Table.merge takes the tables of shards (evaluate(..., shard=...))"
+                )
+            parts.append(table.shard)
+        return merge_shards(parts)
 
     def __len__(self) -> int:
         return len(self.rows)

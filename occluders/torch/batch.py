@@ -11,6 +11,7 @@ and sizes all samples' layouts together with the batched degree controller
 from __future__ import annotations
 
 import contextlib
+import functools
 import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -18,12 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..fill import Constant, Fill, Mean, Noise, RandomColour
 from ..objects import Objects
 from ..occluder import Occluder
 from ..policy import Mixture, from_kind_names
 from ..shapes import GEOMETRIC_KINDS
 from .batch_control import BatchSolution, solve
+from .batch_fills import check_fill, fill_values, reads_pixels, shape_labels_from_spans
 from .batch_layouts import LAYOUTS, BatchLayout
 from .batch_memory import empty, empty_like
 from .batch_mixture import MixedLayout
@@ -32,7 +33,6 @@ from .boxes import check_canvas, xyxy_boxes
 from .ranks import rank_generator
 from .tensors import (
     IMAGE_DTYPES,
-    INTEGER_MAX,
     check_channels_first,
     check_no_grad,
     like_input,
@@ -270,6 +270,8 @@ def _check_supported(kind: Occluder | Mixture) -> None:
             f"occlude_batch supports the geometric kinds ({', '.join(GEOMETRIC_KINDS)}), "
             f"objects, and mixtures of them; got {type(kind).__name__}"
         )
+    if not isinstance(kind, Objects):
+        check_fill(kind._fill)
 
 
 def _leaves(kind: Occluder | Mixture) -> list[tuple[Occluder, float]]:
@@ -285,48 +287,19 @@ def _leaves(kind: Occluder | Mixture) -> list[tuple[Occluder, float]]:
     ]
 
 
-def _fill_values(
-    fill: Fill, images: torch.Tensor, generator: torch.Generator | None
-) -> torch.Tensor:
-    """Return the fill of each pixel: a tensor broadcastable to ``images``, of its dtype."""
-    b, c = images.shape[:2]
-    device, dtype = images.device, images.dtype
-    top = INTEGER_MAX.get(dtype)  # None for floats
-    if isinstance(fill, Constant):
-        probe = np.empty(
-            (1, 1, c), {torch.uint8: np.uint8, torch.uint16: np.uint16}.get(dtype, np.float32)
-        )
-        values = fill.channel_values(probe)  # checked against the channels and the dtype's range
-        v = torch.tensor(values, dtype=torch.float64, device=device).reshape(1, -1, 1, 1)
-        return v.to(dtype)
-    if isinstance(fill, Mean):
-        pixels = images.shape[2] * images.shape[3]
-        if top is not None:  # an exact integer sum, without a float copy of the batch
-            # torch has few uint16 kernels: summed from an int32 copy.
-            ints = images if dtype == torch.uint8 else images.to(torch.int32)
-            total = ints.sum((2, 3), keepdim=True, dtype=torch.int64).to(torch.float64)
-            return torch.floor(total / pixels + 0.5).to(dtype)
-        return images.to(torch.float64).mean((2, 3), keepdim=True).to(dtype)
-    if isinstance(fill, RandomColour):
-        if top is not None:
-            colours = torch.randint(0, top + 1, (b, c, 1, 1), generator=generator, device=device)
-            return colours.to(dtype)
-        return torch.rand((b, c, 1, 1), generator=generator, device=device).to(dtype)
-    if isinstance(fill, Noise):
-        if dtype == torch.uint8:
-            return torch.randint(
-                0, 256, images.shape, generator=generator, device=device, dtype=torch.uint8
-            )
-        if top is not None:
-            noise = torch.randint(
-                0, top + 1, images.shape, generator=generator, device=device, dtype=torch.int32
-            )
-            return noise.to(dtype)
-        return torch.rand(images.shape, generator=generator, device=device).to(dtype)
-    raise TypeError(
-        f"occlude_batch paints the fills black, white, a number per channel, mean, random and "
-        f"noise; got {fill!r}"
-    )
+def _shape_labels(layout: BatchLayout, solution: BatchSolution, h: int, w: int) -> torch.Tensor:
+    """(B, H, W) int64 index of the topmost shape over each pixel (0 where none is).
+
+    Drawn at the solved scale; pixels that fine-tuning added from the larger scale take the
+    shape over them there.
+    """
+    rows = torch.arange(h, device=solution.masks.device, dtype=torch.float32)[None, :]
+    spans = layout.at_rows(rows, shapes_last=True)
+    labels = shape_labels_from_spans(spans, solution.scale, w)
+    if bool(solution.tuned.any()):
+        larger = shape_labels_from_spans(spans, solution.scale_hi, w)
+        labels = torch.where(labels < 0, larger, labels)
+    return labels.clamp_(min=0)
 
 
 def _paste_objects(
@@ -559,7 +532,7 @@ def _occlude_batch(
     for index, leaf, part in drawn:
         if index is None:
             src = images
-        elif isinstance(leaf, Objects) or isinstance(leaf._fill, Mean):
+        elif isinstance(leaf, Objects) or reads_pixels(leaf._fill):
             src = _take(images, index)  # these read the pixels
         else:  # the others only need the shape: no copy of the samples
             src = images[:1].expand(index.numel(), -1, -1, -1)
@@ -568,7 +541,10 @@ def _occlude_batch(
             mine = solution if index is None else solution.select(index)
             pasted.append((index, _paste_objects(part, mine, src, leaf.bgr)))
         else:
-            fills.append((index, _fill_values(leaf._fill, src, generator)))
+            mine = solution if index is None else solution.select(index)
+            boxes_of = clipped if index is None else clipped[index]
+            shapes = functools.partial(_shape_labels, part, mine, h, w)
+            fills.append((index, fill_values(leaf._fill, src, boxes_of, generator, shapes)))
     if len(pasted) == 1 and pasted[0][0] is None:  # objects alone: the paste is the result
         result = like_input(pasted[0][1], images) if out is None else out.copy_(pasted[0][1])
     else:

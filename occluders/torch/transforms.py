@@ -26,6 +26,7 @@ import torch
 from torchvision import tv_tensors
 from torchvision.transforms import v2
 
+from ..fill import Fill, FillSpec
 from ..occlusion import (
     Box,
     check_fraction,
@@ -118,10 +119,12 @@ class Occlude(v2.Transform):
         Probability of applying the transform. Default 0.5.
     bank : str or path, optional
         Segment bank directory for the ``objects`` kind.
-    fill : str, number or sequence of numbers
-        What the geometric kinds paint (``"black"``, ``"white"``, ``"mean"``, ``"random"``,
-        ``"noise"``, or values in the image's units: 0..255 for uint8, 0..1 for floats); see
-        :mod:`occluders.fill`. Default ``"black"``.
+    fill : str, number, sequence of numbers, dict or Fill
+        What the geometric kinds paint: a named fill (``"black"``, ``"white"``, ``"mean"``,
+        ``"box_mean"``, ``"random"``, ``"random_per_shape"``, ``"noise"``, ``"gaussian"``,
+        ``"blur"``), values in the image's units (0..255 for uint8, 0..1 for floats), or a fill
+        object such as ``occluders.fill.Normalized(0)``; see :mod:`occluders.fill`. Default
+        ``"black"``.
     people : {"first", "random", "all"}
         Which rows of ``BoundingBoxes`` are people to occlude: the first (default), one drawn
         uniformly, or every row, each to its own degree drawn from ``degree``. Boxes are
@@ -171,7 +174,7 @@ class Occlude(v2.Transform):
         degree: float | tuple[float, float] = (0.0, 0.7),
         p: float = 0.5,
         bank: str | os.PathLike[str] | None = None,
-        fill: str | float | Sequence[float] = "black",
+        fill: FillSpec | Fill = "black",
         *,
         people: str = "first",
         visibility: str | None = "visibility",
