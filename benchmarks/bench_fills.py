@@ -39,8 +39,8 @@ def per_image(images: list[np.ndarray], repeats: int, degree: float, seed: int) 
         fns[f"A.CoarseDropout(fill={name})"] = lambda im, i, t=t: t(image=im)["image"]
     for fill in FILLS:
         kind, rng = occ.Circles(fill=fill), np.random.default_rng(seed)
-        fns[f"occ.Circles(fill={label(fill)})"] = (
-            lambda im, i, k=kind, r=rng: k(im, BOX, degree=degree, rng=r).image
+        fns[f"occ.Circles(fill={label(fill)})"] = lambda im, i, k=kind, r=rng: (
+            k(im, BOX, degree=degree, rng=r).image
         )
     before = load_average()
     timed = time_interleaved(fns, images, repeats)

@@ -8,6 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from . import cli_args
 from .bank import (
     REPORT,
     BankError,
@@ -16,6 +17,7 @@ from .bank import (
     SegmentBank,
     format_counts,
     leftovers,
+    merge_banks,
     split_bank,
 )
 from .bank.writer import check_target
@@ -62,6 +64,15 @@ def _add_build_options(
         help="worker processes (default: the number of available CPUs)",
     )
     p.add_argument(
+        "--shard",
+        type=cli_args.shard_of,
+        default=None,
+        metavar="I/N",
+        help="build only shard I of N (counted from 0): every N-th source image in build order, "
+        "from the I-th; join the N shard banks with `occluders bank merge` into the bank one "
+        "build would write (default: the whole source)",
+    )
+    p.add_argument(
         "--strict",
         action="store_true",
         help="fail, writing no bank, if any input file is missing or corrupt (default: skip "
@@ -106,6 +117,9 @@ def _finish(run, args: argparse.Namespace) -> int:
         for f, reason in report.problems:
             print(f"  {f}: {reason}", file=sys.stderr)
     print(f"wrote {args.out}: " + report.summary().splitlines()[0])
+    if report.shard is not None:
+        i, n = report.shard
+        print(f"shard {i} of {n}: join all {n} shards with `occluders bank merge OUT SHARD...`")
     if report.problems:
         print(f"{len(report.problems)} input file(s) skipped (listed on stderr)")
     if report.skipped:
@@ -146,6 +160,7 @@ def _build(
             workers=args.workers,
             progress=_progress(args),
             strict=args.strict,
+            shard=args.shard,
         ),
         args,
     )
@@ -201,6 +216,12 @@ def _run_info(args: argparse.Namespace) -> int:
     meta = bank.meta
     print(f"bank {bank.path}: {len(bank)} segments from {meta.get('source', '?')}")
     print(f"pixels: {meta['nbytes'] / 2**20:.1f} MiB (RGBA uint8)")
+    shard = meta.get("shard")
+    if isinstance(shard, dict):
+        print(
+            f"shard {shard.get('index')} of {shard.get('count')} of a build of "
+            f"{shard.get('tasks')} source images (join the shards with `occluders bank merge`)"
+        )
     if len(bank):
         print(format_counts(bank.counts()))
     report = bank.path / REPORT
@@ -235,6 +256,19 @@ def _run_split(args: argparse.Namespace) -> int:
         "(whole source images go to one split)"
     )
     print(format_counts(counts))
+    return 0
+
+
+def _run_merge(args: argparse.Namespace) -> int:
+    refuse_output_onto_input(args.out, [("SHARD", s) for s in args.shards], option="OUT")
+    check_target(Path(args.out), "OUT")
+    report = merge_banks(args.out, args.shards, progress=_progress(args))
+    print(
+        f"merged {len(args.shards)} shard(s) into {args.out}: " + report.summary().splitlines()[0]
+    )
+    if report.problems:
+        print(f"{len(report.problems)} input file(s) were skipped (see the report)")
+    print(f"report: {Path(args.out) / REPORT}")
     return 0
 
 
@@ -320,6 +354,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     info.add_argument("bank", metavar="BANK", help="bank directory")
     info.set_defaults(func=_run_info)
+
+    merge = sub.add_parser(
+        "merge",
+        help="join the shard banks of a sharded build into one bank",
+        description=(
+            "Join the N shard banks of one build (made with --shard I/N) into the bank a single "
+            "build of the same source and options writes: the same segments in the same order, "
+            "byte for byte the same files. Refuses shards of different sources or options, "
+            "duplicate or missing shards, and a bank that is not a shard. OUT is written "
+            "atomically and may be absent, empty, or a bank (replaced)."
+        ),
+    )
+    merge.add_argument("out", metavar="OUT", help="bank directory to write")
+    merge.add_argument("shards", nargs="+", metavar="SHARD", help="the shard banks, any order")
+    add_progress_option(merge)
+    merge.set_defaults(func=_run_merge)
 
     split = sub.add_parser(
         "split",

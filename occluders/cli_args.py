@@ -70,22 +70,26 @@ FILL_HELP = (
 """The ``--fill`` options' description of their values."""
 
 
+def shard_of(text: str) -> tuple[int, int]:
+    """Parse a shard ``I/N``: two decimal integers, ``0 <= I < N`` (shard I of N, from 0)."""
+    parts = text.split("/")
+    if len(parts) == 2 and all(p.isascii() and p.isdigit() for p in parts):
+        i, n = int(parts[0]), int(parts[1])
+        if 0 <= i < n:
+            return i, n
+    raise argparse.ArgumentTypeError(
+        f"a shard is I/N with 0 <= I < N (counted from 0, e.g. 0/4 ... 3/4); got {text!r}"
+    )
+
+
 def shard(text: str) -> tuple[int, int] | str:
-    """Parse a shard: ``I/N`` with ``0 <= I < N`` (0-based), or ``auto`` (from torchrun)."""
+    """Parse a shard ``I/N`` (see :func:`shard_of`), or ``auto`` (from torchrun's environment)."""
     if text == "auto":
         return text
-    left, slash, right = text.partition("/")
     try:
-        if not slash:
-            raise ValueError
-        i, n = int(left), int(right)
-    except ValueError:
-        i, n = -1, 0
-    if not 0 <= i < n:
-        raise argparse.ArgumentTypeError(
-            f"a shard is I/N with 0 <= I < N (0-based, e.g. 0/4 ... 3/4), or auto; got {text!r}"
-        )
-    return i, n
+        return shard_of(text)
+    except argparse.ArgumentTypeError as e:
+        raise argparse.ArgumentTypeError(f"{e}, or auto") from None
 
 
 def int_at_least(minimum: int, maximum: int | None = None) -> Callable[[str], int]:

@@ -26,6 +26,7 @@ from .bank import (
     TaskResult,
     available_cpus,
     build_bank,
+    check_shard,
     cut_segment,
     open_image,
     storable_names,
@@ -216,20 +217,25 @@ def extract_coco(
     workers: int | None = None,
     progress: bool = False,
     strict: bool = False,
+    shard: tuple[int, int] | None = None,
 ) -> BuildReport:
     """Build a bank at ``out`` from a COCO instances json and its images folder.
 
     ``object_index`` is the annotation's 0-based position in the json's ``annotations`` list;
-    ``image_id`` is the image file's stem. Images are processed in ``file_name`` order.
+    ``image_id`` is the image file's stem. Images are processed in ``file_name`` order (the
+    images with at least one annotation kept by the class and crowd rules); with
+    ``shard=(i, n)`` only every ``n``-th of them, from the ``i``-th, into a shard bank that
+    :func:`~occluders.bank.merge_banks` joins with the others.
 
     Raises
     ------
     ValueError
-        If the json is not a COCO instances file, or a kept/excluded class is not among its
-        categories.
+        If the json is not a COCO instances file, a kept/excluded class is not among its
+        categories, or ``shard`` is not ``(i, n)`` with ``0 <= i < n``.
     ImportError
         If pycocotools is not installed.
     """
+    check_shard(shard)
     _mask_utils()
     rules = rules or CocoRules()
     data = _load_json(Path(instances))
@@ -285,4 +291,5 @@ def extract_coco(
         desc="extracting coco",
         prefilter=skipped,
         problems=unnamed,
+        shard=shard,
     )

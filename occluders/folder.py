@@ -23,6 +23,7 @@ from .bank import (
     TaskResult,
     available_cpus,
     build_bank,
+    check_shard,
     cut_segment,
     open_image,
     soft_alpha,
@@ -111,19 +112,23 @@ def extract_folder(
     workers: int | None = None,
     progress: bool = False,
     strict: bool = False,
+    shard: tuple[int, int] | None = None,
 ) -> BuildReport:
     """Build a bank at ``out`` from the RGBA PNGs below ``folder`` (in path order).
 
     ``image_id`` is the file's path below ``folder`` without the suffix (its stem for files in
-    the root), ``object_index`` is -1.
+    the root), ``object_index`` is -1. With ``shard=(i, n)`` only every ``n``-th file in path
+    order, from the ``i``-th, is read, into a shard bank that
+    :func:`~occluders.bank.merge_banks` joins with the others.
 
     Raises
     ------
     FileNotFoundError
         If ``folder`` does not exist.
     ValueError
-        If it holds no PNG file.
+        If it holds no PNG file, or ``shard`` is not ``(i, n)`` with ``0 <= i < n``.
     """
+    check_shard(shard)
     rules = rules or FolderRules()
     root = Path(folder)
     if not root.is_dir():
@@ -147,4 +152,5 @@ def extract_folder(
         strict=strict,
         desc="reading cut-outs",
         problems=unnamed,
+        shard=shard,
     )

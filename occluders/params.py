@@ -131,3 +131,28 @@ def check_fits(value: float, dtype: Any, name: str, where: str) -> None:
             f"{name}={value:g} is not a value of {where} ({dtype.name}): give an integer in "
             f"[{info.min}, {info.max}]"
         )
+
+
+def shard(value: object, name: str = "shard") -> tuple[int, int]:
+    """Check a shard ``(i, n)``: shard ``i`` of ``n``, counted from 0, ``0 <= i < n``.
+
+    Raises
+    ------
+    TypeError
+        If ``value`` is not a pair of ints.
+    ValueError
+        Unless ``0 <= i < n``.
+    """
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence) or len(value) != 2:
+        raise TypeError(f"{name} must be a pair (i, n) of ints; got {value!r}")
+    i, n = value
+    for v in (i, n):
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+            raise TypeError(f"{name} must be a pair (i, n) of ints; got {value!r}")
+    i, n = int(i), int(n)
+    if n < 1 or not 0 <= i < n:
+        raise ValueError(
+            f"{name} must be (i, n) with n >= 1 and 0 <= i < n (shard i of n, counted from 0); "
+            f"got ({i}, {n})"
+        )
+    return i, n

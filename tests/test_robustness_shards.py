@@ -137,7 +137,7 @@ def test_merge_refuses_shards_that_do_not_make_one_run(tmp_path):
     "shard", [(3, 3), (-1, 2), (0, 0), (1.0, 2), "1/2", (0, 1, 2), ("0", "2"), (True, 2)]
 )
 def test_bad_shards_are_refused_by_name(shard):
-    with pytest.raises(ValueError, match="shard must be"):
+    with pytest.raises((TypeError, ValueError), match="shard must be"):
         rb.evaluate(predict, make_samples(2), error, shard=shard, **SETTINGS)
 
 
@@ -256,6 +256,9 @@ def test_cli_shard_argument_errors(dataset, capsys):
             main([*run_args(dataset, dataset / "o"), f"--shard={bad}"])
         assert exit_info.value.code == 2
         assert "argument --shard: a shard is I/N with 0 <= I < N" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*run_args(dataset, dataset / "o"), "--shard", " 0/2"])  # digits only
+    assert "got ' 0/2'" in capsys.readouterr().err
     assert main([*run_args(dataset, dataset / "o"), "--shard", "5/6"]) == 2
     assert "the dataset has 5 samples, so use at most 5 shards" in capsys.readouterr().err
     args = [a for a in run_args(dataset, dataset / "o") if a != f"{dataset / 'model.py'}:predict"]

@@ -12,7 +12,9 @@ A bank is a directory holding
 * ``bank.json``: the marker: the format name and version, the build id, the segment count and
   the byte size of the pixels, the source and the options it was built with. It is written
   last: a directory without it is not a bank, and a build replaces only a directory that has it;
-* ``report.json`` (optional): what the build skipped and why.
+* ``report.json`` (optional): what the build skipped and why;
+* ``shard.json`` (shard banks only): which shard of which build the bank is, and what
+  :func:`merge_banks` needs to join the shards into the bank a single build makes.
 
 Segments are straight (not premultiplied) RGBA: alpha is the opacity (255 opaque, 0
 transparent), and the RGB under transparent pixels holds the colour of the nearest object pixel,
@@ -27,10 +29,12 @@ keeps reading the build it opened.
 The package's modules: :mod:`~occluders.bank.format` (the files and their checked parsing),
 :mod:`~occluders.bank.reader` (:class:`SegmentBank`), :mod:`~occluders.bank.writer`
 (:class:`BankWriter`, the atomic install and the recovery), :mod:`~occluders.bank.cut` (cutting
-segments out of images), :mod:`~occluders.bank.build` (the parallel build every source uses) and
-:mod:`~occluders.bank.split` (the train/test split). Each has one exception class:
-:class:`BankError` (opening and reading), :class:`BankWriteError` (writing and installing),
-:class:`BuildError` (a strict build that skipped input files).
+segments out of images), :mod:`~occluders.bank.build` (the parallel build every source uses),
+:mod:`~occluders.bank.shard` (which images a shard builds, what a shard bank records),
+:mod:`~occluders.bank.merge` (joining shard banks) and :mod:`~occluders.bank.split` (the
+train/test split). Each has one exception class: :class:`BankError` (opening and reading),
+:class:`BankWriteError` (writing and installing), :class:`BuildError` (a strict build that
+skipped input files), :class:`MergeError` (shards that do not make one build).
 """
 
 from __future__ import annotations
@@ -56,12 +60,15 @@ from .format import (
     OPAQUE,
     PIXELS,
     REPORT,
+    SHARD,
     VERSION,
     BankError,
     SegmentRecord,
     manifest_bytes,
 )
+from .merge import MergeError, merge_banks
 from .reader import SegmentBank, as_bank
+from .shard import ShardRecord, check_shard
 from .split import assign_split, format_counts, split_bank
 from .writer import (
     BankWriteError,
@@ -82,6 +89,7 @@ __all__ = [
     "OPAQUE",
     "PIXELS",
     "REPORT",
+    "SHARD",
     "VERSION",
     "BankError",
     "BankWriteError",
@@ -91,8 +99,10 @@ __all__ = [
     "Cut",
     "CutOptions",
     "Leftover",
+    "MergeError",
     "SegmentBank",
     "SegmentRecord",
+    "ShardRecord",
     "SourceRules",
     "TaskResult",
     "as_bank",
@@ -100,11 +110,13 @@ __all__ = [
     "available_cpus",
     "bleed",
     "build_bank",
+    "check_shard",
     "cut_segment",
     "format_counts",
     "leftovers",
     "manifest_bytes",
     "mask_box",
+    "merge_banks",
     "open_image",
     "recover",
     "restore",

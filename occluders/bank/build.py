@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from .shard import ShardRecord, check_shard, fingerprint, tasks_of
 from .writer import BankWriter
 
 
@@ -68,6 +69,9 @@ class BuildReport:
         Objects left out, per reason.
     problems : list of (str, str)
         Unreadable or inconsistent files and why; their objects are left out.
+    shard : (int, int) or None
+        ``(i, n)`` if this was shard ``i`` of ``n`` of a build (not part of :meth:`as_dict`:
+        ``bank.json`` records it).
     """
 
     source: str
@@ -77,6 +81,7 @@ class BuildReport:
     segments_per_class: dict[str, int] = field(default_factory=dict)
     skipped: dict[str, int] = field(default_factory=dict)
     problems: list[tuple[str, str]] = field(default_factory=list)
+    shard: tuple[int, int] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """Return the report as JSON-ready data (what ``report.json`` holds)."""
@@ -93,9 +98,10 @@ class BuildReport:
 
     def summary(self) -> str:
         """Return a short human-readable summary (several lines)."""
+        part = "" if self.shard is None else f" (shard {self.shard[0]}/{self.shard[1]})"
         lines = [
             f"{self.segments} segments of {len(self.segments_per_class)} classes from "
-            f"{self.images_used} images ({self.inputs} inputs read)",
+            f"{self.images_used} images ({self.inputs} inputs read){part}",
         ]
         if self.skipped:
             parts = ", ".join(f"{r}: {n}" for r, n in sorted(self.skipped.items()))
@@ -236,10 +242,14 @@ def build_bank(
     desc: str = "extracting",
     prefilter: Mapping[str, int] | None = None,
     problems: Sequence[tuple[str, str]] = (),
+    shard: tuple[int, int] | None = None,
 ) -> BuildReport:
     """Run ``work`` over ``tasks`` (in parallel) and write the segments, in task order, to a bank.
 
-    The order of the segments, and so the manifest, does not depend on ``workers``.
+    The order of the segments, and so the manifest, does not depend on ``workers``. With
+    ``shard=(i, n)`` only tasks ``i, i + n, i + 2n, ...`` are run, into a shard bank that
+    :func:`~occluders.bank.merge_banks` joins with the other shards into the bank the whole
+    build makes.
 
     Parameters
     ----------
@@ -267,18 +277,45 @@ def build_bank(
     problems : sequence of (str, str)
         Input files the caller already skipped, and why, added to the report (and counted by
         ``strict``).
+    shard : (int, int), optional
+        Build only shard ``i`` of ``n`` (counted from 0): the tasks whose position in
+        ``tasks`` is ``i`` modulo ``n``. ``prefilter`` and ``problems`` are the whole build's,
+        recorded in every shard (and counted once by the merge).
 
     Returns
     -------
     BuildReport
+        The build's report; with ``shard``, of that shard only (its ``shard`` attribute says
+        which).
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad ``workers`` or ``shard``.
+    BuildError
+        With ``strict``, if an input file was skipped.
     """
     from tqdm import tqdm
 
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be a positive int; got {workers!r}")
-    report = BuildReport(source=source, problems=[(str(f), str(r)) for f, r in problems])
+    plan = check_shard(shard)
+    early = [(str(f), str(r)) for f, r in problems]
+    report = BuildReport(source=source, problems=list(early))
     skipped: Counter = Counter(prefilter or {})
     per_class: Counter = Counter()
+    total = len(tasks)
+    order: Sequence[int] = range(total)
+    build_fp = ""
+    if plan is not None:
+        report.shard = plan
+        order = tasks_of(total, *plan)
+        build_fp = fingerprint(source, options or {}, tasks, skipped, early)
+        tasks = [tasks[k] for k in order]
+        desc = f"{desc} (shard {plan[0]}/{plan[1]})"
+    task_segments: list[int] = []
+    task_skipped: Counter = Counter()
+    task_problems: list[tuple[int, str, str]] = []
     workers = min(workers, max(len(tasks), 1))
     with BankWriter(out, source, options) as writer:
         pool = None
@@ -300,10 +337,13 @@ def build_bank(
                 file=sys.stderr,
                 dynamic_ncols=True,
             )
-            for result in bar:
+            for k, result in zip(order, bar, strict=True):
                 report.inputs += 1
                 skipped.update(result.skipped)
+                task_skipped.update(result.skipped)
                 report.problems.extend(result.problems)
+                task_problems.extend((k, str(f), str(r)) for f, r in result.problems)
+                before = len(writer.rows)
                 wrote = False
                 for cut in result.cuts:
                     if writer.add(
@@ -319,7 +359,9 @@ def build_bank(
                         wrote = True
                     else:
                         skipped["no opaque pixel after scaling"] += 1
+                        task_skipped["no opaque pixel after scaling"] += 1
                 report.images_used += wrote
+                task_segments.append(len(writer.rows) - before)
             bar.close()
         finally:
             if pool is not None:
@@ -334,5 +376,20 @@ def build_bank(
                 "no bank was written",
                 report,
             )
-        writer.commit(report.as_dict())
+        record = None
+        if plan is not None:
+            record = ShardRecord(
+                index=plan[0],
+                count=plan[1],
+                tasks=total,
+                fingerprint=build_fp,
+                source=source,
+                options=writer.options,
+                build_skipped=dict(Counter(prefilter or {})),
+                build_problems=early,
+                task_segments=task_segments,
+                task_skipped=dict(task_skipped),
+                task_problems=task_problems,
+            )
+        writer.commit(report.as_dict(), record)
     return report

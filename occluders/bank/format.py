@@ -27,7 +27,9 @@ MANIFEST = "manifest.csv"
 PIXELS = "pixels.npy"
 META = "bank.json"
 REPORT = "report.json"
-BANK_FILES = (MANIFEST, PIXELS, META, REPORT)
+SHARD = "shard.json"
+"""What a shard bank (one part of a sharded build) records for the merge."""
+BANK_FILES = (MANIFEST, PIXELS, META, REPORT, SHARD)
 """The files a bank directory holds."""
 
 COLUMNS = (

@@ -34,12 +34,14 @@ from .format import (
     OPAQUE,
     PIXELS,
     REPORT,
+    SHARD,
     VERSION,
     dumps,
     is_marker,
     manifest_bytes,
     npy_header,
 )
+from .shard import ShardRecord
 
 
 class BankWriteError(ValueError):
@@ -297,8 +299,38 @@ class BankWriter:
         self.offset += h * w * 4
         return True
 
-    def commit(self, report: Mapping[str, Any] | None = None) -> Path:
-        """Finish the files, write the marker last and put the bank in place; return its path."""
+    def add_stored(self, row: Mapping[str, Any], data: bytes) -> None:
+        """Append a segment copied from another bank: its manifest ``row`` and its pixel bytes.
+
+        The row's derived columns are kept as they are (they are a function of the pixels, so a
+        copy needs no recomputing); only ``offset`` is set to the segment's place here. The
+        bytes must be the ``height * width * 4`` bytes the row describes.
+        """
+        if self.closed:
+            raise RuntimeError("this BankWriter is closed")
+        h, w = int(row["height"]), int(row["width"])
+        if len(data) != h * w * 4:
+            raise ValueError(f"data holds {len(data)} bytes; the row describes {h * w * 4}")
+        segment_id = str(row["segment_id"])
+        if segment_id in self._ids:
+            raise ValueError(f"duplicate segment_id {segment_id!r}")
+        self._hash.update(data)
+        try:
+            self._pixels.write(data)
+        except OSError as e:
+            raise BankWriteError(f"cannot write {self.tmp / PIXELS}: {e}") from e
+        self.rows.append({**row, "offset": self.offset})
+        self._ids.add(segment_id)
+        self.offset += len(data)
+
+    def commit(
+        self, report: Mapping[str, Any] | None = None, shard: ShardRecord | None = None
+    ) -> Path:
+        """Finish the files, write the marker last and put the bank in place; return its path.
+
+        ``shard`` makes the bank a shard bank: its identity goes into ``bank.json`` and the
+        record into ``shard.json``.
+        """
         if self.closed:
             raise RuntimeError("this BankWriter is closed")
         try:
@@ -314,6 +346,8 @@ class BankWriter:
             (self.tmp / MANIFEST).write_bytes(manifest)
             if report is not None:
                 (self.tmp / REPORT).write_text(dumps(report), encoding="utf-8")
+            if shard is not None:
+                (self.tmp / SHARD).write_text(dumps(shard.as_dict()), encoding="utf-8")
             meta = {
                 "format": FORMAT,
                 "version": VERSION,
@@ -323,7 +357,9 @@ class BankWriter:
                 "source": self.source,
                 "options": self.options,
             }
-            for name in (MANIFEST, REPORT):
+            if shard is not None:
+                meta["shard"] = shard.identity()
+            for name in (MANIFEST, REPORT, SHARD):
                 if (self.tmp / name).exists():
                     fsync_path(self.tmp / name)
             (self.tmp / META).write_text(dumps(meta), encoding="utf-8")  # last: the marker
@@ -358,32 +394,33 @@ class BankWriter:
             self.abort()
 
 
-def check_target(out: Path) -> None:
+def check_target(out: Path, name: str = "--out") -> None:
     """Raise :class:`BankWriteError` unless ``out`` is absent, an empty directory or a bank.
 
     A bank is recognised by its marker only (``bank.json`` naming the format), and may hold
-    nothing but a bank's files and the temporary manifests of interrupted splits.
+    nothing but a bank's files and the temporary manifests of interrupted splits. ``name``
+    names the target in the messages (the command's option or argument).
     """
     if not out.exists() and not out.is_symlink():
         return
     if out.is_symlink() or not out.is_dir():
-        raise BankWriteError(f"--out {str(out)!r} exists and is not a directory; not replacing it")
+        raise BankWriteError(f"{name} {str(out)!r} exists and is not a directory; not replacing it")
     try:
         names = os.listdir(out)
     except OSError as e:
-        raise BankWriteError(f"cannot read --out {str(out)!r}: {e}") from e
+        raise BankWriteError(f"cannot read {name} {str(out)!r}: {e}") from e
     if not names:
         return
     if not has_marker(out):
         raise BankWriteError(
-            f"--out {str(out)!r} exists and is not a segment bank (no {META} naming the format "
+            f"{name} {str(out)!r} exists and is not a segment bank (no {META} naming the format "
             f"{FORMAT!r}); refusing to replace it (choose a new directory)"
         )
     foreign = sorted(n for n in names if n not in BANK_FILES and not _SPLIT_TMP.fullmatch(n))
     if foreign:
         shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
         raise BankWriteError(
-            f"--out {str(out)!r} is a segment bank but also holds other files ({shown}); "
+            f"{name} {str(out)!r} is a segment bank but also holds other files ({shown}); "
             "refusing to replace it (move them out first)"
         )
 

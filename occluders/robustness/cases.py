@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import params
 from ..occluder import Occluder
 from ..occlusion import Box, Occlusion, check_fraction, check_image, clip_box, empty_occlusion
 from ..policy import Mixture, RandomOcclusion, build_occluder
@@ -280,30 +281,23 @@ def check_seed(seed: int) -> int:
 
 
 def check_shard(shard: tuple[int, int] | Sequence[int] | str) -> tuple[int, int]:
-    """Return a shard ``(i, n)`` (``0 <= i < n``), or resolve ``"auto"`` from the environment.
+    """Return a shard ``(i, n)`` (:func:`occluders.params.shard`), or resolve ``"auto"``.
 
     ``"auto"``: an initialised ``torch.distributed`` gives its rank and world size; else the
     ``RANK`` and ``WORLD_SIZE`` environment variables (set by torchrun) are read.
 
     Raises
     ------
+    TypeError
+        If ``shard`` is neither a pair of ints nor ``"auto"``.
     ValueError
-        For anything else, or ``"auto"`` with neither available.
+        Unless ``0 <= i < n``, or for ``"auto"`` with neither available.
     """
     if isinstance(shard, str):
         if shard != "auto":
-            raise ValueError(f"shard must be (i, n) with 0 <= i < n, or 'auto'; got {shard!r}")
+            raise TypeError(f"shard must be a pair (i, n) of ints, or 'auto'; got {shard!r}")
         return shard_from_environment()
-    if (
-        not isinstance(shard, Sequence)
-        or len(shard) != 2
-        or not all(isinstance(v, int | np.integer) and not isinstance(v, bool) for v in shard)
-    ):
-        raise ValueError(f"shard must be (i, n) with 0 <= i < n, or 'auto'; got {shard!r}")
-    i, n = int(shard[0]), int(shard[1])
-    if not 0 <= i < n:
-        raise ValueError(f"shard must be (i, n) with 0 <= i < n, or 'auto'; got {shard!r}")
-    return i, n
+    return params.shard(shard)
 
 
 def shard_from_environment() -> tuple[int, int]:

@@ -34,6 +34,7 @@ from ..bank import (
     TaskResult,
     available_cpus,
     build_bank,
+    check_shard,
     cut_segment,
     open_image,
     storable_names,
@@ -230,6 +231,7 @@ def extract_voc(
     workers: int | None = None,
     progress: bool = False,
     strict: bool = False,
+    shard: tuple[int, int] | None = None,
 ) -> BuildReport:
     """Extract VOC object segments into a bank at ``out`` (atomically).
 
@@ -248,12 +250,23 @@ def extract_voc(
     strict : bool
         Fail (:class:`~occluders.bank.BuildError`, no bank written) if any file is missing or
         corrupt; by default such files are skipped and listed in the report.
+    shard : (int, int), optional
+        Build only shard ``i`` of ``n`` (counted from 0): the annotation files at positions
+        ``i``, ``i + n``, ... in id order, into a shard bank that
+        :func:`~occluders.bank.merge_banks` joins with the others. Default: the whole devkit.
 
     Returns
     -------
     BuildReport
         Also written to ``out/report.json``.
+
+    Raises
+    ------
+    ValueError
+        If the devkit has no annotation files, or ``shard`` is not ``(i, n)`` with
+        ``0 <= i < n``.
     """
+    check_shard(shard)
     rules = rules or VocRules()
     devkit = open_devkit(root)
     source = _source_name(devkit)
@@ -273,4 +286,5 @@ def extract_voc(
         strict=strict,
         desc=f"extracting {source}",
         problems=[*getattr(devkit, "rejected", ()), *unnamed],
+        shard=shard,
     )
