@@ -432,14 +432,33 @@ class GaussianNoise(Fill):
     def pixels(  # noqa: D102
         self, image: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator
     ) -> np.ndarray:
+        return self._noise(image, math.prod(shape[:2]), rng).reshape(shape)
+
+    def paint(  # noqa: D102
+        self, image: np.ndarray, region: Region, rng: np.random.Generator
+    ) -> np.ndarray:
+        # Noise only where the mask shows it (a third of the extent, typically): the pixels
+        # of the extent outside the mask are never shown, so they are left unset.
+        x0, y0, x1, y1 = region.extent
+        where = np.flatnonzero(region.mask[y0:y1, x0:x1])
+        out = np.empty((y1 - y0, x1 - x0, *image.shape[2:]), image.dtype)
+        out.reshape(len(out.reshape(-1)) // _channels(image), -1)[where] = self._noise(
+            image, len(where), rng
+        )
+        return out
+
+    def _noise(self, image: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Return (n, C) noise values of the image's dtype."""
         mean, std = self.statistics(image)
-        values = rng.standard_normal((*shape[:2], _channels(image)), dtype=np.float32)
-        values *= std.astype(np.float32)
+        # Channel-major: each channel's values are one contiguous row (numpy broadcasts a
+        # per-channel factor over a short last axis several times slower).
+        values = rng.standard_normal((_channels(image), n), dtype=np.float32)
+        values *= std.astype(np.float32)[:, None]
         integer = image.dtype.kind in "ui"
-        values += (mean + 0.5 if integer else mean).astype(np.float32)
+        values += (mean + 0.5 if integer else mean).astype(np.float32)[:, None]
         # Clipped to [0, max] after adding 1/2, truncating is rounding halves up, in the range.
         np.clip(values, 0.0, value_max(image.dtype), out=values)
-        return values.reshape(shape).astype(image.dtype, copy=False)
+        return values.T.astype(image.dtype)
 
     def __repr__(self) -> str:
         if self.spec == "gaussian":
