@@ -74,15 +74,19 @@ MISS_WARNING = 0.02
 
 
 class DegreeWarning(UserWarning):
-    """An occlusion's achieved degree is far from its target.
+    """An occlusion's achieved degree is far from its target, farther than the pixels force.
 
-    Issued by every kind (through the shared controller) when the achieved degree misses the
-    target by more than :data:`MISS_WARNING` (0.02) or the occluder's ``tolerance``, whichever
-    is larger. The message gives the achieved degree, the target and the box. Typical causes:
-    a box of a few pixels (its degree moves in steps of ``1 / area``), a kind of your own whose
-    shapes cannot cover the target at their ``max_scale``, or so many shapes that even their
-    smallest size over-covers the box. The result is still returned, with its true degree.
-    Silence it with ``warnings.filterwarnings("ignore", category=occluders.DegreeWarning)``.
+    Issued by every kind (through the shared controller) and by ``occlude_batch`` when the
+    achieved degree misses the target by more than :data:`MISS_WARNING` (0.02) or the
+    occluder's ``tolerance``, whichever is larger, **and** another count of the box's pixels
+    would have been closer (:func:`misses`). A box of a few pixels whose degree cannot come
+    closer (a 3x3 box moves in steps of 1/9, so 30% ends at 3/9) does not warn: its result is
+    the best there is. Typical causes: a kind of your own whose shapes cannot cover the target
+    at their ``max_scale``, or so many shapes that even their smallest size over-covers the
+    box. The message gives the achieved degree, the target and the box, and the warning points
+    at the line of your code that called the library. The result is still returned, with its
+    true degree. Silence it with
+    ``warnings.filterwarnings("ignore", category=occluders.DegreeWarning)``.
     """
 
 
@@ -95,24 +99,44 @@ def _caller_stacklevel() -> int:
     That is the user's call, through any kind, policy or adapter.
     """
     level = 2
-    frame: FrameType | None = sys._getframe(2)  # 1 is _warn_miss, 2 the controller
+    frame: FrameType | None = sys._getframe(2)  # 1 is warn_miss, 2 who calls it
     while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE):
         level, frame = level + 1, frame.f_back
     return level
 
 
+SILENCE = 'warnings.filterwarnings("ignore", category=occluders.DegreeWarning)'
+"""How to silence :class:`DegreeWarning`, as its messages say."""
+
+
+def misses(covered: int, area: int, degree: float, tolerance: float) -> bool:
+    """Tell whether an occlusion's result warns: see :class:`DegreeWarning`.
+
+    True when ``covered`` of the box's ``area`` pixels is more than ``max(MISS_WARNING,
+    tolerance)`` from ``degree`` and farther from it than the closest count of pixels,
+    ``floor(degree * area + 1/2)``.
+    """
+    if area <= 0 or abs(covered / area - degree) <= max(MISS_WARNING, tolerance):
+        return False
+    target = degree * area
+    return abs(covered - target) > abs(math.floor(target + 0.5) - target) + 1e-9
+
+
+def warn_miss(message: str) -> None:
+    """Issue a :class:`DegreeWarning` with ``message``, attributed to the user's call."""
+    warnings.warn(
+        DegreeWarning(f"{message}; silence with {SILENCE}"), stacklevel=_caller_stacklevel()
+    )
+
+
 def _warn_miss(covered: int, area: int, degree: float, box: Box) -> None:
     achieved = covered / area
-    if abs(round(degree * area) / area - degree) > MISS_WARNING:
-        why = f"no count of its pixels is closer (its degree moves in steps of 1/{area})"
-    else:
-        why = "the occluder's shapes could not be sized to cover that fraction of it"
-    warnings.warn(
-        DegreeWarning(
-            f"occlusion reached {achieved:.4f} instead of the target {degree:.4f} (a miss of "
-            f"{abs(achieved - degree):.4f}) in the box {box} of {area} pixels: {why}"
-        ),
-        stacklevel=_caller_stacklevel(),
+    best = math.floor(degree * area + 0.5)
+    warn_miss(
+        f"occlusion reached {achieved:.4f} instead of the target {degree:.4f} (a miss of "
+        f"{abs(achieved - degree):.4f}) in the box {box} of {area} pixels: the occluder's "
+        f"shapes could not be sized to cover that fraction of it ({best} of its pixels, "
+        f"{best / area:.4f}, would have been closest)"
     )
 
 
@@ -441,6 +465,6 @@ def solve(
             min(extent[0], box[0]), min(extent[1], box[1]),
             max(extent[2], box[2]), max(extent[3], box[3]),
         )  # fmt: skip
-    if abs(c / area - degree) > max(MISS_WARNING, tolerance):  # as the caller sees it
+    if misses(c, area, degree, tolerance):  # as the caller sees it
         _warn_miss(c, area, degree, box)
     return Solution(s, fine_s, c, extent, canvas.evaluations)

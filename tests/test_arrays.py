@@ -269,21 +269,42 @@ def test_degree_warning_is_a_user_warning():
 
 
 @pytest.mark.parametrize("kind", KINDS)
-def test_every_kind_warns_on_a_box_too_small_for_the_target(make, kind):
-    # 9 pixels: the nearest counts to 0.3 * 9 = 2.7 are 3 (0.333) and 2 (0.222)
+def test_a_box_too_small_for_the_target_gets_its_closest_count_without_a_warning(make, kind):
+    # 9 pixels: the nearest counts to 0.3 * 9 = 2.7 are 3 (0.333) and 2 (0.222). 3 is the best
+    # the pixels allow: no warning, though 0.333 is 0.033 from the target.
     image = np.zeros((12, 12, 3), np.uint8)
-    with pytest.warns(occ.DegreeWarning) as record:
-        res = make(kind)(image, (4, 4, 7, 7), degree=0.3, rng=0)
-    assert abs(res.degree - 0.3) > 0.02
-    message = str(record[0].message)
-    assert f"{res.degree:.4f}" in message and "0.3000" in message
-    assert record[0].filename == __file__  # points at the caller
+    for degree, best in ((0.3, 3), (0.05, 0), (0.55, 5), (0.95, 9)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", occ.DegreeWarning)
+            res = make(kind)(image, (4, 4, 7, 7), degree=degree, rng=0)
+        assert res.degree == best / 9
+    # One pixel: 0 or all of it.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", occ.DegreeWarning)
+        assert make(kind)(image, (4, 4, 5, 5), degree=0.3, rng=0).degree == 0.0
+        assert make(kind)(image, (4, 4, 5, 5), degree=0.7, rng=0).degree == 1.0
+
+
+def test_the_miss_rule():
+    from occluders.control import misses
+
+    assert not misses(3, 9, 0.3, 0.002)  # the closest count: the grid, not the controller
+    assert misses(2, 9, 0.3, 0.002)  # 2/9 is farther than 3/9 and more than 0.02 away
+    assert not misses(2, 9, 0.3, 0.1)  # within the tolerance the caller chose
+    assert not misses(31, 100, 0.3, 0.002)  # within 0.02
+    assert misses(35, 100, 0.3, 0.002)
+    assert not misses(0, 0, 0.3, 0.002)  # an empty box has no degree to miss
 
 
 def test_a_kind_that_cannot_cover_enough_warns_with_the_degree_it_reached():
     image = np.zeros((100, 100), np.uint8)
     with pytest.warns(occ.DegreeWarning, match=r"reached 0\.03\d+ .*target 0\.5000") as record:
         res = _Speck()(image, degree=0.5, rng=0)
+    message = str(record[0].message)
+    assert "5000 of its pixels, 0.5000, would have been closest" in message
+    assert 'silence with warnings.filterwarnings("ignore", category=occluders.DegreeWarning)' in (
+        message
+    )
     assert res.degree == pytest.approx(math.pi * 10.5**2 / 10_000, abs=0.002)  # OpenCV's disk
     assert record[0].filename == __file__
     # through a mixture and a policy, the warning still points at the caller

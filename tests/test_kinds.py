@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import random
 import warnings
 
@@ -61,9 +62,14 @@ def test_properties(case):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = KINDS[kind]()(image, bbox, degree=degree, rng=seed)
-    # A miss beyond 0.02 (the default tolerance is smaller) warns, and only a miss does.
+    # A miss beyond 0.02 (the default tolerance is smaller) warns, and only a miss the pixels
+    # did not force: a count farther from the target than the closest one.
     warned = [w for w in caught if issubclass(w.category, occ.DegreeWarning)]
-    assert len(warned) == (abs(res.degree - degree) > 0.02)
+    box = occ.clip_box(bbox, image.shape)
+    area = (box[2] - box[0]) * (box[3] - box[1])
+    closest = abs(math.floor(degree * area + 0.5) / area - degree) if area else 0.0
+    forced = abs(abs(res.degree - degree) - closest) <= 1e-9
+    assert len(warned) == (abs(res.degree - degree) > 0.02 and not forced)
 
     np.testing.assert_array_equal(image, before)  # input never mutated
     assert res.image.shape == image.shape and res.image.dtype == image.dtype

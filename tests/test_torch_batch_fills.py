@@ -187,3 +187,56 @@ def test_fills_in_a_mixture_follow_each_kind():
         else:
             mean = torch.floor(images[i, :, 6:70, 8:88].double().mean((1, 2)) + 0.5)
             assert (got.double() == mean).all()
+
+
+# -- DegreeWarning from the batched path --------------------------------------------------------
+
+
+def test_occlude_batch_warns_once_for_samples_that_miss_and_names_the_farthest(monkeypatch):
+    import dataclasses
+    import warnings
+
+    from occluders.torch import batch as batch_module
+
+    images = batch(torch.uint8, b=4)
+    real = batch_module.solve
+
+    def loses_two(*args, **kwargs):  # samples 1 and 3 end with nothing drawn
+        s = real(*args, **kwargs)
+        masks, counts = s.masks.clone(), s.counts.clone()
+        masks[[1, 3]] = False
+        counts[[1, 3]] = 0.0
+        return dataclasses.replace(s, masks=masks, counts=counts)
+
+    monkeypatch.setattr(batch_module, "solve", loses_two)
+    with pytest.warns(occ.DegreeWarning) as record:
+        occlude_batch(images, BOXES, degree=0.4, kind="circles")
+    assert len(record) == 1
+    message = str(record[0].message)
+    assert "occlude_batch: 2 of 4 samples missed their target degree" in message
+    assert "reached 0.0000 instead of 0.4000" in message
+    assert "silence with" in message
+    assert record[0].filename == __file__  # the user's call, not the library's
+    monkeypatch.setattr(batch_module, "solve", real)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", occ.DegreeWarning)
+        occlude_batch(images, BOXES, degree=0.4, kind="circles")
+
+
+def test_tiny_boxes_in_a_batch_end_at_their_closest_count_without_a_warning():
+    import warnings
+
+    images = torch.zeros((40, 3, 16, 16), dtype=torch.uint8)
+    g = torch.Generator().manual_seed(0)
+    for side in (1, 2, 3, 5):
+        boxes = torch.tensor([[2, 2, 2 + side, 2 + side]] * 40)
+        for kind in ("circles", "rectangle", "rectangles", "bars", "mixture"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", occ.DegreeWarning)
+                res = occlude_batch(images, boxes, degree=(0.0, 0.9), kind=kind, generator=g)
+            area = side * side
+            target = res.targets.double() * area
+            covered = res.degrees.double() * area
+            closest = (torch.floor(target + 0.5) - target).abs()
+            miss = (covered - target).abs() / area
+            assert ((miss <= 0.02 + 1e-6) | ((covered - target).abs() <= closest + 1e-6)).all()

@@ -432,7 +432,7 @@ def test_pickles_and_repr():
     ("kwargs", "sample", "error", "match"),
     [
         ({}, {"boxes": (BOX, (0, float("nan"), 20, 20))}, ValueError, r"boxes\[1\].*not finite"),
-        ({}, {"image": torch.zeros(0, 3, H, W, dtype=torch.uint8)}, ValueError, "no zero dim"),
+        ({}, {"image": torch.zeros(2, 0, H, W, dtype=torch.uint8)}, ValueError, "C, H and W of at"),
         (
             {"visibility": "vis", "occluded_value": -1},
             {"vis": torch.full((len(GRID),), 2, dtype=torch.uint8)},

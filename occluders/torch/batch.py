@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..control import MISS_WARNING, warn_miss
 from ..objects import Objects
 from ..occluder import Occluder
 from ..policy import Mixture, from_kind_names
@@ -77,9 +78,10 @@ class BatchOcclusion:
 def _check_images(images: object) -> torch.Tensor:
     if not isinstance(images, torch.Tensor):
         raise TypeError(f"images must be a torch.Tensor (B, C, H, W); got {type(images).__name__}")
-    if images.ndim != 4 or 0 in images.shape:
+    if images.ndim != 4 or 0 in images.shape[1:]:
         raise ValueError(
-            f"images must have shape (B, C, H, W) with no zero dimension; got {tuple(images.shape)}"
+            "images must have shape (B, C, H, W) with C, H and W at least 1 (B may be 0); got "
+            f"{tuple(images.shape)}"
         )
     if images.dtype not in IMAGE_DTYPES:
         raise TypeError(
@@ -287,6 +289,38 @@ def _leaves(kind: Occluder | Mixture) -> list[tuple[Occluder, float]]:
     ]
 
 
+def _warn_misses(
+    covered: torch.Tensor,
+    area: torch.Tensor,
+    targets: torch.Tensor,
+    tolerance: float | torch.Tensor,
+    boxes: torch.Tensor,
+) -> None:
+    """Issue one :class:`~occluders.DegreeWarning` for the samples that miss.
+
+    A sample misses as :func:`occluders.control.misses` says; one warning per call names how
+    many did and the farthest.
+    """
+    area = area.to(torch.float64)
+    target = targets.to(torch.float64) * area
+    miss = (covered / area.clamp(min=1.0) - targets.to(torch.float64)).abs()
+    allowed = torch.as_tensor(tolerance, dtype=torch.float64, device=area.device)
+    allowed = allowed.clamp(min=MISS_WARNING)
+    best = torch.floor(target + 0.5)
+    bad = (area > 0) & (miss > allowed) & ((covered - target).abs() > (best - target).abs() + 1e-9)
+    count = int(bad.sum())
+    if not count:
+        return
+    i = int(torch.where(bad, miss, -1.0).argmax())
+    a, t = int(area[i]), float(targets[i])
+    box = tuple(int(v) for v in boxes[i].tolist())
+    warn_miss(
+        f"occlude_batch: {count} of {len(bad)} samples missed their target degree; the farthest, "
+        f"sample {i}, reached {float(covered[i]) / a:.4f} instead of {t:.4f} in the box {box} "
+        f"of {a} pixels ({int(best[i])} of its pixels would have been closest)"
+    )
+
+
 def _shape_labels(layout: BatchLayout, solution: BatchSolution, h: int, w: int) -> torch.Tensor:
     """(B, H, W) int64 index of the topmost shape over each pixel (0 where none is).
 
@@ -487,8 +521,10 @@ def _occlude_batch(
 ) -> BatchOcclusion:
     """:func:`occlude_batch` with autocast off."""
     out = _check_out(out, images)
-    clipped = clip_boxes(boxes, images)
     b, _, h, w = images.shape
+    if b == 0 and not isinstance(boxes, torch.Tensor) and len(boxes) == 0:
+        boxes = torch.zeros((0, 4))  # an empty list of boxes has no shape to read
+    clipped = clip_boxes(boxes, images)
     device = images.device
     generator = _check_generator(generator, device)
     if generator is None:  # each torch.distributed rank draws its own stream
@@ -496,6 +532,16 @@ def _occlude_batch(
     occluder = _as_kind(kind)
     _check_supported(occluder)
     targets = _targets(degree, b, device, generator)
+    if b == 0:  # an empty batch passes through, as torchvision's transforms let it
+        result = like_input(images.clone(), images) if out is None else out.copy_(images)
+        return BatchOcclusion(
+            images=result,
+            masks=torch.zeros((0, h, w), dtype=torch.bool, device=device),
+            degrees=torch.zeros(0, dtype=torch.float32, device=device),
+            boxes=clipped.to(torch.int64),
+            targets=targets.float(),
+            kinds=(),
+        )
     area = (clipped[:, 2] - clipped[:, 0]) * (clipped[:, 3] - clipped[:, 1])
 
     leaves = _leaves(occluder)
@@ -552,6 +598,7 @@ def _occlude_batch(
         _composite(images, masks, _gather_fills(fills, images), result)
         for index, painted in pasted:
             _signed(result)[index] = _signed(painted)
+    _warn_misses(covered, area, targets, tolerance, clipped)
     degrees = (covered / area).float()
     names = [leaf.name for leaf, _ in leaves]
     kinds = tuple(names[i] for i in picks.tolist())

@@ -277,6 +277,10 @@ class Occlude(v2.Transform):
             if isinstance(x, torch.Tensor) and _is_image(x):
                 check_no_grad(x)
             check_canvas(x, size)
+        # An empty batch of images or videos, (0, C, H, W), passes through unchanged.
+        empty = any(
+            isinstance(x, torch.Tensor) and _is_image(x) and 0 in x.shape[:-3] for x in flat_inputs
+        )
         bboxes = next((x for x in flat_inputs if isinstance(x, tv_tensors.BoundingBoxes)), None)
         boxes = [None] if bboxes is None or len(bboxes) == 0 else _pixel_boxes(bboxes)
         clipped = [_clip(b, size, i) for i, b in enumerate(boxes)]
@@ -289,7 +293,7 @@ class Occlude(v2.Transform):
             rng = rank_rng(seed, distributed_rank(self._sender_rank))
         else:
             rng = np.random.default_rng(seed)
-        if rng.random() < self.p:  # as RandomOcclusion draws p: from the same stream
+        if rng.random() < self.p and not empty:  # as RandomOcclusion draws p: from one stream
             for i in choose_people(len(boxes), self.people, rng):
                 target = self._policy.draw_degree(rng)
                 step_seed = int(rng.integers(0, SEED_HIGH))
@@ -562,8 +566,11 @@ def _check_value_of(value: float, dtype: torch.dtype, name: str, where: str) -> 
 
 
 def _check_nonempty(x: torch.Tensor) -> None:
-    if 0 in x.shape:
-        raise ValueError(f"image tensors must have no zero dimension; got {tuple(x.shape)}")
+    if 0 in x.shape[-3:]:
+        raise ValueError(
+            f"image tensors must have C, H and W of at least 1; got {tuple(x.shape)} (an empty "
+            "batch, (0, C, H, W), passes through)"
+        )
 
 
 def _first_frame(x: Any) -> np.ndarray:
