@@ -23,6 +23,7 @@ nav:
       - The synthetic study: synthetic_study.md
       - Reproducing the paper: pose3d.md
       - Benchmarks: benchmarks.md
+      - Architecture: architecture.md
   - API reference:
       - Conventions: api/index.md
       - occluders: api/occluders.md

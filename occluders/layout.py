@@ -262,6 +262,12 @@ class Bar(Shape):
         self._normal = (-0.5 * dy * _ONE, 0.5 * dx * _ONE)
         self.area = inside_length * thickness
 
+    @property
+    def centre_line(self) -> tuple[float, float, float, float]:
+        """The ends ``(x0, y0, x1, y1)`` of the bar's centre line, in OpenCV's pixel coordinates."""
+        ax, ay, bx, by = self._ends
+        return (ax / _ONE, ay / _ONE, bx / _ONE, by / _ONE)
+
     def _corners(self, scale: float) -> tuple[float, ...]:
         """Fixed-point corners ``(x, y) * 4`` in drawing order."""
         k = self.thickness * scale

@@ -39,13 +39,27 @@ try:
 except ImportError:  # installed without a C compiler: the same kernels in numpy, slower
     from . import _segment_kernels_numpy as _kernels
 
+NUMPY_SLOWDOWN = 25
+"""How many times slower ``Objects`` runs on the numpy kernels (docs/benchmarks.md measures it)."""
+
+_warned_numpy = False
+
+
+def _warn_numpy_kernels() -> None:
+    """Warn, once per process, that ``Objects`` runs on the numpy kernels (no C compiler)."""
+    global _warned_numpy
+    if _warned_numpy or _kernels.__name__ != "occluders._segment_kernels_numpy":
+        return
+    _warned_numpy = True
     warnings.warn(
         "occluders was installed without its compiled kernels (occluders/_segment_kernels.c; "
-        "no C compiler?), so occ.Objects uses their numpy version: the same results, about 20 "
-        "times slower. Install a C compiler and the Python headers, then reinstall.",
+        f"no C compiler?), so occ.Objects uses their numpy version: the same results, about "
+        f"{NUMPY_SLOWDOWN} times slower. Install a C compiler and the Python headers, then "
+        "reinstall.",
         RuntimeWarning,
-        stacklevel=2,
+        stacklevel=3,
     )
+
 
 _MIN_MAGNIFICATION = 0.5  # bilinear warps shrink by at most 2x; below, a reduced level is used
 
@@ -519,6 +533,7 @@ class Objects(Occluder):
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(tolerance=tolerance)
+        _warn_numpy_kernels()  # where it is used, not at `import occluders`
         self.count = params.count_range(count, "count", maximum=self.MAX_COUNT)
         self.size = params.positive_range(size, "size")
         if not isinstance(flip, bool):

@@ -76,11 +76,23 @@ class Circles(Occluder):
         self.count = params.count_range(count, "count", maximum=self.MAX_COUNT)
         self.size = params.positive_range(size, "size")
 
-    def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
+    DRAWS: ClassVar[tuple[str, ...]] = ("x", "y", "size")
+    """The uniform numbers each circle draws, in [0, 1): centre across and down the box, radius."""
+
+    def draws(self, rng: np.random.Generator) -> np.ndarray:
+        """Draw the random numbers of one layout: ``(n, 3)`` uniforms (see :attr:`DRAWS`)."""
         n = _draw_count(rng, self.count)
+        return rng.random((n, 3))
+
+    def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
+        return self.layout_of(box, self.draws(rng))
+
+    def layout_of(self, box: Box, draws: np.ndarray) -> Layout:
+        """Build the layout of :meth:`draws`' numbers for ``box`` (no randomness)."""
+        n = len(draws)
         bw, bh, diag = _box_geometry(box)
         lo, hi = self.size
-        u = rng.random((n, 3)).tolist()
+        u = draws.tolist()
         unit = math.sqrt(bw * bh) / hi  # largest relative radius -> radius sqrt(bw * bh)
         radii = [unit * (lo + (hi - lo) * c) for _, _, c in u]
         fine = max(range(n), key=radii.__getitem__)  # the largest can correct the most
@@ -95,9 +107,13 @@ class Circles(Occluder):
         return {"count": self.count, "size": self.size, **super()._params()}
 
 
-def _draw_aspects(rng: np.random.Generator, aspect: tuple[float, float], n: int) -> list[float]:
-    # Zhong et al. draw the ratio uniformly from [r1, 1/r1].
-    return rng.uniform(aspect[0], aspect[1], n).tolist()
+def _aspect(aspect: tuple[float, float], u: float) -> float:
+    """Return the ratio ``height / width`` of a uniform number ``u`` in [0, 1).
+
+    Zhong et al. draw it uniformly from ``[r1, 1/r1]``; computed as ``rng.uniform(lo, hi)``
+    computes it, so the numbers are those of earlier versions.
+    """
+    return aspect[0] + (aspect[1] - aspect[0]) * u
 
 
 @register
@@ -129,9 +145,21 @@ class Rectangle(Occluder):
         super().__init__(fill=fill, tolerance=tolerance)
         self.aspect = params.positive_range(aspect, "aspect")
 
+    DRAWS: ClassVar[tuple[str, ...]] = ("aspect", "x", "y")
+    """The uniform numbers the rectangle draws, in [0, 1): aspect ratio, position in the box."""
+
+    def draws(self, rng: np.random.Generator) -> np.ndarray:
+        """Draw the random numbers of one layout: ``(1, 3)`` uniforms (see :attr:`DRAWS`)."""
+        aspect = rng.random(1)  # as rng.uniform(lo, hi) draws it
+        return np.concatenate([aspect, rng.random(2)])[None]
+
     def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
-        (q,) = _draw_aspects(rng, self.aspect, 1)
-        u, v = rng.random(2).tolist()
+        return self.layout_of(box, self.draws(rng))
+
+    def layout_of(self, box: Box, draws: np.ndarray) -> Layout:
+        """Build the layout of :meth:`draws`' numbers for ``box`` (no randomness)."""
+        a, u, v = draws[0].tolist()
+        q = _aspect(self.aspect, a)
         bw, bh, _ = _box_geometry(box)
         rect = Rect(box, u, v, 1.0 / math.sqrt(q), math.sqrt(q), exact=True)  # area 1 at s=1
         return Layout((rect,), exponent=2.0, max_scale=math.sqrt(bw * bh) + 1.0, fine=0)
@@ -177,10 +205,23 @@ class Rectangles(Occluder):
         self.size = params.positive_range(size, "size")
         self.aspect = params.positive_range(aspect, "aspect")
 
-    def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
+    DRAWS: ClassVar[tuple[str, ...]] = ("aspect", "x", "y", "size")
+    """The uniform numbers each rectangle draws, in [0, 1): aspect ratio, position, size."""
+
+    def draws(self, rng: np.random.Generator) -> np.ndarray:
+        """Draw the random numbers of one layout: ``(n, 4)`` uniforms (see :attr:`DRAWS`)."""
         n = _draw_count(rng, self.count)
-        aspects = _draw_aspects(rng, self.aspect, n)
-        u = rng.random((n, 3)).tolist()
+        aspects = rng.random(n)  # as rng.uniform(lo, hi, n) draws them
+        return np.concatenate([aspects[:, None], rng.random((n, 3))], axis=1)
+
+    def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
+        return self.layout_of(box, self.draws(rng))
+
+    def layout_of(self, box: Box, draws: np.ndarray) -> Layout:
+        """Build the layout of :meth:`draws`' numbers for ``box`` (no randomness)."""
+        n = len(draws)
+        aspects = [_aspect(self.aspect, a) for a in draws[:, 0].tolist()]
+        u = draws[:, 1:].tolist()
         bw, bh, _ = _box_geometry(box)
         lo, hi = self.size
         sizes = [(lo + (hi - lo) * c) / hi for _, _, c in u]  # largest relative size 1
@@ -240,11 +281,23 @@ class Bars(Occluder):
         self.count = params.count_range(count, "count", maximum=self.MAX_COUNT)
         self.thickness = params.positive_range(thickness, "thickness")
 
-    def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
+    DRAWS: ClassVar[tuple[str, ...]] = ("x", "y", "angle", "thickness")
+    """The uniform numbers each bar draws, in [0, 1): centre, angle (times pi), thickness."""
+
+    def draws(self, rng: np.random.Generator) -> np.ndarray:
+        """Draw the random numbers of one layout: ``(n, 4)`` uniforms (see :attr:`DRAWS`)."""
         n = _draw_count(rng, self.count)
+        return rng.random((n, 4))
+
+    def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
+        return self.layout_of(box, self.draws(rng))
+
+    def layout_of(self, box: Box, draws: np.ndarray) -> Layout:
+        """Build the layout of :meth:`draws`' numbers for ``box`` (no randomness)."""
+        n = len(draws)
         bw, bh, diag = _box_geometry(box)
         lo, hi = self.thickness
-        u = rng.random((n, 4)).tolist()
+        u = draws.tolist()
         shapes, obliqueness, thickest = [], [], 0.0
         for a, b, c, t in u:
             cx, cy = box[0] + a * bw, box[1] + b * bh

@@ -14,6 +14,7 @@ from PIL import Image
 sys.path.insert(0, str(Path(__file__).parent))
 
 import vocgen
+from bankgen import write_bank
 
 import occluders as occ
 from occluders.bank import SegmentBank, split_bank
@@ -323,3 +324,33 @@ def test_preview_with_bank(bank_path, tmp_path, capsys):
     assert "3 kind(s) x 2 degree(s)" in capsys.readouterr().out
     grid = np.asarray(Image.open(out))
     assert grid.ndim == 3 and grid.shape[2] == 3 and grid.shape[0] > 3 * 96
+
+
+def test_without_compiled_kernels_objects_warns_when_used_not_at_import(tmp_path):
+    # A fresh interpreter in which the compiled kernels cannot be imported (as after an install
+    # without a C compiler).
+    import subprocess
+    import sys
+    import textwrap
+
+    bank = tmp_path / "bank"
+    write_bank(bank)
+    code = textwrap.dedent(f"""
+        import sys, warnings
+        sys.modules["occluders._segment_kernels"] = None  # import of it raises ImportError
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            import occluders as occ
+        assert not caught, [str(w.message) for w in caught]
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            occ.Objects({str(bank)!r})
+            occ.Objects({str(bank)!r})  # once per process
+        messages = [str(w.message) for w in caught]
+        slower = "about {occ.objects.NUMPY_SLOWDOWN} times slower"
+        assert len(messages) == 1 and slower in messages[0], messages
+        assert caught[0].filename == "<string>"  # the user's line
+        print("ok")
+    """)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr

@@ -249,15 +249,20 @@ def test_pixels_under_hundreds_of_shapes_are_drawn_once(n):
     assert torch.equal(stacked.cover(scale, 20, 20), expected)
 
 
+def _areas(boxes):
+    return (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+
+
 def test_a_rectangle_level_one_apart_is_one_row_or_column_of_one_rectangle():
     # count_and_level: the level is the sum of the sides, never falls as the scale grows, and
     # two scales one level apart differ by one row or one column of one rectangle.
     layout = _layout(KINDS["rectangles"], b=24, seed=3)
     scales = torch.linspace(0.0, 1.0, 400)
+    side = torch.sqrt(_areas(layout.boxes)).float()  # relative sizes: the box's side is scale 1
     previous_level, previous_masks = None, None
     pairs = 0
     for s in scales:
-        scale = torch.full((24,), float(s))
+        scale = float(s) * side
         count, level = layout.count_and_level(scale)
         x0, y0, x1, y1 = layout.rects(scale)
         assert torch.equal(level, ((x1 - x0) + (y1 - y0)).sum(1))

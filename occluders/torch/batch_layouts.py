@@ -70,7 +70,29 @@ class BatchLayout:
 
     @classmethod
     def draw(cls, kind: Any, boxes: torch.Tensor, generator: torch.Generator | None) -> BatchLayout:
-        """Draw one layout of ``kind`` per box (each subclass for its own kind)."""
+        """Draw one layout of ``kind`` per box: :meth:`draws`, then :meth:`build`."""
+        valid, u = cls.draws(kind, boxes.shape[0], generator, boxes.device)
+        return cls.build(kind, boxes, valid, u)
+
+    @classmethod
+    def draws(
+        cls, kind: Any, b: int, generator: torch.Generator | None, device: torch.device
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Draw the random numbers of ``b`` layouts: ``valid`` (B, N) and uniforms (B, N, K).
+
+        The uniforms of a sample's real shapes are those the numpy kind's ``draws`` returns
+        (its ``DRAWS`` names them), from torch's generator instead of numpy's.
+        """
+        n = _draw_counts(kind.count, b, generator, device)
+        top = kind.count[1]
+        valid = torch.arange(top, device=device)[None, :] < n[:, None]
+        return valid, _uniform((b, top, len(kind.DRAWS)), generator, device)
+
+    @classmethod
+    def build(
+        cls, kind: Any, boxes: torch.Tensor, valid: torch.Tensor, u: torch.Tensor
+    ) -> BatchLayout:
+        """Build the layouts of the numbers :meth:`draws` drew (each subclass for its kind)."""
         raise NotImplementedError
 
     @property
@@ -200,15 +222,10 @@ class CircleLayout(BatchLayout):
     radius: torch.Tensor = None  # type: ignore[assignment]
 
     @classmethod
-    def draw(
-        cls, kind: Circles, boxes: torch.Tensor, generator: torch.Generator | None
+    def build(
+        cls, kind: Circles, boxes: torch.Tensor, valid: torch.Tensor, u: torch.Tensor
     ) -> CircleLayout:
-        """Draw one layout of ``kind`` per box, with the numpy kind's distributions."""
-        b, device = boxes.shape[0], boxes.device
-        n = _draw_counts(kind.count, b, generator, device)
-        top = kind.count[1]
-        valid = torch.arange(top, device=device)[None, :] < n[:, None]
-        u = _uniform((b, top, 3), generator, device)
+        """Build the layouts of ``u``, as :meth:`occluders.Circles.layout_of` does."""
         bx0, by0, bw, bh = _box_sizes(boxes)
         lo, hi = kind.size
         unit = torch.sqrt(bw * bh) / hi  # the largest relative radius -> sqrt(box area)
@@ -304,30 +321,38 @@ class RectLayout(BatchLayout):
     exact: bool = False
 
     @classmethod
-    def draw(
-        cls, kind: Rectangles | Rectangle, boxes: torch.Tensor, generator: torch.Generator | None
-    ) -> RectLayout:
-        """Draw one layout of ``kind`` per box, with the numpy kind's distributions."""
+    def draws(
+        cls, kind: Rectangles | Rectangle, b: int, generator: torch.Generator | None,
+        device: torch.device,
+    ) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+        """Draw the numbers of ``b`` layouts: one rectangle for ``Rectangle``, as numpy does."""
+        if isinstance(kind, Rectangle):
+            valid = torch.ones((b, 1), dtype=torch.bool, device=device)
+            return valid, _uniform((b, 1, len(kind.DRAWS)), generator, device)
+        return super().draws(kind, b, generator, device)
+
+    @classmethod
+    def build(
+        cls, kind: Rectangles | Rectangle, boxes: torch.Tensor, valid: torch.Tensor,
+        u: torch.Tensor,
+    ) -> RectLayout:  # fmt: skip
+        """Build the layouts of ``u``, as the numpy kinds' ``layout_of`` does.
+
+        Sizes are relative, as there: the largest rectangle has area 1 at scale 1.
+        """
         b, device = boxes.shape[0], boxes.device
         single = isinstance(kind, Rectangle)
-        if isinstance(kind, Rectangle):
-            n, top = torch.ones(b, dtype=torch.int64, device=device), 1
-        else:
-            n, top = _draw_counts(kind.count, b, generator, device), kind.count[1]
-        valid = torch.arange(top, device=device)[None, :] < n[:, None]
         # Zhong et al. draw the ratio height / width uniformly from the aspect range.
         a_lo, a_hi = kind.aspect
-        ratio = a_lo + (a_hi - a_lo) * _uniform((b, top), generator, device)
-        u = _uniform((b, top, 3), generator, device)
+        ratio = a_lo + (a_hi - a_lo) * u[..., 0]
         _, _, bw, bh = _box_sizes(boxes)
-        unit2 = (bw * bh)[:, None]  # relative size 1 -> the box's area at scale 1
         if isinstance(kind, Rectangle):
             size = torch.ones((b, 1), dtype=torch.float64, device=device)
         else:
             lo, hi = kind.size
-            size = (lo + (hi - lo) * u[..., 2]) / hi  # the largest relative size is 1
+            size = (lo + (hi - lo) * u[..., 3]) / hi  # the largest relative size is 1
         size = torch.where(valid, size, 0.0)
-        area = unit2 * size * size
+        area = size * size
         return cls(
             boxes=boxes,
             valid=valid,
@@ -335,8 +360,8 @@ class RectLayout(BatchLayout):
             nominal=area.sum(1),
             # The largest rectangle alone covers the box once its area reaches the box's.
             max_scale=(torch.sqrt(bw * bh) + 1.0) / torch.sqrt(area.amax(1)),
-            u=u[..., 0],
-            v=u[..., 1],
+            u=u[..., 1],
+            v=u[..., 2],
             area=area,
             ratio=ratio,
             frame=torch.stack(_box_sizes(boxes), 1)[:, :, None],
@@ -490,13 +515,13 @@ class BarLayout(BatchLayout):
     thickness: torch.Tensor = None  # type: ignore[assignment]
 
     @classmethod
-    def draw(cls, kind: Bars, boxes: torch.Tensor, generator: torch.Generator | None) -> BarLayout:
-        """Draw one layout of ``kind`` per box, with the numpy kind's distributions."""
-        b, device = boxes.shape[0], boxes.device
-        n = _draw_counts(kind.count, b, generator, device)
-        top = kind.count[1]
-        valid = torch.arange(top, device=device)[None, :] < n[:, None]
-        u = _uniform((b, top, 4), generator, device)
+    def build(
+        cls, kind: Bars, boxes: torch.Tensor, valid: torch.Tensor, u: torch.Tensor
+    ) -> BarLayout:
+        """Build the layouts of ``u``, as :meth:`occluders.Bars.layout_of` does.
+
+        Thicknesses are relative, as there: the thickest bar is 1 pixel thick at scale 1.
+        """
         bx0, by0, bw, bh = (t[:, None] for t in _box_sizes(boxes))
         cx, cy = bx0 + u[..., 0] * bw, by0 + u[..., 1] * bh
         angle = math.pi * u[..., 2]
@@ -511,7 +536,7 @@ class BarLayout(BatchLayout):
         ).amax(0)
         lo, hi = kind.thickness
         diag = torch.hypot(bw, bh)[:, 0]
-        thickness = diag[:, None] * (lo + (hi - lo) * u[..., 3]) / hi  # thickest: diag at s=1
+        thickness = (lo + (hi - lo) * u[..., 3]) / hi  # the thickest is 1
         thickness = torch.where(valid, thickness, 0.0)
         inside = _segment_in_box(cx, cy, dx, dy, half, boxes)
         return cls(

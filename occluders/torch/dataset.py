@@ -150,10 +150,14 @@ class DictItems:
         pixels first, if any. Default ``"keypoints"``.
     bbox_format : str
         ``"xyxy"`` (x0, y0, x1, y1; x1, y1 exclusive) or ``"xywh"`` (COCO). Default ``"xyxy"``.
-    mask_key, degree_key, flags_key : str
-        Keys written into the returned dict: the mask (default ``"occlusion_mask"``), the
-        achieved degree (``"occlusion_degree"``) and the keypoint flags
-        (``"keypoints_occluded"``, only when the item has keypoints).
+    mask_key : str
+        Key of the occlusion mask written into the returned dict. Default ``"occlusion_mask"``.
+    degree_key : str
+        Key of the achieved degree written into the returned dict. Default
+        ``"occlusion_degree"``.
+    flags_key : str
+        Key of the keypoint flags written into the returned dict, only when the item has
+        keypoints. Default ``"keypoints_occluded"``.
     """
 
     image: str = "image"
