@@ -22,6 +22,24 @@ settings.register_profile(
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
+# The examples' tests and the kill loops have their own run (pyproject.toml's addopts):
+# `pytest -m "examples or kills"`.
+_EXAMPLES = ("test_pose3d_", "test_synthetic_pose")
+_KILLS = (
+    "test_bank_kills.py::",
+    "test_robustness_hostile.py::test_cli_killed_at_every_install_step",
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        name = item.nodeid.rpartition("/")[2]
+        if name.startswith(_EXAMPLES):
+            item.add_marker(pytest.mark.examples)
+        if name.startswith(_KILLS):
+            item.add_marker(pytest.mark.kills)
+
+
 @pytest.fixture
 def photo() -> np.ndarray:
     """A 256x256 RGB uint8 image whose pixels are never 0 (so black fill is visible)."""

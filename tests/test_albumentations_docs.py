@@ -9,29 +9,17 @@ os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
 os.environ.setdefault("ALBUMENTATIONS_OFFLINE", "1")
 os.environ.setdefault("ALBUMENTATIONS_NO_TELEMETRY", "1")
 
-import re
-import shlex
 from pathlib import Path
 
-from occluders.cli import main
+from docblocks import blocks, run_page
 
-DOC = Path(__file__).resolve().parent.parent / "docs" / "albumentations.md"
-BLOCK = re.compile(r"^```(\w+)\n(.*?)^```", re.M | re.S)
+DOC = Path("docs/albumentations.md")
 
 
 def test_every_code_block_runs(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    blocks = BLOCK.findall(DOC.read_text())
-    assert [lang for lang, _ in blocks].count("python") >= 5
-    namespace = {"__name__": "__main__"}
-    for lang, code in blocks:
-        if lang == "python":
-            exec(compile(code, str(DOC), "exec"), namespace)
-        elif lang == "bash":
-            for line in code.strip().splitlines():
-                argv = shlex.split(line)
-                assert argv[0] == "occluders", line
-                assert main(argv[1:]) == 0, line
-        else:
-            raise AssertionError(f"unexpected {lang} block in {DOC.name}")
+    found = blocks(DOC)
+    assert [lang for lang, _ in found].count("python") >= 5
+    assert {lang for lang, _ in found} <= {"python", "bash"}
+    run_page(DOC, bash=True)
     assert (tmp_path / "pose.yaml").exists() and (tmp_path / "pose_preview.png").exists()

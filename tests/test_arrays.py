@@ -173,6 +173,7 @@ def _bits(a: np.ndarray) -> np.ndarray:
 def test_nonfinite_pixels_outside_the_mask_are_kept(make, monkeypatch, kind, channels, dtype):
     if kind == "objects-numpy-kernels":  # as installed without a C compiler
         monkeypatch.setattr(objects_module, "_kernels", numpy_kernels)
+        monkeypatch.setattr(objects_module, "_warned_numpy", True)  # its warning is tested apart
         kind = "objects"
     shape = (64, 72) if channels is None else (64, 72, channels)
     image = _nonfinite(shape, dtype, seed=channels or 0)

@@ -6,26 +6,35 @@ import re
 from pathlib import Path
 
 import pytest
+from docblocks import blocks, run_page
 
 import occluders as occ
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS_WITH_CODE = ["README.md", "docs/concepts.md", "docs/robustness.md", "docs/sensitivity.md"]
-
-
-def python_blocks(path: Path) -> list[str]:
-    return re.findall(r"```python\n(.*?)```", path.read_text(), flags=re.S)
+DOCS_WITH_CODE = [
+    "README.md",
+    "docs/concepts.md",
+    "docs/objects.md",
+    "docs/robustness.md",
+    "docs/sensitivity.md",
+]
+"""Pages whose code needs nothing optional. The albumentations, torch, MMPose and Ultralytics
+pages run in those plug-ins' tests, with the same harness (tests/docblocks.py)."""
 
 
 @pytest.mark.parametrize("doc", DOCS_WITH_CODE)
 def test_code_blocks_run(doc, tmp_path, monkeypatch):
     """A page's python blocks run in order in one namespace, as a reader would run them."""
     monkeypatch.chdir(tmp_path)
-    blocks = python_blocks(ROOT / doc)
-    assert blocks, f"{doc} has no python blocks"
-    namespace = {"__name__": "__docs__"}
-    for block in blocks:
-        exec(compile(block, doc, "exec"), namespace)
+    run_page(doc, name="__docs__")
+
+
+def test_every_page_with_python_code_is_run_by_a_test():
+    run_by_plugins = {"docs/albumentations.md", "docs/torch.md", "docs/mmpose.md",
+                      "docs/ultralytics.md"}  # fmt: skip
+    pages = ["README.md", *(p.relative_to(ROOT).as_posix() for p in (ROOT / "docs").glob("*.md"))]
+    with_code = {p for p in pages if any(lang == "python" for lang, _ in blocks(p))}
+    assert with_code == set(DOCS_WITH_CODE) | run_by_plugins
 
 
 def test_api_reference_covers_every_public_name():

@@ -411,15 +411,9 @@ def test_no_keypoints_placeholder_after_topdown_affine(mm):
 
 
 def test_docs_python_blocks_run(mm):
-    import re
-    from pathlib import Path
+    from docblocks import run_page
 
-    page = Path(__file__).resolve().parents[1] / "docs" / "mmpose.md"
-    blocks = re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)
-    assert blocks
-    namespace = {"__name__": "__docs__"}
-    for block in blocks:
-        exec(compile(block, "docs/mmpose.md", "exec"), namespace)
+    run_page("docs/mmpose.md", name="__docs__")
 
 
 class _Occluded:

@@ -427,16 +427,12 @@ def test_importing_the_core_loads_neither_torch_nor_albumentations():
 
 
 def test_every_code_block_of_the_torch_page_runs(tmp_path, monkeypatch):
-    import re
-    from pathlib import Path
+    from docblocks import blocks, run_page
 
-    doc = Path(__file__).resolve().parent.parent / "docs" / "torch.md"
-    blocks = re.findall(r"^```(\w+)\n(.*?)^```", doc.read_text(), re.M | re.S)
-    assert [lang for lang, _ in blocks] == ["python"] * len(blocks) and len(blocks) >= 4
+    found = blocks("docs/torch.md")
+    assert [lang for lang, _ in found] == ["python"] * len(found) and len(found) >= 4
     monkeypatch.chdir(tmp_path)
-    namespace = {"__name__": "__main__"}
-    for _, code in blocks:
-        exec(compile(code, str(doc), "exec"), namespace)
+    namespace = run_page("docs/torch.md")
     # The namespace is a reference cycle (its functions point back to it). Freed by the cycle
     # collector, a persistent-worker loader shuts down in arbitrary order and its workers wait
     # out their 5 s status timeout; dropping the loaders first shuts them down at once.

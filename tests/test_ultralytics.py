@@ -458,15 +458,9 @@ def test_bad_labels_are_refused(ul):
 
 
 def test_docs_python_blocks_run(ul):
-    import re
-    from pathlib import Path
+    from docblocks import run_page
 
-    page = Path(__file__).resolve().parents[1] / "docs" / "ultralytics.md"
-    blocks = re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)
-    assert blocks
-    namespace = {"__name__": "__docs__"}
-    for block in blocks:
-        exec(compile(block, "docs/ultralytics.md", "exec"), namespace)
+    run_page("docs/ultralytics.md", name="__docs__")
 
 
 # -- in an Ultralytics dataset and trainer -----------------------------------------------------
