@@ -32,7 +32,6 @@ from __future__ import annotations
 import math
 import numbers
 import os
-import sys
 from collections.abc import Sequence
 from typing import Any
 
@@ -47,12 +46,12 @@ except ImportError as error:  # pragma: no cover - exercised only without mmcv
         "pip install mmengine mmcv-lite (MMPose itself: pip install mmpose)"
     ) from error
 
+from .adapters import ProcessRng, build_policy
 from .fill import Fill, FillSpec
 from .occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
 from .occlusion import keypoints_occluded as _keypoints_occluded
 from .params import check_fits
 from .people import PersonStep, check_people, choose_people, occlude_people
-from .policy import RandomOcclusion, _kind_names, build_occluder
 
 try:
     from mmpose.registry import TRANSFORMS as _MMPOSE_TRANSFORMS
@@ -244,19 +243,13 @@ class OccluderOcclude(BaseTransform):
         self._build()
         self.degree = self._policy.degree  # validated and normalised to (lo, hi)
         self.prob = check_fraction(prob, "prob")
-        self._rng: np.random.Generator | None = (
-            seed if isinstance(seed, np.random.Generator) else None
-        )
-        self._rng_pid = os.getpid()
+        self._rng = ProcessRng(self.seed)
 
     def _build(self) -> None:
-        params = {k: dict(v or {}) for k, v in (self.kind_params or {}).items()}
-        names = _kind_names(self.kind)
-        if "objects" in names or (names == ("mixture",) and self.bank is not None):
-            params.setdefault("objects", {}).setdefault("bgr", self.channel_order == "bgr")
-        occluder = build_occluder(self.kind, self.bank, self.fill, params or None)
         # Only the policy's degree distribution is used; prob is drawn in transform().
-        self._policy = RandomOcclusion(occluder, degree=self.degree, p=1.0)
+        self._policy = build_policy(
+            self.kind, self.bank, self.fill, self.kind_params, self.degree, self.channel_order
+        )
 
     @property
     def occluder(self) -> Any:
@@ -267,31 +260,11 @@ class OccluderOcclude(BaseTransform):
         # Rebuilt on unpickling: an objects bank reopens in the worker instead of being copied.
         state = self.__dict__.copy()
         state.pop("_policy", None)
-        if not isinstance(self.seed, np.random.Generator):
-            state["_rng"] = None  # each process derives its own generator
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._build()
-
-    # -- randomness --------------------------------------------------------------------------
-
-    def _generator(self) -> np.random.Generator:
-        """Return this process's generator, made on first use (and again after a fork)."""
-        if isinstance(self.seed, np.random.Generator):
-            return self.seed
-        pid = os.getpid()
-        if self._rng is None or self._rng_pid != pid:
-            worker, rank, torch_seed = _torch_context()
-            if self.seed is not None:
-                sequence = np.random.SeedSequence(self.seed, spawn_key=(rank, worker))
-            elif torch_seed is not None:
-                sequence = np.random.SeedSequence(torch_seed, spawn_key=(rank,))
-            else:
-                sequence = np.random.SeedSequence()
-            self._rng, self._rng_pid = np.random.default_rng(sequence), pid
-        return self._rng
 
     # -- the transform -----------------------------------------------------------------------
 
@@ -326,7 +299,7 @@ class OccluderOcclude(BaseTransform):
         cropped = self.box == "auto" and _after_topdown_affine(results)
         boxes = self._person_boxes(results, shape, cropped)
 
-        rng = self._generator()
+        rng = self._rng()
         steps: list[PersonStep] = []
         targets = np.zeros(len(boxes), np.float32)
         if rng.random() < self.prob:
@@ -468,28 +441,6 @@ class OccluderOcclude(BaseTransform):
 
 
 # -- helpers -----------------------------------------------------------------------------------
-
-
-def _torch_context() -> tuple[int, int, int | None]:
-    """Return (DataLoader worker id, distributed rank, torch's initial seed) where torch is loaded.
-
-    torch is never imported here: without it in ``sys.modules`` this is ``(0, rank, None)``.
-    The rank is ``torch.distributed``'s where a process group is initialised, else the ``RANK``
-    environment variable that launchers set (0 without it).
-    """
-    try:
-        rank = int(os.environ.get("RANK", "0"))
-    except ValueError:
-        rank = 0
-    torch = sys.modules.get("torch")
-    if torch is None:
-        return 0, rank, None
-    data = sys.modules.get("torch.utils.data")
-    info = None if data is None else data.get_worker_info()
-    dist = sys.modules.get("torch.distributed")
-    if dist is not None and dist.is_available() and dist.is_initialized():
-        rank = int(dist.get_rank())
-    return (0 if info is None else int(info.id)), max(rank, 0), int(torch.initial_seed())
 
 
 def _after_topdown_affine(results: dict) -> bool:
