@@ -59,3 +59,20 @@ def test_docs_link_to_existing_files():
             if "://" in target:
                 continue
             assert (doc.parent / target).exists(), f"{doc.name} links to missing {target}"
+
+
+def test_sphinx_roles_of_the_docstrings_become_cross_references():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("mkdocs_hooks", ROOT / "mkdocs_hooks.py")
+    hooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hooks)
+    html = (
+        "See :class:<code>~occluders.Occluder</code>, :func:<code>occluders.build_occluder()"
+        "</code> and :data:<code>MISS_WARNING</code>."
+    )
+    out = hooks.on_page_content(html, None, None, None)
+    assert ":class:" not in out and ":func:" not in out and ":data:" not in out
+    assert '<autoref identifier="occluders.Occluder" optional><code>Occluder</code>' in out
+    assert '<autoref identifier="occluders.build_occluder" optional>' in out
+    assert "<code>occluders.build_occluder()</code>" in out
