@@ -9,7 +9,7 @@ from .bank import SegmentBank
 from .control import DEFAULT_TOLERANCE, DegreeWarning
 from .layout import Bar, Disk, Layout, Rect, Shape
 from .objects import Objects, Segment
-from .occluder import Occluder, kind_names, make_occluder, register
+from .occluder import Occluder, Occluding, kind_names, make_occluder, register
 from .occlusion import Occlusion, clip_box, degree_of_occlusion, keypoints_occluded
 from .policy import Mixture, RandomOcclusion, build_occluder
 from .shapes import GEOMETRIC_KINDS, Bars, Circles, Rectangle, Rectangles
@@ -28,6 +28,7 @@ __all__ = [
     "Mixture",
     "Objects",
     "Occluder",
+    "Occluding",
     "Occlusion",
     "RandomOcclusion",
     "Rect",

@@ -62,39 +62,12 @@ def shape_indices(layout: Layout, solution: Solution, extent: Box, mask: np.ndar
     return np.maximum(labels.astype(np.int32) - 1, 0)
 
 
-class Occluder(ABC):
-    """Base class of the occluder kinds.
+class Occluding(ABC):
+    """What can be called to occlude an image: the kinds (:class:`Occluder`) and mixtures.
 
-    A kind implements :meth:`layout`, which draws all of an occlusion's randomness for one box.
-    Calling an occluder validates the input, clips the box, asks for a layout, lets the shared
-    controller (:func:`occluders.control.solve`) size it to the requested degree, paints the
-    fill under the mask, and measures the degree from the final mask.
-
-    Parameters
-    ----------
-    fill : str, number, sequence of numbers, dict or Fill
-        What to paint; see :mod:`occluders.fill`. Default ``"black"``.
-    tolerance : float
-        Stop sizing once the achieved degree is within this of the target (a fraction of the
-        box's pixels, in [0, 0.1]). 0 asks for the closest the controller can get.
+    Calling one validates the arguments, clips the box, returns an unchanged copy for degree 0
+    and hands the rest to :meth:`_occlude`: one entry point, whatever occludes.
     """
-
-    name: ClassVar[str] = "custom"
-    """Short name of the kind (``"circles"``, ...), reported in :attr:`Occlusion.kind`."""
-
-    def __init__(
-        self, *, fill: FillSpec | Fill = "black", tolerance: float = DEFAULT_TOLERANCE
-    ) -> None:
-        self.fill = fill
-        self._fill: Fill = parse_fill(fill)
-        self.tolerance = params.tolerance(tolerance)
-
-    @abstractmethod
-    def layout(self, rng: np.random.Generator, box: Box) -> Layout:
-        """Draw the random parts of one occlusion of ``box`` and return them as a layout.
-
-        All randomness of the occluder's shapes must come from ``rng``, and only here.
-        """
 
     def __call__(
         self,
@@ -128,6 +101,47 @@ class Occluder(ABC):
         if degree == 0.0:
             return empty_occlusion(image, box)
         return self._occlude(image, box, degree, rng)
+
+    @abstractmethod
+    def _occlude(
+        self, image: np.ndarray, box: Box, degree: float, rng: np.random.Generator
+    ) -> Occlusion:
+        """Occlude a validated image and clipped box; ``degree`` is in (0, 1]."""
+
+
+class Occluder(Occluding):
+    """Base class of the occluder kinds.
+
+    A kind implements :meth:`layout`, which draws all of an occlusion's randomness for one box.
+    Calling an occluder validates the input, clips the box, asks for a layout, lets the shared
+    controller (:func:`occluders.control.solve`) size it to the requested degree, paints the
+    fill under the mask, and measures the degree from the final mask.
+
+    Parameters
+    ----------
+    fill : str, number, sequence of numbers, dict or Fill
+        What to paint; see :mod:`occluders.fill`. Default ``"black"``.
+    tolerance : float
+        Stop sizing once the achieved degree is within this of the target (a fraction of the
+        box's pixels, in [0, 0.1]). 0 asks for the closest the controller can get.
+    """
+
+    name: ClassVar[str] = "custom"
+    """Short name of the kind (``"circles"``, ...), reported in :attr:`Occlusion.kind`."""
+
+    def __init__(
+        self, *, fill: FillSpec | Fill = "black", tolerance: float = DEFAULT_TOLERANCE
+    ) -> None:
+        self.fill = fill
+        self._fill: Fill = parse_fill(fill)
+        self.tolerance = params.tolerance(tolerance)
+
+    @abstractmethod
+    def layout(self, rng: np.random.Generator, box: Box) -> Layout:
+        """Draw the random parts of one occlusion of ``box`` and return them as a layout.
+
+        All randomness of the occluder's shapes must come from ``rng``, and only here.
+        """
 
     def _occlude(
         self, image: np.ndarray, box: Box, degree: float, rng: np.random.Generator

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from .occluder import Occluder, kind_names, make_occluder, prepare_call
+from .occluder import Occluder, Occluding, kind_names, make_occluder
 from .occlusion import (
     Box,
     Occlusion,
@@ -51,7 +51,7 @@ def _as_occluder(kind: Occluder | Mixture | str | Sequence[str], name: str) -> O
     )
 
 
-class Mixture:
+class Mixture(Occluding):
     """Picks one occluder kind per image, at random, and applies it.
 
     Called like any occluder: ``Mixture(kinds)(image, bbox, degree=0.3, rng=rng)``. The
@@ -107,23 +107,10 @@ class Mixture:
         i = bisect.bisect_right(self._cumulative, rng.random())
         return self.kinds[min(i, len(self.kinds) - 1)]
 
-    def __call__(
-        self,
-        image: np.ndarray,
-        bbox: Sequence[float] | np.ndarray | None = None,
-        *,
-        degree: float,
-        rng: np.random.Generator | int | None = None,
-    ) -> Occlusion:
-        """Occlude ``degree`` of ``bbox`` with one randomly picked kind; see :class:`Occluder`."""
-        image, box, degree, rng = prepare_call(image, bbox, degree, rng)
-        if degree == 0.0:
-            return empty_occlusion(image, box)
-        return self._occlude(image, box, degree, rng)
-
     def _occlude(
         self, image: np.ndarray, box: Box, degree: float, rng: np.random.Generator
     ) -> Occlusion:
+        """Occlude with one kind picked by the weights (see :meth:`Occluding.__call__`)."""
         return self.pick(rng)._occlude(image, box, degree, rng)
 
     def __repr__(self) -> str:
