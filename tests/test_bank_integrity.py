@@ -303,8 +303,12 @@ def test_a_bank_moved_aside_by_an_interrupted_rebuild_is_restored(tmp_path):
     host = __import__("occluders.atomic", fromlist=["_host"])._host()
     old = tmp_path / f".bank.old-{host}-{2**22 + 1}-abcd"
     os.rename(out, old)  # killed between the two renames of a fallback install
-    from occluders.bank import recover
+    from occluders.bank import BankError, recover
 
+    # Opening reads, never renames: it names the way back and leaves both paths as they are.
+    with pytest.raises(BankError, match=r"occluders\.bank\.recover\(path\)"):
+        SegmentBank(out)
+    assert old.is_dir() and not out.exists()
     assert any("restored" in line for line in recover(out))
     assert all(np.array_equal(SegmentBank(out)[i], a) for i, a in enumerate(arrays))
     assert not old.exists()

@@ -1,8 +1,9 @@
 """Builds and splits killed at every step: the bank is the old one or the new one, never a mix.
 
 Each run is a subprocess whose k-th step of the install (or the split) sends it SIGKILL; k goes
-up until a run finishes. After every kill the bank opens as one of the two builds, no leftover
-opens as a bank, and the next build or split removes the leftovers.
+up until a run finishes. After every kill, once ``recover`` has run (as every build runs it), the
+bank opens as one of the two builds; no leftover opens as a bank, and the next build or split
+removes the leftovers.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import pytest
 import vocgen
 from killsteps import INSTALL_STEPS, kill_at
 
-from occluders.bank import BankError, SegmentBank, leftovers, split_bank
+from occluders.bank import BankError, SegmentBank, leftovers, recover, split_bank
 from occluders.voc import VocRules, extract_voc
 
 # Besides the install: the bank's own flushes and removals.
@@ -31,7 +32,8 @@ def _check_state(out: Path, builds: set[str]) -> None:
         if item.path.is_dir():
             with pytest.raises(BankError):
                 SegmentBank(item.path)
-    bank = SegmentBank(out)  # puts back a bank an interrupted fallback install moved aside
+    recover(out)  # puts back a bank an interrupted fallback install moved aside
+    bank = SegmentBank(out)
     assert bank.meta["build"] in builds
     assert len(list(bank)) == len(bank)
 

@@ -91,11 +91,13 @@ class _BankData:
             try:
                 dfd = os.open(path, _OPEN_FLAGS | getattr(os, "O_DIRECTORY", 0))
             except FileNotFoundError:
-                from .writer import restore  # an interrupted rebuild may have moved it aside
-
-                if attempt < 2 and restore(path):
-                    continue
-                raise BankError(f"no segment bank at {str(path)!r}: not a directory") from None
+                # Opening reads, never renames: putting back a bank that an interrupted rebuild
+                # moved aside is recover()'s (and the next build's) work.
+                raise BankError(
+                    f"no segment bank at {str(path)!r}: not a directory (if a rebuild of it was "
+                    "interrupted, occluders.bank.recover(path) or the next build puts the "
+                    "previous bank back)"
+                ) from None
             except NotADirectoryError:
                 raise BankError(f"no segment bank at {str(path)!r}: not a directory") from None
             except OSError as e:

@@ -140,7 +140,8 @@ def restore(out: str | os.PathLike[str]) -> bool:
 
     Only the fallback install (where directories cannot be exchanged) moves a bank aside; a kill
     between its two renames leaves ``out`` missing and the complete previous bank in
-    ``.OUT.old-*``. Return whether a bank was put back. Opening a missing bank calls this.
+    ``.OUT.old-*``. Return whether a bank was put back. :func:`recover` and every build call
+    this; opening a bank does not (it never renames anything).
     """
     out = Path(out)
     for item in leftovers(out):
