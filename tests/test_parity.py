@@ -161,3 +161,38 @@ def test_a_thickness_drift_of_the_batched_bars_fails_the_check():
 def test_the_default_bars_check_passes_without_the_drift():
     assert_parity(occ.Bars(thickness=(0.2, 1.0)), boxes_for(0), 0)
     assert math.isfinite(float(both(occ.Bars(), boxes_for(1), 1)[1].max_scale.max()))
+
+
+def test_the_batched_miss_rule_is_the_per_image_rule(monkeypatch):
+    """occlude_batch warns for exactly the samples occluders.control.misses names."""
+    from occluders.control import misses
+    from occluders.torch import batch as batch_module
+
+    rng = np.random.default_rng(0)
+    area = rng.integers(1, 400, 500)
+    covered = np.minimum(rng.integers(0, 400, 500), area)
+    degree = rng.random(500)
+    tolerance = rng.choice([0.002, 0.03, 0.1], 500)
+    # Half of the cases near the closest count, where the rule is decided by a pixel.
+    near = rng.random(500) < 0.5
+    covered[near] = np.clip(np.floor(degree[near] * area[near] + 0.5)
+                            + rng.integers(-1, 2, near.sum()), 0, area[near])  # fmt: skip
+    expected = [misses(int(c), int(a), float(d), float(t))
+                for c, a, d, t in zip(covered, area, degree, tolerance, strict=True)]  # fmt: skip
+    named: list[int] = []
+
+    def record(message):
+        named.append(int(message.split(":")[1].split()[0]))  # "occlude_batch: K of B samples"
+
+    monkeypatch.setattr(batch_module, "warn_miss", record)
+    for i in range(500):  # one sample per call: the warning then names whether it missed
+        named.clear()
+        batch_module._warn_misses(
+            torch.tensor([float(covered[i])], dtype=torch.float64),
+            torch.tensor([float(area[i])], dtype=torch.float64),
+            torch.tensor([degree[i]], dtype=torch.float64),
+            torch.tensor([tolerance[i]], dtype=torch.float64),
+            torch.tensor([[0, 0, 1, int(area[i])]]),
+        )
+        assert (named == [1]) == expected[i], (covered[i], area[i], degree[i], tolerance[i])
+    assert 0 < sum(expected) < 500
