@@ -9,7 +9,6 @@ cases fail and what each error is.
 from __future__ import annotations
 
 import math
-import sys
 import warnings
 
 import numpy as np
@@ -434,18 +433,12 @@ def test_sample_bbox_and_the_old_box_name():
         rb.as_sample({"image": image, "box": (1, 1, 5, 5), "bbox": (1, 1, 5, 5)})
 
 
-def test_occluders_eval_is_a_deprecated_alias(monkeypatch):
-    for name in ("eval", "eval_plots"):  # imported before by other tests: import afresh
-        monkeypatch.delitem(sys.modules, f"occluders.{name}", raising=False)
-        monkeypatch.delattr(occ, name, raising=False)
-    with pytest.warns(DeprecationWarning, match="occluders.robustness"):
-        from occluders import eval as ev
-    assert ev.evaluate is rb.evaluate and ev.Sample is rb.Sample
-    with pytest.warns(DeprecationWarning, match="occluders.robustness.plots"):
-        import occluders.eval_plots as old_plots
-    from occluders.robustness import plots
+def test_the_names_deprecated_in_0_1_0_are_gone():
+    import importlib
 
-    assert old_plots.plot_degree_curves is plots.plot_degree_curves
+    for name in ("occluders.eval", "occluders.eval_cli", "occluders.eval_plots"):
+        with pytest.raises(ImportError):
+            importlib.import_module(name)
 
 
 def test_tables_of_the_older_six_columns_still_read(tmp_path):
