@@ -1,13 +1,16 @@
-"""What the framework plug-ins (MMPose, Ultralytics) share: their policy and their randomness.
+"""What the framework plug-ins (MMPose, Ultralytics) share: settings, policy and randomness.
 
-Both are transforms of a framework's data pipeline that build their occluder from kind names
-(:func:`build_policy`) and draw from one numpy generator per process (:class:`ProcessRng`):
+Both are transforms of a framework's data pipeline that check the same settings
+(:func:`check_settings`), build their occluder from kind names (:class:`PolicyOwner`,
+:func:`build_policy`) and draw from one numpy generator per process (:class:`ProcessRng`):
 DataLoader workers and distributed ranks each get their own stream, reproducibly, without the
 global random states.
 """
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
 import sys
 from collections.abc import Mapping, Sequence
@@ -16,6 +19,43 @@ from typing import Any
 import numpy as np
 
 from .policy import RandomOcclusion, _kind_names, build_occluder
+
+CHANNEL_ORDERS = ("bgr", "rgb")
+"""Values of the plug-ins' ``channel_order`` option."""
+
+
+def check_settings(
+    channel_order: object, occluded_value: object, kind_params: object, seed: object
+) -> tuple[float | None, int | np.random.Generator | None]:
+    """Check the settings every plug-in takes; return ``occluded_value`` and ``seed`` as stored.
+
+    Raises
+    ------
+    TypeError, ValueError
+        Naming the argument and what it allows.
+    """
+    if not isinstance(channel_order, str) or channel_order not in CHANNEL_ORDERS:
+        raise ValueError(
+            f"channel_order must be one of {', '.join(map(repr, CHANNEL_ORDERS))}; "
+            f"got {channel_order!r}"
+        )
+    if occluded_value is not None:
+        if isinstance(occluded_value, bool) or not isinstance(occluded_value, numbers.Real):
+            raise TypeError(f"occluded_value must be a number or None; got {occluded_value!r}")
+        if not math.isfinite(occluded_value):
+            raise ValueError(f"occluded_value must be finite; got {occluded_value!r}")
+        occluded_value = float(occluded_value)
+    if kind_params is not None and not isinstance(kind_params, dict):
+        raise TypeError(f"kind_params must be a dict or None; got {kind_params!r}")
+    if seed is not None and not isinstance(seed, np.random.Generator):
+        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+            raise TypeError(
+                f"seed must be a non-negative int, a numpy.random.Generator or None; got {seed!r}"
+            )
+        if seed < 0:
+            raise ValueError(f"seed must be a non-negative int; got {seed!r}")
+        seed = int(seed)
+    return occluded_value, seed
 
 
 def build_policy(
@@ -37,6 +77,42 @@ def build_policy(
         params.setdefault("objects", {}).setdefault("bgr", channel_order == "bgr")
     occluder = build_occluder(kind, bank, fill, params or None)
     return RandomOcclusion(occluder, degree=degree, p=1.0)
+
+
+class PolicyOwner:
+    """The occluder of a plug-in, built from its settings and rebuilt after unpickling.
+
+    Pickling drops the built policy (an objects bank reopens in the worker instead of being
+    copied). A subclass sets ``kind``, ``bank``, ``fill``, ``kind_params``, ``degree`` and
+    ``channel_order``, then calls :meth:`_build`.
+    """
+
+    kind: str | Sequence[str]
+    bank: str | None
+    fill: Any
+    kind_params: Mapping[str, Mapping[str, Any] | None] | None
+    degree: Any
+    channel_order: str
+
+    def _build(self) -> None:
+        # Only the policy's degree distribution is used; the plug-in draws its probability.
+        self._policy = build_policy(
+            self.kind, self.bank, self.fill, self.kind_params, self.degree, self.channel_order
+        )
+
+    @property
+    def occluder(self) -> Any:
+        """The occluder (an :class:`~occluders.Occluder` or :class:`~occluders.Mixture`)."""
+        return self._policy.occluder
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state.pop("_policy", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._build()
 
 
 def torch_context() -> tuple[int, int, int | None]:
@@ -105,4 +181,11 @@ class ProcessRng:
         return state
 
 
-__all__ = ["ProcessRng", "build_policy", "torch_context"]
+__all__ = [
+    "CHANNEL_ORDERS",
+    "PolicyOwner",
+    "ProcessRng",
+    "build_policy",
+    "check_settings",
+    "torch_context",
+]

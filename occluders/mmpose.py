@@ -30,7 +30,6 @@ Conventions (MMPose's own, summarised):
 from __future__ import annotations
 
 import math
-import numbers
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -46,7 +45,7 @@ except ImportError as error:  # pragma: no cover - exercised only without mmcv
         "pip install mmengine mmcv-lite (MMPose itself: pip install mmpose)"
     ) from error
 
-from .adapters import ProcessRng, build_policy
+from .adapters import PolicyOwner, ProcessRng, check_settings
 from .fill import Fill, FillSpec
 from .occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
 from .occlusion import keypoints_occluded as _keypoints_occluded
@@ -80,9 +79,6 @@ COCO_OCCLUDED = 1.0
 BOX_SOURCES = ("auto", "bbox", "image")
 """Values of the ``box`` option: where the person boxes come from."""
 
-CHANNEL_ORDERS = ("bgr", "rgb")
-"""Values of the ``channel_order`` option."""
-
 _SEED_HIGH = 2**63 - 1
 
 
@@ -95,7 +91,7 @@ def _registered(cls: type) -> type:
 
 
 @_registered
-class OccluderOcclude(BaseTransform):
+class OccluderOcclude(PolicyOwner, BaseTransform):
     """Occlude a degree of each person box: the library's occluders as an MMPose transform.
 
     With probability ``prob``, a target degree is drawn from ``degree`` for each chosen person
@@ -208,34 +204,14 @@ class OccluderOcclude(BaseTransform):
         super().__init__()
         if not isinstance(box, str) or box not in BOX_SOURCES:
             raise ValueError(f"box must be one of {', '.join(map(repr, BOX_SOURCES))}; got {box!r}")
-        if not isinstance(channel_order, str) or channel_order not in CHANNEL_ORDERS:
-            raise ValueError(
-                f"channel_order must be one of {', '.join(map(repr, CHANNEL_ORDERS))}; "
-                f"got {channel_order!r}"
-            )
-        if occluded_value is not None:
-            if isinstance(occluded_value, bool) or not isinstance(occluded_value, numbers.Real):
-                raise TypeError(f"occluded_value must be a number or None; got {occluded_value!r}")
-            if not math.isfinite(occluded_value):
-                raise ValueError(f"occluded_value must be finite; got {occluded_value!r}")
-        if kind_params is not None and not isinstance(kind_params, dict):
-            raise TypeError(f"kind_params must be a dict or None; got {kind_params!r}")
-        if seed is not None and not isinstance(seed, np.random.Generator):
-            if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
-                raise TypeError(
-                    f"seed must be a non-negative int, a numpy.random.Generator or None; "
-                    f"got {seed!r}"
-                )
-            if seed < 0:
-                raise ValueError(f"seed must be a non-negative int; got {seed!r}")
-            seed = int(seed)
+        occluded_value, seed = check_settings(channel_order, occluded_value, kind_params, seed)
         listed = isinstance(kind, Sequence) and not isinstance(kind, str)
         self.kind = tuple(kind) if listed else kind
         self.bank = None if bank is None else os.fspath(bank)
         self.fill = fill
         self.people = check_people(people)
         self.box = box
-        self.occluded_value = None if occluded_value is None else float(occluded_value)
+        self.occluded_value = occluded_value
         self.channel_order = channel_order
         self.kind_params = kind_params
         self.seed = seed
@@ -244,27 +220,6 @@ class OccluderOcclude(BaseTransform):
         self.degree = self._policy.degree  # validated and normalised to (lo, hi)
         self.prob = check_fraction(prob, "prob")
         self._rng = ProcessRng(self.seed)
-
-    def _build(self) -> None:
-        # Only the policy's degree distribution is used; prob is drawn in transform().
-        self._policy = build_policy(
-            self.kind, self.bank, self.fill, self.kind_params, self.degree, self.channel_order
-        )
-
-    @property
-    def occluder(self) -> Any:
-        """The occluder (an :class:`~occluders.Occluder` or :class:`~occluders.Mixture`)."""
-        return self._policy.occluder
-
-    def __getstate__(self) -> dict[str, Any]:
-        # Rebuilt on unpickling: an objects bank reopens in the worker instead of being copied.
-        state = self.__dict__.copy()
-        state.pop("_policy", None)
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self._build()
 
     # -- the transform -----------------------------------------------------------------------
 

@@ -55,7 +55,7 @@ except ImportError as error:  # pragma: no cover - exercised only without ultral
         "pip install 'occluders[ultralytics]' (or pip install ultralytics)"
     ) from error
 
-from .adapters import ProcessRng, build_policy
+from .adapters import PolicyOwner, ProcessRng, check_settings
 from .fill import Fill, FillSpec
 from .occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
 from .occlusion import keypoints_occluded as _keypoints_occluded
@@ -82,13 +82,10 @@ COCO_OCCLUDED = 1.0
 """Default ``occluded_value``: COCO's "labelled, not visible", which keeps a keypoint in
 Ultralytics' pose loss."""
 
-CHANNEL_ORDERS = ("bgr", "rgb")
-"""Values of the ``channel_order`` option."""
-
 _SEED_HIGH = 2**63 - 1
 
 
-class Occlude:
+class Occlude(PolicyOwner):
     """Occlude a degree of each person box: the library's occluders as an Ultralytics transform.
 
     With probability ``p``, a target degree is drawn from ``degree`` for each chosen person and
@@ -209,28 +206,17 @@ class Occlude:
         record_mask: bool = True,
         seed: int | np.random.Generator | None = None,
     ) -> None:
-        if not isinstance(channel_order, str) or channel_order not in CHANNEL_ORDERS:
-            raise ValueError(
-                f"channel_order must be one of {', '.join(map(repr, CHANNEL_ORDERS))}; "
-                f"got {channel_order!r}"
-            )
-        if occluded_value is not None:
-            if isinstance(occluded_value, bool) or not isinstance(occluded_value, numbers.Real):
-                raise TypeError(f"occluded_value must be a number or None; got {occluded_value!r}")
-            if not math.isfinite(occluded_value):
-                raise ValueError(f"occluded_value must be finite; got {occluded_value!r}")
-        if kind_params is not None and not isinstance(kind_params, dict):
-            raise TypeError(f"kind_params must be a dict or None; got {kind_params!r}")
+        occluded_value, seed = check_settings(channel_order, occluded_value, kind_params, seed)
         if not isinstance(record_mask, bool):
             raise TypeError(f"record_mask must be True or False; got {record_mask!r}")
         self.classes = _check_classes(classes)
-        self.seed = _check_seed(seed)
+        self.seed = seed
         listed = isinstance(kind, Sequence) and not isinstance(kind, str)
         self.kind = tuple(kind) if listed else kind
         self.bank = None if bank is None else os.fspath(bank)
         self.fill = fill
         self.people = check_people(people)
-        self.occluded_value = None if occluded_value is None else float(occluded_value)
+        self.occluded_value = occluded_value
         self.channel_order = channel_order
         self.kind_params = kind_params
         self.record_mask = record_mask
@@ -239,27 +225,6 @@ class Occlude:
         self.degree = self._policy.degree  # validated and normalised to (lo, hi)
         self.p = check_fraction(p, "p")
         self._rng = ProcessRng(self.seed)
-
-    def _build(self) -> None:
-        # Only the policy's degree distribution is used; p is drawn in __call__.
-        self._policy = build_policy(
-            self.kind, self.bank, self.fill, self.kind_params, self.degree, self.channel_order
-        )
-
-    @property
-    def occluder(self) -> Any:
-        """The occluder (an :class:`~occluders.Occluder` or :class:`~occluders.Mixture`)."""
-        return self._policy.occluder
-
-    def __getstate__(self) -> dict[str, Any]:
-        # Rebuilt on unpickling: an objects bank reopens in the worker instead of being copied.
-        state = self.__dict__.copy()
-        state.pop("_policy", None)
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self._build()
 
     # -- the transform -----------------------------------------------------------------------
 
@@ -593,18 +558,6 @@ def _check_classes(classes: Sequence[int] | None) -> tuple[int, ...] | None:
         if isinstance(c, bool) or not isinstance(c, numbers.Integral):
             raise TypeError(f"classes must be a sequence of ints or None; got {classes!r}")
     return tuple(int(c) for c in classes)
-
-
-def _check_seed(seed: object) -> int | np.random.Generator | None:
-    if seed is None or isinstance(seed, np.random.Generator):
-        return seed
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
-        raise TypeError(
-            f"seed must be a non-negative int, a numpy.random.Generator or None; got {seed!r}"
-        )
-    if seed < 0:
-        raise ValueError(f"seed must be a non-negative int; got {seed!r}")
-    return int(seed)
 
 
 __all__ = [
