@@ -83,8 +83,7 @@ class PolicyOwner:
     """The occluder of a plug-in, built from its settings and rebuilt after unpickling.
 
     Pickling drops the built policy (an objects bank reopens in the worker instead of being
-    copied). A subclass sets ``kind``, ``bank``, ``fill``, ``kind_params``, ``degree`` and
-    ``channel_order``, then calls :meth:`_build`.
+    copied). A subclass's ``__init__`` checks its own options, then calls :meth:`_configure`.
     """
 
     kind: str | Sequence[str]
@@ -93,6 +92,30 @@ class PolicyOwner:
     kind_params: Mapping[str, Mapping[str, Any] | None] | None
     degree: Any
     channel_order: str
+    seed: int | np.random.Generator | None
+
+    def _configure(
+        self,
+        kind: str | Sequence[str],
+        bank: str | os.PathLike[str] | None,
+        fill: Any,
+        kind_params: Mapping[str, Mapping[str, Any] | None] | None,
+        degree: Any,
+        channel_order: str,
+        seed: int | np.random.Generator | None,
+    ) -> None:
+        """Store the shared settings (checked by :func:`check_settings`) and build the policy."""
+        listed = isinstance(kind, Sequence) and not isinstance(kind, str)
+        self.kind = tuple(kind) if listed else kind
+        self.bank = None if bank is None else os.fspath(bank)
+        self.fill = fill
+        self.kind_params = kind_params
+        self.channel_order = channel_order
+        self.seed = seed
+        self.degree = degree
+        self._build()
+        self.degree = self._policy.degree  # validated and normalised to (lo, hi)
+        self._rng = ProcessRng(seed)
 
     def _build(self) -> None:
         # Only the policy's degree distribution is used; the plug-in draws its probability.

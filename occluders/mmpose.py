@@ -45,7 +45,7 @@ except ImportError as error:  # pragma: no cover - exercised only without mmcv
         "pip install mmengine mmcv-lite (MMPose itself: pip install mmpose)"
     ) from error
 
-from .adapters import PolicyOwner, ProcessRng, check_settings
+from .adapters import PolicyOwner, check_settings
 from .fill import Fill, FillSpec
 from .occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
 from .occlusion import keypoints_occluded as _keypoints_occluded
@@ -205,21 +205,11 @@ class OccluderOcclude(PolicyOwner, BaseTransform):
         if not isinstance(box, str) or box not in BOX_SOURCES:
             raise ValueError(f"box must be one of {', '.join(map(repr, BOX_SOURCES))}; got {box!r}")
         occluded_value, seed = check_settings(channel_order, occluded_value, kind_params, seed)
-        listed = isinstance(kind, Sequence) and not isinstance(kind, str)
-        self.kind = tuple(kind) if listed else kind
-        self.bank = None if bank is None else os.fspath(bank)
-        self.fill = fill
         self.people = check_people(people)
         self.box = box
         self.occluded_value = occluded_value
-        self.channel_order = channel_order
-        self.kind_params = kind_params
-        self.seed = seed
-        self.degree: Any = degree
-        self._build()
-        self.degree = self._policy.degree  # validated and normalised to (lo, hi)
+        self._configure(kind, bank, fill, kind_params, degree, channel_order, seed)
         self.prob = check_fraction(prob, "prob")
-        self._rng = ProcessRng(self.seed)
 
     # -- the transform -----------------------------------------------------------------------
 

@@ -55,7 +55,7 @@ except ImportError as error:  # pragma: no cover - exercised only without ultral
         "pip install 'occluders[ultralytics]' (or pip install ultralytics)"
     ) from error
 
-from .adapters import PolicyOwner, ProcessRng, check_settings
+from .adapters import PolicyOwner, check_settings
 from .fill import Fill, FillSpec
 from .occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
 from .occlusion import keypoints_occluded as _keypoints_occluded
@@ -210,21 +210,11 @@ class Occlude(PolicyOwner):
         if not isinstance(record_mask, bool):
             raise TypeError(f"record_mask must be True or False; got {record_mask!r}")
         self.classes = _check_classes(classes)
-        self.seed = seed
-        listed = isinstance(kind, Sequence) and not isinstance(kind, str)
-        self.kind = tuple(kind) if listed else kind
-        self.bank = None if bank is None else os.fspath(bank)
-        self.fill = fill
         self.people = check_people(people)
         self.occluded_value = occluded_value
-        self.channel_order = channel_order
-        self.kind_params = kind_params
         self.record_mask = record_mask
-        self.degree: Any = degree
-        self._build()
-        self.degree = self._policy.degree  # validated and normalised to (lo, hi)
+        self._configure(kind, bank, fill, kind_params, degree, channel_order, seed)
         self.p = check_fraction(p, "p")
-        self._rng = ProcessRng(self.seed)
 
     # -- the transform -----------------------------------------------------------------------
 
