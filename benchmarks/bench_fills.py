@@ -22,7 +22,7 @@ import numpy as np
 from harness import BOX, SIDE, environment, load_average, make_images, time_interleaved
 
 import occluders as occ
-from occluders.fill import FILL_NAMES, Normalized
+from occluders.core.fill import FILL_NAMES, Normalized
 
 FILLS: list[object] = [*FILL_NAMES, Normalized(0.0)]
 

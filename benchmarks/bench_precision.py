@@ -14,7 +14,7 @@ import argparse
 import numpy as np
 
 import occluders as occ
-from occluders import control
+from occluders.core import control
 
 SIDE = 320
 
@@ -47,9 +47,9 @@ def main() -> None:
         evaluations.append(solution.evaluations)
         return solution
 
-    import occluders.occluder
+    import occluders.core.occluder
 
-    occluders.occluder.solve = counting  # count rasterisations without changing the result
+    occluders.core.occluder.solve = counting  # count rasterisations without changing the result
 
     tol = args.tolerance
     kinds = [cls(tolerance=tol) for cls in (occ.Circles, occ.Rectangle, occ.Rectangles, occ.Bars)]

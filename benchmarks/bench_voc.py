@@ -47,7 +47,7 @@ from harness import BOX, SIDE, load_average, make_images, time_interleaved, time
 
 import occluders as occ
 from occluders.bank import SegmentBank
-from occluders.objects import Objects
+from occluders.kinds.objects import Objects
 
 
 def timed(cmd: list[str]) -> float:
@@ -166,8 +166,8 @@ def throughput(bank_path: Path, n_images: int, repeats: int, degree: float) -> N
             )  # fmt: skip
         rows.append((name, rate, sd, errors))
     # What installs without a C compiler run: the same kernels in numpy (the same bits).
-    import occluders._segment_kernels_numpy as numpy_kernels
-    import occluders.objects as objects_module
+    import occluders.kinds._segment_kernels_numpy as numpy_kernels
+    import occluders.kinds.objects as objects_module
 
     compiled, objects_module._kernels = objects_module._kernels, numpy_kernels
     try:
@@ -204,7 +204,7 @@ def breakdown(bank_path: Path, n_images: int, repeats: int, degree: float) -> No
     the layout, each one compiled call) and the paste of all segments (one compiled call);
     "call" is the rest of ``objects(...)`` (validation, the copy of the image, the result).
     """
-    import occluders.objects as objects_module
+    import occluders.kinds.objects as objects_module
 
     objects = Objects(SegmentBank(bank_path))
     images = make_images(n_images, 0)

@@ -5,14 +5,15 @@ The degree of occlusion is the fraction of a person box's pixels that an occlude
 here hits a requested degree and returns the occlusion mask and the achieved degree.
 """
 
+from . import _moved  # the 0.1.0 import paths, kept for one release
 from .bank import SegmentBank
-from .control import DEFAULT_TOLERANCE, DegreeWarning
-from .layout import Bar, Disk, Layout, Rect, Shape
-from .objects import Objects, Segment
-from .occluder import Occluder, Occluding, kind_names, make_occluder, register
-from .occlusion import Occlusion, clip_box, degree_of_occlusion, keypoints_occluded
-from .policy import Mixture, RandomOcclusion, build_occluder
-from .shapes import GEOMETRIC_KINDS, Bars, Circles, Rectangle, Rectangles
+from .core.control import DEFAULT_TOLERANCE, DegreeWarning
+from .core.layout import Bar, Disk, Layout, Rect, Shape
+from .core.occluder import Occluder, Occluding, kind_names, make_occluder, register
+from .core.occlusion import Occlusion, clip_box, degree_of_occlusion, keypoints_occluded
+from .core.policy import Mixture, RandomOcclusion, build_occluder
+from .kinds.geometric import GEOMETRIC_KINDS, Bars, Circles, Rectangle, Rectangles
+from .kinds.objects import Objects, Segment
 
 __version__ = "0.1.0"
 
@@ -46,3 +47,12 @@ __all__ = [
     "make_occluder",
     "register",
 ]
+
+
+def __getattr__(name: str) -> object:
+    # occluders.shapes, occluders.objects, ...: the 0.1.0 submodules, at their new paths.
+    if f"{__name__}.{name}" in _moved.MOVED:
+        import importlib
+
+        return importlib.import_module(f"{__name__}.{name}")  # warns, through the alias
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

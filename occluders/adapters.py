@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .policy import RandomOcclusion, _kind_names, build_occluder
+from .core.policy import RandomOcclusion, _kind_names, build_occluder
 
 CHANNEL_ORDERS = ("bgr", "rgb")
 """Values of the plug-ins' ``channel_order`` option."""

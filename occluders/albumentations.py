@@ -39,11 +39,18 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .fill import Fill, FillSpec, parse_fill
-from .occlusion import Box, Occlusion, check_image, clip_box, empty_occlusion, keypoints_occluded
-from .params import check_fits
+from .core.fill import Fill, FillSpec, parse_fill
+from .core.occlusion import (
+    Box,
+    Occlusion,
+    check_image,
+    clip_box,
+    empty_occlusion,
+    keypoints_occluded,
+)
+from .core.params import check_fits
+from .core.policy import RandomOcclusion, build_occluder
 from .people import PersonStep, check_people, choose_people, occlude_people
-from .policy import RandomOcclusion, build_occluder
 
 _INSTALL_HINT = (
     "install one of the two distributions of the albumentations module: "
@@ -159,8 +166,9 @@ class Occlude(DualTransform):
         What the geometric kinds paint: a name (``"black"``, ``"white"``, ``"mean"``,
         ``"box_mean"``, ``"random"``, ``"random_per_shape"``, ``"noise"``, ``"gaussian"``,
         ``"blur"``), values in the image's units, or a fill object such as
-        ``occluders.fill.Normalized(0)``; see :mod:`occluders.fill`. The library's fill objects
-        are stored as their dict form (:attr:`occluders.fill.Fill.spec`), so the transform
+        ``occluders.core.fill.Normalized(0)``; see :mod:`occluders.core.fill`. The library's fill
+        objects
+        are stored as their dict form (:attr:`occluders.core.fill.Fill.spec`), so the transform
         serializes. Default ``"black"``, which is the same for every dtype.
     bbox : str or None
         Where the person box comes from. ``"bboxes"`` (default): the first box of the
@@ -240,7 +248,7 @@ class Occlude(DualTransform):
         kind: str | tuple[str, ...]
         degree: float | tuple[float, float]
         bank: str | Path | None
-        fill: Any  # a name, numbers, a dict or a Fill: checked by occluders.fill.parse_fill
+        fill: Any  # a name, numbers, a dict or a Fill: checked by occluders.core.fill.parse_fill
         bbox: str | None
         visibility: str | None
         occluded_value: float | None

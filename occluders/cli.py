@@ -18,7 +18,7 @@ from PIL import Image
 
 from . import cli_args
 from .cli_args import progress_enabled
-from .shapes import GEOMETRIC_KINDS
+from .kinds.geometric import GEOMETRIC_KINDS
 
 SUBCOMMAND_MODULES = (
     "occluders.cli",

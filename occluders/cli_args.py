@@ -33,12 +33,12 @@ def degree(text: str) -> float:
 
 
 def fill(text: str) -> str | float | dict:
-    """Parse a fill: a named fill (:data:`occluders.fill.FILL_NAMES`), a number, or a JSON object.
+    """Parse a fill: a named fill (:data:`occluders.core.fill.FILL_NAMES`), a number, or JSON.
 
     The JSON object is a parametrised fill's dict form, e.g. ``{"name": "blur", "sigma": 4}``
-    (see :func:`occluders.fill.parse_fill`); it is checked here and returned as a dict.
+    (see :func:`occluders.core.fill.parse_fill`); it is checked here and returned as a dict.
     """
-    from .fill import FILL_NAMES, parse_fill
+    from .core.fill import FILL_NAMES, parse_fill
 
     if text in FILL_NAMES:
         return text

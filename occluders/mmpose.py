@@ -46,10 +46,10 @@ except ImportError as error:  # pragma: no cover - exercised only without mmcv
     ) from error
 
 from .adapters import PolicyOwner, check_settings
-from .fill import Fill, FillSpec
-from .occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
-from .occlusion import keypoints_occluded as _keypoints_occluded
-from .params import check_fits
+from .core.fill import Fill, FillSpec
+from .core.occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
+from .core.occlusion import keypoints_occluded as _keypoints_occluded
+from .core.params import check_fits
 from .people import PersonStep, check_people, choose_people, occlude_people
 
 try:
@@ -134,7 +134,7 @@ class OccluderOcclude(PolicyOwner, BaseTransform):
         ``"mean"``, ``"box_mean"``, ``"random"``, ``"random_per_shape"``, ``"noise"``,
         ``"gaussian"``, ``"blur"``), values in the image's units and channel order (B, G, R
         for MMPose's images; 0..255 for uint8), or a fill object or its dict form (a config
-        holds ``dict(name="blur", sigma=4)``). See :mod:`occluders.fill`.
+        holds ``dict(name="blur", sigma=4)``). See :mod:`occluders.core.fill`.
     people : {"first", "random", "all"}
         Which rows of ``bbox`` are people to occlude: the first (default; a top-down sample has
         one), one drawn uniformly, or every row (bottom-up samples), each to its own degree.

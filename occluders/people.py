@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .occluder import Occluder
-from .occlusion import Box, Occlusion, degree_of_occlusion
-from .policy import Mixture
+from .core.occluder import Occluder
+from .core.occlusion import Box, Occlusion, degree_of_occlusion
+from .core.policy import Mixture
 
 PEOPLE = ("first", "random", "all")
 """Values of the ``people`` option: which of a sample's person boxes are occluded."""
@@ -69,7 +69,7 @@ def occlude_people(
     occluder : Occluder or Mixture
         What to apply.
     image : numpy.ndarray
-        A validated (H, W[, C]) image (see :func:`occluders.occlusion.check_image`); never
+        A validated (H, W[, C]) image (see :func:`occluders.core.occlusion.check_image`); never
         modified.
     steps : sequence of PersonStep
         Clipped boxes inside the image, targets in [0, 1] (0 skips the box), integer seeds.

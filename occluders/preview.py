@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 from skimage import data
 
-from .occlusion import Box, clip_box, keypoints_occluded
+from .core.occlusion import Box, clip_box, keypoints_occluded
 
 DEFAULT_IMAGE_BOX: Box = (18, 12, 368, 512)
 """Person box of :func:`default_image` (scikit-image's astronaut photograph), x1/y1 exclusive."""

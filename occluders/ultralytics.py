@@ -56,10 +56,10 @@ except ImportError as error:  # pragma: no cover - exercised only without ultral
     ) from error
 
 from .adapters import PolicyOwner, check_settings
-from .fill import Fill, FillSpec
-from .occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
-from .occlusion import keypoints_occluded as _keypoints_occluded
-from .params import check_fits
+from .core.fill import Fill, FillSpec
+from .core.occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
+from .core.occlusion import keypoints_occluded as _keypoints_occluded
+from .core.params import check_fits
 from .people import PersonStep, check_people, choose_people, occlude_people
 
 MASK_KEY = "occlusion_mask"
@@ -133,7 +133,7 @@ class Occlude(PolicyOwner):
         What the geometric kinds paint: a named fill (``"black"``, the default, ``"white"``,
         ``"mean"``, ``"random"``, ``"noise"``, ...), values in the image's units and channel
         order (B, G, R for Ultralytics' images; 0..255 for uint8), or a fill object. See
-        :mod:`occluders.fill`.
+        :mod:`occluders.core.fill`.
     people : {"all", "first", "random"}
         Which of the person instances to occlude: every one (default), each to its own degree,
         the first row, or one drawn uniformly. A YOLO image holds every person of the scene in

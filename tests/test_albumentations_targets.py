@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 import occluders as occ
-import occluders.occluder
+import occluders.core.occluder
 from occluders.albumentations import ALBUMENTATIONSX, OCCLUSION_MASK_KEY, Occlude, build_occluder
-from occluders.occlusion import degree_of_occlusion, keypoints_occluded
+from occluders.core.occlusion import degree_of_occlusion, keypoints_occluded
 
 IMAGE = np.random.default_rng(0).integers(1, 256, (120, 100, 3), dtype=np.uint8)
 GRID = np.array([[x + 0.5, y + 0.5] for y in range(0, 120, 4) for x in range(0, 100, 4)])
@@ -205,7 +205,7 @@ class _FakeObjects(occ.Occluder):
 
 
 def test_objects_kind_is_built_with_the_bank_path(monkeypatch, tmp_path):
-    monkeypatch.setitem(occluders.occluder._KINDS, "objects", _FakeObjects)
+    monkeypatch.setitem(occluders.core.occluder._KINDS, "objects", _FakeObjects)
     with pytest.raises(ValueError, match="needs a segment bank"):
         Occlude(kind="objects")
     t = _occlude(kind="objects", bank=tmp_path, degree=0.3, p=1.0)

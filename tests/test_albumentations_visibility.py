@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from occluders.albumentations import Occlude
-from occluders.occlusion import keypoints_occluded
+from occluders.core.occlusion import keypoints_occluded
 
 IMAGE = np.random.default_rng(0).integers(1, 256, (120, 100, 3), dtype=np.uint8)
 GRID = np.array([[x + 0.5, y + 0.5] for y in range(0, 120, 4) for x in range(0, 100, 4)])

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 import occluders as occ
-import occluders._segment_kernels_numpy as numpy_kernels
-import occluders.objects as objects_module
+import occluders.kinds._segment_kernels_numpy as numpy_kernels
+import occluders.kinds.objects as objects_module
 from occluders.bank import BankWriter
-from occluders.objects import Objects, _blend
-from occluders.occlusion import check_image
+from occluders.core.occlusion import check_image
+from occluders.kinds.objects import Objects, _blend
 
 GEOMETRIC = ("circles", "rectangle", "rectangles", "bars")
 KINDS = (*GEOMETRIC, "objects")
@@ -287,7 +287,7 @@ def test_a_box_too_small_for_the_target_gets_its_closest_count_without_a_warning
 
 
 def test_the_miss_rule():
-    from occluders.control import misses
+    from occluders.core.control import misses
 
     assert not misses(3, 9, 0.3, 0.002)  # the closest count: the grid, not the controller
     assert misses(2, 9, 0.3, 0.002)  # 2/9 is farther than 3/9 and more than 0.02 away

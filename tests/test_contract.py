@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import occluders as occ
-from occluders import control
+from occluders.core import control
 
 KINDS = {
     "circles": occ.Circles(),
@@ -87,7 +87,7 @@ def test_evaluations_are_bounded(kind, image, monkeypatch):
         seen.append(solution.evaluations)
         return solution
 
-    monkeypatch.setattr("occluders.occluder.solve", counting)
+    monkeypatch.setattr("occluders.core.occluder.solve", counting)
     occluder = type(KINDS[kind])(tolerance=0.0)  # never satisfied: runs to the bounds
     for box, d, seed in draws(100, 0.05, 1.0, seed=3):
         occluder(image, box, degree=d, rng=seed)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import occluders as occ
-from occluders import control
+from occluders.core import control
 
 
 class Beads(occ.Occluder):

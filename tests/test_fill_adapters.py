@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import occluders as occ
-from occluders import fill as F
 from occluders.cli import main
+from occluders.core import fill as F
 
 BOX = (10, 8, 110, 92)
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import occluders as occ
-from occluders import fill as F
-from occluders.occluder import shape_indices
+from occluders.core import fill as F
+from occluders.core.occluder import shape_indices
 
 DTYPES = [np.uint8, np.uint16, np.float32, np.float64]
 TOP = {np.uint8: 255, np.uint16: 65535, np.float32: 1.0, np.float64: 1.0}
@@ -213,7 +213,7 @@ def test_shape_indices_follow_the_painting_order():
     # Two overlapping circles: the later one is on top, and every mask pixel is labelled.
     image = np.zeros((60, 80, 3), np.uint8)
     kind = occ.Circles(count=2, fill="random_per_shape")
-    from occluders.control import solve
+    from occluders.core.control import solve
 
     box = (0, 0, 80, 60)
     layout = kind.layout(np.random.default_rng(5), box)

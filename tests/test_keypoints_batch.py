@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from occluders.occlusion import keypoints_occluded
+from occluders.core.occlusion import keypoints_occluded
 
 
 def _masks():

@@ -19,8 +19,8 @@ from bankgen import write_bank
 import occluders as occ
 from occluders.bank import SegmentBank, split_bank
 from occluders.cli import main
-from occluders.control import solve
-from occluders.objects import Objects, Segment
+from occluders.core.control import solve
+from occluders.kinds.objects import Objects, Segment
 from occluders.voc import VocRules, extract_voc
 
 
@@ -168,8 +168,8 @@ def test_a_layout_pickles_and_draws_the_same(objects):
 
 def test_the_numpy_kernels_give_the_same_occlusions(objects, monkeypatch):
     """Without the compiled kernels (an install without a C compiler), the same results."""
-    import occluders._segment_kernels_numpy as numpy_kernels
-    import occluders.objects as objects_module
+    import occluders.kinds._segment_kernels_numpy as numpy_kernels
+    import occluders.kinds.objects as objects_module
 
     image = _image(11)
     boxes = [(20, 10, 200, 190), (0, 0, 240, 200), (60, 40, 130, 120)]
@@ -337,7 +337,7 @@ def test_without_compiled_kernels_objects_warns_when_used_not_at_import(tmp_path
     write_bank(bank)
     code = textwrap.dedent(f"""
         import sys, warnings
-        sys.modules["occluders._segment_kernels"] = None  # import of it raises ImportError
+        sys.modules["occluders.kinds._segment_kernels"] = None  # import of it raises ImportError
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             import occluders as occ
@@ -347,7 +347,7 @@ def test_without_compiled_kernels_objects_warns_when_used_not_at_import(tmp_path
             occ.Objects({str(bank)!r})
             occ.Objects({str(bank)!r})  # once per process
         messages = [str(w.message) for w in caught]
-        slower = "about {occ.objects.NUMPY_SLOWDOWN} times slower"
+        slower = "about {occ.kinds.objects.NUMPY_SLOWDOWN} times slower"
         assert len(messages) == 1 and slower in messages[0], messages
         assert caught[0].filename == "<string>"  # the user's line
         print("ok")

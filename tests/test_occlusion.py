@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import occluders as occ
-from occluders.occlusion import (
+from occluders.core.occlusion import (
     as_generator,
     check_fraction,
     check_image,

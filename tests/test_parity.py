@@ -18,7 +18,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import occluders as occ  # noqa: E402
-from occluders.layout import Bar, Disk, Rect  # noqa: E402
+from occluders.core.layout import Bar, Disk, Rect  # noqa: E402
 from occluders.torch.batch_layouts import LAYOUTS  # noqa: E402
 
 KINDS = [
@@ -164,8 +164,8 @@ def test_the_default_bars_check_passes_without_the_drift():
 
 
 def test_the_batched_miss_rule_is_the_per_image_rule(monkeypatch):
-    """occlude_batch warns for exactly the samples occluders.control.misses names."""
-    from occluders.control import misses
+    """occlude_batch warns for exactly the samples occluders.core.control.misses names."""
+    from occluders.core.control import misses
     from occluders.torch import batch as batch_module
 
     rng = np.random.default_rng(0)

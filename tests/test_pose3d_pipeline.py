@@ -253,7 +253,7 @@ def test_occlusion_kinds_by_name():
 def bank(tmp_path_factory):
     """A segment bank: magenta discs in the train split, cyan discs in the test split."""
     bank_mod = pytest.importorskip("occluders.bank")
-    pytest.importorskip("occluders.objects")
+    pytest.importorskip("occluders.kinds.objects")
     out = tmp_path_factory.mktemp("bank") / "bank"
     with bank_mod.BankWriter(out, "test") as writer:
         for k, (split, colour) in enumerate(

@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from occluders import _segment_kernels, _segment_kernels_numpy
+from occluders.kinds import _segment_kernels, _segment_kernels_numpy
 
 ONE = 1 << 16
 
@@ -411,7 +411,7 @@ def test_empty_patches_hold_no_reference_to_the_segment(K):
 
 
 def _segments(rng):
-    from occluders.objects import Segment
+    from occluders.kinds.objects import Segment
 
     out = []
     for h, w in ((23, 31), (61, 40), (9, 5), (128, 96)):
@@ -427,7 +427,7 @@ def test_group_draws_and_pastes_what_the_segments_warps_give(K):
     """Group applies Segment._warp's rule itself: the stored segment down to a magnification
     of 0.5, then reduced levels, nothing below a quarter pixel; its renders and pastes are
     cover_all and paste_all of those arguments, bit for bit, at every scale."""
-    from occluders.objects import _warps
+    from occluders.kinds.objects import _warps
 
     rng = np.random.default_rng(21)
     segments = _segments(rng)

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from occluders import _segment_kernels as K
-from occluders import _segment_kernels_numpy
+from occluders.kinds import _segment_kernels as K
+from occluders.kinds import _segment_kernels_numpy
 
 SOURCE = Path(K.__file__).resolve().parent / "_segment_kernels.c"
 

@@ -28,7 +28,7 @@ from synthetic_pose import (  # noqa: E402
 )
 
 from occluders import robustness as ev  # noqa: E402
-from occluders.occlusion import keypoints_occluded  # noqa: E402
+from occluders.core.occlusion import keypoints_occluded  # noqa: E402
 
 SEED = 11
 

@@ -9,7 +9,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import occluders as occ  # noqa: E402
-from occluders.occlusion import degree_of_occlusion  # noqa: E402
+from occluders.core.occlusion import degree_of_occlusion  # noqa: E402
 from occluders.torch import BatchOcclusion, occlude_batch  # noqa: E402
 from occluders.torch.batch_control import MAX_EVALS  # noqa: E402
 

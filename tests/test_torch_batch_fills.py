@@ -13,7 +13,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import occluders as occ  # noqa: E402
-from occluders import fill as F  # noqa: E402
+from occluders.core import fill as F  # noqa: E402
 from occluders.torch import occlude_batch  # noqa: E402
 
 TOP = {torch.uint8: 255, torch.uint16: 65535, torch.float32: 1.0, torch.float64: 1.0}

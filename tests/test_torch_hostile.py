@@ -26,7 +26,7 @@ from torchvision import tv_tensors as tv  # noqa: E402
 from torchvision.transforms import v2  # noqa: E402
 
 import occluders as occ  # noqa: E402
-from occluders.occlusion import degree_of_occlusion  # noqa: E402
+from occluders.core.occlusion import degree_of_occlusion  # noqa: E402
 from occluders.torch import (  # noqa: E402
     DEGREE_KEY,
     FLAGS_KEY,

@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from .. import params
+from ..core import params
 from .format import SHARD, BankError
 
 SHARD_FORMAT = "occluders-bank-shard"
@@ -33,7 +33,7 @@ _HEX32 = frozenset("0123456789abcdef")
 
 
 def check_shard(shard: object, name: str = "shard") -> tuple[int, int] | None:
-    """Return ``shard`` as ``(i, n)`` (see :func:`occluders.params.shard`), or None for None.
+    """Return ``shard`` as ``(i, n)`` (see :func:`occluders.core.params.shard`), or None for None.
 
     Raises
     ------

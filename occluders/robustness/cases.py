@@ -19,11 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from .. import params
-from ..occluder import Occluder
-from ..occlusion import Box, Occlusion, check_fraction, check_image, clip_box, empty_occlusion
-from ..policy import Mixture, RandomOcclusion, build_occluder
-from ..shapes import GEOMETRIC_KINDS
+from ..core import params
+from ..core.occluder import Occluder
+from ..core.occlusion import Box, Occlusion, check_fraction, check_image, clip_box, empty_occlusion
+from ..core.policy import Mixture, RandomOcclusion, build_occluder
+from ..kinds.geometric import GEOMETRIC_KINDS
 
 DEFAULT_DEGREES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
 """Target degrees evaluated by default: 0 to 70 %, the range of the paper's Fig. 4."""
@@ -186,7 +186,7 @@ def resolve_kinds(
         so a model trained on the train split is tested on unseen objects. (For another split
         or bank object, pass an ``occluders.Objects`` occluder as the kind.)
     fill : fill spec
-        Fill of the non-objects kinds given by name (see :mod:`occluders.fill`).
+        Fill of the non-objects kinds given by name (see :mod:`occluders.core.fill`).
 
     Returns
     -------
@@ -281,7 +281,7 @@ def check_seed(seed: int) -> int:
 
 
 def check_shard(shard: tuple[int, int] | Sequence[int] | str) -> tuple[int, int]:
-    """Return a shard ``(i, n)`` (:func:`occluders.params.shard`), or resolve ``"auto"``.
+    """Return a shard ``(i, n)`` (:func:`occluders.core.params.shard`), or resolve ``"auto"``.
 
     ``"auto"``: an initialised ``torch.distributed`` gives its rank and world size; else the
     ``RANK`` and ``WORLD_SIZE`` environment variables (set by torchrun) are read.

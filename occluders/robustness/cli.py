@@ -52,7 +52,7 @@ import numpy as np
 
 from .. import cli_args
 from ..cli import CommandError, _load_image
-from ..occlusion import clip_box
+from ..core.occlusion import clip_box
 from .cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
 
 EXIT_OK = 0

@@ -22,7 +22,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ..cli_args import progress_enabled
-from ..occlusion import Box, Occlusion, clip_box, empty_occlusion
+from ..core.occlusion import Box, Occlusion, clip_box, empty_occlusion
 from .cases import (
     DEFAULT_DEGREES,
     Case,

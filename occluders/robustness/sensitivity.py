@@ -47,10 +47,10 @@ from tqdm.auto import tqdm
 from ..atomic import atomic_path
 from ..bank import SegmentBank, as_bank
 from ..cli_args import progress_enabled
-from ..fill import Fill, FillSpec, composite, parse_fill
-from ..layout import Disk
-from ..objects import Objects, Segment
-from ..occlusion import Box, Occlusion, clip_box, degree_of_occlusion
+from ..core.fill import Fill, FillSpec, composite, parse_fill
+from ..core.layout import Disk
+from ..core.occlusion import Box, Occlusion, clip_box, degree_of_occlusion
+from ..kinds.objects import Objects, Segment
 from .cases import Sample, as_samples, case_seed, check_count, check_seed
 from .evaluate import (
     PredictionFailed,
@@ -627,7 +627,7 @@ def sensitivity(
         segments, e.g. another split or some classes, and its ``flip``). Refused for the
         other kinds.
     fill : fill spec
-        Fill of the square and disc (see :mod:`occluders.fill`); the objects kind pastes the
+        Fill of the square and disc (see :mod:`occluders.core.fill`); the objects kind pastes the
         segment's own pixels. Default ``"black"``.
     batch_size : int
         Images per ``predict`` call.

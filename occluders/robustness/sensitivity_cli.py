@@ -92,7 +92,7 @@ def _check_args(args: argparse.Namespace) -> None:
 
 
 def _sensitivity(args: argparse.Namespace) -> int:
-    from ..objects import Objects
+    from ..kinds.objects import Objects
     from .metrics import keypoint_error, mpjpe
     from .output import ResultsDir
     from .sensitivity import sensitivity, sensitivity_cost

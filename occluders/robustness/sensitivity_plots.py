@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..occlusion import check_image, clip_box
+from ..core.occlusion import check_image, clip_box
 from .plots import _figure, _png_path, _save_png
 from .sensitivity import VALUES, SensitivityMap
 from .table import write_csv

@@ -19,11 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..control import MISS_WARNING, warn_miss
-from ..objects import Objects
-from ..occluder import Occluder
-from ..policy import Mixture, from_kind_names
-from ..shapes import GEOMETRIC_KINDS
+from ..core.control import MISS_WARNING, warn_miss
+from ..core.occluder import Occluder
+from ..core.policy import Mixture, from_kind_names
+from ..kinds.geometric import GEOMETRIC_KINDS
+from ..kinds.objects import Objects
 from .batch_control import BatchSolution, solve
 from .batch_fills import check_fill, fill_values, reads_pixels, shape_labels_from_spans
 from .batch_layouts import LAYOUTS, BatchLayout
@@ -96,7 +96,7 @@ def _check_images(images: object) -> torch.Tensor:
 def clip_boxes(boxes: object, images: torch.Tensor) -> torch.Tensor:
     """Validate person boxes, round them to integers and clip them to the images.
 
-    The batched form of :func:`occluders.occlusion.clip_box`.
+    The batched form of :func:`occluders.core.occlusion.clip_box`.
 
     Parameters
     ----------
@@ -298,7 +298,7 @@ def _warn_misses(
 ) -> None:
     """Issue one :class:`~occluders.DegreeWarning` for the samples that miss.
 
-    A sample misses as :func:`occluders.control.misses` says; one warning per call names how
+    A sample misses as :func:`occluders.core.control.misses` says; one warning per call names how
     many did and the farthest.
     """
     area = area.to(torch.float64)

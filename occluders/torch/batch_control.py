@@ -1,6 +1,6 @@
 """The degree controller, batched: every sample's scale searched at once, on the tensor's device.
 
-This is :mod:`occluders.control` for a batch of :class:`~occluders.torch.batch_layouts.
+This is :mod:`occluders.core.control` for a batch of :class:`~occluders.torch.batch_layouts.
 BatchLayout`: the same two steps, run for all samples together.
 
 1. **Common scale.** Bracketed regula falsi (Illinois variant) on each sample's scale, in the
@@ -118,7 +118,7 @@ def rasterise(layout: Sizable, scale: torch.Tensor, height: int, width: int) -> 
 def covered_in_box(masks: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
     """Return (B,) float64: the number of True pixels of each mask inside its box.
 
-    The batched count of :func:`occluders.occlusion.covered_pixels`; with the box's area it
+    The batched count of :func:`occluders.core.occlusion.covered_pixels`; with the box's area it
     gives the degree of occlusion exactly as :func:`occluders.degree_of_occlusion` defines it.
     """
     _, height, width = masks.shape

@@ -2,9 +2,10 @@
 
 Each function returns the fill of every pixel as a tensor broadcastable to the ``(B, C, H, W)``
 images, of their dtype: ``(B, C, 1, 1)`` for the one-colour fills, ``(B, C, H, W)`` for the
-per-pixel ones. They follow the per-image definitions of :mod:`occluders.fill`: the same
+per-pixel ones. They follow the per-image definitions of :mod:`occluders.core.fill`: the same
 statistics (of the image before occlusion), the same units (numbers in the image's units,
-:class:`~occluders.fill.Normalized` and :class:`~occluders.fill.GaussianNoise` statistics in
+:class:`~occluders.core.fill.Normalized` and :class:`~occluders.core.fill.GaussianNoise` statistics
+in
 fractions of full intensity), the same rounding (halves up) and clipping, and the same blur
 kernel and border. The random fills draw from the batch's ``torch.Generator``, so their values
 differ from the per-image path's numpy streams while following the same distributions.
@@ -17,7 +18,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from ..fill import (
+from ..core.fill import (
     BOX_BLUR_MIN_SIGMA,
     Blur,
     BoxMean,
@@ -239,7 +240,7 @@ def _reflect_101(n: int, radius: int, device: torch.device) -> torch.Tensor:
 
 
 def gaussian_kernel(sigma: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
-    """Return the normalised 1-D Gaussian kernel of :class:`~occluders.fill.Blur` for ``sigma``."""
+    """Return the normalised 1-D Gaussian kernel of :class:`~occluders.core.fill.Blur`."""
     r = blur_radius(sigma)
     x = torch.arange(-r, r + 1, dtype=torch.float64, device=device)
     k = torch.exp(-(x * x) / (2.0 * sigma * sigma))
@@ -260,7 +261,7 @@ def _box_along(x: torch.Tensor, width: int, dim: int) -> torch.Tensor:
 
 
 def _blur_float(x: torch.Tensor, sigma: float) -> torch.Tensor:
-    """Blur float (B, C, H, W) images as :class:`~occluders.fill.Blur` defines it."""
+    """Blur float (B, C, H, W) images as :class:`~occluders.core.fill.Blur` defines it."""
     c = x.shape[1]
     if sigma >= BOX_BLUR_MIN_SIGMA:
         for w in box_blur_widths(sigma):  # each pass mirrored at the borders, as OpenCV's

@@ -1,6 +1,7 @@
 """Batched layouts of the geometric kinds, drawn and rasterised as row spans on any device.
 
-Each class here mirrors one numpy kind of :mod:`occluders.shapes`: it reads that kind's layout
+Each class here mirrors one numpy kind of :mod:`occluders.kinds.geometric`: it reads that kind's
+layout
 parameters (count, size, aspect, thickness) and draws, for a whole batch at once, the same
 random layout :meth:`~occluders.Occluder.layout` draws for one box: the number of shapes, their
 relative positions, sizes, aspect ratios or angles, with the same distributions. Samples with
@@ -22,7 +23,7 @@ from typing import Any
 
 import torch
 
-from ..shapes import Bars, Circles, Rectangle, Rectangles
+from ..kinds.geometric import Bars, Circles, Rectangle, Rectangles
 from .batch_memory import zeros
 from .batch_spans import NETWORK_MAX, row_unions
 
@@ -280,7 +281,7 @@ def _rect_sides(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Integer sides of a box-clamped rectangle of ``area`` and ratio ``q = h / w``.
 
-    The batched form of :meth:`occluders.layout.Rect._sides`: the long side is clamped to the
+    The batched form of :meth:`occluders.core.layout.Rect._sides`: the long side is clamped to the
     box and the other grows to keep the area; ``exact`` picks, among heights within 16 of the
     ideal one, the integer sides whose product is closest to the area.
     """
@@ -310,7 +311,7 @@ class RectLayout(BatchLayout):
     """Axis-aligned rectangles kept in the box (see :class:`occluders.Rectangles`).
 
     ``width * height`` is a rectangle's area at scale 1; its relative position ``u, v`` places
-    it as :class:`occluders.layout.Rect` does (left edge at ``x0 + u * (box width - width)``).
+    it as :class:`occluders.core.layout.Rect` does (left edge at ``x0 + u * (box width - width)``).
     """
 
     u: torch.Tensor = None  # type: ignore[assignment]
@@ -482,7 +483,7 @@ def _segment_in_box(
     half: torch.Tensor,
     boxes: torch.Tensor,
 ) -> torch.Tensor:
-    """Batched :func:`occluders.layout.segment_length_in_box` (Liang-Barsky)."""
+    """Batched :func:`occluders.core.layout.segment_length_in_box` (Liang-Barsky)."""
     t0, t1 = -half, half.clone()
     missed = torch.zeros_like(half, dtype=torch.bool)
     for p, q in (

@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from ..bank import OPAQUE
-from ..objects import Objects
+from ..kinds.objects import Objects
 from .batch_layouts import BatchLayout, _box_sizes, _draw_counts, _uniform
 from .tensors import INTEGER_MAX
 
@@ -324,7 +324,7 @@ def _blend(
 
 
 def _to_channels(rgb: torch.Tensor, alpha: torch.Tensor, channels: int) -> torch.Tensor:
-    """Premultiplied RGB (B, 3, H, W) as the image's channels, as :mod:`occluders.objects` pastes.
+    """Premultiplied RGB (B, 3, H, W) as the image's channels, as ``Objects`` pastes.
 
     One channel gets the luminance, two the luminance and full intensity, more than three RGB
     and full intensity (premultiplied, full intensity is the opacity itself).

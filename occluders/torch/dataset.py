@@ -34,8 +34,8 @@ except ImportError as e:  # pragma: no cover - exercised in a subprocess test
         "occluders.torch needs PyTorch; install it with: pip install 'occluders[torch]'"
     ) from e
 
-from ..occluder import Occluder
-from ..policy import Mixture, RandomOcclusion
+from ..core.occluder import Occluder
+from ..core.policy import Mixture, RandomOcclusion
 from .tensors import WIDENED_DTYPES, check_channels_first, check_no_grad, like_input
 
 _SEED_BITS = 64

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import torch
 
-from ..occlusion import CHANNEL_FIRST_LEADING, CHANNEL_FIRST_MAX_CHANNELS
+from ..core.occlusion import CHANNEL_FIRST_LEADING, CHANNEL_FIRST_MAX_CHANNELS
 
 NUMPY_DTYPES = (torch.uint8, torch.uint16, torch.float32, torch.float64)
 """Image dtypes the numpy kinds take as they are."""
@@ -32,8 +32,9 @@ _PERMUTE = {3: "permute(2, 0, 1)", 4: "permute(0, 3, 1, 2)"}
 def check_channels_first(x: torch.Tensor, name: str) -> None:
     """Refuse a tensor whose last three axes look (H, W, C) rather than (C, H, W).
 
-    The mirror of :func:`occluders.occlusion.check_image`'s channel-first rule: a last axis 1, 3
-    or 4 long after an axis longer than :data:`~occluders.occlusion.CHANNEL_FIRST_MAX_CHANNELS`
+    The mirror of :func:`occluders.core.occlusion.check_image`'s channel-first rule: a last axis 1,
+    3
+    or 4 long after an axis longer than :data:`~occluders.core.occlusion.CHANNEL_FIRST_MAX_CHANNELS`
     is taken for the channels.
 
     Raises

@@ -26,8 +26,8 @@ import torch
 from torchvision import tv_tensors
 from torchvision.transforms import v2
 
-from ..fill import Fill, FillSpec
-from ..occlusion import (
+from ..core.fill import Fill, FillSpec
+from ..core.occlusion import (
     Box,
     check_fraction,
     check_image,
@@ -35,9 +35,9 @@ from ..occlusion import (
     degree_of_occlusion,
     keypoints_occluded,
 )
-from ..params import check_fits
+from ..core.params import check_fits
+from ..core.policy import DegreeSpec, RandomOcclusion, build_occluder
 from ..people import PersonStep, check_people, choose_people, occlude_people
-from ..policy import DegreeSpec, RandomOcclusion, build_occluder
 from .boxes import check_canvas, xyxy_boxes
 from .ranks import SEED_HIGH, distributed_rank, rank_rng
 from .tensors import (
@@ -123,7 +123,8 @@ class Occlude(v2.Transform):
         What the geometric kinds paint: a named fill (``"black"``, ``"white"``, ``"mean"``,
         ``"box_mean"``, ``"random"``, ``"random_per_shape"``, ``"noise"``, ``"gaussian"``,
         ``"blur"``), values in the image's units (0..255 for uint8, 0..1 for floats), or a fill
-        object such as ``occluders.fill.Normalized(0)``; see :mod:`occluders.fill`. Default
+        object such as ``occluders.core.fill.Normalized(0)``; see :mod:`occluders.core.fill`.
+        Default
         ``"black"``.
     people : {"first", "random", "all"}
         Which rows of ``BoundingBoxes`` are people to occlude: the first (default), one drawn
@@ -560,7 +561,7 @@ def _frames(x: torch.Tensor) -> list[np.ndarray]:
 
 
 def _check_value_of(value: float, dtype: torch.dtype, name: str, where: str) -> None:
-    """:func:`occluders.params.check_fits` for a tensor's dtype."""
+    """:func:`occluders.core.params.check_fits` for a tensor's dtype."""
     if not dtype.is_floating_point and dtype != torch.bool:
         check_fits(value, torch.empty((), dtype=dtype).numpy().dtype, name, where)
 

@@ -68,7 +68,7 @@ def ensure_objects_kind() -> None:
         If this version of :mod:`occluders` has no objects kind.
     """
     with contextlib.suppress(ImportError):
-        import occluders.objects  # noqa: F401  (registers the kind)
+        import occluders.kinds.objects  # noqa: F401  (registers the kind)
     if "objects" not in occ.kind_names():
         raise ValueError(
             "this version of occluders has no 'objects' kind; choose another occlusion kind"

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from ..kinds.geometric import GEOMETRIC_KINDS
 from .occluder import Occluder, Occluding, kind_names, make_occluder
 from .occlusion import (
     Box,
@@ -22,7 +23,6 @@ from .occlusion import (
     clip_box,
     empty_occlusion,
 )
-from .shapes import GEOMETRIC_KINDS
 
 
 def from_kind_names(kind: str | Sequence[str], name: str) -> Occluder | Mixture:
@@ -239,7 +239,7 @@ def build_occluder(
     bank : str, optional
         Segment bank directory, passed to the ``objects`` kind.
     fill : str, number, sequence of numbers, dict or Fill
-        Fill of the non-``objects`` kinds; see :mod:`occluders.fill`.
+        Fill of the non-``objects`` kinds; see :mod:`occluders.core.fill`.
     kind_params : mapping, optional
         Extra constructor arguments per kind name, e.g. ``{"circles": {"count": [2, 4]}}``.
 

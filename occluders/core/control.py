@@ -1,9 +1,9 @@
 """The degree controller shared by every occluder kind.
 
-Given a :class:`~occluders.layout.Layout` (shapes whose size follows one scale ``s``), find the
+Given a :class:`~occluders.core.layout.Layout` (shapes whose size follows one scale ``s``), find the
 scale at which the shapes cover the requested fraction of the box. Coverage is always
 *measured*: the shapes are rasterised into a scratch canvas the size of the box and its
-nonzero pixels counted (:func:`~occluders.occlusion.covered_pixels`); models only propose where
+nonzero pixels counted (:func:`~occluders.core.occlusion.covered_pixels`); models only propose where
 to measure next.
 
 Method, with a bounded number of rasterisations:
@@ -17,7 +17,7 @@ Method, with a bounded number of rasterisations:
 2. **Fine-tuning.** Rasterised coverage is a staircase in ``s`` (an axis-aligned side adds a
    whole row at a time). If step 1 ends outside the tolerance, the layout's ``fine`` shape is
    resized on its own while the others stay fixed: exactly, if the shape implements
-   :meth:`~occluders.layout.Shape.fit`, otherwise by the same search over its own area factor
+   :meth:`~occluders.core.layout.Shape.fit`, otherwise by the same search over its own area factor
    in ``[0, FINE_MAX_FACTOR**exponent]`` (at most :data:`MAX_FINE_EVALS` rasterisations).
 3. **Topping up.** Where a single shape still moves coverage in steps larger than the tolerance
    (a bar a pixel thick across a small box), the box's pixels are made exact: the shapes at
@@ -90,7 +90,8 @@ class DegreeWarning(UserWarning):
     """
 
 
-_PACKAGE = os.path.dirname(os.path.abspath(__file__)) + os.sep
+# The package's folder (this file is in occluders/core/).
+_PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
 
 
 def _caller_stacklevel() -> int:
@@ -217,7 +218,7 @@ def search(
     """Find ``x`` with ``evaluate(x)`` (a pixel count) close to ``target``: the controller's search.
 
     Bracketed regula falsi (Illinois variant) in ``y = to_y(count)``; shapes that implement
-    :meth:`~occluders.layout.Shape.fit` can use it for their own fine-tuning.
+    :meth:`~occluders.core.layout.Shape.fit` can use it for their own fine-tuning.
 
     ``lo`` and ``hi`` are known ``(x, count)`` points below and above the target (``hi`` may be
     None); ``below`` is an earlier point below ``lo`` (default: the origin) for the secant that

@@ -1,7 +1,8 @@
 """Object occluders: real object segments from a bank, pasted with alpha blending.
 
 :class:`Objects` draws 1-7 segments (the paper's count), their relative sizes, positions and
-flips; the shared degree controller (:func:`occluders.control.solve`) then finds the one scale at
+flips; the shared degree controller (:func:`occluders.core.control.solve`) then finds the one scale
+at
 which the union of their occluded pixels (opacity >= 0.5) covers the requested fraction of the
 box, and the segments are alpha-blended at that scale, later ones on top.
 
@@ -26,16 +27,16 @@ from typing import Any, ClassVar
 import cv2
 import numpy as np
 
-from . import params
-from .bank import OPAQUE, SegmentBank, as_bank
-from .control import DEFAULT_TOLERANCE, FINE_MAX_FACTOR, MAX_FINE_EVALS, search, solve
-from .layout import Layout, Shape
-from .occluder import Occluder, register
-from .occlusion import Box, Occlusion, box_area
+from ..bank import OPAQUE, SegmentBank, as_bank
+from ..core import params
+from ..core.control import DEFAULT_TOLERANCE, FINE_MAX_FACTOR, MAX_FINE_EVALS, search, solve
+from ..core.layout import Layout, Shape
+from ..core.occluder import Occluder, register
+from ..core.occlusion import Box, Occlusion, box_area
 
 _kernels: Any
 try:
-    _kernels = importlib.import_module("occluders._segment_kernels")
+    _kernels = importlib.import_module("occluders.kinds._segment_kernels")
 except ImportError:  # installed without a C compiler: the same kernels in numpy, slower
     from . import _segment_kernels_numpy as _kernels
 
@@ -48,11 +49,11 @@ _warned_numpy = False
 def _warn_numpy_kernels() -> None:
     """Warn, once per process, that ``Objects`` runs on the numpy kernels (no C compiler)."""
     global _warned_numpy
-    if _warned_numpy or _kernels.__name__ != "occluders._segment_kernels_numpy":
+    if _warned_numpy or _kernels.__name__ != "occluders.kinds._segment_kernels_numpy":
         return
     _warned_numpy = True
     warnings.warn(
-        "occluders was installed without its compiled kernels (occluders/_segment_kernels.c; "
+        "occluders was installed without its compiled kernels (occluders/kinds/_segment_kernels.c; "
         f"no C compiler?), so occ.Objects uses their numpy version: the same results, about "
         f"{NUMPY_SLOWDOWN} times slower. Install a C compiler and the Python headers, then "
         "reinstall.",
@@ -100,7 +101,7 @@ class Segment(Shape):
     Warping is bilinear at the preimage of each pixel centre (16.16 fixed point, 8-bit
     weights, zero outside the segment), from an area-averaged power-of-two reduction of the
     segment when it shrinks by more than 2x. One compiled kernel samples, thresholds and counts
-    (``occluders._segment_kernels``), and the same sampling gives the pasted opacity, so the
+    (``occluders.kinds._segment_kernels``), and the same sampling gives the pasted opacity, so the
     mask and the blend always agree.
 
     Coverage grows smoothly with the scale except where a straight, axis-aligned edge (a box,

@@ -2,7 +2,7 @@
 
 A kind's :meth:`~occluders.Occluder.layout` draws everything random about the occluder (how
 many shapes, where, their relative sizes and orientations) and returns a :class:`Layout`. The
-degree controller (:mod:`occluders.control`) then searches the one remaining number, the
+degree controller (:mod:`occluders.core.control`) then searches the one remaining number, the
 *scale*, so that the shapes cover the requested fraction of the box.
 
 Every shape draws itself as 1s into a uint8 canvas; shapes keep image pixel coordinates and

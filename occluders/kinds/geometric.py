@@ -1,6 +1,7 @@
 """The geometric occluder kinds: circles, one random-erasing rectangle, rectangles and bars.
 
-Each kind only draws a random :class:`~occluders.layout.Layout`; the shared controller sizes it.
+Each kind only draws a random :class:`~occluders.core.layout.Layout`; the shared controller sizes
+it.
 Size parameters are therefore *relative*: their ranges set how different the shapes of one
 occlusion are from each other, while one common factor, found by the controller, sets their
 absolute size so that the requested degree is met.
@@ -14,12 +15,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from . import params
-from .control import DEFAULT_TOLERANCE
-from .fill import Fill, FillSpec
-from .layout import Bar, Disk, Layout, Rect, segment_length_in_box
-from .occluder import Occluder, register
-from .occlusion import Box
+from ..core import params
+from ..core.control import DEFAULT_TOLERANCE
+from ..core.fill import Fill, FillSpec
+from ..core.layout import Bar, Disk, Layout, Rect, segment_length_in_box
+from ..core.occluder import Occluder, register
+from ..core.occlusion import Box
 
 GEOMETRIC_KINDS = ("circles", "rectangle", "rectangles", "bars")
 """Names of the geometric kinds, in the order the library lists them."""

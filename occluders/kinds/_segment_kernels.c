@@ -1346,7 +1346,7 @@ static PyObject *k_halve(PyObject *self, PyObject *const *args, Py_ssize_t nargs
  * with k = factor * s, a segment is the nine arguments (rgba, ax, ay, k, k, cx, cy, 0, flip)
  * when k >= 0.5; for a smaller positive k (unless the segment would shrink under a quarter
  * pixel) it is its reduced level m = min(ceil(log2(0.5 / k)), 30), halve() applied m times,
- * with the anchor divided and k multiplied by d = 2**m. This is occluders.objects.Segment's
+ * with the anchor divided and k multiplied by d = 2**m. This is occluders.kinds.objects.Segment's
  * rule; the levels are made once, when first needed.
  *   group.cover(canvas, ox, oy, mode, scale) -> int  (cover_all() of those arguments)
  *   group.paste(image, mask, bgr, scale) -> None     (paste_all() of them)
@@ -1538,7 +1538,7 @@ static PyType_Slot group_slots[] = {
 };
 
 static PyType_Spec group_spec = {
-    "occluders._segment_kernels.Group", sizeof(group_t), 0, Py_TPFLAGS_DEFAULT, group_slots,
+    "occluders.kinds._segment_kernels.Group", sizeof(group_t), 0, Py_TPFLAGS_DEFAULT, group_slots,
 };
 
 static PyMethodDef methods[] = {

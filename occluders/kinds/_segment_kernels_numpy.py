@@ -1,7 +1,7 @@
 """The segment kernels in numpy, for installs whose compiled module could not be built.
 
-``occluders/_segment_kernels.c`` is compiled at install; where that fails (no C compiler),
-:mod:`occluders.objects` runs on this module instead. It has the same functions with the same
+``occluders/kinds/_segment_kernels.c`` is compiled at install; where that fails (no C compiler),
+:mod:`occluders.kinds.objects` runs on this module instead. It has the same functions with the same
 arguments and gives the same bits (``tests/test_segment_kernels.py`` runs every kernel test on
 both), only slower. The sampling rule is the C file's: bilinear interpolation of the RGBA segment
 at the preimage of each pixel centre, in 16.16 fixed point with 8-bit weights, zero outside the

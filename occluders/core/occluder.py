@@ -114,13 +114,13 @@ class Occluder(Occluding):
 
     A kind implements :meth:`layout`, which draws all of an occlusion's randomness for one box.
     Calling an occluder validates the input, clips the box, asks for a layout, lets the shared
-    controller (:func:`occluders.control.solve`) size it to the requested degree, paints the
+    controller (:func:`occluders.core.control.solve`) size it to the requested degree, paints the
     fill under the mask, and measures the degree from the final mask.
 
     Parameters
     ----------
     fill : str, number, sequence of numbers, dict or Fill
-        What to paint; see :mod:`occluders.fill`. Default ``"black"``.
+        What to paint; see :mod:`occluders.core.fill`. Default ``"black"``.
     tolerance : float
         Stop sizing once the achieved degree is within this of the target (a fraction of the
         box's pixels, in [0, 0.1]). 0 asks for the closest the controller can get.
