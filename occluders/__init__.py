@@ -8,6 +8,16 @@ here hits a requested degree and returns the occlusion mask and the achieved deg
 from . import _moved  # the 0.1.0 import paths, kept for one release
 from .bank import SegmentBank
 from .core.control import DEFAULT_TOLERANCE, DegreeWarning
+from .core.fill import (
+    FILL_NAMES,
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    Blur,
+    Fill,
+    GaussianNoise,
+    Normalized,
+    Region,
+)
 from .core.layout import Bar, Disk, Layout, Rect, Shape
 from .core.occluder import Occluder, Occluding, kind_names, make_occluder, register
 from .core.occlusion import Occlusion, clip_box, degree_of_occlusion, keypoints_occluded
@@ -19,14 +29,21 @@ __version__ = "0.1.0"
 
 __all__ = [
     "DEFAULT_TOLERANCE",
+    "FILL_NAMES",
     "GEOMETRIC_KINDS",
+    "IMAGENET_MEAN",
+    "IMAGENET_STD",
     "Bar",
     "Bars",
+    "Blur",
     "Circles",
     "DegreeWarning",
     "Disk",
+    "Fill",
+    "GaussianNoise",
     "Layout",
     "Mixture",
+    "Normalized",
     "Objects",
     "Occluder",
     "Occluding",
@@ -35,6 +52,7 @@ __all__ = [
     "Rect",
     "Rectangle",
     "Rectangles",
+    "Region",
     "Segment",
     "SegmentBank",
     "Shape",
