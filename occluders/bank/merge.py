@@ -20,7 +20,7 @@ from typing import Any
 
 from .build import BuildReport
 from .format import COLUMNS, SHARD, BankError
-from .reader import _OPEN_FLAGS, SegmentBank, _read_all
+from .reader import OPEN_FLAGS, SegmentBank, read_all
 from .shard import MAX_SHARD_BYTES, ShardRecord
 from .writer import BankWriter, check_target
 
@@ -49,11 +49,11 @@ def _read_record(path: Path, bank: SegmentBank) -> ShardRecord:
         )
     where = str(path / SHARD)
     try:
-        dfd = os.open(path, _OPEN_FLAGS | getattr(os, "O_DIRECTORY", 0))
+        dfd = os.open(path, OPEN_FLAGS | getattr(os, "O_DIRECTORY", 0))
     except OSError as e:
         raise BankError(f"cannot open the shard bank {str(path)!r}: {e}") from None
     try:
-        raw = _read_all(SHARD, dfd, MAX_SHARD_BYTES, where)
+        raw = read_all(SHARD, dfd, MAX_SHARD_BYTES, where)
     finally:
         os.close(dfd)
     return ShardRecord.parse(raw, meta, len(bank), where)

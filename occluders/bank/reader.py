@@ -32,22 +32,27 @@ from .format import (
 LEFTOVER_RE = re.compile(r"\..+\.(partial|old)-.*")
 """Names of the directories a build works in beside its target (never a bank)."""
 MAX_MANIFEST_BYTES = 1 << 31
-# Non-blocking: a FIFO or device in place of a bank file must not block the open (it is then
-# refused as not a regular file); no effect on regular files.
-_OPEN_FLAGS = os.O_RDONLY | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NONBLOCK", 0)
+OPEN_FLAGS = os.O_RDONLY | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NONBLOCK", 0)
+"""How bank files are opened: read-only, and non-blocking, so that a FIFO or device in place of
+a bank file does not block the open (it is then refused as not a regular file)."""
 
 
 def _open(name: str, dir_fd: int, where: str) -> int:
     """Open bank file ``name`` in the directory ``dir_fd``; ``where`` names it in errors."""
     try:
-        return os.open(name, _OPEN_FLAGS, dir_fd=dir_fd)
+        return os.open(name, OPEN_FLAGS, dir_fd=dir_fd)
     except FileNotFoundError:
         raise BankError(f"segment bank file {where!r} is missing") from None
     except OSError as e:
         raise BankError(f"cannot open {where}: {e}") from None
 
 
-def _read_all(name: str, dir_fd: int, limit: int, where: str) -> bytes:
+def read_all(name: str, dir_fd: int, limit: int, where: str) -> bytes:
+    """Return the bytes of the regular file ``name`` in ``dir_fd``, at most ``limit`` of them.
+
+    ``where`` names the file in the :class:`BankError` raised when it is missing, not a regular
+    file, or larger than ``limit``.
+    """
     fd = _open(name, dir_fd, where)
     try:
         st = os.fstat(fd)
@@ -89,7 +94,7 @@ class _BankData:
             )
         for attempt in range(3):
             try:
-                dfd = os.open(path, _OPEN_FLAGS | getattr(os, "O_DIRECTORY", 0))
+                dfd = os.open(path, OPEN_FLAGS | getattr(os, "O_DIRECTORY", 0))
             except FileNotFoundError:
                 # Opening reads, never renames: putting back a bank that an interrupted rebuild
                 # moved aside is recover()'s (and the next build's) work.
@@ -127,7 +132,7 @@ class _BankData:
         try:
             self._check_pixels()
             where = str(path / MANIFEST)
-            raw = _read_all(MANIFEST, dfd, MAX_MANIFEST_BYTES, where)
+            raw = read_all(MANIFEST, dfd, MAX_MANIFEST_BYTES, where)
             self.columns = parse_manifest(raw, self.meta["count"], where)
             check_columns(self.columns, self.meta["nbytes"], where)
         except BaseException:
@@ -147,7 +152,7 @@ class _BankData:
             ) from None
         except OSError as e:
             raise BankError(f"cannot read {self.path / META}: {e}") from None
-        return _read_all(META, dfd, MAX_META_BYTES, str(self.path / META))
+        return read_all(META, dfd, MAX_META_BYTES, str(self.path / META))
 
     def _open_pixels(self, dfd: int) -> int:
         return _open(PIXELS, dfd, str(self.path / PIXELS))

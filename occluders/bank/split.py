@@ -82,8 +82,7 @@ def split_bank(
     """
     recover(path)  # temporary manifests of interrupted splits
     bank = SegmentBank(path)
-    data = bank._data
-    cols = data.columns
+    cols = {c: bank.column(c) for c in COLUMNS}  # every segment, in manifest order
     splits = assign_split(
         cols["source"].tolist(),
         cols["image_id"].tolist(),
@@ -99,7 +98,7 @@ def split_bank(
             row[c] = f"{v:.3f}" if c == "inradius" else (str(v) if v.dtype.kind == "U" else int(v))
         row["split"] = splits[i]
         rows.append(row)
-    _replace_manifest(data.path, manifest_bytes(rows))
+    _replace_manifest(bank.path, manifest_bytes(rows))
     return SegmentBank(path).counts()
 
 
