@@ -25,7 +25,7 @@ from .core.policy import Mixture, RandomOcclusion, build_occluder
 from .kinds.geometric import GEOMETRIC_KINDS, Bars, Circles, Rectangle, Rectangles
 from .kinds.objects import Objects, Segment
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "DEFAULT_TOLERANCE",
