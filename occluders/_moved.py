@@ -27,6 +27,10 @@ MOVED: dict[str, str] = {
     "occluders.objects": "occluders.kinds.objects",
     "occluders._segment_kernels": "occluders.kinds._segment_kernels",
     "occluders._segment_kernels_numpy": "occluders.kinds._segment_kernels_numpy",
+    "occluders.cli_args": "occluders.cli.args",
+    "occluders.bank_cli": "occluders.cli.bank",
+    "occluders.robustness.cli": "occluders.cli.robustness",
+    "occluders.robustness.sensitivity_cli": "occluders.cli.sensitivity",
 }
 """Old module path -> new module path."""
 

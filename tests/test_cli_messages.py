@@ -13,8 +13,9 @@ import pytest
 from PIL import Image
 
 import occluders as occ
-from occluders import cli_args
-from occluders.cli import _load_image, main
+from occluders.cli import args as cli_args
+from occluders.cli import main
+from occluders.cli.args import load_image as _load_image
 
 
 def _run(args, capsys):

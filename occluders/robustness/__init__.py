@@ -15,7 +15,7 @@ Modules:
 * :mod:`~occluders.robustness.metrics`: :func:`keypoint_error`, :func:`mpjpe`, normalisation;
 * :mod:`~occluders.robustness.table`: :class:`Table`, :class:`Row`, :func:`transfer_matrix`;
 * :mod:`~occluders.robustness.plots`: the figures (matplotlib, the ``plot`` extra);
-* :mod:`~occluders.robustness.cli`: the ``occluders robustness`` command.
+* :mod:`~occluders.cli.robustness`: the ``occluders robustness`` command.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from ..cli_args import progress_enabled
+from ..cli.args import progress_enabled
 from ..core.occlusion import Box, Occlusion, clip_box, empty_occlusion
 from .cases import (
     DEFAULT_DEGREES,

@@ -46,7 +46,7 @@ from tqdm.auto import tqdm
 
 from ..atomic import atomic_path
 from ..bank import SegmentBank, as_bank
-from ..cli_args import progress_enabled
+from ..cli.args import progress_enabled
 from ..core.fill import Fill, FillSpec, composite, parse_fill
 from ..core.layout import Disk
 from ..core.occlusion import Box, Occlusion, clip_box, degree_of_occlusion

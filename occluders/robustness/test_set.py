@@ -21,7 +21,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ..atomic import atomic_path
-from ..cli_args import progress_enabled
+from ..cli.args import progress_enabled
 from .cases import (
     DEFAULT_DEGREES,
     Case,

@@ -1,62 +1,21 @@
-"""The ``occluders`` command line.
+"""The ``occluders preview`` subcommand: a grid of occluded versions of an image.
 
-Subcommands register themselves through an ``add_parser(subparsers)`` function in their module;
-:data:`SUBCOMMAND_MODULES` lists those modules, in the order ``--help`` shows them.
+The grids are drawn by :func:`occluders.preview.preview_grid` (rows: kinds, columns: degrees)
+and :func:`occluders.preview.pipeline_grid` (a saved albumentations pipeline's outputs).
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
-from . import cli_args
-from .cli_args import progress_enabled
-from .kinds.geometric import GEOMETRIC_KINDS
-
-SUBCOMMAND_MODULES = (
-    "occluders.cli",
-    "occluders.bank_cli",
-    "occluders.robustness.cli",
-    "occluders.robustness.sensitivity_cli",
-)
-"""Modules whose ``add_parser`` adds a subcommand."""
-
-
-class CommandError(Exception):
-    """An error the command reports as ``occluders: error: ...`` with exit status 2."""
-
-
-# Pillow modes read as they are: grayscale, RGB, with alpha, 16-bit grayscale.
-_AS_IS_MODES = {"L", "LA", "RGB", "RGBA", "I;16", "I;16L", "I;16B"}
-
-
-def _load_image(path: str) -> np.ndarray:
-    """Read an image in its own dtype and channels (uint8 or uint16, (H, W) or (H, W, C))."""
-    try:
-        with Image.open(path) as im:
-            if im.mode in _AS_IS_MODES:
-                image = np.asarray(im)
-            elif im.mode == "I":  # 16-bit PNGs in some Pillow versions: int32 holding 0..65535
-                image = np.asarray(im)
-                if image.size and (image.min() < 0 or image.max() > 65535):
-                    raise ValueError("32-bit integer images are not supported")
-                image = image.astype(np.uint16)
-            elif im.mode == "1":
-                image = np.asarray(im.convert("L"))
-            elif im.mode in ("P", "PA"):  # a palette: its colours (and transparency)
-                image = np.asarray(im.convert("RGBA" if "transparency" in im.info else "RGB"))
-            else:  # CMYK, YCbCr, HSV, LAB, floating point: shown as RGB
-                image = np.asarray(im.convert("RGB"))
-    except (OSError, ValueError, Image.DecompressionBombError) as e:
-        raise CommandError(f"cannot read image {path!r}: {e}") from e
-    return np.ascontiguousarray(image.astype(image.dtype.newbyteorder("=")))
+from . import args as cli_args
+from ..kinds.geometric import GEOMETRIC_KINDS
+from .args import CommandError, load_image, progress_enabled
 
 
 def _fill_label(fill: object) -> str:
@@ -90,7 +49,7 @@ def make_row_occluders(
 
 
 def _load_keypoints(path: str) -> np.ndarray:
-    from .preview import load_keypoints
+    from ..preview import load_keypoints
 
     try:
         return load_keypoints(path)
@@ -108,7 +67,7 @@ def _check_output_directory(out: str) -> None:
 
 def _check_preview_out(args: argparse.Namespace) -> None:
     """Refuse an ``--out`` the grid cannot be written to, before any work is done."""
-    from .atomic import image_format
+    from ..atomic import image_format
 
     out = args.out
     cli_args.refuse_output_onto_input(
@@ -131,21 +90,21 @@ def _check_preview_out(args: argparse.Namespace) -> None:
 
 
 def _run_preview(args: argparse.Namespace) -> int:
-    from .atomic import write_image
-    from .preview import default_image, pipeline_grid, preview_grid
+    from ..atomic import write_image
+    from ..preview import default_image, pipeline_grid, preview_grid
 
     _check_preview_out(args)
     if args.image is None:
         image, box = default_image()
         bbox = args.bbox if args.bbox is not None else box
     else:
-        image, bbox = _load_image(args.image), args.bbox
+        image, bbox = load_image(args.image), args.bbox
     keypoints = None if args.keypoints is None else _load_keypoints(args.keypoints)
     progress = progress_enabled(args.no_progress)
     if args.albumentations is not None:
         if args.kinds is not None or args.bank is not None:
             raise CommandError("--kinds and --bank do not apply to --albumentations previews")
-        from .preview import load_pipeline
+        from ..preview import load_pipeline
 
         samples = 4 if args.samples is None else args.samples
 
@@ -285,37 +244,4 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run_preview)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Return the parser of the ``occluders`` command with every subcommand."""
-    from . import __version__
-
-    parser = argparse.ArgumentParser(
-        prog="occluders",
-        description="Synthetic-occlusion data augmentation with exact degree-of-occlusion control.",
-    )
-    parser.add_argument("--version", action="version", version=f"occluders {__version__}")
-    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in SUBCOMMAND_MODULES:
-        importlib.import_module(module).add_parser(subparsers)
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit status."""
-    parser = build_parser()
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:2] == ["robustness", "merge"]:  # a subcommand of robustness, whose DATA is positional
-        argv[:2] = ["robustness-merge"]
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except (CommandError, ValueError, TypeError, OSError) as e:
-        print(f"occluders: error: {e}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
-
-
-__all__ = ["CommandError", "add_parser", "build_parser", "main"]
+__all__ = ["add_parser", "make_row_occluders"]

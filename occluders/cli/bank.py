@@ -8,8 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from . import cli_args
-from .bank import (
+from ..bank import (
     REPORT,
     BankError,
     BuildError,
@@ -20,8 +19,15 @@ from .bank import (
     merge_banks,
     split_bank,
 )
-from .bank.writer import check_target
-from .cli_args import add_progress_option, progress_enabled, refuse_output_onto_input, seed
+from ..bank.writer import check_target
+from . import args as cli_args
+from .args import (
+    CommandError,
+    add_progress_option,
+    progress_enabled,
+    refuse_output_onto_input,
+    seed,
+)
 
 
 def _add_build_options(
@@ -167,7 +173,7 @@ def _build(
 
 
 def _run_voc_extract(args: argparse.Namespace) -> int:
-    from .voc import VocRules, extract_voc
+    from ..voc import VocRules, extract_voc
 
     rules = VocRules(
         include_truncated=args.include_truncated,
@@ -180,8 +186,7 @@ def _run_voc_extract(args: argparse.Namespace) -> int:
 
 
 def _run_from_coco(args: argparse.Namespace) -> int:
-    from .cli import CommandError
-    from .coco import CocoRules, _mask_utils, extract_coco
+    from ..coco import CocoRules, _mask_utils, extract_coco
 
     try:
         _mask_utils()
@@ -199,7 +204,7 @@ def _run_from_coco(args: argparse.Namespace) -> int:
 
 
 def _run_from_folder(args: argparse.Namespace) -> int:
-    from .folder import FolderRules, extract_folder
+    from ..folder import FolderRules, extract_folder
 
     rules = FolderRules(class_name=args.class_name, **_cut_fields(args))
     return _build(args, extract_folder, ("DIR", args.folder), rules=rules)

@@ -50,10 +50,10 @@ from typing import Any
 
 import numpy as np
 
-from .. import cli_args
-from ..cli import CommandError, _load_image
 from ..core.occlusion import clip_box
-from .cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
+from ..robustness.cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
+from . import args as cli_args
+from .args import CommandError, load_image
 
 EXIT_OK = 0
 """Exit status of a run that wrote its results."""
@@ -135,7 +135,7 @@ def _guard(fn: Callable[..., Any], what: str) -> Callable[..., Any]:
     :class:`~occluders.robustness.PredictionFailed` passes through: it is how a model reports
     a failure.
     """
-    from .evaluate import PredictionFailed
+    from ..robustness.evaluate import PredictionFailed
 
     @functools.wraps(fn)
     def call(*args: Any) -> Any:
@@ -284,7 +284,7 @@ def load_dataset(path: str | Path, image_paths: list[Path] | None = None) -> lis
         kp = item.get("keypoints")
         keypoints = None if kp is None else _keypoints(kp, where)
         image_path = path.parent / item["image"]
-        image = as_rgb8(_load_image(str(image_path)))
+        image = as_rgb8(load_image(str(image_path)))
         if image_paths is not None:
             image_paths.append(image_path)
         try:
@@ -344,11 +344,11 @@ def _run_robustness(args: argparse.Namespace) -> int:
 
 
 def _robustness(args: argparse.Namespace) -> int:
-    from .cases import resolve_kinds
-    from .evaluate import evaluate
-    from .metrics import keypoint_error, mpjpe
-    from .output import ResultsDir
-    from .test_set import write_test_set
+    from ..robustness.cases import resolve_kinds
+    from ..robustness.evaluate import evaluate
+    from ..robustness.metrics import keypoint_error, mpjpe
+    from ..robustness.output import ResultsDir
+    from ..robustness.test_set import write_test_set
 
     if args.precision is not None and args.precision < 0:
         raise CommandError("--precision must be a non-negative number of decimals")
@@ -452,7 +452,7 @@ class Report:
 
 def _write_results(table: Any, out: Any, meta: dict[str, Any], report: Report) -> int:
     """Write a whole run's results into ``out`` (a ResultsDir), print them, then plot."""
-    from .scores import scores_to_csv
+    from ..robustness.scores import scores_to_csv
 
     # Results first (the CSVs and the printed table), then the plots.
     table.to_csv(out.path("table.csv"))
@@ -489,7 +489,7 @@ def _write_results(table: Any, out: Any, meta: dict[str, Any], report: Report) -
 
 def _check_shard_args(args: argparse.Namespace) -> tuple[int, int] | None:
     """Resolve ``--shard`` (``auto`` from torchrun's environment); refuse what it cannot do."""
-    from .cases import check_shard
+    from ..robustness.cases import check_shard
 
     if args.shard is None:
         return None
@@ -509,9 +509,9 @@ def _run_shard(
     error: Any, kinds: list[Any], meta: dict[str, Any], report: Report, progress: bool,
 ) -> int:  # fmt: skip
     """Evaluate one shard of the run and write its file into ``OUT/shards``."""
-    from .evaluate import evaluate
-    from .output import shard_path
-    from .shards import write_shard
+    from ..robustness.evaluate import evaluate
+    from ..robustness.output import shard_path
+    from ..robustness.shards import write_shard
 
     index, count = part
     if count > len(samples):
@@ -543,9 +543,9 @@ def _run_shard(
 
 def _run_merge(args: argparse.Namespace) -> int:
     """``occluders robustness merge OUT``: the whole run's results from its shard files."""
-    from .output import SHARDS, ResultsDir
-    from .shards import read_shard, shard_files
-    from .table import Table
+    from ..robustness.output import SHARDS, ResultsDir
+    from ..robustness.shards import read_shard, shard_files
+    from ..robustness.table import Table
 
     files = shard_files(Path(args.out) / SHARDS)
     if not files:
@@ -578,7 +578,7 @@ def _plot_metrics(table: Any, pck: tuple[float, ...]) -> list[str]:
 
 
 def _plots(table: Any, report: Report, out: Path, metrics: list[str]) -> list[Path]:
-    from .plots import MissingMatplotlib, default_ylabel, plot_degree_curves
+    from ..robustness.plots import MissingMatplotlib, default_ylabel, plot_degree_curves
 
     unit = NORMALIZE_UNITS.get(report.normalize or "") or UNITS.get(report.error_name)
     written: list[Path] = []
@@ -601,8 +601,8 @@ def _plots(table: Any, report: Report, out: Path, metrics: list[str]) -> list[Pa
 
 def add_failure_options(parser: argparse.ArgumentParser, units: str) -> None:
     """Add ``--on-failure``, ``--failure-error`` and ``--normalize`` (units: "the table's")."""
-    from .evaluate import FAILURE_MODES
-    from .metrics import NORMALIZERS
+    from ..robustness.evaluate import FAILURE_MODES
+    from ..robustness.metrics import NORMALIZERS
 
     parser.add_argument(
         "--on-failure",
@@ -644,7 +644,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``robustness`` subcommand."""
     import occluders as occ
 
-    from .cases import MIXTURE_KINDS
+    from ..robustness.cases import MIXTURE_KINDS
 
     kinds = [*occ.kind_names(), *MIXTURE_KINDS]
     p = subparsers.add_parser(

@@ -1,7 +1,7 @@
 """The ``occluders sensitivity`` subcommand: where in the person box occlusion hurts a model.
 
 It reads the same dataset JSON as ``occluders robustness`` (see
-:mod:`occluders.robustness.cli`), loads ``--predict`` and ``--error`` the same way, and
+:mod:`occluders.cli.robustness`), loads ``--predict`` and ``--error`` the same way, and
 follows the same rules for ``OUT`` (:mod:`occluders.robustness.output`: checked before the
 first prediction, filled aside and put in place in one step) and the same exit statuses: 0 on
 success, 1 when every prediction failed, 2 for bad input, 3 when the model's own code raised.
@@ -23,9 +23,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .. import cli_args
-from ..cli import CommandError
-from .cli import (
+from . import args as cli_args
+from .args import CommandError
+from .robustness import (
     EXIT_ALL_FAILED,
     EXIT_OK,
     EXIT_USER_CODE,
@@ -41,8 +41,8 @@ from .cli import (
 )
 
 if TYPE_CHECKING:
-    from .cases import Sample
-    from .sensitivity import SensitivityMap
+    from ..robustness.cases import Sample
+    from ..robustness.sensitivity import SensitivityMap
 
 FILES = ("sensitivity.csv", "sensitivity.npz")
 """The results written before any plot."""
@@ -93,9 +93,9 @@ def _check_args(args: argparse.Namespace) -> None:
 
 def _sensitivity(args: argparse.Namespace) -> int:
     from ..kinds.objects import Objects
-    from .metrics import keypoint_error, mpjpe
-    from .output import ResultsDir
-    from .sensitivity import sensitivity, sensitivity_cost
+    from ..robustness.metrics import keypoint_error, mpjpe
+    from ..robustness.output import ResultsDir
+    from ..robustness.sensitivity import sensitivity, sensitivity_cost
 
     _check_args(args)
     images: list[Path] = []
@@ -203,8 +203,8 @@ def summary(smap: SensitivityMap, unit: str | None = None, precision: int = 1) -
 
 
 def _plots(smap: SensitivityMap, sample: Sample, out: Path, unit: str | None) -> list[Path]:
-    from .plots import MissingMatplotlib
-    from .sensitivity_plots import plot_sensitivity, plot_sensitivity_joints
+    from ..robustness.plots import MissingMatplotlib
+    from ..robustness.sensitivity_plots import plot_sensitivity, plot_sensitivity_joints
 
     try:
         written = list(
@@ -231,7 +231,7 @@ def _plots(smap: SensitivityMap, sample: Sample, out: Path, unit: str | None) ->
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``sensitivity`` subcommand."""
-    from .sensitivity import SENSITIVITY_KINDS
+    from ..robustness.sensitivity import SENSITIVITY_KINDS
 
     p = subparsers.add_parser(
         "sensitivity",

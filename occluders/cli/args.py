@@ -1,8 +1,9 @@
-"""Argument types and options that every ``occluders`` subcommand shares.
+"""Argument types, options, errors and readers that the ``occluders`` subcommands share.
 
 The types raise :class:`argparse.ArgumentTypeError`, so argparse reports them as
 ``occluders SUBCOMMAND: error: argument --NAME: MESSAGE`` after the subcommand's usage, exit
-status 2.
+status 2. An option that several subcommands take is declared once here (``add_*_option``), so
+it is spelled, typed and worded alike everywhere.
 """
 
 from __future__ import annotations
@@ -14,6 +15,49 @@ import os
 import sys
 from collections.abc import Callable, Iterable
 from typing import TextIO
+
+import numpy as np
+
+
+class CommandError(Exception):
+    """An error the command reports as ``occluders: error: ...`` with exit status 2."""
+
+
+# Pillow modes read as they are: grayscale, RGB, with alpha, 16-bit grayscale.
+_AS_IS_MODES = {"L", "LA", "RGB", "RGBA", "I;16", "I;16L", "I;16B"}
+
+
+def load_image(path: str) -> np.ndarray:
+    """Read an image in its own dtype and channels (uint8 or uint16, (H, W) or (H, W, C)).
+
+    Palette images give their colours (RGBA where they have transparency), 1-bit images uint8
+    0/255, other modes (CMYK, YCbCr, floating point, ...) RGB.
+
+    Raises
+    ------
+    CommandError
+        If the file cannot be read as an image, or holds 32-bit integers outside 0..65535.
+    """
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            if im.mode in _AS_IS_MODES:
+                image = np.asarray(im)
+            elif im.mode == "I":  # 16-bit PNGs in some Pillow versions: int32 holding 0..65535
+                image = np.asarray(im)
+                if image.size and (image.min() < 0 or image.max() > 65535):
+                    raise ValueError("32-bit integer images are not supported")
+                image = image.astype(np.uint16)
+            elif im.mode == "1":
+                image = np.asarray(im.convert("L"))
+            elif im.mode in ("P", "PA"):  # a palette: its colours (and transparency)
+                image = np.asarray(im.convert("RGBA" if "transparency" in im.info else "RGB"))
+            else:  # CMYK, YCbCr, HSV, LAB, floating point: shown as RGB
+                image = np.asarray(im.convert("RGB"))
+    except (OSError, ValueError, Image.DecompressionBombError) as e:
+        raise CommandError(f"cannot read image {path!r}: {e}") from e
+    return np.ascontiguousarray(image.astype(image.dtype.newbyteorder("=")))
 
 
 def degree_message(text: str) -> str:
@@ -38,7 +82,7 @@ def fill(text: str) -> str | float | dict:
     The JSON object is a parametrised fill's dict form, e.g. ``{"name": "blur", "sigma": 4}``
     (see :func:`occluders.core.fill.parse_fill`); it is checked here and returned as a dict.
     """
-    from .core.fill import FILL_NAMES, parse_fill
+    from ..core.fill import FILL_NAMES, parse_fill
 
     if text in FILL_NAMES:
         return text
