@@ -54,7 +54,7 @@ def test_extract_killed_at_every_install_step(small_devkit, tmp_path, mode):
     probe = tmp_path / "probe"
     extract_voc(small_devkit, probe, VocRules(scale=0.5), workers=1)
     new_build = SegmentBank(probe).meta["build"]
-    argv = ["voc", "extract", str(small_devkit), "--out", str(out), "--workers", "1"]
+    argv = ["bank", "from-voc", str(small_devkit), "--out", str(out), "--workers", "1"]
     argv += ["--scale", "0.5", "--no-progress"]
     kills = 0
     for k in range(1, 40):

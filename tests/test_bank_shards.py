@@ -203,12 +203,12 @@ def test_voc_shards_merge_into_the_single_build(tmp_path):
     tar = vocgen.make_tar(root, tmp_path / "voc.tar")
     for name, src in (("dir", root / "VOCdevkit" / "VOC2012"), ("tar", tar)):
         single = tmp_path / f"{name}_single"
-        assert main(["voc", "extract", str(src), "--out", str(single), "--workers", "1",
+        assert main(["bank", "from-voc", str(src), "--out", str(single), "--workers", "1",
                      "--no-progress"]) == 0  # fmt: skip
         shards = []
         for i in range(3):
             out = tmp_path / f"{name}_part{i}"
-            assert main(["voc", "extract", str(src), "--out", str(out), "--shard", f"{i}/3",
+            assert main(["bank", "from-voc", str(src), "--out", str(out), "--shard", f"{i}/3",
                          "--workers", "1", "--no-progress"]) == 0  # fmt: skip
             shards.append(out)
         merge_banks(tmp_path / f"{name}_merged", shards)
@@ -347,7 +347,7 @@ def test_a_rebuild_replaces_a_shard_bank(coco, coco_shards, tmp_path):
 @pytest.mark.parametrize("text", ["3/3", "0/0", "a/b", "1", "-1/3", "1/2/3", "", " 0/2"])
 @pytest.mark.parametrize(
     "command",
-    [["bank", "from-folder", "DIR"], ["bank", "from-coco", "J", "DIR"], ["voc", "extract", "R"]],
+    [["bank", "from-folder", "DIR"], ["bank", "from-coco", "J", "DIR"], ["bank", "from-voc", "R"]],
 )
 def test_a_bad_shard_is_an_argparse_error(command, text, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:

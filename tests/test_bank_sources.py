@@ -185,7 +185,7 @@ def test_a_file_name_that_is_not_utf8_is_skipped_and_named(tmp_path, capsys):
     vocgen.make_devkit(devkit, 3, seed=1, size=(120, 90), special=False)
     first = sorted((devkit / "VOCdevkit" / "VOC2012" / "Annotations").iterdir())[0]
     _non_utf8_copy(first, b"x\xfe.xml")
-    assert main(["voc", "extract", str(devkit), "--out", str(tmp_path / "v")]) == 0
+    assert main(["bank", "from-voc", str(devkit), "--out", str(tmp_path / "v")]) == 0
     assert "Annotations/x\\xfe.xml" in capsys.readouterr().err
     assert len(SegmentBank(tmp_path / "v")) > 0
 

@@ -241,7 +241,7 @@ def test_from_coco_refuses_an_out_that_is_its_instances_file(coco, tmp_path, cap
     assert instances.read_bytes() == before
 
 
-def test_voc_extract_and_from_folder_refuse_an_out_that_is_their_input(tmp_path, capsys):
+def test_from_voc_and_from_folder_refuse_an_out_that_is_their_input(tmp_path, capsys):
     vocgen.make_devkit(tmp_path / "voc", 2, seed=3, special=False)
     root = tmp_path / "voc" / "VOCdevkit" / "VOC2012"
     tar = vocgen.make_tar(tmp_path / "voc", tmp_path / "voc.tar")
@@ -250,13 +250,13 @@ def test_voc_extract_and_from_folder_refuse_an_out_that_is_their_input(tmp_path,
     Image.fromarray(bankgen.disk(10, 10, (1, 2, 3))).save(cut / "a.png")
     before = _snapshot(tmp_path)
     for command, given in (
-        (["voc", "extract"], root),
-        (["voc", "extract"], tar),
+        (["bank", "from-voc"], root),
+        (["bank", "from-voc"], tar),
         (["bank", "from-folder"], cut),
     ):
         status, out, err = _run([*command, str(given), "--out", str(given)], capsys)
         what = "file" if given == tar else "directory"
-        label = "ROOT" if command[0] == "voc" else "DIR"
+        label = "ROOT" if command[1] == "from-voc" else "DIR"
         _one_line_error(
             status,
             out,
@@ -271,7 +271,7 @@ def test_voc_extract_and_from_folder_refuse_an_out_that_is_their_input(tmp_path,
 
 
 @pytest.mark.parametrize("target", ["file", "not a bank"])
-@pytest.mark.parametrize("command", ["voc extract", "from-coco", "from-folder"])
+@pytest.mark.parametrize("command", ["from-voc", "from-coco", "from-folder"])
 def test_bank_builds_refuse_an_unfit_out_before_reading_any_input(
     command, target, tmp_path, capsys, monkeypatch
 ):
@@ -298,7 +298,7 @@ def test_bank_builds_refuse_an_unfit_out_before_reading_any_input(
     (tmp_path / "in").mkdir()
     (tmp_path / "in.json").write_text("{}")
     args = {
-        "voc extract": ["voc", "extract", str(tmp_path / "in")],
+        "from-voc": ["bank", "from-voc", str(tmp_path / "in")],
         "from-coco": ["bank", "from-coco", str(tmp_path / "in.json"), str(tmp_path / "in")],
         "from-folder": ["bank", "from-folder", str(tmp_path / "in")],
     }[command]

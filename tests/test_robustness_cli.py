@@ -12,6 +12,7 @@ from PIL import Image
 
 from occluders import robustness as rb
 from occluders.cli import main
+from occluders.cli import robustness as cli_robustness
 from occluders.robustness import plots
 
 H = W = 32
@@ -58,7 +59,7 @@ def cli(dataset, *args):
 
 
 def expected_failure_rate(dataset, kind, target, seed=0):
-    samples = rb.cli.load_dataset(dataset / "data.json")
+    samples = cli_robustness.load_dataset(dataset / "data.json")
     occluder = rb.resolve_kinds(kind)[0][1]
     failed = []
     for i, s in enumerate(samples):

@@ -11,6 +11,7 @@ import pytest
 
 import occluders as occ
 from occluders import robustness as rb
+from occluders.cli import robustness as cli_robustness
 
 H = W = 32
 BOX = (4, 6, 28, 26)
@@ -393,7 +394,7 @@ def test_cli_a_bad_out_is_reported_before_any_prediction(dataset, capsys, target
 
 
 def test_cli_an_exception_in_predict_is_reported_as_the_users(dataset, capsys):
-    assert cli(dataset, *model(dataset, "broken")) == rb.cli.EXIT_USER_CODE == 3
+    assert cli(dataset, *model(dataset, "broken")) == cli_robustness.EXIT_USER_CODE == 3
     err = capsys.readouterr().err
     assert "Traceback (most recent call last)" in err
     last = err.strip().splitlines()[-1]

@@ -14,6 +14,7 @@ import pytest
 
 from occluders import robustness as rb
 from occluders.bank import split_bank
+from occluders.cli import robustness as cli_robustness
 
 H = W = 48
 BOX = (6, 4, 42, 44)  # 36 x 40 pixels
@@ -538,7 +539,7 @@ def test_cli_prints_the_cost_first_and_writes_the_map(dataset, capsys):
     marker = json.loads((dataset / "out" / "robustness.json").read_text())
     assert marker["command"] == "sensitivity" and marker["files"] == names[1:]
     smap = rb.SensitivityMap.from_npz(dataset / "out" / "sensitivity.npz")
-    samples = rb.cli.load_dataset(dataset / "data.json")
+    samples = cli_robustness.load_dataset(dataset / "data.json")
     want = run(predict_keypoints, samples, grid=4)
     np.testing.assert_array_equal(smap.joint_error, want.joint_error)
     assert cli(dataset, "--quiet", "--no-plot") == 0  # its own results: replaced

@@ -251,14 +251,14 @@ def test_annotation_parsing():
 def test_cli_extract_strict_and_exit_codes(devkit, tmp_path, capsys):
     root, images, _ = devkit
     out = tmp_path / "bank"
-    assert main(["voc", "extract", str(root), "--out", str(out), "--workers", "1"]) == 0
+    assert main(["bank", "from-voc", str(root), "--out", str(out), "--workers", "1"]) == 0
     captured = capsys.readouterr()
     assert "3 file(s) skipped" in captured.err
     assert "JPEGImages/2007_000007.jpg: missing file" in captured.err
     assert "segments" in captured.out
     before = (out / "manifest.csv").read_bytes()
     # --strict fails, and leaves the existing bank as it was
-    code = main(["voc", "extract", str(root), "--out", str(out), "--workers", "1", "--strict",
+    code = main(["bank", "from-voc", str(root), "--out", str(out), "--workers", "1", "--strict",
                  "--min-area", "1"])  # fmt: skip
     assert code == 1
     assert "--strict" in capsys.readouterr().err
@@ -268,7 +268,7 @@ def test_cli_extract_strict_and_exit_codes(devkit, tmp_path, capsys):
     assert not (tmp_path / "strict").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".strict")]
     # options reach the rules
-    code = main(["voc", "extract", str(root), "--out", str(tmp_path / "o"), "--workers", "1",
+    code = main(["bank", "from-voc", str(root), "--out", str(tmp_path / "o"), "--workers", "1",
                  "--exclude-classes", "--keep-classes", "person", "cat", "--min-area", "1",
                  "--include-truncated", "--include-difficult", "--scale", "1",
                  "--border", "0"])  # fmt: skip
@@ -284,7 +284,7 @@ def test_cli_extract_strict_and_exit_codes(devkit, tmp_path, capsys):
             include_difficult=True,
         )
     )
-    assert main(["voc", "extract", str(root), "--out", str(tmp_path / "e"),
+    assert main(["bank", "from-voc", str(root), "--out", str(tmp_path / "e"),
                  "--keep-classes", "cta"]) == 2  # fmt: skip
     assert "unknown VOC class" in capsys.readouterr().err
 
@@ -308,7 +308,7 @@ _SLOW_EXTRACT = textwrap.dedent(
         time.sleep(0.05)
         return work(*args)
     ex.extract_image = slow
-    sys.exit(main(["voc", "extract", sys.argv[1], "--out", sys.argv[2], "--workers", "1",
+    sys.exit(main(["bank", "from-voc", sys.argv[1], "--out", sys.argv[2], "--workers", "1",
                    "--no-progress"]))
     """
 )

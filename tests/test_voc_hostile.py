@@ -92,7 +92,7 @@ def test_a_bad_file_is_skipped_named_and_counted(clean, tmp_path, case, capsys):
     victim = ids[1]
     mutate(voc, victim)
     out = tmp_path / "bank"
-    argv = ["voc", "extract", str(root), "--out", str(out), "--workers", "1", "--no-progress"]
+    argv = ["bank", "from-voc", str(root), "--out", str(out), "--workers", "1", "--no-progress"]
     argv += ["--include-difficult", "--include-truncated", "--min-area", "1"]
     assert main(argv) == 0
     err = capsys.readouterr().err
@@ -118,7 +118,7 @@ def test_unsafe_tar_members_are_skipped_and_reported(clean, tmp_path, capsys):
             info.size = len(data)
             tar.addfile(info, io.BytesIO(data))
     out = tmp_path / "bank"
-    argv = ["voc", "extract", str(tar_path), "--out", str(out), "--workers", "1", "--no-progress"]
+    argv = ["bank", "from-voc", str(tar_path), "--out", str(out), "--workers", "1", "--no-progress"]
     assert main(argv) == 0
     err = capsys.readouterr().err
     assert "../VOCdevkit/VOC2012/Annotations/evil.xml" in err and "unsafe member name" in err

@@ -1,4 +1,9 @@
-"""The ``occluders voc`` and ``occluders bank`` subcommands: build, inspect and split banks."""
+"""The ``occluders bank`` subcommands: build segment banks, inspect, merge and split them.
+
+``occluders bank from-voc`` builds a bank from a Pascal VOC devkit, ``from-coco`` from COCO
+instances, ``from-folder`` from RGBA cut-outs. ``occluders voc extract`` is the old spelling of
+``bank from-voc`` (the same options): it prints a deprecation line on stderr and goes in 0.3.0.
+"""
 
 from __future__ import annotations
 
@@ -172,7 +177,7 @@ def _build(
     )
 
 
-def _run_voc_extract(args: argparse.Namespace) -> int:
+def _run_from_voc(args: argparse.Namespace) -> int:
     from ..voc import VocRules, extract_voc
 
     rules = VocRules(
@@ -183,6 +188,44 @@ def _run_voc_extract(args: argparse.Namespace) -> int:
         **_cut_fields(args),
     )
     return _build(args, extract_voc, ("ROOT", args.root), rules=rules)
+
+
+VOC_EXTRACT_DEPRECATION = (
+    "occluders: warning: `occluders voc extract` is deprecated; use `occluders bank from-voc` "
+    "(the same options); `voc extract` goes in 0.3.0"
+)
+"""The line ``occluders voc extract`` prints on stderr before it runs ``bank from-voc``."""
+
+
+def _run_voc_extract(args: argparse.Namespace) -> int:
+    print(VOC_EXTRACT_DEPRECATION, file=sys.stderr)
+    return _run_from_voc(args)
+
+
+def _add_voc_parser(subparsers: argparse._SubParsersAction, name: str, **kwargs: Any) -> None:
+    """Add the VOC build (``bank from-voc``, and ``voc extract``) under ``name``."""
+    p = subparsers.add_parser(
+        name,
+        description=(
+            "Build a segment bank from the object segments of a VOC 2012 devkit, with the "
+            "rules of Sarandi et al. (2018) by default: segmented images only; no person, "
+            "difficult or truncated objects; instance i+1 of SegmentationObject/<id>.png is "
+            "XML object i (255 is the void band); at least 500 object pixels; a soft border "
+            "(8x8 elliptical erosion, opacity 0.75); stored at half resolution. Missing or "
+            "corrupt files are skipped and reported (see --strict)."
+        ),
+        **kwargs,
+    )
+    p.add_argument(
+        "root",
+        metavar="ROOT",
+        help="the VOC2012 folder, its VOCdevkit parent, or VOCtrainval_11-May-2012.tar itself",
+    )
+    p.add_argument("--include-truncated", action="store_true", help="keep objects marked truncated")
+    p.add_argument("--include-difficult", action="store_true", help="keep objects marked difficult")
+    _add_class_options(p)
+    _add_build_options(p, scale=0.5, border=8, min_area=500)
+    p.set_defaults(func=_run_from_voc)
 
 
 def _run_from_coco(args: argparse.Namespace) -> int:
@@ -278,52 +321,25 @@ def _run_merge(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``voc`` and ``bank`` subcommands."""
-    voc = subparsers.add_parser(
-        "voc",
-        help="Pascal VOC 2012 object segments",
-        description="Work with a Pascal VOC 2012 devkit.",
-    )
-    voc_sub = voc.add_subparsers(dest="voc_command", required=True, metavar="COMMAND")
-    ex = voc_sub.add_parser(
-        "extract",
-        help="extract object segments into a segment bank",
-        description=(
-            "Extract the object segments of a VOC 2012 devkit into a segment bank, with the "
-            "rules of Sarandi et al. (2018) by default: segmented images only; no person, "
-            "difficult or truncated objects; instance i+1 of SegmentationObject/<id>.png is "
-            "XML object i (255 is the void band); at least 500 object pixels; a soft border "
-            "(8x8 elliptical erosion, opacity 0.75); stored at half resolution. Missing or "
-            "corrupt files are skipped and reported (see --strict)."
-        ),
-    )
-    ex.add_argument(
-        "root",
-        metavar="ROOT",
-        help="the VOC2012 folder, its VOCdevkit parent, or VOCtrainval_11-May-2012.tar itself",
-    )
-    ex.add_argument(
-        "--include-truncated", action="store_true", help="keep objects marked truncated"
-    )
-    ex.add_argument(
-        "--include-difficult", action="store_true", help="keep objects marked difficult"
-    )
-    _add_class_options(ex)
-    _add_build_options(ex, scale=0.5, border=8, min_area=500)
-    ex.set_defaults(func=_run_voc_extract)
-
+    """Add the ``bank`` subcommands, and ``voc extract`` (the old spelling of ``bank from-voc``)."""
     bank = subparsers.add_parser(
         "bank",
-        help="build, inspect and split segment banks",
-        description="Build a segment bank from other sources, inspect it, or split it.",
+        help="build, inspect, merge and split segment banks",
+        description=(
+            "Build a segment bank from Pascal VOC, COCO or a folder of cut-outs; inspect it, "
+            "join the shards of a sharded build, or split it into train and test."
+        ),
     )
     sub = bank.add_subparsers(dest="bank_command", required=True, metavar="COMMAND")
+    _add_voc_parser(
+        sub, "from-voc", help="build a bank from a Pascal VOC 2012 devkit (folder or tar)"
+    )
     coco = sub.add_parser(
         "from-coco",
         help="build a bank from a COCO instances json (needs pycocotools)",
         description=(
             "Build a segment bank from COCO-format instance annotations (polygons and RLE). "
-            "Same defaults as the VOC extraction: no person, no crowd annotations, at least "
+            "Same defaults as `bank from-voc`: no person, no crowd annotations, at least "
             "500 object pixels, soft border, half resolution."
         ),
     )
@@ -395,6 +411,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     split.add_argument("--seed", type=seed, default=0, help="seed of the hash (default: 0)")
     split.set_defaults(func=_run_split)
+
+    voc = subparsers.add_parser(
+        "voc",
+        help="deprecated: use `occluders bank from-voc` (the same options)",
+        description="`occluders voc extract` is `occluders bank from-voc`; it goes in 0.3.0.",
+    )
+    voc_sub = voc.add_subparsers(dest="voc_command", required=True, metavar="COMMAND")
+    _add_voc_parser(voc_sub, "extract", help="deprecated: use `occluders bank from-voc`")
+    voc_sub.choices["extract"].set_defaults(func=_run_voc_extract)
 
 
 __all__ = ["add_parser"]

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import args as cli_args
 from ..kinds.geometric import GEOMETRIC_KINDS
+from . import args as cli_args
 from .args import CommandError, load_image, progress_enabled
 
 
