@@ -12,7 +12,7 @@ same crops, so its share of the pipeline is measured in the same run.
 
 Occlusion follows the paper's training policy at p = 1 (every sample is occluded, a degree drawn
 uniformly in [0, 0.7]); with the usual p = 0.5 its share is about half. ``--bank`` adds
-``occ.Objects`` on a segment bank (see ``occluders voc extract``).
+``occ.Objects`` on a segment bank (see ``occluders bank from-voc``).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Everything runs on generated data (no Pascal VOC download): ``tests/vocgen.py`` 
 of VOC 2012's segmented size (2,913 segmented images of 500x375 with 1-4 objects each, and
 14,212 unsegmented annotation files), packs it as a tar too, and the benchmark measures
 
-1. ``occluders voc extract`` on the folder (``--workers 1`` and ``--workers 2``) and on the tar;
+1. ``occluders bank from-voc`` on the folder (``--workers 1`` and ``--workers 2``) and on the tar;
 2. opening the bank (``SegmentBank(path)``, median of 20 opens in one process);
 3. the memory each torch DataLoader worker adds while occluding images with ``occ.Objects``
    (RSS growth, and anonymous memory from ``/proc/self/smaps_rollup``);
@@ -388,7 +388,7 @@ def extraction(work: Path, n_images: int, skip: bool) -> Path:
     bank = work / "bank"
     if skip and bank.exists():
         return bank
-    exe = [sys.executable, "-m", "occluders.cli", "voc", "extract"]
+    exe = [sys.executable, "-m", "occluders.cli", "bank", "from-voc"]
     for label, src, w in (
         ("folder, --workers 2", root, 2),
         ("folder, --workers 1", root, 1),
@@ -396,7 +396,7 @@ def extraction(work: Path, n_images: int, skip: bool) -> Path:
     ):
         out = work / f"bank_{w}" if "tar" not in label else work / "bank_tar"
         t = timed([*exe, str(src), "--out", str(out), "--workers", str(w), "--no-progress"])
-        print(f"voc extract ({n_images} segmented images, {label}): {t:.1f} s")
+        print(f"bank from-voc ({n_images} segmented images, {label}): {t:.1f} s")
         print(f"  load average after: {load_average()}")
     same = (work / "bank_2" / "manifest.csv").read_bytes() == (
         work / "bank_tar" / "manifest.csv"

@@ -160,3 +160,73 @@ def test_user_frames_are_told_from_the_package_folder():
     assert Path(robustness._LIBRARY[0]) == Path(occluders.__file__).resolve().parent
     assert robustness._library_frame(str(Path(occluders.__file__).parent / "kinds" / "x.py"))
     assert not robustness._library_frame(str(ROOT / "examples" / "model.py"))
+
+
+# -- an option several subcommands take is one option ---------------------------------------
+
+SHARED = {
+    "--fill": ["preview", "robustness", "sensitivity"],
+    "--seed": ["preview", "robustness", "sensitivity", "bank split"],
+    "--degrees": ["preview", "robustness"],
+    "--bank": ["preview", "robustness", "sensitivity"],
+    "--predict": ["robustness", "sensitivity"],
+    "--error": ["robustness", "sensitivity"],
+    "--with-boxes": ["robustness", "sensitivity"],
+    "--batch-size": ["robustness", "sensitivity"],
+    "--precision": ["robustness", "robustness-merge", "sensitivity"],
+    "--no-plot": ["robustness", "robustness-merge", "sensitivity"],
+    "--quiet": ["robustness", "robustness-merge", "sensitivity"],
+    "--on-failure": ["robustness", "sensitivity"],
+    "--failure-error": ["robustness", "sensitivity"],
+    "--normalize": ["robustness", "sensitivity"],
+    "--no-progress": ["preview", "robustness", "sensitivity", "bank from-voc", "bank merge"],
+}
+
+
+def _action(command: str, option: str):
+    parser = _subparser(build_parser(), *command.split())
+    return next(a for a in parser._actions if option in a.option_strings)
+
+
+@pytest.mark.parametrize("option", sorted(SHARED))
+def test_an_option_of_several_subcommands_is_parsed_and_worded_alike(option):
+    actions = [_action(command, option) for command in SHARED[option]]
+    first = actions[0]
+    for a in actions[1:]:
+        assert (a.type, a.metavar, a.choices, a.const) == (
+            first.type,
+            first.metavar,
+            first.choices,
+            first.const,
+        ), a
+    # Each help names what the option is for in its own command, in one wording.
+    pattern = {
+        "--fill": r"^fill( of .+)?: black, white, ",
+        "--seed": r"^seed of .+ \(default: 0\)$",
+        "--degrees": r"^target degrees of occlusion in \[0, 1\]",
+        "--bank": r"^segment bank directory for ",
+    }.get(option)
+    if pattern:
+        for a in actions:
+            assert re.search(pattern, a.help), a.help
+
+
+BATCH = "argument --batch-size: must be an integer of at least 1; got 0"
+PRECISION = "argument --precision: must be a non-negative integer; got -1"
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["robustness", "D", "--batch-size", "0"], BATCH),
+        (["sensitivity", "D", "--predict", "m:f", "--batch-size", "0"], BATCH),
+        (["robustness", "D", "--precision", "-1"], PRECISION),
+        (["robustness", "merge", "OUT", "--precision", "-1"], PRECISION),
+        (["sensitivity", "D", "--predict", "m:f", "--precision", "-1"], PRECISION),
+    ],
+)
+def test_a_bad_shared_option_is_refused_alike_before_any_work(argv, message, capsys):
+    with pytest.raises(SystemExit) as done:
+        main(argv)
+    assert done.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1].endswith(f"error: {message}")

@@ -13,7 +13,7 @@ import json
 import math
 import os
 import sys
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import TextIO
 
 import numpy as np
@@ -164,6 +164,12 @@ def int_at_least(minimum: int, maximum: int | None = None) -> Callable[[str], in
 seed = int_at_least(0)
 """Parse a random seed: a non-negative integer."""
 
+count = int_at_least(1)
+"""Parse a count (a batch size, a number of positions): an integer of at least 1."""
+
+decimals = int_at_least(0)
+"""Parse a number of decimals: a non-negative integer."""
+
 
 def add_progress_option(parser: argparse.ArgumentParser) -> None:
     """Add ``--no-progress`` (bars are shown only when stderr is a terminal)."""
@@ -172,6 +178,144 @@ def add_progress_option(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="no progress bar (one is shown when stderr is a terminal)",
     )
+
+
+def add_fill_option(
+    parser: argparse.ArgumentParser, of: str | None = None, *, several: bool = False
+) -> None:
+    """Add ``--fill`` (:func:`fill`; default black).
+
+    ``of`` names what is filled, for the help (``"the geometric kinds"``); with ``several``,
+    the option takes one or more fills and its value is a list.
+    """
+    what = "fill" if of is None else f"fill of {of}"
+    more = "; several give one row per kind and fill" if several else ""
+    parser.add_argument(
+        "--fill",
+        type=fill,
+        nargs="+" if several else None,
+        default=["black"] if several else "black",
+        metavar="FILL",
+        help=f"{what}: {FILL_HELP} (default: black){more}",
+    )
+
+
+def add_seed_option(parser: argparse.ArgumentParser, of: str) -> None:
+    """Add ``--seed`` (:data:`seed`, default 0); ``of`` names what it seeds, for the help."""
+    parser.add_argument("--seed", type=seed, default=0, help=f"seed of {of} (default: 0)")
+
+
+def add_degrees_option(
+    parser: argparse.ArgumentParser, default: Sequence[float], each: str = ""
+) -> None:
+    """Add ``--degrees D ...`` (:func:`degree` each) with ``default``.
+
+    ``each`` says what each degree becomes, for the help (``"one column each"``).
+    """
+    shown = " ".join(f"{d:g}" for d in default)
+    if len(default) > 4:
+        shown = f"{default[0]:g} {default[1]:g} ... {default[-1]:g}"
+    parser.add_argument(
+        "--degrees",
+        nargs="+",
+        type=degree,
+        default=list(default),
+        metavar="D",
+        help=f"target degrees of occlusion in [0, 1]{', ' + each if each else ''} "
+        f"(default: {shown})",
+    )
+
+
+def add_bank_option(parser: argparse.ArgumentParser, of: str) -> None:
+    """Add ``--bank BANK``, a segment bank directory; ``of`` says what uses it, for the help."""
+    parser.add_argument("--bank", metavar="BANK", help=f"segment bank directory for {of}")
+
+
+def add_model_options(
+    parser: argparse.ArgumentParser, *, predict_required: bool, error_help: str
+) -> None:
+    """Add DATA, ``--predict``, ``--error`` and ``--with-boxes``: the model and its dataset.
+
+    ``error_help`` lists the errors the command accepts, and its default.
+    """
+    parser.add_argument("data", metavar="DATA", help="dataset JSON file (format: see below)")
+    parser.add_argument(
+        "--predict",
+        metavar="MODULE:FUNCTION",
+        required=predict_required,
+        help="the model: FUNCTION(images) -> one prediction per image; MODULE may be a .py path "
+        "(FUNCTION defaults to predict)",
+    )
+    parser.add_argument("--error", metavar="NAME", help=error_help)
+    parser.add_argument(
+        "--with-boxes", action="store_true", help="call FUNCTION(images, boxes) with the boxes"
+    )
+
+
+def add_batch_size_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--batch-size N`` (at least 1, default 32): images per call of the model."""
+    parser.add_argument(
+        "--batch-size", type=count, default=32, help="images per call (default: 32)"
+    )
+
+
+def add_failure_options(parser: argparse.ArgumentParser, units: str) -> None:
+    """Add ``--on-failure``, ``--failure-error`` and ``--normalize`` (units: "the table's")."""
+    from ..robustness.evaluate import FAILURE_MODES
+    from ..robustness.metrics import NORMALIZERS
+
+    parser.add_argument(
+        "--on-failure",
+        choices=FAILURE_MODES,
+        default="count",
+        help="a failed prediction (None, all NaN, or PredictionFailed raised): count it and "
+        "average the error over the others (default), give it the error --failure-error "
+        "(penalty), or stop (raise)",
+    )
+    parser.add_argument(
+        "--failure-error",
+        type=float,
+        metavar="E",
+        help=f"the error of a failed prediction with --on-failure penalty (in {units} units)",
+    )
+    parser.add_argument(
+        "--normalize",
+        choices=NORMALIZERS,
+        help="divide errors by the box height, the box diagonal or each sample's 'scale'",
+    )
+
+
+def add_out_option(parser: argparse.ArgumentParser, default: str) -> None:
+    """Add ``--out DIR`` (default ``./DEFAULT``) and ``--overwrite``: the ``ResultsDir`` rules."""
+    parser.add_argument(
+        "--out",
+        default=default,
+        help=f"output directory (default: ./{default}); written by this command only: an "
+        "existing one must be empty or hold an earlier run's results",
+    )
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace --out even if it holds other files (everything in it is removed)",
+    )
+
+
+def add_report_options(
+    parser: argparse.ArgumentParser, quiet: str, precision: str = "1, or 3 with --normalize"
+) -> None:
+    """Add ``--precision``, ``--no-plot`` and ``--quiet``: how results are printed and plotted.
+
+    ``quiet`` says what ``--quiet`` silences, ``precision`` what the default precision is.
+    """
+    parser.add_argument(
+        "--precision",
+        type=decimals,
+        help=f"decimals of the printed errors (default: {precision})",
+    )
+    parser.add_argument(
+        "--no-plot", action="store_true", help="write no plots (no matplotlib needed)"
+    )
+    parser.add_argument("--quiet", action="store_true", help=f"no {quiet}")
 
 
 def progress_enabled(no_progress: bool, stream: TextIO | None = None) -> bool:
@@ -219,11 +363,28 @@ def refuse_output_onto_input(
 
 
 __all__ = [
+    "FILL_HELP",
+    "CommandError",
+    "add_bank_option",
+    "add_batch_size_option",
+    "add_degrees_option",
+    "add_failure_options",
+    "add_fill_option",
+    "add_model_options",
+    "add_out_option",
     "add_progress_option",
+    "add_report_options",
+    "add_seed_option",
+    "count",
+    "decimals",
     "degree",
     "degree_message",
+    "fill",
     "int_at_least",
+    "load_image",
     "progress_enabled",
     "refuse_output_onto_input",
     "seed",
+    "shard",
+    "shard_of",
 ]

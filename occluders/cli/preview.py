@@ -134,7 +134,7 @@ def _run_preview(args: argparse.Namespace) -> int:
     if "objects" in kinds and args.bank is None:
         raise CommandError(
             "--kinds objects needs --bank BANK, a segment bank directory (make one with "
-            "`occluders voc extract` or `occluders bank`)"
+            "`occluders bank from-voc`, `from-coco` or `from-folder`)"
         )
     rows = make_row_occluders(kinds, args.fill, args.bank)
     grid = preview_grid(
@@ -187,28 +187,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help=f"kinds to show, one row each; choose from {', '.join(kinds)} "
         "(default: the geometric kinds, objects if --bank is given, and their mixture)",
     )
-    p.add_argument(
-        "--bank",
-        metavar="BANK",
-        help="segment bank directory for the objects kind (see `occluders voc extract`)",
-    )
-    p.add_argument(
-        "--degrees",
-        nargs="+",
-        type=cli_args.degree,
-        default=[0.1, 0.3, 0.5, 0.7],
-        metavar="D",
-        help="target degrees of occlusion in [0, 1], one column each (default: 0.1 0.3 0.5 0.7)",
-    )
-    p.add_argument(
-        "--fill",
-        nargs="+",
-        type=cli_args.fill,
-        default=["black"],
-        metavar="FILL",
-        help=f"fill: {cli_args.FILL_HELP} (default: black); several give one row per kind and fill",
-    )
-    p.add_argument("--seed", type=cli_args.seed, default=0, help="random seed (default: 0)")
+    cli_args.add_bank_option(p, "the objects kind (see `occluders bank from-voc`)")
+    cli_args.add_degrees_option(p, [0.1, 0.3, 0.5, 0.7], each="one column each")
+    cli_args.add_fill_option(p, several=True)
+    cli_args.add_seed_option(p, "the occluders' random draws")
     p.add_argument(
         "--cell",
         type=cli_args.int_at_least(16, maximum=4096),
@@ -236,7 +218,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--samples",
-        type=cli_args.int_at_least(1),
+        type=cli_args.count,
         default=None,
         help="outputs to show with --albumentations (default: 4)",
     )

@@ -53,7 +53,9 @@ import numpy as np
 from ..core.occlusion import clip_box
 from ..robustness.cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
 from . import args as cli_args
-from .args import CommandError, load_image
+
+# Declared in .args with the other shared options; importable from here as well.
+from .args import CommandError, add_failure_options, add_out_option, load_image
 
 EXIT_OK = 0
 """Exit status of a run that wrote its results."""
@@ -331,7 +333,7 @@ def _check_kinds(kinds: list[str] | None, bank: str | None) -> None:
     if needs_bank and bank is None:
         raise CommandError(
             f"--kinds {needs_bank[0]} needs --bank BANK, a segment bank directory (make one with "
-            "`occluders voc extract` or `occluders bank`)"
+            "`occluders bank from-voc`, `from-coco` or `from-folder`)"
         )
 
 
@@ -350,8 +352,6 @@ def _robustness(args: argparse.Namespace) -> int:
     from ..robustness.output import ResultsDir
     from ..robustness.test_set import write_test_set
 
-    if args.precision is not None and args.precision < 0:
-        raise CommandError("--precision must be a non-negative number of decimals")
     if args.repeats < 1:
         raise CommandError("--repeats must be at least 1")
     if (args.failure_error is not None) != (args.on_failure == "penalty"):
@@ -599,47 +599,6 @@ def _plots(table: Any, report: Report, out: Path, metrics: list[str]) -> list[Pa
     return written
 
 
-def add_failure_options(parser: argparse.ArgumentParser, units: str) -> None:
-    """Add ``--on-failure``, ``--failure-error`` and ``--normalize`` (units: "the table's")."""
-    from ..robustness.evaluate import FAILURE_MODES
-    from ..robustness.metrics import NORMALIZERS
-
-    parser.add_argument(
-        "--on-failure",
-        choices=FAILURE_MODES,
-        default="count",
-        help="a failed prediction (None, all NaN, or PredictionFailed raised): count it and "
-        "average the error over the others (default), give it the error --failure-error "
-        "(penalty), or stop (raise)",
-    )
-    parser.add_argument(
-        "--failure-error",
-        type=float,
-        metavar="E",
-        help=f"the error of a failed prediction with --on-failure penalty (in {units} units)",
-    )
-    parser.add_argument(
-        "--normalize",
-        choices=NORMALIZERS,
-        help="divide errors by the box height, the box diagonal or each sample's 'scale'",
-    )
-
-
-def add_out_option(parser: argparse.ArgumentParser, default: str) -> None:
-    """Add ``--out DIR`` (default ``./DEFAULT``) and ``--overwrite``: the ``ResultsDir`` rules."""
-    parser.add_argument(
-        "--out",
-        default=default,
-        help=f"output directory (default: ./{default}); written by this command only: an "
-        "existing one must be empty or hold an earlier run's results",
-    )
-    parser.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace --out even if it holds other files (everything in it is removed)",
-    )
-
-
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``robustness`` subcommand."""
     import occluders as occ
@@ -663,29 +622,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
             "for bad input, 3 when the model's code raised. See docs/robustness.md."
         ),
     )
-    p.add_argument("data", metavar="DATA", help="dataset JSON file (format: see below)")
-    p.add_argument(
-        "--predict",
-        metavar="MODULE:FUNCTION",
-        help="the model: FUNCTION(images) -> one prediction per image; MODULE may be a .py path "
-        "(FUNCTION defaults to predict)",
-    )
-    p.add_argument(
-        "--error",
-        metavar="NAME",
-        help="keypoints (pixel distance to the sample keypoints), mpjpe (distance per joint to "
-        "the sample's target joints), none (prediction change only), or MODULE:FUNCTION with "
-        "FUNCTION(prediction, sample) -> number or one per keypoint (default: keypoints when "
-        "every sample has keypoints, else none)",
+    cli_args.add_model_options(
+        p,
+        predict_required=False,
+        error_help="keypoints (pixel distance to the sample keypoints), mpjpe (distance per "
+        "joint to the sample's target joints), none (prediction change only), or "
+        "MODULE:FUNCTION with FUNCTION(prediction, sample) -> number or one per keypoint "
+        "(default: keypoints when every sample has keypoints, else none)",
     )
     p.add_argument(
         "--change",
         action="store_true",
         help="also measure the prediction change against the unoccluded prediction (Euclidean "
         "distance per keypoint; on by default with --error none)",
-    )
-    p.add_argument(
-        "--with-boxes", action="store_true", help="call FUNCTION(images, boxes) with the boxes"
     )
     p.add_argument(
         "--kinds",
@@ -695,30 +644,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help=f"occluder kinds; choose from {', '.join(kinds)} (default: the geometric kinds, "
         "and objects with --bank)",
     )
-    p.add_argument(
-        "--bank",
-        metavar="BANK",
-        help="segment bank directory for the objects kind (its test split is used)",
-    )
-    p.add_argument(
-        "--degrees",
-        nargs="+",
-        type=cli_args.degree,
-        default=list(DEFAULT_DEGREES),
-        metavar="D",
-        help="target degrees in [0, 1] (default: 0 0.1 ... 0.7)",
-    )
-    p.add_argument(
-        "--fill",
-        type=cli_args.fill,
-        default="black",
-        help=f"fill of the geometric kinds: {cli_args.FILL_HELP} (default: black)",
-    )
-    p.add_argument(
-        "--seed", type=cli_args.seed, default=0, help="seed of the test set (default: 0)"
-    )
-    p.add_argument("--batch-size", type=int, default=32, help="images per call (default: 32)")
-    add_out_option(p, "robustness")
+    cli_args.add_bank_option(p, "the objects kind (its test split is used)")
+    cli_args.add_degrees_option(p, DEFAULT_DEGREES)
+    cli_args.add_fill_option(p, "the geometric kinds")
+    cli_args.add_seed_option(p, "the test set")
+    cli_args.add_batch_size_option(p)
+    cli_args.add_out_option(p, "robustness")
     p.add_argument(
         "--shard",
         type=cli_args.shard,
@@ -732,7 +663,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="also write the occluded images, masks and manifest to OUT/test_set",
     )
-    add_failure_options(p, "the table's")
+    cli_args.add_failure_options(p, "the table's")
     p.add_argument(
         "--pck",
         nargs="+",
@@ -756,15 +687,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=1000,
         help="bootstrap resamples of each row's 95%% interval (0: none; default: 1000)",
     )
-    p.add_argument(
-        "--precision",
-        type=int,
-        help="decimals of the printed errors (default: 1, or 3 with --normalize)",
-    )
     p.add_argument("--ylabel", help="y-axis label of the error plot (default: metric and unit)")
-    p.add_argument("--no-plot", action="store_true", help="write no plots (no matplotlib needed)")
+    cli_args.add_report_options(p, "progress bar and no summary")
     cli_args.add_progress_option(p)
-    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(func=_run_robustness)
 
     # `occluders robustness merge OUT` (occluders.cli.main routes it here: DATA is positional).
@@ -783,20 +708,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="replace OUT's other files too (its shards are kept)",
     )
-    m.add_argument("--precision", type=int, help="decimals of the printed errors")
-    m.add_argument("--no-plot", action="store_true", help="write no plots")
-    m.add_argument("--quiet", action="store_true", help="no summary")
-    m.set_defaults(func=_run_merge_command)
+    cli_args.add_report_options(m, "summary", precision="that of the run")
+    m.set_defaults(func=_run_merge)
 
 
 MERGE_COMMAND = "robustness-merge"
 """The parser name of ``occluders robustness merge``."""
-
-
-def _run_merge_command(args: argparse.Namespace) -> int:
-    if args.precision is not None and args.precision < 0:
-        raise CommandError("--precision must be a non-negative number of decimals")
-    return _run_merge(args)
 
 
 __all__ = [

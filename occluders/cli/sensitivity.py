@@ -33,8 +33,6 @@ from .robustness import (
     UNITS,
     UserCodeError,
     _guard,
-    add_failure_options,
-    add_out_option,
     load_callable,
     load_dataset,
     source_files,
@@ -79,7 +77,7 @@ def _check_args(args: argparse.Namespace) -> None:
     if args.kind == "objects" and args.bank is None:
         raise CommandError(
             "--kind objects needs --bank BANK, a segment bank directory (make one with "
-            "`occluders voc extract` or `occluders bank`)"
+            "`occluders bank from-voc`, `from-coco` or `from-folder`)"
         )
     if args.kind != "objects" and args.bank is not None:
         raise CommandError(f"--bank applies only to --kind objects, not --kind {args.kind}")
@@ -87,8 +85,6 @@ def _check_args(args: argparse.Namespace) -> None:
         raise CommandError("give --stride or --grid, not both")
     if args.grid is not None and len(args.grid) > 2:
         raise CommandError("--grid takes N (N x N positions) or NY NX")
-    if args.batch_size < 1:
-        raise CommandError("--batch-size must be at least 1")
 
 
 def _sensitivity(args: argparse.Namespace) -> int:
@@ -249,23 +245,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
             "the model's code raised. See docs/sensitivity.md."
         ),
     )
-    p.add_argument("data", metavar="DATA", help="dataset JSON file (format: see below)")
-    p.add_argument(
-        "--predict",
-        metavar="MODULE:FUNCTION",
-        required=True,
-        help="the model: FUNCTION(images) -> one prediction per image; MODULE may be a .py path "
-        "(FUNCTION defaults to predict)",
-    )
-    p.add_argument(
-        "--error",
-        metavar="NAME",
-        help="keypoints (pixel distance to the sample keypoints; the default), mpjpe (distance "
-        "per joint to the sample's target joints), or MODULE:FUNCTION with "
+    cli_args.add_model_options(
+        p,
+        predict_required=True,
+        error_help="keypoints (pixel distance to the sample keypoints; the default), mpjpe "
+        "(distance per joint to the sample's target joints), or MODULE:FUNCTION with "
         "FUNCTION(prediction, sample) -> number or one per keypoint",
-    )
-    p.add_argument(
-        "--with-boxes", action="store_true", help="call FUNCTION(images, boxes) with the boxes"
     )
     p.add_argument(
         "--kind",
@@ -274,11 +259,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="the occluder: a filled square (default), a disc of the same area, or an object "
         "segment from --bank",
     )
-    p.add_argument(
-        "--bank",
-        metavar="BANK",
-        help="segment bank directory for --kind objects (its test split is used)",
-    )
+    cli_args.add_bank_option(p, "--kind objects (its test split is used)")
     p.add_argument(
         "--size",
         type=_fraction("--size"),
@@ -297,32 +278,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--grid",
         nargs="+",
-        type=cli_args.int_at_least(1),
+        type=cli_args.count,
         metavar="N",
         help="positions per axis instead of --stride: N, or NY NX",
     )
-    p.add_argument(
-        "--fill",
-        type=cli_args.fill,
-        default="black",
-        help=f"fill of the square and disc: {cli_args.FILL_HELP} (default: black)",
-    )
-    p.add_argument(
-        "--seed", type=cli_args.seed, default=0, help="seed of the random draws (default: 0)"
-    )
-    p.add_argument("--batch-size", type=int, default=32, help="images per call (default: 32)")
-    add_failure_options(p, "the map's")
-    add_out_option(p, "sensitivity")
-    p.add_argument(
-        "--precision",
-        type=cli_args.int_at_least(0),
-        help="decimals of the printed errors (default: 1, or 3 with --normalize)",
-    )
-    p.add_argument("--no-plot", action="store_true", help="write no plots (no matplotlib needed)")
+    cli_args.add_fill_option(p, "the square and disc")
+    cli_args.add_seed_option(p, "the random draws")
+    cli_args.add_batch_size_option(p)
+    cli_args.add_failure_options(p, "the map's")
+    cli_args.add_out_option(p, "sensitivity")
+    cli_args.add_report_options(p, "progress bar, no cost line and no summary")
     cli_args.add_progress_option(p)
-    p.add_argument(
-        "--quiet", action="store_true", help="no progress bar, no cost line and no summary"
-    )
     p.set_defaults(func=_run_sensitivity)
 
 

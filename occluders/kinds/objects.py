@@ -485,7 +485,7 @@ class Objects(Occluder):
     Parameters
     ----------
     bank : SegmentBank or path
-        The segments (see ``occluders voc extract``).
+        The segments (see ``occluders bank from-voc``).
     count : int or (int, int)
         Number of segments, uniform in this inclusive range, at most 100
         (:attr:`MAX_COUNT`). Default (1, 7), as the paper.

@@ -1,7 +1,7 @@
 """Pascal VOC 2012 object segments: reading a devkit (folder or tar) and extracting a bank.
 
-``occluders voc extract ROOT --out BANK`` runs :func:`extract_voc`; the defaults are the rules of
-Sárándi et al. (2018), each of which :class:`VocRules` can change.
+``occluders bank from-voc ROOT --out BANK`` runs :func:`extract_voc`; the defaults are the rules
+of Sárándi et al. (2018), each of which :class:`VocRules` can change.
 """
 
 from .annotation import VOC_CLASSES, VocAnnotation, VocObject, parse_annotation
