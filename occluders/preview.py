@@ -18,6 +18,7 @@ import csv
 import json
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -344,14 +345,17 @@ def _format_key() -> str:
 
 
 def _as_preview_pipeline(loaded: Any) -> tuple[Any, list[Any]]:
-    """Rebuild ``loaded`` with pixel boxes and xy keypoints, returning the occlusion mask."""
+    """Rebuild ``loaded`` with pixel boxes and xy keypoints, returning the occlusion mask.
+
+    Returns the pipeline to run and its ``Occlude`` transforms (set to return their masks).
+    """
     import albumentations as A
 
     from .albumentations import OCCLUSION_MASK_KEY
 
     transforms = list(loaded.transforms) if isinstance(loaded, A.Compose) else [loaded]
     processors = getattr(loaded, "processors", {}) if isinstance(loaded, A.Compose) else {}
-    occluders = _occluders_in(loaded)
+    occludes = _occluders_in(loaded)
     bbox_params = None  # a pipeline without boxes occludes the whole image, here as in training
     d: dict[str, Any] = {"remove_invisible": False}
     if "bboxes" in processors:
@@ -362,11 +366,11 @@ def _as_preview_pipeline(loaded: Any) -> tuple[Any, list[Any]]:
     fields = [*(d.get("label_fields") or ()), _V_FIELD]
     # The preview marks keypoints from the moved mask; every Occlude is also given its own
     # visibility field, so that none warns about a field that only this preview lacks.
-    fields += sorted({t.visibility for t in occluders if t.visibility is not None} - set(fields))
+    fields += sorted({t.visibility for t in occludes if t.visibility is not None} - set(fields))
     keypoint_params = A.KeypointParams(**{**d, _format_key(): "xy", "label_fields": fields})
     additional = dict(getattr(loaded, "additional_targets", {}) or {})
     additional[OCCLUSION_MASK_KEY] = "mask"
-    for t in occluders:
+    for t in occludes:
         t.return_mask = True
     pipeline = A.Compose(
         transforms,
@@ -375,7 +379,7 @@ def _as_preview_pipeline(loaded: Any) -> tuple[Any, list[Any]]:
         additional_targets=additional,
         is_check_shapes=getattr(loaded, "is_check_shapes", True),
     )
-    return pipeline, occluders
+    return pipeline, occludes
 
 
 def _display_image(image: Any) -> np.ndarray:
@@ -439,74 +443,127 @@ def pipeline_grid(
     """
     from tqdm import tqdm
 
-    from .albumentations import OCCLUSION_MASK_KEY
-
     if samples < 1:
         raise ValueError(f"samples must be at least 1; got {samples}")
-    run, occluders = _as_preview_pipeline(pipeline)
+    run, occludes = _as_preview_pipeline(pipeline)
     box = None if bbox is None else clip_box(bbox, image.shape)
-    kp_params = run.processors["keypoints"].params
-    visibility_fields = {t.visibility for t in occluders}
-    inputs: dict[str, Any] = {"image": image}
-    uses_bboxes = "bboxes" in run.processors
-    if uses_bboxes:
-        inputs["bboxes"] = [] if box is None else [box]
-        for name in run.processors["bboxes"].params.label_fields or ():
-            inputs[name] = [0] * len(inputs["bboxes"])
-    for t in occluders:
-        if box is not None and t.bbox not in (None, "bboxes"):
-            inputs[t.bbox] = box
-    uses_box = box is not None and (uses_bboxes or any(t.bbox in inputs for t in occluders))
-    kp = np.zeros((0, 3)) if keypoints is None else np.asarray(keypoints, np.float64)
-    inputs["keypoints"] = kp[:, :2]
-    for name in kp_params.label_fields or ():
-        if name == _V_FIELD or name in visibility_fields:
-            inputs[name] = kp[:, 2].tolist()
-        else:
-            inputs[name] = [0] * len(kp)
-
-    shown_kp = kp if keypoints is not None else None
-    cells: list[tuple[Any, ...]] = [
-        ("input", image, box if uses_box else None, None, shown_kp, None)
-    ]
+    inputs = _PipelineInputs.of(run, occludes, image, box, keypoints)
+    cells = [_Cell("input", image, box if inputs.uses_box else None, None, inputs.keypoints)]
     for i in tqdm(range(samples), unit="sample", disable=not progress):
-        run.set_random_seed(int(np.random.SeedSequence((seed, i)).generate_state(1)[0]))
-        out = run(**{k: (list(v) if isinstance(v, list) else v) for k, v in inputs.items()})
-        label = f"sample {i + 1}"
-        if occluders:
-            res = occluders[0].get_applied_params().get("occlusion")
-            label += f": {res.degree:.1%}" if res is not None else ": none"
-        shown = _display_image(out["image"])
-        mask = out.get(OCCLUSION_MASK_KEY)
-        out_kp = flags = None
-        if keypoints is not None:
-            # Keypoints the pipeline dropped (remove_invisible) are not drawn.
-            pts = np.asarray(out["keypoints"], np.float64).reshape(-1, 2)
-            out_kp = np.column_stack([pts, np.asarray(out[_V_FIELD], np.float64)])
-            flags = keypoints_occluded(mask, pts) if mask is not None else np.zeros(len(pts), bool)
-        out_box = out["bboxes"][0] if len(out.get("bboxes", ())) else None
-        if out_box is None and uses_box and not uses_bboxes:
-            out_box = box  # under an Occlude(bbox=KEY), the box is not moved
-        cells.append((label, shown, out_box, mask if show_mask else None, out_kp, flags))
+        cells.append(_run_sample(run, occludes, inputs, seed, i, show_mask))
+    return _row_grid(cells, cell, f"albumentations pipeline, {samples} sample(s), seed {seed}")
 
-    heights = [c[1].shape[0] for c in cells]
-    widths = [c[1].shape[1] for c in cells]
+
+@dataclass
+class _Cell:
+    """One image of a pipeline preview and what is drawn on it, in that image's pixels."""
+
+    label: str
+    image: np.ndarray
+    box: Sequence[float] | None
+    mask: np.ndarray | None
+    keypoints: np.ndarray | None  # (N, 3) x, y, v
+    flags: np.ndarray | None = None  # which keypoints are occluded (None: none)
+
+
+@dataclass
+class _PipelineInputs:
+    """The targets a preview pipeline is called with, and how the person box reaches it."""
+
+    targets: dict[str, Any]
+    box: Box | None
+    keypoints: np.ndarray | None  # (N, 3) x, y, v as given
+    uses_bboxes: bool  # the box is the first of ``bboxes``
+    uses_box: bool  # the pipeline sees the box at all (``bboxes``, or an Occlude's key)
+
+    @classmethod
+    def of(
+        cls,
+        run: Any,
+        occludes: list[Any],
+        image: np.ndarray,
+        box: Box | None,
+        keypoints: np.ndarray | None,
+    ) -> _PipelineInputs:
+        """Return the inputs of ``run`` (from :func:`_as_preview_pipeline`) for ``image``."""
+        targets: dict[str, Any] = {"image": image}
+        uses_bboxes = "bboxes" in run.processors
+        if uses_bboxes:
+            targets["bboxes"] = [] if box is None else [box]
+            for name in run.processors["bboxes"].params.label_fields or ():
+                targets[name] = [0] * len(targets["bboxes"])
+        keys = [_box_key(t) for t in occludes]
+        if box is not None:
+            targets.update({key: box for key in keys if key not in (None, "bboxes")})
+        uses_box = box is not None and (uses_bboxes or any(key in targets for key in keys))
+        kp = np.zeros((0, 3)) if keypoints is None else np.asarray(keypoints, np.float64)
+        targets["keypoints"] = kp[:, :2]
+        with_v = {_V_FIELD, *(t.visibility for t in occludes)}  # fields that carry v
+        for name in run.processors["keypoints"].params.label_fields or ():
+            targets[name] = kp[:, 2].tolist() if name in with_v else [0] * len(kp)
+        return cls(targets, box, None if keypoints is None else kp, uses_bboxes, uses_box)
+
+    def fresh(self) -> dict[str, Any]:
+        """Return the targets with fresh lists (a pipeline may change the lists it is given)."""
+        return {k: (list(v) if isinstance(v, list) else v) for k, v in self.targets.items()}
+
+
+def _box_key(transform: Any) -> str | None:
+    """Return the key under which an ``Occlude`` reads its person box, or None."""
+    return transform.bbox_key if hasattr(transform, "bbox_key") else transform.bbox
+
+
+def _run_sample(
+    run: Any, occludes: list[Any], inputs: _PipelineInputs, seed: int, i: int, show_mask: bool
+) -> _Cell:
+    """Run sample ``i``, seeded with ``SeedSequence((seed, i))``, and return its cell."""
+    from .albumentations import OCCLUSION_MASK_KEY
+
+    run.set_random_seed(int(np.random.SeedSequence((seed, i)).generate_state(1)[0]))
+    out = run(**inputs.fresh())
+    label = f"sample {i + 1}"
+    if occludes:
+        res = occludes[0].get_applied_params().get("occlusion")
+        label += f": {res.degree:.1%}" if res is not None else ": none"
+    mask = out.get(OCCLUSION_MASK_KEY)
+    keypoints = flags = None
+    if inputs.keypoints is not None:
+        # Keypoints the pipeline dropped (remove_invisible) are not drawn.
+        pts = np.asarray(out["keypoints"], np.float64).reshape(-1, 2)
+        keypoints = np.column_stack([pts, np.asarray(out[_V_FIELD], np.float64)])
+        flags = keypoints_occluded(mask, pts) if mask is not None else np.zeros(len(pts), bool)
+    box = out["bboxes"][0] if len(out.get("bboxes", ())) else None
+    if box is None and inputs.uses_box and not inputs.uses_bboxes:
+        box = inputs.box  # under an Occlude(bbox=KEY), the box is not moved
+    shown = _display_image(out["image"])
+    return _Cell(label, shown, box, mask if show_mask else None, keypoints, flags)
+
+
+def _row_grid(cells: list[_Cell], cell: int, title: str) -> np.ndarray:
+    """Draw ``cells`` side by side under ``title``, scaled alike: the largest side is ``cell``."""
+    heights = [c.image.shape[0] for c in cells]
+    widths = [c.image.shape[1] for c in cells]
     f = cell / max(max(heights), max(widths))
     ch, cw = max(round(h * f) for h in heights), max(round(w * f) for w in widths)
     grid, (header_h, caption_h, pad) = _canvas(1, len(cells), ch, cw, 6)
-    _text(grid, f"albumentations pipeline, {samples} sample(s), seed {seed}", 10, header_h - 9)
-    for c, (label, shown, cbox, mask, ckp, flags) in enumerate(cells):
-        shown = to_rgb8(shown) if shown.dtype != np.uint8 or shown.ndim != 3 else shown
-        h, w = shown.shape[:2]
-        size = (max(round(w * f), 1), max(round(h * f), 1))
-        small = cv2.resize(shown, size, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
-        if ckp is not None and flags is None:
-            flags = np.zeros(len(ckp), bool)
-        pixel_box = None if cbox is None else tuple(float(v) for v in cbox[:4])
-        small = _decorate(small, f, pixel_box, mask, ckp, flags)
+    _text(grid, title, 10, header_h - 9)
+    top = header_h + caption_h
+    for c, item in enumerate(cells):
+        small = _scaled(to_rgb8(item.image), f)
+        flags = item.flags
+        if item.keypoints is not None and flags is None:
+            flags = np.zeros(len(item.keypoints), bool)
+        pixel_box = None if item.box is None else tuple(float(v) for v in item.box[:4])
+        small = _decorate(small, f, pixel_box, item.mask, item.keypoints, flags)
         left = 6 + c * (cw + pad)
-        caption = label + ("" if c == 0 else _keypoint_caption(ckp, flags))
-        _text(grid, caption, left + 4, header_h + caption_h - 7, 0.45)
-        top = header_h + caption_h
+        caption = item.label + ("" if c == 0 else _keypoint_caption(item.keypoints, flags))
+        _text(grid, caption, left + 4, top - 7, 0.45)
         grid[top : top + small.shape[0], left : left + small.shape[1]] = small
     return grid
+
+
+def _scaled(image: np.ndarray, f: float) -> np.ndarray:
+    """Resize ``image`` by the factor ``f`` (area averaging when shrinking)."""
+    h, w = image.shape[:2]
+    size = (max(round(w * f), 1), max(round(h * f), 1))
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)

@@ -9,6 +9,7 @@ os.environ.setdefault("NO_ALBUMENTATIONS_UPDATE", "1")
 import json
 
 import albumentations as A
+import cv2
 import numpy as np
 import pytest
 from PIL import Image
@@ -16,7 +17,7 @@ from PIL import Image
 import occluders as occ
 from occluders.albumentations import Occlude
 from occluders.cli import main
-from occluders.preview import load_keypoints, pipeline_grid, preview_grid
+from occluders.preview import load_keypoints, pipeline_grid, preview_grid, to_rgb8
 
 GREY = np.full((80, 60, 3), 128, np.uint8)
 BOX = (10, 10, 50, 70)
@@ -227,3 +228,24 @@ def test_pipeline_errors_exit_with_status_2(tmp_path, capsys):
     assert e.value.code == 2
     assert "argument --samples: must be an integer of at least 1" in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("channels", [1, 2, 4])
+def test_a_pipeline_preview_shows_an_input_of_any_channel_count(channels, tmp_path, capsys):
+    # Grey, grey and alpha, RGBA: the input cell shows the image as the samples are shown.
+    image = np.random.default_rng(0).integers(1, 255, (60, 80, channels), dtype=np.uint8)
+    grid = pipeline_grid(image, Occlude(kind="bars", p=1.0), samples=1, cell=40)
+    assert grid.shape == (28 + 30 + 22 + 6, 6 + 2 * (40 + 6), 3)
+    shown = grid[28 + 22 : 28 + 22 + 30, 6 : 6 + 40]
+    expected = cv2.resize(to_rgb8(image), (40, 30), interpolation=cv2.INTER_AREA)
+    np.testing.assert_array_equal(shown, expected)
+    # An RGBA photo on the command line, as read from its file.
+    path = tmp_path / "rgba.png"
+    Image.fromarray(np.dstack([image[..., :1]] * 3 + [np.full((60, 80, 1), 200, np.uint8)])).save(
+        path
+    )
+    pipe = tmp_path / "pipe.json"
+    A.save(A.Compose([Occlude(p=1.0)]), str(pipe), data_format="json")
+    out = tmp_path / "grid.png"
+    assert main(["preview", "--albumentations", str(pipe), str(path), "--out", str(out)]) == 0
+    assert np.asarray(Image.open(out)).shape[2] == 3
