@@ -318,6 +318,20 @@ def add_report_options(
     parser.add_argument("--quiet", action="store_true", help=f"no {quiet}")
 
 
+def bank_needed(what: str) -> CommandError:
+    """Return the error for ``what`` (``"--kinds objects"``) given without ``--bank``."""
+    return CommandError(
+        f"{what} needs --bank BANK, a segment bank directory (make one with "
+        "`occluders bank from-voc`, `from-coco` or `from-folder`)"
+    )
+
+
+def check_failure_options(args: argparse.Namespace) -> None:
+    """Refuse ``--failure-error`` without ``--on-failure penalty``, and the converse."""
+    if (args.failure_error is not None) != (args.on_failure == "penalty"):
+        raise CommandError("--on-failure penalty needs --failure-error, and only it takes one")
+
+
 def progress_enabled(no_progress: bool, stream: TextIO | None = None) -> bool:
     """Return whether to show a progress bar: on a terminal (``stream``, default stderr) only."""
     stream = sys.stderr if stream is None else stream
@@ -375,6 +389,8 @@ __all__ = [
     "add_progress_option",
     "add_report_options",
     "add_seed_option",
+    "bank_needed",
+    "check_failure_options",
     "count",
     "decimals",
     "degree",

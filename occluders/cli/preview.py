@@ -132,10 +132,7 @@ def _run_preview(args: argparse.Namespace) -> int:
     if kinds is None:
         kinds = [*GEOMETRIC_KINDS, *(["objects"] if args.bank else []), "mixture"]
     if "objects" in kinds and args.bank is None:
-        raise CommandError(
-            "--kinds objects needs --bank BANK, a segment bank directory (make one with "
-            "`occluders bank from-voc`, `from-coco` or `from-folder`)"
-        )
+        raise cli_args.bank_needed("--kinds objects")
     rows = make_row_occluders(kinds, args.fill, args.bank)
     grid = preview_grid(
         image,

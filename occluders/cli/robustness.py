@@ -331,10 +331,7 @@ def _check_kinds(kinds: list[str] | None, bank: str | None) -> None:
         raise CommandError(f"--kinds: {', '.join(twice)} given more than once")
     needs_bank = [k for k in kinds if k in ("objects", "mixture+objects")]
     if needs_bank and bank is None:
-        raise CommandError(
-            f"--kinds {needs_bank[0]} needs --bank BANK, a segment bank directory (make one with "
-            "`occluders bank from-voc`, `from-coco` or `from-folder`)"
-        )
+        raise cli_args.bank_needed(f"--kinds {needs_bank[0]}")
 
 
 def _run_robustness(args: argparse.Namespace) -> int:
@@ -354,8 +351,7 @@ def _robustness(args: argparse.Namespace) -> int:
 
     if args.repeats < 1:
         raise CommandError("--repeats must be at least 1")
-    if (args.failure_error is not None) != (args.on_failure == "penalty"):
-        raise CommandError("--on-failure penalty needs --failure-error, and only it takes one")
+    cli_args.check_failure_options(args)
     _check_kinds(args.kinds, args.bank)
     part = _check_shard_args(args)
     images: list[Path] = []

@@ -72,13 +72,9 @@ def _run_sensitivity(args: argparse.Namespace) -> int:
 
 def _check_args(args: argparse.Namespace) -> None:
     """Refuse what a command line can get wrong, in its own terms, before reading anything."""
-    if (args.failure_error is not None) != (args.on_failure == "penalty"):
-        raise CommandError("--on-failure penalty needs --failure-error, and only it takes one")
+    cli_args.check_failure_options(args)
     if args.kind == "objects" and args.bank is None:
-        raise CommandError(
-            "--kind objects needs --bank BANK, a segment bank directory (make one with "
-            "`occluders bank from-voc`, `from-coco` or `from-folder`)"
-        )
+        raise cli_args.bank_needed("--kind objects")
     if args.kind != "objects" and args.bank is not None:
         raise CommandError(f"--bank applies only to --kind objects, not --kind {args.kind}")
     if args.stride is not None and args.grid is not None:
