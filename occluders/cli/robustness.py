@@ -50,10 +50,12 @@ from typing import Any
 
 import numpy as np
 
-from .. import cli_args
-from ..cli import CommandError, _load_image
 from ..core.occlusion import clip_box
-from .cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
+from ..robustness.cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
+from . import args as cli_args
+
+# Declared in .args with the other shared options; importable from here as well.
+from .args import CommandError, add_failure_options, add_out_option, load_image
 
 EXIT_OK = 0
 """Exit status of a run that wrote its results."""
@@ -135,7 +137,7 @@ def _guard(fn: Callable[..., Any], what: str) -> Callable[..., Any]:
     :class:`~occluders.robustness.PredictionFailed` passes through: it is how a model reports
     a failure.
     """
-    from .evaluate import PredictionFailed
+    from ..robustness.evaluate import PredictionFailed
 
     @functools.wraps(fn)
     def call(*args: Any) -> Any:
@@ -284,7 +286,7 @@ def load_dataset(path: str | Path, image_paths: list[Path] | None = None) -> lis
         kp = item.get("keypoints")
         keypoints = None if kp is None else _keypoints(kp, where)
         image_path = path.parent / item["image"]
-        image = as_rgb8(_load_image(str(image_path)))
+        image = as_rgb8(load_image(str(image_path)))
         if image_paths is not None:
             image_paths.append(image_path)
         try:
@@ -329,10 +331,7 @@ def _check_kinds(kinds: list[str] | None, bank: str | None) -> None:
         raise CommandError(f"--kinds: {', '.join(twice)} given more than once")
     needs_bank = [k for k in kinds if k in ("objects", "mixture+objects")]
     if needs_bank and bank is None:
-        raise CommandError(
-            f"--kinds {needs_bank[0]} needs --bank BANK, a segment bank directory (make one with "
-            "`occluders voc extract` or `occluders bank`)"
-        )
+        raise cli_args.bank_needed(f"--kinds {needs_bank[0]}")
 
 
 def _run_robustness(args: argparse.Namespace) -> int:
@@ -344,18 +343,15 @@ def _run_robustness(args: argparse.Namespace) -> int:
 
 
 def _robustness(args: argparse.Namespace) -> int:
-    from .cases import resolve_kinds
-    from .evaluate import evaluate
-    from .metrics import keypoint_error, mpjpe
-    from .output import ResultsDir
-    from .test_set import write_test_set
+    from ..robustness.cases import resolve_kinds
+    from ..robustness.evaluate import evaluate
+    from ..robustness.metrics import keypoint_error, mpjpe
+    from ..robustness.output import ResultsDir
+    from ..robustness.test_set import write_test_set
 
-    if args.precision is not None and args.precision < 0:
-        raise CommandError("--precision must be a non-negative number of decimals")
     if args.repeats < 1:
         raise CommandError("--repeats must be at least 1")
-    if (args.failure_error is not None) != (args.on_failure == "penalty"):
-        raise CommandError("--on-failure penalty needs --failure-error, and only it takes one")
+    cli_args.check_failure_options(args)
     _check_kinds(args.kinds, args.bank)
     part = _check_shard_args(args)
     images: list[Path] = []
@@ -452,7 +448,7 @@ class Report:
 
 def _write_results(table: Any, out: Any, meta: dict[str, Any], report: Report) -> int:
     """Write a whole run's results into ``out`` (a ResultsDir), print them, then plot."""
-    from .scores import scores_to_csv
+    from ..robustness.scores import scores_to_csv
 
     # Results first (the CSVs and the printed table), then the plots.
     table.to_csv(out.path("table.csv"))
@@ -489,7 +485,7 @@ def _write_results(table: Any, out: Any, meta: dict[str, Any], report: Report) -
 
 def _check_shard_args(args: argparse.Namespace) -> tuple[int, int] | None:
     """Resolve ``--shard`` (``auto`` from torchrun's environment); refuse what it cannot do."""
-    from .cases import check_shard
+    from ..robustness.cases import check_shard
 
     if args.shard is None:
         return None
@@ -509,9 +505,9 @@ def _run_shard(
     error: Any, kinds: list[Any], meta: dict[str, Any], report: Report, progress: bool,
 ) -> int:  # fmt: skip
     """Evaluate one shard of the run and write its file into ``OUT/shards``."""
-    from .evaluate import evaluate
-    from .output import shard_path
-    from .shards import write_shard
+    from ..robustness.evaluate import evaluate
+    from ..robustness.output import shard_path
+    from ..robustness.shards import write_shard
 
     index, count = part
     if count > len(samples):
@@ -543,9 +539,9 @@ def _run_shard(
 
 def _run_merge(args: argparse.Namespace) -> int:
     """``occluders robustness merge OUT``: the whole run's results from its shard files."""
-    from .output import SHARDS, ResultsDir
-    from .shards import read_shard, shard_files
-    from .table import Table
+    from ..robustness.output import SHARDS, ResultsDir
+    from ..robustness.shards import read_shard, shard_files
+    from ..robustness.table import Table
 
     files = shard_files(Path(args.out) / SHARDS)
     if not files:
@@ -578,7 +574,7 @@ def _plot_metrics(table: Any, pck: tuple[float, ...]) -> list[str]:
 
 
 def _plots(table: Any, report: Report, out: Path, metrics: list[str]) -> list[Path]:
-    from .plots import MissingMatplotlib, default_ylabel, plot_degree_curves
+    from ..robustness.plots import MissingMatplotlib, default_ylabel, plot_degree_curves
 
     unit = NORMALIZE_UNITS.get(report.normalize or "") or UNITS.get(report.error_name)
     written: list[Path] = []
@@ -599,52 +595,11 @@ def _plots(table: Any, report: Report, out: Path, metrics: list[str]) -> list[Pa
     return written
 
 
-def add_failure_options(parser: argparse.ArgumentParser, units: str) -> None:
-    """Add ``--on-failure``, ``--failure-error`` and ``--normalize`` (units: "the table's")."""
-    from .evaluate import FAILURE_MODES
-    from .metrics import NORMALIZERS
-
-    parser.add_argument(
-        "--on-failure",
-        choices=FAILURE_MODES,
-        default="count",
-        help="a failed prediction (None, all NaN, or PredictionFailed raised): count it and "
-        "average the error over the others (default), give it the error --failure-error "
-        "(penalty), or stop (raise)",
-    )
-    parser.add_argument(
-        "--failure-error",
-        type=float,
-        metavar="E",
-        help=f"the error of a failed prediction with --on-failure penalty (in {units} units)",
-    )
-    parser.add_argument(
-        "--normalize",
-        choices=NORMALIZERS,
-        help="divide errors by the box height, the box diagonal or each sample's 'scale'",
-    )
-
-
-def add_out_option(parser: argparse.ArgumentParser, default: str) -> None:
-    """Add ``--out DIR`` (default ``./DEFAULT``) and ``--overwrite``: the ``ResultsDir`` rules."""
-    parser.add_argument(
-        "--out",
-        default=default,
-        help=f"output directory (default: ./{default}); written by this command only: an "
-        "existing one must be empty or hold an earlier run's results",
-    )
-    parser.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace --out even if it holds other files (everything in it is removed)",
-    )
-
-
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``robustness`` subcommand."""
     import occluders as occ
 
-    from .cases import MIXTURE_KINDS
+    from ..robustness.cases import MIXTURE_KINDS
 
     kinds = [*occ.kind_names(), *MIXTURE_KINDS]
     p = subparsers.add_parser(
@@ -663,29 +618,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
             "for bad input, 3 when the model's code raised. See docs/robustness.md."
         ),
     )
-    p.add_argument("data", metavar="DATA", help="dataset JSON file (format: see below)")
-    p.add_argument(
-        "--predict",
-        metavar="MODULE:FUNCTION",
-        help="the model: FUNCTION(images) -> one prediction per image; MODULE may be a .py path "
-        "(FUNCTION defaults to predict)",
-    )
-    p.add_argument(
-        "--error",
-        metavar="NAME",
-        help="keypoints (pixel distance to the sample keypoints), mpjpe (distance per joint to "
-        "the sample's target joints), none (prediction change only), or MODULE:FUNCTION with "
-        "FUNCTION(prediction, sample) -> number or one per keypoint (default: keypoints when "
-        "every sample has keypoints, else none)",
+    cli_args.add_model_options(
+        p,
+        predict_required=False,
+        error_help="keypoints (pixel distance to the sample keypoints), mpjpe (distance per "
+        "joint to the sample's target joints), none (prediction change only), or "
+        "MODULE:FUNCTION with FUNCTION(prediction, sample) -> number or one per keypoint "
+        "(default: keypoints when every sample has keypoints, else none)",
     )
     p.add_argument(
         "--change",
         action="store_true",
         help="also measure the prediction change against the unoccluded prediction (Euclidean "
         "distance per keypoint; on by default with --error none)",
-    )
-    p.add_argument(
-        "--with-boxes", action="store_true", help="call FUNCTION(images, boxes) with the boxes"
     )
     p.add_argument(
         "--kinds",
@@ -695,30 +640,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help=f"occluder kinds; choose from {', '.join(kinds)} (default: the geometric kinds, "
         "and objects with --bank)",
     )
-    p.add_argument(
-        "--bank",
-        metavar="BANK",
-        help="segment bank directory for the objects kind (its test split is used)",
-    )
-    p.add_argument(
-        "--degrees",
-        nargs="+",
-        type=cli_args.degree,
-        default=list(DEFAULT_DEGREES),
-        metavar="D",
-        help="target degrees in [0, 1] (default: 0 0.1 ... 0.7)",
-    )
-    p.add_argument(
-        "--fill",
-        type=cli_args.fill,
-        default="black",
-        help=f"fill of the geometric kinds: {cli_args.FILL_HELP} (default: black)",
-    )
-    p.add_argument(
-        "--seed", type=cli_args.seed, default=0, help="seed of the test set (default: 0)"
-    )
-    p.add_argument("--batch-size", type=int, default=32, help="images per call (default: 32)")
-    add_out_option(p, "robustness")
+    cli_args.add_bank_option(p, "the objects kind (its test split is used)")
+    cli_args.add_degrees_option(p, DEFAULT_DEGREES)
+    cli_args.add_fill_option(p, "the geometric kinds")
+    cli_args.add_seed_option(p, "the test set")
+    cli_args.add_batch_size_option(p)
+    cli_args.add_out_option(p, "robustness")
     p.add_argument(
         "--shard",
         type=cli_args.shard,
@@ -732,7 +659,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="also write the occluded images, masks and manifest to OUT/test_set",
     )
-    add_failure_options(p, "the table's")
+    cli_args.add_failure_options(p, "the table's")
     p.add_argument(
         "--pck",
         nargs="+",
@@ -756,15 +683,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=1000,
         help="bootstrap resamples of each row's 95%% interval (0: none; default: 1000)",
     )
-    p.add_argument(
-        "--precision",
-        type=int,
-        help="decimals of the printed errors (default: 1, or 3 with --normalize)",
-    )
     p.add_argument("--ylabel", help="y-axis label of the error plot (default: metric and unit)")
-    p.add_argument("--no-plot", action="store_true", help="write no plots (no matplotlib needed)")
+    cli_args.add_report_options(p, "progress bar and no summary")
     cli_args.add_progress_option(p)
-    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(func=_run_robustness)
 
     # `occluders robustness merge OUT` (occluders.cli.main routes it here: DATA is positional).
@@ -783,20 +704,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="replace OUT's other files too (its shards are kept)",
     )
-    m.add_argument("--precision", type=int, help="decimals of the printed errors")
-    m.add_argument("--no-plot", action="store_true", help="write no plots")
-    m.add_argument("--quiet", action="store_true", help="no summary")
-    m.set_defaults(func=_run_merge_command)
+    cli_args.add_report_options(m, "summary", precision="that of the run")
+    m.set_defaults(func=_run_merge)
 
 
 MERGE_COMMAND = "robustness-merge"
 """The parser name of ``occluders robustness merge``."""
-
-
-def _run_merge_command(args: argparse.Namespace) -> int:
-    if args.precision is not None and args.precision < 0:
-        raise CommandError("--precision must be a non-negative number of decimals")
-    return _run_merge(args)
 
 
 __all__ = [
