@@ -40,7 +40,7 @@ def serial_writer(root: Path, samples: list[rb.Sample]) -> int:
         write_image(root / "clean" / f"{i:06d}.png", s.image)
     rows = []
     for case, res in rb.occluded_test_set(samples):
-        if case.target:
+        if case.requested:
             write_image(root / "images" / f"{case.index:06d}.png", res.image)
             write_image(root / "masks" / f"{case.index:06d}.png", res.mask.view(np.uint8) * 255)
         rows.append(case)

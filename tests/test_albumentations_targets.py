@@ -128,7 +128,7 @@ def test_achieved_degree_is_the_target(kind, target):
     for _ in range(3):
         t(image=IMAGE, person_box=(10, 15, 90, 110))
         res = t.get_applied_params()["occlusion"]
-        assert res.target == target
+        assert res.requested == target
         assert abs(res.degree - target) <= occ.DEFAULT_TOLERANCE
 
 
@@ -490,14 +490,14 @@ def test_identical_transforms_in_one_seeded_compose_draw_the_same():
     pipeline(image=IMAGE)
     a, b = (t.get_applied_params()["occlusion"] for t in pipeline.transforms)
     if ALBUMENTATIONSX:
-        assert a.target != b.target
+        assert a.requested != b.requested
         return
-    assert a.target == b.target
+    assert a.requested == b.requested
     # Sharing one stream makes them differ.
     pipeline.set_random_state(np.random.default_rng(3), random.Random(3))
     pipeline(image=IMAGE)
     a, b = (t.get_applied_params()["occlusion"] for t in pipeline.transforms)
-    assert a.target != b.target
+    assert a.requested != b.requested
 
 
 def test_replay_compose_replays_the_same_occlusion():

@@ -79,7 +79,7 @@ def test_properties(case):
 
     box = occ.clip_box(bbox, image.shape)
     assert res.box == box
-    assert res.target == degree
+    assert res.requested == degree
     x0, y0, x1, y1 = box
     assert res.degree == res.mask[y0:y1, x0:x1].mean()
     assert 0.0 <= res.degree <= 1.0

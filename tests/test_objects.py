@@ -67,7 +67,7 @@ def test_degree_contract(objects):
         target = float(rng.uniform(0.05, 0.7))
         res = objects(image, (x0, y0, x0 + bw, y0 + bh), degree=target, rng=i)
         assert res.degree == occ.degree_of_occlusion(res.mask, res.box)
-        assert res.kind == "objects" and res.target == target
+        assert res.kind == "objects" and res.requested == target
         errors.append(abs(res.degree - target))
     errors = np.array(errors)
     assert np.mean(errors <= 0.005) >= 0.99

@@ -69,11 +69,11 @@ def test_each_person_draws_its_own_degree_from_the_range():
     pipeline = _pipeline(kind="rectangles", degree=(0.1, 0.6), people="all")
     out = pipeline(image=IMAGE, bboxes=[LEFT, RIGHT])
     occlusions = pipeline.transforms[0].params["occlusions"]
-    targets = [o.target for o in occlusions]
+    targets = [o.requested for o in occlusions]
     assert targets[0] != targets[1]
     mask = out[OCCLUSION_MASK_KEY].astype(bool)
     for o in occlusions:
-        assert abs(degree_of_occlusion(mask, o.box) - o.target) <= TOL
+        assert abs(degree_of_occlusion(mask, o.box) - o.requested) <= TOL
 
 
 def test_first_person_only_by_default():

@@ -81,16 +81,16 @@ def test_policy_probability(photo):
     assert 160 <= len(applied) <= 240  # binomial(400, 0.5): sd 10
     for r in results:
         if r.kind == "none":
-            assert not r.mask.any() and r.degree == 0.0 and r.target == 0.0
+            assert not r.mask.any() and r.degree == 0.0 and r.requested == 0.0
             np.testing.assert_array_equal(r.image, photo)
         else:
             assert 0.2 - 0.005 <= r.degree <= 0.4 + 0.005
-            assert 0.2 <= r.target <= 0.4
+            assert 0.2 <= r.requested <= 0.4
 
 
 def test_policy_degree_distribution_is_uniform(photo):
     policy = occ.RandomOcclusion("rectangle", degree=(0.1, 0.7), p=1.0)
-    targets = np.array([policy(photo, BOX, rng=s).target for s in range(500)])
+    targets = np.array([policy(photo, BOX, rng=s).requested for s in range(500)])
     assert 0.1 <= targets.min() and targets.max() <= 0.7
     hist, _ = np.histogram(targets, bins=6, range=(0.1, 0.7))
     assert hist.min() >= 55  # 83 expected per bin

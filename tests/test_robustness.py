@@ -69,10 +69,10 @@ def test_error_is_miss_times_achieved_degree(table):
     for c in table.cases:
         assert c.error == pytest.approx(MISS * c.degree, abs=1e-12)
         assert c.change == pytest.approx(MISS * c.degree, abs=1e-12)
-        assert c.degree == pytest.approx(c.target, abs=0.01 if c.target else 0)
+        assert c.degree == pytest.approx(c.requested, abs=0.01 if c.requested else 0)
     for kind in KINDS:
         for d in DEGREES:
-            deg = [c.degree for c in table.cases if c.kind == kind and c.target == d]
+            deg = [c.degree for c in table.cases if c.kind == kind and c.requested == d]
             row = table.get(kind, d, "error")
             assert row.count == 5
             assert row.mean == pytest.approx(MISS * np.mean(deg), abs=1e-12)
@@ -86,7 +86,7 @@ def test_keypoint_split_is_exact(table):
         with pytest.raises(KeyError):
             table.get(kind, 0.0, "error_occluded")  # no occluded keypoints at degree 0
         for d in DEGREES[1:]:
-            deg = [c.degree for c in table.cases if c.kind == kind and c.target == d]
+            deg = [c.degree for c in table.cases if c.kind == kind and c.requested == d]
             hidden = round(sum(deg) * BOX_AREA)
             occluded = table.get(kind, d, "error_occluded")
             visible = table.get(kind, d, "error_visible")
@@ -134,7 +134,7 @@ def test_seed_changes_the_test_set(table):
     # The seeds give other layouts: the same kind and target, other occluded pixels.
     sample = make_samples()[0]
     a, b = (
-        next(c for c in t.cases if c.sample == 0 and c.kind == "circles" and c.target == 0.5)
+        next(c for c in t.cases if c.sample == 0 and c.kind == "circles" and c.requested == 0.5)
         for t in (table, other)
     )
     masks = [
@@ -259,13 +259,13 @@ def test_on_the_fly_set_matches_evaluate_and_case_seed(table):
     samples = make_samples()
     pairs = list(ev.occluded_test_set(samples, KINDS, DEGREES, seed=3))
     assert len(pairs) == len(table.cases)
-    by_key = {(c.kind, c.target, c.sample): c for c in table.cases}
+    by_key = {(c.kind, c.requested, c.sample): c for c in table.cases}
     for case, res in pairs:
-        assert case.degree == res.degree == by_key[(case.kind, case.target, case.sample)].degree
+        assert case.degree == res.degree == by_key[(case.kind, case.requested, case.sample)].degree
         assert case.seed == ev.case_seed(3, case.sample, case.kind)
-        if case.target:
+        if case.requested:
             again = occ.make_occluder(case.kind)(
-                samples[case.sample].image, BOX, degree=case.target, rng=case.seed
+                samples[case.sample].image, BOX, degree=case.requested, rng=case.seed
             )
             assert (again.image == res.image).all()
 
@@ -273,11 +273,11 @@ def test_on_the_fly_set_matches_evaluate_and_case_seed(table):
 def test_cases_do_not_depend_on_other_kinds_or_samples():
     samples = make_samples()
     a = {
-        (c.kind, c.target, c.sample): r.image
+        (c.kind, c.requested, c.sample): r.image
         for c, r in ev.occluded_test_set(samples, ["bars"], (0.4,))
     }
     b = {
-        (c.kind, c.target, c.sample): r.image
+        (c.kind, c.requested, c.sample): r.image
         for c, r in ev.occluded_test_set(
             samples + make_samples(2, 9), ["circles", "bars"], (0.2, 0.4)
         )
@@ -303,7 +303,7 @@ def test_written_test_set_is_deterministic_and_complete(tmp_path):
         other = tmp_path / "b" / entry.image.relative_to(tmp_path / "a")
         assert entry.image.read_bytes() == other.read_bytes()
         image = np.asarray(Image.open(entry.image))
-        if entry.case.target == 0:
+        if entry.case.requested == 0:
             assert entry.mask is None
             assert (image == samples[entry.case.sample].image).all()
             continue

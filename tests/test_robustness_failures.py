@@ -123,7 +123,7 @@ def test_failure_rate_and_counted_error(counted, expected):
         chg = counted.get(kind, target, "change")  # change=True does not crash on failures
         assert (chg.count, chg.mean) == (err.count, pytest.approx(err.mean, abs=1e-12))
     for c in counted.cases:
-        assert c.failed == any(f for i, f, _ in expected[(c.kind, c.target)] if i == c.sample)
+        assert c.failed == any(f for i, f, _ in expected[(c.kind, c.requested)] if i == c.sample)
         assert math.isnan(c.error) == c.failed
 
 
@@ -175,7 +175,7 @@ def test_raise_names_the_case(samples, expected):
     with pytest.raises(rb.PredictionFailed, match="on_failure") as info:
         run(samples, on_failure="raise", batch_size=1)
     kind, target, i = first
-    assert f"sample {i} (kind {kind!r}, target degree {target:g}" in str(info.value)
+    assert f"sample {i} (kind {kind!r}, requested degree {target:g}" in str(info.value)
 
 
 @pytest.mark.parametrize("style", ["raise", "nan", "instance"])
@@ -344,8 +344,8 @@ def test_repeats(samples):
         assert fail.mean == pytest.approx(np.mean([f for _, f, _ in rows]), abs=1e-12)
     one = run(samples)
     first = [c for c in t.cases if c.repeat == 0]
-    assert [(c.sample, c.kind, c.target, c.degree, c.error) for c in first] == [
-        (c.sample, c.kind, c.target, c.degree, c.error) for c in one.cases
+    assert [(c.sample, c.kind, c.requested, c.degree, c.error) for c in first] == [
+        (c.sample, c.kind, c.requested, c.degree, c.error) for c in one.cases
     ]
 
 
@@ -382,7 +382,7 @@ def test_mixture_cases_record_the_drawn_kind(samples, tmp_path):
                     progress=False)  # fmt: skip
     mixture = rb.resolve_kinds("mixture")[0][1]
     for c in t.cases:
-        if c.target == 0:
+        if c.requested == 0:
             assert c.drawn == ""
             continue
         rng = np.random.default_rng(rb.case_seed(SEED, c.sample, "mixture"))
@@ -401,15 +401,6 @@ def test_mixture_cases_record_the_drawn_kind(samples, tmp_path):
     t.cases_to_csv(tmp_path / "cases.csv")
     header = (tmp_path / "cases.csv").read_text().splitlines()[0].split(",")
     assert "drawn" in header and "failed" in header
-
-
-def test_mixture_means_the_geometric_kinds_with_or_without_a_bank(tmp_path):
-    plain = rb.resolve_kinds("mixture")[0][1]
-    with_bank = rb.resolve_kinds("mixture", bank=tmp_path)[0][1]
-    assert [k.name for k in plain.kinds] == [k.name for k in with_bank.kinds]
-    assert [k.name for k in plain.kinds] == list(rb.GEOMETRIC_KINDS)
-    with pytest.raises(ValueError, match="bank"):
-        rb.resolve_kinds("mixture+objects")
 
 
 # --- names: bbox, the deprecated module ------------------------------------------------------

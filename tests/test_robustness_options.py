@@ -29,7 +29,7 @@ def test_written_test_set_has_the_cases_of_evaluate_with_repeats(samples, tmp_pa
                         seed=4, bootstrap=0, progress=False)  # fmt: skip
     written = rb.write_test_set(tmp_path / "ts", samples, "bars", [0, 0.3, 0.6], seed=4,
                                 repeats=3, progress=False)  # fmt: skip
-    key = lambda c: (c.target, c.sample, c.repeat)  # noqa: E731
+    key = lambda c: (c.requested, c.sample, c.repeat)  # noqa: E731
     evaluated = sorted(((key(c), c.seed, c.degree) for c in table.cases), key=lambda x: x[0])
     assert sorted(((key(c), c.seed, c.degree) for c in written), key=lambda x: x[0]) == evaluated
     assert len(written) == 3 + 2 * 3 * 3  # clean once per sample, 3 layouts per positive degree

@@ -78,7 +78,7 @@ def clean_errors(table: ev.Table, n: int) -> np.ndarray:
     """Per-sample MPJPE (mm) of the unoccluded images in ``table`` (``n`` samples)."""
     out = np.full(n, np.nan)
     for case in table.cases:
-        if case.target == 0.0:
+        if case.requested == 0.0:
             out[case.sample] = case.error
     return out
 

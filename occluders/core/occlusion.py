@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import math
 import numbers
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -28,7 +30,10 @@ SUPPORTED_DTYPES = (np.uint8, np.uint16, np.float32, np.float64)
 _SUPPORTED = frozenset(np.dtype(d) for d in SUPPORTED_DTYPES)
 
 
-@dataclass(frozen=True, slots=True, eq=False, repr=False)
+_NO_VALUE: Any = object()  # a keyword argument that was not given
+
+
+@dataclass(frozen=True, slots=True, eq=False, repr=False, init=False)
 class Occlusion:
     """The result of occluding one image.
 
@@ -42,24 +47,62 @@ class Occlusion:
         The achieved degree of occlusion: ``mask[y0:y1, x0:x1].mean()`` over :attr:`box`.
     box : tuple of int
         The clipped pixel box ``(x0, y0, x1, y1)`` (exclusive ends) the degree refers to.
-    target : float
+    requested : float
         The requested degree of occlusion (0 when nothing was requested).
     kind : str
         Name of the occluder kind that made this result (``"none"`` when nothing was applied).
+    target : float
+        Deprecated name of :attr:`requested` (also as a constructor keyword); warns with a
+        DeprecationWarning.
     """
 
     image: np.ndarray
     mask: np.ndarray
     degree: float
     box: Box
-    target: float
+    requested: float
     kind: str
+
+    def __init__(
+        self,
+        image: np.ndarray,
+        mask: np.ndarray,
+        degree: float,
+        box: Box,
+        requested: float = _NO_VALUE,
+        kind: str = _NO_VALUE,
+        *,
+        target: float = _NO_VALUE,
+    ) -> None:
+        if target is not _NO_VALUE:
+            requested = _deprecated_keyword("Occlusion", requested, target)
+        if requested is _NO_VALUE or kind is _NO_VALUE:
+            missing = [n for n, v in (("requested", requested), ("kind", kind)) if v is _NO_VALUE]
+            raise TypeError(f"Occlusion() missing argument(s): {', '.join(missing)}")
+        setattr_ = object.__setattr__  # frozen: set once, here
+        setattr_(self, "image", image)
+        setattr_(self, "mask", mask)
+        setattr_(self, "degree", degree)
+        setattr_(self, "box", box)
+        setattr_(self, "requested", requested)
+        setattr_(self, "kind", kind)
+
+    @property
+    def target(self) -> float:
+        """Deprecated name of :attr:`requested`."""
+        warnings.warn(
+            "Occlusion.target is deprecated; the requested degree is Occlusion.requested",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.requested
 
     def __repr__(self) -> str:
         image, mask = self.image, self.mask
         return (
-            f"Occlusion(kind={self.kind!r}, degree={self.degree:.4f}, target={self.target:.4f}, "
-            f"box={tuple(self.box)}, image=<{image.dtype} {tuple(image.shape)}>, "
+            f"Occlusion(kind={self.kind!r}, degree={self.degree:.4f}, "
+            f"requested={self.requested:.4f}, box={tuple(self.box)}, "
+            f"image=<{image.dtype} {tuple(image.shape)}>, "
             f"mask=<{mask.dtype} {tuple(mask.shape)}, {int(np.count_nonzero(mask))} occluded>)"
         )
 
@@ -69,6 +112,18 @@ class Occlusion:
         See :func:`keypoints_occluded` for the conventions.
         """
         return keypoints_occluded(self.mask, keypoints)
+
+
+def _deprecated_keyword(owner: str, requested: Any, target: Any) -> Any:
+    """Return the value of the deprecated ``target=`` keyword of ``owner``, with a warning."""
+    if requested is not _NO_VALUE:
+        raise TypeError(f"{owner} takes requested or target (its deprecated name), not both")
+    warnings.warn(
+        f"{owner}(target=...) is deprecated; the requested degree is {owner}(requested=...)",
+        DeprecationWarning,
+        stacklevel=3,
+    )
+    return target
 
 
 def keypoints_occluded(
@@ -387,13 +442,14 @@ def as_generator(rng: np.random.Generator | int | None) -> np.random.Generator:
     )
 
 
-def empty_occlusion(image: np.ndarray, box: Box, target: float = 0.0) -> Occlusion:
-    """Return the result of not occluding ``image``: a copy, an empty mask and degree 0."""
-    return Occlusion(
-        image=image.copy(),
-        mask=np.zeros(image.shape[:2], np.bool_),
-        degree=0.0,
-        box=box,
-        target=target,
-        kind="none",
-    )
+def empty_occlusion(
+    image: np.ndarray, box: Box, requested: float = 0.0, *, target: float = _NO_VALUE
+) -> Occlusion:
+    """Return the result of not occluding ``image``: a copy, an empty mask and degree 0.
+
+    ``requested`` is the degree that was requested (and not applied); ``target`` is its
+    deprecated name.
+    """
+    if target is not _NO_VALUE:
+        requested = _deprecated_keyword("empty_occlusion", _NO_VALUE, target)
+    return Occlusion(image.copy(), np.zeros(image.shape[:2], np.bool_), 0.0, box, requested, "none")

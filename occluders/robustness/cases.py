@@ -21,19 +21,33 @@ import numpy as np
 
 from ..core import params
 from ..core.occluder import Occluder
-from ..core.occlusion import Box, Occlusion, check_fraction, check_image, clip_box, empty_occlusion
+from ..core.occlusion import (
+    _NO_VALUE,
+    Box,
+    Occlusion,
+    _deprecated_keyword,
+    check_fraction,
+    check_image,
+    clip_box,
+    empty_occlusion,
+)
 from ..core.policy import Mixture, RandomOcclusion, build_occluder
 from ..kinds.geometric import GEOMETRIC_KINDS
 
 DEFAULT_DEGREES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
-"""Target degrees evaluated by default: 0 to 70 %, the range of the paper's Fig. 4."""
+"""Requested degrees evaluated by default: 0 to 70 %, the range of the paper's Fig. 4."""
 
 KindSpec = str | Occluder | Mixture
 """A kind: a registered kind name, ``"mixture"``, an occluder or a :class:`~occluders.Mixture`."""
 
-MIXTURE_KINDS = {"mixture": GEOMETRIC_KINDS, "mixture+objects": (*GEOMETRIC_KINDS, "objects")}
-"""The mixtures available by name: ``"mixture"`` is always the geometric kinds (with or without
-a bank), ``"mixture+objects"`` adds the objects kind (it needs a bank)."""
+MIXTURE_KINDS = {
+    "mixture": (*GEOMETRIC_KINDS, "objects"),
+    "mixture+objects": (*GEOMETRIC_KINDS, "objects"),
+}
+"""The mixtures available by name and the kinds they draw from, one per case: the geometric
+kinds, plus ``"objects"`` when the run has a bank (as :func:`occluders.build_occluder` and the
+transforms mean ``"mixture"``). ``"mixture+objects"`` is a deprecated name of ``"mixture"`` with a
+bank (it needs one); it keeps its label, and so the seeds of its cases."""
 
 SAMPLE_KEYS = ("image", "bbox", "keypoints", "target", "scale")
 """Keys of a sample mapping (``"box"`` is accepted for ``"bbox"``)."""
@@ -176,10 +190,11 @@ def resolve_kinds(
     ----------
     kinds : kind, sequence of kinds, mapping label -> kind, or None
         A kind is a registered name (``"circles"``, ``"objects"``, ...), ``"mixture"`` (a
-        :class:`~occluders.Mixture` of the geometric kinds, whatever the other options),
-        ``"mixture+objects"`` (the geometric kinds and objects; needs ``bank``), an occluder
-        or a Mixture. Names are built with :func:`occluders.build_occluder`. An object's label
-        is its ``name``; use a mapping to give several occluders of one kind distinct labels.
+        :class:`~occluders.Mixture` of the geometric kinds, plus objects when ``bank`` is given,
+        one drawn per case), an occluder or a Mixture. ``"mixture+objects"`` is a deprecated
+        name of ``"mixture"`` with a bank. Names are built with
+        :func:`occluders.build_occluder`. An object's label is its ``name``; use a mapping to
+        give several occluders of one kind distinct labels.
         None: the geometric kinds, plus ``"objects"`` when ``bank`` is given.
     bank : path, optional
         Segment bank directory for the objects kind given by name; its **test** split is used,
@@ -214,12 +229,19 @@ def resolve_kinds(
         raise ValueError("kinds must not be empty")
 
     def build(name: str) -> Occluder | Mixture:
-        names: Any = list(MIXTURE_KINDS.get(name, (name,)))
-        uses_objects = "objects" in names
+        if name == "mixture+objects":
+            warnings.warn(
+                "the kind 'mixture+objects' is deprecated; 'mixture' draws objects too when "
+                "the run has a bank",
+                DeprecationWarning,
+                stacklevel=3,
+            )
+            if bank is None:
+                raise ValueError("kind 'mixture+objects' needs a segment bank: pass bank=PATH")
+            name = "mixture"
+        uses_objects = bank is not None and name in ("objects", "mixture")
         params = {"objects": {"split": "test"}} if uses_objects else None
-        return build_occluder(
-            names if len(names) > 1 else names[0], bank=bank, fill=fill, kind_params=params
-        )
+        return build_occluder(name, bank=bank, fill=fill, kind_params=params)
 
     out: list[tuple[str, Occluder | Mixture]] = []
     for label, kind in items:
@@ -244,7 +266,7 @@ def resolve_kinds(
 
 
 def check_degrees(degrees: float | Iterable[float]) -> tuple[float, ...]:
-    """Validate target degrees; return them sorted, without duplicates.
+    """Validate requested degrees; return them sorted, without duplicates.
 
     Raises
     ------
@@ -335,14 +357,14 @@ def case_seed(seed: int, sample: int, kind: str, repeat: int = 0) -> int:
     its CRC-32) and the repeat (``repeat`` 0 is the layout of an evaluation without repeats),
     so that the occluded test set does not depend on the order or number of kinds, samples,
     degrees and repeats. Reproduce one case with
-    ``occluder(image, bbox, degree=target, rng=numpy.random.default_rng(case_seed(...)))``.
+    ``occluder(image, bbox, degree=requested, rng=numpy.random.default_rng(case_seed(...)))``.
     """
     key = zlib.crc32(kind.encode("utf-8"))
     entropy = [seed, sample, key] + ([repeat] if repeat else [])
     return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0])
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, init=False)
 class Case:
     """One entry of the occluded test set (a manifest row).
 
@@ -354,10 +376,10 @@ class Case:
         Index of the sample.
     kind : str
         Label of the occluder kind.
-    target : float
-        Requested degree of occlusion.
+    requested : float
+        Requested degree of occlusion (the ``target`` column of the manifest).
     degree : float
-        Achieved degree (0 for the unoccluded cases, target 0).
+        Achieved degree (0 for the unoccluded cases, requested degree 0).
     seed : int
         Seed of the case's generator, :func:`case_seed`.
     box : tuple of int
@@ -367,17 +389,54 @@ class Case:
     drawn : str
         The kind a :class:`~occluders.Mixture` drew for this case (``Occlusion.kind``);
         ``""`` for a kind that is not a mixture.
+    target : float
+        Deprecated name of :attr:`requested` (also as a constructor keyword); warns with a
+        DeprecationWarning.
     """
 
     index: int
     sample: int
     kind: str
-    target: float
+    requested: float
     degree: float
     seed: int
     box: Box
-    repeat: int = 0
-    drawn: str = ""
+    repeat: int
+    drawn: str
+
+    def __init__(
+        self,
+        index: int,
+        sample: int,
+        kind: str,
+        requested: float = _NO_VALUE,
+        degree: float = _NO_VALUE,
+        seed: int = _NO_VALUE,
+        box: Box = _NO_VALUE,
+        repeat: int = 0,
+        drawn: str = "",
+        *,
+        target: float = _NO_VALUE,
+    ) -> None:
+        if target is not _NO_VALUE:
+            requested = _deprecated_keyword("Case", requested, target)
+        values = {"requested": requested, "degree": degree, "seed": seed, "box": box}
+        missing = [name for name, v in values.items() if v is _NO_VALUE]
+        if missing:
+            raise TypeError(f"Case() missing argument(s): {', '.join(missing)}")
+        for name, value in (("index", index), ("sample", sample), ("kind", kind), *values.items(),
+                            ("repeat", repeat), ("drawn", drawn)):  # fmt: skip
+            object.__setattr__(self, name, value)
+
+    @property
+    def target(self) -> float:
+        """Deprecated name of :attr:`requested`."""
+        warnings.warn(
+            "Case.target is deprecated; the requested degree is Case.requested",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.requested
 
 
 def occluded_test_set(
@@ -391,7 +450,7 @@ def occluded_test_set(
 ) -> Iterator[tuple[Case, Occlusion]]:
     """Yield the occluded test set on the fly: one ``(case, occlusion)`` per sample, kind, degree.
 
-    Order: kinds, then degrees (ascending), then samples, then repeats. A target degree of 0
+    Order: kinds, then degrees (ascending), then samples, then repeats. A requested degree of 0
     yields the unoccluded image once per sample (kind ``"none"`` in the
     :class:`~occluders.Occlusion`, the kind label in the case).
 
@@ -401,7 +460,7 @@ def occluded_test_set(
     kinds, bank
         See :func:`resolve_kinds`.
     degrees : float or iterable of float
-        Target degrees in [0, 1]. Default :data:`DEFAULT_DEGREES`.
+        Requested degrees in [0, 1]. Default :data:`DEFAULT_DEGREES`.
     seed : int
         Base seed; see :func:`case_seed`.
     repeats : int
@@ -415,10 +474,10 @@ def occluded_test_set(
     repeats = check_count(repeats, "repeats")
     index = 0
     for label, occluder in resolved:
-        for target in degrees:
+        for requested in degrees:
             for i, sample in enumerate(samples):
-                for r in range(repeats if target > 0 else 1):
-                    yield occlude_case(occluder, sample, i, label, target, seed, index, r)
+                for r in range(repeats if requested > 0 else 1):
+                    yield occlude_case(occluder, sample, i, label, requested, seed, index, r)
                     index += 1
 
 
@@ -427,19 +486,19 @@ def occlude_case(
     sample: Sample,
     i: int,
     label: str,
-    target: float,
+    requested: float,
     seed: int,
     index: int,
     repeat: int = 0,
 ) -> tuple[Case, Occlusion]:
-    """Occlude one case: sample ``i`` by the kind labelled ``label`` at degree ``target``."""
+    """Occlude one case: sample ``i`` by the kind labelled ``label`` at degree ``requested``."""
     s = case_seed(seed, i, label, repeat)
-    if target == 0.0:
+    if requested == 0.0:
         res = empty_occlusion(sample.image, clip_box(sample.bbox, sample.image.shape))
     else:
-        res = occluder(sample.image, sample.bbox, degree=target, rng=np.random.default_rng(s))
-    drawn = res.kind if isinstance(occluder, Mixture) and target > 0 else ""
-    return Case(index, i, label, target, float(res.degree), s, res.box, repeat, drawn), res
+        res = occluder(sample.image, sample.bbox, degree=requested, rng=np.random.default_rng(s))
+    drawn = res.kind if isinstance(occluder, Mixture) and requested > 0 else ""
+    return Case(index, i, label, requested, float(res.degree), s, res.box, repeat, drawn), res
 
 
 __all__ = [

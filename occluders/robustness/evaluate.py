@@ -203,9 +203,9 @@ def _call_predict(
 
 def _where(case: Case) -> str:
     rep = f", repeat {case.repeat}" if case.repeat else ""
-    if case.target == 0.0:
+    if case.requested == 0.0:
         return f"sample {case.sample} (unoccluded)"
-    return f"sample {case.sample} (kind {case.kind!r}, target degree {case.target:g}{rep})"
+    return f"sample {case.sample} (kind {case.kind!r}, requested degree {case.requested:g}{rep})"
 
 
 def evaluate(
@@ -336,10 +336,118 @@ def evaluate(
     PredictionFailed
         With ``on_failure="raise"``, at the first failed prediction.
     """
-    if not callable(predict):
-        raise TypeError(f"predict must be callable; got {type(predict).__name__}")
+    run = _check_arguments(
+        predict, samples, error, kinds, degrees, change=change, on_failure=on_failure,
+        failure_error=failure_error, normalize=normalize, pck=pck, per_joint=per_joint,
+        repeats=repeats, bootstrap=bootstrap, seed=seed, bank=bank, batch_size=batch_size,
+        with_boxes=with_boxes, shard=shard,
+    )  # fmt: skip
     if progress is None:
         progress = progress_enabled(False)
+    state = _State.start(len(run.samples))
+    with tqdm(total=run.total, desc=desc, unit="img", disable=not progress) as bar:
+        _predict_clean(run, state, bar)
+        _predict_occluded(run, state, bar)
+    return _tabulate(run, state)
+
+
+# --- The steps of evaluate: check the arguments, predict and score, tabulate -----------------
+
+
+@dataclass(frozen=True)
+class _Run:
+    """The checked arguments of one :func:`evaluate` call and what follows from them alone."""
+
+    predict: Callable[..., Sequence[Any]]
+    samples: list[Sample]
+    error: Callable[[Any, Sample], Any] | None
+    change: Callable[..., Any] | None
+    change_takes_sample: bool
+    resolved: list[tuple[str, Any]]
+    degrees: tuple[float, ...]
+    on_failure: str
+    penalty: float
+    normalize: Normalize
+    thresholds: tuple[float, ...]
+    pck_names: list[str]
+    per_joint: bool | Sequence[str]
+    joint_names: list[str] | None  # None: joints named by index
+    scales: list[float]  # the normalize length of each sample (1 without normalize)
+    references: list[float]  # the PCK reference length of each sample
+    repeats: int
+    bootstrap: int
+    seed: int
+    batch_size: int
+    with_boxes: bool
+    part: tuple[int, int] | None  # the shard (i, n), None for a whole run
+    mine: list[int]  # the samples this run evaluates
+    order: dict[str, float]  # metric -> sort key
+
+    @property
+    def positive(self) -> list[float]:
+        """The degrees that occlude (degree 0 is the unoccluded image, predicted once)."""
+        return [d for d in self.degrees if d > 0]
+
+    @property
+    def total(self) -> int:
+        """Images to predict: each sample unoccluded, then per kind, positive degree, repeat."""
+        return len(self.mine) * (1 + len(self.resolved) * len(self.positive) * self.repeats)
+
+    @property
+    def judged(self) -> str:
+        """The metric that judges a case: the error, else the change."""
+        return "error" if self.error is not None else "change"
+
+    @property
+    def joints_reported(self) -> bool:
+        return self.per_joint is not False and self.per_joint is not None
+
+
+@dataclass
+class _State:
+    """What an evaluation accumulates as it predicts and scores."""
+
+    stats: dict[tuple[str, float], _Stats]  # (kind, degree) -> values per metric
+    cases: list[CaseResult]
+    clean_stats: _Stats  # the degree-0 values, reported under every kind
+    clean_pred: list[Any]  # the unoccluded prediction of each sample
+    clean_failed: list[bool]  # whether it failed (then no change is measured)
+    clean_values: dict[int, tuple[float, float, bool]]  # sample -> (error, change, failed)
+    joints: list[str]  # the per-joint names, once the first value is seen
+    joints_failed: int = 0  # non-finite keypoint values of the judging metric
+    joints_expected: int = 0  # labelled keypoint values of the judging metric
+    joint_cases: int = 0  # cases with a non-finite keypoint value
+    case_failures: int = 0  # cases failed because the judging metric has no finite value
+
+    @classmethod
+    def start(cls, n: int) -> _State:
+        return cls({}, [], _Stats(), [None] * n, [False] * n, {}, [])
+
+
+def _check_arguments(
+    predict: Callable[..., Sequence[Any]],
+    samples: Sequence[Sample | Any],
+    error: Callable[[Any, Sample], Any] | None,
+    kinds: KindSpec | Sequence[KindSpec] | Mapping[str, KindSpec] | None,
+    degrees: float | Iterable[float],
+    *,
+    change: Callable[..., Any] | bool,
+    on_failure: str,
+    failure_error: float | None,
+    normalize: Normalize,
+    pck: float | Sequence[float] | None,
+    per_joint: bool | Sequence[str],
+    repeats: int,
+    bootstrap: int,
+    seed: int,
+    bank: Any,
+    batch_size: int,
+    with_boxes: bool,
+    shard: tuple[int, int] | str | None,
+) -> _Run:
+    """Check :func:`evaluate`'s arguments (errors name them); return the run they describe."""
+    if not callable(predict):
+        raise TypeError(f"predict must be callable; got {type(predict).__name__}")
     if error is not None and not callable(error):
         raise TypeError(f"error must be callable or None; got {type(error).__name__}")
     change_fn: Callable[..., Any] | None
@@ -363,13 +471,13 @@ def evaluate(
         raise ValueError("pck needs an error function (per-keypoint distances)")
     if per_joint and error is None:
         raise ValueError("per_joint needs an error function")
-    samples = as_samples(samples)
-    if not samples:
+    checked = as_samples(samples)
+    if not checked:
         raise ValueError("samples must not be empty")
     resolved = resolve_kinds(kinds, bank)
     degrees = check_degrees(degrees)
     seed = check_seed(seed)
-    n = len(samples)
+    n = len(checked)
     part = None if shard is None else check_shard(shard)
     mine = list(range(n)) if part is None else list(range(part[0], n, part[1]))
     if not mine:
@@ -378,253 +486,291 @@ def evaluate(
             f"shard {part[0]} of {part[1]} has no samples: there are only {n}; use at most "
             f"{n} shards"
         )
-    scales = [1.0 if normalize is None else sample_scale(normalize, s) for s in samples]
-    references = scales if normalize is not None else [sample_scale("height", s) for s in samples]
+    scales = [1.0 if normalize is None else sample_scale(normalize, s) for s in checked]
+    references = scales if normalize is not None else [sample_scale("height", s) for s in checked]
     joint_names: list[str] | None = None
-    if per_joint is not False and per_joint is not None:
-        if per_joint is True:
-            joint_names = None  # by index, once the number of keypoints is known
-        elif isinstance(per_joint, str) or not isinstance(per_joint, Sequence):
+    if per_joint is not False and per_joint is not None and per_joint is not True:
+        if isinstance(per_joint, str) or not isinstance(per_joint, Sequence):
             raise TypeError(f"per_joint must be a bool or a sequence of names; got {per_joint!r}")
-        else:
-            joint_names = [str(j) for j in per_joint]
-    change_takes_sample = change_fn is not None and _takes_sample(change_fn)
-    positive = [d for d in degrees if d > 0]
-    total = len(mine) * (1 + len(resolved) * len(positive) * repeats)
-
+        joint_names = [str(j) for j in per_joint]
     pck_names = [pck_name(t) for t in thresholds]
-    order: dict[str, float] = {"degree": 0, "failure": 1}  # metric -> sort key
+    return _Run(
+        predict=predict, samples=checked, error=error, change=change_fn,
+        change_takes_sample=change_fn is not None and _takes_sample(change_fn),
+        resolved=resolved, degrees=degrees, on_failure=on_failure, penalty=penalty,
+        normalize=normalize, thresholds=thresholds, pck_names=pck_names, per_joint=per_joint,
+        joint_names=joint_names, scales=scales, references=references, repeats=repeats,
+        bootstrap=bootstrap, seed=seed, batch_size=batch_size, with_boxes=with_boxes, part=part,
+        mine=mine, order=_metric_order(pck_names),
+    )  # fmt: skip
+
+
+def _metric_order(pck_names: Sequence[str]) -> dict[str, float]:
+    """Sort keys of the pooled metrics: degree, failures, error, PCK, then the change."""
+    order: dict[str, float] = {"degree": 0, "failure": 1}
     for suffix in ("", "_occluded", "_visible"):
         order["failure_joint" + suffix] = len(order)
     for base in ("error", *pck_names):
         for suffix in ("", "_occluded", "_visible"):
             order[base + suffix] = len(order)
-    for base in ("change",):
-        for suffix in ("", "_occluded", "_visible"):
-            order[base + suffix] = len(order) + 10**6
-    realized_joints: list[str] = []  # the per-joint names, once the first value is seen
+    for suffix in ("", "_occluded", "_visible"):
+        order["change" + suffix] = len(order) + 10**6
+    return order
 
-    def labelled(sample: Sample) -> np.ndarray | None:
-        if sample.keypoints is None:
-            return None
-        return np.isfinite(sample.keypoints[:, :2]).all(axis=1)
 
-    def penalty_value(sample: Sample, fill: float) -> np.ndarray:
-        mask = labelled(sample)
-        if mask is None:
-            return np.asarray(fill)
-        return np.where(mask, fill, np.nan)
+def _predict_clean(run: _Run, state: _State, bar: Any) -> None:
+    """Predict and score the unoccluded samples: the degree-0 rows and the change's reference."""
+    samples = run.samples
+    boxes = [clip_box(s.bbox, s.image.shape) for s in samples]
+    for start in range(0, len(run.mine), run.batch_size):
+        idx = run.mine[start : start + run.batch_size]
+        # Copies: a model may normalise its input in place; the samples must stay as given.
+        out = _call_predict(
+            run.predict, [samples[i].image.copy() for i in idx], [boxes[i] for i in idx],
+            run.with_boxes,
+        )  # fmt: skip
+        for i, (pred, reason) in zip(idx, out, strict=True):
+            state.clean_pred[i] = pred
+            state.clean_failed[i] = reason is not None
+        bar.update(len(idx))
+        for i, (pred, reason) in zip(idx, out, strict=True):
+            res = empty_occlusion(samples[i].image, boxes[i])
+            case = Case(-1, i, "", 0.0, 0.0, 0, boxes[i])
+            state.clean_values[i] = _score(run, state, case, pred, reason, res, state.clean_stats)
+            state.clean_failed[i] = state.clean_values[i][2]  # also a clean error with no value
 
-    def per_joint_values(st: _Stats, metric: str, value: np.ndarray, i: int) -> None:
-        if per_joint is False or per_joint is None:
-            return
+
+def _predict_occluded(run: _Run, state: _State, bar: Any) -> None:
+    """Occlude, predict (in batches) and score every case; degree 0 reuses the clean scores."""
+    batch: list[tuple[Case, Occlusion]] = []
+    positive, n = run.positive, len(run.samples)
+    for a, (label, occluder) in enumerate(run.resolved):
+        if 0.0 in run.degrees:
+            state.stats[(label, 0.0)] = state.clean_stats
+            for i in run.mine:
+                err, chg, failed = state.clean_values[i]
+                s = case_seed(run.seed, i, label)
+                state.cases.append(CaseResult(i, label, 0.0, 0.0, s, err, chg, failed))
+        for t, requested in enumerate(positive):
+            state.stats[(label, requested)] = _Stats()
+            for i in run.mine:
+                for r in range(run.repeats):
+                    # The case's number in a whole run, whichever shard draws it.
+                    index = ((a * len(positive) + t) * n + i) * run.repeats + r
+                    batch.append(
+                        occlude_case(occluder, run.samples[i], i, label, requested, run.seed,
+                                     index, r)
+                    )  # fmt: skip
+                    if len(batch) == run.batch_size:
+                        _predict_batch(run, state, batch, bar)
+    if batch:
+        _predict_batch(run, state, batch, bar)
+
+
+def _predict_batch(run: _Run, state: _State, batch: list[tuple[Case, Occlusion]], bar: Any) -> None:
+    """Predict and score a batch of occluded cases, then empty it."""
+    out = _call_predict(
+        run.predict, [r.image for _, r in batch], [c.box for c, _ in batch], run.with_boxes
+    )
+    for (case, res), (pred, reason) in zip(batch, out, strict=True):
+        st = state.stats[(case.kind, case.requested)]
+        err, chg, failed = _score(run, state, case, pred, reason, res, st)
+        state.cases.append(
+            CaseResult(case.sample, case.kind, case.requested, case.degree, case.seed, err, chg,
+                       failed, case.repeat, case.drawn)
+        )  # fmt: skip
+    bar.update(len(batch))
+    batch.clear()
+
+
+def _score(
+    run: _Run,
+    state: _State,
+    case: Case,
+    pred: Any,
+    reason: str | None,
+    res: Occlusion,
+    st: _Stats,
+) -> tuple[float, float, bool]:
+    """Measure one prediction, decide whether it failed, record its values in ``st``.
+
+    Returns the case's ``(error, change, failed)``.
+    """
+    i = case.sample
+    sample = run.samples[i]
+    err = chg = math.nan
+    try:
+        measured_error = measured_change = None
+        if reason is None and run.error is not None:
+            value = _per_value("error", run.error(pred, sample)) / run.scales[i]
+            measured_error = (value, *_failed_entries(value, sample))
+        if reason is None and run.change is not None and not state.clean_failed[i]:
+            clean = state.clean_pred[i]
+            args = (pred, clean, sample) if run.change_takes_sample else (pred, clean)
+            value = _per_value("change", run.change(*args)) / run.scales[i]
+            measured_change = (value, *_failed_entries(value, sample))
+        judge = measured_error if run.error is not None else measured_change
+        if judge is not None and judge[2].any() and not np.isfinite(judge[0]).any():
+            reason = f"the {run.judged} has no finite value"
+            state.case_failures += 1
+        failed = reason is not None
+        st.add("degree", i, res.degree)
+        st.add("failure", i, float(failed))
+        if failed and run.on_failure == "raise":
+            raise PredictionFailed(
+                f"the prediction failed on {_where(case)}: {reason} (on_failure='raise'; use "
+                "'count' or 'penalty' to report failures as results)"
+            )
+        penalised = run.on_failure == "penalty"
+        if run.error is not None:
+            if measured_error is not None and not failed:
+                err = _score_error(run, state, st, case, measured_error, res)
+            elif penalised:
+                err = _record(st, "error", _penalty_value(sample, run.penalty), i, sample, res)
+                if run.per_joint and sample.keypoints is not None:
+                    _per_joint_values(run, state, st, "error", _penalty_value(sample, run.penalty),
+                                      i)  # fmt: skip
+                for name in run.pck_names:
+                    _record(st, name, _penalty_value(sample, 0.0), i, sample, res)
+        if run.change is not None:
+            if measured_change is not None and not failed:
+                value = _joint_failures(run, state, st, "change", case, measured_change, res)
+                chg = _record(st, "change", value, i, sample, res)
+            elif penalised:
+                chg = _record(st, "change", _penalty_value(sample, run.penalty), i, sample, res)
+    except PredictionFailed:
+        raise
+    except Exception as e:
+        if hasattr(e, "add_note"):
+            e.add_note(f"(while scoring the prediction on {_where(case)})")
+        raise
+    return err, chg, failed
+
+
+def _score_error(
+    run: _Run,
+    state: _State,
+    st: _Stats,
+    case: Case,
+    measured: tuple[np.ndarray, ...],
+    res: Occlusion,
+) -> float:
+    """Record a measured error (its failed keypoints, per joint, PCK); return the sample's."""
+    i = case.sample
+    sample = run.samples[i]
+    value = _joint_failures(run, state, st, "error", case, measured, res)
+    err = _record(st, "error", value, i, sample, res)
+    _per_joint_values(run, state, st, "error", value, i)
+    if run.thresholds:
         if value.ndim != 1:
-            raise ValueError("per_joint needs an error function that returns one value per joint")
-        names = joint_names if joint_names is not None else [str(j) for j in range(len(value))]
-        if len(names) != len(value):
-            raise ValueError(
-                f"per_joint names {len(names)} joints but the error has {len(value)} values"
+            raise ValueError("pck needs an error function that returns one value per keypoint")
+        ratio = value * run.scales[i] / run.references[i]
+        for t, name in zip(run.thresholds, run.pck_names, strict=True):
+            hit = np.where(np.isfinite(ratio), (ratio <= t).astype(np.float64), np.nan)
+            if run.on_failure == "penalty":
+                hit[measured[2]] = 0.0  # a failed keypoint is never correct
+            _record(st, name, hit, i, sample, res)
+            _per_joint_values(run, state, st, name, hit, i)
+    return err
+
+
+def _joint_failures(
+    run: _Run,
+    state: _State,
+    st: _Stats,
+    metric: str,
+    case: Case,
+    measured: tuple[np.ndarray, ...],
+    res: Occlusion,
+) -> np.ndarray:
+    """Apply ``on_failure`` to the failed keypoints of a measured value; return the value."""
+    value, expected, bad = measured
+    i = case.sample
+    if bad.any():
+        if run.on_failure == "raise":
+            raise PredictionFailed(
+                f"the {metric} is not finite at keypoint(s) "
+                f"{', '.join(map(str, np.flatnonzero(bad)))} on {_where(case)} "
+                "(on_failure='raise'; use 'count' or 'penalty' to report them as results)"
             )
-        if not realized_joints:
-            realized_joints.extend(names)
-        for name, v in zip(names, value, strict=True):
-            st.add(f"{metric}[{name}]", i, v)
+        value = np.where(bad, run.penalty, value)  # the penalty is NaN with "count": left out
+    if metric == run.judged and value.ndim == 1:
+        state.joints_failed += int(bad.sum())
+        state.joints_expected += int(expected.sum())
+        state.joint_cases += int(bad.any())
+        failed_joint = np.where(expected, bad.astype(np.float64), np.nan)
+        _record(st, "failure_joint", failed_joint, i, run.samples[i], res)
+        if metric == "error":
+            _per_joint_values(run, state, st, "failure_joint", failed_joint, i)
+    return value
 
-    # Non-finite values of the metric that judges a case (the error, else the change).
-    joint_counts = {"failed": 0, "expected": 0, "cases": 0, "case_failures": 0}
 
-    def joint_failures(
-        st: _Stats, metric: str, case: Case, measured: tuple[np.ndarray, ...], res: Occlusion
-    ) -> np.ndarray:
-        """Apply ``on_failure`` to the failed keypoints of a measured value; return the value."""
-        value, expected, bad = measured
-        i = case.sample
-        judges = metric == ("error" if error is not None else "change")
-        if bad.any():
-            if on_failure == "raise":
-                raise PredictionFailed(
-                    f"the {metric} is not finite at keypoint(s) "
-                    f"{', '.join(map(str, np.flatnonzero(bad)))} on {_where(case)} "
-                    "(on_failure='raise'; use 'count' or 'penalty' to report them as results)"
-                )
-            value = np.where(bad, penalty, value)  # penalty is NaN with "count": left out
-        if judges and value.ndim == 1:
-            joint_counts["failed"] += int(bad.sum())
-            joint_counts["expected"] += int(expected.sum())
-            joint_counts["cases"] += int(bad.any())
-            failed_joint = np.where(expected, bad.astype(np.float64), np.nan)
-            _record(st, "failure_joint", failed_joint, i, samples[i], res)
-            if metric == "error":
-                per_joint_values(st, "failure_joint", failed_joint, i)
-        return value
+def _per_joint_values(
+    run: _Run, state: _State, st: _Stats, metric: str, value: np.ndarray, i: int
+) -> None:
+    """Record each keypoint's value as the metric ``METRIC[joint]`` (with ``per_joint``)."""
+    if not run.joints_reported:
+        return
+    if value.ndim != 1:
+        raise ValueError("per_joint needs an error function that returns one value per joint")
+    names = run.joint_names
+    if names is None:
+        names = [str(j) for j in range(len(value))]
+    if len(names) != len(value):
+        raise ValueError(
+            f"per_joint names {len(names)} joints but the error has {len(value)} values"
+        )
+    if not state.joints:
+        state.joints.extend(names)
+    for name, v in zip(names, value, strict=True):
+        st.add(f"{metric}[{name}]", i, v)
 
-    def score_error(
-        st: _Stats, case: Case, measured: tuple[np.ndarray, ...], res: Occlusion
-    ) -> float:
-        i = case.sample
-        sample = samples[i]
-        value = joint_failures(st, "error", case, measured, res)
-        err = _record(st, "error", value, i, sample, res)
-        per_joint_values(st, "error", value, i)
-        if thresholds:
-            if value.ndim != 1:
-                raise ValueError("pck needs an error function that returns one value per keypoint")
-            ratio = value * scales[i] / references[i]
-            for t, name in zip(thresholds, pck_names, strict=True):
-                hit = np.where(np.isfinite(ratio), (ratio <= t).astype(np.float64), np.nan)
-                if on_failure == "penalty":
-                    hit[measured[2]] = 0.0  # a failed keypoint is never correct
-                _record(st, name, hit, i, sample, res)
-                per_joint_values(st, name, hit, i)
-        return err
 
-    clean_pred: list[Any] = [None] * n
-    clean_failed: list[bool] = [False] * n
+def _penalty_value(sample: Sample, fill: float) -> np.ndarray:
+    """``fill`` for a sample-level value, or at each labelled keypoint (NaN elsewhere)."""
+    if sample.keypoints is None:
+        return np.asarray(fill)
+    return np.where(np.isfinite(sample.keypoints[:, :2]).all(axis=1), fill, np.nan)
 
-    def score(case: Case, pred: Any, reason: str | None, res: Occlusion, st: _Stats):
-        i = case.sample
-        sample = samples[i]
-        err = chg = math.nan
-        try:
-            measured_error = measured_change = None
-            if reason is None and error is not None:
-                value = _per_value("error", error(pred, sample)) / scales[i]
-                measured_error = (value, *_failed_entries(value, sample))
-            if reason is None and change_fn is not None and not clean_failed[i]:
-                args = (pred, clean_pred[i], sample) if change_takes_sample else (
-                    pred, clean_pred[i])  # fmt: skip
-                value = _per_value("change", change_fn(*args)) / scales[i]
-                measured_change = (value, *_failed_entries(value, sample))
-            judge = measured_error if error is not None else measured_change
-            if judge is not None and judge[2].any() and not np.isfinite(judge[0]).any():
-                what = "error" if error is not None else "change"
-                reason = f"the {what} has no finite value"
-                joint_counts["case_failures"] += 1
-            failed = reason is not None
-            st.add("degree", i, res.degree)
-            st.add("failure", i, float(failed))
-            if failed and on_failure == "raise":
-                raise PredictionFailed(
-                    f"the prediction failed on {_where(case)}: {reason} (on_failure='raise'; use "
-                    "'count' or 'penalty' to report failures as results)"
-                )
-            if error is not None:
-                if measured_error is not None and not failed:
-                    err = score_error(st, case, measured_error, res)
-                elif on_failure == "penalty":
-                    err = _record(st, "error", penalty_value(sample, penalty), i, sample, res)
-                    if per_joint and sample.keypoints is not None:
-                        per_joint_values(st, "error", penalty_value(sample, penalty), i)
-                    for name in pck_names:
-                        _record(st, name, penalty_value(sample, 0.0), i, sample, res)
-            if change_fn is not None:
-                if measured_change is not None and not failed:
-                    value = joint_failures(st, "change", case, measured_change, res)
-                    chg = _record(st, "change", value, i, sample, res)
-                elif on_failure == "penalty":
-                    chg = _record(st, "change", penalty_value(sample, penalty), i, sample, res)
-        except PredictionFailed:
-            raise
-        except Exception as e:
-            if hasattr(e, "add_note"):
-                e.add_note(f"(while scoring the prediction on {_where(case)})")
-            raise
-        return err, chg, failed
 
-    stats: dict[tuple[str, float], _Stats] = {}
-    cases: list[CaseResult] = []
-    clean_boxes = [clip_box(s.bbox, s.image.shape) for s in samples]
-    clean_values: dict[int, tuple[float, float, bool]] = {}
-
-    with tqdm(total=total, desc=desc, unit="img", disable=not progress) as bar:
-        # The unoccluded predictions: degree-0 results of every kind and the change reference.
-        clean_stats = _Stats()
-        for start in range(0, len(mine), batch_size):
-            idx = mine[start : start + batch_size]
-            # Copies: a model may normalise its input in place; the samples must stay as given.
-            out = _call_predict(
-                predict,
-                [samples[i].image.copy() for i in idx],
-                [clean_boxes[i] for i in idx],
-                with_boxes,
-            )
-            for i, (pred, reason) in zip(idx, out, strict=True):
-                clean_pred[i] = pred
-                clean_failed[i] = reason is not None
-            bar.update(len(idx))
-            for i, (pred, reason) in zip(idx, out, strict=True):
-                res = empty_occlusion(samples[i].image, clean_boxes[i])
-                case = Case(-1, i, "", 0.0, 0.0, 0, clean_boxes[i])
-                clean_values[i] = score(case, pred, reason, res, clean_stats)
-                clean_failed[i] = clean_values[i][2]  # a clean error with no finite value too
-
-        batch: list[tuple[Case, Occlusion]] = []
-
-        def flush() -> None:
-            out = _call_predict(
-                predict, [r.image for _, r in batch], [c.box for c, _ in batch], with_boxes
-            )
-            for (case, res), (pred, reason) in zip(batch, out, strict=True):
-                err, chg, failed = score(case, pred, reason, res, stats[(case.kind, case.target)])
-                cases.append(
-                    CaseResult(case.sample, case.kind, case.target, case.degree, case.seed, err,
-                               chg, failed, case.repeat, case.drawn)
-                )  # fmt: skip
-            bar.update(len(batch))
-            batch.clear()
-
-        for a, (label, occluder) in enumerate(resolved):
-            if 0.0 in degrees:
-                stats[(label, 0.0)] = clean_stats
-                for i in mine:
-                    err, chg, failed = clean_values[i]
-                    s = case_seed(seed, i, label)
-                    cases.append(CaseResult(i, label, 0.0, 0.0, s, err, chg, failed))
-            for t, target in enumerate(positive):
-                stats[(label, target)] = _Stats()
-                for i in mine:
-                    for r in range(repeats):
-                        # The case's number in a whole run, whichever shard draws it.
-                        index = ((a * len(positive) + t) * n + i) * repeats + r
-                        case, res = occlude_case(
-                            occluder, samples[i], i, label, target, seed, index, r
-                        )
-                        batch.append((case, res))
-                        if len(batch) == batch_size:
-                            flush()
-        if batch:
-            flush()
-
-    run = RunSummary(
-        labels=tuple(label for label, _ in resolved),
-        degrees=tuple(degrees),
-        bootstrap=bootstrap,
-        order=order,
-        joints=tuple(realized_joints),
-        on_failure=on_failure,
-        penalty=penalty,
-        measured=tuple(m for m, fn in (("error", error), ("change", change_fn)) if fn is not None),
+def _tabulate(run: _Run, state: _State) -> Table:
+    """Turn the accumulated values into the table (with its shard's values for a shard)."""
+    summary = RunSummary(
+        labels=tuple(label for label, _ in run.resolved),
+        degrees=run.degrees,
+        bootstrap=run.bootstrap,
+        order=run.order,
+        joints=tuple(state.joints),
+        on_failure=run.on_failure,
+        penalty=run.penalty,
+        measured=tuple(
+            m for m, fn in (("error", run.error), ("change", run.change)) if fn is not None
+        ),
     )
-    values = {key: st.values for key, st in stats.items()}
+    values = {key: st.values for key, st in state.stats.items()}
     counts = Counts(
-        samples=len(mine),
-        clean_failed=sum(clean_failed[i] for i in mine),
-        joints_failed=joint_counts["failed"],
-        joints_expected=joint_counts["expected"],
-        joint_cases=joint_counts["cases"],
-        case_failures=joint_counts["case_failures"],
+        samples=len(run.mine),
+        clean_failed=sum(state.clean_failed[i] for i in run.mine),
+        joints_failed=state.joints_failed,
+        joints_expected=state.joints_expected,
+        joint_cases=state.joint_cases,
+        case_failures=state.case_failures,
     )
-    table = assemble(run, values, cases, counts)
-    if part is None:
+    table = assemble(summary, values, state.cases, counts)
+    if run.part is None:
         return table
     from .shards import ShardPart, run_fingerprint
 
     fingerprint = run_fingerprint(
-        samples, run, seed=seed, repeats=repeats, kinds=[repr(k) for _, k in resolved],
-        normalize=normalize, pck=thresholds, error=error, change=change_fn,
+        run.samples, summary, seed=run.seed, repeats=run.repeats,
+        kinds=[repr(k) for _, k in run.resolved], normalize=run.normalize, pck=run.thresholds,
+        error=run.error, change=run.change,
     )  # fmt: skip
-    shard_part = ShardPart(part[0], part[1], n, fingerprint, run, values, table.cases, counts)
-    return Table(table.rows, table.cases, table.notes, shard=shard_part)
+    part = ShardPart(
+        run.part[0], run.part[1], len(run.samples), fingerprint, summary, values, table.cases,
+        counts,
+    )  # fmt: skip
+    return Table(table.rows, table.cases, table.notes, shard=part)
 
 
 @dataclass(frozen=True)
@@ -712,9 +858,9 @@ def assemble(
                 c = np.concatenate([np.full(p.size, i) for i, p in parts])
                 rows.append(summarize(label, d, metric, v, c, run.bootstrap))
     position = {label: k for k, label in enumerate(run.labels)}
-    ordered = sorted(cases, key=lambda c: (position[c.kind], c.target, c.sample, c.repeat))
-    failed_count = counts.clean_failed + sum(c.failed for c in ordered if c.target > 0)
-    predicted = counts.samples + sum(1 for c in ordered if c.target > 0)
+    ordered = sorted(cases, key=lambda c: (position[c.kind], c.requested, c.sample, c.repeat))
+    failed_count = counts.clean_failed + sum(c.failed for c in ordered if c.requested > 0)
+    predicted = counts.samples + sum(1 for c in ordered if c.requested > 0)
     notes: tuple[str, ...] = ()
     judged = run.measured[0]
     on_failure, penalty = run.on_failure, run.penalty

@@ -238,9 +238,9 @@ def _bootstrap(
     sums, counts = np.zeros(shape), np.zeros(shape)
     fails, tried = np.zeros(shape), np.zeros(shape)
     for c in cases:
-        if c.kind not in column or c.target not in index:
+        if c.kind not in column or c.requested not in index:
             continue
-        at = (column[c.kind], index[c.target], where[c.sample])
+        at = (column[c.kind], index[c.requested], where[c.sample])
         tried[at] += 1
         fails[at] += float(c.failed)
         value = getattr(c, metric)

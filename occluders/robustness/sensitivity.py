@@ -308,7 +308,7 @@ def sliding_occlusions(
     ------
     (int, int, Occlusion)
         The cell's row and column, and the occluded image with its mask and the achieved
-        degree of occlusion of the box (:attr:`Occlusion.target` is 0, nothing was requested).
+        degree of occlusion of the box (:attr:`Occlusion.requested` is 0, nothing was requested).
     """
     (sample,) = as_samples([sample])
     kind = _check_kind(kind)

@@ -196,7 +196,11 @@ def merge_shards(parts: Sequence[ShardPart]) -> Table:
     return assemble(first.run, values, cases, counts)
 
 
-_CASE_NUMBERS = ("sample", "target", "degree", "error", "change", "failed", "repeat")
+_CASE_NUMBERS = {
+    "sample": "sample", "target": "requested", "degree": "degree", "error": "error",
+    "change": "change", "failed": "failed", "repeat": "repeat",
+}  # fmt: skip
+"""The per-case arrays of a shard file (``case_NAME``) and the :class:`CaseResult` field of each."""
 
 
 def write_shard(table: Table, path: str | os.PathLike[str]) -> Path:
@@ -242,8 +246,8 @@ def write_shard(table: Table, path: str | os.PathLike[str]) -> Path:
         "values": np.concatenate(chunks) if chunks else np.zeros(0, np.float64),
         "case_seed": np.asarray([c.seed for c in part.cases], np.uint64),
     }
-    for name in _CASE_NUMBERS:
-        arrays[f"case_{name}"] = np.asarray([getattr(c, name) for c in part.cases])
+    for name, attribute in _CASE_NUMBERS.items():
+        arrays[f"case_{name}"] = np.asarray([getattr(c, attribute) for c in part.cases])
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, allow_pickle=False, **arrays)

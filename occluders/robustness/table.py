@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import warnings
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -21,6 +22,7 @@ from typing import TYPE_CHECKING, overload
 import numpy as np
 
 from ..atomic import atomic_path
+from ..core.occlusion import _NO_VALUE, _deprecated_keyword
 from .cases import check_degrees
 
 if TYPE_CHECKING:
@@ -132,14 +134,15 @@ class Row:
     ci_high: float = math.nan
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, init=False)
 class CaseResult:
     """The per-case values of an evaluation.
 
     Attributes
     ----------
-    sample, kind, target, degree, seed
-        As in :class:`~occluders.robustness.Case`.
+    sample, kind, requested, degree, seed
+        As in :class:`~occluders.robustness.Case` (``requested`` is the ``target`` column of
+        :meth:`Table.cases_to_csv`).
     error, change : float
         The case's sample-level error and prediction change (NaN where not computed, e.g.
         for a failed prediction with ``on_failure="count"``; the penalty with ``"penalty"``).
@@ -149,18 +152,57 @@ class CaseResult:
         Which of the sample's layouts (0 without repeats).
     drawn : str
         The kind a Mixture drew (``""`` for other kinds and for degree 0).
+    target : float
+        Deprecated name of :attr:`requested` (also as a constructor keyword); warns with a
+        DeprecationWarning.
     """
 
     sample: int
     kind: str
-    target: float
+    requested: float
     degree: float
     seed: int
-    error: float = math.nan
-    change: float = math.nan
-    failed: bool = False
-    repeat: int = 0
-    drawn: str = ""
+    error: float
+    change: float
+    failed: bool
+    repeat: int
+    drawn: str
+
+    def __init__(
+        self,
+        sample: int,
+        kind: str,
+        requested: float = _NO_VALUE,
+        degree: float = _NO_VALUE,
+        seed: int = _NO_VALUE,
+        error: float = math.nan,
+        change: float = math.nan,
+        failed: bool = False,
+        repeat: int = 0,
+        drawn: str = "",
+        *,
+        target: float = _NO_VALUE,
+    ) -> None:
+        if target is not _NO_VALUE:
+            requested = _deprecated_keyword("CaseResult", requested, target)
+        values = {"requested": requested, "degree": degree, "seed": seed}
+        missing = [name for name, v in values.items() if v is _NO_VALUE]
+        if missing:
+            raise TypeError(f"CaseResult() missing argument(s): {', '.join(missing)}")
+        for name, value in (("sample", sample), ("kind", kind), *values.items(), ("error", error),
+                            ("change", change), ("failed", failed), ("repeat", repeat),
+                            ("drawn", drawn)):  # fmt: skip
+            object.__setattr__(self, name, value)
+
+    @property
+    def target(self) -> float:
+        """Deprecated name of :attr:`requested`."""
+        warnings.warn(
+            "CaseResult.target is deprecated; the requested degree is CaseResult.requested",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.requested
 
 
 def _split(metric: str) -> tuple[str, int]:
@@ -172,7 +214,12 @@ def _split(metric: str) -> tuple[str, int]:
 
 
 ROW_COLUMNS = tuple(f.name for f in fields(Row))
-CASE_COLUMNS = tuple(f.name for f in fields(CaseResult))
+"""Columns of :meth:`Table.to_csv`: the fields of :class:`Row`."""
+
+_CASE_FIELDS = tuple(f.name for f in fields(CaseResult))
+CASE_COLUMNS = tuple("target" if name == "requested" else name for name in _CASE_FIELDS)
+"""Columns of :meth:`Table.cases_to_csv`: the fields of :class:`CaseResult`, the requested degree
+in the column ``target`` (the files' format is unchanged)."""
 _OLD_ROW_COLUMNS = ROW_COLUMNS[:6]
 
 
@@ -328,6 +375,17 @@ class Table(Sequence[Row]):
             raise KeyError((kind, degree, metric))
         return found[0]
 
+    def drawn_kinds(self) -> dict[str, tuple[str, ...]]:
+        """Return, per mixture kind, the kinds its cases drew (sorted), from :attr:`cases`.
+
+        Empty when no case is of a mixture (or the table has no per-case values).
+        """
+        drawn: dict[str, set[str]] = {}
+        for c in self.cases:
+            if c.drawn:
+                drawn.setdefault(c.kind, set()).add(c.drawn)
+        return {kind: tuple(sorted(names)) for kind, names in drawn.items()}
+
     def by_drawn_kind(self, bootstrap: int = 1000) -> Table:
         """Split the mixture kinds by the kind each case drew; return a table of the splits.
 
@@ -350,10 +408,10 @@ class Table(Sequence[Row]):
             drawn = sorted({c.drawn for c in mine if c.drawn})
             for d in drawn:
                 for c in mine:
-                    if c.drawn == d or c.target == 0.0:
-                        groups.setdefault((f"{kind}:{d}", c.target), []).append(c)
+                    if c.drawn == d or c.requested == 0.0:
+                        groups.setdefault((f"{kind}:{d}", c.requested), []).append(c)
         rows: list[Row] = []
-        for (label, target), cs in sorted(groups.items(), key=lambda kv: kv[0]):
+        for (label, requested), cs in sorted(groups.items(), key=lambda kv: kv[0]):
             clusters = np.array([c.sample for c in cs])
             columns = {
                 "degree": np.array([c.degree for c in cs]),
@@ -364,7 +422,7 @@ class Table(Sequence[Row]):
             for metric, v in columns.items():
                 ok = np.isfinite(v)
                 if ok.any() and (metric != "error" or self.select(metric="error").rows):
-                    rows.append(summarize(label, target, metric, v[ok], clusters[ok], bootstrap))
+                    rows.append(summarize(label, requested, metric, v[ok], clusters[ok], bootstrap))
         return Table(tuple(rows))
 
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
@@ -376,7 +434,7 @@ class Table(Sequence[Row]):
         return write_csv(
             path,
             CASE_COLUMNS,
-            ((int(v) if isinstance(v, bool) else v for v in (getattr(c, k) for k in CASE_COLUMNS))
+            ((int(v) if isinstance(v, bool) else v for v in (getattr(c, k) for k in _CASE_FIELDS))
              for c in self.cases),
         )  # fmt: skip
 
@@ -443,11 +501,12 @@ class Table(Sequence[Row]):
         return table_scores(self, metric, bootstrap)
 
     def summary(self, precision: int | None = None, bootstrap: int = 1000) -> str:
-        """Return the notes, one grid per metric, then the scores of the curves.
+        """Return the notes, the kinds each mixture drew, one grid per metric, the scores.
 
         The failure rates come right after ``error``; the scores are those of the error's
         curves (of the change's without an error), with ``bootstrap`` resamples for their
-        intervals.
+        intervals. A mixture's line names the kinds its cases drew (``mixture drew: bars,
+        circles``; see :meth:`by_drawn_kind`).
         """
         from .scores import format_scores
 
@@ -457,7 +516,13 @@ class Table(Sequence[Row]):
             metrics = [m for m in metrics if m not in rates]
             at = metrics.index("error") + 1
             metrics[at:at] = rates
-        blocks = [*self.notes, *(self.format(m, precision) for m in metrics)]
+        blocks = [*self.notes]
+        drawn = self.drawn_kinds()
+        if drawn:
+            blocks.append(
+                "\n".join(f"{kind} drew: {', '.join(names)}" for kind, names in drawn.items())
+            )
+        blocks += [self.format(m, precision) for m in metrics]
         scored = next((m for m in ("error", "change") if m in metrics), None)
         if scored is not None and "failure" in metrics:
             scores = self.scores(scored, bootstrap)

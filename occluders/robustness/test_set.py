@@ -46,9 +46,10 @@ MANIFEST_COLUMNS = (
     "case", "sample", "kind", "target", "degree", "seed", "x0", "y0", "x1", "y1", "image", "mask",
     "repeat", "drawn",
 )  # fmt: skip
-"""Columns of :data:`MANIFEST`; ``image`` and ``mask`` are paths relative to the test set,
-``repeat`` and ``drawn`` as in :class:`~occluders.robustness.Case`. Manifests of earlier versions
-(without the last two) still read."""
+"""Columns of :data:`MANIFEST`; ``target`` is the requested degree (:attr:`Case.requested`),
+``image`` and ``mask`` are paths relative to the test set, ``repeat`` and ``drawn`` as in
+:class:`~occluders.robustness.Case`. Manifests of earlier versions (without the last two) still
+read."""
 
 _OLD_MANIFEST_COLUMNS = MANIFEST_COLUMNS[:-2]
 
@@ -113,7 +114,7 @@ def write_test_set(
         directory/
           manifest.csv     one row per case: MANIFEST_COLUMNS (written last)
           test_set.json    seed, degrees, kinds (their repr), number of samples
-          clean/000000.png the unoccluded sample images (every target-0 case points here)
+          clean/000000.png the unoccluded sample images (the cases of degree 0 point here)
           images/000123.png, masks/000123.png   occluded image and mask (0/255) per case
 
     uint8 images are PNG; other dtypes are ``.npy`` (lossless). Every file is written
@@ -178,7 +179,7 @@ def write_test_set(
             for case, res in occluded_test_set(
                 samples, dict(resolved), degrees, seed=seed, repeats=repeats
             ):
-                if case.target == 0.0:
+                if case.requested == 0.0:
                     image, mask = clean[case.sample], ""
                 else:
                     image = "images/" + _name(f"{case.index:06d}", res.image)
@@ -191,7 +192,7 @@ def write_test_set(
                     )
                 cases.append(case)
                 rows.append(
-                    (case.index, case.sample, case.kind, case.target, case.degree, case.seed,
+                    (case.index, case.sample, case.kind, case.requested, case.degree, case.seed,
                      *case.box, image, mask, case.repeat, case.drawn)
                 )  # fmt: skip
                 drain(4 * workers)  # bounded memory: a few images in flight per thread
@@ -245,7 +246,7 @@ def read_manifest(directory: str | os.PathLike[str]) -> list[ManifestEntry]:
                 index=int(r[0]),
                 sample=int(r[1]),
                 kind=r[2],
-                target=float(r[3]),
+                requested=float(r[3]),
                 degree=float(r[4]),
                 seed=int(r[5]),
                 box=(int(r[6]), int(r[7]), int(r[8]), int(r[9])),
