@@ -1,6 +1,6 @@
-"""evaluate's files, byte for byte: the table, the per-case values and the notes of two runs.
+"""evaluate's and sensitivity's files, byte for byte: tables, per-case values, maps and notes.
 
-The expected files in ``tests/data/robustness_golden/`` hold the numbers of a run with case
+The expected files in ``tests/data/robustness_golden/`` hold the numbers of runs with case
 failures (``None`` predictions and images for which ``predict`` raises), joint failures (an
 ``inf`` keypoint), an unlabelled keypoint, repeats, a mixture, PCK, per-joint rows, the change
 and a normalised error. A change to any byte of them is a change users see in their tables.
@@ -103,9 +103,32 @@ def write(run: str, directory: Path) -> list[Path]:
     ]
 
 
+MAPS = {
+    "square": {"kind": "square", "size": 0.3, "grid": 4, "seed": 2, "batch_size": 3},
+    "disc": {
+        "kind": "disc", "size": 0.4, "grid": (3, 5), "on_failure": "penalty", "failure_error": 4.0,
+        "normalize": "diagonal", "batch_size": 7,
+    },
+}  # fmt: skip
+
+
+def write_map(name: str, directory: Path) -> list[Path]:
+    """Compute sensitivity map ``name`` and write its CSV and notes into ``directory``."""
+    found = rb.sensitivity(predict, samples(), error, progress=False, **MAPS[name])
+    notes = directory / f"sensitivity_{name}_notes.txt"
+    notes.write_text("".join(n + "\n" for n in found.notes), encoding="utf-8")
+    return [found.to_csv(directory / f"sensitivity_{name}.csv"), notes]
+
+
 @pytest.mark.parametrize("run", sorted(RUNS))
 def test_evaluate_writes_the_expected_files_byte_for_byte(tmp_path, run):
     for path in write(run, tmp_path):
+        assert path.read_bytes() == (GOLDEN / path.name).read_bytes(), path.name
+
+
+@pytest.mark.parametrize("name", sorted(MAPS))
+def test_sensitivity_writes_the_expected_files_byte_for_byte(tmp_path, name):
+    for path in write_map(name, tmp_path):
         assert path.read_bytes() == (GOLDEN / path.name).read_bytes(), path.name
 
 
@@ -122,10 +145,15 @@ def test_the_runs_have_what_they_pin():
     assert any(line.split(",")[-1] in ("circles", "bars") for line in cases[1:])  # drawn
     assert "failed" in (GOLDEN / "count_notes.txt").read_text()
     assert "error[0]" in rb.Table.from_csv(GOLDEN / "penalty_table.csv").metrics
+    for name in MAPS:
+        assert "failed" in (GOLDEN / f"sensitivity_{name}_notes.txt").read_text()
 
 
 if __name__ == "__main__":
     GOLDEN.mkdir(parents=True, exist_ok=True)
     for name in sorted(RUNS):
         for written in write(name, GOLDEN):
+            print(written, file=sys.stderr)
+    for name in sorted(MAPS):
+        for written in write_map(name, GOLDEN):
             print(written, file=sys.stderr)
