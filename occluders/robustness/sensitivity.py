@@ -37,7 +37,7 @@ import math
 import numbers
 import os
 from collections.abc import Callable, Iterator, Sequence, Sized
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -661,6 +661,96 @@ def sensitivity(
     PredictionFailed
         With ``on_failure="raise"``, at the first failed prediction or joint.
     """
+    run = _check_map_arguments(
+        predict, samples, error, kind=kind, size=size, stride=stride, grid=grid, bank=bank,
+        fill=fill, batch_size=batch_size, seed=seed, on_failure=on_failure,
+        failure_error=failure_error, normalize=normalize, with_boxes=with_boxes,
+    )  # fmt: skip
+    if progress is None:
+        progress = progress_enabled(False)
+    state = _MapState(_Accumulator(()), _Accumulator((run.rows, run.cols)))
+    with tqdm(total=run.cost.predictions, desc=f"sensitivity: {run.cost}", unit="img",
+              disable=not progress) as bar:  # fmt: skip
+        _map_clean(run, state, bar)
+        _map_positions(run, state, bar)
+    return _finish_map(run, state)
+
+
+# --- The steps of sensitivity: check the arguments, predict and judge, average ----------------
+
+
+@dataclass(frozen=True)
+class _MapRun:
+    """The checked arguments of one :func:`sensitivity` call and what follows from them alone."""
+
+    predict: Callable[..., Sequence[Any]]
+    error: Callable[[Any, Sample], Any]
+    samples: list[Sample]
+    kind: str
+    size: float
+    rows: int
+    cols: int
+    fill: FillSpec | Fill  # as given (the map records it)
+    parsed_fill: Fill
+    objects: Objects | None
+    on_failure: str
+    penalty: float
+    batch_size: int
+    seed: int
+    with_boxes: bool
+    scales: list[float]  # the normalize length of each sample (1 without normalize)
+    boxes: list[Box]  # the clipped person boxes
+    xs: np.ndarray  # the cell centres across the box, 0 to 1
+    ys: np.ndarray
+
+    @property
+    def cost(self) -> SensitivityCost:
+        return SensitivityCost(self.rows, self.cols, len(self.samples))
+
+    def where(self, i: int, cell: tuple[int, int] | None) -> str:
+        """Name a prediction in a message: the sample, and the occluder's position."""
+        if cell is None:
+            return f"sample {i} (unoccluded)"
+        r, c = cell
+        return (f"sample {i} (the {self.kind} centred at x={self.xs[c]:.3g}, "
+                f"y={self.ys[r]:.3g} of the box, cell {r}, {c})")  # fmt: skip
+
+
+@dataclass
+class _MapState:
+    """What a sensitivity map accumulates as it predicts and judges."""
+
+    clean: _Accumulator  # the unoccluded predictions
+    grid: _Accumulator  # per cell of the grid
+    failed: int = 0  # failed predictions
+    by_value: int = 0  # of them, failed because the error has no finite value
+    joints_failed: int = 0  # non-finite keypoint errors of predictions that did not fail
+    joint_cases: int = 0  # predictions with such a keypoint
+    expected: int = 0  # labelled keypoint errors of predictions that did not fail
+    joints: int | None = None  # the number of keypoints, once an error has shown it
+    # Failed predictions seen before the number of keypoints was known: (accumulator, cell, i).
+    pending: list[tuple[_Accumulator, Any, int]] = field(default_factory=list)
+
+
+def _check_map_arguments(
+    predict: Callable[..., Sequence[Any]],
+    samples: Sequence[Sample | Any],
+    error: Callable[[Any, Sample], Any],
+    *,
+    kind: str,
+    size: float,
+    stride: float | None,
+    grid: int | Sequence[int] | None,
+    bank: SegmentBank | Objects | str | os.PathLike[str] | None,
+    fill: FillSpec | Fill,
+    batch_size: int,
+    seed: int,
+    on_failure: str,
+    failure_error: float | None,
+    normalize: Normalize,
+    with_boxes: bool,
+) -> _MapRun:
+    """Check :func:`sensitivity`'s arguments (errors name them); return the run they describe."""
     if not callable(predict):
         raise TypeError(f"predict must be callable; got {type(predict).__name__}")
     if not callable(error):
@@ -673,184 +763,206 @@ def sensitivity(
     seed = check_seed(seed)
     parsed_fill = parse_fill(fill)
     objects = _objects(kind, bank)
-    samples = as_samples(samples)
-    if not samples:
+    checked = as_samples(samples)
+    if not checked:
         raise ValueError("samples must not be empty")
     if objects is None:
         # A fill value the images cannot take is refused now, not after the clean predictions.
-        for key in {(s.image.dtype, s.image.shape[2:]) for s in samples}:
+        for key in {(s.image.dtype, s.image.shape[2:]) for s in checked}:
             parsed_fill.check(key[0], key[1][0] if key[1] else None)
-    scales = [1.0 if normalize is None else sample_scale(normalize, s) for s in samples]
-    boxes = [clip_box(s.bbox, s.image.shape) for s in samples]
-    cost = SensitivityCost(rows, cols, len(samples))
-    if progress is None:
-        progress = progress_enabled(False)
-    xs, ys = _centres(cols), _centres(rows)
+    return _MapRun(
+        predict=predict, error=error, samples=checked, kind=kind, size=size, rows=rows,
+        cols=cols, fill=fill, parsed_fill=parsed_fill, objects=objects, on_failure=on_failure,
+        penalty=penalty, batch_size=batch_size, seed=seed, with_boxes=with_boxes,
+        scales=[1.0 if normalize is None else sample_scale(normalize, s) for s in checked],
+        boxes=[clip_box(s.bbox, s.image.shape) for s in checked],
+        xs=_centres(cols), ys=_centres(rows),
+    )  # fmt: skip
 
-    def where(i: int, cell: tuple[int, int] | None) -> str:
-        if cell is None:
-            return f"sample {i} (unoccluded)"
-        r, c = cell
-        return (f"sample {i} (the {kind} centred at x={xs[c]:.3g}, y={ys[r]:.3g} of the box, "
-                f"cell {r}, {c})")  # fmt: skip
 
-    counts = {"failed": 0, "by_value": 0, "joints": 0, "joint_cases": 0, "expected": 0}
+def _map_clean(run: _MapRun, state: _MapState, bar: Any) -> None:
+    """Predict and judge the unoccluded samples."""
+    samples = run.samples
+    for start in range(0, len(samples), run.batch_size):
+        idx = range(start, min(start + run.batch_size, len(samples)))
+        # Copies: a model may normalise its input in place; the samples stay as given.
+        out = _call_predict(
+            run.predict, [samples[i].image.copy() for i in idx], [run.boxes[i] for i in idx],
+            run.with_boxes,
+        )  # fmt: skip
+        for i, (pred, reason) in zip(idx, out, strict=True):
+            _add(run, state, state.clean, (), i, _judge(run, state, i, None, pred, reason))
+        bar.update(len(idx))
 
-    def score(i: int, cell: tuple[int, int] | None, pred: Any, reason: str | None) -> _Scored:
-        """Judge one prediction as :func:`evaluate` does; apply ``on_failure``."""
-        sample = samples[i]
-        value = None
-        try:
-            if reason is None:
-                value = _per_value("error", error(pred, sample)) / scales[i]
-        except Exception as e:
-            if hasattr(e, "add_note"):
-                e.add_note(f"(while scoring the prediction on {where(i, cell)})")
-            raise
-        if value is not None:
-            expected, bad = _failed_entries(value, sample)
-            if bad.any() and not np.isfinite(value).any():
-                reason = "the error has no finite value"
-                counts["by_value"] += 1
-        if reason is not None:
-            counts["failed"] += 1
-            if on_failure == "raise":
-                raise PredictionFailed(
-                    f"the prediction failed on {where(i, cell)}: {reason} (on_failure='raise'; "
-                    "use 'count' or 'penalty' to map failures)"
-                )
-            return _Scored(penalty, None, None, None, True)
-        assert value is not None
-        if value.ndim == 0:
-            return _Scored(float(value), None, None, None, False)
-        if bad.any():
-            if on_failure == "raise":
-                raise PredictionFailed(
-                    f"the error is not finite at keypoint(s) "
-                    f"{', '.join(map(str, np.flatnonzero(bad)))} on {where(i, cell)} "
-                    "(on_failure='raise'; use 'count' or 'penalty' to map them)"
-                )
-            value = np.where(bad, penalty, value)
-            counts["joints"] += int(bad.sum())
-            counts["joint_cases"] += 1
-        counts["expected"] += int(expected.sum())
-        finite = np.isfinite(value)
-        scalar = float(value[finite].mean()) if finite.any() else math.nan
-        return _Scored(scalar, value, bad, expected, False)
 
-    def labelled(i: int, k: int) -> np.ndarray:
-        kp = samples[i].keypoints
-        if kp is None or len(kp) != k:
-            return np.ones(k, np.bool_)
-        return np.isfinite(kp[:, :2]).all(axis=1)
+def _map_positions(run: _MapRun, state: _MapState, bar: Any) -> None:
+    """Occlude every sample at every cell, predict (in batches) and judge."""
+    batch: list[tuple[int, tuple[int, int], np.ndarray, float]] = []
+    for i, sample in enumerate(run.samples):
+        slider = _slider(sample, i, run.kind, run.size, run.parsed_fill, run.objects, run.seed)
+        for r in range(run.rows):
+            for c in range(run.cols):
+                res = slider.occlude(float(run.xs[c]), float(run.ys[r]))
+                batch.append((i, (r, c), res.image, res.degree))
+                if len(batch) == run.batch_size:
+                    _map_batch(run, state, batch, bar)
+    if batch:
+        _map_batch(run, state, batch, bar)
 
-    joints: list[int] = []  # the number of keypoints, once an error has shown it
-    pending: list[tuple[_Accumulator, Any, int]] = []  # failures before it was known
 
-    def add(acc: _Accumulator, cell: Any, i: int, scored: _Scored) -> None:
-        scalar, value, bad, expected, failed = scored
-        acc.trials[cell] += 1
-        acc.failed[cell] += failed
-        if math.isfinite(scalar):
-            acc.sum[cell] += scalar
-            acc.count[cell] += 1
-        if value is not None:
-            if joints and joints[0] != len(value):
-                raise ValueError(
-                    f"the error function returned {len(value)} values for sample {i} but "
-                    f"{joints[0]} for an earlier prediction"
-                )
-            if not joints:
-                joints.append(len(value))
-                for p in pending:
-                    add_failed_joints(*p)
-                pending.clear()
-            assert bad is not None and expected is not None
-            acc.add_joints(cell, value, bad, expected)
-        elif failed:
-            if joints:
-                add_failed_joints(acc, cell, i)
-            else:
-                pending.append((acc, cell, i))
-        elif joints:
-            raise ValueError(
-                f"the error function returned one number for sample {i} but {joints[0]} "
-                "values (one per keypoint) for an earlier prediction"
+def _map_batch(
+    run: _MapRun,
+    state: _MapState,
+    batch: list[tuple[int, tuple[int, int], np.ndarray, float]],
+    bar: Any,
+) -> None:
+    """Predict and judge a batch of occluded images ``(sample, cell, image, degree)``; empty it."""
+    out = _call_predict(
+        run.predict, [im for _, _, im, _ in batch], [run.boxes[i] for i, _, _, _ in batch],
+        run.with_boxes,
+    )  # fmt: skip
+    for (i, cell, _, degree), (pred, reason) in zip(batch, out, strict=True):
+        state.grid.degree[cell] += degree
+        _add(run, state, state.grid, cell, i, _judge(run, state, i, cell, pred, reason))
+    bar.update(len(batch))
+    batch.clear()
+
+
+def _judge(
+    run: _MapRun,
+    state: _MapState,
+    i: int,
+    cell: tuple[int, int] | None,
+    pred: Any,
+    reason: str | None,
+) -> _Scored:
+    """Judge one prediction as :func:`evaluate` does; apply ``on_failure``."""
+    sample = run.samples[i]
+    value = None
+    try:
+        if reason is None:
+            value = _per_value("error", run.error(pred, sample)) / run.scales[i]
+    except Exception as e:
+        if hasattr(e, "add_note"):
+            e.add_note(f"(while scoring the prediction on {run.where(i, cell)})")
+        raise
+    if value is not None:
+        expected, bad = _failed_entries(value, sample)
+        if bad.any() and not np.isfinite(value).any():
+            reason = "the error has no finite value"
+            state.by_value += 1
+    if reason is not None:
+        state.failed += 1
+        if run.on_failure == "raise":
+            raise PredictionFailed(
+                f"the prediction failed on {run.where(i, cell)}: {reason} (on_failure='raise'; "
+                "use 'count' or 'penalty' to map failures)"
             )
+        return _Scored(run.penalty, None, None, None, True)
+    assert value is not None
+    if value.ndim == 0:
+        return _Scored(float(value), None, None, None, False)
+    if bad.any():
+        if run.on_failure == "raise":
+            raise PredictionFailed(
+                f"the error is not finite at keypoint(s) "
+                f"{', '.join(map(str, np.flatnonzero(bad)))} on {run.where(i, cell)} "
+                "(on_failure='raise'; use 'count' or 'penalty' to map them)"
+            )
+        value = np.where(bad, run.penalty, value)
+        state.joints_failed += int(bad.sum())
+        state.joint_cases += 1
+    state.expected += int(expected.sum())
+    finite = np.isfinite(value)
+    scalar = float(value[finite].mean()) if finite.any() else math.nan
+    return _Scored(scalar, value, bad, expected, False)
 
-    def add_failed_joints(acc: _Accumulator, cell: Any, i: int) -> None:
-        expected = labelled(i, joints[0])
-        acc.add_joints(cell, np.where(expected, penalty, np.nan), expected, expected)
 
-    clean = _Accumulator(())
-    grid_acc = _Accumulator((rows, cols))
-    with tqdm(total=cost.predictions, desc=f"sensitivity: {cost}", unit="img",
-              disable=not progress) as bar:  # fmt: skip
-        for start in range(0, len(samples), batch_size):
-            idx = range(start, min(start + batch_size, len(samples)))
-            # Copies: a model may normalise its input in place; the samples stay as given.
-            out = _call_predict(
-                predict, [samples[i].image.copy() for i in idx], [boxes[i] for i in idx],
-                with_boxes,
-            )  # fmt: skip
-            for i, (pred, reason) in zip(idx, out, strict=True):
-                add(clean, (), i, score(i, None, pred, reason))
-            bar.update(len(idx))
+def _add(
+    run: _MapRun, state: _MapState, acc: _Accumulator, cell: Any, i: int, scored: _Scored
+) -> None:
+    """Add a judged prediction to ``acc`` at ``cell``, per joint once their number is known."""
+    scalar, value, bad, expected, failed = scored
+    acc.trials[cell] += 1
+    acc.failed[cell] += failed
+    if math.isfinite(scalar):
+        acc.sum[cell] += scalar
+        acc.count[cell] += 1
+    if value is not None:
+        if state.joints is not None and state.joints != len(value):
+            raise ValueError(
+                f"the error function returned {len(value)} values for sample {i} but "
+                f"{state.joints} for an earlier prediction"
+            )
+        if state.joints is None:
+            state.joints = len(value)
+            for p in state.pending:
+                _add_failed_joints(run, state, *p)
+            state.pending.clear()
+        assert bad is not None and expected is not None
+        acc.add_joints(cell, value, bad, expected)
+    elif failed:
+        if state.joints is not None:
+            _add_failed_joints(run, state, acc, cell, i)
+        else:
+            state.pending.append((acc, cell, i))
+    elif state.joints is not None:
+        raise ValueError(
+            f"the error function returned one number for sample {i} but {state.joints} "
+            "values (one per keypoint) for an earlier prediction"
+        )
 
-        batch: list[tuple[int, tuple[int, int], np.ndarray, float]] = []
 
-        def flush() -> None:
-            out = _call_predict(
-                predict, [im for _, _, im, _ in batch], [boxes[i] for i, _, _, _ in batch],
-                with_boxes,
-            )  # fmt: skip
-            for (i, cell, _, degree), (pred, reason) in zip(batch, out, strict=True):
-                grid_acc.degree[cell] += degree
-                add(grid_acc, cell, i, score(i, cell, pred, reason))
-            bar.update(len(batch))
-            batch.clear()
+def _add_failed_joints(
+    run: _MapRun, state: _MapState, acc: _Accumulator, cell: Any, i: int
+) -> None:
+    """Count a failed prediction's labelled joints as failed (with the penalty as their error)."""
+    assert state.joints is not None
+    kp, k = run.samples[i].keypoints, state.joints
+    expected = np.ones(k, np.bool_) if kp is None or len(kp) != k else (
+        np.isfinite(kp[:, :2]).all(axis=1))  # fmt: skip
+    acc.add_joints(cell, np.where(expected, run.penalty, np.nan), expected, expected)
 
-        for i, sample in enumerate(samples):
-            slider = _slider(sample, i, kind, size, parsed_fill, objects, seed)
-            for r in range(rows):
-                for c in range(cols):
-                    res = slider.occlude(float(xs[c]), float(ys[r]))
-                    batch.append((i, (r, c), res.image, res.degree))
-                    if len(batch) == batch_size:
-                        flush()
-        if batch:
-            flush()
 
-    error_map, count, failure, degree, j_error, j_count, j_failure = grid_acc.means()
-    c_error, _, c_failure, _, cj_error, _, cj_failure = clean.means()
-    total = cost.predictions
+def _map_notes(run: _MapRun, state: _MapState) -> tuple[str, ...]:
+    """Return the map's warnings: how many predictions and joints failed, how they count."""
+    on_failure, penalty = run.on_failure, run.penalty
+    total = run.cost.predictions
     notes: tuple[str, ...] = ()
-    if counts["failed"] == total:
+    if state.failed == total:
         notes = (f"warning: every prediction failed ({total} of {total}): there is no error to "
                  "map (see the failure map)",)  # fmt: skip
-    elif counts["failed"]:
+    elif state.failed:
         what = ("the error averages the other samples" if on_failure == "count"
                 else f"each is given the error {penalty:g}")  # fmt: skip
-        by_value = counts["by_value"]
+        by_value = state.by_value
         why = f", {by_value} of them because the error has no finite value" if by_value else ""
-        notes = (f"warning: {counts['failed']} of {total} predictions failed "
-                 f"({counts['failed'] / total:.1%}{why}; see the failure map); {what} "
+        notes = (f"warning: {state.failed} of {total} predictions failed "
+                 f"({state.failed / total:.1%}{why}; see the failure map); {what} "
                  f"(on_failure={on_failure!r})",)  # fmt: skip
-    if counts["joints"]:
+    if state.joints_failed:
         what = ("left out of the error" if on_failure == "count"
                 else f"each is given the error {penalty:g}")  # fmt: skip
-        bad, expected = counts["joints"], counts["expected"]
+        bad, expected = state.joints_failed, state.expected
         notes += (f"warning: {bad} of {expected} keypoint errors ({bad / expected:.1%}) are not "
-                  f"finite (inf, or NaN at a labelled keypoint), in {counts['joint_cases']} "
+                  f"finite (inf, or NaN at a labelled keypoint), in {state.joint_cases} "
                   f"predictions that did not fail; they are counted in the joint failure maps "
                   f"and {what} (on_failure={on_failure!r})",)  # fmt: skip
+    return notes
+
+
+def _finish_map(run: _MapRun, state: _MapState) -> SensitivityMap:
+    """Average the accumulated values into the map."""
+    error_map, count, failure, degree, j_error, j_count, j_failure = state.grid.means()
+    c_error, _, c_failure, _, cj_error, _, cj_failure = state.clean.means()
+    fill = run.fill
     return SensitivityMap(
-        kind=kind, size=size, x=xs, y=ys, error=error_map, count=count, failure=failure,
-        degree=degree, clean_error=float(c_error), clean_failure=float(c_failure),
-        samples=len(samples), joint_error=j_error, joint_count=j_count, joint_failure=j_failure,
-        clean_joint_error=cj_error, clean_joint_failure=cj_failure, seed=seed,
-        fill=fill if isinstance(fill, str) else repr(fill),
-        notes=notes,
+        kind=run.kind, size=run.size, x=run.xs, y=run.ys, error=error_map, count=count,
+        failure=failure, degree=degree, clean_error=float(c_error),
+        clean_failure=float(c_failure), samples=len(run.samples), joint_error=j_error,
+        joint_count=j_count, joint_failure=j_failure, clean_joint_error=cj_error,
+        clean_joint_failure=cj_failure, seed=run.seed,
+        fill=fill if isinstance(fill, str) else repr(fill), notes=_map_notes(run, state),
     )  # fmt: skip
 
 
