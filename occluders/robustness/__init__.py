@@ -1,7 +1,7 @@
 """Robustness evaluation: how a model's error and failures grow with the degree of occlusion.
 
 The toolkit runs any ``predict(images) -> predictions`` callable over a seeded, reproducible
-occluded test set (every sample, occluder kind, target degree and repeat) and reports a tidy
+occluded test set (every sample, occluder kind, requested degree and repeat) and reports a tidy
 table per kind and degree, as in Figs. 4 and 5 of Sárándi et al. (2018): the error, the failure
 rate (predictions that are ``None``, all NaN, or reported with :class:`PredictionFailed`),
 PCK, per-joint errors, and each mean's standard error and bootstrap 95 % interval.

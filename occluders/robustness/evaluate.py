@@ -257,7 +257,7 @@ def evaluate(
     kinds, bank
         See :func:`resolve_kinds`. Default: the geometric kinds (and objects with a bank).
     degrees : float or iterable of float
-        Target degrees in [0, 1]. Default :data:`DEFAULT_DEGREES` (0 to 70 % in steps of 10).
+        Requested degrees in [0, 1]. Default :data:`DEFAULT_DEGREES` (0 to 70 % in steps of 10).
     change : callable or bool
         Also measure how far each prediction moves from the sample's unoccluded prediction:
         ``change(prediction, clean_prediction, sample)`` (or ``change(prediction,
@@ -782,7 +782,7 @@ class RunSummary:
     labels : tuple of str
         The kinds' labels, in the table's order.
     degrees : tuple of float
-        The target degrees, ascending.
+        The requested degrees, ascending.
     bootstrap : int
         Resamples of each row's interval.
     order : dict

@@ -1,4 +1,4 @@
-"""The tidy result table: one row per kind, target degree and metric, with its uncertainty.
+"""The tidy result table: one row per kind, requested degree and metric, with its uncertainty.
 
 A row's ``mean``, ``std`` and ``count`` describe the metric's values; ``sem`` (the standard
 error of the mean) and ``ci_low`` / ``ci_high`` (a bootstrap 95 % interval) describe how well
@@ -89,14 +89,14 @@ def write_csv(
 
 @dataclass(frozen=True, slots=True)
 class Row:
-    """One row of a tidy result table: a metric's statistics for one kind and target degree.
+    """One row of a tidy result table: a metric's statistics for one kind and requested degree.
 
     Attributes
     ----------
     kind : str
         Occluder kind label.
     degree : float
-        Target degree of occlusion.
+        Requested degree of occlusion.
     metric : str
         ``"failure"`` (1 for a failed case, 0 otherwise: the mean is the failure rate),
         ``"failure_joint"`` (the fraction of a case's labelled keypoints whose error is not
@@ -328,7 +328,7 @@ class Table(Sequence[Row]):
 
     @property
     def degrees(self) -> tuple[float, ...]:
-        """The target degrees, ascending."""
+        """The requested degrees, ascending."""
         return tuple(sorted({r.degree for r in self.rows}))
 
     @property
@@ -549,7 +549,7 @@ class Matrix:
         The number of values behind each mean.
     metric : str
     degrees : tuple of float
-        The target degrees pooled.
+        The requested degrees pooled.
     """
 
     train: tuple[str, ...]
@@ -583,7 +583,7 @@ def transfer_matrix(
     metric : str
         Which metric to pool. Default ``"error"``.
     degrees : iterable of float, optional
-        Target degrees to pool (count-weighted mean of the rows' means, i.e. the mean over all
+        Requested degrees to pool (count-weighted mean of the rows' means, i.e. the mean over all
         their values). Default: every positive degree present.
 
     Returns
