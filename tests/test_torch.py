@@ -132,7 +132,7 @@ def test_dict_items_are_occluded_in_their_box():
     assert out["occlusion_degree"] == occ.degree_of_occlusion(mask, BOX)
     np.testing.assert_array_equal((out["image"] != items.image).any(axis=2), mask)
     np.testing.assert_array_equal(
-        out["keypoints_occluded"], occ.occlusion.keypoints_occluded(mask, KEYPOINTS)
+        out["keypoints_occluded"], occ.keypoints_occluded(mask, KEYPOINTS)
     )
     assert out["keypoints_occluded"].any()
     np.testing.assert_array_equal(items.image, _image())  # the source is not modified
@@ -151,7 +151,7 @@ def test_tuple_items_and_xywh_boxes():
     assert abs(degree - 0.3) <= occ.DEFAULT_TOLERANCE
     assert degree == occ.degree_of_occlusion(mask, BOX)  # the box was read as xywh
     assert not mask[:y0].any() and not mask[:, x1:].any()  # a rectangle stays in its box
-    np.testing.assert_array_equal(flags, occ.occlusion.keypoints_occluded(mask, KEYPOINTS))
+    np.testing.assert_array_equal(flags, occ.keypoints_occluded(mask, KEYPOINTS))
     # The default tuple adapter: (image, bbox) in, (image, bbox, mask, degree) out.
     out = OccludedDataset([(_image(), None)], POLICY, seed=0)[0]
     assert len(out) == 4 and out[1] is None and out[2].shape == (H, W)
