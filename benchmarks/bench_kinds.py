@@ -6,15 +6,22 @@ over the same images, in the same process, as the median of several passes; the 
 all transforms are taken in turn (benchmarks/harness.py).
 
     python benchmarks/bench_kinds.py [--images 500] [--repeats 7] [--degree 0.3]
-        [--tolerance 0.002]
+        [--tolerance 0.002] [--against CHECKOUT]
 
 ``--tolerance`` is the controller's stopping tolerance for our kinds (the library's default is
-0.002; the contract only asks for 0.005), to show what exactness costs.
+0.002; the contract only asks for 0.005), to show what exactness costs. ``--against`` also
+times the kinds of another checkout of the library (a directory holding ``occluders/``, e.g. a
+``git worktree`` of an older commit), loaded beside this one and timed in the same passes, so
+that two versions are compared under the same load.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import os
+import sys
+from types import ModuleType
 
 import albumentations as A
 import cv2
@@ -25,6 +32,21 @@ from harness import BOX, SIDE, environment, load_average, make_images, time_inte
 import occluders as occ
 
 
+def load_checkout(path: str) -> ModuleType:
+    """Import the package ``occluders`` of the checkout at ``path`` as ``occluders_other``."""
+    package = os.path.join(os.path.abspath(path), "occluders")
+    spec = importlib.util.spec_from_file_location(
+        "occluders_other", os.path.join(package, "__init__.py"),
+        submodule_search_locations=[package],
+    )  # fmt: skip
+    if spec is None or spec.loader is None:
+        raise SystemExit(f"--against: no occluders package in {path}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["occluders_other"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--images", type=int, default=500)
@@ -32,6 +54,7 @@ def main() -> None:
     parser.add_argument("--degree", type=float, default=0.3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--tolerance", type=float, default=occ.DEFAULT_TOLERANCE)
+    parser.add_argument("--against", metavar="CHECKOUT", help="also time this checkout's kinds")
     args = parser.parse_args()
     cv2.setNumThreads(1)
     images = make_images(args.images, args.seed)
@@ -63,6 +86,10 @@ def main() -> None:
     for kind in kinds:
         ours(f"occ.{type(kind).__name__}({arg})", kind)
     ours(f"occ.Mixture(all four{', ' + arg if arg else ''})", occ.Mixture(kinds))
+    if args.against:
+        other = load_checkout(args.against)
+        for cls in (other.Circles, other.Rectangle, other.Rectangles, other.Bars):
+            ours(f"{args.against}: occ.{cls.__name__}({arg})", cls(tolerance=tol))
     before = load_average()
     timed = time_interleaved(fns, images, args.repeats)
     rows = [(name, *timed[name], errors.get(name)) for name in fns]

@@ -56,6 +56,8 @@ BLUR_BOX_FRACTION = 0.05
 
 _CV_CHANNELS = 4  # images with more channels are composited by numpy
 
+_BLOCK_BYTES = 1 << 22  # a constant fill keeps a block of its pixels up to this size (4 MiB)
+
 
 _VALUE_MAX = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
 
@@ -182,6 +184,7 @@ class Constant(Fill):
         self.spec = spec
         self.values = values  # None means "white": the dtype's maximum
         self._resolved: dict[tuple[np.dtype, int], float | tuple[float, ...]] = {}
+        self._block: np.ndarray | None = None  # see paint()
 
     def channel_values(self, image: np.ndarray) -> float | tuple[float, ...]:
         """Return the fill for ``image``: one value, or one per channel, checked against it."""
@@ -214,6 +217,39 @@ class Constant(Fill):
         if isinstance(values, float):
             return np.full(shape, values, image.dtype)
         return _filled(image, shape, values)
+
+    def paint(  # noqa: D102
+        self, image: np.ndarray, region: Region, rng: np.random.Generator
+    ) -> np.ndarray:
+        # A read-only view of one constant block kept from call to call: painting then
+        # allocates and fills nothing (the compositor only reads what it is given).
+        x0, y0, x1, y1 = region.extent
+        h, w = y1 - y0, x1 - x0
+        if type(self).pixels is not Constant.pixels:  # a subclass makes its own pixels
+            return self.pixels(image, (h, w, *image.shape[2:]), rng)
+        block = getattr(self, "_block", None)  # None too in a fill unpickled from 0.1.0
+        if (
+            block is None
+            or block.shape[0] < h
+            or block.shape[1] < w
+            or block.dtype != image.dtype
+            or block.shape[2:] != image.shape[2:]
+        ):
+            shape = (h, w, *image.shape[2:])
+            pixels = self.pixels(image, shape, rng)
+            if pixels.nbytes > _BLOCK_BYTES:
+                return pixels
+            if block is not None and block.dtype == image.dtype and block.shape[2:] == shape[2:]:
+                shape = (max(h, block.shape[0]), max(w, block.shape[1]), *shape[2:])
+                pixels = self.pixels(image, shape, rng)
+            pixels.flags.writeable = False
+            self._block = block = pixels
+        return block[:h, :w]
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_block"] = None  # a cache, rebuilt at the first call
+        return state
 
 
 def _collapse(values: tuple[float, ...], dtype: np.dtype) -> float | tuple[float, ...]:

@@ -17,7 +17,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, cast
 
 import cv2
 import numpy as np
@@ -120,6 +120,23 @@ class Disk(Shape):
         r = self.radius * scale + 1.0
         return (self.cx - r, self.cy - r, self.cx + r, self.cy + r)
 
+    @classmethod
+    def draw_group(
+        cls, shapes: Sequence[Shape], canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0
+    ) -> int | None:
+        """Draw ``shapes`` at ``scale`` as :meth:`draw` one by one would, in one loop."""
+        if cls.draw is not Disk.draw:  # a subclass draws its own way
+            return super().draw_group(shapes, canvas, scale, ox, oy)
+        circle, floor = cv2.circle, math.floor
+        for disk in cast("Sequence[Disk]", shapes):
+            if disk.subpixel:
+                disk.draw(canvas, scale, ox, oy)
+                continue
+            ri = floor(disk.radius * scale + 0.5)
+            if ri > 0:
+                circle(canvas, (disk._cx - ox, disk._cy - oy), ri, 1, -1)
+        return None
+
 
 class Rect(Shape):
     """An axis-aligned rectangle kept inside the box, as in random erasing (RE-0).
@@ -144,7 +161,9 @@ class Rect(Shape):
         jump by a whole row or column; the controller fine-tunes an exact rectangle.
     """
 
-    __slots__ = ("_cache", "_q", "box", "exact", "fixed", "height", "u", "v", "width")
+    __slots__ = (
+        "_cache", "_q", "_size", "box", "exact", "fixed", "height", "u", "v", "width",
+    )  # fmt: skip
 
     fits_in_box = True
 
@@ -155,12 +174,13 @@ class Rect(Shape):
         self.width, self.height, self.exact = width, height, exact
         self.area = width * height
         self._q = height / width
+        bx0, by0, bx1, by1 = box
+        self._size = (bx0, by0, bx1 - bx0, by1 - by0)  # the box's origin and sides
         self._cache: tuple[float, tuple[int, int, int, int]] | None = None
         self.fixed: tuple[int, int, int, int] | None = None  # set by fit()
 
     def _sides(self, a: float) -> tuple[int, int]:
-        bx0, by0, bx1, by1 = self.box
-        bw, bh = bx1 - bx0, by1 - by0
+        bw, bh = self._size[2], self._size[3]
         h = math.sqrt(a * self._q)
         w = a / h if h > 0 else 0.0
         if w > bw:
@@ -184,9 +204,9 @@ class Rect(Shape):
         if cache is not None and cache[0] == scale:
             return cache[1]
         w, h = self._sides(self.area * scale * scale)
-        bx0, by0, bx1, by1 = self.box
-        x0 = bx0 + math.floor(self.u * (bx1 - bx0 - w) + 0.5)
-        y0 = by0 + math.floor(self.v * (by1 - by0 - h) + 0.5)
+        bx0, by0, bw, bh = self._size
+        x0 = bx0 + math.floor(self.u * (bw - w) + 0.5)
+        y0 = by0 + math.floor(self.v * (bh - h) + 0.5)
         rect = (x0, y0, x0 + w, y0 + h)
         self._cache = (scale, rect)
         return rect
@@ -194,6 +214,18 @@ class Rect(Shape):
     def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> None:  # noqa: D102
         x0, y0, x1, y1 = self._rect(scale)
         canvas[max(y0 - oy, 0) : max(y1 - oy, 0), max(x0 - ox, 0) : max(x1 - ox, 0)] = 1
+
+    @classmethod
+    def draw_group(
+        cls, shapes: Sequence[Shape], canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0
+    ) -> int | None:
+        """Draw ``shapes`` at ``scale`` as :meth:`draw` one by one would, in one loop."""
+        if cls.draw is not Rect.draw:  # a subclass draws its own way
+            return super().draw_group(shapes, canvas, scale, ox, oy)
+        for rect in cast("Sequence[Rect]", shapes):
+            x0, y0, x1, y1 = rect._rect(scale)
+            canvas[max(y0 - oy, 0) : max(y1 - oy, 0), max(x0 - ox, 0) : max(x1 - ox, 0)] = 1
+        return None
 
     def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
         return self._rect(scale)
@@ -276,29 +308,35 @@ class Bar(Shape):
         return (ax - tx, ay - ty, bx - tx, by - ty, bx + tx, by + ty, ax + tx, ay + ty)
 
     def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> None:  # noqa: D102
-        if self.thickness * scale * _ONE < 1.0:
+        k = self.thickness * scale
+        if k * _ONE < 1.0:
             return  # a zero-width polygon would still rasterise as a 1-pixel line
-        c = self._corners(scale)
+        nx, ny = self._normal
+        tx, ty = k * nx, k * ny
+        ax, ay, bx, by = self._ends
         fx, fy = ox * _ONE - 0.5, oy * _ONE - 0.5  # subtract the origin, round half up
-        pts = np.array(
-            [
-                [math.floor(c[0] - fx), math.floor(c[1] - fy)],
-                [math.floor(c[2] - fx), math.floor(c[3] - fy)],
-                [math.floor(c[4] - fx), math.floor(c[5] - fy)],
-                [math.floor(c[6] - fx), math.floor(c[7] - fy)],
-            ],
+        floor = math.floor
+        pts = np.array(  # the corners of _corners(), less the origin, rounded half up
+            (
+                floor(ax - tx - fx), floor(ay - ty - fy),
+                floor(bx - tx - fx), floor(by - ty - fy),
+                floor(bx + tx - fx), floor(by + ty - fy),
+                floor(ax + tx - fx), floor(ay + ty - fy),
+            ),
             np.int32,
-        )
+        ).reshape(4, 2)  # fmt: skip
         cv2.fillConvexPoly(canvas, pts, 1, cv2.LINE_8, _SHIFT)
 
     def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
-        c = self._corners(scale)
-        xs, ys = c[0::2], c[1::2]
+        # The extremes of _corners(): min(a - t, a + t, b - t, b + t) is min(a, b) - |t|.
+        k = self.thickness * scale
+        tx, ty = abs(k * self._normal[0]), abs(k * self._normal[1])
+        ax, ay, bx, by = self._ends
         return (
-            min(xs) / _ONE - 1.0,
-            min(ys) / _ONE - 1.0,
-            max(xs) / _ONE + 1.0,
-            max(ys) / _ONE + 1.0,
+            (min(ax, bx) - tx) / _ONE - 1.0,
+            (min(ay, by) - ty) / _ONE - 1.0,
+            (max(ax, bx) + tx) / _ONE + 1.0,
+            (max(ay, by) + ty) / _ONE + 1.0,
         )
 
 

@@ -151,8 +151,8 @@ class Rectangle(Occluder):
 
     def draws(self, rng: np.random.Generator) -> np.ndarray:
         """Draw the random numbers of one layout: ``(1, 3)`` uniforms (see :attr:`DRAWS`)."""
-        aspect = rng.random(1)  # as rng.uniform(lo, hi) draws it
-        return np.concatenate([aspect, rng.random(2)])[None]
+        # The aspect first, as rng.uniform(lo, hi) draws it, then the position.
+        return rng.random((1, 3))
 
     def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
         return self.layout_of(box, self.draws(rng))
@@ -212,8 +212,12 @@ class Rectangles(Occluder):
     def draws(self, rng: np.random.Generator) -> np.ndarray:
         """Draw the random numbers of one layout: ``(n, 4)`` uniforms (see :attr:`DRAWS`)."""
         n = _draw_count(rng, self.count)
-        aspects = rng.random(n)  # as rng.uniform(lo, hi, n) draws them
-        return np.concatenate([aspects[:, None], rng.random((n, 3))], axis=1)
+        # All aspects first (as rng.uniform(lo, hi, n) draws them), then the rest row by row.
+        u = rng.random(4 * n)
+        out = np.empty((n, 4))
+        out[:, 0] = u[:n]
+        out[:, 1:] = u[n:].reshape(n, 3)
+        return out
 
     def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
         return self.layout_of(box, self.draws(rng))
@@ -304,9 +308,8 @@ class Bars(Occluder):
             cx, cy = box[0] + a * bw, box[1] + b * bh
             angle = math.pi * c
             dx, dy = math.cos(angle), math.sin(angle)
-            half = 1.0 + max(
-                math.hypot(x - cx, y - cy) for x in (box[0], box[2]) for y in (box[1], box[3])
-            )
+            # The farthest corner: hypot grows with each of its arguments' magnitudes.
+            half = 1.0 + math.hypot(max(cx - box[0], box[2] - cx), max(cy - box[1], box[3] - cy))
             inside = segment_length_in_box(cx, cy, dx, dy, half, box)
             thickness = (lo + (hi - lo) * t) / hi
             thickest = max(thickest, thickness)
