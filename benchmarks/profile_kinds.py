@@ -5,7 +5,10 @@ them, each timed with :func:`time.perf_counter`: validation (image, box, degree,
 layout (the kind's random draws and its shapes), the controller (:func:`~occluders.core.
 control.solve`: its rasterisations of the box, how many per call, and the rest of the
 search), compositing the fill, and building the result. Same images, box and degree as
-``bench_kinds.py``; times are medians over the calls, in microseconds.
+``bench_kinds.py``; times are medians over the calls, in microseconds. The controller's
+rasterisations are timed inside :func:`~occluders.core.control.solve`; what it does after its
+search (the shapes' extent, their redraw into the image-sized mask where they leave the box)
+is timed again on its own, after each call, and is part of the solve column.
 
     python benchmarks/profile_kinds.py [--images 500] [--degree 0.3]
 """
@@ -106,10 +109,9 @@ def profile(
                 fine = i == layout.fine
                 shape.draw(scratch, solution.fine_scale if fine else solution.scale, 0, 0)
             stages["outside"].append((time.perf_counter() - t8) * 1e6)
-        else:
-            stages["outside"].append(0.0)
-    med = {k: statistics.median(v) for k, v in stages.items()}
-    med["outside"] = float(np.mean(stages["outside"]))  # 0 for the calls inside the box
+    med = {k: statistics.median(v) if v else 0.0 for k, v in stages.items()}
+    # Only the calls whose shapes leave the box redraw them: their median, and their share.
+    med["outside_share"] = len(stages["outside"]) / len(images)
     med["evals_mean"] = float(np.mean(evaluations))
     med["evals_max"] = float(np.max(evaluations))
     med["per_raster"] = med["raster"] / max(med["evals_mean"], 1e-9)
@@ -148,7 +150,7 @@ def main() -> None:
     print()
     print(
         "| kind | total | validate | layout | solve | of which rasterising "
-        "| rasterisations (mean, max) | µs each | redraw outside the box (mean) | extent "
+        "| rasterisations (mean, max) | µs each | redraw outside the box (share of calls) | extent "
         "| composite | result |"
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
@@ -157,7 +159,8 @@ def main() -> None:
         print(
             f"| {kind.name} | {m['total']:.1f} | {m['validate']:.1f} | {m['layout']:.1f} "
             f"| {m['solve']:.1f} | {m['raster']:.1f} | {m['evals_mean']:.2f}, "
-            f"{m['evals_max']:.0f} | {m['per_raster']:.1f} | {m['outside']:.1f} "
+            f"{m['evals_max']:.0f} | {m['per_raster']:.1f} "
+            f"| {m['outside']:.1f} ({m['outside_share']:.0%}) "
             f"| {m['extent']:.1f} | {m['composite']:.1f} "
             f"| {m['result']:.1f} |"
         )
