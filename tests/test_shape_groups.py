@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import occluders as occ
-from occluders.core.fill import Constant, Normalized, Region, parse_fill
+from occluders.core.fill import Constant, Normalized, Region, composite, parse_fill
 from occluders.core.layout import Bar, Disk, Rect
 
 
@@ -91,9 +91,15 @@ def test_a_subclass_that_draws_its_own_way_draws_its_own_way_in_a_group():
     assert grouped.sum() == 10 * 10 + 16 * 16
 
 
-def _painted(fill, image, extent):
-    region = Region(extent, extent, np.ones(image.shape[:2], np.uint8))
-    return fill.paint(image, region, np.random.default_rng(0))
+def _composited(fill, image, extent):
+    """Composite ``fill`` over all of ``extent``; return the extent's pixels."""
+    mask = np.zeros(image.shape[:2], np.uint8)
+    x0, y0, x1, y1 = extent
+    mask[y0:y1, x0:x1] = 1
+    out = composite(image, mask, extent, fill, np.random.default_rng(0))
+    assert out.flags.writeable
+    np.testing.assert_array_equal(out[mask == 0], image[mask == 0])
+    return out[y0:y1, x0:x1]
 
 
 @pytest.mark.parametrize("spec", ["black", "white", 1, (1, 0, 1), Normalized(0.5)])
@@ -111,12 +117,30 @@ def test_a_constant_fill_paints_its_values_for_every_size_dtype_and_channels(spe
     if not isinstance(spec, tuple) and not isinstance(spec, Normalized):
         cases += [((30, 20), np.uint8, (0, 0, 20, 30)), ((30, 20, 1), np.uint8, (0, 0, 7, 9))]
     for shape, dtype, extent in cases:
-        image = np.zeros(shape, dtype)
+        image = np.full(shape, 0.25 if dtype == np.float32 else 3, dtype)
         x0, y0, x1, y1 = extent
         want = fill.pixels(image, (y1 - y0, x1 - x0, *shape[2:]), np.random.default_rng(0))
-        got = _painted(fill, image, extent)
+        got = _composited(fill, image, extent)
         assert got.dtype == want.dtype and got.shape == want.shape
         np.testing.assert_array_equal(got, want)
+
+
+def test_a_constant_fill_still_paints_a_fresh_array_for_each_region():
+    fill = parse_fill("white")
+    image = np.zeros((20, 30, 3), np.uint8)
+    region = Region((0, 0, 30, 20), (0, 0, 30, 20), np.ones((20, 30), np.uint8))
+    first = fill.paint(image, region, np.random.default_rng(0))
+    first[:] = 7  # the caller's to change
+    second = fill.paint(image, region, np.random.default_rng(0))
+    assert second.flags.writeable and (second == 255).all()
+    assert _composited(fill, image, (0, 0, 30, 20)).min() == 255
+
+
+def test_a_channel_mismatch_still_raises_after_a_kept_block():
+    fill = parse_fill((1, 2, 3))
+    _composited(fill, np.zeros((10, 10, 3), np.uint8), (0, 0, 10, 10))
+    with pytest.raises(ValueError, match="3 values but the image has 4 channel"):
+        _composited(fill, np.zeros((10, 10, 4), np.uint8), (0, 0, 10, 10))
 
 
 def test_the_results_of_a_constant_fill_are_independent_of_each_other():
@@ -133,16 +157,17 @@ def test_the_results_of_a_constant_fill_are_independent_of_each_other():
 
 def test_a_pickled_constant_fill_carries_no_pixels():
     fill = parse_fill("white")
-    _painted(fill, np.zeros((400, 400, 3), np.uint8), (0, 0, 400, 400))  # 480 kB of pixels
+    _composited(fill, np.zeros((400, 400, 3), np.uint8), (0, 0, 400, 400))  # 480 kB of pixels
     data = pickle.dumps(fill)
     assert len(data) < 2000
     again = pickle.loads(data)
-    image = np.zeros((8, 8, 3), np.uint8)
-    np.testing.assert_array_equal(_painted(again, image, (0, 0, 8, 8)), 255)
+    np.testing.assert_array_equal(
+        _composited(again, np.zeros((8, 8, 3), np.uint8), (0, 0, 8, 8)), 255
+    )
 
 
-def test_a_constant_fill_too_large_to_keep_is_painted_fresh():
+def test_a_constant_fill_too_large_to_keep_is_painted_all_the_same():
     fill = parse_fill("black")
     image = np.full((1200, 1300, 3), 5, np.uint8)  # 4.7 MB: above the block's limit
-    got = _painted(fill, image, (0, 0, 1300, 1200))
-    assert got.flags.writeable and not got.any()
+    assert not _composited(fill, image, (0, 0, 1300, 1200)).any()
+    assert len(pickle.dumps(fill)) < 2000

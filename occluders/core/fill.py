@@ -184,7 +184,7 @@ class Constant(Fill):
         self.spec = spec
         self.values = values  # None means "white": the dtype's maximum
         self._resolved: dict[tuple[np.dtype, int], float | tuple[float, ...]] = {}
-        self._block: np.ndarray | None = None  # see paint()
+        self._block: np.ndarray | None = None  # see _kept_pixels()
 
     def channel_values(self, image: np.ndarray) -> float | tuple[float, ...]:
         """Return the fill for ``image``: one value, or one per channel, checked against it."""
@@ -218,15 +218,14 @@ class Constant(Fill):
             return np.full(shape, values, image.dtype)
         return _filled(image, shape, values)
 
-    def paint(  # noqa: D102
-        self, image: np.ndarray, region: Region, rng: np.random.Generator
+    def _kept_pixels(
+        self, image: np.ndarray, h: int, w: int, rng: np.random.Generator
     ) -> np.ndarray:
-        # A read-only view of one constant block kept from call to call: painting then
-        # allocates and fills nothing (the compositor only reads what it is given).
-        x0, y0, x1, y1 = region.extent
-        h, w = y1 - y0, x1 - x0
-        if type(self).pixels is not Constant.pixels:  # a subclass makes its own pixels
-            return self.pixels(image, (h, w, *image.shape[2:]), rng)
+        """Return the fill of an ``(h, w)`` region of ``image``, a read-only view of a kept block.
+
+        The compositor paints from it (it only reads it), so that painting allocates and fills
+        nothing from call to call; blocks above :data:`_BLOCK_BYTES` are made afresh.
+        """
         block = getattr(self, "_block", None)  # None too in a fill unpickled from 0.1.0
         if (
             block is None
@@ -236,12 +235,11 @@ class Constant(Fill):
             or block.shape[2:] != image.shape[2:]
         ):
             shape = (h, w, *image.shape[2:])
-            pixels = self.pixels(image, shape, rng)
-            if pixels.nbytes > _BLOCK_BYTES:
-                return pixels
             if block is not None and block.dtype == image.dtype and block.shape[2:] == shape[2:]:
                 shape = (max(h, block.shape[0]), max(w, block.shape[1]), *shape[2:])
-                pixels = self.pixels(image, shape, rng)
+            pixels = self.pixels(image, shape, rng)
+            if pixels.nbytes > _BLOCK_BYTES:
+                return pixels[:h, :w]
             pixels.flags.writeable = False
             self._block = block = pixels
         return block[:h, :w]
@@ -713,7 +711,11 @@ def composite(
         box = (0, 0, image.shape[1], image.shape[0])
     x0, y0, x1, y1 = extent
     dst = out[y0:y1, x0:x1]
-    pixels = fill.paint(image, Region(extent, box, mask, shapes), rng)
+    kind = type(fill)
+    if isinstance(fill, Constant) and kind.paint is Fill.paint and kind.pixels is Constant.pixels:
+        pixels = fill._kept_pixels(image, y1 - y0, x1 - x0, rng)
+    else:
+        pixels = fill.paint(image, Region(extent, box, mask, shapes), rng)
     if pixels.shape != dst.shape or pixels.dtype != dst.dtype:
         raise ValueError(
             f"{type(fill).__name__} painted an array of shape {pixels.shape} and dtype "
