@@ -306,7 +306,7 @@ def test_a_kind_that_cannot_cover_enough_warns_with_the_degree_it_reached():
     assert 'silence with warnings.filterwarnings("ignore", category=occluders.DegreeWarning)' in (
         message
     )
-    assert res.degree == pytest.approx(math.pi * 10.5**2 / 10_000, abs=0.002)  # OpenCV's disk
+    assert res.degree == pytest.approx(math.pi * 10**2 / 10_000, abs=0.002)  # pixel centres
     assert record[0].filename == __file__
     # through a mixture and a policy, the warning still points at the caller
     for call in (

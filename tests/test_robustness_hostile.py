@@ -18,7 +18,7 @@ BOX = (4, 6, 28, 26)
 KP = np.array([[6.5, 8.5], [12.5, 14.5], [20.5, 18.5], [25.5, 23.5]])
 KINDS = ("circles", "bars")
 DEGREES = (0.0, 0.3, 0.6)
-SEED = 5
+SEED = 7  # a seed whose cases hide some and all of the keypoints (both are tested)
 
 
 def make_samples(n=8, seed=11):

@@ -26,6 +26,11 @@ from .occlusion import Box
 
 _SHIFT = 4  # fractional bits for sub-pixel drawing in OpenCV
 _ONE = 1 << _SHIFT
+_DISK_EDGE = 0.4
+"""How much smaller (pixels) a sub-pixel disk is drawn than its radius (OpenCV's edge pixels)."""
+_THINNEST_BAR = 0.5
+"""Bars thinner than this (pixels) are not drawn: OpenCV's thinnest line, one pixel wide, would
+cover more than twice the pixel centres they hold."""
 
 
 class Shape(ABC):
@@ -101,13 +106,19 @@ class Disk(Shape):
     def __init__(self, cx: float, cy: float, radius: float, subpixel: bool = False) -> None:
         self.cx, self.cy, self.radius, self.subpixel = cx, cy, radius, subpixel
         self.area = math.pi * radius * radius
-        self._cx, self._cy = math.floor(cx + 0.5), math.floor(cy + 0.5)
-        self._fcx, self._fcy = math.floor(cx * _ONE + 0.5), math.floor(cy * _ONE + 0.5)
+        # OpenCV's coordinates are these less half a pixel (its pixel centres are integers),
+        # rounded half up: to whole pixels, and to 1/16 pixel for a sub-pixel disk.
+        self._cx, self._cy = math.floor(cx), math.floor(cy)
+        self._fcx = math.floor((cx - 0.5) * _ONE + 0.5)
+        self._fcy = math.floor((cy - 0.5) * _ONE + 0.5)
 
     def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> None:  # noqa: D102
         r = self.radius * scale
         if self.subpixel:
-            rf = math.floor(r * _ONE + 0.5)
+            # OpenCV's sub-pixel disk takes in pixels up to about half a pixel beyond its
+            # radius; drawn 0.4 pixel smaller it covers the pixels whose centres are inside but
+            # for about 1 % of them (radii of 5 to 30 pixels; tests/test_rasterisation.py).
+            rf = math.floor((r - _DISK_EDGE) * _ONE + 0.5)
             if rf > 0:
                 centre = (self._fcx - ox * _ONE, self._fcy - oy * _ONE)
                 cv2.circle(canvas, centre, rf, 1, -1, cv2.LINE_8, _SHIFT)
@@ -296,7 +307,7 @@ class Bar(Shape):
 
     @property
     def centre_line(self) -> tuple[float, float, float, float]:
-        """The ends ``(x0, y0, x1, y1)`` of the bar's centre line, in OpenCV's pixel coordinates."""
+        """The ends ``(x0, y0, x1, y1)`` of the bar's centre line, in pixels (image coordinates)."""
         ax, ay, bx, by = self._ends
         return (ax / _ONE, ay / _ONE, bx / _ONE, by / _ONE)
 
@@ -309,12 +320,18 @@ class Bar(Shape):
 
     def draw(self, canvas: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> None:  # noqa: D102
         k = self.thickness * scale
-        if k * _ONE < 1.0:
-            return  # a zero-width polygon would still rasterise as a 1-pixel line
+        if k < _THINNEST_BAR:
+            return  # OpenCV would still draw a 1-pixel line
+        # OpenCV fills a polygon's edge pixels too, about half a pixel beyond each side: a
+        # polygon a pixel thinner keeps the pixels whose centres are inside the bar (down to
+        # a zero-width polygon, which OpenCV draws as the 1-pixel centre line).
+        k = max(k - 1.0, 0.0)
         nx, ny = self._normal
         tx, ty = k * nx, k * ny
         ax, ay, bx, by = self._ends
-        fx, fy = ox * _ONE - 0.5, oy * _ONE - 0.5  # subtract the origin, round half up
+        # Subtract the origin and half a pixel (OpenCV's pixel centres are integers), round
+        # half up.
+        fx, fy = (ox + 0.5) * _ONE - 0.5, (oy + 0.5) * _ONE - 0.5
         floor = math.floor
         pts = np.array(  # the corners of _corners(), less the origin, rounded half up
             (
