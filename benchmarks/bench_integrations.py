@@ -75,7 +75,7 @@ def main() -> None:
             Occlude(kind=kind, degree=args.degree, p=1.0),
         )
 
-    standalone = Occlude(kind="circles", degree=args.degree, p=1.0, bbox="person_box")
+    standalone = Occlude(kind="circles", degree=args.degree, p=1.0, bbox_key="person_box")
     standalone.set_random_seed(args.seed)
     fns[f'Occlude("circles", degree={args.degree}) standalone'] = lambda im, i: standalone(
         image=im, person_box=BOX

@@ -1,6 +1,25 @@
-"""What the framework plug-ins (MMPose, Ultralytics) share: settings, policy and randomness.
+"""What the adapters share: the output keys, the occluder argument, settings and randomness.
 
-Both are transforms of a framework's data pipeline that check the same settings
+Output keys
+-----------
+Every adapter writes its results under the keys defined here, and only here:
+:data:`OCCLUSION_MASK_KEY`, :data:`DEGREE_KEY`, :data:`TARGET_KEY`, :data:`BOXES_KEY` and
+:data:`FLAGS_KEY`. The occlusion mask is True (or 1) where a pixel is occluded, in the pixels of
+the image the adapter returns. Its dtype is ``bool`` (a numpy array, or a bool tensor in torch),
+so that ``image[mask]`` selects the occluded pixels, as :attr:`occluders.Occlusion.mask` does;
+the one exception is albumentations, whose mask targets must be ``uint8`` for its geometric
+transforms (OpenCV warps) to move them: ``occluders.albumentations.Occlude`` returns a uint8 mask
+of 0 and 1.
+
+The occluder argument
+---------------------
+Every adapter's ``kind`` takes kind names (built by
+:func:`~occluders.core.policy.build_occluder` with ``bank``, ``fill`` and ``kind_params``) or an
+occluder object (any :class:`~occluders.Occluding`: an ``Occluder``, a ``Mixture``, a kind of
+one's own), which is used as it is; :func:`check_kind` refuses an object together with the
+arguments that only build kinds from names.
+
+The framework plug-ins (MMPose, Ultralytics) are transforms of a framework's data pipeline that check the same settings
 (:func:`check_settings`), build their occluder from kind names (:class:`PolicyOwner`,
 :func:`build_policy`) and draw from one numpy generator per process (:class:`ProcessRng`):
 DataLoader workers and distributed ranks each get their own stream, reproducibly, without the
@@ -18,7 +37,35 @@ from typing import Any
 
 import numpy as np
 
-from .core.policy import RandomOcclusion, _kind_names, build_occluder
+from .core.fill import Fill
+from .core.occluder import _KINDS, Occluder, Occluding
+from .core.policy import Mixture, RandomOcclusion, _kind_names, build_occluder
+
+OCCLUSION_MASK_KEY = "occlusion_mask"
+"""Key of the occlusion mask: (H, W), True (1 in albumentations' uint8) where occluded."""
+
+DEGREE_KEY = "occlusion_degree"
+"""Key of the achieved degrees: float32, one per person box (the mask's degree in the box)."""
+
+TARGET_KEY = "occlusion_target"
+"""Key of the requested degrees: float32, one per person box, 0 where a box was not occluded."""
+
+BOXES_KEY = "occlusion_boxes"
+"""Key of the boxes the degrees refer to: int64 (N, 4) ``x0, y0, x1, y1`` in pixels of the
+returned image, ends exclusive; ``(0, 0, 0, 0)`` for a box with no pixel in the image."""
+
+FLAGS_KEY = "keypoints_occluded"
+"""Key of the keypoint flags: bool, True where the occlusion covers a keypoint."""
+
+OUTPUT_KEYS = (OCCLUSION_MASK_KEY, DEGREE_KEY, TARGET_KEY, BOXES_KEY, FLAGS_KEY)
+"""Every key an adapter may add to a sample."""
+
+COCO_OCCLUDED = 1.0
+"""Default visibility of a covered keypoint: COCO's "labelled, not visible" (a joint stays in a
+loss that weights joints by ``v > 0``)."""
+
+KindSpec = str | Sequence[str] | Occluding
+"""What an adapter's ``kind`` takes: a kind name, a list of names, or an occluder object."""
 
 CHANNEL_ORDERS = ("bgr", "rgb")
 """Values of the plug-ins' ``channel_order`` option."""
@@ -58,8 +105,110 @@ def check_settings(
     return occluded_value, seed
 
 
+def check_kind(
+    kind: object, *, bank: object = None, kind_params: object = None, fill: object = "black"
+) -> None:
+    """Check an adapter's ``kind`` against the arguments that build kinds from names.
+
+    An occluder object brings its own parameters, bank and fill, so ``bank``, ``kind_params``
+    and a ``fill`` other than the default ``"black"`` contradict it.
+
+    Raises
+    ------
+    TypeError
+        If ``kind`` is neither a kind name, a non-empty list of names nor an occluder.
+    ValueError
+        If ``kind`` is an occluder and ``bank``, ``kind_params`` or ``fill`` is given too.
+    """
+    if not isinstance(kind, Occluding):
+        _kind_names(kind)  # type: ignore[arg-type]  # raises TypeError naming ``kind``
+        return
+    given = [
+        name
+        for name, value, unset in (
+            ("bank", bank, None),
+            ("kind_params", kind_params, None),
+            ("fill", fill, "black"),
+        )
+        if not (value is unset or (name == "kind_params" and value == {}))
+    ]
+    if given:
+        raise ValueError(
+            f"kind={kind!r} is an occluder object, which carries its own parameters; "
+            f"{' and '.join(given)} apply only to kinds given by name: pass them to the "
+            f"occluder (e.g. occluders.Circles(fill=...), occluders.Objects(bank)) or give kind "
+            f"by name"
+        )
+
+
+def occluder_config(occluder: Occluding) -> dict[str, Any]:
+    """Return the name form of an occluder: ``kind``, ``bank``, ``kind_params`` that rebuild it.
+
+    :func:`~occluders.core.policy.build_occluder` of the returned arguments gives an equal
+    occluder (the same ``repr``). What a saved configuration (albumentations' ``to_dict``, a
+    config file) can hold: a registered kind with its constructor arguments, and a mixture of
+    distinct registered kinds with uniform weights. Fills are given by their dict form.
+
+    Raises
+    ------
+    ValueError
+        For an occluder that has no name form (a weighted or nested mixture, a kind listed
+        twice, an unregistered class, a fill of one's own), saying what to pass instead.
+    """
+    leaves = list(occluder.kinds) if isinstance(occluder, Mixture) else [occluder]
+    why = None
+    if isinstance(occluder, Mixture) and occluder.weights is not None:
+        if len(set(occluder.weights)) > 1:
+            why = "a weighted Mixture"
+    names: list[str] = []
+    kind_params: dict[str, dict[str, Any]] = {}
+    bank = None
+    for leaf in leaves:
+        if why is not None:
+            break
+        if not isinstance(leaf, Occluder):
+            why = f"a nested {type(leaf).__name__}"
+        elif _KINDS.get(leaf.name) is not type(leaf):
+            why = f"the unregistered kind {type(leaf).__name__}"
+        elif leaf.name in names:
+            why = f"a Mixture listing the kind {leaf.name!r} twice"
+        else:
+            params = _plain_params(leaf)
+            if leaf.name == "objects":
+                bank = params.pop("bank")
+            names.append(leaf.name)
+            kind_params[leaf.name] = params
+    if why is None:
+        kind: str | list[str] = names if isinstance(occluder, Mixture) else names[0]
+        try:
+            rebuilt = build_occluder(kind, bank, "black", kind_params)
+        except (TypeError, ValueError) as e:
+            why = f"given arguments that do not rebuild it ({e})"
+        else:
+            again = list(rebuilt.kinds) if isinstance(rebuilt, Mixture) else [rebuilt]
+            if all(_same(a, b) for a, b in zip(leaves, again, strict=True)):
+                return {"kind": kind, "bank": bank, "kind_params": kind_params}
+            why = "given a fill or parameter without a dict form"
+    raise ValueError(
+        f"{occluder!r} cannot be saved by name: it is {why}. Give the kind by name "
+        f"(kind='circles', kind_params={{'circles': {{...}}}}), or build the transform in code"
+    )
+
+
+def _plain_params(occluder: Occluder) -> dict[str, Any]:
+    """The constructor arguments as a saved configuration holds them (a fill as its dict form)."""
+    return {k: v.spec if isinstance(v, Fill) else v for k, v in occluder._params().items()}
+
+
+def _same(a: Occluding, b: Occluding) -> bool:
+    """Tell whether two kinds have the same class, arguments and fill class."""
+    if type(a) is not type(b) or not isinstance(a, Occluder) or not isinstance(b, Occluder):
+        return False
+    return type(getattr(a, "_fill", None)) is type(getattr(b, "_fill", None)) and repr(_plain_params(a)) == repr(_plain_params(b))
+
+
 def build_policy(
-    kind: str | Sequence[str],
+    kind: KindSpec,
     bank: str | None,
     fill: Any,
     kind_params: Mapping[str, Mapping[str, Any] | None] | None,
@@ -68,9 +217,14 @@ def build_policy(
 ) -> RandomOcclusion:
     """Return the policy of a plug-in: its occluder and degree distribution (``p`` is 1).
 
-    The objects kind gets ``bgr=True`` for a ``"bgr"`` pipeline unless ``kind_params`` says
-    otherwise. The plug-in draws its own probability.
+    Kind names are built by :func:`~occluders.core.policy.build_occluder`; the objects kind
+    gets ``bgr=True`` for a ``"bgr"`` pipeline unless ``kind_params`` says otherwise. An
+    occluder object is used as it is (an ``Objects`` keeps its own ``bgr``). The plug-in draws
+    its own probability.
     """
+    check_kind(kind, bank=bank, kind_params=kind_params, fill=fill)
+    if isinstance(kind, Occluding):
+        return RandomOcclusion(kind, degree=degree, p=1.0)
     params = {k: dict(v or {}) for k, v in (kind_params or {}).items()}
     names = _kind_names(kind)
     if "objects" in names or (names == ("mixture",) and bank is not None):
@@ -86,7 +240,7 @@ class PolicyOwner:
     copied). A subclass's ``__init__`` checks its own options, then calls :meth:`_configure`.
     """
 
-    kind: str | Sequence[str]
+    kind: KindSpec
     bank: str | None
     fill: Any
     kind_params: Mapping[str, Mapping[str, Any] | None] | None
@@ -96,7 +250,7 @@ class PolicyOwner:
 
     def _configure(
         self,
-        kind: str | Sequence[str],
+        kind: KindSpec,
         bank: str | os.PathLike[str] | None,
         fill: Any,
         kind_params: Mapping[str, Mapping[str, Any] | None] | None,
@@ -106,7 +260,7 @@ class PolicyOwner:
     ) -> None:
         """Store the shared settings (checked by :func:`check_settings`) and build the policy."""
         listed = isinstance(kind, Sequence) and not isinstance(kind, str)
-        self.kind = tuple(kind) if listed else kind
+        self.kind = tuple(kind) if listed else kind  # type: ignore[arg-type]
         self.bank = None if bank is None else os.fspath(bank)
         self.fill = fill
         self.kind_params = kind_params
@@ -205,10 +359,20 @@ class ProcessRng:
 
 
 __all__ = [
+    "BOXES_KEY",
     "CHANNEL_ORDERS",
+    "COCO_OCCLUDED",
+    "DEGREE_KEY",
+    "FLAGS_KEY",
+    "OCCLUSION_MASK_KEY",
+    "OUTPUT_KEYS",
+    "TARGET_KEY",
+    "KindSpec",
     "PolicyOwner",
     "ProcessRng",
     "build_policy",
+    "check_kind",
     "check_settings",
+    "occluder_config",
     "torch_context",
 ]

@@ -39,6 +39,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .adapters import COCO_OCCLUDED, OCCLUSION_MASK_KEY, KindSpec, check_kind, occluder_config
 from .core.fill import Fill, FillSpec, parse_fill
 from .core.occlusion import (
     Box,
@@ -48,6 +49,7 @@ from .core.occlusion import (
     empty_occlusion,
     keypoints_occluded,
 )
+from .core.occluder import Occluding
 from .core.params import check_fits
 from .core.policy import RandomOcclusion, build_occluder
 from .people import PersonStep, check_people, choose_people, occlude_people
@@ -85,11 +87,7 @@ this flag only where the two differ.
 if ALBUMENTATIONSX:
     from albumentations.core.transform_params import SampledParams
 
-OCCLUSION_MASK_KEY = "occlusion_mask"
-"""Key of the occlusion mask in the output of a call (uint8 (H, W), 1 where occluded)."""
-
-COCO_OCCLUDED = 1.0
-"""Visibility of an occluded keypoint in a 0/1/2 field: COCO's "labelled, not visible"."""
+_UNSET: Any = object()  # the default of a deprecated argument: tells "not given" from None
 
 _STANDARD_KEYS = frozenset(
     {
@@ -149,11 +147,17 @@ class Occlude(DualTransform):
 
     Parameters
     ----------
-    kind : str or list of str
+    kind : str, list of str or occluder
         ``"circles"``, ``"rectangle"``, ``"rectangles"``, ``"bars"``, ``"objects"`` (needs
         ``bank``), ``"mixture"`` (the geometric kinds, and objects when ``bank`` is given, one
         drawn uniformly per image), any user-registered kind, or a list of names to mix.
-        Default ``"mixture"``.
+        Or an occluder object, used as it is, e.g. ``Occlude(occ.Circles(count=(2, 4)))`` or
+        ``Occlude(occ.Mixture([occ.Bars(), occ.Objects(bank)]))``: it carries its own
+        parameters, so ``bank``, ``kind_params`` and ``fill`` are refused with it (a
+        ``ValueError``). ``A.to_dict`` saves an object as its kind names and ``kind_params``
+        (:func:`occluders.adapters.occluder_config`); one with no such form (a weighted
+        mixture, a kind of one's own that is not registered) makes ``A.to_dict`` raise a
+        ``ValueError``. Default ``"mixture"``.
     degree : float or (float, float)
         Target degree of occlusion in [0, 1], or a range drawn uniformly. Default (0.0, 0.7),
         the range of Sárándi et al. (2018).
@@ -170,13 +174,13 @@ class Occlude(DualTransform):
         objects
         are stored as their dict form (:attr:`occluders.core.fill.Fill.spec`), so the transform
         serializes. Default ``"black"``, which is the same for every dtype.
-    bbox : str or None
+    bbox_key : str or None
         Where the person box comes from. ``"bboxes"`` (default): the first box of the
         ``bboxes`` target, in whatever format ``bbox_params`` declares (albumentations converts
         it); any other name: a pixel box ``(x0, y0, x1, y1)``, ``x1``, ``y1`` exclusive, passed
-        under that keyword in the call, e.g. ``pipeline(image=im, person_box=(10, 5, 90, 200))``
-        (it is not moved by earlier geometric transforms). No box, an empty ``bboxes``, or
-        ``None`` means the whole image.
+        under that keyword in the call, e.g. ``Occlude(bbox_key="person_box")`` and
+        ``pipeline(image=im, person_box=(10, 5, 90, 200))`` (it is not moved by earlier
+        geometric transforms). No box, an empty ``bboxes``, or ``None`` means the whole image.
     visibility : str or None
         Name of the keypoint label field (in ``KeypointParams(label_fields=[...])``) that holds
         visibility. Called standalone, a keyword of that name in the call (one number per
@@ -204,6 +208,9 @@ class Occlude(DualTransform):
         occluded in turn; circles and bars reach beyond their box, so where people are near
         each other one person's occluder can add to another's degree. A box passed under
         another keyword is one person.
+    bbox : str or None
+        Deprecated spelling of ``bbox_key`` (it names a key); it warns with a
+        ``DeprecationWarning`` and goes in 0.3.0.
 
     Notes
     -----
@@ -245,11 +252,12 @@ class Occlude(DualTransform):
     class InitSchema(BaseTransformInitSchema):
         """Types of every init argument (albumentations validates and coerces with it)."""
 
-        kind: str | tuple[str, ...]
+        kind: str | tuple[str, ...] | Occluding
         degree: float | tuple[float, float]
         bank: str | Path | None
         fill: Any  # a name, numbers, a dict or a Fill: checked by occluders.core.fill.parse_fill
-        bbox: str | None
+        bbox_key: str | None
+        bbox: Any  # deprecated: bbox_key
         visibility: str | None
         occluded_value: float | None
         return_mask: bool
@@ -259,12 +267,12 @@ class Occlude(DualTransform):
 
     def __init__(
         self,
-        kind: str | Sequence[str] = "mixture",
+        kind: KindSpec = "mixture",
         degree: float | tuple[float, float] = (0.0, 0.7),
         p: float = 0.5,
         bank: str | os.PathLike[str] | None = None,
         fill: FillSpec | Fill = "black",
-        bbox: str | None = "bboxes",
+        bbox_key: str | None = "bboxes",
         *,
         visibility: str | None = "visibility",
         occluded_value: float | None = None,
@@ -272,20 +280,37 @@ class Occlude(DualTransform):
         fill_mask: float | None = None,
         kind_params: dict[str, dict[str, Any]] | None = None,
         people: str = "first",
+        bbox: Any = _UNSET,
     ) -> None:
-        for name, key in (("bbox", bbox), ("visibility", visibility)):
-            # bbox="bboxes" reads the person box from albumentations' own boxes
-            if key is not None and key in _STANDARD_KEYS and (name, key) != ("bbox", "bboxes"):
+        if bbox is not _UNSET:
+            warnings.warn(
+                "Occlude(bbox=...) is deprecated: it names a key, so it is spelled "
+                "Occlude(bbox_key=...) now (bbox= goes in 0.3.0)",
+                DeprecationWarning,
+                stacklevel=3,  # the caller, past albumentations' validating __init__ wrapper
+            )
+            if bbox_key != "bboxes":
+                raise ValueError(
+                    f"pass bbox_key only (bbox is its deprecated spelling); got bbox={bbox!r} "
+                    f"and bbox_key={bbox_key!r}"
+                )
+            bbox_key = bbox
+        for name, key in (("bbox_key", bbox_key), ("visibility", visibility)):
+            # bbox_key="bboxes" reads the person box from albumentations' own boxes
+            if key is not None and key in _STANDARD_KEYS and (name, key) != ("bbox_key", "bboxes"):
                 raise ValueError(
                     f"{name}={key!r} is a standard albumentations target; choose another name"
                 )
-        if visibility is not None and visibility == bbox:
-            raise ValueError(f"bbox and visibility must be different names; both are {bbox!r}")
+        if visibility is not None and visibility == bbox_key:
+            raise ValueError(
+                f"bbox_key and visibility must be different names; both are {bbox_key!r}"
+            )
+        check_kind(kind, bank=bank, kind_params=kind_params, fill=fill)
         # Every init argument is stored under its own name: albumentations serializes them so.
         self.kind = kind
         self.bank = None if bank is None else os.fspath(bank)
         self.fill = _serialisable_fill(fill)
-        self.bbox = bbox
+        self.bbox_key = bbox_key
         self.visibility = visibility
         self.occluded_value = None if occluded_value is None else float(occluded_value)
         self.return_mask = return_mask
@@ -301,9 +326,56 @@ class Occlude(DualTransform):
         super().__init__(p=p)
 
     def _build(self) -> None:
-        occluder = build_occluder(self.kind, self.bank, self.fill, self.kind_params)
+        if isinstance(self.kind, Occluding):
+            occluder: Occluding = self.kind
+        else:
+            occluder = build_occluder(self.kind, self.bank, self.fill, self.kind_params)
         # Only the policy's degree distribution is used; albumentations applies ``p`` itself.
         self._policy = RandomOcclusion(occluder, degree=self.degree, p=1.0)
+
+    @property
+    def bbox(self) -> str | None:
+        """Deprecated spelling of :attr:`bbox_key` (it warns; goes in 0.3.0)."""
+        warnings.warn(
+            "Occlude.bbox is deprecated: it names a key, so it is spelled Occlude.bbox_key now "
+            "(bbox goes in 0.3.0)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.bbox_key
+
+    def get_transform_init_args(self) -> dict[str, Any]:
+        """Return the init arguments ``A.to_dict`` saves: an occluder object as its names.
+
+        Raises
+        ------
+        ValueError
+            For an occluder object with no name form (see
+            :func:`occluders.adapters.occluder_config`).
+        """
+        names = [n for n in self.get_transform_init_args_names() if n != "bbox"]
+        args = {n: getattr(self, n) for n in names if hasattr(self, n)}
+        # albumentations leaves empty containers out (its own rule, kept here).
+        args = {
+            k: v for k, v in args.items() if not (isinstance(v, list | dict | tuple | set) and not v)
+        }
+        args.pop("seed", None)
+        if isinstance(self.kind, Occluding):
+            config = occluder_config(self.kind)
+            args["kind"] = config["kind"]
+            args["bank"] = config["bank"]
+            args["kind_params"] = config["kind_params"]
+        return args
+
+    def __repr__(self) -> str:
+        if not isinstance(self.kind, Occluding):
+            return super().__repr__()
+        # An occluder object is shown as it is (it may have no name form to save).
+        args = {"p": self.p, "kind": self.kind}
+        for name in self.get_transform_init_args_names():
+            if name not in ("bbox", "kind", "bank", "kind_params", "p", "strict", "seed"):
+                args[name] = getattr(self, name)
+        return f"{type(self).__name__}({', '.join(f'{k}={v!r}' for k, v in args.items())})"
 
     # -- albumentations plumbing -------------------------------------------------------------
 
@@ -323,9 +395,9 @@ class Occlude(DualTransform):
 
     def _set_keys(self) -> None:
         super()._set_keys()
-        if self.bbox is not None and self.bbox != "bboxes":
+        if self.bbox_key is not None and self.bbox_key != "bboxes":
             # Accepted by A.Compose(strict=True), passed through unchanged.
-            self._available_keys.add(self.bbox)
+            self._available_keys.add(self.bbox_key)
 
     def add_targets(self, additional_targets: dict[str, str]) -> None:
         """Add targets, except the keys this transform handles itself (e.g. the mask)."""
@@ -493,7 +565,7 @@ class Occlude(DualTransform):
         try:
             return clip_box(box, shape)
         except ValueError:
-            if box is None or self.bbox != "bboxes":
+            if box is None or self.bbox_key != "bboxes":
                 raise
             # A box albumentations keeps can be thinner than a pixel or lie outside the image
             # (after a crop): nothing to occlude then.
@@ -501,10 +573,10 @@ class Occlude(DualTransform):
 
     def _person_boxes(self, data: dict[str, Any], shape: tuple[int, ...]) -> list[Any]:
         """Return the person boxes in pixels (x0, y0, x1, y1); ``[None]`` for the whole image."""
-        if self.bbox is None:
+        if self.bbox_key is None:
             return [None]
-        if self.bbox != "bboxes":
-            box = data.get(self.bbox)
+        if self.bbox_key != "bboxes":
+            box = data.get(self.bbox_key)
             if box is not None and hasattr(box, "tolist"):  # numpy array or tensor
                 box = box.tolist()
             return [box]
@@ -526,7 +598,7 @@ class Occlude(DualTransform):
                 "Occlude was called outside A.Compose(bbox_params=...), so its bboxes must be "
                 "in albumentations' normalised format (x_min, y_min, x_max, y_max in [0, 1]); "
                 f"got {first[:4].tolist()}. Wrap it in A.Compose with bbox_params, or pass a "
-                "pixel box under another keyword (Occlude(bbox='person_box'))."
+                "pixel box under another keyword (Occlude(bbox_key='person_box'))."
             )
         h, w = shape[0], shape[1]
         # albumentations keeps boxes normalised in float32: back in pixels, a box edge given

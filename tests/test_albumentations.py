@@ -37,7 +37,7 @@ CUSTOM = {
     "degree": (0.2, 0.6),
     "p": 0.8,
     "fill": (10, 20, 30),
-    "bbox": "bboxes",
+    "bbox_key": "bboxes",
     "visibility": "vis",
     "occluded_value": 0.0,
     "return_mask": True,
@@ -359,7 +359,7 @@ def test_strict_true_rejects_unknown_arguments():
 
 
 def test_strict_compose_accepts_the_call_keys_the_transform_reads():
-    pipeline = A.Compose([Occlude(degree=0.4, p=1.0, bbox="person_box")], strict=True, seed=0)
+    pipeline = A.Compose([Occlude(degree=0.4, p=1.0, bbox_key="person_box")], strict=True, seed=0)
     out = pipeline(image=SQUARE_UINT8, person_box=(10, 10, 60, 80))
     assert out["person_box"] == (10, 10, 60, 80)
     with pytest.raises(ValueError, match="not in available keys"):

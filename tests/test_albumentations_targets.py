@@ -71,7 +71,7 @@ def test_person_box_comes_from_the_first_bbox_in_the_declared_format(fmt, box):
 
 
 def test_person_box_from_a_keyword_in_pixels():
-    t = _occlude(kind="rectangle", degree=0.5, p=1.0, bbox="person_box")
+    t = _occlude(kind="rectangle", degree=0.5, p=1.0, bbox_key="person_box")
     out = t(image=IMAGE, person_box=np.array([5.0, 6.0, 55.0, 106.0]))
     assert t.get_applied_params()["occlusion"].box == (5, 6, 55, 106)
     assert out["person_box"].tolist() == [5.0, 6.0, 55.0, 106.0]
@@ -86,7 +86,7 @@ def test_no_box_means_the_whole_image(bboxes):
     pipeline = A.Compose([t], bbox_params=A.BboxParams("pascal_voc"), seed=0)
     pipeline(image=IMAGE, **({} if bboxes is None else {"bboxes": bboxes}))
     assert t.get_applied_params()["occlusion"].box == (0, 0, 100, 120)
-    t2 = _occlude(kind="bars", degree=0.3, p=1.0, bbox=None)
+    t2 = _occlude(kind="bars", degree=0.3, p=1.0, bbox_key=None)
     A.Compose([t2], bbox_params=A.BboxParams("pascal_voc"), seed=0)(
         image=IMAGE, bboxes=[[10, 10, 20, 20]]
     )
@@ -110,7 +110,7 @@ def test_a_box_thinner_than_a_pixel_is_left_alone():
 
 
 def test_bad_keyword_boxes_raise():
-    t = _occlude(kind="circles", degree=0.3, p=1.0, bbox="person_box")
+    t = _occlude(kind="circles", degree=0.3, p=1.0, bbox_key="person_box")
     with pytest.raises(ValueError, match="does not overlap"):
         t(image=IMAGE, person_box=(500, 500, 600, 600))
     with pytest.raises(TypeError, match="bbox must be"):
@@ -123,7 +123,7 @@ def test_bad_keyword_boxes_raise():
 @pytest.mark.parametrize("kind", ["circles", "rectangle", "rectangles", "bars", "mixture"])
 @pytest.mark.parametrize("target", [0.1, 0.45, 0.7])
 def test_achieved_degree_is_the_target(kind, target):
-    t = _occlude(kind=kind, degree=target, p=1.0, bbox="person_box")
+    t = _occlude(kind=kind, degree=target, p=1.0, bbox_key="person_box")
     t.set_random_seed(11)
     for _ in range(3):
         t(image=IMAGE, person_box=(10, 15, 90, 110))
@@ -181,11 +181,11 @@ def test_invalid_constructor_arguments_raise_value_errors():
     with pytest.raises(ValueError, match="fill must be one of"):
         Occlude(fill="blue")
     with pytest.raises(ValueError, match="standard albumentations target"):
-        Occlude(bbox="mask")
+        Occlude(bbox_key="mask")
     with pytest.raises(ValueError, match="standard albumentations target"):
         Occlude(visibility="keypoints")
     with pytest.raises(ValueError, match="visibility='bboxes' is a standard albumentations"):
-        Occlude(bbox=None, visibility="bboxes")
+        Occlude(bbox_key=None, visibility="bboxes")
     with pytest.raises(ValueError, match="count"):
         Occlude(kind="circles", kind_params={"circles": {"count": 0}})
 
@@ -391,7 +391,7 @@ def test_occlusion_mask_follows_later_geometric_transforms():
 
 def test_two_occluders_give_the_union_of_their_masks():
     first = _occlude(kind="circles", degree=0.2, p=1.0, return_mask=True)
-    second = _occlude(kind="bars", degree=0.2, p=1.0, return_mask=True, bbox="person_box")
+    second = _occlude(kind="bars", degree=0.2, p=1.0, return_mask=True, bbox_key="person_box")
     pipeline = A.Compose([first, second], seed=0)
     out = pipeline(image=IMAGE, person_box=(50, 60, 100, 120))
     union = (

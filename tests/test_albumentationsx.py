@@ -115,7 +115,7 @@ def test_the_occlusion_mask_moves_with_later_transforms_and_comes_back_hw(skippe
 
 def test_two_occludes_add_to_one_mask_under_a_later_transform():
     first = Occlude(kind="circles", degree=0.2, p=1.0, return_mask=True)
-    second = Occlude(kind="bars", degree=0.2, p=1.0, bbox="person_box")
+    second = Occlude(kind="bars", degree=0.2, p=1.0, bbox_key="person_box")
     pipeline = A.Compose(
         [first, second, A.VerticalFlip(p=1.0)],
         additional_targets={OCCLUSION_MASK_KEY: "mask"},

@@ -30,7 +30,7 @@ def test_albumentations_blur_and_a_saved_normalized_fill():
     from occluders.albumentations import OCCLUSION_MASK_KEY, Occlude
 
     img = image()
-    t = A.Compose([Occlude(kind="circles", degree=0.4, p=1.0, fill=F.Blur(2.0), bbox="person",
+    t = A.Compose([Occlude(kind="circles", degree=0.4, p=1.0, fill=F.Blur(2.0), bbox_key="person",
                            return_mask=True)], seed=0)  # fmt: skip
     out = t(image=img, person=BOX)
     mask = out[OCCLUSION_MASK_KEY].astype(bool)
@@ -39,7 +39,7 @@ def test_albumentations_blur_and_a_saved_normalized_fill():
     np.testing.assert_array_equal(out["image"][~mask], img[~mask])
 
     fill = F.Normalized(0.0)
-    t = A.Compose([Occlude(kind="rectangles", degree=0.3, p=1.0, fill=fill, bbox="person")],
+    t = A.Compose([Occlude(kind="rectangles", degree=0.3, p=1.0, fill=fill, bbox_key="person")],
                   seed=3)  # fmt: skip
     saved = json.loads(json.dumps(A.to_dict(t)))
     assert saved["transform"]["transforms"][0]["fill"] == fill.spec

@@ -129,7 +129,7 @@ def test_policy_is_deterministic_and_validates_even_when_skipping(photo):
         ({"p": "half"}, TypeError, "p must be a number"),
         ({"degree": (0.5, 0.2)}, ValueError, "lo <= hi"),
         ({"degree": (0.1, 1.2)}, ValueError, r"degree\[1\] must be in"),
-        ({"degree": (0.1, 0.2, 0.3)}, TypeError, "degree must be a number, a pair"),
+        ({"degree": (0.1, 0.2, 0.3)}, ValueError, r"range \(lo, hi\) of two numbers; got 3"),
         ({"degree": "0.3"}, TypeError, "degree must be a number, a pair"),
         ({"occluder": 5}, TypeError, "occluder must be an occluder"),
         ({"occluder": "squares"}, ValueError, "unknown occluder kind 'squares'"),

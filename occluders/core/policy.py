@@ -39,8 +39,8 @@ def from_kind_names(kind: str | Sequence[str], name: str) -> Occluder | Mixture:
     return build_occluder(kind)
 
 
-def _as_occluder(kind: Occluder | Mixture | str | Sequence[str], name: str) -> Occluder | Mixture:
-    if isinstance(kind, Occluder | Mixture):
+def _as_occluder(kind: Occluding | str | Sequence[str], name: str) -> Occluding:
+    if isinstance(kind, Occluding):
         return kind
     # A name is a sequence of strings too.
     if isinstance(kind, Sequence) and kind and all(isinstance(k, str) for k in kind):
@@ -69,7 +69,7 @@ class Mixture(Occluding):
 
     def __init__(
         self,
-        kinds: Sequence[Occluder | Mixture | str],
+        kinds: Sequence[Occluding | str],
         weights: Sequence[float] | None = None,
     ) -> None:
         if isinstance(kinds, str) or not isinstance(kinds, Sequence) or len(kinds) == 0:
@@ -102,7 +102,7 @@ class Mixture(Occluding):
         total = sum(w)
         self._cumulative = [c / total for c in itertools.accumulate(w)]
 
-    def pick(self, rng: np.random.Generator) -> Occluder | Mixture:
+    def pick(self, rng: np.random.Generator) -> Occluding:
         """Draw one of the kinds according to the weights."""
         i = bisect.bisect_right(self._cumulative, rng.random())
         return self.kinds[min(i, len(self.kinds) - 1)]
@@ -118,6 +118,63 @@ class Mixture(Occluding):
 
 
 DegreeSpec = float | Sequence[float] | Callable[[np.random.Generator], float]
+"""A requested degree: a number in [0, 1], a range ``(lo, hi)`` drawn uniformly, or
+``f(rng) -> float`` of a numpy Generator. :func:`occluders.torch.occlude_batch` takes a number or
+a range too, and one value per sample as a ``(B,)`` tensor or array instead of a callable.
+:func:`parse_degree` reads it."""
+
+
+def parse_degree(
+    degree: object, *, per_sample: bool = False
+) -> tuple[float, float] | Callable[[np.random.Generator], float]:
+    """Read a :data:`DegreeSpec`: return the range ``(lo, hi)`` (``(d, d)`` for a number) or the
+    callable.
+
+    Parameters
+    ----------
+    degree : DegreeSpec
+        What to read. A list or tuple is always a range, whatever its length.
+    per_sample : bool
+        The caller (:func:`~occluders.torch.occlude_batch`) takes one value per sample as an
+        array: its messages say so, and a callable is refused. Default False.
+
+    Raises
+    ------
+    TypeError
+        For a value of another type (or a callable, with ``per_sample``).
+    ValueError
+        For a value outside [0, 1], a list or tuple of other than two values, or ``lo > hi``.
+    """
+    if callable(degree) and not per_sample:
+        return degree  # type: ignore[return-value]
+    if isinstance(degree, numbers.Real) and not isinstance(degree, bool):
+        d = check_fraction(float(degree), "degree")
+        return (d, d)
+    if isinstance(degree, Sequence) and not isinstance(degree, str):
+        if len(degree) != 2:
+            hint = (
+                f": for one degree per sample pass a (B,) tensor or numpy array, e.g. "
+                f"torch.tensor({list(degree)!r})"
+                if per_sample
+                else ""
+            )
+            raise ValueError(
+                f"degree as a list or tuple is a range (lo, hi) of two numbers; got "
+                f"{len(degree)} values{hint}"
+            )
+        lo = check_fraction(degree[0], "degree[0]")
+        hi = check_fraction(degree[1], "degree[1]")
+        if lo > hi:
+            raise ValueError(f"degree range must have lo <= hi; got {tuple(degree)!r}")
+        return (lo, hi)
+    if per_sample:
+        raise TypeError(
+            f"degree must be a number in [0, 1], a (B,) tensor or array, or a range (lo, hi); "
+            f"got {degree!r}"
+        )
+    raise TypeError(
+        f"degree must be a number, a pair (lo, hi) in [0, 1] or a callable(rng); got {degree!r}"
+    )
 
 
 class RandomOcclusion:
@@ -128,8 +185,9 @@ class RandomOcclusion:
 
     Parameters
     ----------
-    occluder : Occluder, Mixture, str or sequence of str
-        What to apply. Kind names are built with their defaults by :func:`build_occluder`, as
+    occluder : Occluding, str or sequence of str
+        What to apply: an occluder (an :class:`~occluders.Occluder`, a :class:`Mixture`, a kind
+        of one's own). Kind names are built with their defaults by :func:`build_occluder`, as
         in the albumentations and torchvision ``Occlude``: ``"mixture"`` is the geometric
         kinds, a list of names a uniform mixture of them.
     degree : float, (float, float) or callable
@@ -149,29 +207,18 @@ class RandomOcclusion:
 
     def __init__(
         self,
-        occluder: Occluder | Mixture | str | Sequence[str],
+        occluder: Occluding | str | Sequence[str],
         degree: DegreeSpec = (0.0, 0.7),
         p: float = 0.5,
     ) -> None:
         self.occluder = _as_occluder(occluder, "occluder")
+        parsed = parse_degree(degree)
         self._draw: Callable[[np.random.Generator], float] | None = None
-        if callable(degree):
-            self._range = None
-            self._draw = degree
-        elif isinstance(degree, numbers.Real) and not isinstance(degree, bool):
-            d = check_fraction(float(degree), "degree")
-            self._range = (d, d)
-        elif isinstance(degree, Sequence) and not isinstance(degree, str) and len(degree) == 2:
-            lo = check_fraction(degree[0], "degree[0]")
-            hi = check_fraction(degree[1], "degree[1]")
-            if lo > hi:
-                raise ValueError(f"degree range must have lo <= hi; got {tuple(degree)!r}")
-            self._range = (lo, hi)
+        self._range: tuple[float, float] | None = None
+        if callable(parsed):
+            self._draw = parsed
         else:
-            raise TypeError(
-                f"degree must be a number, a pair (lo, hi) in [0, 1] or a callable(rng); "
-                f"got {degree!r}"
-            )
+            self._range = parsed
         self.degree = degree if self._range is None else self._range
         self.p = check_fraction(p, "p")
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import numbers
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -20,8 +21,8 @@ import numpy as np
 import torch
 
 from ..core.control import MISS_WARNING, warn_miss
-from ..core.occluder import Occluder
-from ..core.policy import Mixture, from_kind_names
+from ..core.occluder import Occluder, Occluding
+from ..core.policy import DegreeSpec, Mixture, build_occluder, from_kind_names, parse_degree
 from ..kinds.geometric import GEOMETRIC_KINDS
 from ..kinds.objects import Objects
 from .batch_control import BatchSolution, solve
@@ -39,9 +40,6 @@ from .tensors import (
     like_input,
     overlaps_itself,
 )
-
-DegreeSpec = float | torch.Tensor | np.ndarray | tuple[float, float] | list[float]
-"""A target degree: one number, a (B,) tensor or array, or a range ``(lo, hi)`` drawn per sample."""
 
 _LAYOUTS: dict[type, type[BatchLayout]] = {**LAYOUTS, Objects: ObjectLayout}
 
@@ -213,29 +211,12 @@ def _targets(
             raise ValueError("degree values must be in [0, 1]")
         return t
     if isinstance(degree, numbers.Real) and not isinstance(degree, bool):
-        d = float(degree)
-        if not 0.0 <= d <= 1.0:
-            raise ValueError(f"degree must be in [0, 1]; got {degree!r}")
+        d, _ = parse_degree(degree, per_sample=True)  # type: ignore[misc]
         return torch.full((b,), d, dtype=torch.float64, device=device)
-    if isinstance(degree, Sequence) and not isinstance(degree, str):
-        if len(degree) != 2:
-            raise ValueError(
-                f"degree as a list or tuple is a range (lo, hi) of two numbers; got "
-                f"{len(degree)} values: for one degree per sample pass a (B,) tensor or numpy "
-                f"array, e.g. torch.tensor({list(degree)!r})"
-            )
-        lo, hi = degree
-        for v in (lo, hi):
-            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not 0 <= float(v) <= 1:
-                raise ValueError(f"degree range must be two numbers in [0, 1]; got {degree!r}")
-        if lo > hi:
-            raise ValueError(f"degree range must have lo <= hi; got {tuple(degree)!r}")
-        u = torch.rand(b, generator=generator, device=device, dtype=torch.float64)
-        return lo + (hi - lo) * u
-    raise TypeError(
-        f"degree must be a number in [0, 1], a (B,) tensor or array, or a range (lo, hi); got "
-        f"{degree!r}"
-    )
+    lo, hi = parse_degree(degree, per_sample=True)  # type: ignore[misc]
+    # Drawn for a fixed range too (lo == hi): the generator's stream does not depend on it.
+    u = torch.rand(b, generator=generator, device=device, dtype=torch.float64)
+    return lo + (hi - lo) * u
 
 
 def _check_generator(generator: object, device: torch.device) -> torch.Generator | None:
@@ -251,34 +232,60 @@ def _check_generator(generator: object, device: torch.device) -> torch.Generator
     return generator
 
 
-def _as_kind(kind: object) -> Occluder | Mixture:
-    if isinstance(kind, str):
-        return from_kind_names(kind, "kind")
-    if isinstance(kind, Occluder | Mixture):
+def _as_kind(kind: object, bank: str | os.PathLike[str] | None) -> Occluding:
+    """Return the occluder ``kind`` names (built with ``bank``) or is.
+
+    Kind names mean what they mean in every adapter: ``"mixture"`` is the geometric kinds, and
+    objects too when a bank is given; ``"objects"`` needs the bank.
+    """
+    if isinstance(kind, Occluding):
+        if bank is not None:
+            raise ValueError(
+                f"kind={kind!r} is an occluder object, which carries its own bank; bank= only "
+                f"builds kinds from names: pass occluders.Objects(bank) in the occluder, or give "
+                f"kind by name"
+            )
         return kind
-    raise TypeError(
-        f"kind must be a kind name ({', '.join(GEOMETRIC_KINDS)}, mixture) or an occluder "
-        f"object such as occluders.Circles(); got {type(kind).__name__}"
-    )
+    names: str | list[str] | tuple[str, ...] | None = kind if isinstance(kind, str) else None
+    if isinstance(kind, list | tuple) and kind and all(isinstance(k, str) for k in kind):
+        names = kind
+    if names is None:
+        raise TypeError(
+            f"kind must be a kind name ({', '.join(GEOMETRIC_KINDS)}, objects, mixture), a list "
+            f"of them, or an occluder object such as occluders.Circles(); got "
+            f"{type(kind).__name__}"
+        )
+    if bank is None:
+        return from_kind_names(names, "kind")
+    return build_occluder(names, bank)
 
 
-def _check_supported(kind: Occluder | Mixture) -> None:
+def _check_supported(kind: Occluding) -> Occluder | Mixture:
+    """Return ``kind`` if the batched execution has it: the geometric kinds, objects, mixtures.
+
+    Raises
+    ------
+    TypeError
+        For another kind (one's own, say), or a geometric kind with a fill of one's own.
+    """
     if isinstance(kind, Mixture):
         for k in kind.kinds:
             _check_supported(k)
-        return
-    if type(kind) not in _LAYOUTS:
+        return kind
+    if not isinstance(kind, Occluder) or type(kind) not in _LAYOUTS:
         raise TypeError(
             f"occlude_batch supports the geometric kinds ({', '.join(GEOMETRIC_KINDS)}), "
             f"objects, and mixtures of them; got {type(kind).__name__}"
         )
     if not isinstance(kind, Objects):
         check_fill(kind._fill)
+    return kind
 
 
-def _leaves(kind: Occluder | Mixture) -> list[tuple[Occluder, float]]:
+def _leaves(kind: Occluding) -> list[tuple[Occluder, float]]:
     """Return the mixture's plain kinds with their overall probabilities (nesting flattened)."""
     if not isinstance(kind, Mixture):
+        assert isinstance(kind, Occluder)  # _check_supported refused the others
         return [(kind, 1.0)]
     w = kind.weights or (1.0,) * len(kind.kinds)
     total = sum(w)
@@ -431,8 +438,9 @@ def occlude_batch(
     images: torch.Tensor,
     boxes: torch.Tensor | Sequence[Sequence[float]],
     *,
-    degree: DegreeSpec,
-    kind: str | Occluder | Mixture,
+    degree: DegreeSpec | torch.Tensor | np.ndarray,
+    kind: str | Sequence[str] | Occluding,
+    bank: str | os.PathLike[str] | None = None,
     generator: torch.Generator | None = None,
     out: torch.Tensor | None = None,
 ) -> BatchOcclusion:
@@ -455,12 +463,17 @@ def occlude_batch(
         tensor or array, or a range ``(lo, hi)`` from which each sample's is drawn uniformly.
         A list or tuple is a range whatever B is (as for :class:`~occluders.RandomOcclusion`);
         one of other than two values is a ``ValueError``.
-    kind : str, Occluder or Mixture
-        ``"circles"``, ``"rectangle"``, ``"rectangles"``, ``"bars"``, ``"mixture"`` (one of the
-        four per sample, uniformly), or an occluder object such as
+    kind : str, list of str, Occluder or Mixture
+        A kind name, as in every adapter: ``"circles"``, ``"rectangle"``, ``"rectangles"``,
+        ``"bars"``, ``"objects"`` (needs ``bank``), ``"mixture"`` (the geometric kinds, and
+        objects when ``bank`` is given, one picked uniformly per sample), or a list of names to
+        mix uniformly; or an occluder object such as
         ``occluders.Circles(count=(2, 4), fill="noise")``, ``occluders.Objects(bank)`` or an
         ``occluders.Mixture`` of them: its layout parameters, fill and tolerance are used
         (for ``Objects``, see :mod:`occluders.torch.batch_objects`).
+    bank : str or path, optional
+        Segment bank directory for the ``objects`` kind of a kind name (the segments are pasted
+        as RGB); not with an occluder object, which carries its own.
     generator : torch.Generator, optional
         Source of all randomness, on the images' device type. Default: torch's default
         generator of that device, so ``torch.manual_seed`` makes a run reproducible; where
@@ -501,7 +514,7 @@ def occlude_batch(
     # Counts and blends are products of exact values in float32 (a mask's 0/1 pixels times a
     # box's): under autocast, matrix products would run in bfloat16 or float16 and round them.
     with _without_autocast(images.device.type):
-        return _occlude_batch(images, boxes, degree, kind, generator, out)
+        return _occlude_batch(images, boxes, degree, kind, bank, generator, out)
 
 
 def _without_autocast(device_type: str) -> contextlib.AbstractContextManager[object]:
@@ -511,15 +524,29 @@ def _without_autocast(device_type: str) -> contextlib.AbstractContextManager[obj
         return contextlib.nullcontext()
 
 
+@dataclass(frozen=True, eq=False)
+class _Part:
+    """One kind's share of a batch: its samples (None: every sample), the kind, its layout."""
+
+    index: torch.Tensor | None
+    leaf: Occluder
+    layout: BatchLayout
+
+
 def _occlude_batch(
     images: torch.Tensor,
     boxes: torch.Tensor | Sequence[Sequence[float]],
-    degree: DegreeSpec,
-    kind: str | Occluder | Mixture,
+    degree: object,
+    kind: object,
+    bank: str | os.PathLike[str] | None,
     generator: torch.Generator | None,
     out: torch.Tensor | None,
 ) -> BatchOcclusion:
-    """:func:`occlude_batch` with autocast off."""
+    """:func:`occlude_batch` with autocast off.
+
+    The steps, each drawing from ``generator`` in this order: the targets, each sample's kind,
+    each kind's layouts; one run of the controller sizes them all; then the fills.
+    """
     out = _check_out(out, images)
     b, _, h, w = images.shape
     if b == 0 and not isinstance(boxes, torch.Tensor) and len(boxes) == 0:
@@ -529,87 +556,130 @@ def _occlude_batch(
     generator = _check_generator(generator, device)
     if generator is None:  # each torch.distributed rank draws its own stream
         generator = rank_generator(device)
-    occluder = _as_kind(kind)
-    _check_supported(occluder)
+    occluder = _check_supported(_as_kind(kind, bank))
     targets = _targets(degree, b, device, generator)
     if b == 0:  # an empty batch passes through, as torchvision's transforms let it
-        result = like_input(images.clone(), images) if out is None else out.copy_(images)
-        return BatchOcclusion(
-            images=result,
-            masks=torch.zeros((0, h, w), dtype=torch.bool, device=device),
-            degrees=torch.zeros(0, dtype=torch.float32, device=device),
-            boxes=clipped.to(torch.int64),
-            targets=targets.float(),
-            kinds=(),
-        )
+        return _empty_batch(images, clipped, targets, out)
     area = (clipped[:, 2] - clipped[:, 0]) * (clipped[:, 3] - clipped[:, 1])
-
     leaves = _leaves(occluder)
-    if len(leaves) == 1:
-        picks = torch.zeros(b, dtype=torch.int64, device=device)
-    else:
-        probs = torch.tensor([p for _, p in leaves], dtype=torch.float64, device=device)
-        cumulative = torch.cumsum(probs, 0) / probs.sum()
-        u = torch.rand(b, generator=generator, device=device, dtype=torch.float64)
-        picks = torch.searchsorted(cumulative, u, right=True).clamp(max=len(leaves) - 1)
+    picks = _pick_kinds(leaves, b, generator, device)
+    parts = _draw_layouts(leaves, picks, clipped, generator)
+    layout, tolerance = _joint_layout(parts, clipped)
+    solution = solve(layout, targets * area, tolerance, h, w)
+    result = _paint(images, parts, solution, clipped, generator, out)
+    _warn_misses(solution.counts, area, targets, tolerance, clipped)
+    names = [leaf.name for leaf, _ in leaves]
+    return BatchOcclusion(
+        images=result,
+        masks=solution.masks,
+        degrees=(solution.counts / area).float(),
+        boxes=clipped.to(torch.int64),
+        targets=targets.float(),
+        kinds=tuple(names[i] for i in picks.tolist()),
+    )
 
-    # One layout per kind present, for its samples; under a mixture they are sized together.
-    drawn: list[tuple[torch.Tensor | None, Occluder, BatchLayout]] = []
-    for k, (leaf, _) in enumerate(leaves):  # one pass per kind, never per sample
+
+def _empty_batch(
+    images: torch.Tensor, clipped: torch.Tensor, targets: torch.Tensor, out: torch.Tensor | None
+) -> BatchOcclusion:
+    """Return the result for a batch of no images: a copy of them, and empty masks and degrees."""
+    _, _, h, w = images.shape
+    device = images.device
+    result = like_input(images.clone(), images) if out is None else out.copy_(images)
+    return BatchOcclusion(
+        images=result,
+        masks=torch.zeros((0, h, w), dtype=torch.bool, device=device),
+        degrees=torch.zeros(0, dtype=torch.float32, device=device),
+        boxes=clipped.to(torch.int64),
+        targets=targets.float(),
+        kinds=(),
+    )
+
+
+def _pick_kinds(
+    leaves: list[tuple[Occluder, float]],
+    b: int,
+    generator: torch.Generator | None,
+    device: torch.device,
+) -> torch.Tensor:
+    """Return (B,) int64: the leaf each sample is occluded with (drawn only for several)."""
+    if len(leaves) == 1:
+        return torch.zeros(b, dtype=torch.int64, device=device)
+    probs = torch.tensor([p for _, p in leaves], dtype=torch.float64, device=device)
+    cumulative = torch.cumsum(probs, 0) / probs.sum()
+    u = torch.rand(b, generator=generator, device=device, dtype=torch.float64)
+    return torch.searchsorted(cumulative, u, right=True).clamp(max=len(leaves) - 1)
+
+
+def _draw_layouts(
+    leaves: list[tuple[Occluder, float]],
+    picks: torch.Tensor,
+    clipped: torch.Tensor,
+    generator: torch.Generator | None,
+) -> list[_Part]:
+    """Draw one layout per kind present, for its samples: one pass per kind, never per sample.
+
+    A single part holds every sample (its ``index`` is None).
+    """
+    parts = []
+    for k, (leaf, _) in enumerate(leaves):
         index = (picks == k).nonzero()[:, 0] if len(leaves) > 1 else None
         if index is not None and index.numel() == 0:
             continue
         sub = clipped if index is None else clipped[index]
-        drawn.append((index, leaf, _LAYOUTS[type(leaf)].draw(leaf, sub, generator)))
-    if len(drawn) == 1:
-        layout: BatchLayout | MixedLayout = drawn[0][2]
-        tolerance: float | torch.Tensor = drawn[0][1].tolerance
-        drawn = [(None, drawn[0][1], drawn[0][2])]  # one kind: it has every sample
-    else:
-        parts = [(index, part) for index, _, part in drawn if index is not None]
-        layout = MixedLayout.of(parts, clipped)
-        tolerance = torch.empty(b, dtype=torch.float64, device=device)
-        for index, leaf, _ in drawn:
-            tolerance[index] = leaf.tolerance
-    solution = solve(layout, targets * area, tolerance, h, w)
-    masks, covered = solution.masks, solution.counts
+        parts.append(_Part(index, leaf, _LAYOUTS[type(leaf)].draw(leaf, sub, generator)))
+    if len(parts) == 1:  # one kind: it has every sample
+        parts = [_Part(None, parts[0].leaf, parts[0].layout)]
+    return parts
 
+
+def _joint_layout(
+    parts: list[_Part], clipped: torch.Tensor
+) -> tuple[BatchLayout | MixedLayout, float | torch.Tensor]:
+    """Return what the controller sizes (the parts joined, under a mixture) and the tolerances."""
+    if len(parts) == 1:
+        return parts[0].layout, parts[0].leaf.tolerance
+    joined = [(p.index, p.layout) for p in parts if p.index is not None]
+    tolerance = torch.empty(clipped.shape[0], dtype=torch.float64, device=clipped.device)
+    for p in parts:
+        tolerance[p.index] = p.leaf.tolerance
+    return MixedLayout.of(joined, clipped), tolerance
+
+
+def _paint(
+    images: torch.Tensor,
+    parts: list[_Part],
+    solution: BatchSolution,
+    clipped: torch.Tensor,
+    generator: torch.Generator | None,
+    out: torch.Tensor | None,
+) -> torch.Tensor:
+    """Return the occluded batch: each geometric kind's fill under its masks, objects pasted."""
+    h, w = images.shape[2:]
     fills, pasted = [], []
-    for index, leaf, part in drawn:
+    for part in parts:
+        index, leaf = part.index, part.leaf
         if index is None:
             src = images
         elif isinstance(leaf, Objects) or reads_pixels(leaf._fill):
             src = _take(images, index)  # these read the pixels
         else:  # the others only need the shape: no copy of the samples
             src = images[:1].expand(index.numel(), -1, -1, -1)
+        mine = solution if index is None else solution.select(index)
         if isinstance(leaf, Objects):
             fills.append((index, torch.zeros_like(src[:, :, :1, :1])))
-            mine = solution if index is None else solution.select(index)
-            pasted.append((index, _paste_objects(part, mine, src, leaf.bgr)))
+            pasted.append((index, _paste_objects(part.layout, mine, src, leaf.bgr)))
         else:
-            mine = solution if index is None else solution.select(index)
             boxes_of = clipped if index is None else clipped[index]
-            shapes = functools.partial(_shape_labels, part, mine, h, w)
+            shapes = functools.partial(_shape_labels, part.layout, mine, h, w)
             fills.append((index, fill_values(leaf._fill, src, boxes_of, generator, shapes)))
     if len(pasted) == 1 and pasted[0][0] is None:  # objects alone: the paste is the result
-        result = like_input(pasted[0][1], images) if out is None else out.copy_(pasted[0][1])
-    else:
-        result = empty_like(images) if out is None else out
-        _composite(images, masks, _gather_fills(fills, images), result)
-        for index, painted in pasted:
-            _signed(result)[index] = _signed(painted)
-    _warn_misses(covered, area, targets, tolerance, clipped)
-    degrees = (covered / area).float()
-    names = [leaf.name for leaf, _ in leaves]
-    kinds = tuple(names[i] for i in picks.tolist())
-    return BatchOcclusion(
-        images=result,
-        masks=masks,
-        degrees=degrees,
-        boxes=clipped.to(torch.int64),
-        targets=targets.float(),
-        kinds=kinds,
-    )
+        return like_input(pasted[0][1], images) if out is None else out.copy_(pasted[0][1])
+    result = empty_like(images) if out is None else out
+    _composite(images, solution.masks, _gather_fills(fills, images), result)
+    for index, painted in pasted:
+        _signed(result)[index] = _signed(painted)
+    return result
 
 
 __all__ = ["BatchOcclusion", "DegreeSpec", "clip_boxes", "occlude_batch"]
