@@ -19,8 +19,8 @@ occluder object (any :class:`~occluders.Occluding`: an ``Occluder``, a ``Mixture
 one's own), which is used as it is; :func:`check_kind` refuses an object together with the
 arguments that only build kinds from names.
 
-The framework plug-ins (MMPose, Ultralytics) are transforms of a framework's data pipeline that check the same settings
-(:func:`check_settings`), build their occluder from kind names (:class:`PolicyOwner`,
+The framework plug-ins (MMPose, Ultralytics) are transforms of a framework's data pipeline that
+check the same settings (:func:`check_settings`), build their occluder (:class:`PolicyOwner`,
 :func:`build_policy`) and draw from one numpy generator per process (:class:`ProcessRng`):
 DataLoader workers and distributed ranks each get their own stream, reproducibly, without the
 global random states.
@@ -196,7 +196,7 @@ def occluder_config(occluder: Occluding) -> dict[str, Any]:
 
 
 def _plain_params(occluder: Occluder) -> dict[str, Any]:
-    """The constructor arguments as a saved configuration holds them (a fill as its dict form)."""
+    """Return the constructor arguments as a saved configuration holds them (fills as dicts)."""
     return {k: v.spec if isinstance(v, Fill) else v for k, v in occluder._params().items()}
 
 
@@ -204,7 +204,9 @@ def _same(a: Occluding, b: Occluding) -> bool:
     """Tell whether two kinds have the same class, arguments and fill class."""
     if type(a) is not type(b) or not isinstance(a, Occluder) or not isinstance(b, Occluder):
         return False
-    return type(getattr(a, "_fill", None)) is type(getattr(b, "_fill", None)) and repr(_plain_params(a)) == repr(_plain_params(b))
+    if type(getattr(a, "_fill", None)) is not type(getattr(b, "_fill", None)):
+        return False
+    return repr(_plain_params(a)) == repr(_plain_params(b))
 
 
 def build_policy(

@@ -33,7 +33,7 @@ from __future__ import annotations
 import os
 import threading
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Literal
 
@@ -41,6 +41,7 @@ import numpy as np
 
 from .adapters import COCO_OCCLUDED, OCCLUSION_MASK_KEY, KindSpec, check_kind, occluder_config
 from .core.fill import Fill, FillSpec, parse_fill
+from .core.occluder import Occluding
 from .core.occlusion import (
     Box,
     Occlusion,
@@ -49,7 +50,6 @@ from .core.occlusion import (
     empty_occlusion,
     keypoints_occluded,
 )
-from .core.occluder import Occluding
 from .core.params import check_fits
 from .core.policy import RandomOcclusion, build_occluder
 from .people import PersonStep, check_people, choose_people, occlude_people
@@ -357,7 +357,9 @@ class Occlude(DualTransform):
         args = {n: getattr(self, n) for n in names if hasattr(self, n)}
         # albumentations leaves empty containers out (its own rule, kept here).
         args = {
-            k: v for k, v in args.items() if not (isinstance(v, list | dict | tuple | set) and not v)
+            k: v
+            for k, v in args.items()
+            if not (isinstance(v, list | dict | tuple | set) and not v)
         }
         args.pop("seed", None)
         if isinstance(self.kind, Occluding):

@@ -13,9 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .core.occluder import Occluder
+from .core.occluder import Occluding
 from .core.occlusion import Box, Occlusion, degree_of_occlusion
-from .core.policy import Mixture
 
 PEOPLE = ("first", "random", "all")
 """Values of the ``people`` option: which of a sample's person boxes are occluded."""
@@ -60,14 +59,15 @@ class PersonStep:
 
 
 def occlude_people(
-    occluder: Occluder | Mixture, image: np.ndarray, steps: Sequence[PersonStep]
+    occluder: Occluding, image: np.ndarray, steps: Sequence[PersonStep]
 ) -> tuple[np.ndarray, np.ndarray, list[Occlusion]]:
     """Occlude each step's box in turn and return the image, the union mask and one result each.
 
     Parameters
     ----------
-    occluder : Occluder or Mixture
-        What to apply.
+    occluder : Occluding
+        What to apply (an :class:`~occluders.Occluder`, a :class:`~occluders.Mixture`, a kind
+        of one's own).
     image : numpy.ndarray
         A validated (H, W[, C]) image (see :func:`occluders.core.occlusion.check_image`); never
         modified.

@@ -454,9 +454,9 @@ def pipeline_grid(
         for name in run.processors["bboxes"].params.label_fields or ():
             inputs[name] = [0] * len(inputs["bboxes"])
     for t in occluders:
-        if box is not None and t.bbox not in (None, "bboxes"):
-            inputs[t.bbox] = box
-    uses_box = box is not None and (uses_bboxes or any(t.bbox in inputs for t in occluders))
+        if box is not None and t.bbox_key not in (None, "bboxes"):
+            inputs[t.bbox_key] = box
+    uses_box = box is not None and (uses_bboxes or any(t.bbox_key in inputs for t in occluders))
     kp = np.zeros((0, 3)) if keypoints is None else np.asarray(keypoints, np.float64)
     inputs["keypoints"] = kp[:, :2]
     for name in kp_params.label_fields or ():

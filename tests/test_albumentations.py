@@ -174,8 +174,10 @@ def test_registry_name_is_stable():
             "bbox": "bboxes",
         },
     }
-    t = A.from_dict(json.loads(json.dumps(saved)))
+    with pytest.warns(DeprecationWarning, match="bbox_key"):  # its bbox is now bbox_key
+        t = A.from_dict(json.loads(json.dumps(saved)))
     assert isinstance(t, Occlude) and t.p == 1.0 and t.degree == (0.3, 0.3)
+    assert t.bbox_key == "bboxes"
 
 
 def test_p_is_kept_by_the_init_schema():

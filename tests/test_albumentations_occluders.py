@@ -62,7 +62,7 @@ def test_kind_takes_a_mixture_object_and_a_kind_of_ones_own():
         for s in range(12)
     }
     assert kinds == {"bars", "rectangle"}
-    out, t = _run(Occlude(kind=Stripes(), degree=0.2, p=1.0))
+    _, t = _run(Occlude(kind=Stripes(), degree=0.2, p=1.0))
     assert t.get_applied_params()["occlusion"].kind == "stripes"
 
 
@@ -95,7 +95,8 @@ def test_an_occluder_object_is_saved_by_its_names_and_restored():
     ("occluder", "why"),
     [(occ.Mixture([occ.Circles(), occ.Bars()], weights=[2, 1]), "a weighted Mixture"),
      (Stripes(), "the unregistered kind Stripes"),
-     (occ.Mixture([occ.Circles(), occ.Circles(count=2)]), "a Mixture listing the kind 'circles' twice")],
+     (occ.Mixture([occ.Circles(), occ.Circles(count=2)]),
+      "a Mixture listing the kind 'circles' twice")],
 )  # fmt: skip
 def test_an_occluder_without_a_name_form_is_refused_by_to_dict(occluder, why):
     t = Occlude(occluder, p=1.0)

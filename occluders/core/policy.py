@@ -127,8 +127,7 @@ a range too, and one value per sample as a ``(B,)`` tensor or array instead of a
 def parse_degree(
     degree: object, *, per_sample: bool = False
 ) -> tuple[float, float] | Callable[[np.random.Generator], float]:
-    """Read a :data:`DegreeSpec`: return the range ``(lo, hi)`` (``(d, d)`` for a number) or the
-    callable.
+    """Read a :data:`DegreeSpec`: the range ``(lo, hi)`` (``(d, d)`` for a number), or the callable.
 
     Parameters
     ----------
@@ -146,7 +145,7 @@ def parse_degree(
         For a value outside [0, 1], a list or tuple of other than two values, or ``lo > hi``.
     """
     if callable(degree) and not per_sample:
-        return degree  # type: ignore[return-value]
+        return degree
     if isinstance(degree, numbers.Real) and not isinstance(degree, bool):
         d = check_fraction(float(degree), "degree")
         return (d, d)

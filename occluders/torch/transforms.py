@@ -26,7 +26,16 @@ import torch
 from torchvision import tv_tensors
 from torchvision.transforms import v2
 
+from ..adapters import (
+    COCO_OCCLUDED,
+    DEGREE_KEY,
+    FLAGS_KEY,
+    OCCLUSION_MASK_KEY,
+    KindSpec,
+    check_kind,
+)
 from ..core.fill import Fill, FillSpec
+from ..core.occluder import Occluding
 from ..core.occlusion import (
     Box,
     check_fraction,
@@ -47,15 +56,6 @@ from .tensors import (
     check_no_grad,
     like_input,
 )
-
-OCCLUSION_MASK_KEY = "occlusion_mask"
-"""Sample key of the occlusion mask (``tv_tensors.Mask``, bool (H, W), True where occluded)."""
-
-DEGREE_KEY = "occlusion_degree"
-"""Sample key of the achieved degrees (float32, one per person box), added with the mask."""
-
-FLAGS_KEY = "keypoints_occluded"
-"""Sample key of the keypoint flags (bool, the keypoints' shape without the last axis)."""
 
 _DICTS = (dict, collections.OrderedDict, collections.defaultdict)  # new objects after a call
 
@@ -107,11 +107,13 @@ class Occlude(v2.Transform):
 
     Parameters
     ----------
-    kind : str or list of str
+    kind : str, list of str or occluder
         ``"circles"``, ``"rectangle"``, ``"rectangles"``, ``"bars"``, ``"objects"`` (needs
         ``bank``), ``"mixture"`` (the geometric kinds, and objects when ``bank`` is given, one
         drawn uniformly per person), any user-registered kind, or a list of names to mix.
-        Default ``"mixture"``.
+        Or an occluder object, used as it is, e.g. ``Occlude(occ.Circles(count=(2, 4)))``: it
+        carries its own parameters, so ``bank``, ``kind_params`` and ``fill`` are refused with
+        it (a ``ValueError``); the transform's ``repr`` shows it. Default ``"mixture"``.
     degree : float or (float, float)
         Target degree of occlusion in [0, 1], or a range drawn uniformly. Default (0.0, 0.7),
         the range of Sárándi et al. (2018).
@@ -171,7 +173,7 @@ class Occlude(v2.Transform):
 
     def __init__(
         self,
-        kind: str | Sequence[str] = "mixture",
+        kind: KindSpec = "mixture",
         degree: float | tuple[float, float] = (0.0, 0.7),
         p: float = 0.5,
         bank: str | os.PathLike[str] | None = None,
@@ -202,9 +204,10 @@ class Occlude(v2.Transform):
             raise TypeError(
                 f"generator must be a torch.Generator or None; got {type(generator).__name__}"
             )
+        check_kind(kind, bank=bank, kind_params=kind_params, fill=fill)
         # A list is kept as a tuple (hashable, printable); anything else build_occluder checks.
         listed = isinstance(kind, Sequence) and not isinstance(kind, str)
-        self.kind = tuple(kind) if listed else kind
+        self.kind: KindSpec = tuple(kind) if listed else kind  # type: ignore[arg-type]
         self.bank = None if bank is None else os.fspath(bank)
         self.fill = fill
         self.people = check_people(people)
@@ -221,9 +224,19 @@ class Occlude(v2.Transform):
         self.p = check_fraction(p, "p")
 
     def _build(self) -> None:
-        occluder = build_occluder(self.kind, self.bank, self.fill, self.kind_params)
+        if isinstance(self.kind, Occluding):
+            occluder: Occluding = self.kind
+        else:
+            occluder = build_occluder(self.kind, self.bank, self.fill, self.kind_params)
         # Only the policy's degree distribution is used; p is drawn in make_params.
         self._policy = RandomOcclusion(occluder, degree=self.degree, p=1.0)
+
+    def extra_repr(self) -> str:
+        """Return the arguments shown in the ``repr``, an occluder object among them."""
+        shown = super().extra_repr()
+        if not isinstance(self.kind, Occluding):
+            return shown
+        return ", ".join(x for x in (f"kind={self.kind!r}", shown) if x)
 
     def __getstate__(self) -> dict[str, Any]:
         # Rebuilt on unpickling: an objects bank reopens in the worker instead of being copied.
@@ -433,7 +446,7 @@ class Occlude(v2.Transform):
             value = False if self.occluded_value is None else bool(self.occluded_value)
             lowered = torch.where(covered, tensor & value, tensor)
         else:
-            limit = 1 if self.occluded_value is None else self.occluded_value
+            limit = COCO_OCCLUDED if self.occluded_value is None else self.occluded_value
             where = f"the sample's {self.visibility!r}"
             _check_value_of(limit, tensor.dtype, "occluded_value", where)
             ceiling = torch.tensor(limit, device=tensor.device).to(tensor.dtype)
