@@ -121,7 +121,14 @@ def check_kind(
         If ``kind`` is an occluder and ``bank``, ``kind_params`` or ``fill`` is given too.
     """
     if not isinstance(kind, Occluding):
-        _kind_names(kind)  # type: ignore[arg-type]  # raises TypeError naming ``kind``
+        try:
+            _kind_names(kind)  # type: ignore[arg-type]
+        except TypeError:
+            raise TypeError(
+                f"kind must be a kind name, a non-empty list of kind names or an occluder object "
+                f"(e.g. occluders.Circles()); got {kind!r}. A config file gives kind by name, "
+                f"with its arguments in kind_params"
+            ) from None
         return
     given = [
         name

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -45,7 +46,17 @@ except ImportError as error:  # pragma: no cover - exercised only without mmcv
         "pip install mmengine mmcv-lite (MMPose itself: pip install mmpose)"
     ) from error
 
-from .adapters import PolicyOwner, check_settings
+from .adapters import (
+    BOXES_KEY,
+    COCO_OCCLUDED,
+    DEGREE_KEY,
+    FLAGS_KEY,
+    OCCLUSION_MASK_KEY,
+    TARGET_KEY,
+    KindSpec,
+    PolicyOwner,
+    check_settings,
+)
 from .core.fill import Fill, FillSpec
 from .core.occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
 from .core.occlusion import keypoints_occluded as _keypoints_occluded
@@ -56,25 +67,6 @@ try:
     from mmpose.registry import TRANSFORMS as _MMPOSE_TRANSFORMS
 except ImportError:
     _MMPOSE_TRANSFORMS = None
-
-MASK_KEY = "occlusion_mask"
-"""Results key of the occlusion mask: bool (H, W) in the pixels of ``img``, True where occluded."""
-
-DEGREE_KEY = "occlusion_degree"
-"""Results key of the achieved degrees: float32 (N,), the mask's degree in each person box."""
-
-TARGET_KEY = "occlusion_target"
-"""Results key of the requested degrees: float32 (N,), 0 for a person that was not occluded."""
-
-BOXES_KEY = "occlusion_boxes"
-"""Results key of the person boxes the degrees refer to: int64 (N, 4) ``x0, y0, x1, y1`` in the
-pixels of ``img``, ends exclusive; ``(0, 0, 0, 0)`` for a box with no pixel in the image."""
-
-FLAGS_KEY = "keypoints_occluded"
-"""Results key of the keypoint flags: bool (N, K), True where the occlusion covers a keypoint."""
-
-COCO_OCCLUDED = 1.0
-"""Default ``occluded_value``: COCO's "labelled, not visible", which keeps a joint in the loss."""
 
 BOX_SOURCES = ("auto", "bbox", "image")
 """Values of the ``box`` option: where the person boxes come from."""
@@ -117,11 +109,13 @@ class OccluderOcclude(PolicyOwner, BaseTransform):
 
     Parameters
     ----------
-    kind : str or list of str
+    kind : str, list of str or occluder
         ``"circles"``, ``"rectangle"``, ``"rectangles"``, ``"bars"``, ``"objects"`` (needs
         ``bank``), ``"mixture"`` (the geometric kinds, and objects when ``bank`` is given, one
         drawn uniformly per person), any user-registered kind, or a list of names to mix.
-        Default ``"mixture"``.
+        Or, built in Python, an occluder object used as it is (``bank``, ``kind_params`` and
+        ``fill`` are then refused, and an ``Objects`` keeps its own ``bgr``); a config file
+        gives the kind by name. Default ``"mixture"``.
     degree : float or (float, float)
         Target degree of occlusion in [0, 1], or a range drawn uniformly. Default (0.0, 0.7),
         the range of Sárándi et al. (2018).
@@ -188,7 +182,7 @@ class OccluderOcclude(PolicyOwner, BaseTransform):
 
     def __init__(
         self,
-        kind: str | Sequence[str] = "mixture",
+        kind: KindSpec = "mixture",
         degree: float | Sequence[float] = (0.0, 0.7),
         prob: float = 0.5,
         bank: str | os.PathLike[str] | None = None,
@@ -265,10 +259,10 @@ class OccluderOcclude(PolicyOwner, BaseTransform):
             results["img"] = type(frames)(occluded) if listed else occluded[0]
         else:
             mask = np.zeros(shape[:2], np.bool_)
-        previous = results.get(MASK_KEY)
+        previous = results.get(OCCLUSION_MASK_KEY)
         if isinstance(previous, np.ndarray) and previous.shape == mask.shape:
             mask = mask | previous.astype(np.bool_)
-        results[MASK_KEY] = mask
+        results[OCCLUSION_MASK_KEY] = mask
         results[DEGREE_KEY] = np.array(
             [0.0 if b is None else degree_of_occlusion(mask, b) for b in boxes], np.float32
         )
@@ -440,7 +434,20 @@ __all__ = [
     "COCO_OCCLUDED",
     "DEGREE_KEY",
     "FLAGS_KEY",
-    "MASK_KEY",
+    "OCCLUSION_MASK_KEY",
     "TARGET_KEY",
     "OccluderOcclude",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    # MASK_KEY is the 0.1.0 name of OCCLUSION_MASK_KEY, which every adapter shares.
+    if name == "MASK_KEY":
+        warnings.warn(
+            f"{__name__}.MASK_KEY is deprecated: it is spelled OCCLUSION_MASK_KEY, as in every "
+            "adapter (MASK_KEY goes in 0.3.0)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return OCCLUSION_MASK_KEY
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -41,6 +41,7 @@ import copy
 import math
 import numbers
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -55,32 +56,22 @@ except ImportError as error:  # pragma: no cover - exercised only without ultral
         "pip install 'occluders[ultralytics]' (or pip install ultralytics)"
     ) from error
 
-from .adapters import PolicyOwner, check_settings
+from .adapters import (
+    BOXES_KEY,
+    COCO_OCCLUDED,
+    DEGREE_KEY,
+    FLAGS_KEY,
+    OCCLUSION_MASK_KEY,
+    TARGET_KEY,
+    KindSpec,
+    PolicyOwner,
+    check_settings,
+)
 from .core.fill import Fill, FillSpec
 from .core.occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
 from .core.occlusion import keypoints_occluded as _keypoints_occluded
 from .core.params import check_fits
 from .people import PersonStep, check_people, choose_people, occlude_people
-
-MASK_KEY = "occlusion_mask"
-"""Labels key of the occlusion mask: bool (H, W) in the pixels of ``img``, True where occluded."""
-
-DEGREE_KEY = "occlusion_degree"
-"""Labels key of the achieved degrees: float32 (N,), the mask's degree in each instance's box."""
-
-TARGET_KEY = "occlusion_target"
-"""Labels key of the requested degrees: float32 (N,), 0 for an instance that was not occluded."""
-
-BOXES_KEY = "occlusion_boxes"
-"""Labels key of the boxes the degrees refer to: int64 (N, 4) ``x0, y0, x1, y1`` in the pixels
-of ``img``, ends exclusive; ``(0, 0, 0, 0)`` for a box with no pixel in the image."""
-
-FLAGS_KEY = "keypoints_occluded"
-"""Labels key of the keypoint flags: bool (N, K), True where the occlusion covers a keypoint."""
-
-COCO_OCCLUDED = 1.0
-"""Default ``occluded_value``: COCO's "labelled, not visible", which keeps a keypoint in
-Ultralytics' pose loss."""
 
 _SEED_HIGH = 2**63 - 1
 
@@ -117,11 +108,13 @@ class Occlude(PolicyOwner):
 
     Parameters
     ----------
-    kind : str or list of str
+    kind : str, list of str or occluder
         ``"circles"``, ``"rectangle"``, ``"rectangles"``, ``"bars"``, ``"objects"`` (needs
         ``bank``), ``"mixture"`` (the geometric kinds, and objects when ``bank`` is given, one
         drawn uniformly per person), any user-registered kind, or a list of names to mix.
-        Default ``"mixture"``.
+        Or, built in Python, an occluder object used as it is (``bank``, ``kind_params`` and
+        ``fill`` are then refused, and an ``Objects`` keeps its own ``bgr``); a config file
+        gives the kind by name. Default ``"mixture"``.
     degree : float or (float, float)
         Target degree of occlusion in [0, 1], or a range drawn uniformly per person. Default
         (0.0, 0.7), the range of Sárándi et al. (2018).
@@ -192,7 +185,7 @@ class Occlude(PolicyOwner):
 
     def __init__(
         self,
-        kind: str | Sequence[str] = "mixture",
+        kind: KindSpec = "mixture",
         degree: float | Sequence[float] = (0.0, 0.7),
         p: float = 0.5,
         bank: str | os.PathLike[str] | None = None,
@@ -264,11 +257,11 @@ class Occlude(PolicyOwner):
             labels["img"] = occluded
         else:
             mask = np.zeros(image.shape[:2], np.bool_)
-        previous = labels.get(MASK_KEY)
+        previous = labels.get(OCCLUSION_MASK_KEY)
         if isinstance(previous, np.ndarray) and previous.shape == mask.shape:
             mask = mask | previous.astype(np.bool_)
         if self.record_mask:
-            labels[MASK_KEY] = mask
+            labels[OCCLUSION_MASK_KEY] = mask
         labels[DEGREE_KEY] = np.array(
             [0.0 if b is None else degree_of_occlusion(mask, b) for b in boxes], np.float32
         )
@@ -555,9 +548,22 @@ __all__ = [
     "COCO_OCCLUDED",
     "DEGREE_KEY",
     "FLAGS_KEY",
-    "MASK_KEY",
+    "OCCLUSION_MASK_KEY",
     "TARGET_KEY",
     "Occlude",
     "add_to_dataset",
     "add_to_trainer",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    # MASK_KEY is the 0.1.0 name of OCCLUSION_MASK_KEY, which every adapter shares.
+    if name == "MASK_KEY":
+        warnings.warn(
+            f"{__name__}.MASK_KEY is deprecated: it is spelled OCCLUSION_MASK_KEY, as in every "
+            "adapter (MASK_KEY goes in 0.3.0)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return OCCLUSION_MASK_KEY
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -91,7 +91,7 @@ def test_mmpose_transform_with_a_blur():
         "keypoints_visible": np.ones((1, 2), np.float32),
     }
     out = mm.OccluderOcclude(kind="circles", degree=0.5, prob=1.0, fill="blur", seed=0)(results)
-    mask = out[mm.MASK_KEY]
+    mask = out[mm.OCCLUSION_MASK_KEY]
     sigma = F.Blur().sigma_for(BOX)
     np.testing.assert_array_equal(out["img"][mask], blurred(img, sigma)[mask])
 

@@ -85,7 +85,7 @@ def test_degree_exact_in_each_person_box(mm, kind):
         img = results["img"].copy()
         t = mm.OccluderOcclude(kind=kind, degree=(0.1, 0.7), prob=1.0, people="all", seed=seed)
         out = t(results)
-        mask = out[mm.MASK_KEY]
+        mask = out[mm.OCCLUSION_MASK_KEY]
         assert mask.dtype == np.bool_ and mask.shape == img.shape[:2]
         # the pixels: black where the mask is, untouched elsewhere
         assert (out["img"][mask] == 0).all() and (out["img"][~mask] == img[~mask]).all()
@@ -106,7 +106,7 @@ def test_keypoints_visible_lowered_exactly_where_covered(mm):
     )
     flags = out[mm.FLAGS_KEY]
     pixels = np.floor(results["keypoints"][0]).astype(int)
-    expected = out[mm.MASK_KEY][pixels[:, 1], pixels[:, 0]]
+    expected = out[mm.OCCLUSION_MASK_KEY][pixels[:, 1], pixels[:, 0]]
     assert flags.shape == (1, 40) and (flags[0] == expected).all() and 0 < flags.sum() < 40
     assert (out["keypoints_visible"] == np.where(flags, 0.0, before)).all()
     assert out["keypoints_visible"].dtype == np.float32
@@ -158,17 +158,19 @@ def test_inputs_are_not_written_to(mm):
 def test_prob_is_respected_and_seeded_calls_repeat(mm):
     t = mm.OccluderOcclude(kind="rectangle", degree=0.3, prob=0.3, seed=11)
     applied = [
-        t(sample(h=40, w=40, boxes=((5, 5, 35, 35),)))[mm.MASK_KEY].any() for _ in range(600)
+        t(sample(h=40, w=40, boxes=((5, 5, 35, 35),)))[mm.OCCLUSION_MASK_KEY].any()
+        for _ in range(600)
     ]
     # binomial(600, 0.3): mean 180, sd 11.2; 5 sd either side
     assert 124 <= sum(applied) <= 236
     again = mm.OccluderOcclude(kind="rectangle", degree=0.3, prob=0.3, seed=11)
     repeat = [
-        again(sample(h=40, w=40, boxes=((5, 5, 35, 35),)))[mm.MASK_KEY].any() for _ in range(600)
+        again(sample(h=40, w=40, boxes=((5, 5, 35, 35),)))[mm.OCCLUSION_MASK_KEY].any()
+        for _ in range(600)
     ]
     assert repeat == applied
     never = mm.OccluderOcclude(kind="rectangle", degree=0.3, prob=0.0, seed=0)(sample())
-    assert not never[mm.MASK_KEY].any() and (never[mm.DEGREE_KEY] == 0).all()
+    assert not never[mm.OCCLUSION_MASK_KEY].any() and (never[mm.DEGREE_KEY] == 0).all()
 
 
 def test_same_seed_same_output_and_global_rng_untouched(mm):
@@ -192,7 +194,7 @@ def test_objects_from_a_bank_in_bgr(mm, tmp_path, order, blue_channel):
         kind="objects", bank=tmp_path / "bank", degree=0.4, prob=1.0, channel_order=order, seed=0
     )
     out = t(results)
-    mask = out[mm.MASK_KEY]
+    mask = out[mm.OCCLUSION_MASK_KEY]
     assert abs(box_degree(mask, (20, 20, 80, 80)) - 0.4) <= TOL
     inner = out["img"][mask].astype(int)
     red_channel = 2 - blue_channel
@@ -203,7 +205,7 @@ def test_float_images_in_0_255(mm):
     results = sample()
     results["img"] = np.full((120, 160, 3), 180.0, np.float32)
     out = mm.OccluderOcclude(kind="circles", degree=0.3, prob=1.0, fill="white", seed=0)(results)
-    mask = out[mm.MASK_KEY]
+    mask = out[mm.OCCLUSION_MASK_KEY]
     assert out["img"].dtype == np.float32
     assert (out["img"][mask] == 255.0).all() and (out["img"][~mask] == 180.0).all()
 
@@ -213,17 +215,19 @@ def test_image_box_and_missing_bbox(mm):
     del results["bbox"]
     out = mm.OccluderOcclude(kind="rectangle", degree=0.25, prob=1.0, seed=0)(results)
     assert out[mm.BOXES_KEY].tolist() == [[0, 0, 160, 120]]
-    assert abs(out[mm.MASK_KEY].mean() - 0.25) <= TOL
+    assert abs(out[mm.OCCLUSION_MASK_KEY].mean() - 0.25) <= TOL
 
 
 def test_second_transform_adds_to_mask_and_flags(mm):
     first = mm.OccluderOcclude(kind="rectangle", degree=0.3, prob=1.0, seed=0)
     second = mm.OccluderOcclude(kind="rectangle", degree=0.3, prob=1.0, seed=1)
     one = first(sample(k=30))
-    mask_one, flags_one = one[mm.MASK_KEY].copy(), one[mm.FLAGS_KEY].copy()
+    mask_one, flags_one = one[mm.OCCLUSION_MASK_KEY].copy(), one[mm.FLAGS_KEY].copy()
     two = second(one)
-    assert (two[mm.MASK_KEY] >= mask_one).all() and (two[mm.FLAGS_KEY] >= flags_one).all()
-    assert two[mm.DEGREE_KEY][0] == pytest.approx(box_degree(two[mm.MASK_KEY], (10, 10, 70, 110)))
+    assert (two[mm.OCCLUSION_MASK_KEY] >= mask_one).all() and (two[mm.FLAGS_KEY] >= flags_one).all()
+    assert two[mm.DEGREE_KEY][0] == pytest.approx(
+        box_degree(two[mm.OCCLUSION_MASK_KEY], (10, 10, 70, 110))
+    )
 
 
 def test_inside_mmcv_compose_with_a_following_transform(mm):
@@ -237,7 +241,7 @@ def test_inside_mmcv_compose_with_a_following_transform(mm):
     )
     out = pipeline(sample())
     assert out["img"].dtype == np.float32 and abs(out[mm.DEGREE_KEY][0] - 0.4) <= TOL
-    assert (out["img"][out[mm.MASK_KEY]] == 0).all()
+    assert (out["img"][out[mm.OCCLUSION_MASK_KEY]] == 0).all()
 
 
 def test_custom_imports_config_registers_the_transform(tmp_path):
@@ -296,7 +300,7 @@ def test_topdown_pipeline_with_mmpose(mm):
         pipeline = pipeline_of(codec)
     results = sample(h=300, w=260, boxes=((40, 30, 200, 280),), k=60)
     out = pipeline(results)
-    mask = out[mm.MASK_KEY]
+    mask = out[mm.OCCLUSION_MASK_KEY]
     assert mask.shape == (256, 192) and out["img"].shape == (256, 192, 3)
     box = out[mm.BOXES_KEY][0]
     assert abs(box_degree(mask, box) - 0.5) <= TOL
@@ -467,7 +471,7 @@ def test_frames_of_a_list_get_the_same_occlusion(mm):
     results["img"] = [first, np.full_like(first, 90)]
     out = mm.OccluderOcclude(kind="circles", degree=0.4, prob=1.0, seed=0)(results)
     a, b = out["img"]
-    mask = out[mm.MASK_KEY]
+    mask = out[mm.OCCLUSION_MASK_KEY]
     assert isinstance(out["img"], list) and (a[mask] == 0).all() and (b[mask] == 0).all()
     assert (a[~mask] == 200).all() and (b[~mask] == 90).all()
 
@@ -494,3 +498,44 @@ def test_bottom_up_resize_keys_do_not_mean_a_crop(mm):
     out = mm.OccluderOcclude(kind="rectangle", degree=0.3, prob=1.0, people="all", seed=0)(results)
     assert out[mm.BOXES_KEY].tolist() == [[10, 10, 70, 110], [90, 20, 150, 115]]
     assert (np.abs(out[mm.DEGREE_KEY] - 0.3) <= TOL).all()
+
+
+# -- one vocabulary with the other adapters ------------------------------------------------------
+
+
+def test_an_occluder_object_is_applied_as_it_is(mm):
+    import occluders as occ
+
+    t = mm.OccluderOcclude(occ.Circles(count=(2, 4), fill="white"), degree=0.3, prob=1.0, seed=0)
+    named = mm.OccluderOcclude(
+        "circles", degree=0.3, prob=1.0, seed=0,
+        kind_params={"circles": {"count": [2, 4], "fill": "white"}},
+    )  # fmt: skip
+    out, again = t(sample()), named(sample())
+    assert abs(out[mm.DEGREE_KEY][0] - 0.3) <= 0.005
+    assert (out["img"][out[mm.OCCLUSION_MASK_KEY]] == 255).all()
+    assert (out["img"] == again["img"]).all()
+    assert "kind=Circles(count=(2, 4)" in repr(t)
+
+
+def test_an_occluder_object_with_name_arguments_is_refused(mm):
+    import occluders as occ
+
+    with pytest.raises(
+        ValueError, match=r"occluder object.*bank apply only to kinds given by name"
+    ):
+        mm.OccluderOcclude(occ.Circles(), bank="/banks/voc")
+
+
+def test_a_config_dict_as_kind_is_refused_with_what_to_write(mm):
+    with pytest.raises(TypeError, match="config file gives kind by name, with its arguments in"):
+        mm.OccluderOcclude(kind={"type": "Circles", "count": 3})
+
+
+def test_mask_key_is_the_deprecated_name_of_occlusion_mask_key(mm):
+    from occluders import adapters
+
+    assert mm.OCCLUSION_MASK_KEY is adapters.OCCLUSION_MASK_KEY
+    assert mm.DEGREE_KEY is adapters.DEGREE_KEY and mm.FLAGS_KEY is adapters.FLAGS_KEY
+    with pytest.warns(DeprecationWarning, match="OCCLUSION_MASK_KEY"):
+        assert mm.MASK_KEY == "occlusion_mask"

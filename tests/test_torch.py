@@ -159,7 +159,7 @@ def test_tuple_items_and_xywh_boxes():
 
 def test_custom_dict_keys():
     data = [{"img": _image(), "person": np.array(BOX), "joints": KEYPOINTS[:5]}]
-    adapter = DictItems(image="img", bbox="person", keypoints="joints", mask_key="m")
+    adapter = DictItems(image_key="img", bbox_key="person", keypoints_key="joints", mask_key="m")
     out = OccludedDataset(data, POLICY, seed=0, adapter=adapter)[0]
     assert {"img", "person", "joints", "m", "occlusion_degree", "keypoints_occluded"} == set(out)
     assert out["occlusion_degree"] == occ.degree_of_occlusion(out["m"], BOX)

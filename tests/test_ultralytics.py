@@ -131,7 +131,7 @@ def test_degree_exact_in_each_person_box(ul, kind):
         labels = sample(boxes=boxes, seed=seed)
         img = labels["img"].copy()
         out = ul.Occlude(kind=kind, degree=(0.1, 0.7), p=1.0, seed=seed)(labels)
-        mask = out[ul.MASK_KEY]
+        mask = out[ul.OCCLUSION_MASK_KEY]
         assert mask.dtype == np.bool_ and mask.shape == img.shape[:2]
         # the pixels: black where the mask is, untouched elsewhere
         assert (out["img"][mask] == 0).all() and (out["img"][~mask] == img[~mask]).all()
@@ -155,7 +155,7 @@ def test_every_box_format_normalised_or_not_reads_the_same_pixels(ul, fmt, norma
     instances = labels["instances"]
     out = ul.Occlude(kind="rectangles", degree=0.4, p=1.0, occluded_value=0, seed=3)(labels)
     assert out[ul.BOXES_KEY].tolist() == [list(b) for b in boxes]
-    assert (out[ul.MASK_KEY] == reference[ul.MASK_KEY]).all()
+    assert (out[ul.OCCLUSION_MASK_KEY] == reference[ul.OCCLUSION_MASK_KEY]).all()
     assert (out[ul.FLAGS_KEY] == reference[ul.FLAGS_KEY]).all() and out[ul.FLAGS_KEY].any()
     # the format and normalisation are the ones passed in; only the visibility column changed
     result = out["instances"]
@@ -172,7 +172,7 @@ def test_keypoint_flags_are_the_mask_at_each_keypoint(ul):
     labels["instances"].keypoints[0, :5, 2] = 0.0  # unlabelled or out of the frame
     before = labels["instances"].keypoints.copy()
     out = ul.Occlude(kind="rectangles", degree=0.5, p=1.0, seed=3)(labels)
-    flags, mask = out[ul.FLAGS_KEY], out[ul.MASK_KEY]
+    flags, mask = out[ul.FLAGS_KEY], out[ul.OCCLUSION_MASK_KEY]
     cols, rows = np.floor(before[..., :2]).astype(int).transpose(2, 0, 1)
     assert flags.shape == (2, 40) and (flags == mask[rows, cols]).all()
     assert 0 < flags.sum() < 80
@@ -245,7 +245,7 @@ def test_no_instances(ul, keypoints):
     labels = {"img": image, "cls": np.zeros((0, 1), np.float32), "instances": empty}
     out = ul.Occlude(kind="circles", degree=0.5, p=1.0, seed=0)(labels)
     assert out["img"] is image and out["instances"] is empty
-    assert not out[ul.MASK_KEY].any() and out[ul.MASK_KEY].shape == (40, 50)
+    assert not out[ul.OCCLUSION_MASK_KEY].any() and out[ul.OCCLUSION_MASK_KEY].shape == (40, 50)
     assert out[ul.DEGREE_KEY].shape == (0,) and out[ul.TARGET_KEY].shape == (0,)
     assert out[ul.BOXES_KEY].shape == (0, 4)
     if keypoints:
@@ -322,7 +322,7 @@ def test_box_outside_the_image_is_skipped(ul):
 
 def test_p_is_respected_and_seeded_calls_repeat(ul):
     def run(t):
-        return [t(sample(h=40, w=40, boxes=((5, 5, 35, 35),), k=1))[ul.MASK_KEY].any()
+        return [t(sample(h=40, w=40, boxes=((5, 5, 35, 35),), k=1))[ul.OCCLUSION_MASK_KEY].any()
                 for _ in range(600)]  # fmt: skip
 
     applied = run(ul.Occlude(kind="rectangle", degree=0.3, p=0.3, seed=11))
@@ -330,7 +330,7 @@ def test_p_is_respected_and_seeded_calls_repeat(ul):
     assert 124 <= sum(applied) <= 236
     assert run(ul.Occlude(kind="rectangle", degree=0.3, p=0.3, seed=11)) == applied
     never = ul.Occlude(kind="rectangle", degree=0.3, p=0.0, seed=0)(sample())
-    assert not never[ul.MASK_KEY].any() and (never[ul.DEGREE_KEY] == 0).all()
+    assert not never[ul.OCCLUSION_MASK_KEY].any() and (never[ul.DEGREE_KEY] == 0).all()
 
 
 def test_same_seed_same_output_and_global_rng_untouched(ul):
@@ -385,7 +385,7 @@ def test_objects_from_a_bank_in_bgr(ul, tmp_path, order, blue_channel):
         kind="objects", bank=tmp_path / "bank", degree=0.4, p=1.0, channel_order=order, seed=0
     )
     out = t(labels)
-    mask = out[ul.MASK_KEY]
+    mask = out[ul.OCCLUSION_MASK_KEY]
     assert abs(box_degree(mask, (20, 20, 80, 80)) - 0.4) <= TOL
     inner = out["img"][mask].astype(int)
     assert (inner[:, blue_channel] > inner[:, 2 - blue_channel]).mean() > 0.95
@@ -393,15 +393,17 @@ def test_objects_from_a_bank_in_bgr(ul, tmp_path, order, blue_channel):
 
 def test_second_transform_adds_to_mask_and_flags(ul):
     one = ul.Occlude(kind="rectangle", degree=0.3, p=1.0, seed=0)(sample(k=30))
-    mask_one, flags_one = one[ul.MASK_KEY].copy(), one[ul.FLAGS_KEY].copy()
+    mask_one, flags_one = one[ul.OCCLUSION_MASK_KEY].copy(), one[ul.FLAGS_KEY].copy()
     two = ul.Occlude(kind="rectangle", degree=0.3, p=1.0, seed=1)(one)
-    assert (two[ul.MASK_KEY] >= mask_one).all() and (two[ul.FLAGS_KEY] >= flags_one).all()
-    assert two[ul.DEGREE_KEY][0] == pytest.approx(box_degree(two[ul.MASK_KEY], (10, 10, 70, 110)))
+    assert (two[ul.OCCLUSION_MASK_KEY] >= mask_one).all() and (two[ul.FLAGS_KEY] >= flags_one).all()
+    assert two[ul.DEGREE_KEY][0] == pytest.approx(
+        box_degree(two[ul.OCCLUSION_MASK_KEY], (10, 10, 70, 110))
+    )
 
 
 def test_record_mask_false_leaves_the_mask_out(ul):
     out = ul.Occlude(kind="circles", degree=0.3, p=1.0, record_mask=False, seed=0)(sample())
-    assert ul.MASK_KEY not in out and abs(out[ul.DEGREE_KEY][0] - 0.3) <= TOL
+    assert ul.OCCLUSION_MASK_KEY not in out and abs(out[ul.DEGREE_KEY][0] - 0.3) <= TOL
 
 
 def test_pickles_and_reprs(ul):
@@ -530,7 +532,7 @@ def test_add_to_dataset_goes_before_format_and_survives_close_mosaic(ul, yolo_da
     assert rebuilt is not steps and rebuilt[-3:-1] == [t, second]
     assert isinstance(rebuilt[-1], Format) and rebuilt.count(t) == 1
     item = dataset[0]
-    assert item["img"].shape[1:] == (64, 64) and item[ul.MASK_KEY].shape == (64, 64)
+    assert item["img"].shape[1:] == (64, 64) and item[ul.OCCLUSION_MASK_KEY].shape == (64, 64)
     assert (item[ul.TARGET_KEY] > 0).all()
     # sent to a spawned worker, the dataset rebuilds with the transforms too
     copy = pickle.loads(pickle.dumps(dataset))
@@ -565,7 +567,8 @@ def test_trainer_callback_restarts_a_loader_that_has_started(ul, yolo_data):
     dataset, _ = pose_dataset(yolo_data)
     loader = build_dataloader(dataset, batch=2, workers=1, shuffle=False)
     assert loader.num_workers == 1
-    assert ul.MASK_KEY not in next(iter(loader))  # its worker runs, with the dataset as it was
+    # its worker runs, with the dataset as it was
+    assert ul.OCCLUSION_MASK_KEY not in next(iter(loader))
     assert loader.iterator is not None
     callbacks: dict[str, list] = {}
     model = SimpleNamespace(add_callback=lambda e, f: callbacks.setdefault(e, []).append(f))
@@ -622,7 +625,7 @@ def check_batches(seen, ul, occluded_value=1.0):
     covered = 0
     for batch in seen:
         flags_rows = []
-        for b, mask in enumerate(batch[ul.MASK_KEY]):
+        for b, mask in enumerate(batch[ul.OCCLUSION_MASK_KEY]):
             image = batch["img"][b]
             assert mask.shape == image.shape[1:]
             assert (image[:, mask] == 0).all()  # black where occluded (in any channel order)
@@ -680,3 +683,37 @@ def test_training_with_a_trainer_subclass(ul, yolo_data, tmp_path):
     model.train(trainer=Occluding, **train_args(yolo_data, tmp_path))
     assert seen
     check_batches(seen, ul, occluded_value=0.0)
+
+
+# -- one vocabulary with the other adapters ------------------------------------------------------
+
+
+def test_an_occluder_object_is_applied_as_it_is(ul):
+    import occluders as occ
+
+    t = ul.Occlude(occ.Circles(count=(2, 4), fill="white"), degree=0.3, p=1.0, seed=0)
+    named = ul.Occlude(
+        "circles", degree=0.3, p=1.0, seed=0,
+        kind_params={"circles": {"count": [2, 4], "fill": "white"}},
+    )  # fmt: skip
+    out, again = t(sample()), named(sample())
+    assert abs(out[ul.DEGREE_KEY][0] - 0.3) <= TOL
+    assert (out["img"][out[ul.OCCLUSION_MASK_KEY]] == 255).all()
+    assert (out["img"] == again["img"]).all()
+    assert "kind=Circles(count=(2, 4)" in repr(t)
+
+
+def test_an_occluder_object_with_name_arguments_is_refused(ul):
+    import occluders as occ
+
+    with pytest.raises(ValueError, match=r"occluder object.*kind_params apply only to kinds given"):
+        ul.Occlude(occ.Circles(), kind_params={"circles": {"count": 2}})
+
+
+def test_mask_key_is_the_deprecated_name_of_occlusion_mask_key(ul):
+    from occluders import adapters
+
+    assert ul.OCCLUSION_MASK_KEY is adapters.OCCLUSION_MASK_KEY
+    assert ul.BOXES_KEY is adapters.BOXES_KEY and ul.TARGET_KEY is adapters.TARGET_KEY
+    with pytest.warns(DeprecationWarning, match="OCCLUSION_MASK_KEY"):
+        assert ul.MASK_KEY == "occlusion_mask"

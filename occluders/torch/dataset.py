@@ -20,6 +20,7 @@ from __future__ import annotations
 import numbers
 import operator
 import sys
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -34,8 +35,9 @@ except ImportError as e:  # pragma: no cover - exercised in a subprocess test
         "occluders.torch needs PyTorch; install it with: pip install 'occluders[torch]'"
     ) from e
 
-from ..core.occluder import Occluder
-from ..core.policy import Mixture, RandomOcclusion
+from ..adapters import DEGREE_KEY, FLAGS_KEY, OCCLUSION_MASK_KEY
+from ..core.occluder import Occluding
+from ..core.policy import RandomOcclusion
 from .tensors import WIDENED_DTYPES, check_channels_first, check_no_grad, like_input
 
 _SEED_BITS = 64
@@ -134,55 +136,107 @@ def _check_bbox_format(bbox_format: str) -> None:
         raise ValueError(f"bbox_format must be 'xyxy' or 'xywh'; got {bbox_format!r}")
 
 
-@dataclass(frozen=True)
+_RENAMED_FIELDS = {"image": "image_key", "bbox": "bbox_key", "keypoints": "keypoints_key"}
+"""DictItems' 0.1.0 argument names -> their names now (they name keys)."""
+
+
+@dataclass(frozen=True, init=False)
 class DictItems:
     """Adapter for items that are dicts (or mappings).
 
+    Every argument names a key of the item (``*_key``), as the adapters' keyword names do
+    (``bbox`` is a box, ``bbox_key`` the key it is under).
+
     Parameters
     ----------
-    image : str
+    image_key : str
         Key of the image. Default ``"image"``.
-    bbox : str or None
+    bbox_key : str or None
         Key of the person box in pixels; a missing key or None value means the whole image.
         Default ``"bbox"``.
-    keypoints : str or None
+    keypoints_key : str or None
         Key of the keypoints, (K, 2+) or (..., K, 2+) such as (persons, joints, 3), ``x, y`` in
         pixels first, if any. Default ``"keypoints"``.
     bbox_format : str
         ``"xyxy"`` (x0, y0, x1, y1; x1, y1 exclusive) or ``"xywh"`` (COCO). Default ``"xyxy"``.
     mask_key : str
-        Key of the occlusion mask written into the returned dict. Default ``"occlusion_mask"``.
+        Key of the occlusion mask written into the returned dict. Default ``"occlusion_mask"``
+        (:data:`occluders.adapters.OCCLUSION_MASK_KEY`).
     degree_key : str
         Key of the achieved degree written into the returned dict. Default
-        ``"occlusion_degree"``.
+        ``"occlusion_degree"`` (:data:`occluders.adapters.DEGREE_KEY`).
     flags_key : str
         Key of the keypoint flags written into the returned dict, only when the item has
-        keypoints. Default ``"keypoints_occluded"``.
+        keypoints. Default ``"keypoints_occluded"`` (:data:`occluders.adapters.FLAGS_KEY`).
+    image, bbox, keypoints : str or None
+        Deprecated spellings of ``image_key``, ``bbox_key`` and ``keypoints_key``: they warn
+        with a ``DeprecationWarning`` and go in 0.3.0 (so do the attributes of those names).
     """
 
-    image: str = "image"
-    bbox: str | None = "bbox"
-    keypoints: str | None = "keypoints"
+    image_key: str = "image"
+    bbox_key: str | None = "bbox"
+    keypoints_key: str | None = "keypoints"
     bbox_format: str = "xyxy"
-    mask_key: str = "occlusion_mask"
-    degree_key: str = "occlusion_degree"
-    flags_key: str = "keypoints_occluded"
+    mask_key: str = OCCLUSION_MASK_KEY
+    degree_key: str = DEGREE_KEY
+    flags_key: str = FLAGS_KEY
 
-    def __post_init__(self) -> None:
+    def __init__(
+        self,
+        image_key: str = "image",
+        bbox_key: str | None = "bbox",
+        keypoints_key: str | None = "keypoints",
+        bbox_format: str = "xyxy",
+        mask_key: str = OCCLUSION_MASK_KEY,
+        degree_key: str = DEGREE_KEY,
+        flags_key: str = FLAGS_KEY,
+        **renamed: str | None,
+    ) -> None:
+        values = {"image_key": image_key, "bbox_key": bbox_key, "keypoints_key": keypoints_key}
+        for old, value in renamed.items():
+            new = _RENAMED_FIELDS.get(old)
+            if new is None:
+                raise TypeError(f"DictItems() got an unexpected keyword argument {old!r}")
+            warnings.warn(
+                f"DictItems({old}=...) is deprecated: it names a key, so it is spelled "
+                f"DictItems({new}=...) now ({old}= goes in 0.3.0)",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            values[new] = value
+        values.update(bbox_format=bbox_format, mask_key=mask_key, degree_key=degree_key)
+        values["flags_key"] = flags_key
+        for name, value in values.items():
+            object.__setattr__(self, name, value)  # frozen: set once, here
         _check_bbox_format(self.bbox_format)
+
+    def __getattr__(self, name: str) -> Any:
+        # Only reached for names that are not attributes: the deprecated field names.
+        new = _RENAMED_FIELDS.get(name)
+        if new is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        warnings.warn(
+            f"DictItems.{name} is deprecated: it is spelled DictItems.{new} now ({name} goes "
+            f"in 0.3.0)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return getattr(self, new)
 
     def read(self, item: Mapping[str, Any]) -> tuple[Any, Any, Any]:
         """Return ``(image, bbox, keypoints)`` from the dict."""
-        if self.image not in item:
-            raise KeyError(f"dataset item has no image under {self.image!r}; keys: {list(item)}")
-        bbox = item.get(self.bbox) if self.bbox is not None else None
-        keypoints = item.get(self.keypoints) if self.keypoints is not None else None
-        return item[self.image], _xyxy(bbox, self.bbox_format), keypoints
+        if self.image_key not in item:
+            raise KeyError(
+                f"dataset item has no image under {self.image_key!r}; keys: {list(item)}"
+            )
+        bbox = item.get(self.bbox_key) if self.bbox_key is not None else None
+        keypoints = item.get(self.keypoints_key) if self.keypoints_key is not None else None
+        return item[self.image_key], _xyxy(bbox, self.bbox_format), keypoints
 
     def write(self, item: Mapping[str, Any], result: Occluded) -> dict[str, Any]:
         """Return a new dict: the item with the occluded image, mask, degree (and flags)."""
         out = dict(item)
-        out[self.image] = result.image
+        out[self.image_key] = result.image
         out[self.mask_key] = result.mask
         out[self.degree_key] = result.degree
         if result.keypoints_occluded is not None:
@@ -350,8 +404,9 @@ class OccludedDataset(Dataset):
         and optionally a person box and keypoints in pixels. A tensor image comes back on its
         device, in its dtype and memory layout; one that looks (H, W, C) is refused, as are
         tensors that require grad.
-    occlusion : RandomOcclusion, Occluder, Mixture or str
-        What to apply. An occluder or kind name is wrapped in
+    occlusion : RandomOcclusion, Occluding, str or list of str
+        What to apply. An occluder (any :class:`~occluders.Occluding`: an ``Occluder``, a
+        ``Mixture``, a kind of one's own) or kind names are wrapped in
         ``RandomOcclusion(occlusion)`` (degree uniform in [0, 0.7], p = 0.5, the paper's policy).
     seed : int, optional
         Base seed; see :func:`item_generator`. Default: drawn once, at construction, from
@@ -379,7 +434,7 @@ class OccludedDataset(Dataset):
     def __init__(
         self,
         dataset: Any,
-        occlusion: RandomOcclusion | Occluder | Mixture | str,
+        occlusion: RandomOcclusion | Occluding | str | Sequence[str],
         *,
         seed: int | None = None,
         adapter: ItemAdapter | None = None,
