@@ -93,7 +93,7 @@ class Occlude(PolicyOwner):
     * ``"keypoints_occluded"``: bool (N, K), True where the occlusion covers a keypoint (only
       when the instances have keypoints);
     * ``"occlusion_mask"``: bool (H, W) in the pixels of ``img``, True where occluded (left
-      out with ``record_mask=False``);
+      out with ``return_mask=False``);
     * ``"occlusion_degree"``: float32 (N,), the degree of that mask in each instance's box
       (where boxes overlap, another person's occlusion counts too);
     * ``"occlusion_target"``: float32 (N,), the requested degree per instance (0 if not
@@ -148,7 +148,7 @@ class Occlude(PolicyOwner):
         RGB) are swapped to match.
     kind_params : dict, optional
         Extra constructor arguments per kind, e.g. ``{"circles": {"count": [2, 4]}}``.
-    record_mask : bool
+    return_mask : bool
         Write ``"occlusion_mask"`` into the labels. Default True. The mask travels with the
         sample through the DataLoader (H x W bytes per image); False leaves it out.
     seed : int, numpy.random.Generator or None
@@ -161,6 +161,10 @@ class Occlude(PolicyOwner):
         from its ``seed`` argument, and its DataLoader gives every worker a seed of its own from
         a generator seeded by ``seed`` and the rank, so runs reproduce with the rest of the
         pipeline; without torch, the operating system seeds it.
+
+    record_mask : bool, optional
+        Deprecated spelling of ``return_mask``: it warns with a ``DeprecationWarning`` and goes
+        in 0.3.0 (so does the attribute).
 
     Raises
     ------
@@ -196,18 +200,45 @@ class Occlude(PolicyOwner):
         occluded_value: float | None = None,
         channel_order: str = "bgr",
         kind_params: dict[str, dict[str, Any]] | None = None,
-        record_mask: bool = True,
+        return_mask: bool = True,
         seed: int | np.random.Generator | None = None,
+        record_mask: bool | None = None,
     ) -> None:
         occluded_value, seed = check_settings(channel_order, occluded_value, kind_params, seed)
-        if not isinstance(record_mask, bool):
-            raise TypeError(f"record_mask must be True or False; got {record_mask!r}")
+        if record_mask is not None:
+            warnings.warn(
+                "Occlude(record_mask=...) is deprecated: it is spelled return_mask, as in the "
+                "other adapters (record_mask goes in 0.3.0)",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            if not return_mask:
+                raise ValueError("pass return_mask only (record_mask is its deprecated spelling)")
+            return_mask = record_mask
+        if not isinstance(return_mask, bool):
+            raise TypeError(f"return_mask must be True or False; got {return_mask!r}")
         self.classes = _check_classes(classes)
         self.people = check_people(people)
         self.occluded_value = occluded_value
-        self.record_mask = record_mask
+        self.return_mask = return_mask
         self._configure(kind, bank, fill, kind_params, degree, channel_order, seed)
         self.p = check_fraction(p, "p")
+
+    @property
+    def record_mask(self) -> bool:
+        """Deprecated spelling of :attr:`return_mask` (it warns; goes in 0.3.0)."""
+        warnings.warn(
+            "Occlude.record_mask is deprecated: it is spelled Occlude.return_mask now "
+            "(record_mask goes in 0.3.0)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.return_mask
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        if "record_mask" in state:  # pickled by 0.1.0
+            state["return_mask"] = state.pop("record_mask")
+        super().__setstate__(state)
 
     # -- the transform -----------------------------------------------------------------------
 
@@ -260,7 +291,7 @@ class Occlude(PolicyOwner):
         previous = labels.get(OCCLUSION_MASK_KEY)
         if isinstance(previous, np.ndarray) and previous.shape == mask.shape:
             mask = mask | previous.astype(np.bool_)
-        if self.record_mask:
+        if self.return_mask:
             labels[OCCLUSION_MASK_KEY] = mask
         labels[DEGREE_KEY] = np.array(
             [0.0 if b is None else degree_of_occlusion(mask, b) for b in boxes], np.float32
@@ -324,7 +355,7 @@ class Occlude(PolicyOwner):
             f"bank={self.bank!r}, fill={self.fill!r}, people={self.people!r}, "
             f"classes={classes!r}, occluded_value={self.occluded_value!r}, "
             f"channel_order={self.channel_order!r}, kind_params={self.kind_params!r}, "
-            f"record_mask={self.record_mask!r}, seed={seed})"
+            f"return_mask={self.return_mask!r}, seed={seed})"
         )
 
 

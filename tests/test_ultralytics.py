@@ -401,8 +401,8 @@ def test_second_transform_adds_to_mask_and_flags(ul):
     )
 
 
-def test_record_mask_false_leaves_the_mask_out(ul):
-    out = ul.Occlude(kind="circles", degree=0.3, p=1.0, record_mask=False, seed=0)(sample())
+def test_return_mask_false_leaves_the_mask_out(ul):
+    out = ul.Occlude(kind="circles", degree=0.3, p=1.0, return_mask=False, seed=0)(sample())
     assert ul.OCCLUSION_MASK_KEY not in out and abs(out[ul.DEGREE_KEY][0] - 0.3) <= TOL
 
 
@@ -428,7 +428,7 @@ def test_pickles_and_reprs(ul):
         (dict(channel_order="RGB"), ValueError, "channel_order"),
         (dict(occluded_value="0"), TypeError, "occluded_value"),
         (dict(occluded_value=float("nan")), ValueError, "occluded_value"),
-        (dict(record_mask=1), TypeError, "record_mask"),
+        (dict(return_mask=1), TypeError, "return_mask"),
         (dict(seed=-1), ValueError, "seed"),
         (dict(seed=1.5), TypeError, "seed"),
         (dict(kind="objects"), ValueError, "bank"),
@@ -717,3 +717,15 @@ def test_mask_key_is_the_deprecated_name_of_occlusion_mask_key(ul):
     assert ul.BOXES_KEY is adapters.BOXES_KEY and ul.TARGET_KEY is adapters.TARGET_KEY
     with pytest.warns(DeprecationWarning, match="OCCLUSION_MASK_KEY"):
         assert ul.MASK_KEY == "occlusion_mask"
+
+
+def test_record_mask_is_the_deprecated_spelling_of_return_mask(ul):
+    with pytest.warns(DeprecationWarning, match="spelled return_mask"):
+        t = ul.Occlude(kind="circles", degree=0.3, p=1.0, record_mask=False, seed=0)
+    assert t.return_mask is False and ul.OCCLUSION_MASK_KEY not in t(sample())
+    with pytest.warns(DeprecationWarning, match=r"Occlude\.return_mask"):
+        assert t.record_mask is False
+    state = pickle.loads(pickle.dumps(t)).__dict__
+    assert state["return_mask"] is False and "record_mask" not in state
+    with pytest.raises(ValueError, match="pass return_mask only"), pytest.warns(DeprecationWarning):
+        ul.Occlude(return_mask=False, record_mask=True)
