@@ -27,6 +27,7 @@ MOVED: dict[str, str] = {
     "occluders.objects": "occluders.kinds.objects",
     "occluders._segment_kernels": "occluders.kinds._segment_kernels",
     "occluders._segment_kernels_numpy": "occluders.kinds._segment_kernels_numpy",
+    "occluders.people": "occluders.adapters",
 }
 """Old module path -> new module path."""
 

@@ -1,4 +1,4 @@
-"""What the adapters share: the output keys, the occluder argument, settings and randomness.
+"""What the adapters share: output keys, the occluder argument, people, settings, randomness.
 
 Output keys
 -----------
@@ -19,6 +19,17 @@ occluder object (any :class:`~occluders.Occluding`: an ``Occluder``, a ``Mixture
 one's own), which is used as it is; :func:`check_kind` refuses an object together with the
 arguments that only build kinds from names.
 
+People and visibility
+---------------------
+Several people of one image are occluded in two steps that every adapter shares:
+:func:`choose_people` picks the boxes to occlude (the first, a random one, or all), and
+:func:`occlude_people` occludes them in turn, each box to its own requested degree with its own
+seed, so that a second image of the same call (a video frame, another view) gets exactly the
+same layouts. :func:`lower_visibility` lowers the visibility of the keypoints an occlusion
+covers, by COCO's rule.
+
+Plug-ins
+--------
 The framework plug-ins (MMPose, Ultralytics) are transforms of a framework's data pipeline that
 check the same settings (:func:`check_settings`), build their occluder (:class:`PolicyOwner`,
 :func:`build_policy`) and draw from one numpy generator per process (:class:`ProcessRng`):
@@ -33,12 +44,15 @@ import numbers
 import os
 import sys
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from .core.fill import Fill
 from .core.occluder import _KINDS, Occluder, Occluding
+from .core.occlusion import Box, Occlusion, degree_of_occlusion
+from .core.params import check_fits
 from .core.policy import Mixture, RandomOcclusion, _kind_names, build_occluder
 
 OCCLUSION_MASK_KEY = "occlusion_mask"
@@ -103,6 +117,135 @@ def check_settings(
             raise ValueError(f"seed must be a non-negative int; got {seed!r}")
         seed = int(seed)
     return occluded_value, seed
+
+
+PEOPLE = ("first", "random", "all")
+"""Values of the ``people`` option: which of a sample's person boxes are occluded."""
+
+
+def check_people(people: str) -> str:
+    """Return ``people`` if it is one of :data:`PEOPLE`.
+
+    Raises
+    ------
+    ValueError
+        For any other value.
+    """
+    if not isinstance(people, str) or people not in PEOPLE:
+        raise ValueError(f"people must be one of {', '.join(map(repr, PEOPLE))}; got {people!r}")
+    return people
+
+
+def choose_people(count: int, people: str, rng: np.random.Generator) -> list[int]:
+    """Return the indices of the boxes to occlude among ``count`` person boxes.
+
+    ``"first"``: ``[0]``; ``"random"``: one index drawn uniformly from ``rng`` (the only case
+    that uses it); ``"all"``: every index. No boxes give an empty list.
+    """
+    people = check_people(people)
+    if count <= 0:
+        return []
+    if people == "first":
+        return [0]
+    if people == "random":
+        return [int(rng.integers(count))]
+    return list(range(count))
+
+
+@dataclass(frozen=True, slots=True)
+class PersonStep:
+    """One person's occlusion: the clipped box, the target degree and the occluder's seed."""
+
+    box: Box
+    target: float
+    seed: int
+
+
+def occlude_people(
+    occluder: Occluding, image: np.ndarray, steps: Sequence[PersonStep]
+) -> tuple[np.ndarray, np.ndarray, list[Occlusion]]:
+    """Occlude each step's box in turn and return the image, the union mask and one result each.
+
+    Parameters
+    ----------
+    occluder : Occluding
+        What to apply (an :class:`~occluders.Occluder`, a :class:`~occluders.Mixture`, a kind
+        of one's own).
+    image : numpy.ndarray
+        A validated (H, W[, C]) image (see :func:`occluders.core.occlusion.check_image`); never
+        modified.
+    steps : sequence of PersonStep
+        Clipped boxes inside the image, targets in [0, 1] (0 skips the box), integer seeds.
+
+    Returns
+    -------
+    image : numpy.ndarray
+        The occluded image (a new array, also when nothing was occluded).
+    mask : numpy.ndarray
+        Bool (H, W), the union of every step's occlusion.
+    occlusions : list of Occlusion
+        One per step, in order. Each holds the returned image and union mask, its own box, target
+        and kind (``"none"`` when the step occluded nothing), and the degree of the union mask in
+        its box: where boxes overlap, another person's occlusion counts too, so a degree can
+        exceed its target.
+    """
+    out = image
+    mask = None
+    kinds = []
+    for step in steps:
+        if step.target == 0.0:
+            kinds.append("none")
+            continue
+        res = occluder._occlude(out, step.box, step.target, np.random.default_rng(step.seed))
+        out = res.image
+        if mask is None:
+            mask = res.mask
+        else:
+            mask = mask | res.mask
+        kinds.append(res.kind)
+    if mask is None:
+        out, mask = image.copy(), np.zeros(image.shape[:2], np.bool_)
+    occlusions = [
+        Occlusion(out, mask, degree_of_occlusion(mask, s.box), s.box, s.target, kind)
+        for s, kind in zip(steps, kinds, strict=True)
+    ]
+    return out, mask, occlusions
+
+
+def lower_visibility(
+    values: np.ndarray, covered: np.ndarray, occluded_value: float | None, where: str
+) -> np.ndarray:
+    """Return ``values`` with the covered entries lowered (a new array; ``values`` is kept).
+
+    A numeric field becomes ``min(v, occluded_value)`` where covered, :data:`COCO_OCCLUDED`
+    (1, "labelled, not visible") by default, so a value only ever decreases and an unlabelled 0
+    stays 0; a boolean field becomes ``v and bool(occluded_value)`` (False by default).
+
+    Parameters
+    ----------
+    values : numpy.ndarray
+        The visibility, of ``covered``'s shape.
+    covered : numpy.ndarray
+        Bool, True where the occlusion covers the keypoint.
+    occluded_value : float or None
+        The value covered keypoints take; None for COCO's.
+    where : str
+        Names the field in the error for a value its dtype cannot hold (0.5 in an int field).
+
+    Raises
+    ------
+    ValueError
+        If ``occluded_value`` does not fit ``values``' dtype.
+    """
+    out = np.array(values, copy=True)
+    if out.dtype.kind == "b":
+        value = False if occluded_value is None else bool(occluded_value)
+        out[covered] &= value
+        return out
+    limit = COCO_OCCLUDED if occluded_value is None else occluded_value
+    check_fits(limit, out.dtype, "occluded_value", where)
+    out[covered] = np.minimum(out[covered], limit)
+    return out
 
 
 def check_kind(
@@ -375,13 +518,19 @@ __all__ = [
     "FLAGS_KEY",
     "OCCLUSION_MASK_KEY",
     "OUTPUT_KEYS",
+    "PEOPLE",
     "TARGET_KEY",
     "KindSpec",
+    "PersonStep",
     "PolicyOwner",
     "ProcessRng",
     "build_policy",
     "check_kind",
+    "check_people",
     "check_settings",
+    "choose_people",
+    "lower_visibility",
+    "occlude_people",
     "occluder_config",
     "torch_context",
 ]

@@ -39,7 +39,18 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .adapters import COCO_OCCLUDED, OCCLUSION_MASK_KEY, KindSpec, check_kind, occluder_config
+from .adapters import (
+    COCO_OCCLUDED,
+    OCCLUSION_MASK_KEY,
+    KindSpec,
+    PersonStep,
+    check_kind,
+    check_people,
+    choose_people,
+    lower_visibility,
+    occlude_people,
+    occluder_config,
+)
 from .core.fill import Fill, FillSpec, parse_fill
 from .core.occluder import Occluding
 from .core.occlusion import (
@@ -52,7 +63,6 @@ from .core.occlusion import (
 )
 from .core.params import check_fits
 from .core.policy import RandomOcclusion, build_occluder
-from .people import PersonStep, check_people, choose_people, occlude_people
 
 _INSTALL_HINT = (
     "install one of the two distributions of the albumentations module: "
@@ -761,14 +771,9 @@ class Occlude(DualTransform):
                 f"{self.visibility!r} must hold one number per keypoint "
                 f"({len(keypoints_occluded)}); got shape {array.shape}"
             )
-        if array.dtype.kind == "b":
-            value = False if self.occluded_value is None else bool(self.occluded_value)
-            array[keypoints_occluded] &= value
-        else:
-            where = f"{self.visibility!r}"
-            check_fits(self._occluded_number(), array.dtype, "occluded_value", where)
-            lowered = np.minimum(array[keypoints_occluded], self._occluded_number())
-            array[keypoints_occluded] = lowered
+        array = lower_visibility(
+            array, keypoints_occluded, self.occluded_value, repr(self.visibility)
+        )
         return array.tolist() if isinstance(values, list | tuple) else array
 
     def apply_to_occlusion_mask(

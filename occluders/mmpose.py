@@ -54,14 +54,17 @@ from .adapters import (
     OCCLUSION_MASK_KEY,
     TARGET_KEY,
     KindSpec,
+    PersonStep,
     PolicyOwner,
+    check_people,
     check_settings,
+    choose_people,
+    lower_visibility,
+    occlude_people,
 )
 from .core.fill import Fill, FillSpec
 from .core.occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
 from .core.occlusion import keypoints_occluded as _keypoints_occluded
-from .core.params import check_fits
-from .people import PersonStep, check_people, choose_people, occlude_people
 
 try:
     from mmpose.registry import TRANSFORMS as _MMPOSE_TRANSFORMS
@@ -356,15 +359,12 @@ class OccluderOcclude(PolicyOwner, BaseTransform):
             )
         if not flags.any():
             return array
+        where = "results['keypoints_visible']"
+        lowered = lower_visibility(head, flags, self.occluded_value, where)
+        if not weighted:
+            return lowered
         out = np.array(array, copy=True)
-        target = out[..., 0] if weighted else out
-        if out.dtype.kind == "b":
-            value = False if self.occluded_value is None else bool(self.occluded_value)
-            target[flags] &= value
-            return out
-        limit = COCO_OCCLUDED if self.occluded_value is None else self.occluded_value
-        check_fits(limit, out.dtype, "occluded_value", "results['keypoints_visible']")
-        target[flags] = np.minimum(target[flags], limit)
+        out[..., 0] = lowered
         return out
 
     def __repr__(self) -> str:

@@ -64,14 +64,17 @@ from .adapters import (
     OCCLUSION_MASK_KEY,
     TARGET_KEY,
     KindSpec,
+    PersonStep,
     PolicyOwner,
+    check_people,
     check_settings,
+    choose_people,
+    lower_visibility,
+    occlude_people,
 )
 from .core.fill import Fill, FillSpec
 from .core.occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
 from .core.occlusion import keypoints_occluded as _keypoints_occluded
-from .core.params import check_fits
-from .people import PersonStep, check_people, choose_people, occlude_people
 
 _SEED_HIGH = 2**63 - 1
 
@@ -332,12 +335,8 @@ class Occlude(PolicyOwner):
         if keypoints.shape[-1] < 3 or not flags.any():
             return  # no visibility column to lower, or nothing covered
         visible = keypoints[..., 2]
-        if keypoints.dtype.kind == "b":
-            value: Any = False if self.occluded_value is None else bool(self.occluded_value)
-        else:
-            value = COCO_OCCLUDED if self.occluded_value is None else self.occluded_value
-            check_fits(value, keypoints.dtype, "occluded_value", "the keypoints' visibility")
-        lowered = np.where(flags, np.minimum(visible, value), visible)
+        where = "the keypoints' visibility"
+        lowered = lower_visibility(visible, flags, self.occluded_value, where)
         if (lowered == visible).all():
             return
         # A deep copy: the later steps (Format) convert boxes and keypoints in place, and the

@@ -10,10 +10,10 @@ import albumentations as A
 import numpy as np
 import pytest
 
+from occluders.adapters import PersonStep, choose_people, occlude_people
 from occluders.albumentations import OCCLUSION_MASK_KEY, Occlude
 from occluders.core.occlusion import degree_of_occlusion
 from occluders.kinds.geometric import Circles
-from occluders.people import PersonStep, choose_people, occlude_people
 
 IMAGE = np.random.default_rng(0).integers(1, 256, (120, 160, 3), dtype=np.uint8)
 LEFT, RIGHT = (8, 10, 72, 110), (88, 10, 152, 110)  # pixel boxes, x1/y1 exclusive, disjoint

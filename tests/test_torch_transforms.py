@@ -19,10 +19,10 @@ from torch.utils.data import DataLoader  # noqa: E402
 from torchvision import tv_tensors as tv  # noqa: E402
 from torchvision.transforms import v2  # noqa: E402
 
+from occluders.adapters import occlude_people  # noqa: E402
 from occluders.albumentations import Occlude as AlbumentationsOcclude  # noqa: E402
 from occluders.core.occlusion import clip_box, degree_of_occlusion, keypoints_occluded  # noqa: E402
 from occluders.core.policy import build_occluder  # noqa: E402
-from occluders.people import occlude_people  # noqa: E402
 from occluders.torch import DEGREE_KEY, FLAGS_KEY, OCCLUSION_MASK_KEY, Occlude  # noqa: E402
 
 H, W = 96, 128

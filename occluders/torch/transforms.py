@@ -32,7 +32,11 @@ from ..adapters import (
     FLAGS_KEY,
     OCCLUSION_MASK_KEY,
     KindSpec,
+    PersonStep,
     check_kind,
+    check_people,
+    choose_people,
+    occlude_people,
 )
 from ..core.fill import Fill, FillSpec
 from ..core.occluder import Occluding
@@ -46,7 +50,6 @@ from ..core.occlusion import (
 )
 from ..core.params import check_fits
 from ..core.policy import DegreeSpec, RandomOcclusion, build_occluder
-from ..people import PersonStep, check_people, choose_people, occlude_people
 from .boxes import check_canvas, xyxy_boxes
 from .ranks import SEED_HIGH, distributed_rank, rank_rng
 from .tensors import (
@@ -271,7 +274,7 @@ class Occlude(v2.Transform):
         Returns
         -------
         dict
-            ``"steps"`` (one :class:`~occluders.people.PersonStep` per occluded person),
+            ``"steps"`` (one :class:`~occluders.adapters.PersonStep` per occluded person),
             ``"mask"`` (bool (H, W) numpy array), ``"boxes"`` (every person box, clipped, or
             None where a box lies outside the image), ``"size"`` (H, W), ``"reference"`` (the
             input whose first frame was occluded) and ``"occluded"`` (that frame's result).
