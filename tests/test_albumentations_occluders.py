@@ -143,3 +143,14 @@ def test_the_output_keys_are_the_shared_ones():
     assert OCCLUSION_MASK_KEY is adapters.OCCLUSION_MASK_KEY
     out, _ = _run(Occlude("circles", degree=0.3, p=1.0, return_mask=True))
     assert out[OCCLUSION_MASK_KEY].dtype == np.uint8  # albumentations' mask targets are uint8
+
+
+def test_an_objects_occluder_is_saved_with_its_bank(tmp_path):
+    from bankgen import write_bank
+
+    write_bank(tmp_path / "bank")
+    mix = occ.Mixture([occ.Objects(tmp_path / "bank", count=(1, 2), bgr=True), occ.Circles()])
+    saved = json.loads(json.dumps(A.to_dict(Occlude(mix, degree=0.3, p=1.0))))
+    assert saved["transform"]["bank"] == str(tmp_path / "bank")
+    assert saved["transform"]["kind_params"]["objects"]["bgr"] is True
+    assert repr(A.from_dict(saved)._policy.occluder) == repr(mix)

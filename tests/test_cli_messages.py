@@ -203,6 +203,6 @@ def test_a_pipeline_without_bbox_params_occludes_the_whole_image_as_in_training(
     pipeline_grid(image, box_pipeline, samples=1, cell=60, bbox=(10, 10, 30, 30))
     assert t.params["occlusion"].box == (10, 10, 30, 30)
     # Under Occlude(bbox=KEY), the box comes under that key.
-    t = Occlude(kind="rectangle", degree=0.5, p=1.0, bbox="person_box")
+    t = Occlude(kind="rectangle", degree=0.5, p=1.0, bbox_key="person_box")
     pipeline_grid(image, A.Compose([t]), samples=1, cell=60, bbox=(10, 10, 30, 30))
     assert t.params["occlusion"].box == (10, 10, 30, 30)
