@@ -144,8 +144,13 @@ def parse_degree(
     ValueError
         For a value outside [0, 1], a list or tuple of other than two values, or ``lo > hi``.
     """
-    if callable(degree) and not per_sample:
-        return degree
+    if callable(degree):
+        if not per_sample:
+            return degree
+        raise TypeError(
+            f"degree as a callable draws from a numpy Generator, which the batch does not use; "
+            f"pass a number, a range (lo, hi) or a (B,) tensor of degrees; got {degree!r}"
+        )
     if isinstance(degree, numbers.Real) and not isinstance(degree, bool):
         d = check_fraction(float(degree), "degree")
         return (d, d)
