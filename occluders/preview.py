@@ -510,7 +510,7 @@ class _PipelineInputs:
 
 def _box_key(transform: Any) -> str | None:
     """Return the key under which an ``Occlude`` reads its person box, or None."""
-    return transform.bbox_key if hasattr(transform, "bbox_key") else transform.bbox
+    return transform.bbox_key
 
 
 def _run_sample(

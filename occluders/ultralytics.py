@@ -41,6 +41,7 @@ import copy
 import math
 import numbers
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -55,32 +56,25 @@ except ImportError as error:  # pragma: no cover - exercised only without ultral
         "pip install 'occluders[ultralytics]' (or pip install ultralytics)"
     ) from error
 
-from .adapters import PolicyOwner, check_settings
+from .adapters import (
+    BOXES_KEY,
+    COCO_OCCLUDED,
+    DEGREE_KEY,
+    FLAGS_KEY,
+    OCCLUSION_MASK_KEY,
+    TARGET_KEY,
+    KindSpec,
+    PersonStep,
+    PolicyOwner,
+    check_people,
+    check_settings,
+    choose_people,
+    lower_visibility,
+    occlude_people,
+)
 from .core.fill import Fill, FillSpec
 from .core.occlusion import Box, check_fraction, check_image, clip_box, degree_of_occlusion
 from .core.occlusion import keypoints_occluded as _keypoints_occluded
-from .core.params import check_fits
-from .people import PersonStep, check_people, choose_people, occlude_people
-
-MASK_KEY = "occlusion_mask"
-"""Labels key of the occlusion mask: bool (H, W) in the pixels of ``img``, True where occluded."""
-
-DEGREE_KEY = "occlusion_degree"
-"""Labels key of the achieved degrees: float32 (N,), the mask's degree in each instance's box."""
-
-TARGET_KEY = "occlusion_target"
-"""Labels key of the requested degrees: float32 (N,), 0 for an instance that was not occluded."""
-
-BOXES_KEY = "occlusion_boxes"
-"""Labels key of the boxes the degrees refer to: int64 (N, 4) ``x0, y0, x1, y1`` in the pixels
-of ``img``, ends exclusive; ``(0, 0, 0, 0)`` for a box with no pixel in the image."""
-
-FLAGS_KEY = "keypoints_occluded"
-"""Labels key of the keypoint flags: bool (N, K), True where the occlusion covers a keypoint."""
-
-COCO_OCCLUDED = 1.0
-"""Default ``occluded_value``: COCO's "labelled, not visible", which keeps a keypoint in
-Ultralytics' pose loss."""
 
 _SEED_HIGH = 2**63 - 1
 
@@ -102,7 +96,7 @@ class Occlude(PolicyOwner):
     * ``"keypoints_occluded"``: bool (N, K), True where the occlusion covers a keypoint (only
       when the instances have keypoints);
     * ``"occlusion_mask"``: bool (H, W) in the pixels of ``img``, True where occluded (left
-      out with ``record_mask=False``);
+      out with ``return_mask=False``);
     * ``"occlusion_degree"``: float32 (N,), the degree of that mask in each instance's box
       (where boxes overlap, another person's occlusion counts too);
     * ``"occlusion_target"``: float32 (N,), the requested degree per instance (0 if not
@@ -117,11 +111,13 @@ class Occlude(PolicyOwner):
 
     Parameters
     ----------
-    kind : str or list of str
+    kind : str, list of str or occluder
         ``"circles"``, ``"rectangle"``, ``"rectangles"``, ``"bars"``, ``"objects"`` (needs
         ``bank``), ``"mixture"`` (the geometric kinds, and objects when ``bank`` is given, one
         drawn uniformly per person), any user-registered kind, or a list of names to mix.
-        Default ``"mixture"``.
+        Or, built in Python, an occluder object used as it is (``bank``, ``kind_params`` and
+        ``fill`` are then refused, and an ``Objects`` keeps its own ``bgr``); a config file
+        gives the kind by name. Default ``"mixture"``.
     degree : float or (float, float)
         Target degree of occlusion in [0, 1], or a range drawn uniformly per person. Default
         (0.0, 0.7), the range of Sárándi et al. (2018).
@@ -155,7 +151,7 @@ class Occlude(PolicyOwner):
         RGB) are swapped to match.
     kind_params : dict, optional
         Extra constructor arguments per kind, e.g. ``{"circles": {"count": [2, 4]}}``.
-    record_mask : bool
+    return_mask : bool
         Write ``"occlusion_mask"`` into the labels. Default True. The mask travels with the
         sample through the DataLoader (H x W bytes per image); False leaves it out.
     seed : int, numpy.random.Generator or None
@@ -168,6 +164,10 @@ class Occlude(PolicyOwner):
         from its ``seed`` argument, and its DataLoader gives every worker a seed of its own from
         a generator seeded by ``seed`` and the rank, so runs reproduce with the rest of the
         pipeline; without torch, the operating system seeds it.
+
+    record_mask : bool, optional
+        Deprecated spelling of ``return_mask``: it warns with a ``DeprecationWarning`` and goes
+        in 0.3.0 (so does the attribute).
 
     Raises
     ------
@@ -192,7 +192,7 @@ class Occlude(PolicyOwner):
 
     def __init__(
         self,
-        kind: str | Sequence[str] = "mixture",
+        kind: KindSpec = "mixture",
         degree: float | Sequence[float] = (0.0, 0.7),
         p: float = 0.5,
         bank: str | os.PathLike[str] | None = None,
@@ -203,18 +203,45 @@ class Occlude(PolicyOwner):
         occluded_value: float | None = None,
         channel_order: str = "bgr",
         kind_params: dict[str, dict[str, Any]] | None = None,
-        record_mask: bool = True,
+        return_mask: bool = True,
         seed: int | np.random.Generator | None = None,
+        record_mask: bool | None = None,
     ) -> None:
         occluded_value, seed = check_settings(channel_order, occluded_value, kind_params, seed)
-        if not isinstance(record_mask, bool):
-            raise TypeError(f"record_mask must be True or False; got {record_mask!r}")
+        if record_mask is not None:
+            warnings.warn(
+                "Occlude(record_mask=...) is deprecated: it is spelled return_mask, as in the "
+                "other adapters (record_mask goes in 0.3.0)",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            if not return_mask:
+                raise ValueError("pass return_mask only (record_mask is its deprecated spelling)")
+            return_mask = record_mask
+        if not isinstance(return_mask, bool):
+            raise TypeError(f"return_mask must be True or False; got {return_mask!r}")
         self.classes = _check_classes(classes)
         self.people = check_people(people)
         self.occluded_value = occluded_value
-        self.record_mask = record_mask
+        self.return_mask = return_mask
         self._configure(kind, bank, fill, kind_params, degree, channel_order, seed)
         self.p = check_fraction(p, "p")
+
+    @property
+    def record_mask(self) -> bool:
+        """Deprecated spelling of :attr:`return_mask` (it warns; goes in 0.3.0)."""
+        warnings.warn(
+            "Occlude.record_mask is deprecated: it is spelled Occlude.return_mask now "
+            "(record_mask goes in 0.3.0)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.return_mask
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        if "record_mask" in state:  # pickled by 0.1.0
+            state["return_mask"] = state.pop("record_mask")
+        super().__setstate__(state)
 
     # -- the transform -----------------------------------------------------------------------
 
@@ -264,11 +291,11 @@ class Occlude(PolicyOwner):
             labels["img"] = occluded
         else:
             mask = np.zeros(image.shape[:2], np.bool_)
-        previous = labels.get(MASK_KEY)
+        previous = labels.get(OCCLUSION_MASK_KEY)
         if isinstance(previous, np.ndarray) and previous.shape == mask.shape:
             mask = mask | previous.astype(np.bool_)
-        if self.record_mask:
-            labels[MASK_KEY] = mask
+        if self.return_mask:
+            labels[OCCLUSION_MASK_KEY] = mask
         labels[DEGREE_KEY] = np.array(
             [0.0 if b is None else degree_of_occlusion(mask, b) for b in boxes], np.float32
         )
@@ -308,12 +335,8 @@ class Occlude(PolicyOwner):
         if keypoints.shape[-1] < 3 or not flags.any():
             return  # no visibility column to lower, or nothing covered
         visible = keypoints[..., 2]
-        if keypoints.dtype.kind == "b":
-            value: Any = False if self.occluded_value is None else bool(self.occluded_value)
-        else:
-            value = COCO_OCCLUDED if self.occluded_value is None else self.occluded_value
-            check_fits(value, keypoints.dtype, "occluded_value", "the keypoints' visibility")
-        lowered = np.where(flags, np.minimum(visible, value), visible)
+        where = "the keypoints' visibility"
+        lowered = lower_visibility(visible, flags, self.occluded_value, where)
         if (lowered == visible).all():
             return
         # A deep copy: the later steps (Format) convert boxes and keypoints in place, and the
@@ -331,7 +354,7 @@ class Occlude(PolicyOwner):
             f"bank={self.bank!r}, fill={self.fill!r}, people={self.people!r}, "
             f"classes={classes!r}, occluded_value={self.occluded_value!r}, "
             f"channel_order={self.channel_order!r}, kind_params={self.kind_params!r}, "
-            f"record_mask={self.record_mask!r}, seed={seed})"
+            f"return_mask={self.return_mask!r}, seed={seed})"
         )
 
 
@@ -555,9 +578,22 @@ __all__ = [
     "COCO_OCCLUDED",
     "DEGREE_KEY",
     "FLAGS_KEY",
-    "MASK_KEY",
+    "OCCLUSION_MASK_KEY",
     "TARGET_KEY",
     "Occlude",
     "add_to_dataset",
     "add_to_trainer",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    # MASK_KEY is the 0.1.0 name of OCCLUSION_MASK_KEY, which every adapter shares.
+    if name == "MASK_KEY":
+        warnings.warn(
+            f"{__name__}.MASK_KEY is deprecated: it is spelled OCCLUSION_MASK_KEY, as in every "
+            "adapter (MASK_KEY goes in 0.3.0)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return OCCLUSION_MASK_KEY
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -30,7 +30,7 @@ def test_albumentations_blur_and_a_saved_normalized_fill():
     from occluders.albumentations import OCCLUSION_MASK_KEY, Occlude
 
     img = image()
-    t = A.Compose([Occlude(kind="circles", degree=0.4, p=1.0, fill=F.Blur(2.0), bbox="person",
+    t = A.Compose([Occlude(kind="circles", degree=0.4, p=1.0, fill=F.Blur(2.0), bbox_key="person",
                            return_mask=True)], seed=0)  # fmt: skip
     out = t(image=img, person=BOX)
     mask = out[OCCLUSION_MASK_KEY].astype(bool)
@@ -39,7 +39,7 @@ def test_albumentations_blur_and_a_saved_normalized_fill():
     np.testing.assert_array_equal(out["image"][~mask], img[~mask])
 
     fill = F.Normalized(0.0)
-    t = A.Compose([Occlude(kind="rectangles", degree=0.3, p=1.0, fill=fill, bbox="person")],
+    t = A.Compose([Occlude(kind="rectangles", degree=0.3, p=1.0, fill=fill, bbox_key="person")],
                   seed=3)  # fmt: skip
     saved = json.loads(json.dumps(A.to_dict(t)))
     assert saved["transform"]["transforms"][0]["fill"] == fill.spec
@@ -91,7 +91,7 @@ def test_mmpose_transform_with_a_blur():
         "keypoints_visible": np.ones((1, 2), np.float32),
     }
     out = mm.OccluderOcclude(kind="circles", degree=0.5, prob=1.0, fill="blur", seed=0)(results)
-    mask = out[mm.MASK_KEY]
+    mask = out[mm.OCCLUSION_MASK_KEY]
     sigma = F.Blur().sigma_for(BOX)
     np.testing.assert_array_equal(out["img"][mask], blurred(img, sigma)[mask])
 
