@@ -63,9 +63,10 @@ def test_bars_cover_the_same_pixels_but_a_seam():
     assert diff < 0.025 and abs(extra) < 0.005
 
 
-def pixel_centres(shape_test, h=40, w=40):
+def disk_pixel_centres(cx, cy, r, h, w):
+    """True on the pixels whose centres are in the disk."""
     ys, xs = np.mgrid[0:h, 0:w]
-    return shape_test(xs + 0.5, ys + 0.5)
+    return (xs + 0.5 - cx) ** 2 + (ys + 0.5 - cy) ** 2 <= r * r
 
 
 def test_a_sub_pixel_disk_keeps_the_pixel_centres_inside_it():
@@ -76,7 +77,7 @@ def test_a_sub_pixel_disk_keeps_the_pixel_centres_inside_it():
         cx, cy, r = rng.uniform(30, 50), rng.uniform(30, 50), rng.uniform(5, 30)
         canvas = np.zeros((80, 80), np.uint8)
         Disk(cx, cy, r, subpixel=True).draw(canvas, 1.0)
-        inside = pixel_centres(lambda x, y: (x - cx) ** 2 + (y - cy) ** 2 <= r * r, 80, 80)
+        inside = disk_pixel_centres(cx, cy, r, 80, 80)
         diff += int((canvas.astype(bool) ^ inside).sum())
         area += int(inside.sum())
         extra += int(canvas.sum()) - int(inside.sum())
