@@ -14,7 +14,8 @@ by one on one thread: the "per core" reference the batched kinds are compared wi
 the harness pins it). Peers: ``torchvision.transforms.v2.RandomErasing(p=1)`` called on the
 whole batch (one erased region shared by all samples: what a batched call does) and on each
 image in turn; ``kornia.augmentation.RandomErasing(p=1)`` on the batch (a region per sample;
-float images only). Neither peer controls the degree of occlusion.
+float images only; left out where kornia is not installed). Neither peer controls the degree
+of occlusion.
 
 Each kind has two rows: ``occlude_batch`` returning a new batch (the default), and with
 ``out=`` writing every call into one preallocated batch. On the CPU the difference is the cost
@@ -29,6 +30,7 @@ import argparse
 import os
 import statistics
 import time
+from typing import Any
 
 _ALL_THREADS = os.cpu_count() or 1
 
@@ -41,6 +43,16 @@ import occluders as occ
 from occluders.torch import occlude_batch
 
 KINDS = ("circles", "rectangle", "rectangles", "bars", "mixture")
+
+
+def _kornia() -> Any:
+    """The kornia module, or None where it is not installed (its rows are then left out)."""
+    try:
+        import kornia
+        import kornia.augmentation
+    except ImportError:
+        return None
+    return kornia
 
 
 def _sync(device: torch.device) -> None:
@@ -72,7 +84,6 @@ def _rows(
     gen: torch.Generator,
 ) -> tuple[dict, dict[str, str]]:
     """The timed calls of one table block, and the numpy row of each kind."""
-    import kornia.augmentation as K
     from torchvision.transforms import v2
 
     fns = {}
@@ -109,8 +120,8 @@ def _rows(
     erase = v2.RandomErasing(p=1.0)
     fns["v2.RandomErasing on the batch"] = lambda: erase(batch)
     fns["v2.RandomErasing per image"] = lambda: [erase(x) for x in batch]
-    if batch.dtype != torch.uint8:  # kornia erases float images only
-        kerase = K.RandomErasing(p=1.0).to(batch.device)
+    if batch.dtype != torch.uint8 and _kornia() is not None:  # kornia erases float images only
+        kerase = _kornia().augmentation.RandomErasing(p=1.0).to(batch.device)
         fns["K.RandomErasing on the batch"] = lambda: kerase(batch)
     return fns, numpy_names
 
@@ -131,14 +142,15 @@ def main() -> None:
     if len(args.degree) not in (1, 2):
         parser.error("--degree takes one degree or a range LO HI")
 
-    import kornia
     import torchvision
 
     device = torch.device(args.device)
+    kornia = _kornia()
     print(environment())
     print(
         f"# torch {torch.__version__}, torchvision {torchvision.__version__}, "
-        f"kornia {kornia.__version__}, device {device}"
+        + (f"kornia {kornia.__version__}" if kornia is not None else "kornia not installed")
+        + f", device {device}"
         + (f" ({torch.cuda.get_device_name(device)})" if device.type == "cuda" else "")
         + f", {_ALL_THREADS} CPU threads, load average {load_average()}"
     )

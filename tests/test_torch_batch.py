@@ -10,8 +10,8 @@ torch = pytest.importorskip("torch")
 
 import occluders as occ  # noqa: E402
 from occluders.core.occlusion import degree_of_occlusion  # noqa: E402
+from occluders.core.search import MAX_COARSE_EVALS as MAX_EVALS  # noqa: E402
 from occluders.torch import BatchOcclusion, occlude_batch  # noqa: E402
-from occluders.torch.batch_control import MAX_EVALS  # noqa: E402
 
 KINDS = ["circles", "rectangle", "rectangles", "bars", "mixture"]
 

@@ -1,4 +1,4 @@
-"""The degree controller shared by every occluder kind.
+"""The degree controller, per image: sizes one layout to a degree of one box.
 
 Given a :class:`~occluders.core.layout.Layout` (shapes whose size follows one scale ``s``), find the
 scale at which the shapes cover the requested fraction of the box. Coverage is always
@@ -6,26 +6,31 @@ scale at which the shapes cover the requested fraction of the box. Coverage is a
 nonzero pixels counted (:func:`~occluders.core.occlusion.covered_pixels`); models only propose where
 to measure next.
 
-Method, with a bounded number of rasterisations:
+The search, its constants and its stopping rules are :mod:`occluders.core.search`, shared with
+the batched controller (:mod:`occluders.torch.batch_control`); this module counts by drawing,
+and adds the per-image stages. With a bounded number of rasterisations:
 
-1. **Common scale.** Regula falsi (Illinois variant) on the scale, in coordinates where
-   coverage is close to linear: the nominal area ``x = sum(area) * s**exponent`` against
-   ``y(c) = n A (1 - (1 - c/A)**(1/n))``, the nominal area that ``n`` independently placed
-   shapes need to cover ``c`` of the box's ``A`` pixels. The first guess is the model's answer;
-   until the target is bracketed, a secant through the last two points below it
-   extrapolates. At most :data:`MAX_COARSE_EVALS` rasterisations.
-2. **Fine-tuning.** Rasterised coverage is a staircase in ``s`` (an axis-aligned side adds a
-   whole row at a time). If step 1 ends outside the tolerance, the layout's ``fine`` shape is
-   resized on its own while the others stay fixed: exactly, if the shape implements
-   :meth:`~occluders.core.layout.Shape.fit`, otherwise by the same search over its own area factor
-   in ``[0, FINE_MAX_FACTOR**exponent]`` (at most :data:`MAX_FINE_EVALS` rasterisations).
+1. **Common scale.** The shared search (regula falsi, Illinois variant, with the outward
+   secant) on the nominal area ``x = sum(area) * s**exponent`` against ``y(c) = n A (1 - (1 -
+   c/A)**(1/n))``, the nominal area that ``n`` independently placed shapes need to cover ``c``
+   of the box's ``A`` pixels. The first guess is the model's answer. At most
+   :data:`~occluders.core.search.MAX_COARSE_EVALS` rasterisations.
+2. **Fine-tuning** (per image only). Rasterised coverage is a staircase in ``s`` (an
+   axis-aligned side adds a whole row at a time). If step 1 ends outside the tolerance, the
+   layout's ``fine`` shape is resized on its own while the others stay fixed: exactly, if the
+   shape implements :meth:`~occluders.core.layout.Shape.fit`, otherwise by the shared search
+   over its own area factor in ``[0, FINE_MAX_FACTOR**exponent]`` (at most
+   :data:`~occluders.core.search.MAX_FINE_EVALS` rasterisations). The batched controller has
+   no such step: resizing one shape of each sample on its own would cost a count per shape.
 3. **Topping up.** Where a single shape still moves coverage in steps larger than the tolerance
    (a bar a pixel thick across a small box), the box's pixels are made exact: the shapes at
    a scale covering less than the target, plus the first pixels, in raster order, of those
-   the shapes add at a scale covering more (the two found by bisection on the scale, at most
-   :data:`MAX_TOP_UP_EVALS` rasterisations and one at ``max_scale``); the shapes' outline
-   changes only there. For kinds painted from the mask only (not ``Objects``). The count is
-   then the target rounded to a pixel.
+   the shapes add at a scale covering more. The two are found by the shared bisection
+   (:func:`~occluders.core.search.top_up_point`, at most
+   :data:`~occluders.core.search.MAX_TOP_UP_EVALS` rasterisations), here from steps 1 and 2's
+   result and a state on the target's other side (nothing drawn, or the layout at
+   ``max_scale``, drawn once more); the shapes' outline changes only there. For kinds painted
+   from the mask only (not ``Objects``). The count is then the target rounded to a pixel.
 
 The search stops as soon as the covered pixel count is within ``tolerance * A`` of the target
 (or within half a pixel, the best a count can do). Whatever happens, the best coverage seen is
@@ -45,7 +50,6 @@ import math
 import os
 import sys
 import warnings
-from collections.abc import Callable
 from dataclasses import dataclass
 from types import FrameType
 
@@ -53,21 +57,25 @@ import numpy as np
 
 from .layout import Layout
 from .occlusion import Box, box_area, covered_pixels
+from .search import (
+    FINE_MAX_FACTOR,
+    MAX_COARSE_EVALS,
+    MAX_FINE_EVALS,
+    MAX_TOP_UP_EVALS,
+    PYTHON,
+    Found,
+    search,
+    top_up_point,
+)
+
+__all__ = [
+    "DEFAULT_TOLERANCE", "FINE_MAX_FACTOR", "MAX_COARSE_EVALS", "MAX_FINE_EVALS",
+    "MAX_TOP_UP_EVALS", "MISS_WARNING", "SILENCE", "DegreeWarning", "Found", "Solution",
+    "misses", "search", "solve", "warn_miss",
+]  # fmt: skip
 
 DEFAULT_TOLERANCE = 0.002
 """Default stopping tolerance, as a fraction of the box's pixels."""
-
-MAX_COARSE_EVALS = 10
-"""Most rasterisations of the whole layout in step 1."""
-
-MAX_FINE_EVALS = 12
-"""Most rasterisations of the fine shape in step 2."""
-
-FINE_MAX_FACTOR = 3.0
-"""Largest factor by which step 2 may scale the fine shape relative to the others."""
-
-MAX_TOP_UP_EVALS = 12
-"""Most rasterisations of step 3's bisection (one more draws the layout at ``max_scale``)."""
 
 MISS_WARNING = 0.02
 """A result farther than this from its target (a fraction of the box's pixels) warns."""
@@ -181,7 +189,8 @@ class _Canvas:
     def render(self, scale: float) -> int:
         """Draw every shape at ``scale`` from scratch; return the covered pixels."""
         work, ox, oy = self.work, self.ox, self.oy
-        work.fill(0)
+        if self.evaluations:  # else the canvas is still the fresh zeros
+            work.fill(0)
         turned = self.layout.draw(work, scale, ox, oy)
         self.evaluations += 1
         # From a cleared canvas, the pixels the drawing turned on are all it covers.
@@ -201,73 +210,6 @@ class _Canvas:
         self.shapes[fine].draw(self.work, scale, self.ox, self.oy)
         self.evaluations += 1
         return covered_pixels(self.work)
-
-
-def search(
-    evaluate: Callable[[float], int],
-    to_y: Callable[[float], float],
-    target: float,
-    tol: float,
-    lo: tuple[float, float],
-    hi: tuple[float, float] | None,
-    x0: float,
-    x_max: float,
-    max_evals: int,
-    below: tuple[float, float] | None = None,
-) -> tuple[float, int, float, int]:
-    """Find ``x`` with ``evaluate(x)`` (a pixel count) close to ``target``: the controller's search.
-
-    Bracketed regula falsi (Illinois variant) in ``y = to_y(count)``; shapes that implement
-    :meth:`~occluders.core.layout.Shape.fit` can use it for their own fine-tuning.
-
-    ``lo`` and ``hi`` are known ``(x, count)`` points below and above the target (``hi`` may be
-    None); ``below`` is an earlier point below ``lo`` (default: the origin) for the secant that
-    extrapolates while no point above is known. Returns
-    ``(best_x, best_count, last_evaluated_x, evaluations)``.
-    """
-    y_target = to_y(target)
-    xlo, ylo = lo[0], to_y(lo[1])
-    xprev, yprev = (0.0, 0.0) if below is None else (below[0], to_y(below[1]))
-    xhi = yhi = None
-    if hi is not None:
-        xhi, yhi = hi[0], to_y(hi[1])
-    best_x, best_c, best_err = math.nan, -1, math.inf
-    x, last_x, last_side, n = x0, x0, 0, 0
-    while n < max_evals:
-        last_x = x
-        c = evaluate(x)
-        n += 1
-        err = c - target
-        if abs(err) < best_err:
-            best_x, best_c, best_err = x, c, abs(err)
-        if abs(err) <= tol:
-            break
-        y = to_y(c)
-        if err < 0:
-            xprev, yprev = xlo, ylo
-            xlo, ylo = x, y
-            if last_side == -1 and yhi is not None:  # Illinois: damp the stale end
-                yhi = y_target + 0.5 * (yhi - y_target)
-            last_side = -1
-        else:
-            xhi, yhi = x, y
-            if last_side == 1:
-                ylo = y_target + 0.5 * (ylo - y_target)
-            last_side = 1
-        if xhi is None or yhi is None:  # set together: no point above the target yet
-            if x >= x_max:
-                break  # the layout cannot cover more
-            # Secant through the last two points below the target, at most 16x their spacing.
-            dx = xlo - xprev
-            step = (y_target - ylo) * dx / (ylo - yprev) if ylo > yprev else 16.0 * dx
-            x = min(xlo + min(step, 16.0 * dx), x_max)
-            continue
-        if xhi - xlo <= 1e-9 * xhi:
-            break  # the bracket collapsed onto a step of the staircase
-        x = xlo + (y_target - ylo) * (xhi - xlo) / (yhi - ylo) if yhi > ylo else xlo
-        if not xlo < x < xhi:
-            x = 0.5 * (xlo + xhi)
-    return best_x, best_c, last_x, n
 
 
 def _fine_tune(
@@ -304,7 +246,8 @@ def _fine_tune(
             z0 = (target - base) / marginal
         z, cz, last_z, _ = search(
             lambda z: canvas.render_fine(fine, s * z ** (1.0 / p)),
-            float, target, tol, lo, hi, min(z0, z_max), z_max, MAX_FINE_EVALS, below,
+            target=target, tol=tol, start=min(z0, z_max), x_max=z_max,
+            max_evals=MAX_FINE_EVALS, lo=lo, hi=hi, below=below,
         )  # fmt: skip
         if abs(cz - target) < abs(c - target):
             fine_s = s * z ** (1.0 / p)
@@ -346,10 +289,8 @@ def _top_up(
         low, n_low, low_scale = np.zeros_like(best), 0, 0.0  # nothing is below any target
         high, n_high, high_scale = best, have, None
     for _ in range(MAX_TOP_UP_EVALS):
-        if n_high == want:
-            break
-        m = 0.5 * (a + b)
-        if not a < m < b:
+        m, go = top_up_point(PYTHON, a, b, n_high, want)
+        if not go:
             break
         count = canvas.render(m)
         if count >= want:
@@ -366,14 +307,13 @@ def _top_up(
 
 
 def _extent(layout: Layout, scale: float, fine_scale: float, shape: tuple[int, ...]) -> Box | None:
-    x0 = y0 = math.inf
-    x1 = y1 = -math.inf
-    for i, sh in enumerate(layout.shapes):
-        b = sh.bounds(fine_scale if i == layout.fine else scale)
-        x0, y0 = min(x0, b[0]), min(y0, b[1])
-        x1, y1 = max(x1, b[2]), max(y1, b[3])
-    x0, y0 = max(math.floor(x0), 0), max(math.floor(y0), 0)
-    x1, y1 = min(math.ceil(x1), shape[1]), min(math.ceil(y1), shape[0])
+    shapes, fine = layout.shapes, layout.fine
+    bounds = [sh.bounds(scale) for sh in shapes]
+    if fine is not None and fine_scale != scale:
+        bounds[fine] = shapes[fine].bounds(fine_scale)
+    x0s, y0s, x1s, y1s = zip(*bounds, strict=True)
+    x0, y0 = max(math.floor(min(x0s)), 0), max(math.floor(min(y0s)), 0)
+    x1, y1 = min(math.ceil(max(x1s)), shape[1]), min(math.ceil(max(y1s)), shape[0])
     if x1 <= x0 or y1 <= y0:
         return None
     return (x0, y0, x1, y1)
@@ -424,25 +364,30 @@ def solve(
     tol = max(tolerance * area, 0.5)
     p = layout.exponent
     n = len(layout.shapes)
-    for shape in layout.shapes:
-        if not hasattr(shape, "area"):
-            raise TypeError(
-                f"every Shape must set its nominal area (self.area, a number of square pixels "
-                f"at scale 1); {type(shape).__name__} does not set area"
-            )
-    nominal = sum(shape.area for shape in layout.shapes)
+    try:
+        nominal = sum([shape.area for shape in layout.shapes])
+    except AttributeError:
+        missing = next(shape for shape in layout.shapes if not hasattr(shape, "area"))
+        raise TypeError(
+            f"every Shape must set its nominal area (self.area, a number of square pixels "
+            f"at scale 1); {type(missing).__name__} does not set area"
+        ) from None
     if not nominal > 0 or not math.isfinite(nominal):
         raise ValueError(f"a Layout's shapes must have a positive total area; got {nominal}")
     canvas = _Canvas(layout, box)
 
+    n_area, inv_area, inv_n = n * area, 1.0 / area, 1.0 / n
+
     def to_y(c: float) -> float:
-        # Nominal area n independent shapes need to cover c pixels (exact for n == 1).
-        return n * area * (1.0 - max(1.0 - c / area, 0.0) ** (1.0 / n))
+        # Nominal area n independent shapes need to cover c pixels (exact for n == 1), as
+        # the batched controller's model computes it.
+        return n_area * (1.0 - max(1.0 - c * inv_area, 0.0) ** inv_n)
 
     inv_p, x_max = 1.0 / p, nominal * layout.max_scale**p
     x, c, last_x, _ = search(
         lambda x: canvas.render((x / nominal) ** inv_p),
-        to_y, target, tol, (0.0, 0), None, min(to_y(target), x_max), x_max, MAX_COARSE_EVALS,
+        target=target, tol=tol, start=min(to_y(target), x_max), x_max=x_max,
+        max_evals=MAX_COARSE_EVALS, to_y=to_y,
     )  # fmt: skip
     s = fine_s = (x / nominal) ** inv_p
     if abs(c - target) > tol and layout.fine is not None:

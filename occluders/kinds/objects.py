@@ -29,10 +29,11 @@ import numpy as np
 
 from ..bank import OPAQUE, SegmentBank, as_bank
 from ..core import params
-from ..core.control import DEFAULT_TOLERANCE, FINE_MAX_FACTOR, MAX_FINE_EVALS, search, solve
+from ..core.control import DEFAULT_TOLERANCE, solve
 from ..core.layout import Layout, Shape
 from ..core.occluder import Occluder, register
 from ..core.occlusion import Box, Occlusion, box_area
+from ..core.search import FINE_MAX_FACTOR, MAX_FINE_EVALS, search
 
 _kernels: Any
 try:
@@ -297,8 +298,8 @@ class Segment(Shape):
             lo, hi, below = (0.0, 0), (1.0, c1), None
             z0 = max(added, 0.0) / c1 if c1 > 0 else 0.0
         z, cz, _, _ = search(
-            lambda z: adds(z, 0.0), float, added, tol, lo, hi, min(z0, z_max), z_max,
-            MAX_FINE_EVALS, below,
+            lambda z: adds(z, 0.0), target=added, tol=tol, start=min(z0, z_max), x_max=z_max,
+            max_evals=MAX_FINE_EVALS, lo=lo, hi=hi, below=below,
         )  # fmt: skip
         best = (abs(c1 - added), 1.0, 0.0)
         if z == z and abs(cz - added) < best[0]:
@@ -307,8 +308,8 @@ class Segment(Shape):
             if best[0] <= tol:
                 break
             za, ca, _, _ = search(
-                functools.partial(adds, angle=angle), float, added, tol, (0.0, 0), None, best[1],
-                z_max, 4,
+                functools.partial(adds, angle=angle), target=added, tol=tol, start=best[1],
+                x_max=z_max, max_evals=4,
             )  # fmt: skip
             if za == za and abs(ca - added) < best[0]:
                 best = (abs(ca - added), za, angle)

@@ -1,42 +1,58 @@
 """The degree controller, batched: every sample's scale searched at once, on the tensor's device.
 
-This is :mod:`occluders.core.control` for a batch of :class:`~occluders.torch.batch_layouts.
-BatchLayout`: the same two steps, run for all samples together.
+The per-image controller (:mod:`occluders.core.control`) for a batch of :class:`~occluders.
+torch.batch_layouts.BatchLayout`: the same search, run for all samples together. The search
+itself, its constants and its stopping rules are :mod:`occluders.core.search`, here on ``(B,)``
+vectors (numpy arrays on the tensors' memory for CPU tensors, torch tensors on a GPU: the
+namespaces :data:`~occluders.core.search.NUMPY` and :data:`TORCH`). What this module adds is
+how it counts and its exact last step:
 
-1. **Common scale.** Bracketed regula falsi (Illinois variant) on each sample's scale, in the
-   same coordinates as the numpy controller (nominal area against the area ``n`` independent
-   shapes need for a coverage), starting from the model's answer, with a secant through the
-   points below the target until one lands above it. Coverage is *measured* at every step:
-   the union of the layout's row spans inside the box (:mod:`occluders.torch.batch_spans`),
+1. **Common scale.** The shared search on each sample's nominal area, in the per-image
+   controller's coordinates, from the model's answer, for at most
+   :data:`~occluders.core.search.MAX_COARSE_EVALS` counts. Coverage is *measured* at every
+   step: the union of the layout's row spans inside the box (:mod:`occluders.torch.batch_spans`),
    so a step costs ``O(rows x shapes)`` per sample, not a drawing (layouts that are not spans,
    such as rectangles counted per band of rows or object segments, count themselves). Each
-   step counts the samples still searching, all in one call. A sample stops once its count
-   is within the tolerance; the batch stops when every sample has, or after
-   :data:`MAX_EVALS` steps.
-2. **Fine-tuning.** Where coverage moves in steps larger than the tolerance (an axis-aligned
-   side adds a whole row at once), the search ends on a bracket ``s_lo < s_hi`` whose counts
-   straddle the target: once it is one step of that staircase wide (a layout that knows its
-   steps, as rectangles do, gives each count a level, and levels one apart are one row or
-   column apart), or else once it has narrowed to nothing. The mask is then the shapes at
-   ``s_lo`` plus, inside the box, the first missing pixels (in raster order) of those the
-   shapes add up to ``s_hi``: exactly the target count, with the shapes' outline changed by
-   at most part of one row or column.
+   step counts the samples still searching, all in one call. A layout whose coverage moves in
+   steps may give each count a staircase level
+   (:meth:`occluders.torch.batch_layouts.RectLayout.count_and_level`): the search then also
+   stops once its bracket is one step wide.
+2. **No fine-tuning.** The per-image controller's resizing of one shape on its own has no
+   batched counterpart (it would cost a count per shape); samples it would have served go
+   straight to the top-up, so their outline changes by at most part of one row or column.
+3. **Topping up.** For the samples the search left outside their tolerance, the shared
+   bisection (:func:`~occluders.core.search.top_up_point`, at most
+   :data:`~occluders.core.search.MAX_TOP_UP_EVALS` counts, all such samples at once) narrows
+   the search's bracket (its upper end ``max_scale`` where no count above was found) to a
+   pair of scales ``s_lo < s_hi`` whose counts straddle the target. The mask is then the
+   shapes at ``s_lo`` plus, inside the box, the first missing pixels (in raster order) of those
+   the shapes add up to ``s_hi``: exactly the target count (or the shapes at ``s_hi`` alone,
+   where those cover the target count exactly).
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, fields
 from typing import Any, Protocol
 
 import numpy as np
 import torch
 
+from ..core.search import (
+    MAX_COARSE_EVALS,
+    MAX_TOP_UP_EVALS,
+    NUMPY,
+    Ops,
+    SearchState,
+    top_up_point,
+)
 from .batch_layouts import BatchLayout, RowSpans
 from .batch_spans import union_length
 
-MAX_EVALS = 24
-"""Most coverage evaluations of the common-scale search."""
+TORCH = Ops.of(torch.where, torch.minimum, torch.logical_not)
+"""The search's namespace on torch tensors (any device)."""
 
 
 def _clip(
@@ -166,16 +182,16 @@ class BatchSolution:
     ----------
     masks : torch.Tensor
         (B, H, W) bool masks; inside its box, each holds the measured count the search ended
-        on (or, where it fine-tuned, the target count rounded to a pixel).
+        on (or, where it was topped up, the target count rounded to a pixel).
     counts : torch.Tensor
         (B,) float64: the number of True pixels of each mask inside its box. The mask is drawn
         from the very shapes that were counted, so this is its count exactly.
     scale : torch.Tensor
-        (B,) float32 scale the masks were drawn at (``s_lo`` where fine-tuned).
+        (B,) float32 scale the masks were drawn at (``s_lo`` where topped up).
     scale_hi : torch.Tensor
-        (B,) float32 scale whose extra pixels fine-tuning took (equal to ``scale`` elsewhere).
+        (B,) float32 scale whose extra pixels the top-up took (equal to ``scale`` elsewhere).
     tuned : torch.Tensor
-        (B,) bool, True where fine-tuning added pixels of ``scale_hi``.
+        (B,) bool, True where the top-up added pixels of ``scale_hi``.
     """
 
     masks: torch.Tensor
@@ -258,6 +274,7 @@ def _solve(
 ) -> BatchSolution:
     """:func:`solve`, its search's arithmetic done by ``xp``, numpy or torch."""
     boxes = layout.boxes
+    ops = NUMPY if xp is np else TORCH
 
     # The search's own arithmetic is some 60 operations on (B,) vectors per step. On the CPU
     # it runs in numpy on the tensors' memory (no copies), where such an operation costs
@@ -268,11 +285,8 @@ def _solve(
     def tensor(a: Any) -> torch.Tensor:
         return torch.from_numpy(np.ascontiguousarray(a)) if xp is np else a
 
-    def where_true(a: Any) -> Any:
-        return np.flatnonzero(a) if xp is np else a.nonzero()[:, 0]
-
-    def scale_of(x: Any) -> torch.Tensor:
-        return tensor((x * inv_nominal).clip(min=0.0) ** inv_p).float()
+    def scale_of(x: Any) -> Any:
+        return host(tensor((x * inv_nominal).clip(min=0.0) ** inv_p).float())
 
     area = host((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]))
     n = host(layout.counts.to(torch.float64))
@@ -280,108 +294,115 @@ def _solve(
     nominal = host(layout.nominal)
     tol = (host(tolerance) * area).clip(min=0.5)
     target_t, target = target, host(target)
-    own = getattr(layout, "cover_in_box", None) is not None
-    by_kind = getattr(layout, "cover_in_box_where", None)
-    rows = BoxRows.of(layout) if isinstance(layout, BatchLayout) and not own else None
-    inv_p = 1.0 / p
-    inv_nominal = 1.0 / nominal
+    inv_p, inv_nominal = 1.0 / p, 1.0 / nominal
+    count = _Counter(layout, target, xp, host, tensor)
 
     to_y = _Model(area, n)
-    y_target = to_y(target)
     x_max = nominal * host(layout.max_scale) ** p
     zero = area * 0.0
-    # The lower end starts at the origin (nothing covered at scale 0). The upper end is
-    # unknown until a count lands above the target; until then a secant through the last two
-    # points below extrapolates, as in the numpy controller. Its placeholder, max_scale,
-    # covers the whole box.
-    x_lo, y_lo, x_prev, y_prev = zero, zero, zero, zero
-    x_hi, y_hi = x_max + 0.0, n * area
-    has_hi = zero > 0
-    side = zero
-    x = xp.where(target <= 0, 0.0, xp.minimum(y_target, x_max))
-    best_x, best_err, best_c = zero, target + 0.0, zero
-    done = best_err <= tol
-    c = zero
-    # Staircase levels (see RectLayout.count_and_level) at the last count and at the bracket's
-    # ends; NaN where the layout has none. Scale 0, the lower end's start, is level 0.
-    level = zero + math.nan
-    level_lo, level_hi = zero, zero + math.nan
-    for _ in range(MAX_EVALS):
-        # Only the samples still searching are counted, all of them in one batched count.
-        active = ~done
-        searching = where_true(active)
-        if len(searching) == 0:
+    # The lower end starts at the origin: nothing is covered at scale 0, staircase level 0.
+    search = SearchState.start(
+        ops, to_y, target=target, tol=tol, start=ops.minimum(to_y(target), x_max), x_max=x_max,
+        lo=(zero, zero), level_lo=zero,
+    )  # fmt: skip
+    for _ in range(MAX_COARSE_EVALS):
+        active = ops.logical_not(search.done)
+        if not count.at(scale_of(search.x), active):
             break
-        scale = scale_of(x)
-        if by_kind is not None:  # several kinds: each counted whole, or not at all
-            counted, levels = by_kind(scale, tensor(active), tensor(c), tensor(level))
-            c, level = host(counted), host(levels)
-        elif len(searching) == len(target):
-            counted, levels = count_and_level(layout, rows, scale)
-            c = host(counted)
-            if levels is not None:
-                level = host(levels)
-        else:
-            index = tensor(searching)
-            sub = layout.select(index) if own else layout
-            sub_rows = None if rows is None else rows.select(index)
-            counted, levels = count_and_level(sub, sub_rows, scale[index])
-            c = c + 0.0
-            c[searching] = host(counted)
-            if levels is not None:
-                level = level + 0.0
-                level[searching] = host(levels)
-        err = c - target
-        miss = abs(err)
-        better = active & (miss < best_err)
-        best_x = xp.where(better, x, best_x)
-        best_c = xp.where(better, c, best_c)
-        best_err = xp.where(better, miss, best_err)
-        y = to_y(c)
-        below = err < 0
-        to_lo, to_hi = active & below, active & ~below
-        # Illinois: an end that stays put twice running has its value halved toward the target.
-        y_hi = xp.where(to_lo & (side < 0), 0.5 * (y_hi + y_target), y_hi)
-        y_lo = xp.where(to_hi & (side > 0), 0.5 * (y_lo + y_target), y_lo)
-        x_prev, y_prev = xp.where(to_lo, x_lo, x_prev), xp.where(to_lo, y_lo, y_prev)
-        x_lo, y_lo = xp.where(to_lo, x, x_lo), xp.where(to_lo, y, y_lo)
-        x_hi, y_hi = xp.where(to_hi, x, x_hi), xp.where(to_hi, y, y_hi)
-        level_lo = xp.where(to_lo, level, level_lo)
-        level_hi = xp.where(to_hi, level, level_hi)
-        has_hi = has_hi | to_hi
-        side = xp.where(active, xp.where(below, -1.0, 1.0), side)
-        # Within the tolerance; or below the target at max_scale (the layout cannot cover
-        # more); or on a bracket one step of the staircase wide.
-        one_step = (level_hi - level_lo <= 1.0) | (x_hi - x_lo <= 1e-7 * x_hi)
-        stuck = xp.where(has_hi, one_step, x >= x_max)
-        done = done | (miss <= tol) | stuck
-        dx = x_lo - x_prev
-        secant = xp.where(y_lo > y_prev, (y_target - y_lo) * dx / (y_lo - y_prev), 16.0 * dx)
-        outward = xp.minimum(x_lo + xp.minimum(secant, 16.0 * dx), x_max)
-        inward = x_lo + (y_target - y_lo) * (x_hi - x_lo) / (y_hi - y_lo)
-        inward = xp.where((inward > x_lo) & (inward < x_hi), inward, 0.5 * (x_lo + x_hi))
-        x = xp.where(done, x, xp.where(has_hi, inward, outward))
-    met = best_err <= tol
-    scale = scale_of(xp.where(met, best_x, x_lo))
-    scale_hi = scale_of(x_hi)
-    masks = rasterise(layout, scale, height, width)
-    counts = tensor(best_c)
-    met_t = tensor(met)
-    missed = (~met_t).nonzero()[:, 0]
-    if missed.numel():
-        masks[missed], counts[missed] = _fine_tune(
-            layout.select(missed),
-            masks[missed],
-            scale_hi[missed],
-            target_t[missed],
+        search.record(count.counts, active)
+        search.advance(count.counts, count.levels, active)
+    met = search.best_error <= tol
+
+    # The top-up's bisection, for the samples the search left outside their tolerance: from
+    # the search's bracket (its upper end, while none is known, is max_scale), narrowed to a
+    # pair of scales one below and one at least at the target count.
+    want = xp.floor(target + 0.5)
+    a, b = scale_of(search.x_lo), scale_of(search.x_hi)
+    level_a, level_b = search.level_lo, search.level_hi
+    n_high = zero + math.inf  # unknown; above the target (the search's hi) or never reached
+    bisecting = ops.logical_not(met)
+    for _ in range(MAX_TOP_UP_EVALS):
+        m, go = top_up_point(ops, a, b, n_high, want, level_a, level_b)
+        go = bisecting & go
+        if not count.at(m, go):
+            break
+        covered = count.counts
+        up, down = go & (covered >= want), go & (covered < want)
+        b, n_high = ops.where(up, m, b), ops.where(up, covered, n_high)
+        a = ops.where(down, m, a)
+        level_b = ops.where(up, count.levels, level_b)
+        level_a = ops.where(down, count.levels, level_a)
+    exact = n_high == want  # at b: the target count without a top-up
+    scale = ops.where(met, scale_of(search.best_x), ops.where(exact, b, a))
+    scale_hi = ops.where(met | exact, scale, b)
+    scale_t, scale_hi_t = tensor(scale), tensor(scale_hi)
+    masks = rasterise(layout, scale_t, height, width)
+    counts = tensor(ops.where(met, search.best_count, ops.where(exact, n_high, zero)) + 0.0)
+    tuned = tensor(bisecting & ops.logical_not(exact))
+    topped = tuned.nonzero()[:, 0]
+    if topped.numel():
+        masks[topped], counts[topped] = _top_up(
+            layout.select(topped),
+            masks[topped],
+            scale_hi_t[topped],
+            target_t[topped],
             height,
             width,
         )
-    scale_hi = torch.where(met_t, scale, scale_hi)
-    return BatchSolution(masks, counts, scale, scale_hi, ~met_t)
+    return BatchSolution(masks, counts, scale_t, scale_hi_t, tuned)
 
 
-def _fine_tune(
+class _Counter:
+    """Counts the covered pixels of a batch's samples at a scale, only those asked for.
+
+    After :meth:`at`, :attr:`counts` and :attr:`levels` hold (B,) values (``xp`` arrays); a
+    sample not asked for keeps its last value, or has its count at that scale (several kinds
+    count a kind whole).
+    """
+
+    def __init__(self, layout: Sizable, target: Any, xp: Any, host: Any, tensor: Any) -> None:
+        self.layout, self.xp, self.host, self.tensor = layout, xp, host, tensor
+        self.own = getattr(layout, "cover_in_box", None) is not None
+        self.by_kind = getattr(layout, "cover_in_box_where", None)
+        self.rows = BoxRows.of(layout) if isinstance(layout, BatchLayout) and not self.own else None
+        self.counts = target * 0.0
+        # Staircase levels (see RectLayout.count_and_level); NaN where the layout has none.
+        self.levels = self.counts + math.nan
+
+    def at(self, scale: Any, active: Any) -> bool:
+        """Count the ``active`` samples at ``scale`` (B,), all in one batched count.
+
+        Returns False, counting nothing, if no sample is active.
+        """
+        xp, host, tensor = self.xp, self.host, self.tensor
+        index = np.flatnonzero(active) if xp is np else active.nonzero()[:, 0]
+        if len(index) == 0:
+            return False
+        scale_t = tensor(scale)
+        if self.by_kind is not None:  # several kinds: each counted whole, or not at all
+            counted, levels = self.by_kind(
+                scale_t, tensor(active), tensor(self.counts), tensor(self.levels)
+            )
+            self.counts, self.levels = host(counted), host(levels)
+        elif len(index) == len(self.counts):
+            counted, levels = count_and_level(self.layout, self.rows, scale_t)
+            self.counts = host(counted)
+            if levels is not None:
+                self.levels = host(levels)
+        else:
+            index_t = tensor(index)
+            sub = self.layout.select(index_t) if self.own else self.layout
+            sub_rows = None if self.rows is None else self.rows.select(index_t)
+            counted, levels = count_and_level(sub, sub_rows, scale_t[index_t])
+            self.counts = self.counts + 0.0
+            self.counts[index] = host(counted)
+            if levels is not None:
+                self.levels = self.levels + 0.0
+                self.levels[index] = host(levels)
+        return True
+
+
+def _top_up(
     layout: Sizable,
     masks: torch.Tensor,
     scale_hi: torch.Tensor,
@@ -389,7 +410,10 @@ def _fine_tune(
     height: int,
     width: int,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Step 2: add to ``masks`` (the shapes at ``s_lo``) the target's missing pixels in the box."""
+    """Add to ``masks`` (the shapes below the target) the missing pixels in the box.
+
+    They are the first, in raster order, of those the shapes add at ``scale_hi``.
+    """
     inside = in_box(layout.boxes, height, width)
     have = covered_in_box(masks, layout.boxes).to(torch.int64)
     want = torch.floor(target + 0.5).to(torch.int64)
@@ -397,3 +421,16 @@ def _fine_tune(
     order = extra.flatten(1).cumsum(1)
     take = extra.flatten(1) & (order <= (want - have)[:, None])
     return masks | take.view_as(masks), (have + take.sum(1)).to(torch.float64)
+
+
+def __getattr__(name: str) -> Any:
+    if name == "MAX_EVALS":
+        warnings.warn(
+            "occluders.torch.batch_control.MAX_EVALS is occluders.core.search.MAX_COARSE_EVALS "
+            "since occluders 0.2.0 (one budget for both controllers); import that instead "
+            "(MAX_EVALS goes in 0.3.0)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return MAX_COARSE_EVALS
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
