@@ -7,10 +7,12 @@ a target. This module holds that search, its constants and its stopping rules. H
 is taken (shapes drawn into a canvas, or row spans summed) and the exact last step (the top-up
 in raster order) belong to each controller.
 
-The search is written against a tiny namespace of array operations (:class:`Ops`: ``where``,
-``minimum`` and ``logical_not``), so the same lines run on Python floats, one search at a
-time (:data:`PYTHON`: each operation is one Python expression, so a step costs a few
-microseconds), and on ``(B,)`` numpy arrays or torch tensors, every sample of a batch at once
+The search is written against a tiny namespace of array operations (:class:`Ops`: ``where``
+and ``pick``, ``minimum``, ``logical_not``, and ``needed``, which tells whether a masked update
+must be computed), so the same lines run on Python floats, one search at a time
+(:data:`PYTHON`: each operation one Python expression, and only the branch the search takes
+is computed, so a step costs a few microseconds), and on ``(B,)`` numpy arrays or torch
+tensors, every sample of a batch at once, every branch computed and merged per sample
 (:data:`NUMPY`; torch's namespace is :data:`occluders.torch.batch_control.TORCH`).
 
 The method, on ``y = to_y(count)``, a coordinate in which the count is close to linear in
@@ -87,12 +89,17 @@ class Ops:
         ``minimum(a, b)``, elementwise.
     logical_not : callable
         ``logical_not(a)`` of a boolean.
+    needed : callable
+        ``needed(mask)``: whether a step's masked update (its values merged by ``where(mask,
+        ...)``) must be computed at all. One search skips the branch it does not take; on
+        arrays every branch is computed, for the samples that take it.
     """
 
     where: Callable[[Any, Any, Any], Any]
     pick: Callable[[Any, tuple[Any, ...], tuple[Any, ...]], tuple[Any, ...]]
     minimum: Callable[[Any, Any], Any]
     logical_not: Callable[[Any], Any]
+    needed: Callable[[Any], bool]
 
     @classmethod
     def of(cls, where: Callable[[Any, Any, Any], Any], minimum: Any, logical_not: Any) -> Ops:
@@ -101,14 +108,19 @@ class Ops:
         def pick(condition: Any, a: tuple[Any, ...], b: tuple[Any, ...]) -> tuple[Any, ...]:
             return tuple(where(condition, ai, bi) for ai, bi in zip(a, b, strict=True))
 
-        return cls(where, pick, minimum, logical_not)
+        return cls(where, pick, minimum, logical_not, _always)
 
 
 def _where(condition: Any, a: Any, b: Any) -> Any:
     return a if condition else b
 
 
-PYTHON = Ops(_where, _where, min, operator.not_)
+def _always(mask: Any) -> bool:
+    # Asking an array whether any element is set would cost a device sync on a GPU.
+    return True
+
+
+PYTHON = Ops(_where, _where, min, operator.not_, bool)
 """Python floats and bools: one search, each operation one Python expression."""
 
 NUMPY = Ops.of(np.where, np.minimum, np.logical_not)
@@ -141,8 +153,9 @@ class SearchState:
 
     Built by :meth:`start`. A step of the search is a count at :attr:`x` taken by
     :meth:`record` (the best seen, the tolerance), then by :meth:`advance` (the bracket, the
-    other stopping rules, the next :attr:`x`). One search on Python floats may stop after
-    :meth:`record` once :attr:`done`: the bracket no longer matters then.
+    other stopping rules, the next :attr:`x`). Every update is masked (``where``), so a
+    search that is done, or a sample not counted, keeps its state. One search on Python
+    floats may stop after :meth:`record` once :attr:`done`: the bracket no longer matters.
 
     Attributes
     ----------
@@ -271,42 +284,43 @@ class SearchState:
         :attr:`x` moves to the next point: the chord's, or the outward secant's.
         """
         ops, x, y_target = self.ops, self.x, self.y_target
-        where, minimum = ops.where, ops.minimum
+        where, needed = ops.where, ops.needed
         y = self.to_y(count)
         to_lo = active & (count < self.target)
         to_hi = active & (count >= self.target)
-        x_lo, y_lo, x_hi, y_hi, side = self.x_lo, self.y_lo, self.x_hi, self.y_hi, self.side
-        # Illinois: an end that stays put twice running has its y halved toward the target.
-        y_hi = where(to_lo & (side < 0), 0.5 * (y_hi + y_target), y_hi)
-        y_lo = where(to_hi & (side > 0), 0.5 * (y_lo + y_target), y_lo)
-        x_prev, y_prev, x_lo, y_lo, level_lo, side = ops.pick(
-            to_lo,
-            (x_lo, y_lo, x, y, level, -1.0),
-            (self.x_prev, self.y_prev, x_lo, y_lo, self.level_lo, side),
-        )
-        x_hi, y_hi, level_hi, side = ops.pick(
-            to_hi, (x, y, level, 1.0), (x_hi, y_hi, self.level_hi, side)
-        )
-        has_hi = self.has_hi | to_hi
-        narrow = (level_hi - level_lo <= 1.0) | (x_hi - x_lo <= BRACKET_COLLAPSE * x_hi)
-        done = self.done | where(has_hi, narrow, x >= self.x_max)
-        # Outward: the secant through the last two points below the target, capped.
-        # (A divisor of 1 where the slope is not positive keeps the unused quotient defined.)
-        dx, rise = x_lo - x_prev, y_lo - y_prev
-        up = rise > 0
-        cap = SECANT_CAP * dx
-        secant = where(up, (y_target - y_lo) * dx / where(up, rise, 1.0), cap)
-        outward = minimum(x_lo + minimum(secant, cap), self.x_max)
-        # Inward: the chord of the bracket, or its midpoint where the chord meets it outside.
-        rise = y_hi - y_lo
-        up = rise > 0
-        inward = x_lo + (y_target - y_lo) * (x_hi - x_lo) / where(up, rise, 1.0)
-        inside = up & (inward > x_lo) & (inward < x_hi)
-        inward = where(inside, inward, 0.5 * (x_lo + x_hi))
-        self.x = where(done, x, where(has_hi, inward, outward))
-        self.x_prev, self.y_prev, self.x_lo, self.y_lo = x_prev, y_prev, x_lo, y_lo
-        self.x_hi, self.y_hi, self.level_lo, self.level_hi = x_hi, y_hi, level_lo, level_hi
-        self.side, self.has_hi, self.done = side, has_hi, done
+        side = self.side
+        if needed(to_lo):  # the lower end moves up to x
+            # Illinois: an end that stays put twice running has its y halved toward the target.
+            self.y_hi = where(to_lo & (side < 0), 0.5 * (self.y_hi + y_target), self.y_hi)
+            self.x_prev, self.y_prev, self.x_lo, self.y_lo, self.level_lo, self.side = ops.pick(
+                to_lo,
+                (self.x_lo, self.y_lo, x, y, level, -1.0),
+                (self.x_prev, self.y_prev, self.x_lo, self.y_lo, self.level_lo, self.side),
+            )
+        if needed(to_hi):  # the upper end moves down to x
+            self.y_lo = where(to_hi & (side > 0), 0.5 * (self.y_lo + y_target), self.y_lo)
+            self.x_hi, self.y_hi, self.level_hi, self.side = ops.pick(
+                to_hi, (x, y, level, 1.0), (self.x_hi, self.y_hi, self.level_hi, self.side)
+            )
+            self.has_hi = self.has_hi | to_hi
+        x_lo, y_lo, x_hi, has_hi = self.x_lo, self.y_lo, self.x_hi, self.has_hi
+        narrow = (self.level_hi - self.level_lo <= 1.0) | (x_hi - x_lo <= BRACKET_COLLAPSE * x_hi)
+        self.done = done = self.done | where(has_hi, narrow, x >= self.x_max)
+        going = ops.logical_not(done)
+        inward, outward = going & has_hi, going & ops.logical_not(has_hi)
+        if needed(inward):  # the chord of the bracket, or its midpoint where the chord is outside
+            rise = self.y_hi - y_lo
+            up = rise > 0  # (a divisor of 1 elsewhere keeps the unused quotient defined)
+            chord = x_lo + (y_target - y_lo) * (x_hi - x_lo) / where(up, rise, 1.0)
+            inside = up & (chord > x_lo) & (chord < x_hi)
+            x = where(inward, where(inside, chord, 0.5 * (x_lo + x_hi)), x)
+        if needed(outward):  # the secant through the last two points below, capped
+            dx, rise = x_lo - self.x_prev, y_lo - self.y_prev
+            up = rise > 0
+            cap = SECANT_CAP * dx
+            secant = where(up, (y_target - y_lo) * dx / where(up, rise, 1.0), cap)
+            x = where(outward, ops.minimum(x_lo + ops.minimum(secant, cap), self.x_max), x)
+        self.x = x
 
 
 def top_up_point(
