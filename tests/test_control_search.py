@@ -272,9 +272,21 @@ def test_the_batched_controller_steps_as_the_per_image_search():
         )  # fmt: skip
         steps = log[i][: found.evaluations]
         assert steps == seen, i
-        # Then the top-up's bisection: every later count is a midpoint of the bracket so far.
-        assert 1 <= len(log[i]) - found.evaluations <= search.MAX_TOP_UP_EVALS
+        # Then the top-up's bisection, in float32 scales, from the search's bracket.
         want = math.floor(float(target[i]) + 0.5)
+        counts = [min(math.floor(x), width) * height for x in seen]
+        a = np.float32(max(x for x, c in zip(seen, counts, strict=True) if c < float(target[i])))
+        b = np.float32(min(x for x, c in zip(seen, counts, strict=True) if c >= float(target[i])))
+        bisection, n_high = [], math.inf
+        for _ in range(search.MAX_TOP_UP_EVALS):
+            m, go = search.top_up_point(PYTHON, a, b, n_high, want)
+            if not go:
+                break
+            bisection.append(float(m))
+            covered = min(math.floor(m), width) * height
+            a, b, n_high = (a, m, covered) if covered >= want else (m, b, n_high)
+        assert log[i][found.evaluations :] == bisection, i
+        assert 1 <= len(bisection) <= search.MAX_TOP_UP_EVALS
         assert int(solution.counts[i]) == want
         mask = solution.masks[i]
         assert int(mask.sum()) == want

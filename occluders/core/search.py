@@ -303,23 +303,30 @@ class SearchState:
                 to_hi, (x, y, level, 1.0), (self.x_hi, self.y_hi, self.level_hi, self.side)
             )
             self.has_hi = self.has_hi | to_hi
-        x_lo, y_lo, x_hi, has_hi = self.x_lo, self.y_lo, self.x_hi, self.has_hi
-        narrow = (self.level_hi - self.level_lo <= 1.0) | (x_hi - x_lo <= BRACKET_COLLAPSE * x_hi)
-        self.done = done = self.done | where(has_hi, narrow, x >= self.x_max)
-        going = ops.logical_not(done)
-        inward, outward = going & has_hi, going & ops.logical_not(has_hi)
-        if needed(inward):  # the chord of the bracket, or its midpoint where the chord is outside
-            rise = self.y_hi - y_lo
-            up = rise > 0  # (a divisor of 1 elsewhere keeps the unused quotient defined)
-            chord = x_lo + (y_target - y_lo) * (x_hi - x_lo) / where(up, rise, 1.0)
-            inside = up & (chord > x_lo) & (chord < x_hi)
-            x = where(inward, where(inside, chord, 0.5 * (x_lo + x_hi)), x)
-        if needed(outward):  # the secant through the last two points below, capped
-            dx, rise = x_lo - self.x_prev, y_lo - self.y_prev
-            up = rise > 0
-            cap = SECANT_CAP * dx
-            secant = where(up, (y_target - y_lo) * dx / where(up, rise, 1.0), cap)
-            x = where(outward, ops.minimum(x_lo + ops.minimum(secant, cap), self.x_max), x)
+        x_lo, y_lo, x_hi, has_hi, done = self.x_lo, self.y_lo, self.x_hi, self.has_hi, self.done
+        no_hi = ops.logical_not(has_hi)
+        if needed(has_hi):  # a bracket: stop once it collapsed or is one step wide
+            narrow = (self.level_hi - self.level_lo <= 1.0) | (
+                x_hi - x_lo <= BRACKET_COLLAPSE * x_hi
+            )
+            done = done | (has_hi & narrow)
+            inward = has_hi & ops.logical_not(done)
+            if needed(inward):  # the chord, or the midpoint where the chord meets it outside
+                rise = self.y_hi - y_lo
+                up = rise > 0  # (a divisor of 1 elsewhere keeps the unused quotient defined)
+                chord = x_lo + (y_target - y_lo) * (x_hi - x_lo) / where(up, rise, 1.0)
+                inside = up & (chord > x_lo) & (chord < x_hi)
+                x = where(inward, where(inside, chord, 0.5 * (x_lo + x_hi)), x)
+        if needed(no_hi):  # no count above yet: stop at x_max, the layout cannot cover more
+            done = done | (no_hi & (x >= self.x_max))
+            outward = no_hi & ops.logical_not(done)
+            if needed(outward):  # the secant through the last two points below, capped
+                dx, rise = x_lo - self.x_prev, y_lo - self.y_prev
+                up = rise > 0
+                cap = SECANT_CAP * dx
+                secant = where(up, (y_target - y_lo) * dx / where(up, rise, 1.0), cap)
+                x = where(outward, ops.minimum(x_lo + ops.minimum(secant, cap), self.x_max), x)
+        self.done = done
         self.x = x
 
 
