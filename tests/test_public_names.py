@@ -23,3 +23,24 @@ def test_a_top_level_fill_paints_what_its_definition_says():
     expected = np.floor(np.asarray(occ.IMAGENET_MEAN) * 255 + 0.5).astype(np.uint8)
     assert out.mask.any()
     assert (out.image[out.mask.astype(bool)] == expected).all()
+
+
+def test_an_occluder_gives_its_parsed_fill():
+    kind = occ.Circles(fill="white")
+    assert kind.fill == "white"  # what it was given
+    assert isinstance(kind.parsed_fill, occ.Fill) and kind.parsed_fill.spec == "white"
+
+
+def test_objects_give_their_segment_table(tmp_path):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from bankgen import write_bank
+
+    write_bank(tmp_path / "bank")
+    kind = occ.Objects(tmp_path / "bank")
+    table = kind.segment_table
+    assert table.shape == (len(kind.bank), 4) and table.dtype == np.float64
+    np.testing.assert_array_equal(table[:, 0], kind.bank.column("opaque"))
+    np.testing.assert_array_equal(table[:, 3], kind.bank.column("inradius"))

@@ -136,6 +136,11 @@ class Occluder(Occluding):
         self._fill: Fill = parse_fill(fill)
         self.tolerance = params.tolerance(tolerance)
 
+    @property
+    def parsed_fill(self) -> Fill:
+        """The :class:`~occluders.Fill` this occluder paints with: :attr:`fill`, parsed."""
+        return self._fill
+
     @abstractmethod
     def layout(self, rng: np.random.Generator, box: Box) -> Layout:
         """Draw the random parts of one occlusion of ``box`` and return them as a layout.

@@ -562,6 +562,15 @@ class Objects(Occluder):
             )
         self._meta = _meta_table(self.bank)
 
+    @property
+    def segment_table(self) -> np.ndarray:
+        """Per segment of :attr:`bank`: opaque pixels, anchor column, anchor row, inradius.
+
+        An (N, 4) float64 array, what a layout reads of each segment it draws; the occluder's
+        own (not a copy): do not modify it.
+        """
+        return self._meta
+
     def layout(self, rng: np.random.Generator, box: Box) -> Layout:
         """Draw the segments of one occlusion of ``box``; see the class docstring."""
         return self._layout(rng, box, None)

@@ -278,7 +278,7 @@ def _check_supported(kind: Occluding) -> Occluder | Mixture:
             f"objects, and mixtures of them; got {type(kind).__name__}"
         )
     if not isinstance(kind, Objects):
-        check_fill(kind._fill)
+        check_fill(kind.parsed_fill)
     return kind
 
 
@@ -661,7 +661,7 @@ def _paint(
         index, leaf = part.index, part.leaf
         if index is None:
             src = images
-        elif isinstance(leaf, Objects) or reads_pixels(leaf._fill):
+        elif isinstance(leaf, Objects) or reads_pixels(leaf.parsed_fill):
             src = _take(images, index)  # these read the pixels
         else:  # the others only need the shape: no copy of the samples
             src = images[:1].expand(index.numel(), -1, -1, -1)
@@ -672,7 +672,7 @@ def _paint(
         else:
             boxes_of = clipped if index is None else clipped[index]
             shapes = functools.partial(_shape_labels, part.layout, mine, h, w)
-            fills.append((index, fill_values(leaf._fill, src, boxes_of, generator, shapes)))
+            fills.append((index, fill_values(leaf.parsed_fill, src, boxes_of, generator, shapes)))
     if len(pasted) == 1 and pasted[0][0] is None:  # objects alone: the paste is the result
         return like_input(pasted[0][1], images) if out is None else out.copy_(pasted[0][1])
     result = empty_like(images) if out is None else out

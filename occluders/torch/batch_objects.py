@@ -127,7 +127,8 @@ class ObjectLayout(BatchLayout):
         """Draw one layout of ``kind`` per box, with the numpy kind's distributions."""
         b, device = boxes.shape[0], boxes.device
         segments = atlas(kind, device)
-        meta = torch.from_numpy(kind._meta).to(device)  # opaque, anchor x, anchor y, inradius
+        # opaque, anchor x, anchor y, inradius
+        meta = torch.from_numpy(kind.segment_table).to(device)
         n = _draw_counts(kind.count, b, generator, device)
         top = kind.count[1]
         valid = torch.arange(top, device=device)[None, :] < n[:, None]
