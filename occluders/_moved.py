@@ -31,6 +31,7 @@ MOVED: dict[str, str] = {
     "occluders.bank_cli": "occluders.cli.bank",
     "occluders.robustness.cli": "occluders.cli.robustness",
     "occluders.robustness.sensitivity_cli": "occluders.cli.sensitivity",
+    "occluders.robustness.output": "occluders.cli.output",
     "occluders.people": "occluders.adapters",
 }
 """Old module path -> new module path."""

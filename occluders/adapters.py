@@ -154,10 +154,10 @@ def choose_people(count: int, people: str, rng: np.random.Generator) -> list[int
 
 @dataclass(frozen=True, slots=True)
 class PersonStep:
-    """One person's occlusion: the clipped box, the target degree and the occluder's seed."""
+    """One person's occlusion: the clipped box, the requested degree and the occluder's seed."""
 
     box: Box
-    target: float
+    requested: float
     seed: int
 
 
@@ -193,10 +193,10 @@ def occlude_people(
     mask = None
     kinds = []
     for step in steps:
-        if step.target == 0.0:
+        if step.requested == 0.0:
             kinds.append("none")
             continue
-        res = occluder._occlude(out, step.box, step.target, np.random.default_rng(step.seed))
+        res = occluder._occlude(out, step.box, step.requested, np.random.default_rng(step.seed))
         out = res.image
         if mask is None:
             mask = res.mask
@@ -206,7 +206,7 @@ def occlude_people(
     if mask is None:
         out, mask = image.copy(), np.zeros(image.shape[:2], np.bool_)
     occlusions = [
-        Occlusion(out, mask, degree_of_occlusion(mask, s.box), s.box, s.target, kind)
+        Occlusion(out, mask, degree_of_occlusion(mask, s.box), s.box, s.requested, kind)
         for s, kind in zip(steps, kinds, strict=True)
     ]
     return out, mask, occlusions

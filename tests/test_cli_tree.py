@@ -203,7 +203,7 @@ def test_an_option_of_several_subcommands_is_parsed_and_worded_alike(option):
     pattern = {
         "--fill": r"^fill( of .+)?: black, white, ",
         "--seed": r"^seed of .+ \(default: 0\)$",
-        "--degrees": r"^target degrees of occlusion in \[0, 1\]",
+        "--degrees": r"^requested degrees of occlusion in \[0, 1\]",
         "--bank": r"^segment bank directory for ",
     }.get(option)
     if pattern:

@@ -91,7 +91,7 @@ def grids() -> dict[str, Any]:
     )
     keyed = A.Compose(
         [
-            Occlude(kind=Stripes.name, degree=0.4, bbox="person", visibility="v", p=1.0),
+            Occlude(kind=Stripes.name, degree=0.4, bbox_key="person", visibility="v", p=1.0),
             A.VerticalFlip(p=0.5),
         ]
     )

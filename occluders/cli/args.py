@@ -61,12 +61,12 @@ def load_image(path: str) -> np.ndarray:
 
 
 def degree_message(text: str) -> str:
-    """Return the message for a target degree of occlusion outside [0, 1]."""
+    """Return the message for a requested degree of occlusion outside [0, 1]."""
     return f"a degree must be in [0, 1]; got {text}"
 
 
 def degree(text: str) -> float:
-    """Parse a target degree of occlusion: a number in [0, 1]."""
+    """Parse a requested degree of occlusion: a number in [0, 1]."""
     try:
         value = float(text)
     except ValueError:
@@ -221,7 +221,7 @@ def add_degrees_option(
         type=degree,
         default=list(default),
         metavar="D",
-        help=f"target degrees of occlusion in [0, 1]{', ' + each if each else ''} "
+        help=f"requested degrees of occlusion in [0, 1]{', ' + each if each else ''} "
         f"(default: {shown})",
     )
 

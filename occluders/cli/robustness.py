@@ -23,7 +23,7 @@ prediction that is ``None`` or all NaN, or an image for which FUNCTION raises
 ``occluders.robustness.PredictionFailed``, is a failure (see ``--on-failure``).
 
 ``OUT`` is checked before the first prediction and written by this command only (see
-:mod:`occluders.robustness.output`). Results (``table.csv``, ``cases.csv``) are written and
+:mod:`occluders.cli.output`). Results (``table.csv``, ``cases.csv``) are written and
 printed before any plot. The exit status is :data:`EXIT_OK` (0) on success,
 :data:`EXIT_ALL_FAILED` (1) when every prediction failed, :data:`EXIT_BAD_INPUT` (2) for bad input
 (a module that cannot be imported included), and :data:`EXIT_USER_CODE` (3) when the model's
@@ -346,8 +346,8 @@ def _robustness(args: argparse.Namespace) -> int:
     from ..robustness.cases import resolve_kinds
     from ..robustness.evaluate import evaluate
     from ..robustness.metrics import keypoint_error, mpjpe
-    from ..robustness.output import ResultsDir
     from ..robustness.test_set import write_test_set
+    from .output import ResultsDir
 
     if args.repeats < 1:
         raise CommandError("--repeats must be at least 1")
@@ -506,8 +506,8 @@ def _run_shard(
 ) -> int:  # fmt: skip
     """Evaluate one shard of the run and write its file into ``OUT/shards``."""
     from ..robustness.evaluate import evaluate
-    from ..robustness.output import shard_path
     from ..robustness.shards import write_shard
+    from .output import shard_path
 
     index, count = part
     if count > len(samples):
@@ -539,9 +539,9 @@ def _run_shard(
 
 def _run_merge(args: argparse.Namespace) -> int:
     """``occluders robustness merge OUT``: the whole run's results from its shard files."""
-    from ..robustness.output import SHARDS, ResultsDir
     from ..robustness.shards import read_shard, shard_files
     from ..robustness.table import Table
+    from .output import SHARDS, ResultsDir
 
     files = shard_files(Path(args.out) / SHARDS)
     if not files:

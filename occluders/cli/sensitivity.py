@@ -2,7 +2,7 @@
 
 It reads the same dataset JSON as ``occluders robustness`` (see
 :mod:`occluders.cli.robustness`), loads ``--predict`` and ``--error`` the same way, and
-follows the same rules for ``OUT`` (:mod:`occluders.robustness.output`: checked before the
+follows the same rules for ``OUT`` (:mod:`occluders.cli.output`: checked before the
 first prediction, filled aside and put in place in one step) and the same exit statuses: 0 on
 success, 1 when every prediction failed, 2 for bad input, 3 when the model's own code raised.
 
@@ -86,8 +86,8 @@ def _check_args(args: argparse.Namespace) -> None:
 def _sensitivity(args: argparse.Namespace) -> int:
     from ..kinds.objects import Objects
     from ..robustness.metrics import keypoint_error, mpjpe
-    from ..robustness.output import ResultsDir
     from ..robustness.sensitivity import sensitivity, sensitivity_cost
+    from .output import ResultsDir
 
     _check_args(args)
     images: list[Path] = []

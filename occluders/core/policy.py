@@ -28,8 +28,9 @@ from .occlusion import (
 def from_kind_names(kind: str | Sequence[str], name: str) -> Occluder | Mixture:
     """Return :func:`build_occluder` of ``kind`` for an argument ``name`` that takes no bank.
 
-    Kind names then mean what they mean everywhere (``"mixture"`` the geometric kinds, a list a
-    uniform mixture); ``"objects"`` needs its bank, so it is refused with what to pass instead.
+    Kind names then mean what they mean everywhere (``"mixture"`` the geometric kinds, as there
+    is no bank here; a list a uniform mixture); ``"objects"`` needs its bank, so it is refused
+    with what to pass instead.
     """
     if "objects" in _kind_names(kind):
         raise ValueError(
@@ -193,7 +194,8 @@ class RandomOcclusion:
         What to apply: an occluder (an :class:`~occluders.Occluder`, a :class:`Mixture`, a kind
         of one's own). Kind names are built with their defaults by :func:`build_occluder`, as
         in the albumentations and torchvision ``Occlude``: ``"mixture"`` is the geometric
-        kinds, a list of names a uniform mixture of them.
+        kinds (objects need a bank: pass an :class:`~occluders.Objects` or a :class:`Mixture`
+        holding one), a list of names a uniform mixture of them.
     degree : float, (float, float) or callable
         A fixed degree, a range ``(lo, hi)`` drawn uniformly, or ``f(rng) -> float``.
         Default (0.0, 0.7), the range the paper studies.

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from ..atomic import atomic_path, install_directory, owner_alive, owner_tag
-from ..cli import CommandError
+from .args import CommandError
 
 SHARDS = "shards"
 """The folder of ``OUT`` that sharded runs write their shard files into (kept by a merge)."""
@@ -47,7 +47,7 @@ def _read_marker(out: Path) -> dict[str, Any] | None:
 
 def _is_shards(path: Path) -> bool:
     """Whether ``path`` is a folder of shard files only (and shard files being written)."""
-    from .shards import SHARD_FILE
+    from ..robustness.shards import SHARD_FILE
 
     try:
         names = os.listdir(path)
@@ -73,7 +73,7 @@ def shard_path(
         If ``OUT`` is not a directory, holds other files, holds shards of a run in another
         number of shards, or already holds this shard (without ``overwrite``).
     """
-    from .shards import SHARD_FILE, shard_name
+    from ..robustness.shards import SHARD_FILE, shard_name
 
     out = Path(out)
     where = f"--out {str(out)!r}"
