@@ -180,7 +180,7 @@ class Occlude(DualTransform):
         What the geometric kinds paint: a name (``"black"``, ``"white"``, ``"mean"``,
         ``"box_mean"``, ``"random"``, ``"random_per_shape"``, ``"noise"``, ``"gaussian"``,
         ``"blur"``), values in the image's units, or a fill object such as
-        ``occluders.core.fill.Normalized(0)``; see :mod:`occluders.core.fill`. The library's fill
+        ``occluders.Normalized(0)``; see :mod:`occluders.core.fill`. The library's fill
         objects
         are stored as their dict form (:attr:`occluders.core.fill.Fill.spec`), so the transform
         serializes. Default ``"black"``, which is the same for every dtype.

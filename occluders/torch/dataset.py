@@ -168,8 +168,9 @@ class DictItems:
     flags_key : str
         Key of the keypoint flags written into the returned dict, only when the item has
         keypoints. Default ``"keypoints_occluded"`` (:data:`occluders.adapters.FLAGS_KEY`).
-    image, bbox, keypoints : str or None
-        Deprecated spellings of ``image_key``, ``bbox_key`` and ``keypoints_key``: they warn
+    **renamed : str or None
+        ``image=``, ``bbox=`` and ``keypoints=``, the deprecated spellings of ``image_key``,
+        ``bbox_key`` and ``keypoints_key``: they warn
         with a ``DeprecationWarning`` and go in 0.3.0 (so do the attributes of those names).
     """
 

@@ -128,7 +128,7 @@ class Occlude(v2.Transform):
         What the geometric kinds paint: a named fill (``"black"``, ``"white"``, ``"mean"``,
         ``"box_mean"``, ``"random"``, ``"random_per_shape"``, ``"noise"``, ``"gaussian"``,
         ``"blur"``), values in the image's units (0..255 for uint8, 0..1 for floats), or a fill
-        object such as ``occluders.core.fill.Normalized(0)``; see :mod:`occluders.core.fill`.
+        object such as ``occluders.Normalized(0)``; see :mod:`occluders.core.fill`.
         Default
         ``"black"``.
     people : {"first", "random", "all"}
