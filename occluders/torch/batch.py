@@ -331,7 +331,7 @@ def _warn_misses(
 def _shape_labels(layout: BatchLayout, solution: BatchSolution, h: int, w: int) -> torch.Tensor:
     """(B, H, W) int64 index of the topmost shape over each pixel (0 where none is).
 
-    Drawn at the solved scale; pixels that fine-tuning added from the larger scale take the
+    Drawn at the solved scale; pixels that the top-up added from the larger scale take the
     shape over them there.
     """
     rows = torch.arange(h, device=solution.masks.device, dtype=torch.float32)[None, :]
@@ -346,7 +346,7 @@ def _shape_labels(layout: BatchLayout, solution: BatchSolution, h: int, w: int) 
 def _paste_objects(
     layout: BatchLayout, solution: BatchSolution, images: torch.Tensor, bgr: bool
 ) -> torch.Tensor:
-    """Blend the segments at the solved scale; pixels fine-tuning added show the larger scale."""
+    """Blend the segments at the solved scale; pixels the top-up added show the larger scale."""
     out = layout.paste(images, solution.scale, bgr)  # type: ignore[attr-defined]
     tuned = solution.tuned.nonzero()[:, 0]
     if tuned.numel():

@@ -13,7 +13,7 @@ resampled over a crop shared only with segments whose footprints have about its 
 opacity is at least 0.5; the pasted colours are alpha-blended from the same samples
 (premultiplied, so no colour bleeds in from transparent pixels), later segments on top. Unlike
 the numpy kind, segments shrunk by more than 2x are resampled without an area-averaged
-reduction first, and fine-tuning adds part of the next scale's pixels rather than tilting a
+reduction first, and the top-up adds part of the next scale's pixels rather than tilting a
 segment.
 """
 
