@@ -129,6 +129,9 @@ class Occluder(Occluding):
     name: ClassVar[str] = "custom"
     """Short name of the kind (``"circles"``, ...), reported in :attr:`Occlusion.kind`."""
 
+    PARAMS: ClassVar[tuple[params.Param, ...]] = ()
+    """The kind's own parameters (beyond ``fill`` and ``tolerance``), in signature order."""
+
     def __init__(
         self, *, fill: FillSpec | Fill = "black", tolerance: float = DEFAULT_TOLERANCE
     ) -> None:
@@ -166,9 +169,19 @@ class Occluder(Occluding):
         achieved = solution.covered / box_area(box)
         return Occlusion(out, mask.view(np.bool_), achieved, box, degree, self.name)
 
+    def _set_params(self, **values: Any) -> None:
+        """Check the values of :attr:`PARAMS` and keep them as attributes of the same names."""
+        for p in type(self).PARAMS:
+            setattr(self, p.name, p.check(values[p.name], p.name))
+
     def _params(self) -> dict[str, Any]:
-        """Return the constructor arguments, for ``repr``; kinds extend it."""
-        return {"fill": self.fill, "tolerance": self.tolerance}
+        """Return the constructor arguments, for ``repr`` and serialisation.
+
+        The values of :attr:`PARAMS`, then ``fill`` and ``tolerance``; a kind with other
+        arguments extends it.
+        """
+        own = {p.name: getattr(self, p.name) for p in type(self).PARAMS}
+        return {**own, "fill": self.fill, "tolerance": self.tolerance}
 
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self._params().items())

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -156,3 +157,31 @@ def shard(value: object, name: str = "shard") -> tuple[int, int]:
             f"got ({i}, {n})"
         )
     return i, n
+
+
+@dataclass(frozen=True, slots=True)
+class Param:
+    """One parameter of a kind, declared once: its name, default, check and meaning.
+
+    A kind lists its parameters in ``PARAMS``; :class:`~occluders.Occluder` reads that list to
+    check them (``check(value, name)`` returns the value the kind keeps, or raises the
+    ``ValueError``/``TypeError`` that names the argument), for ``repr``, and for what adapters
+    serialise (albumentations ``to_dict``, ``kind_params``). The tests hold the constructors'
+    signatures, docstrings, the parameter table of docs/concepts.md and the parity of the
+    batched layouts to it.
+    """
+
+    name: str
+    default: Any
+    check: Callable[[Any, str], Any]
+    doc: str
+    """What the parameter means and allows, in one line."""
+
+
+def counts(maximum: int) -> Callable[[Any, str], tuple[int, int]]:
+    """Return the check of a count range of at least 1 and at most ``maximum``."""
+
+    def check(value: Any, name: str) -> tuple[int, int]:
+        return count_range(value, name, maximum=maximum)
+
+    return check

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
@@ -65,6 +65,13 @@ class Circles(Occluder):
     MAX_COUNT: ClassVar[int] = 1000
     """Largest ``count`` accepted (a larger one raises a ValueError)."""
 
+    PARAMS: ClassVar[tuple[params.Param, ...]] = (
+        params.Param("count", (1, 8), params.counts(MAX_COUNT), "number of circles, 1 to 1000"),
+        params.Param("size", (0.3, 1.0), params.positive_range, "relative radii, positive"),
+    )
+    count: tuple[int, int]
+    size: tuple[float, float]
+
     def __init__(
         self,
         count: int | Sequence[int] = (1, 8),
@@ -74,8 +81,7 @@ class Circles(Occluder):
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(fill=fill, tolerance=tolerance)
-        self.count = params.count_range(count, "count", maximum=self.MAX_COUNT)
-        self.size = params.positive_range(size, "size")
+        self._set_params(count=count, size=size)
 
     DRAWS: ClassVar[tuple[str, ...]] = ("x", "y", "size")
     """The uniform numbers each circle draws, in [0, 1): centre across and down the box, radius."""
@@ -103,9 +109,6 @@ class Circles(Occluder):
         )
         # A disk centred in the box covers it all once its radius reaches the diagonal.
         return Layout(shapes, exponent=2.0, max_scale=(diag + 2.0) / radii[fine], fine=fine)
-
-    def _params(self) -> dict[str, Any]:
-        return {"count": self.count, "size": self.size, **super()._params()}
 
 
 def _aspect(aspect: tuple[float, float], u: float) -> float:
@@ -136,6 +139,11 @@ class Rectangle(Occluder):
 
     name = "rectangle"
 
+    PARAMS: ClassVar[tuple[params.Param, ...]] = (
+        params.Param("aspect", (0.3, 1 / 0.3), params.positive_range, "height / width, positive"),
+    )
+    aspect: tuple[float, float]
+
     def __init__(
         self,
         aspect: float | Sequence[float] = (0.3, 1 / 0.3),
@@ -144,7 +152,7 @@ class Rectangle(Occluder):
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(fill=fill, tolerance=tolerance)
-        self.aspect = params.positive_range(aspect, "aspect")
+        self._set_params(aspect=aspect)
 
     DRAWS: ClassVar[tuple[str, ...]] = ("aspect", "x", "y")
     """The uniform numbers the rectangle draws, in [0, 1): aspect ratio, position in the box."""
@@ -164,9 +172,6 @@ class Rectangle(Occluder):
         bw, bh, _ = _box_geometry(box)
         rect = Rect(box, u, v, 1.0 / math.sqrt(q), math.sqrt(q), exact=True)  # area 1 at s=1
         return Layout((rect,), exponent=2.0, max_scale=math.sqrt(bw * bh) + 1.0, fine=0)
-
-    def _params(self) -> dict[str, Any]:
-        return {"aspect": self.aspect, **super()._params()}
 
 
 @register
@@ -192,6 +197,15 @@ class Rectangles(Occluder):
     MAX_COUNT: ClassVar[int] = 1000
     """Largest ``count`` accepted (a larger one raises a ValueError)."""
 
+    PARAMS: ClassVar[tuple[params.Param, ...]] = (
+        params.Param("count", (2, 8), params.counts(MAX_COUNT), "number of rectangles, 1 to 1000"),
+        params.Param("size", (0.3, 1.0), params.positive_range, "relative sizes, positive"),
+        params.Param("aspect", (0.3, 1 / 0.3), params.positive_range, "height / width, positive"),
+    )
+    count: tuple[int, int]
+    size: tuple[float, float]
+    aspect: tuple[float, float]
+
     def __init__(
         self,
         count: int | Sequence[int] = (2, 8),
@@ -202,9 +216,7 @@ class Rectangles(Occluder):
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(fill=fill, tolerance=tolerance)
-        self.count = params.count_range(count, "count", maximum=self.MAX_COUNT)
-        self.size = params.positive_range(size, "size")
-        self.aspect = params.positive_range(aspect, "aspect")
+        self._set_params(count=count, size=size, aspect=aspect)
 
     DRAWS: ClassVar[tuple[str, ...]] = ("aspect", "x", "y", "size")
     """The uniform numbers each rectangle draws, in [0, 1): aspect ratio, position, size."""
@@ -239,14 +251,6 @@ class Rectangles(Occluder):
         max_scale = (math.sqrt(bw * bh) + 1.0) / sizes[fine]
         return Layout(shapes, exponent=2.0, max_scale=max_scale, fine=fine)
 
-    def _params(self) -> dict[str, Any]:
-        return {
-            "count": self.count,
-            "size": self.size,
-            "aspect": self.aspect,
-            **super()._params(),
-        }
-
 
 @register
 class Bars(Occluder):
@@ -274,6 +278,13 @@ class Bars(Occluder):
     MAX_COUNT: ClassVar[int] = 100
     """Largest ``count`` accepted (a larger one raises a ValueError)."""
 
+    PARAMS: ClassVar[tuple[params.Param, ...]] = (
+        params.Param("count", (2, 5), params.counts(MAX_COUNT), "number of bars, 1 to 100"),
+        params.Param("thickness", (0.5, 1.0), params.positive_range, "relative thicknesses"),
+    )
+    count: tuple[int, int]
+    thickness: tuple[float, float]
+
     def __init__(
         self,
         count: int | Sequence[int] = (2, 5),
@@ -283,8 +294,7 @@ class Bars(Occluder):
         tolerance: float = DEFAULT_TOLERANCE,
     ) -> None:
         super().__init__(fill=fill, tolerance=tolerance)
-        self.count = params.count_range(count, "count", maximum=self.MAX_COUNT)
-        self.thickness = params.positive_range(thickness, "thickness")
+        self._set_params(count=count, thickness=thickness)
 
     DRAWS: ClassVar[tuple[str, ...]] = ("x", "y", "angle", "thickness")
     """The uniform numbers each bar draws, in [0, 1): centre, angle (times pi), thickness."""
@@ -320,6 +330,3 @@ class Bars(Occluder):
         # Any bar covers the box once it is twice the diagonal thick (thickest first).
         max_scale = (2.0 * diag + 2.0) / thickest
         return Layout(tuple(shapes), exponent=1.0, max_scale=max_scale, fine=fine)
-
-    def _params(self) -> dict[str, Any]:
-        return {"count": self.count, "thickness": self.thickness, **super()._params()}
