@@ -6,9 +6,9 @@ layout (the kind's random draws and its shapes), the controller (:func:`~occlude
 control.solve`: its rasterisations of the box, how many per call, and the rest of the
 search), compositing the fill, and building the result. Same images, box and degree as
 ``bench_kinds.py``; times are medians over the calls, in microseconds. The controller's
-rasterisations are timed inside :func:`~occluders.core.control.solve`; what it does after its
-search (the shapes' extent, their redraw into the image-sized mask where they leave the box)
-is timed again on its own, after each call, and is part of the solve column.
+rasterisations are timed inside :func:`~occluders.core.control.solve`; the shapes' extent,
+which it computes after its search, is timed again on its own, after each call, and is part
+of the solve column.
 
     python benchmarks/profile_kinds.py [--images 500] [--degree 0.3]
 """
@@ -60,8 +60,7 @@ def profile(
     stages: dict[str, list[float]] = {
         k: []
         for k in (
-            "validate", "layout", "solve", "raster", "outside", "extent", "composite", "result",
-            "total",
+            "validate", "layout", "solve", "raster", "extent", "composite", "result", "total",
         )
     }  # fmt: skip
     evaluations = []
@@ -94,24 +93,11 @@ def profile(
             stages[key].append(dt * 1e6)
         stages["raster"].append(sum(spent) * 1e6)
         evaluations.append(len(spent))
-        # What solve() does after its search, timed again on its own: the extent of the
-        # shapes, and their redraw into the image-sized mask where they leave the box.
+        # The extent of the shapes, which solve() computes after its search, timed on its own.
         t6 = time.perf_counter()
-        ext = control._extent(layout, solution.scale, solution.fine_scale, mask.shape)
-        t7 = time.perf_counter()
-        stages["extent"].append((t7 - t6) * 1e6)
-        if ext is not None and not (
-            box[0] <= ext[0] and box[1] <= ext[1] and ext[2] <= box[2] and ext[3] <= box[3]
-        ):
-            scratch = np.zeros_like(mask)
-            t8 = time.perf_counter()
-            for i, shape in enumerate(layout.shapes):
-                fine = i == layout.fine
-                shape.draw(scratch, solution.fine_scale if fine else solution.scale, 0, 0)
-            stages["outside"].append((time.perf_counter() - t8) * 1e6)
+        control._extent(layout, solution.scale, solution.fine_scale, mask.shape)
+        stages["extent"].append((time.perf_counter() - t6) * 1e6)
     med = {k: statistics.median(v) if v else 0.0 for k, v in stages.items()}
-    # Only the calls whose shapes leave the box redraw them: their median, and their share.
-    med["outside_share"] = len(stages["outside"]) / len(images)
     med["evals_mean"] = float(np.mean(evaluations))
     med["evals_max"] = float(np.max(evaluations))
     med["per_raster"] = med["raster"] / max(med["evals_mean"], 1e-9)
@@ -150,17 +136,15 @@ def main() -> None:
     print()
     print(
         "| kind | total | validate | layout | solve | of which rasterising "
-        "| rasterisations (mean, max) | µs each | redraw outside the box (share of calls) | extent "
-        "| composite | result |"
+        "| rasterisations (mean, max) | µs each | extent | composite | result |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for kind in kinds:
         m = profile(kind, images, args.degree, args.seed, spent)
         print(
             f"| {kind.name} | {m['total']:.1f} | {m['validate']:.1f} | {m['layout']:.1f} "
             f"| {m['solve']:.1f} | {m['raster']:.1f} | {m['evals_mean']:.2f}, "
             f"{m['evals_max']:.0f} | {m['per_raster']:.1f} "
-            f"| {m['outside']:.1f} ({m['outside_share']:.0%}) "
             f"| {m['extent']:.1f} | {m['composite']:.1f} "
             f"| {m['result']:.1f} |"
         )

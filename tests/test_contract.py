@@ -116,12 +116,12 @@ def test_a_topped_up_box_continues_the_shapes_drawn_outside_it():
         layout = occ.Bars().layout(np.random.default_rng(seed), box)
         mask = np.zeros(image.shape, np.uint8)
         solution = control.solve(layout, box, 0.05, occ.DEFAULT_TOLERANCE, mask)
-        # Drawn as the controller draws: the image outside the box, a box-sized canvas inside.
-        drawn, in_box = np.zeros(image.shape, np.uint8), np.zeros((64, 64), np.uint8)
+        # Drawn as the controller draws: the whole shapes into the image-sized mask.
+        drawn = np.zeros(image.shape, np.uint8)
         for i, shape in enumerate(layout.shapes):
             scale = solution.fine_scale if i == layout.fine else solution.scale
             shape.draw(drawn, scale)
-            shape.draw(in_box, scale, 16, 16)
+        in_box = drawn[16:80, 16:80]
         inside = np.zeros(image.shape, bool)
         inside[16:80, 16:80] = True
         np.testing.assert_array_equal(mask[~inside], drawn[~inside])

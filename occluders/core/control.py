@@ -2,9 +2,13 @@
 
 Given a :class:`~occluders.core.layout.Layout` (shapes whose size follows one scale ``s``), find the
 scale at which the shapes cover the requested fraction of the box. Coverage is always
-*measured*: the shapes are rasterised into a scratch canvas the size of the box and its
-nonzero pixels counted (:func:`~occluders.core.occlusion.covered_pixels`); models only propose where
-to measure next.
+*measured*: the shapes are rasterised and the nonzero pixels of the box counted
+(:func:`~occluders.core.occlusion.covered_pixels`); models only propose where to measure next.
+Shapes that may leave the box are drawn whole into the image-sized mask, so the state the
+search ends on is the result, inside the box and out, drawn once; shapes that stay in the box
+(:attr:`~occluders.core.layout.Shape.stays_in_box`), and every layout of ``solve(...,
+outside=False)``, are drawn into a scratch canvas the size of the box, copied into the mask at
+the end.
 
 The search, its constants and its stopping rules are :mod:`occluders.core.search`, shared with
 the batched controller (:mod:`occluders.torch.batch_control`); this module counts by drawing,
@@ -36,8 +40,7 @@ The search stops as soon as the covered pixel count is within ``tolerance * A`` 
 (or within half a pixel, the best a count can do). Whatever happens, the best coverage seen is
 the result; a target beyond what the layout covers at its ``max_scale`` ends at that maximum.
 
-The solution is then drawn into the image-sized mask, and the box region of the mask is
-replaced by the scratch canvas, so the mask's count inside the box is exactly what was measured.
+Either way the mask's count inside the box is exactly what was measured.
 
 A result that misses the target by more than :data:`MISS_WARNING` (or the occluder's own
 tolerance, if that is larger) issues a :class:`DegreeWarning` with the degree it reached: a box
@@ -177,39 +180,52 @@ class Solution:
 
 
 class _Canvas:
-    """The box-sized scratch canvas the search draws into."""
+    """The canvas the search draws into, and the box's window of it, which is counted.
 
-    def __init__(self, layout: Layout, box: Box) -> None:
+    With ``mask`` (the image-sized output mask, all zeros), the shapes are drawn there whole,
+    so the state the search ends on is already the result, outside the box too; else into a
+    scratch canvas the size of the box.
+    """
+
+    def __init__(self, layout: Layout, box: Box, mask: np.ndarray | None = None) -> None:
         self.layout = layout
         self.shapes = layout.shapes
-        self.ox, self.oy = box[0], box[1]
-        self.work = np.zeros((box[3] - box[1], box[2] - box[0]), np.uint8)
+        x0, y0, x1, y1 = box
+        if mask is None:
+            self.work = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            self.inside, self.ox, self.oy = self.work, x0, y0
+        else:
+            self.work, self.inside, self.ox, self.oy = mask, mask[y0:y1, x0:x1], 0, 0
+        self.window = (slice(y0 - self.oy, y1 - self.oy), slice(x0 - self.ox, x1 - self.ox))
+        self.counts_turned = mask is None  # a drawer's count of pixels turned on is the box's
         self.evaluations = 0
 
     def render(self, scale: float) -> int:
-        """Draw every shape at ``scale`` from scratch; return the covered pixels."""
-        work, ox, oy = self.work, self.ox, self.oy
+        """Draw every shape at ``scale`` from scratch; return the covered pixels of the box."""
+        work = self.work
         if self.evaluations:  # else the canvas is still the fresh zeros
             work.fill(0)
-        turned = self.layout.draw(work, scale, ox, oy)
+        turned = self.layout.draw(work, scale, self.ox, self.oy)
         self.evaluations += 1
         # From a cleared canvas, the pixels the drawing turned on are all it covers.
-        return covered_pixels(work) if turned is None else turned
+        if turned is None or not self.counts_turned:
+            return covered_pixels(self.inside)
+        return turned
 
     def prepare_fine(self, fine: int, scale: float) -> int:
         """Draw all shapes but ``shapes[fine]`` at ``scale``, keep that base; return its count."""
-        work, ox, oy = self.work, self.ox, self.oy
+        work = self.work
         work.fill(0)
-        self.layout.draw(work, scale, ox, oy, skip=fine)
+        self.layout.draw(work, scale, self.ox, self.oy, skip=fine)
         self.base = work.copy()
-        return covered_pixels(work)
+        return covered_pixels(self.inside)
 
     def render_fine(self, fine: int, scale: float) -> int:
         """Draw ``shapes[fine]`` at ``scale`` over the base; return the covered pixels."""
         np.copyto(self.work, self.base)
         self.shapes[fine].draw(self.work, scale, self.ox, self.oy)
         self.evaluations += 1
-        return covered_pixels(self.work)
+        return covered_pixels(self.inside)
 
 
 def _fine_tune(
@@ -229,7 +245,7 @@ def _fine_tune(
     p = layout.exponent
     shape = layout.shapes[fine]
     base = canvas.prepare_fine(fine, s)
-    if shape.fit(canvas.base, box, target - base, s):
+    if shape.fit(canvas.base[canvas.window], box, target - base, s):
         fitted = canvas.render_fine(fine, s)
         if abs(fitted - target) < abs(c - target):
             return fitted, s
@@ -269,12 +285,14 @@ def _top_up(
     above; the one below is topped up with the first of the other's extra pixels in raster
     order. The canvas is left as it was if ``max_scale`` does not reach the target.
 
-    Returns the count, and the scale of all shapes in the state the result is built on,
-    which the shapes outside the box are then drawn at (None: steps 1 and 2's scales).
+    Returns the count, and the scale of all shapes in the state the result is built on
+    (None: steps 1 and 2's scales); a canvas of the whole image holds that state outside the
+    box, so the shapes there continue those inside.
     """
     want = math.floor(target + 0.5)
+    window = canvas.window
     best = canvas.work.copy()
-    have = covered_pixels(best)
+    have = covered_pixels(best[window])
     # Each state with the scale all its shapes are at (None: steps 1 and 2's own scales).
     if have < want:
         a, b = max(s, fine_s), layout.max_scale
@@ -300,8 +318,10 @@ def _top_up(
     if n_high == want:
         np.copyto(canvas.work, high)
         return want, high_scale
-    extra = np.flatnonzero((high.ravel() != 0) & (low.ravel() == 0))[: want - n_low]
-    low.ravel()[extra] = 1
+    # The first of the box's pixels, in its raster order, that the state above adds.
+    inside = low[window]
+    extra = np.flatnonzero((high[window] != 0) & (inside == 0))[: want - n_low]
+    inside[np.divmod(extra, inside.shape[1])] = 1
     np.copyto(canvas.work, low)
     return n_low + len(extra), low_scale
 
@@ -374,7 +394,10 @@ def solve(
         ) from None
     if not nominal > 0 or not math.isfinite(nominal):
         raise ValueError(f"a Layout's shapes must have a positive total area; got {nominal}")
-    canvas = _Canvas(layout, box)
+    # Shapes that may leave the box are searched whole in the mask, so they are drawn once;
+    # the others in a box-sized canvas, which counts faster than a window of the mask.
+    whole = outside and not all([shape.stays_in_box for shape in layout.shapes])
+    canvas = _Canvas(layout, box, mask if whole else None)
 
     n_area, inv_area, inv_n = n * area, 1.0 / area, 1.0 / n
 
@@ -400,12 +423,8 @@ def solve(
         if low_scale is not None:  # outside the box too, the shapes of the state kept
             s = fine_s = low_scale
     extent = _extent(layout, s, fine_s, mask.shape) if outside and s > 0 else None
-    if extent is not None and not (
-        box[0] <= extent[0] and box[1] <= extent[1] and extent[2] <= box[2] and extent[3] <= box[3]
-    ):  # the shapes reach outside the box: draw them there too
-        for i, shape in enumerate(layout.shapes):
-            shape.draw(mask, fine_s if i == layout.fine else s, 0, 0)
-    mask[box[1] : box[3], box[0] : box[2]] = canvas.work
+    if not whole:
+        mask[box[1] : box[3], box[0] : box[2]] = canvas.work
     if topped and c:  # step 3's pixels may lie beyond the shapes' extent, never the box's
         extent = box if extent is None else (
             min(extent[0], box[0]), min(extent[1], box[1]),

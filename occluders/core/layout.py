@@ -74,6 +74,13 @@ class Shape(ABC):
     fits_in_box: bool = False
     """True if :meth:`fit` is implemented; a fitted shape stays inside the box."""
 
+    stays_in_box: bool = False
+    """True if the shape never sets a pixel outside the box, at any scale.
+
+    The controller then searches a layout of such shapes in a box-sized canvas; else it draws
+    the shapes whole into the image-sized mask.
+    """
+
     def fit(self, canvas: np.ndarray, box: Box, added: float, scale: float) -> bool:
         """Fix the shape's own geometry near its size at ``scale`` so it adds ``added`` pixels.
 
@@ -177,6 +184,7 @@ class Rect(Shape):
     )  # fmt: skip
 
     fits_in_box = True
+    stays_in_box = True
 
     def __init__(
         self, box: Box, u: float, v: float, width: float, height: float, exact: bool = False
