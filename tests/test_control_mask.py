@@ -8,6 +8,8 @@ box-sized canvas.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -96,3 +98,25 @@ def test_shapes_that_stay_in_the_box_give_the_same_mask_through_either_canvas():
         assert not mask[:8].any() and not mask[70:].any()
         assert not mask[:, :5].any() and not mask[:, 95:].any()
         assert np.count_nonzero(mask) == solution.covered
+
+
+@pytest.mark.parametrize(
+    "kind", [occ.Circles(), occ.Rectangles(), occ.Bars()], ids=lambda k: k.name
+)
+def test_the_extent_holds_every_occluded_pixel_and_each_shape_its_bounds(kind):
+    box, shape = (20, 30, 140, 110), (128, 160)
+    for seed in range(30):
+        layout = kind.layout(np.random.default_rng(seed), box)
+        mask = np.zeros(shape, np.uint8)
+        solution = control.solve(layout, box, 0.1 + 0.02 * seed, kind.tolerance, mask)
+        x0, y0, x1, y1 = solution.extent
+        assert np.count_nonzero(mask) == np.count_nonzero(mask[y0:y1, x0:x1])
+        for scale in (0.5 * solution.scale, solution.scale, 3.0 * solution.scale):
+            for sh in layout.shapes:
+                drawn = np.zeros(shape, np.uint8)
+                sh.draw(drawn, scale)
+                ys, xs = np.nonzero(drawn)
+                if len(xs):  # in whole pixels, as the controller reads the bounds
+                    bx0, by0, bx1, by1 = sh.bounds(scale)
+                    assert math.floor(bx0) <= xs.min() and math.floor(by0) <= ys.min()
+                    assert xs.max() < math.ceil(bx1) and ys.max() < math.ceil(by1)

@@ -294,7 +294,7 @@ class Bar(Shape):
         the nominal in-box area.
     """
 
-    __slots__ = ("_ends", "_normal", "thickness")
+    __slots__ = ("_ends", "_normal", "_reach", "_spread", "thickness")
 
     def __init__(
         self,
@@ -312,6 +312,16 @@ class Bar(Shape):
         self._ends = ((cx - lx) * _ONE, (cy - ly) * _ONE, (cx + lx) * _ONE, (cy + ly) * _ONE)
         self._normal = (-0.5 * dy * _ONE, 0.5 * dx * _ONE)
         self.area = inside_length * thickness
+        # For bounds(): the centre line's extremes, and half a unit thickness's reach across
+        # x and y, in pixels (dividing by _ONE, a power of two, is exact).
+        ax, ay, bx, by = self._ends
+        self._reach = (
+            min(ax, bx) / _ONE,
+            min(ay, by) / _ONE,
+            max(ax, bx) / _ONE,
+            max(ay, by) / _ONE,
+        )
+        self._spread = (abs(self._normal[0]) / _ONE, abs(self._normal[1]) / _ONE)
 
     @property
     def centre_line(self) -> tuple[float, float, float, float]:
@@ -355,14 +365,9 @@ class Bar(Shape):
     def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
         # The extremes of _corners(): min(a - t, a + t, b - t, b + t) is min(a, b) - |t|.
         k = self.thickness * scale
-        tx, ty = abs(k * self._normal[0]), abs(k * self._normal[1])
-        ax, ay, bx, by = self._ends
-        return (
-            (min(ax, bx) - tx) / _ONE - 1.0,
-            (min(ay, by) - ty) / _ONE - 1.0,
-            (max(ax, bx) + tx) / _ONE + 1.0,
-            (max(ay, by) + ty) / _ONE + 1.0,
-        )
+        tx, ty = k * self._spread[0], k * self._spread[1]
+        x0, y0, x1, y1 = self._reach
+        return (x0 - tx - 1.0, y0 - ty - 1.0, x1 + tx + 1.0, y1 + ty + 1.0)
 
 
 def segment_length_in_box(
