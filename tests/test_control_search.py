@@ -210,6 +210,8 @@ class _Columns:
     ids: torch.Tensor
     log: dict
 
+    COUNTING = "itself"  # it counts its own coverage (cover_in_box)
+
     @property
     def counts(self):
         return torch.ones(len(self.boxes), dtype=torch.int64)

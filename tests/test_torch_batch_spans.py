@@ -111,7 +111,7 @@ def _scales(layout):
 def test_the_count_in_the_box_is_the_drawn_mask_s(name):
     layout = _layout(KINDS[name])
     scale = _scales(layout)
-    rows = None if hasattr(layout, "cover_in_box") else BoxRows.of(layout)
+    rows = None if layout.COUNTING != "spans" else BoxRows.of(layout)
     counted = count_in_box(layout, rows, scale)
     masks = layout.cover(scale, 64, 80)
     assert masks.dtype == torch.bool and masks.shape == (24, 64, 80)

@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, fields
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 import torch
@@ -100,12 +100,12 @@ def count_in_box(layout: Sizable, rows: BoxRows | None, scale: torch.Tensor) -> 
     """Return (B,) float64: the number of pixels in each sample's box the layout covers.
 
     The union of the shapes' spans on the box's rows (``rows``, from :meth:`BoxRows.of`),
-    clipped to the box's columns (:func:`union_length`). A layout with a
-    ``cover_in_box(scale)`` method of its own counts itself (``rows`` is then None).
+    clipped to the box's columns (:func:`union_length`). A layout that counts itself
+    (``COUNTING`` other than ``"spans"``) gives its ``cover_in_box(scale)`` (``rows`` is then
+    None).
     """
-    own = getattr(layout, "cover_in_box", None)
-    if own is not None:
-        return own(scale).to(torch.float64)
+    if layout.COUNTING != "spans":
+        return layout.cover_in_box(scale).to(torch.float64)
     assert rows is not None
     lo, hi = _clip(*rows.spans(scale), rows.x0, rows.x1)
     return union_length(lo, hi)
@@ -120,10 +120,9 @@ def count_and_level(
     (:meth:`occluders.torch.batch_layouts.RectLayout.count_and_level`); two counts whose
     levels differ by one are one row or column apart.
     """
-    own = getattr(layout, "count_and_level", None)
-    if own is None:
+    if layout.COUNTING != "levels":
         return count_in_box(layout, rows, scale), None
-    return own(scale)
+    return layout.count_and_level(scale)
 
 
 def rasterise(layout: Sizable, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
@@ -227,9 +226,18 @@ class Sizable(Protocol):
     @property
     def max_scale(self) -> torch.Tensor: ...  # noqa: D102
 
+    COUNTING: ClassVar[str]
+    """How its coverage is counted: a key of :data:`~occluders.torch.batch_layouts.COUNTINGS`."""
+
     def select(self, index: torch.Tensor) -> Sizable: ...  # noqa: D102
 
     def cover(self, scale: torch.Tensor, height: int, width: int) -> torch.Tensor: ...  # noqa: D102
+
+    def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor: ...  # noqa: D102
+
+    def count_and_level(  # noqa: D102
+        self, scale: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor | None]: ...
 
 
 def solve(
@@ -362,8 +370,10 @@ class _Counter:
 
     def __init__(self, layout: Sizable, target: Any, xp: Any, host: Any, tensor: Any) -> None:
         self.layout, self.xp, self.host, self.tensor = layout, xp, host, tensor
-        self.own = getattr(layout, "cover_in_box", None) is not None
-        self.by_kind = getattr(layout, "cover_in_box_where", None)
+        self.own = layout.COUNTING != "spans"
+        # A mixture counts each kind its own way (MixedLayout.cover_in_box_where).
+        mixed: Any = layout
+        self.by_kind = mixed.cover_in_box_where if layout.COUNTING == "kinds" else None
         self.rows = BoxRows.of(layout) if isinstance(layout, BatchLayout) and not self.own else None
         self.counts = target * 0.0
         # Staircase levels (see RectLayout.count_and_level); NaN where the layout has none.

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 
@@ -45,6 +45,15 @@ def _draw_counts(
     return (lo + torch.floor(u * (hi - lo + 1))).clamp(max=hi).to(torch.int64)
 
 
+COUNTINGS = {
+    "spans": "the union of the shapes' row spans in each box (from at_rows), by the controller",
+    "itself": "the layout's own cover_in_box(scale)",
+    "levels": "the layout's own count_and_level(scale): a count and its staircase level",
+    "kinds": "a mixture: each kind counted as it counts itself (cover_in_box_where)",
+}
+"""The ways a batched layout's coverage is counted, by the values of ``COUNTING``."""
+
+
 @dataclass(frozen=True)
 class BatchLayout:
     """The random layouts of a batch: shape parameters of every sample, padded to one count.
@@ -68,6 +77,9 @@ class BatchLayout:
     exponent: float
     nominal: torch.Tensor
     max_scale: torch.Tensor
+
+    COUNTING: ClassVar[str] = "spans"
+    """How the controller counts the layout's coverage of its boxes (see :data:`COUNTINGS`)."""
 
     @classmethod
     def draw(cls, kind: Any, boxes: torch.Tensor, generator: torch.Generator | None) -> BatchLayout:
@@ -100,6 +112,17 @@ class BatchLayout:
     def counts(self) -> torch.Tensor:
         """(B,) number of real shapes per sample."""
         return self.valid.sum(1)
+
+    def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
+        """Return (B,) the box pixels covered at ``scale``: layouts that count themselves.
+
+        Layouts counted by their row spans (``COUNTING == "spans"``) do not implement it.
+        """
+        raise NotImplementedError(f"{type(self).__name__} is counted by its row spans")
+
+    def count_and_level(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Return :meth:`cover_in_box` at ``scale`` and its staircase level (None: no levels)."""
+        return self.cover_in_box(scale), None
 
     def at_rows(self, rows: torch.Tensor, shapes_last: bool = False) -> RowSpans:
         """Return the layout's shapes on ``rows``, ready to give their spans at any scale.
@@ -313,6 +336,8 @@ class RectLayout(BatchLayout):
     ``width * height`` is a rectangle's area at scale 1; its relative position ``u, v`` places
     it as :class:`occluders.core.layout.Rect` does (left edge at ``x0 + u * (box width - width)``).
     """
+
+    COUNTING: ClassVar[str] = "levels"
 
     u: torch.Tensor = None  # type: ignore[assignment]
     v: torch.Tensor = None  # type: ignore[assignment]

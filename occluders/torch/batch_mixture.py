@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 
@@ -36,6 +37,8 @@ class MixedLayout:
     exponent, nominal, max_scale, counts : torch.Tensor
         (B,) per sample, from its kind's layout (see :class:`BatchLayout`).
     """
+
+    COUNTING: ClassVar[str] = "kinds"
 
     boxes: torch.Tensor
     parts: tuple[BatchLayout, ...]
@@ -67,7 +70,7 @@ class MixedLayout:
             part_of[index] = k
             local[index] = torch.arange(index.numel(), device=device)
         rows = tuple(
-            None if hasattr(layout, "cover_in_box") else BoxRows.of(layout) for _, layout in parts
+            BoxRows.of(layout) if layout.COUNTING == "spans" else None for _, layout in parts
         )
         return cls(
             boxes=boxes,
@@ -112,6 +115,10 @@ class MixedLayout:
         every = torch.ones(b, dtype=torch.bool, device=scale.device)
         nothing = torch.full((b,), math.nan, dtype=torch.float64, device=scale.device)
         return self.cover_in_box_where(scale, every, nothing, nothing)[0]
+
+    def count_and_level(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Return :meth:`cover_in_box` at ``scale``; the kinds' levels come from the search."""
+        return self.cover_in_box(scale), None
 
     def cover_in_box_where(
         self,

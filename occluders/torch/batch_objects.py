@@ -20,7 +20,7 @@ segment.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
@@ -110,6 +110,8 @@ class ObjectLayout(BatchLayout):
     At scale ``s`` one stored pixel of a segment spans ``factor * s`` image pixels, and the
     segment's anchor (its deepest opaque pixel) sits at ``cx, cy``.
     """
+
+    COUNTING: ClassVar[str] = "itself"
 
     atlas: Atlas = None  # type: ignore[assignment]
     picks: torch.Tensor = None  # type: ignore[assignment]
