@@ -42,6 +42,12 @@ the result; a target beyond what the layout covers at its ``max_scale`` ends at 
 
 Either way the mask's count inside the box is exactly what was measured.
 
+**A region.** Given ``region`` (a boolean mask of the person or object, inside the box),
+every count is of the region's pixels only: the canvas ANDed with the region inside the box,
+and ``A`` is the region's pixel count. The shapes, placed over the box, may cover pixels of the
+box outside the region (the mask holds them), but they do not count; a shape's ``fit`` sees
+the pixels outside the region as covered already, and the top-up adds pixels of the region only.
+
 A result that misses the target by more than :data:`MISS_WARNING` (or the occluder's own
 tolerance, if that is larger) issues a :class:`DegreeWarning` with the degree it reached: a box
 too small for the target's precision, a layout that cannot cover that much (or that little).
@@ -56,6 +62,7 @@ import warnings
 from dataclasses import dataclass
 from types import FrameType
 
+import cv2
 import numpy as np
 
 from .layout import Layout
@@ -141,12 +148,17 @@ def warn_miss(message: str) -> None:
     )
 
 
-def _warn_miss(covered: int, area: int, degree: float, box: Box) -> None:
+def _warn_miss(covered: int, area: int, degree: float, box: Box, region: bool = False) -> None:
     achieved = covered / area
     best = math.floor(degree * area + 0.5)
+    where = (
+        f"in the region of {area} pixels (box {box})"
+        if region
+        else (f"in the box {box} of {area} pixels")
+    )
     warn_miss(
         f"occlusion reached {achieved:.4f} instead of the target {degree:.4f} (a miss of "
-        f"{abs(achieved - degree):.4f}) in the box {box} of {area} pixels: the occluder's "
+        f"{abs(achieved - degree):.4f}) {where}: the occluder's "
         f"shapes could not be sized to cover that fraction of it ({best} of its pixels, "
         f"{best / area:.4f}, would have been closest)"
     )
@@ -184,10 +196,17 @@ class _Canvas:
 
     With ``mask`` (the image-sized output mask, all zeros), the shapes are drawn there whole,
     so the state the search ends on is already the result, outside the box too; else into a
-    scratch canvas the size of the box.
+    scratch canvas the size of the box. With ``region`` (uint8 0/1, the box's window of the
+    region), only the region's pixels are counted.
     """
 
-    def __init__(self, layout: Layout, box: Box, mask: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        layout: Layout,
+        box: Box,
+        mask: np.ndarray | None = None,
+        region: np.ndarray | None = None,
+    ) -> None:
         self.layout = layout
         self.shapes = layout.shapes
         x0, y0, x1, y1 = box
@@ -197,8 +216,26 @@ class _Canvas:
         else:
             self.work, self.inside, self.ox, self.oy = mask, mask[y0:y1, x0:x1], 0, 0
         self.window = (slice(y0 - self.oy, y1 - self.oy), slice(x0 - self.ox, x1 - self.ox))
-        self.counts_turned = mask is None  # a drawer's count of pixels turned on is the box's
+        # A drawer's count of pixels turned on is the box's, not the region's.
+        self.counts_turned = mask is None and region is None
+        self.region = region
+        if region is not None:
+            self.both = np.empty_like(region)  # scratch for the canvas ANDed with the region
+            self.outside_region = 1 - region  # what a shape's fit() must see as covered
         self.evaluations = 0
+
+    def count(self, window: np.ndarray) -> int:
+        """Return the covered pixels of ``window`` (the box's window of a canvas) that count."""
+        if self.region is None:
+            return covered_pixels(window)
+        return cv2.countNonZero(cv2.bitwise_and(window, self.region, dst=self.both))
+
+    def fit_window(self) -> np.ndarray:
+        """Return the base's box window as a fit() sees it: outside the region, covered."""
+        base = self.base[self.window]
+        if self.region is None:
+            return base
+        return cv2.bitwise_or(base, self.outside_region)
 
     def render(self, scale: float) -> int:
         """Draw every shape at ``scale`` from scratch; return the covered pixels of the box."""
@@ -209,7 +246,7 @@ class _Canvas:
         self.evaluations += 1
         # From a cleared canvas, the pixels the drawing turned on are all it covers.
         if turned is None or not self.counts_turned:
-            return covered_pixels(self.inside)
+            return self.count(self.inside)
         return turned
 
     def prepare_fine(self, fine: int, scale: float) -> int:
@@ -218,14 +255,14 @@ class _Canvas:
         work.fill(0)
         self.layout.draw(work, scale, self.ox, self.oy, skip=fine)
         self.base = work.copy()
-        return covered_pixels(self.inside)
+        return self.count(self.inside)
 
     def render_fine(self, fine: int, scale: float) -> int:
         """Draw ``shapes[fine]`` at ``scale`` over the base; return the covered pixels."""
         np.copyto(self.work, self.base)
         self.shapes[fine].draw(self.work, scale, self.ox, self.oy)
         self.evaluations += 1
-        return covered_pixels(self.inside)
+        return self.count(self.inside)
 
 
 def _fine_tune(
@@ -245,7 +282,7 @@ def _fine_tune(
     p = layout.exponent
     shape = layout.shapes[fine]
     base = canvas.prepare_fine(fine, s)
-    if shape.fit(canvas.base[canvas.window], box, target - base, s):
+    if shape.fit(canvas.fit_window(), box, target - base, s):
         fitted = canvas.render_fine(fine, s)
         if abs(fitted - target) < abs(c - target):
             return fitted, s
@@ -292,7 +329,7 @@ def _top_up(
     want = math.floor(target + 0.5)
     window = canvas.window
     best = canvas.work.copy()
-    have = covered_pixels(best[window])
+    have = canvas.count(best[window])
     # Each state with the scale all its shapes are at (None: steps 1 and 2's own scales).
     if have < want:
         a, b = max(s, fine_s), layout.max_scale
@@ -318,9 +355,12 @@ def _top_up(
     if n_high == want:
         np.copyto(canvas.work, high)
         return want, high_scale
-    # The first of the box's pixels, in its raster order, that the state above adds.
+    # The first of the box's (region's) pixels, in its raster order, that the state above adds.
     inside = low[window]
-    extra = np.flatnonzero((high[window] != 0) & (inside == 0))[: want - n_low]
+    adds = (high[window] != 0) & (inside == 0)
+    if canvas.region is not None:
+        adds &= canvas.region.view(np.bool_)
+    extra = np.flatnonzero(adds)[: want - n_low]
     inside[np.divmod(extra, inside.shape[1])] = 1
     np.copyto(canvas.work, low)
     return n_low + len(extra), low_scale
@@ -347,6 +387,8 @@ def solve(
     mask: np.ndarray,
     *,
     outside: bool = True,
+    region: np.ndarray | None = None,
+    region_pixels: int | None = None,
 ) -> Solution:
     """Size ``layout`` so that it covers ``degree`` of ``box``, drawing the result into ``mask``.
 
@@ -367,10 +409,17 @@ def solve(
         Also draw the shapes' pixels outside the box into ``mask`` (default). A kind whose
         compositor marks them itself while painting (``Objects``) passes False; the box's
         region of ``mask`` is filled either way, and the solution's ``extent`` is then None.
+    region : numpy.ndarray, optional
+        Bool (H, W) array of the image, lying inside ``box`` and not empty (checked by
+        :func:`~occluders.core.occlusion.check_region`): the degree is then of the region's
+        pixels, and only they are counted (the shapes are still placed over ``box``).
+    region_pixels : int, optional
+        The region's pixel count, if known (else it is counted).
 
     Returns
     -------
     Solution
+        ``covered`` counts the region's pixels when a region is given.
 
     Raises
     ------
@@ -379,7 +428,13 @@ def solve(
     ValueError
         If the shapes' total nominal area is not a positive finite number.
     """
-    area = box_area(box)
+    window = None
+    if region is not None:
+        # A contiguous copy: counting against it is twice as fast as against a window.
+        window = np.ascontiguousarray(region[box[1] : box[3], box[0] : box[2]].view(np.uint8))
+        area = cv2.countNonZero(window) if region_pixels is None else region_pixels
+    else:
+        area = box_area(box)
     target = degree * area
     tol = max(tolerance * area, 0.5)
     p = layout.exponent
@@ -397,9 +452,10 @@ def solve(
     # Shapes that may leave the box are searched whole in the mask, so they are drawn once;
     # the others in a box-sized canvas, which counts faster than a window of the mask.
     whole = outside and not all([shape.stays_in_box for shape in layout.shapes])
-    canvas = _Canvas(layout, box, mask if whole else None)
+    canvas = _Canvas(layout, box, mask if whole else None, window)
 
-    n_area, inv_area, inv_n = n * area, 1.0 / area, 1.0 / n
+    # A region covers, in expectation, the fraction of it the shapes cover of the box.
+    n_area, inv_area, inv_n = n * box_area(box), 1.0 / area, 1.0 / n
 
     def to_y(c: float) -> float:
         # Nominal area n independent shapes need to cover c pixels (exact for n == 1), as
@@ -431,5 +487,5 @@ def solve(
             max(extent[2], box[2]), max(extent[3], box[3]),
         )  # fmt: skip
     if misses(c, area, degree, tolerance):  # as the caller sees it
-        _warn_miss(c, area, degree, box)
+        _warn_miss(c, area, degree, box, region is not None)
     return Solution(s, fine_s, c, extent, canvas.evaluations)

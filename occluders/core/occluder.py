@@ -21,8 +21,11 @@ from .occlusion import (
     box_area,
     check_fraction,
     check_image,
+    check_region,
     clip_box,
+    covered_pixels,
     empty_occlusion,
+    region_box,
 )
 
 
@@ -35,6 +38,30 @@ def prepare_call(
     """Validate the arguments of an occluder call; return the image, clipped box, degree, rng."""
     image = check_image(image)
     return image, clip_box(bbox, image.shape), check_fraction(degree, "degree"), as_generator(rng)
+
+
+def prepare_region(
+    image: np.ndarray, bbox: Sequence[float] | np.ndarray | None, region: np.ndarray
+) -> tuple[Box, np.ndarray]:
+    """Check a call's region; return the placement box and the region as a read-only bool array.
+
+    The box is ``bbox`` clipped, which the region must lie inside, or without ``bbox`` the
+    region's bounding box.
+    """
+    if bbox is None:
+        region, _ = check_region(region, image.shape)
+        return region_box(region), region
+    box = clip_box(bbox, image.shape)
+    region, _ = check_region(region, image.shape, box)
+    return box, region
+
+
+def region_occlusion(
+    image: np.ndarray, box: Box, region: np.ndarray, requested: float = 0.0
+) -> Occlusion:
+    """Return the result of not occluding ``image`` on a region: a copy, degree 0."""
+    res = empty_occlusion(image, box, requested)
+    return Occlusion(res.image, res.mask, 0.0, box, requested, "none", region=region)
 
 
 def shape_indices(layout: Layout, solution: Solution, extent: Box, mask: np.ndarray) -> np.ndarray:
@@ -62,6 +89,28 @@ def shape_indices(layout: Layout, solution: Solution, extent: Box, mask: np.ndar
     return np.maximum(labels.astype(np.int32) - 1, 0)
 
 
+def finish(
+    image: np.ndarray,
+    mask: np.ndarray,
+    box: Box,
+    requested: float,
+    kind: str,
+    covered: int,
+    region: np.ndarray | None,
+) -> Occlusion:
+    """Return a kind's result; ``covered`` is the controller's count (of the region if given)."""
+    if region is None:
+        # solve() leaves exactly `covered` occluded pixels in the box of the mask.
+        achieved = covered / box_area(box)
+        return Occlusion(image, mask.view(np.bool_), achieved, box, requested, kind)
+    achieved = covered / covered_pixels(region)
+    box_degree = covered_pixels(mask, box) / box_area(box)
+    return Occlusion(
+        image, mask.view(np.bool_), achieved, box, requested, kind,
+        box_degree=box_degree, region=region,
+    )  # fmt: skip
+
+
 class Occluding(ABC):
     """What can be called to occlude an image: the kinds (:class:`Occluder`) and mixtures.
 
@@ -76,8 +125,9 @@ class Occluding(ABC):
         *,
         degree: float,
         rng: np.random.Generator | int | None = None,
+        region: np.ndarray | None = None,
     ) -> Occlusion:
-        """Occlude ``degree`` of the box ``bbox`` of ``image``.
+        """Occlude ``degree`` of the box ``bbox``, or of the region ``region``, of ``image``.
 
         Parameters
         ----------
@@ -88,15 +138,36 @@ class Occluding(ABC):
             Person box ``(x0, y0, x1, y1)`` in pixels, ``x1``, ``y1`` exclusive; floats are
             rounded; a box partly outside the image is clipped. Default: the whole image.
         degree : float
-            Target fraction of the (clipped) box's pixels to occlude, in [0, 1].
+            Target fraction of the (clipped) box's pixels, or of the region's, to occlude, in
+            [0, 1].
         rng : numpy.random.Generator or int, optional
             Source of all randomness (an int is a seed). Default: a fresh OS-seeded generator.
+        region : numpy.ndarray, optional
+            Bool (or 0/1 integer) array of the image's (H, W), True on the person or object
+            whose pixels the degree counts; never modified. The shapes are placed as for a
+            box: over ``bbox`` if given (the region must then lie inside it), else over the
+            region's bounding box. They may cover pixels outside the region, which the
+            degree does not count.
 
         Returns
         -------
         Occlusion
-            The occluded image, the mask and the achieved degree.
+            The occluded image, the mask and the achieved degree (of the region, if given;
+            :attr:`~occluders.Occlusion.box_degree` is the box's).
+
+        Raises
+        ------
+        TypeError, ValueError
+            For a bad argument, named in the message: e.g. a region of another shape than
+            the image, not bool or 0/1, empty, or with pixels outside ``bbox``.
         """
+        if region is not None:
+            image = check_image(image)
+            box, region = prepare_region(image, bbox, region)
+            degree, rng = check_fraction(degree, "degree"), as_generator(rng)
+            if degree == 0.0:
+                return region_occlusion(image, box, region)
+            return self._occlude(image, box, degree, rng, region=region)
         image, box, degree, rng = prepare_call(image, bbox, degree, rng)
         if degree == 0.0:
             return empty_occlusion(image, box)
@@ -104,9 +175,18 @@ class Occluding(ABC):
 
     @abstractmethod
     def _occlude(
-        self, image: np.ndarray, box: Box, degree: float, rng: np.random.Generator
+        self,
+        image: np.ndarray,
+        box: Box,
+        degree: float,
+        rng: np.random.Generator,
+        region: np.ndarray | None = None,
     ) -> Occlusion:
-        """Occlude a validated image and clipped box; ``degree`` is in (0, 1]."""
+        """Occlude a validated image and clipped box; ``degree`` is in (0, 1].
+
+        ``region``, if given, is a checked read-only bool (H, W) array inside ``box`` whose
+        pixels the degree counts (see :meth:`__call__`).
+        """
 
 
 class Occluder(Occluding):
@@ -152,12 +232,17 @@ class Occluder(Occluding):
         """
 
     def _occlude(
-        self, image: np.ndarray, box: Box, degree: float, rng: np.random.Generator
+        self,
+        image: np.ndarray,
+        box: Box,
+        degree: float,
+        rng: np.random.Generator,
+        region: np.ndarray | None = None,
     ) -> Occlusion:
         """Occlude a validated image and clipped box; ``degree`` is in (0, 1]."""
         layout = self.layout(rng, box)
         mask = np.zeros(image.shape[:2], np.uint8)
-        solution = solve(layout, box, degree, self.tolerance, mask)
+        solution = solve(layout, box, degree, self.tolerance, mask, region=region)
         extent = solution.extent
         shapes = (
             None
@@ -165,9 +250,7 @@ class Occluder(Occluding):
             else functools.partial(shape_indices, layout, solution, extent, mask)
         )
         out = composite(image, mask, extent, self._fill, rng, box=box, shapes=shapes)
-        # solve() leaves exactly solution.covered occluded pixels in the box of the mask.
-        achieved = solution.covered / box_area(box)
-        return Occlusion(out, mask.view(np.bool_), achieved, box, degree, self.name)
+        return finish(out, mask, box, degree, self.name, solution.covered, region)
 
     def _set_params(self, **values: Any) -> None:
         """Check the values of :attr:`PARAMS` and keep them as attributes of the same names."""

@@ -5,8 +5,9 @@ Conventions used throughout the library:
 * A box is ``(x0, y0, x1, y1)`` in pixels, ``x1`` and ``y1`` exclusive, so the box's pixels are
   ``image[y0:y1, x0:x1]``.
 * The *degree of occlusion* of a box is the fraction of its pixels that are occluded, where a pixel
-  is occluded if the occluder's opacity there is at least 0.5. :func:`degree_of_occlusion` is the
-  only place that computes it.
+  is occluded if the occluder's opacity there is at least 0.5; the degree of a *region* (a
+  boolean (H, W) mask of a person or object) is the fraction of the region's pixels that are
+  occluded. :func:`degree_of_occlusion` is the only place that computes either.
 """
 
 from __future__ import annotations
@@ -44,13 +45,21 @@ class Occlusion:
     mask : numpy.ndarray
         Bool array of shape (H, W), True where a pixel is occluded (opacity >= 0.5).
     degree : float
-        The achieved degree of occlusion: ``mask[y0:y1, x0:x1].mean()`` over :attr:`box`.
+        The achieved degree of occlusion: ``mask[y0:y1, x0:x1].mean()`` over :attr:`box`, or,
+        when the occlusion was asked for on a :attr:`region`, ``mask[region].mean()``.
     box : tuple of int
-        The clipped pixel box ``(x0, y0, x1, y1)`` (exclusive ends) the degree refers to.
+        The clipped pixel box ``(x0, y0, x1, y1)`` (exclusive ends) the shapes were placed in:
+        the box given, else the region's bounding box, else the whole image.
     requested : float
         The requested degree of occlusion (0 when nothing was requested).
     kind : str
         Name of the occluder kind that made this result (``"none"`` when nothing was applied).
+    box_degree : float
+        The fraction of :attr:`box`'s pixels that are occluded; equal to :attr:`degree` when
+        no region was given. A keyword-only constructor argument (default: ``degree``).
+    region : numpy.ndarray or None
+        The region the degree was measured on, as a read-only bool (H, W) array, or None for
+        the box. A keyword-only constructor argument (default None).
     target : float
         Deprecated name of :attr:`requested` (also as a constructor keyword); warns with a
         DeprecationWarning.
@@ -62,6 +71,8 @@ class Occlusion:
     box: Box
     requested: float
     kind: str
+    box_degree: float
+    region: np.ndarray | None
 
     def __init__(
         self,
@@ -73,6 +84,8 @@ class Occlusion:
         kind: str = _NO_VALUE,
         *,
         target: float = _NO_VALUE,
+        box_degree: float | None = None,
+        region: np.ndarray | None = None,
     ) -> None:
         if target is not _NO_VALUE:
             requested = _deprecated_keyword("Occlusion", requested, target)
@@ -86,6 +99,15 @@ class Occlusion:
         setattr_(self, "box", box)
         setattr_(self, "requested", requested)
         setattr_(self, "kind", kind)
+        setattr_(self, "box_degree", degree if box_degree is None else box_degree)
+        setattr_(self, "region", region)
+
+    @property
+    def region_pixels(self) -> int:
+        """The number of pixels the degree refers to: the region's, or else the box's."""
+        if self.region is None:
+            return box_area(self.box)
+        return covered_pixels(self.region)
 
     @property
     def target(self) -> float:
@@ -99,9 +121,14 @@ class Occlusion:
 
     def __repr__(self) -> str:
         image, mask = self.image, self.mask
+        region = (
+            ""
+            if self.region is None
+            else f"region=<{self.region_pixels} pixels>, box_degree={self.box_degree:.4f}, "
+        )
         return (
             f"Occlusion(kind={self.kind!r}, degree={self.degree:.4f}, "
-            f"requested={self.requested:.4f}, box={tuple(self.box)}, "
+            f"requested={self.requested:.4f}, box={tuple(self.box)}, {region}"
             f"image=<{image.dtype} {tuple(image.shape)}>, "
             f"mask=<{mask.dtype} {tuple(mask.shape)}, {int(np.count_nonzero(mask))} occluded>)"
         )
@@ -212,11 +239,11 @@ def covered_pixels(mask: np.ndarray, box: Box | None = None) -> int:
     return cv2.countNonZero(mask)
 
 
-def degree_of_occlusion(mask: np.ndarray, box: Box) -> float:
-    """Return the degree of occlusion: the fraction of ``box``'s pixels that ``mask`` occludes.
+def degree_of_occlusion(mask: np.ndarray, box: Box, region: np.ndarray | None = None) -> float:
+    """Return the degree of occlusion: the fraction of ``box``'s (or ``region``'s) pixels occluded.
 
     This is the library's single definition of the degree; every occluder reports
-    ``degree_of_occlusion(result.mask, result.box)``.
+    ``degree_of_occlusion(result.mask, result.box, result.region)``.
 
     Parameters
     ----------
@@ -224,6 +251,10 @@ def degree_of_occlusion(mask: np.ndarray, box: Box) -> float:
         Bool or uint8 array of shape (H, W); nonzero means occluded.
     box : tuple of int
         Integer box ``(x0, y0, x1, y1)`` inside the mask, exclusive ends, not empty.
+    region : numpy.ndarray, optional
+        Bool (or uint8 0/1) array of the mask's shape, not empty, lying inside ``box``
+        (see :func:`check_region`). Given, the degree is the fraction of the region's pixels
+        that are occluded, ``mask[region].mean()``; else of the box's.
 
     Returns
     -------
@@ -233,8 +264,9 @@ def degree_of_occlusion(mask: np.ndarray, box: Box) -> float:
     Raises
     ------
     TypeError, ValueError
-        If ``mask`` is not an (H, W) array, or ``box`` is not a non-empty integer box inside it
-        (clip a person box with :func:`clip_box` first).
+        If ``mask`` is not an (H, W) array, ``box`` is not a non-empty integer box inside it
+        (clip a person box with :func:`clip_box` first), or ``region`` is not a valid region
+        of the mask inside the box.
     """
     if not isinstance(mask, np.ndarray):
         raise TypeError(f"mask must be a numpy array (H, W); got {type(mask).__name__}")
@@ -250,7 +282,91 @@ def degree_of_occlusion(mask: np.ndarray, box: Box) -> float:
         raise ValueError(
             f"box {box!r} must lie inside the {w}x{h} mask; clip it with occluders.clip_box"
         )
-    return covered_pixels(mask, box) / box_area(box)
+    if region is None:
+        return covered_pixels(mask, box) / box_area(box)
+    region, area = check_region(region, mask.shape, box)
+    window = (slice(y0, y1), slice(x0, x1))
+    inside = mask[window]
+    if inside.dtype == np.bool_:
+        inside = inside.view(np.uint8)
+    both = cv2.bitwise_and(inside, region[window].view(np.uint8))
+    return cv2.countNonZero(both) / area
+
+
+def check_region(
+    region: np.ndarray, shape: tuple[int, ...], box: Box | None = None
+) -> tuple[np.ndarray, int]:
+    """Check a region (a boolean mask of a person or object) and return it as bool, and its size.
+
+    Parameters
+    ----------
+    region : numpy.ndarray
+        A bool array of shape (H, W), or an integer array of 0s and 1s (uint8 0/1, ...):
+        True (1) where the region is. It is never modified.
+    shape : tuple of int
+        The image shape; only ``(H, W)`` is used.
+    box : tuple of int, optional
+        A clipped box ``(x0, y0, x1, y1)``: every pixel of the region must lie inside it.
+
+    Returns
+    -------
+    region : numpy.ndarray
+        The region as a read-only bool (H, W) array (a view of a bool input, else a copy).
+    pixels : int
+        The number of pixels in the region, at least 1.
+
+    Raises
+    ------
+    TypeError
+        If ``region`` is not a numpy array of dtype bool or integer.
+    ValueError
+        If its shape is not the image's (H, W), an integer region holds values other than 0
+        and 1, it is empty, or it has pixels outside ``box``.
+    """
+    if not isinstance(region, np.ndarray):
+        raise TypeError(
+            f"region must be a numpy array of dtype bool (or 0/1 integers) of shape (H, W); "
+            f"got {type(region).__name__}"
+        )
+    hw = tuple(shape[:2])
+    if region.shape != hw:
+        raise ValueError(
+            f"region must have the image's shape (H, W) = {hw}; got {tuple(region.shape)}"
+        )
+    if region.dtype != np.bool_:
+        if not np.issubdtype(region.dtype, np.integer):
+            raise TypeError(
+                f"region must be of dtype bool or an integer dtype holding 0 and 1; "
+                f"got {region.dtype}"
+            )
+        if region.size and (region.min() < 0 or region.max() > 1):
+            raise ValueError(
+                f"region must hold only 0 and 1 (or be bool); got values in "
+                f"[{region.min()}, {region.max()}]"
+            )
+        region = region.astype(np.bool_)
+    region = region.view()
+    region.flags.writeable = False  # the caller's array, shared: never written
+    as_u8 = region.view(np.uint8)
+    pixels = cv2.countNonZero(as_u8)
+    if pixels == 0:
+        raise ValueError("region must have at least one pixel (it is all False)")
+    if box is not None:
+        x0, y0, x1, y1 = box
+        inside = cv2.countNonZero(as_u8[y0:y1, x0:x1])
+        if inside != pixels:
+            raise ValueError(
+                f"region has {pixels - inside} of its {pixels} pixels outside the box {box}; "
+                f"a region given with a box must lie inside it (pass region & the box's "
+                f"pixels, or no box: the region's bounding box is then used)"
+            )
+    return region, pixels
+
+
+def region_box(region: np.ndarray) -> Box:
+    """Return the bounding box ``(x0, y0, x1, y1)`` (exclusive ends) of a non-empty bool region."""
+    x, y, w, h = cv2.boundingRect(region.view(np.uint8))
+    return (x, y, x + w, y + h)
 
 
 def _round_half_up(v: float) -> int:

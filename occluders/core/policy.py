@@ -13,7 +13,14 @@ from typing import Any
 import numpy as np
 
 from ..kinds.geometric import GEOMETRIC_KINDS
-from .occluder import Occluder, Occluding, kind_names, make_occluder
+from .occluder import (
+    Occluder,
+    Occluding,
+    kind_names,
+    make_occluder,
+    prepare_region,
+    region_occlusion,
+)
 from .occlusion import (
     Box,
     Occlusion,
@@ -109,10 +116,18 @@ class Mixture(Occluding):
         return self.kinds[min(i, len(self.kinds) - 1)]
 
     def _occlude(
-        self, image: np.ndarray, box: Box, degree: float, rng: np.random.Generator
+        self,
+        image: np.ndarray,
+        box: Box,
+        degree: float,
+        rng: np.random.Generator,
+        region: np.ndarray | None = None,
     ) -> Occlusion:
         """Occlude with one kind picked by the weights (see :meth:`Occluding.__call__`)."""
-        return self.pick(rng)._occlude(image, box, degree, rng)
+        kind = self.pick(rng)
+        if region is None:
+            return kind._occlude(image, box, degree, rng)
+        return kind._occlude(image, box, degree, rng, region=region)
 
     def __repr__(self) -> str:
         return f"Mixture(kinds={list(self.kinds)!r}, weights={self.weights!r})"
@@ -242,21 +257,28 @@ class RandomOcclusion:
         bbox: Sequence[float] | np.ndarray | None = None,
         *,
         rng: np.random.Generator | int | None = None,
+        region: np.ndarray | None = None,
     ) -> Occlusion:
         """Occlude ``image`` with probability ``p``; otherwise return it unchanged (a copy).
 
-        Parameters are as for :meth:`Occluder.__call__`, without ``degree``. The unoccluded
-        result has an empty mask, degree 0 and kind ``"none"``.
+        Parameters are as for :meth:`Occluder.__call__`, without ``degree``; with ``region``
+        the drawn degree is of the region's pixels. The unoccluded result has an empty mask,
+        degree 0 and kind ``"none"``.
         """
         image = check_image(image)
-        box = clip_box(bbox, image.shape)
+        if region is not None:
+            box, region = prepare_region(image, bbox, region)
+        else:
+            box = clip_box(bbox, image.shape)
         rng = as_generator(rng)
         if not rng.random() < self.p:
-            return empty_occlusion(image, box)
+            return _unoccluded(image, box, region)
         degree = self.draw_degree(rng)
         if degree == 0.0:
-            return empty_occlusion(image, box)
-        return self.occluder._occlude(image, box, degree, rng)
+            return _unoccluded(image, box, region)
+        if region is None:
+            return self.occluder._occlude(image, box, degree, rng)
+        return self.occluder._occlude(image, box, degree, rng, region=region)
 
     def _params(self) -> dict[str, Any]:
         return {"occluder": self.occluder, "degree": self.degree, "p": self.p}
@@ -264,6 +286,12 @@ class RandomOcclusion:
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self._params().items())
         return f"RandomOcclusion({args})"
+
+
+def _unoccluded(image: np.ndarray, box: Box, region: np.ndarray | None) -> Occlusion:
+    if region is None:
+        return empty_occlusion(image, box)
+    return region_occlusion(image, box, region)
 
 
 def _kind_names(kind: str | Sequence[str]) -> tuple[str, ...]:

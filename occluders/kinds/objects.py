@@ -31,8 +31,8 @@ from ..bank import OPAQUE, SegmentBank, as_bank
 from ..core import params
 from ..core.control import DEFAULT_TOLERANCE, solve
 from ..core.layout import Layout, Shape
-from ..core.occluder import Occluder, register
-from ..core.occlusion import Box, Occlusion, box_area
+from ..core.occluder import Occluder, finish, register
+from ..core.occlusion import Box, Occlusion
 from ..core.search import FINE_MAX_FACTOR, MAX_FINE_EVALS, search
 
 _kernels: Any
@@ -607,19 +607,23 @@ class Objects(Occluder):
         return Layout(segments, 2.0, max_scale, fine, drawer=_Drawer(segments))
 
     def _occlude(
-        self, image: np.ndarray, box: Box, degree: float, rng: np.random.Generator
+        self,
+        image: np.ndarray,
+        box: Box,
+        degree: float,
+        rng: np.random.Generator,
+        region: np.ndarray | None = None,
     ) -> Occlusion:
         h, w = image.shape[:2]
         layout = self._layout(rng, box, (0, 0, w, h))
         mask = np.zeros((h, w), np.uint8)
         # The pastes below mark the covered pixels outside the box (inside it, the controller's
         # count is already in the mask; the kernels sample the same alpha, so they agree).
-        solution = solve(layout, box, degree, self.tolerance, mask, outside=False)
+        solution = solve(layout, box, degree, self.tolerance, mask, outside=False, region=region)
         out = image.copy()
         # Segment.fit fixes the fine segment's own geometry, so the scales are all one.
         layout.drawer.paste(out, mask, self.bgr, solution.scale)  # type: ignore[union-attr]
-        achieved = solution.covered / box_area(box)
-        return Occlusion(out, mask.view(np.bool_), achieved, box, degree, self.name)
+        return finish(out, mask, box, degree, self.name, solution.covered, region)
 
     def _params(self) -> dict[str, Any]:
         return {
