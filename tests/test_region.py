@@ -313,3 +313,42 @@ def test_degree_of_occlusion_of_a_region():
     assert degree_of_occlusion(mask, (0, 0, 8, 6)) == 8 / 48
     with pytest.raises(ValueError, match="region has 3 of its 12 pixels outside the box"):
         degree_of_occlusion(mask, (2, 2, 5, 5), region)
+
+
+class SmallTriangles(RegionTriangles):
+    """Triangles that cannot grow to cover much: their max_scale is small."""
+
+    name = "test-region-small-triangles"
+
+    def layout(self, rng, box):
+        full = super().layout(rng, box)
+        return occ.Layout(full.shapes, exponent=2.0, max_scale=10.0, fine=0)
+
+
+def test_a_miss_warns_with_the_regions_pixel_count():
+    region = np.zeros((H, W), np.bool_)
+    region[20:220, 30:230] = True
+    with pytest.warns(occ.DegreeWarning, match=r"in the region of 40000 pixels \(box \(30, 20"):
+        res = SmallTriangles()(_image(9), region=region, degree=0.6, rng=0)
+    assert res.degree < 0.5 and res.degree == res.mask[region].mean()
+    # Where the pixel grid allows no closer count, nothing warns, as for a box.
+    tiny = np.zeros((H, W), np.bool_)
+    tiny[5:8, 5:8] = True
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", occ.DegreeWarning)
+        res = occ.Rectangle()(_image(9), region=tiny, degree=0.3, rng=0)
+    assert res.degree == 3 / 9
+
+
+def test_any_memory_layout_and_integer_dtype_gives_the_same_result():
+    yy, xx = np.mgrid[:H, :W]
+    region = ((xx - 128) / 50) ** 2 + ((yy - 120) / 70) ** 2 <= 1
+    image = _image(10)
+    a = occ.Circles()(image, region=region, degree=0.3, rng=0)
+    strided = np.zeros((H, 2 * W), np.bool_)[:, ::2]
+    strided[...] = region
+    for other in (np.asfortranarray(region), strided, region.astype(np.int64),
+                  np.asfortranarray(region.astype(np.uint8))):  # fmt: skip
+        b = occ.Circles()(image, region=other, degree=0.3, rng=0)
+        assert b.degree == a.degree
+        np.testing.assert_array_equal(b.mask, a.mask)
