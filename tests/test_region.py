@@ -352,3 +352,27 @@ def test_any_memory_layout_and_integer_dtype_gives_the_same_result():
         b = occ.Circles()(image, region=other, degree=0.3, rng=0)
         assert b.degree == a.degree
         np.testing.assert_array_equal(b.mask, a.mask)
+
+
+def test_the_top_up_adds_pixels_of_the_region_only():
+    yy, xx = np.mgrid[:H, :W]
+    region = ((xx + 0.5 - 128) / 60) ** 2 + ((yy + 0.5 - 120) / 90) ** 2 <= 1
+    window = region.view(np.uint8)
+    box = occ.clip_box((68, 30, 188, 210), region.shape)
+    pixels = int(region.sum())
+    topped = 0
+    for seed in range(40):
+        kind = occ.Bars(count=1)
+        layout = kind.layout(np.random.default_rng(seed), box)
+        mask = np.zeros((H, W), np.uint8)
+        requested = 0.05 + 0.015 * seed
+        # Tolerance 0: only the top-up reaches the target to the pixel.
+        solution = control.solve(layout, box, requested, 0.0, mask, region=region)
+        assert solution.covered == int(np.count_nonzero(mask[region]))
+        assert solution.covered == math.floor(requested * pixels + 0.5)
+        drawn = np.zeros((H, W), np.uint8)
+        layout.shapes[0].draw(drawn, solution.fine_scale)
+        extra = (mask != 0) & (drawn == 0)
+        topped += bool(extra.any())
+        assert not np.any(extra & (window == 0))  # the top-up's pixels are the region's
+    assert topped >= 10
