@@ -151,11 +151,10 @@ def warn_miss(message: str) -> None:
 def _warn_miss(covered: int, area: int, degree: float, box: Box, region: bool = False) -> None:
     achieved = covered / area
     best = math.floor(degree * area + 0.5)
-    where = (
-        f"in the region of {area} pixels (box {box})"
-        if region
-        else (f"in the box {box} of {area} pixels")
-    )
+    if region:
+        where = f"in the region of {area} pixels (box {box})"
+    else:
+        where = f"in the box {box} of {area} pixels"
     warn_miss(
         f"occlusion reached {achieved:.4f} instead of the target {degree:.4f} (a miss of "
         f"{abs(achieved - degree):.4f}) {where}: the occluder's "
