@@ -14,9 +14,9 @@ from .core.fill import (
     IMAGENET_STD,
     Blur,
     Fill,
+    FillArea,
     GaussianNoise,
     Normalized,
-    Region,
 )
 from .core.layout import Bar, Disk, Layout, Rect, Shape
 from .core.occluder import Occluder, Occluding, kind_names, make_occluder, register
@@ -40,6 +40,7 @@ __all__ = [
     "DegreeWarning",
     "Disk",
     "Fill",
+    "FillArea",
     "GaussianNoise",
     "Layout",
     "Mixture",
@@ -52,7 +53,6 @@ __all__ = [
     "Rect",
     "Rectangle",
     "Rectangles",
-    "Region",
     "Segment",
     "SegmentBank",
     "Shape",

@@ -21,7 +21,7 @@ def image(seed=0):
 def blurred(img, sigma):
     """The whole image under Blur(sigma) (the per-image definition, tested on its own)."""
     h, w = img.shape[:2]
-    region = F.Region((0, 0, w, h), (0, 0, w, h), np.ones((h, w), np.uint8))
+    region = F.FillArea((0, 0, w, h), (0, 0, w, h), np.ones((h, w), np.uint8))
     return F.Blur(sigma).paint(img, region, np.random.default_rng(0))
 
 

@@ -131,7 +131,7 @@ def test_the_three_box_blur_has_the_gaussian_sigma(sigma):
     n = 2 * F.blur_radius(sigma) + 41
     impulse = np.zeros((n, n), np.float64)
     impulse[n // 2, n // 2] = 1.0
-    region = F.Region((0, 0, n, n), (0, 0, 1, 1), np.ones((n, n), np.uint8))
+    region = F.FillArea((0, 0, n, n), (0, 0, 1, 1), np.ones((n, n), np.uint8))
     response = F.Blur(sigma).paint(impulse, region, np.random.default_rng(0))
     xs = np.arange(n) - n // 2
     profile = response.sum(0)
@@ -147,7 +147,7 @@ def test_blur_is_close_to_opencv_gaussian_blur():
     image = cv2.resize(
         random_image(np.uint8, 3, (16, 16)), (200, 200), interpolation=cv2.INTER_CUBIC
     )
-    region = F.Region((0, 0, 200, 200), (0, 0, 200, 200), np.ones((200, 200), np.uint8))
+    region = F.FillArea((0, 0, 200, 200), (0, 0, 200, 200), np.ones((200, 200), np.uint8))
     for sigma in (2.0, 6.0, 14.5):
         ours = F.Blur(sigma).paint(image, region, np.random.default_rng(0)).astype(np.float64)
         r = math.ceil(3 * sigma)

@@ -12,7 +12,7 @@ def test_every_public_name_exists():
 
 
 def test_fill_classes_are_public_at_the_top():
-    for name in ("Fill", "Region", "Normalized", "Blur", "GaussianNoise"):
+    for name in ("Fill", "FillArea", "Normalized", "Blur", "GaussianNoise"):
         assert getattr(occ, name) is getattr(fill, name)
     assert occ.IMAGENET_MEAN == fill.IMAGENET_MEAN and occ.FILL_NAMES == fill.FILL_NAMES
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import occluders as occ
-from occluders.core.fill import Constant, Normalized, Region, composite, parse_fill
+from occluders.core.fill import Constant, FillArea, Normalized, composite, parse_fill
 from occluders.core.layout import Bar, Disk, Rect
 
 
@@ -128,7 +128,7 @@ def test_a_constant_fill_paints_its_values_for_every_size_dtype_and_channels(spe
 def test_a_constant_fill_still_paints_a_fresh_array_for_each_region():
     fill = parse_fill("white")
     image = np.zeros((20, 30, 3), np.uint8)
-    region = Region((0, 0, 30, 20), (0, 0, 30, 20), np.ones((20, 30), np.uint8))
+    region = FillArea((0, 0, 30, 20), (0, 0, 30, 20), np.ones((20, 30), np.uint8))
     first = fill.paint(image, region, np.random.default_rng(0))
     first[:] = 7  # the caller's to change
     second = fill.paint(image, region, np.random.default_rng(0))

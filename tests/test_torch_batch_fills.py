@@ -93,7 +93,7 @@ def test_blur_is_the_per_image_blur(dtype, sigma):
     for i, box in enumerate(BOXES.tolist()):
         image = numpy_of(images[i])
         h, w = image.shape[:2]
-        region = F.Region((0, 0, w, h), tuple(box), np.ones((h, w), np.uint8))
+        region = F.FillArea((0, 0, w, h), tuple(box), np.ones((h, w), np.uint8))
         expected = F.Blur(sigma).paint(image, region, np.random.default_rng(0))
         mask = res.masks[i].numpy()
         got = numpy_of(res.images[i])[mask].astype(np.float64)

@@ -68,7 +68,7 @@ def value_max(dtype: np.dtype) -> float:
 
 
 @dataclass(frozen=True, slots=True)
-class Region:
+class FillArea:
     """Where a fill paints, and what it may read there.
 
     Attributes
@@ -111,12 +111,12 @@ class Fill:
         """Return an array of ``shape`` and ``image.dtype`` holding the fill for one region."""
         raise NotImplementedError(f"{type(self).__name__} implements neither pixels nor paint")
 
-    def paint(self, image: np.ndarray, region: Region, rng: np.random.Generator) -> np.ndarray:
-        """Return the fill of ``region.extent``: an array of its shape and ``image.dtype``.
+    def paint(self, image: np.ndarray, area: FillArea, rng: np.random.Generator) -> np.ndarray:
+        """Return the fill of ``area.extent``: an array of its shape and ``image.dtype``.
 
-        The default asks :meth:`pixels` for the region's shape.
+        The default asks :meth:`pixels` for the extent's shape.
         """
-        x0, y0, x1, y1 = region.extent
+        x0, y0, x1, y1 = area.extent
         return self.pixels(image, (y1 - y0, x1 - x0, *image.shape[2:]), rng)
 
     def check(self, dtype: np.dtype, channels: int | None) -> None:
@@ -126,8 +126,8 @@ class Fill:
         """
         shape = (1, 1) if channels is None else (1, 1, channels)
         probe = np.zeros(shape, dtype)
-        region = Region((0, 0, 1, 1), (0, 0, 1, 1), np.ones((1, 1), np.uint8))
-        self.paint(probe, region, np.random.default_rng(0))
+        area = FillArea((0, 0, 1, 1), (0, 0, 1, 1), np.ones((1, 1), np.uint8))
+        self.paint(probe, area, np.random.default_rng(0))
 
     def __repr__(self) -> str:
         return repr(self.spec)
@@ -336,10 +336,10 @@ class BoxMean(Fill):
     spec = "box_mean"
 
     def paint(  # noqa: D102
-        self, image: np.ndarray, region: Region, rng: np.random.Generator
+        self, image: np.ndarray, area: FillArea, rng: np.random.Generator
     ) -> np.ndarray:
-        x0, y0, x1, y1 = region.box
-        ex0, ey0, ex1, ey1 = region.extent
+        x0, y0, x1, y1 = area.box
+        ex0, ey0, ex1, ey1 = area.extent
         shape = (ey1 - ey0, ex1 - ex0, *image.shape[2:])
         inside = image[y0:y1, x0:x1] if x1 > x0 and y1 > y0 else image
         return _filled(image, shape, _rounded(_mean(inside), image.dtype))
@@ -381,14 +381,14 @@ class RandomPerShape(Fill):
     spec = "random_per_shape"
 
     def paint(  # noqa: D102
-        self, image: np.ndarray, region: Region, rng: np.random.Generator
+        self, image: np.ndarray, area: FillArea, rng: np.random.Generator
     ) -> np.ndarray:
-        x0, y0, x1, y1 = region.extent
+        x0, y0, x1, y1 = area.extent
         channels = _channels(image)
-        if region.shapes is None:
+        if area.shapes is None:
             labels = np.zeros((y1 - y0, x1 - x0), np.int32)
         else:
-            labels = region.shapes()
+            labels = area.shapes()
         colours = random_colours(rng, int(labels.max()) + 1, channels, image.dtype)
         out = np.take(colours.astype(image.dtype), labels, axis=0)
         return out if image.ndim == 3 else out[..., 0]
@@ -469,12 +469,12 @@ class GaussianNoise(Fill):
         return self._noise(image, math.prod(shape[:2]), rng).reshape(shape)
 
     def paint(  # noqa: D102
-        self, image: np.ndarray, region: Region, rng: np.random.Generator
+        self, image: np.ndarray, area: FillArea, rng: np.random.Generator
     ) -> np.ndarray:
         # Noise only where the mask shows it (a third of the extent, typically): the pixels
         # of the extent outside the mask are never shown, so they are left unset.
-        x0, y0, x1, y1 = region.extent
-        where = np.flatnonzero(region.mask[y0:y1, x0:x1])
+        x0, y0, x1, y1 = area.extent
+        where = np.flatnonzero(area.mask[y0:y1, x0:x1])
         out = np.empty((y1 - y0, x1 - x0, *image.shape[2:]), image.dtype)
         out.reshape(len(out.reshape(-1)) // _channels(image), -1)[where] = self._noise(
             image, len(where), rng
@@ -538,12 +538,12 @@ class Blur(Fill):
         return max(1.0, BLUR_BOX_FRACTION * math.hypot(box[2] - box[0], box[3] - box[1]))
 
     def paint(  # noqa: D102
-        self, image: np.ndarray, region: Region, rng: np.random.Generator
+        self, image: np.ndarray, area: FillArea, rng: np.random.Generator
     ) -> np.ndarray:
-        sigma = self.sigma_for(region.box)
+        sigma = self.sigma_for(area.box)
         radius = blur_radius(sigma)
         h, w = image.shape[:2]
-        x0, y0, x1, y1 = region.extent
+        x0, y0, x1, y1 = area.extent
         # The extent and every pixel its kernels read (mirrored where the image ends there).
         px0, py0 = max(x0 - radius, 0), max(y0 - radius, 0)
         px1, py1 = min(x1 + radius, w), min(y1 + radius, h)
@@ -702,7 +702,7 @@ def composite(
     box : tuple of int, optional
         The person box, for the fills that read it (default: the whole image).
     shapes : callable, optional
-        The shape index of each pixel of ``extent`` (see :attr:`Region.shapes`).
+        The shape index of each pixel of ``extent`` (see :attr:`FillArea.shapes`).
     """
     out = image.copy()
     if extent is None:
@@ -715,7 +715,7 @@ def composite(
     if isinstance(fill, Constant) and kind.paint is Fill.paint and kind.pixels is Constant.pixels:
         pixels = fill._kept_pixels(image, y1 - y0, x1 - x0, rng)
     else:
-        pixels = fill.paint(image, Region(extent, box, mask, shapes), rng)
+        pixels = fill.paint(image, FillArea(extent, box, mask, shapes), rng)
     if pixels.shape != dst.shape or pixels.dtype != dst.dtype:
         raise ValueError(
             f"{type(fill).__name__} painted an array of shape {pixels.shape} and dtype "
