@@ -376,3 +376,25 @@ def test_the_top_up_adds_pixels_of_the_region_only():
         topped += bool(extra.any())
         assert not np.any(extra & (window == 0))  # the top-up's pixels are the region's
     assert topped >= 10
+
+
+def test_a_rectangle_on_a_region_rounds_its_sides():
+    # Sides chosen for their product make a box's count exact; on a region that is not the
+    # whole box they would make the count jump back and forth, so the sides are rounded.
+    yy, xx = np.mgrid[:H, :W]
+    region = ((xx + 0.5 - 128) / 60) ** 2 + ((yy + 0.5 - 120) / 90) ** 2 <= 1
+    box = occ.clip_box((68, 30, 188, 210), region.shape)
+    full = np.zeros((H, W), np.bool_)
+    full[30:210, 68:188] = True
+    for region_, exact in ((None, True), (full, True), (region, False)):
+        layout = occ.Rectangle().layout(np.random.default_rng(3), box)
+        control.solve(layout, box, 0.3, 0.002, np.zeros((H, W), np.uint8), region=region_)
+        assert layout.shapes[0].exact is exact
+    rect = occ.Rectangle().layout(np.random.default_rng(3), box).shapes[0]
+    rect.count_on_region()
+    for scale in (10.0, 40.0, 77.7):
+        x0, y0, x1, y1 = rect.bounds(scale)
+        assert (x1 - x0, y1 - y0) == (
+            math.floor(rect.width * scale + 0.5),
+            math.floor(rect.height * scale + 0.5),
+        )

@@ -462,6 +462,10 @@ def solve(
         return n_area * (1.0 - max(1.0 - c * inv_area, 0.0) ** inv_n)
 
     inv_p, x_max = 1.0 / p, nominal * layout.max_scale**p
+    if region is not None and area != box_area(box):  # a region that is not the whole box
+        # (an exact rectangle's sides, chosen for their product, would make its count jump)
+        for shape in layout.shapes:
+            shape.count_on_region()
     x, c, last_x, _ = search(
         lambda x: canvas.render((x / nominal) ** inv_p),
         target=target, tol=tol, start=min(to_y(target), x_max), x_max=x_max,

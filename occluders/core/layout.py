@@ -94,6 +94,14 @@ class Shape(ABC):
     def unfit(self) -> None:  # noqa: B027 (optional hook, a no-op unless fit() is)
         """Forget the geometry set by :meth:`fit`."""
 
+    def count_on_region(self) -> None:  # noqa: B027 (optional hook)
+        """Prepare to be counted on a region's pixels rather than on the box's.
+
+        Called by the controller before it sizes the shape against a region. A shape that
+        tunes its geometry to the box's count (an exact :class:`Rect`) stops doing so, since
+        on a region that tuning would make the count jump back and forth with the scale.
+        """
+
 
 class Disk(Shape):
     """A filled circle around a fixed centre; the radius grows with the scale.
@@ -248,6 +256,11 @@ class Rect(Shape):
 
     def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
         return self._rect(scale)
+
+    def count_on_region(self) -> None:
+        """Round each side instead of choosing sides for their product (see :attr:`exact`)."""
+        if self.exact:
+            self.exact, self._cache = False, None
 
     def fit(self, canvas: np.ndarray, box: Box, added: float, scale: float) -> bool:
         """Pick the sides within 8 pixels of those at ``scale`` that add closest to ``added``.
