@@ -5,7 +5,8 @@ optionally, ground-truth keypoints. The dataset is a JSON file::
 
     {"samples": [
         {"image": "images/0001.jpg", "bbox": [x0, y0, x1, y1],
-         "keypoints": [[x, y], [x, y, v], null, ...], "target": <any JSON>, "scale": 42.0},
+         "keypoints": [[x, y], [x, y, v], null, ...], "target": <any JSON>, "scale": 42.0,
+         "region": "masks/0001.png"},
         ...
     ]}
 
@@ -14,7 +15,9 @@ optionally, ground-truth keypoints. The dataset is a JSON file::
 ``bbox`` (``box`` is accepted too) is in pixels with exclusive ``x1``, ``y1`` (default: the
 whole image). ``keypoints`` are pixel positions; ``null``, or a third value of 0 (COCO's "not
 labelled"), marks a missing keypoint. ``target`` is handed to a custom error function as
-``sample.target``; ``scale`` is a per-sample length for ``--normalize scale``.
+``sample.target``; ``scale`` is a per-sample length for ``--normalize scale``. ``region`` is
+an image of the person's mask (non-zero pixels are the person; the image's size): the degree of
+occlusion is then measured on the mask's pixels rather than the box's.
 
 The model is ``--predict MODULE:FUNCTION`` (or ``path/to/file.py:FUNCTION``; FUNCTION defaults
 to ``predict``): ``FUNCTION(images) -> predictions``, a list of RGB uint8 arrays in, one
@@ -50,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.occlusion import clip_box
+from ..core.occlusion import check_region, clip_box
 from ..robustness.cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
 from . import args as cli_args
 
@@ -289,11 +292,23 @@ def load_dataset(path: str | Path, image_paths: list[Path] | None = None) -> lis
         image = as_rgb8(load_image(str(image_path)))
         if image_paths is not None:
             image_paths.append(image_path)
+        region = None
+        if item.get("region") is not None:
+            if not isinstance(item["region"], str):
+                raise CommandError(
+                    f"{where}: region must be a mask image's path; got {item['region']!r}"
+                )
+            region = np.asarray(load_image(str(path.parent / item["region"])))
+            region = (region != 0).any(axis=2) if region.ndim == 3 else region != 0
         try:
             clip_box(box, image.shape)
+            if region is not None:
+                check_region(
+                    region, image.shape, None if box is None else clip_box(box, image.shape)
+                )
         except ValueError as e:
             raise CommandError(f"{where} ({item['image']}): {e}") from None
-        samples.append(Sample(image, box, keypoints, item.get("target"), scale))
+        samples.append(Sample(image, box, keypoints, item.get("target"), scale, region=region))
     return samples
 
 

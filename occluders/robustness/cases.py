@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..core import params
-from ..core.occluder import Occluder
+from ..core.occluder import Occluder, prepare_region, region_occlusion
 from ..core.occlusion import (
     _NO_VALUE,
     Box,
@@ -28,8 +28,10 @@ from ..core.occlusion import (
     _deprecated_keyword,
     check_fraction,
     check_image,
+    check_region,
     clip_box,
     empty_occlusion,
+    region_box,
 )
 from ..core.policy import Mixture, RandomOcclusion, build_occluder
 from ..kinds.geometric import GEOMETRIC_KINDS
@@ -49,7 +51,7 @@ kinds, plus ``"objects"`` when the run has a bank (as :func:`occluders.build_occ
 transforms mean ``"mixture"``). ``"mixture+objects"`` is a deprecated name of ``"mixture"`` with a
 bank (it needs one); it keeps its label, and so the seeds of its cases."""
 
-SAMPLE_KEYS = ("image", "bbox", "keypoints", "target", "scale")
+SAMPLE_KEYS = ("image", "bbox", "keypoints", "target", "scale", "region")
 """Keys of a sample mapping (``"box"`` is accepted for ``"bbox"``)."""
 
 
@@ -72,6 +74,12 @@ class Sample:
         Ground truth handed to the ``error`` function (anything it understands).
     scale : float or None
         A per-sample length in pixels (e.g. head or torso size) for ``normalize="scale"``.
+    region : numpy.ndarray or None
+        Bool (or 0/1 integer) ``(H, W)`` mask of the person (keyword only): the degree of
+        occlusion of every case is then the fraction of the region's pixels occluded
+        (``Occlusion.degree``; ``Occlusion.box_degree`` is the box's), the shapes placed over
+        ``bbox`` (which the region must lie inside) or, without one, over the region's
+        bounding box. None (default): the degree refers to the box.
     box : sequence of 4 numbers, optional
         Deprecated spelling of ``bbox`` (keyword only); warns with a DeprecationWarning.
     """
@@ -81,6 +89,7 @@ class Sample:
     keypoints: np.ndarray | None
     target: Any
     scale: float | None
+    region: np.ndarray | None
 
     def __init__(
         self,
@@ -90,6 +99,7 @@ class Sample:
         target: Any = None,
         scale: float | None = None,
         *,
+        region: np.ndarray | None = None,
         box: Sequence[float] | None = None,
     ) -> None:
         if box is not None:
@@ -102,8 +112,8 @@ class Sample:
             )
             bbox = box
         for name, value in zip(
-            ("image", "bbox", "keypoints", "target", "scale"),
-            (image, bbox, keypoints, target, scale),
+            ("image", "bbox", "keypoints", "target", "scale", "region"),
+            (image, bbox, keypoints, target, scale, region),
             strict=True,
         ):
             object.__setattr__(self, name, value)
@@ -117,6 +127,17 @@ class Sample:
             stacklevel=2,
         )
         return self.bbox
+
+
+def sample_box(sample: Sample) -> Box:
+    """Return the box a sample's shapes are placed over, ``(x0, y0, x1, y1)``, ends exclusive.
+
+    Its ``bbox`` clipped to the image; without one, its region's bounding box; without either,
+    the whole image.
+    """
+    if sample.bbox is None and sample.region is not None:
+        return region_box(sample.region)
+    return clip_box(sample.bbox, sample.image.shape)
 
 
 def as_samples(items: Iterable[Any]) -> list[Sample]:
@@ -134,7 +155,7 @@ def as_sample(item: Sample | Mapping[str, Any] | Sequence[Any]) -> Sample:
     """Return ``item`` as a :class:`Sample`.
 
     Accepted: a :class:`Sample`; a mapping with the key ``image`` and optionally ``bbox`` (or
-    ``box``), ``keypoints``, ``target``, ``scale``; or a tuple
+    ``box``), ``keypoints``, ``target``, ``scale``, ``region``; or a tuple
     ``(image, bbox[, keypoints[, target[, scale]]])``.
 
     Raises
@@ -143,8 +164,9 @@ def as_sample(item: Sample | Mapping[str, Any] | Sequence[Any]) -> Sample:
         For anything else, an image that is not an image array, or a bbox that is not four
         numbers.
     ValueError
-        For keypoints that are not (K, 2+), a mapping with both ``bbox`` and ``box``, or a
-        bbox that is reversed, empty or outside the image (:func:`~occluders.clip_box`).
+        For keypoints that are not (K, 2+), a mapping with both ``bbox`` and ``box``, a
+        bbox that is reversed, empty or outside the image (:func:`~occluders.clip_box`), or a
+        region that is not a non-empty 0/1 mask of the image's shape inside the bbox.
     """
     if isinstance(item, Sample):
         sample = item
@@ -153,7 +175,7 @@ def as_sample(item: Sample | Mapping[str, Any] | Sequence[Any]) -> Sample:
         if "image" not in item or unknown:
             raise TypeError(
                 "a sample mapping needs the key 'image' and may have 'bbox' (or 'box'), "
-                f"'keypoints', 'target', 'scale'; got keys {sorted(item)}"
+                f"'keypoints', 'target', 'scale', 'region'; got keys {sorted(item)}"
             )
         if "bbox" in item and "box" in item:
             raise ValueError("a sample mapping has 'bbox' or 'box' (the same thing), not both")
@@ -169,13 +191,16 @@ def as_sample(item: Sample | Mapping[str, Any] | Sequence[Any]) -> Sample:
             f"(image, bbox[, keypoints[, target[, scale]]]); got {type(item).__name__}"
         )
     check_image(sample.image)
-    clip_box(sample.bbox, sample.image.shape)  # a bad box is named now, not at occlusion
-    if sample.keypoints is not None:
-        kp = np.asarray(sample.keypoints, dtype=np.float64)
+    box = clip_box(sample.bbox, sample.image.shape)  # a bad box is named now, not at occlusion
+    kp, region = sample.keypoints, sample.region
+    if kp is not None:
+        kp = np.asarray(kp, dtype=np.float64)
         if kp.ndim != 2 or kp.shape[1] < 2:
             raise ValueError(f"sample keypoints must have shape (K, 2+); got {kp.shape}")
-        if kp is not sample.keypoints:
-            sample = Sample(sample.image, sample.bbox, kp, sample.target, sample.scale)
+    if region is not None:
+        region, _ = check_region(region, sample.image.shape, None if sample.bbox is None else box)
+    if kp is not sample.keypoints or region is not sample.region:
+        sample = Sample(sample.image, sample.bbox, kp, sample.target, sample.scale, region=region)
     return sample
 
 
@@ -493,10 +518,15 @@ def occlude_case(
 ) -> tuple[Case, Occlusion]:
     """Occlude one case: sample ``i`` by the kind labelled ``label`` at degree ``requested``."""
     s = case_seed(seed, i, label, repeat)
-    if requested == 0.0:
+    region = sample.region
+    if requested > 0.0:
+        rng = np.random.default_rng(s)
+        res = occluder(sample.image, sample.bbox, degree=requested, rng=rng, region=region)
+    elif region is None:
         res = empty_occlusion(sample.image, clip_box(sample.bbox, sample.image.shape))
     else:
-        res = occluder(sample.image, sample.bbox, degree=requested, rng=np.random.default_rng(s))
+        box, region = prepare_region(sample.image, sample.bbox, region)
+        res = region_occlusion(sample.image, box, region)
     drawn = res.kind if isinstance(occluder, Mixture) and requested > 0 else ""
     return Case(index, i, label, requested, float(res.degree), s, res.box, repeat, drawn), res
 
@@ -513,4 +543,5 @@ __all__ = [
     "check_degrees",
     "occluded_test_set",
     "resolve_kinds",
+    "sample_box",
 ]

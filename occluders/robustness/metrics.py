@@ -16,11 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from .cases import Sample
+from .cases import Sample, sample_box
 
 NORMALIZERS = ("height", "diagonal", "scale")
 """Names accepted by ``normalize=``: the person box's height, its diagonal (both in pixels,
-from ``sample.bbox``, the whole image when it is None), or ``sample.scale``."""
+from ``sample.bbox``; without one, the bounding box of ``sample.region``, else the whole
+image), or ``sample.scale``."""
 
 Normalize = str | Callable[[Sample], float] | None
 
@@ -100,8 +101,10 @@ def sample_scale(normalize: Normalize, sample: Sample) -> float:
     if callable(normalize):
         value = normalize(sample)
     elif normalize in ("height", "diagonal"):
-        h, w = sample.image.shape[:2]
-        x0, y0, x1, y1 = (0, 0, w, h) if sample.bbox is None else sample.bbox
+        if sample.bbox is None:
+            x0, y0, x1, y1 = sample_box(sample)  # the region's box, or the whole image
+        else:
+            x0, y0, x1, y1 = sample.bbox
         height, width = float(y1) - float(y0), float(x1) - float(x0)
         value = height if normalize == "height" else math.hypot(height, width)
     elif normalize == "scale":

@@ -51,7 +51,7 @@ from ..core.fill import Fill, FillSpec, composite, parse_fill
 from ..core.layout import Disk
 from ..core.occlusion import Box, Occlusion, clip_box, degree_of_occlusion
 from ..kinds.objects import Objects, Segment
-from .cases import Sample, as_samples, case_seed, check_count, check_seed
+from .cases import Sample, as_samples, case_seed, check_count, check_seed, sample_box
 from .evaluate import (
     PredictionFailed,
     _call_predict,
@@ -275,7 +275,7 @@ def _slider(
     seed: int,
 ) -> _Slider:  # fmt: skip
     rng = np.random.default_rng(case_seed(seed, index, f"sensitivity:{kind}"))
-    box = clip_box(sample.bbox, sample.image.shape)
+    box = sample_box(sample)  # the bbox, else the region's box, else the image
     return _Slider(sample.image, box, kind, size, fill, objects, rng)
 
 
