@@ -101,10 +101,8 @@ def sample_scale(normalize: Normalize, sample: Sample) -> float:
     if callable(normalize):
         value = normalize(sample)
     elif normalize in ("height", "diagonal"):
-        if sample.bbox is None:
-            x0, y0, x1, y1 = sample_box(sample)  # the region's box, or the whole image
-        else:
-            x0, y0, x1, y1 = sample.bbox
+        # The bbox as given; without one, the region's box, or the whole image.
+        x0, y0, x1, y1 = sample_box(sample) if sample.bbox is None else sample.bbox
         height, width = float(y1) - float(y0), float(x1) - float(x0)
         value = height if normalize == "height" else math.hypot(height, width)
     elif normalize == "scale":
