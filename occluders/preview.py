@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 from skimage import data
 
+from .core.occluder import prepare_region
 from .core.occlusion import Box, clip_box, keypoints_occluded
 
 DEFAULT_IMAGE_BOX: Box = (18, 12, 368, 512)
@@ -37,6 +38,7 @@ _TEXT_COLOUR = (20, 20, 20)
 _BACKGROUND = 255
 _MASK_COLOUR = np.array([255, 0, 255], np.float32)
 _MASK_ALPHA = 0.55
+_REGION_COLOUR = (255, 220, 0)
 _VISIBLE_COLOUR = (0, 200, 255)
 _OCCLUDED_COLOUR = (235, 30, 30)
 
@@ -166,8 +168,9 @@ def _decorate(
     mask: np.ndarray | None,
     keypoints: np.ndarray | None,
     flags: np.ndarray | None,
+    region: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Draw the mask overlay, the person box and keypoints on a cell scaled by ``scale``."""
+    """Draw the mask overlay, the person box, the region's outline and keypoints on a cell."""
     small = np.ascontiguousarray(small)
     if mask is not None:
         m = cv2.resize(
@@ -175,6 +178,10 @@ def _decorate(
         ).astype(bool)
         tinted = small[m].astype(np.float32) * (1 - _MASK_ALPHA) + _MASK_COLOUR * _MASK_ALPHA
         small[m] = tinted.astype(np.uint8)
+    if region is not None:
+        r = cv2.resize(region.view(np.uint8), small.shape[1::-1], interpolation=cv2.INTER_NEAREST)
+        contours, _ = cv2.findContours(r, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        cv2.drawContours(small, contours, -1, _REGION_COLOUR, 1, cv2.LINE_AA)
     if box is not None:
         sbox = [round(v * scale) for v in box]
         cv2.rectangle(small, sbox[:2], (sbox[2] - 1, sbox[3] - 1), _BOX_COLOUR, 2)
@@ -225,6 +232,7 @@ def preview_grid(
     show_mask: bool = False,
     keypoints: np.ndarray | None = None,
     progress: bool = False,
+    region: np.ndarray | None = None,
 ) -> np.ndarray:
     """Render a grid: rows are occluders, columns are target degrees.
 
@@ -254,6 +262,11 @@ def preview_grid(
         dots, or red crosses where occluded; ``v == 0`` is not drawn.
     progress : bool
         Show a progress bar over the cells on stderr.
+    region : numpy.ndarray, optional
+        Bool (or 0/1) ``(H, W)`` mask of the person: each degree is then of the region's
+        pixels (``region=`` of the occluders), its outline is drawn in yellow and the caption
+        gives the region's and the box's degree. The shapes are placed over ``bbox`` (which
+        the region must lie inside) or, if it is None, over the region's bounding box.
 
     Returns
     -------
@@ -262,7 +275,11 @@ def preview_grid(
     """
     from tqdm import tqdm
 
-    box = clip_box(bbox, image.shape)
+    if region is None:
+        box, on_region = clip_box(bbox, image.shape), {}
+    else:
+        box, region = prepare_region(image, bbox, region)
+        on_region = {"region": region}
     # Wide enough for the longest row label (at least 110 px, as for the kind names).
     label_w = max(
         [110, *(cv2.getTextSize(name, _FONT, 0.5, 1)[0][0] + 14 for name, _ in occluders)]
@@ -280,13 +297,18 @@ def preview_grid(
         for c, degree in enumerate(degrees):
             bar.update()
             rng = np.random.default_rng((seed, r, c))
-            res = occluder(image, box, degree=degree, rng=rng)
+            res = occluder(image, box, degree=degree, rng=rng, **on_region)
             small, _ = _fit(to_rgb8(res.image), res.box, cell)
             flags = None if keypoints is None else res.occluded(keypoints)
             mask = res.mask if show_mask else None
-            small = _decorate(small, scale, res.box, mask, keypoints, flags)
+            small = _decorate(small, scale, res.box, mask, keypoints, flags, region)
             left = label_w + c * (cw + pad)
-            caption = f"achieved {res.degree:.1%}{_keypoint_caption(keypoints, flags)}"
+            achieved = (
+                f"achieved {res.degree:.1%}"
+                if region is None
+                else f"region {res.degree:.1%}, box {res.box_degree:.1%}"
+            )
+            caption = f"{achieved}{_keypoint_caption(keypoints, flags)}"
             _text(grid, caption, left + 4, top + caption_h - 7, 0.45)
             grid[top + caption_h : top + caption_h + ch, left : left + cw] = small
     bar.close()

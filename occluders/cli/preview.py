@@ -10,6 +10,7 @@ import argparse
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -57,6 +58,24 @@ def _load_keypoints(path: str) -> np.ndarray:
         raise CommandError(f"cannot read keypoints {path!r}: {e}") from e
 
 
+def _load_region(path: str, image: np.ndarray, bbox: Any) -> np.ndarray:
+    """Read ``--region``: a mask image of IMAGE's size whose non-zero pixels are the person."""
+    from ..core.occluder import prepare_region
+
+    mask = np.asarray(load_image(path))
+    region = (mask != 0).any(axis=2) if mask.ndim == 3 else mask != 0
+    if region.shape != image.shape[:2]:
+        raise CommandError(
+            f"--region {path}: the mask must have the image's size {image.shape[1]}x"
+            f"{image.shape[0]} (width x height); got {region.shape[1]}x{region.shape[0]}"
+        )
+    try:
+        prepare_region(image, bbox, region)
+    except ValueError as e:
+        raise CommandError(f"--region {path}: {e}") from None
+    return region
+
+
 def _check_output_directory(out: str) -> None:
     parent = Path(out).parent
     if parent.exists() and not parent.is_dir():
@@ -75,6 +94,7 @@ def _check_preview_out(args: argparse.Namespace) -> None:
         [
             ("IMAGE", args.image),
             ("--keypoints", args.keypoints),
+            ("--region", args.region),
             ("--albumentations", args.albumentations),
             ("--bank", args.bank),
         ],
@@ -100,10 +120,13 @@ def _run_preview(args: argparse.Namespace) -> int:
     else:
         image, bbox = load_image(args.image), args.bbox
     keypoints = None if args.keypoints is None else _load_keypoints(args.keypoints)
+    region = None if args.region is None else _load_region(args.region, image, bbox)
     progress = progress_enabled(args.no_progress)
     if args.albumentations is not None:
-        if args.kinds is not None or args.bank is not None:
-            raise CommandError("--kinds and --bank do not apply to --albumentations previews")
+        if args.kinds is not None or args.bank is not None or args.region is not None:
+            raise CommandError(
+                "--kinds, --bank and --region do not apply to --albumentations previews"
+            )
         from ..preview import load_pipeline
 
         samples = 4 if args.samples is None else args.samples
@@ -144,6 +167,7 @@ def _run_preview(args: argparse.Namespace) -> int:
         show_mask=args.show_mask,
         keypoints=keypoints,
         progress=progress,
+        region=region,
     )
     write_image(args.out, grid)
     what = f"{len(rows)} kind(s)" if len(args.fill) == 1 else f"{len(rows)} row(s) of kind and fill"
@@ -206,6 +230,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="keypoints to draw, in pixels of IMAGE: JSON rows [x, y(, v)], a flat COCO list "
         "x1, y1, v1, ..., or an object with 'keypoints'; or CSV lines x,y(,v). Visible ones are "
         "cyan dots, occluded ones red crosses; v = 0 is not drawn",
+    )
+    p.add_argument(
+        "--region",
+        metavar="MASK",
+        help="a mask image of IMAGE's size whose non-zero pixels are the person: each degree "
+        "is then of the mask's pixels, its outline drawn in yellow (the shapes are placed "
+        "over --bbox, or over the mask's bounding box)",
     )
     p.add_argument(
         "--albumentations",
