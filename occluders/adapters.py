@@ -3,13 +3,13 @@
 Output keys
 -----------
 Every adapter writes its results under the keys defined here, and only here:
-:data:`OCCLUSION_MASK_KEY`, :data:`DEGREE_KEY`, :data:`TARGET_KEY`, :data:`BOXES_KEY` and
-:data:`FLAGS_KEY`. The occlusion mask is True (or 1) where a pixel is occluded, in the pixels of
-the image the adapter returns. Its dtype is ``bool`` (a numpy array, or a bool tensor in torch),
-so that ``image[mask]`` selects the occluded pixels, as :attr:`occluders.Occlusion.mask` does;
-the one exception is albumentations, whose mask targets must be ``uint8`` for its geometric
-transforms (OpenCV warps) to move them: ``occluders.albumentations.Occlude`` returns a uint8 mask
-of 0 and 1.
+:data:`OCCLUSION_MASK_KEY`, :data:`DEGREE_KEY`, :data:`BOX_DEGREE_KEY`, :data:`TARGET_KEY`,
+:data:`BOXES_KEY` and :data:`FLAGS_KEY`. The occlusion mask is True (or 1) where a pixel is
+occluded, in the pixels of the image the adapter returns. Its dtype is ``bool`` (a numpy array,
+or a bool tensor in torch), so that ``image[mask]`` selects the occluded pixels, as
+:attr:`occluders.Occlusion.mask` does; the one exception is albumentations, whose mask targets
+must be ``uint8`` for its geometric transforms (OpenCV warps) to move them:
+``occluders.albumentations.Occlude`` returns a uint8 mask of 0 and 1.
 
 The occluder argument
 ---------------------
@@ -27,6 +27,16 @@ Several people of one image are occluded in two steps that every adapter shares:
 seed, so that a second image of the same call (a video frame, another view) gets exactly the
 same layouts. :func:`lower_visibility` lowers the visibility of the keypoints an occlusion
 covers, by COCO's rule.
+
+Regions
+-------
+Where an adapter is given a *region* per person (a bool (H, W) mask of the person, see
+:func:`occluders.core.occlusion.check_region`), each person's degree is measured on its region
+instead of its box: :func:`split_regions` reads the (H, W) or (N, H, W) masks a sample holds,
+:func:`pair_regions` gives each person box its region (or, without boxes, makes each region a
+person, placed over its bounding box), and :class:`PersonStep` carries the region into
+:func:`occlude_people`. :data:`DEGREE_KEY` then holds the regions' degrees and
+:data:`BOX_DEGREE_KEY` the boxes'.
 
 Plug-ins
 --------
@@ -51,7 +61,7 @@ import numpy as np
 
 from .core.fill import Fill
 from .core.occluder import _KINDS, Occluder, Occluding
-from .core.occlusion import Box, Occlusion, degree_of_occlusion
+from .core.occlusion import Box, Occlusion, check_region, degree_of_occlusion, region_box
 from .core.params import check_fits
 from .core.policy import Mixture, RandomOcclusion, _kind_names, build_occluder
 
@@ -59,7 +69,12 @@ OCCLUSION_MASK_KEY = "occlusion_mask"
 """Key of the occlusion mask: (H, W), True (1 in albumentations' uint8) where occluded."""
 
 DEGREE_KEY = "occlusion_degree"
-"""Key of the achieved degrees: float32, one per person box (the mask's degree in the box)."""
+"""Key of the achieved degrees: float32, one per person box (the mask's degree in the box, or in
+the person's region where the adapter was given regions)."""
+
+BOX_DEGREE_KEY = "occlusion_box_degree"
+"""Key of the boxes' degrees where the adapter was given regions: float32, one per person, the
+fraction of the person box's pixels occluded (of the region's bounding box without a box)."""
 
 TARGET_KEY = "occlusion_target"
 """Key of the requested degrees: float32, one per person box, 0 where a box was not occluded."""
@@ -71,7 +86,7 @@ returned image, ends exclusive; ``(0, 0, 0, 0)`` for a box with no pixel in the 
 FLAGS_KEY = "keypoints_occluded"
 """Key of the keypoint flags: bool, True where the occlusion covers a keypoint."""
 
-OUTPUT_KEYS = (OCCLUSION_MASK_KEY, DEGREE_KEY, TARGET_KEY, BOXES_KEY, FLAGS_KEY)
+OUTPUT_KEYS = (OCCLUSION_MASK_KEY, DEGREE_KEY, BOX_DEGREE_KEY, TARGET_KEY, BOXES_KEY, FLAGS_KEY)
 """Every key an adapter may add to a sample."""
 
 COCO_OCCLUDED = 1.0
@@ -152,13 +167,18 @@ def choose_people(count: int, people: str, rng: np.random.Generator) -> list[int
     return list(range(count))
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class PersonStep:
-    """One person's occlusion: the clipped box, the requested degree and the occluder's seed."""
+    """One person's occlusion: the clipped box, the requested degree, the occluder's seed.
+
+    ``region``, if given, is the person's checked read-only bool (H, W) region, inside ``box``
+    (see :func:`pair_regions`): the degree is then measured on it.
+    """
 
     box: Box
     requested: float
     seed: int
+    region: np.ndarray | None = None
 
 
 def occlude_people(
@@ -175,7 +195,8 @@ def occlude_people(
         A validated (H, W[, C]) image (see :func:`occluders.core.occlusion.check_image`); never
         modified.
     steps : sequence of PersonStep
-        Clipped boxes inside the image, targets in [0, 1] (0 skips the box), integer seeds.
+        Clipped boxes inside the image, targets in [0, 1] (0 skips the box), integer seeds,
+        and each person's region or None (see :func:`pair_regions`).
 
     Returns
     -------
@@ -186,8 +207,10 @@ def occlude_people(
     occlusions : list of Occlusion
         One per step, in order. Each holds the returned image and union mask, its own box, target
         and kind (``"none"`` when the step occluded nothing), and the degree of the union mask in
-        its box: where boxes overlap, another person's occlusion counts too, so a degree can
-        exceed its target.
+        its box, or in its region where the step has one (then
+        :attr:`~occluders.Occlusion.box_degree` is the box's and
+        :attr:`~occluders.Occlusion.region` the region): where people overlap, another person's
+        occlusion counts too, so a degree can exceed its target.
     """
     out = image
     mask = None
@@ -196,7 +219,11 @@ def occlude_people(
         if step.requested == 0.0:
             kinds.append("none")
             continue
-        res = occluder._occlude(out, step.box, step.requested, np.random.default_rng(step.seed))
+        rng = np.random.default_rng(step.seed)
+        if step.region is None:
+            res = occluder._occlude(out, step.box, step.requested, rng)
+        else:  # a kind of one's own that measures boxes only need not take region=
+            res = occluder._occlude(out, step.box, step.requested, rng, region=step.region)
         out = res.image
         if mask is None:
             mask = res.mask
@@ -205,11 +232,175 @@ def occlude_people(
         kinds.append(res.kind)
     if mask is None:
         out, mask = image.copy(), np.zeros(image.shape[:2], np.bool_)
-    occlusions = [
-        Occlusion(out, mask, degree_of_occlusion(mask, s.box), s.box, s.requested, kind)
-        for s, kind in zip(steps, kinds, strict=True)
-    ]
+    occlusions = [_result(out, mask, s, kind) for s, kind in zip(steps, kinds, strict=True)]
     return out, mask, occlusions
+
+
+def _result(image: np.ndarray, mask: np.ndarray, step: PersonStep, kind: str) -> Occlusion:
+    """Return one person's result, measured on the call's union mask."""
+    box_degree = degree_of_occlusion(mask, step.box)
+    if step.region is None:
+        return Occlusion(image, mask, box_degree, step.box, step.requested, kind)
+    degree = degree_of_occlusion(mask, step.box, step.region)
+    return Occlusion(
+        image, mask, degree, step.box, step.requested, kind,
+        box_degree=box_degree, region=step.region,
+    )  # fmt: skip
+
+
+def split_regions(value: Any, shape: tuple[int, ...], name: str) -> tuple[list[np.ndarray], bool]:
+    """Return the regions a sample holds, as read-only bool (H, W) arrays, and if it held one.
+
+    Parameters
+    ----------
+    value : numpy.ndarray or sequence of numpy.ndarray
+        One region, (H, W) or (H, W, 1), or one per person, (N, H, W) or (N, H, W, 1), or a
+        list of (H, W) or (H, W, 1) arrays (the layouts of albumentations' ``mask`` and
+        ``masks``). Bool, or integers holding only 0 and 1; never modified. A region may be
+        empty (all False): that person has no pixel to occlude.
+    shape : tuple of int
+        The image's shape; only (H, W) is used.
+    name : str
+        Names the argument in the errors, e.g. ``"region='masks'"``.
+
+    Returns
+    -------
+    regions : list of numpy.ndarray
+        One read-only bool (H, W) array per person, in order.
+    single : bool
+        True when ``value`` was one (H, W) region rather than a stack of them.
+
+    Raises
+    ------
+    TypeError
+        If ``value`` is not a numpy array (or a list of them) of dtype bool or integer.
+    ValueError
+        If its shape is none of the above for the image's (H, W), or integers other than 0
+        and 1 appear.
+    """
+    hw = tuple(shape[:2])
+    if isinstance(value, list | tuple):
+        if not value:
+            return [], False
+        parts = [_one_region(v, hw, f"{name}[{i}]") for i, v in enumerate(value)]
+        return parts, False
+    if not isinstance(value, np.ndarray):
+        raise TypeError(
+            f"{name} must be a numpy array of dtype bool (or 0/1 integers), (H, W) or "
+            f"(N, H, W); got {type(value).__name__}"
+        )
+    if value.shape == hw or value.shape == (*hw, 1):
+        return [_one_region(value, hw, name)], True
+    if value.ndim in (3, 4) and value.shape[1:] in (hw, (*hw, 1)):
+        return [_one_region(v, hw, f"{name}[{i}]") for i, v in enumerate(value)], False
+    raise ValueError(
+        f"{name} must be one region of the image's (H, W) = {hw}, or one per person, "
+        f"(N, H, W) (a trailing axis of 1 is allowed); got shape {tuple(value.shape)}"
+    )
+
+
+def _one_region(value: Any, hw: tuple[int, ...], name: str) -> np.ndarray:
+    """Return one (H, W) region as a read-only bool array; it may be empty."""
+    if not isinstance(value, np.ndarray):
+        raise TypeError(
+            f"{name} must be a numpy array of dtype bool (or 0/1 integers); "
+            f"got {type(value).__name__}"
+        )
+    if value.shape == (*hw, 1):
+        value = value[..., 0]
+    if value.shape != hw:
+        raise ValueError(
+            f"{name} must have the image's shape (H, W) = {hw}; got {tuple(value.shape)}"
+        )
+    if value.dtype != np.bool_:
+        if not np.issubdtype(value.dtype, np.integer):
+            raise TypeError(
+                f"{name} must be of dtype bool or an integer dtype holding 0 and 1; "
+                f"got {value.dtype}"
+            )
+        if value.size and (value.min() < 0 or value.max() > 1):
+            raise ValueError(
+                f"{name} must hold only 0 and 1 (or be bool); got values in "
+                f"[{value.min()}, {value.max()}]"
+            )
+        value = value.astype(np.bool_)
+    value = value.view()
+    value.flags.writeable = False  # the caller's array, shared: never written
+    return value
+
+
+def pair_regions(
+    boxes: Sequence[Box | None] | None,
+    regions: Sequence[np.ndarray],
+    single: bool,
+    people: str,
+    name: str,
+) -> list[tuple[Box | None, np.ndarray | None]]:
+    """Give each person its placement box and region; ``(None, ...)`` where nothing is occluded.
+
+    Parameters
+    ----------
+    boxes : sequence of (Box or None), or None
+        The sample's person boxes, clipped to the image (None for a box with no pixel in it);
+        None when the sample has no boxes: each region is then a person, placed over its
+        bounding box.
+    regions : sequence of numpy.ndarray
+        The regions from :func:`split_regions`: one per box, in the boxes' order, or ``single``.
+    single : bool
+        True for one (H, W) region: the first person's. With several boxes it is refused
+        unless ``people`` is ``"first"`` (the other boxes keep ``None`` regions).
+    people : str
+        The adapter's ``people`` option (:data:`PEOPLE`).
+    name : str
+        Names the argument in the errors.
+
+    Returns
+    -------
+    list of (box, region)
+        One pair per person. The box is None where there is nothing to occlude (a box outside
+        the image, or an empty region), so the person is skipped.
+
+    Raises
+    ------
+    ValueError
+        If the number of regions does not match the boxes, or a region has pixels outside its
+        person's box.
+    """
+    if boxes is None:
+        return [(None, r) if not r.any() else (region_box(r), r) for r in regions]
+    if single and len(boxes) > 1 and people != "first":
+        raise ValueError(
+            f"{name} is one person's region, (H, W), but there are {len(boxes)} person boxes "
+            f"and people={people!r}; give one region per box, (N, H, W) in the boxes' order, or "
+            "people='first'"
+        )
+    if not single and len(regions) != len(boxes):
+        raise ValueError(
+            f"{name} holds {len(regions)} regions but there are {len(boxes)} person boxes; give "
+            "one region per box, in the boxes' order"
+        )
+    pairs: list[tuple[Box | None, np.ndarray | None]] = []
+    for i, box in enumerate(boxes):
+        region = regions[i] if i < len(regions) else None
+        where = name if single else f"{name}[{i}]"
+        if box is not None and region is not None:
+            if not region.any():
+                box = None  # the person has no pixel left to occlude (after a crop, say)
+            else:
+                _check_inside(region, box, where)
+        pairs.append((box, region))
+    return pairs
+
+
+def _check_inside(region: np.ndarray, box: Box, name: str) -> None:
+    """Refuse a region with pixels outside its person's box, naming the argument."""
+    try:
+        check_region(region, region.shape, box)
+    except ValueError as e:
+        message = str(e)
+        if message.startswith("region "):
+            message = message.removeprefix("region ")
+        raise ValueError(f"{name} (the region of the person box {box}) {message}") from None
 
 
 def lower_visibility(
@@ -512,6 +703,7 @@ class ProcessRng:
 
 __all__ = [
     "BOXES_KEY",
+    "BOX_DEGREE_KEY",
     "CHANNEL_ORDERS",
     "COCO_OCCLUDED",
     "DEGREE_KEY",
@@ -532,5 +724,7 @@ __all__ = [
     "lower_visibility",
     "occlude_people",
     "occluder_config",
+    "pair_regions",
+    "split_regions",
     "torch_context",
 ]

@@ -50,6 +50,8 @@ from .adapters import (
     lower_visibility,
     occlude_people,
     occluder_config,
+    pair_regions,
+    split_regions,
 )
 from .core.fill import Fill, FillSpec, parse_fill
 from .core.occluder import Occluding
@@ -218,6 +220,20 @@ class Occlude(DualTransform):
         occluded in turn; circles and bars reach beyond their box, so where people are near
         each other one person's occluder can add to another's degree. A box passed under
         another keyword is one person.
+    region : str or None
+        Where each person's *region* comes from, a mask of the person whose pixels the degree
+        counts instead of the box's (``mask[region].mean()``; see "The degree of a region" in
+        the concepts). ``"mask"``: the call's ``mask`` target is one person's region (the
+        first box's). ``"masks"``: the ``masks`` target holds one instance mask per person,
+        in the order of the ``bboxes`` rows (as many masks as rows); ``people`` picks which
+        are occluded, each on its own region. Any other name: a keyword of the call holding
+        one (H, W) region or (N, H, W) regions, one per box (declare it
+        ``additional_targets={name: "mask"}`` in ``A.Compose`` for earlier geometric
+        transforms to move it). A region is bool or 0/1 integers, may have a trailing axis of
+        1, and must lie inside its person's box (else a ``ValueError`` naming ``region``);
+        without boxes, each region is a person, its bounding box placing the shapes. A person
+        whose region is empty (cropped away) is not occluded. Default None: the degree of the
+        box.
     bbox : str or None
         Deprecated spelling of ``bbox_key`` (it names a key); it warns with a
         ``DeprecationWarning`` and goes in 0.3.0.
@@ -231,7 +247,9 @@ class Occlude(DualTransform):
     All randomness comes from the transform's own generators (``random_generator``), so
     ``A.Compose(seed=...)`` and ``set_random_seed`` make it reproducible. The parameters of the
     last call are in ``get_applied_params()``: ``"occlusion"`` (an
-    :class:`~occluders.Occlusion` with the mask, achieved ``degree``, ``box`` and ``kind``)
+    :class:`~occluders.Occlusion` with the mask, achieved ``degree``, ``box`` and ``kind``;
+    with ``region``, ``degree`` is the region's, ``box_degree`` the box's and ``region`` the
+    region)
     and ``"keypoints_occluded"`` (a bool per keypoint, or None). With several people,
     ``"occlusions"`` holds one :class:`~occluders.Occlusion` per occluded box (its box, target,
     kind, and the degree of the call's whole mask in that box); ``"occlusion"`` is the first of
@@ -274,6 +292,7 @@ class Occlude(DualTransform):
         fill_mask: float | None
         kind_params: dict[str, dict[str, Any]] | None
         people: Literal["first", "random", "all"]
+        region: str | None
 
     def __init__(
         self,
@@ -290,6 +309,7 @@ class Occlude(DualTransform):
         fill_mask: float | None = None,
         kind_params: dict[str, dict[str, Any]] | None = None,
         people: str = "first",
+        region: str | None = None,
         bbox: Any = _UNSET,
     ) -> None:
         if bbox is not _UNSET:
@@ -315,6 +335,7 @@ class Occlude(DualTransform):
             raise ValueError(
                 f"bbox_key and visibility must be different names; both are {bbox_key!r}"
             )
+        _check_region_key(region, bbox_key, visibility)
         check_kind(kind, bank=bank, kind_params=kind_params, fill=fill)
         # Every init argument is stored under its own name: albumentations serializes them so.
         self.kind = kind
@@ -327,6 +348,7 @@ class Occlude(DualTransform):
         self.fill_mask = fill_mask
         self.kind_params = kind_params
         self.people = check_people(people)
+        self.region = region
         self._warned_visibility = False
         self._last_call = threading.local()  # AlbumentationsX: this thread's applied params
         self.degree: Any = degree
@@ -407,9 +429,10 @@ class Occlude(DualTransform):
 
     def _set_keys(self) -> None:
         super()._set_keys()
-        if self.bbox_key is not None and self.bbox_key != "bboxes":
-            # Accepted by A.Compose(strict=True), passed through unchanged.
-            self._available_keys.add(self.bbox_key)
+        for key in (self.bbox_key, getattr(self, "region", None)):
+            if key is not None and key not in _STANDARD_KEYS:
+                # Accepted by A.Compose(strict=True), passed through unchanged.
+                self._available_keys.add(key)
 
     def add_targets(self, additional_targets: dict[str, str]) -> None:
         """Add targets, except the keys this transform handles itself (e.g. the mask)."""
@@ -514,15 +537,20 @@ class Occlude(DualTransform):
         source = _reference_source(data)
         reference = check_image(_reference_image(data))
         boxes = self._person_boxes(data, reference.shape)
+        persons = None if self.region is None else self._regions(data, boxes, reference.shape)
+        count = len(boxes) if persons is None else len(persons)
         steps = []
-        for n, i in enumerate(choose_people(len(boxes), self.people, rng)):
+        for n, i in enumerate(choose_people(count, self.people, rng)):
             if n == 0:
                 target, seed = target_degree, occluder_seed
             else:
                 target, seed = self._policy.draw_degree(rng), int(rng.integers(0, 2**63 - 1))
-            box = self._clip(boxes[i], reference.shape)
+            if persons is None:
+                box, region = self._clip(boxes[i], reference.shape), None
+            else:
+                box, region = persons[i]
             if box is not None:
-                steps.append(PersonStep(box, target, seed))
+                steps.append(PersonStep(box, target, seed, region))
         _, _, occlusions = occlude_people(self._policy.occluder, reference, steps)
         applied = [o for o in occlusions if o.kind != "none"]
         if applied:
@@ -571,6 +599,35 @@ class Occlude(DualTransform):
             UserWarning,
             stacklevel=2,
         )
+
+    def _regions(
+        self, data: Mapping[str, Any], boxes: list[Any], shape: tuple[int, ...]
+    ) -> list[tuple[Box | None, np.ndarray | None]]:
+        """Return each person's placement box (None: skipped) and region, from ``region``."""
+        key = self.region
+        assert key is not None
+        name = f"Occlude(region={key!r}): the call's {key!r}"
+        value = data.get(key)
+        if value is None:
+            raise ValueError(
+                f"Occlude(region={key!r}) measures the degree on the call's {key!r}, which it "
+                f"was not given: pass {key}=... (or set region=None for the box's degree)"
+            )
+        regions, single = split_regions(value, shape, name)
+        if key == "mask" and not single:
+            raise ValueError(
+                f"{name} must be one person's (H, W) mask; for one mask per person pass masks= "
+                "and Occlude(region='masks')"
+            )
+        if key == "masks" and single:
+            raise ValueError(
+                f"{name} must hold one (H, W) mask per person, a list or an (N, H, W) array; "
+                "for one person's mask pass mask= and Occlude(region='mask')"
+            )
+        if boxes == [None]:  # no boxes: each region is a person, placed over its bounding box
+            return pair_regions(None, regions, single, self.people, name)
+        clipped = [self._clip(b, shape) for b in boxes]
+        return pair_regions(clipped, regions, single, self.people, name)
 
     def _clip(self, box: Any, shape: tuple[int, ...]) -> Box | None:
         """Return the clipped pixel box, or None for a box of ``bboxes`` with nothing to occlude."""
@@ -792,6 +849,25 @@ class Occlude(DualTransform):
         out = previous.copy()
         out[occlusion.mask] = 1
         return out
+
+
+def _check_region_key(region: object, bbox_key: str | None, visibility: str | None) -> None:
+    """Refuse a ``region`` that is not a key this transform can read a region from."""
+    if region is None:
+        return
+    if not isinstance(region, str):
+        raise TypeError(
+            f"region must be None, 'mask', 'masks' or the name of a keyword of the call; "
+            f"got {region!r}"
+        )
+    if region in _STANDARD_KEYS and region not in ("mask", "masks"):
+        raise ValueError(
+            f"region={region!r} is a standard albumentations target that holds no person "
+            "region; use 'mask', 'masks' or another name"
+        )
+    for name, key in (("bbox_key", bbox_key), ("visibility", visibility)):
+        if region == key:
+            raise ValueError(f"region and {name} must be different names; both are {key!r}")
 
 
 def _new_pipeline_mask(mask: np.ndarray) -> np.ndarray:
