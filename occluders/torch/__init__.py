@@ -32,9 +32,17 @@ from .dataset import (
     reseed_albumentations,
     worker_init_fn,
 )
-from .transforms import DEGREE_KEY, FLAGS_KEY, OCCLUSION_MASK_KEY, Occlude, PerBoxLabels
+from .transforms import (
+    BOX_DEGREE_KEY,
+    DEGREE_KEY,
+    FLAGS_KEY,
+    OCCLUSION_MASK_KEY,
+    Occlude,
+    PerBoxLabels,
+)
 
 __all__ = [
+    "BOX_DEGREE_KEY",
     "DEGREE_KEY",
     "FLAGS_KEY",
     "OCCLUSION_MASK_KEY",

@@ -27,6 +27,7 @@ from torchvision import tv_tensors
 from torchvision.transforms import v2
 
 from ..adapters import (
+    BOX_DEGREE_KEY,
     COCO_OCCLUDED,
     DEGREE_KEY,
     FLAGS_KEY,
@@ -37,6 +38,8 @@ from ..adapters import (
     check_people,
     choose_people,
     occlude_people,
+    pair_regions,
+    split_regions,
 )
 from ..core.fill import Fill, FillSpec
 from ..core.occluder import Occluding
@@ -101,7 +104,9 @@ class Occlude(v2.Transform):
       becomes False;
     * with ``return_mask=True``, ``"occlusion_mask"`` (``tv_tensors.Mask``, bool (H, W)) and
       ``"occlusion_degree"`` (float32, the degree of the mask in each row of
-      ``BoundingBoxes``, or one value for the whole image without boxes).
+      ``BoundingBoxes``, or one value for the whole image without boxes); with ``region``, the
+      degree of each person's region and ``"occlusion_box_degree"`` (float32, the degree of
+      each person's box, :data:`occluders.adapters.BOX_DEGREE_KEY`).
 
     A later ``Occlude`` in the same pipeline adds its occlusion to the mask and flags it finds
     (and updates the degrees), with or without ``return_mask``.
@@ -150,6 +155,18 @@ class Occlude(v2.Transform):
         changed (amodal masks).
     kind_params : dict, optional
         Extra constructor arguments per kind, e.g. ``{"circles": {"count": [2, 4]}}``.
+    region : str or None
+        Key of the ``tv_tensors.Mask`` holding each person's *region*, a mask of the person
+        whose pixels the degree counts instead of the box's (``mask[region].mean()``), e.g.
+        ``"masks"``, where torchvision's COCO wrapper puts the instance masks. The Mask is
+        looked up under that key in the sample's dict holding the ``BoundingBoxes`` (else the
+        first dict of the sample that has the key), so that among several Masks (a semantic
+        mask, the instance masks) the one named is used; the others are left alone. It is
+        (N, H, W), one region per row of ``BoundingBoxes`` in their order, or (H, W), the first
+        box's region; bool or 0/1 integers. Each region must lie inside its box (else a
+        ``ValueError`` naming ``region``); without ``BoundingBoxes`` each region is a person,
+        placed over its bounding box, and the degrees are one per region. A person whose region
+        is empty (cropped away) is not occluded (degree 0). Default None: the degree of the box.
     generator : torch.Generator, optional
         Source of the transform's randomness. Default None: torch's default generator, so
         ``torch.manual_seed`` reproduces a run and DataLoader workers (which torch seeds apart)
@@ -188,6 +205,7 @@ class Occlude(v2.Transform):
         return_mask: bool = False,
         fill_mask: float | None = None,
         kind_params: dict[str, dict[str, Any]] | None = None,
+        region: str | None = None,
         generator: torch.Generator | None = None,
     ) -> None:
         super().__init__()
@@ -203,6 +221,15 @@ class Occlude(v2.Transform):
             raise TypeError(f"fill_mask must be a number or None; got {fill_mask!r}")
         if not isinstance(return_mask, bool):
             raise TypeError(f"return_mask must be True or False; got {return_mask!r}")
+        if region is not None and not isinstance(region, str):
+            raise TypeError(
+                f"region must be None or the sample key of a tv_tensors.Mask (str); got {region!r}"
+            )
+        if region is not None and region in (visibility, OCCLUSION_MASK_KEY):
+            raise ValueError(
+                f"region={region!r} names a key Occlude writes itself; name the key of the "
+                "person masks"
+            )
         if generator is not None and not isinstance(generator, torch.Generator):
             raise TypeError(
                 f"generator must be a torch.Generator or None; got {type(generator).__name__}"
@@ -219,6 +246,7 @@ class Occlude(v2.Transform):
         self.return_mask = return_mask
         self.fill_mask = fill_mask
         self.kind_params = kind_params
+        self.region = region
         self.generator = generator
         self._sender_rank = 0  # see __getstate__
         self.degree: DegreeSpec = degree
@@ -252,6 +280,7 @@ class Occlude(v2.Transform):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         state.setdefault("_sender_rank", 0)  # pickled by a version without it
+        state.setdefault("region", None)
         super().__setstate__(state)
         self._build()
 
@@ -260,6 +289,8 @@ class Occlude(v2.Transform):
     def forward(self, *inputs: Any) -> Any:
         """Occlude the sample and write the keypoint flags, visibility and mask into it."""
         call: dict[str, Any] = {}
+        if self.region is not None:
+            call["region"] = self._region_mask(inputs if len(inputs) > 1 else inputs[0])
         token = _CALL.set(call)
         try:
             out = super().forward(*inputs)
@@ -277,7 +308,9 @@ class Occlude(v2.Transform):
             ``"steps"`` (one :class:`~occluders.adapters.PersonStep` per occluded person),
             ``"mask"`` (bool (H, W) numpy array), ``"boxes"`` (every person box, clipped, or
             None where a box lies outside the image), ``"size"`` (H, W), ``"reference"`` (the
-            input whose first frame was occluded) and ``"occluded"`` (that frame's result).
+            input whose first frame was occluded), ``"occluded"`` (that frame's result) and,
+            with ``region``, ``"persons"`` (each person's placement box, None where it is
+            skipped, and region; see :func:`occluders.adapters.pair_regions`).
         """
         reference = next((x for x in flat_inputs if _is_image(x)), None)
         if reference is None:
@@ -301,6 +334,11 @@ class Occlude(v2.Transform):
         bboxes = next((x for x in flat_inputs if isinstance(x, tv_tensors.BoundingBoxes)), None)
         boxes = [None] if bboxes is None or len(bboxes) == 0 else _pixel_boxes(bboxes)
         clipped = [_clip(b, size, i) for i, b in enumerate(boxes)]
+        persons = None
+        if self.region is not None:
+            has_boxes = bboxes is not None and len(bboxes) > 0
+            persons = self._persons(size, clipped if has_boxes else None)
+        count = len(boxes) if persons is None else len(persons)
         steps: list[PersonStep] = []
         g = self.generator
         seed = int(torch.randint(0, SEED_HIGH, (), generator=g, dtype=torch.int64).item())
@@ -311,12 +349,12 @@ class Occlude(v2.Transform):
         else:
             rng = np.random.default_rng(seed)
         if rng.random() < self.p and not empty:  # as RandomOcclusion draws p: from one stream
-            for i in choose_people(len(boxes), self.people, rng):
+            for i in choose_people(count, self.people, rng):
                 target = self._policy.draw_degree(rng)
                 step_seed = int(rng.integers(0, SEED_HIGH))
-                box = clipped[i]
+                box, region = (clipped[i], None) if persons is None else persons[i]
                 if box is not None:
-                    steps.append(PersonStep(box, target, step_seed))
+                    steps.append(PersonStep(box, target, step_seed, region))
         if steps:
             frame = _first_frame(reference)
             occluded, mask, _ = occlude_people(self._policy.occluder, frame, steps)
@@ -330,10 +368,60 @@ class Occlude(v2.Transform):
             "reference": reference,
             "occluded": occluded,
         }
+        if persons is not None:
+            params["persons"] = persons
         call = _CALL.get()
         if call is not None:
             call["params"] = params
         return params
+
+    def _region_mask(self, sample: Any) -> tv_tensors.Mask:
+        """Return the sample's Mask under the key ``region``."""
+        key = str(self.region)
+        found = _dicts_holding(sample)
+        dicts = [found[tv_tensors.BoundingBoxes]] if tv_tensors.BoundingBoxes in found else []
+        dicts += _dicts(sample)
+        holder = next((d for d in dicts if key in d), None)
+        if holder is None:
+            keys = sorted({k for d in dicts for k in d if isinstance(k, str)})
+            raise ValueError(
+                f"Occlude(region={key!r}) reads the person regions from the sample's {key!r}, "
+                f"which it does not have (its dicts' keys: {keys}); pass the masks under that "
+                "key, as a tv_tensors.Mask"
+            )
+        value = holder[key]
+        if not isinstance(value, tv_tensors.Mask):
+            raise TypeError(
+                f"Occlude(region={key!r}): the sample's {key!r} must be a tv_tensors.Mask, "
+                f"(N, H, W) or (H, W), so that v2's geometric transforms move it with the "
+                f"image; got {type(value).__name__}"
+            )
+        return value
+
+    def _persons(
+        self, size: tuple[int, int], boxes: list[Box | None] | None
+    ) -> list[tuple[Box | None, np.ndarray | None]]:
+        """Pair the call's region Mask (from :meth:`forward`) with the clipped boxes."""
+        call = _CALL.get()
+        if call is None or "region" not in call:
+            raise ValueError(
+                f"Occlude(region={self.region!r}) finds the regions by key: call the transform "
+                "on the sample (make_params alone cannot see the keys)"
+            )
+        value = call["region"]
+        name = f"Occlude(region={self.region!r}): the sample's {self.region!r}"
+        if value.ndim not in (2, 3):
+            raise ValueError(f"{name} must be (N, H, W) or (H, W); got shape {tuple(value.shape)}")
+        if value.is_complex() or value.is_floating_point():
+            raise TypeError(f"{name} must be of dtype bool or integer (0 and 1); got {value.dtype}")
+        array = value.detach().as_subclass(torch.Tensor).cpu().numpy()
+        if array.ndim == 3 and array.shape[1:] != size:
+            raise ValueError(
+                f"{name} must be (N, H, W) with the image's (H, W) = {size}; got shape "
+                f"{tuple(array.shape)}"
+            )
+        regions, single = split_regions(array, size, name)
+        return pair_regions(boxes, regions, single, self.people, name)
 
     def transform(self, inpt: Any, params: dict[str, Any]) -> Any:
         """Occlude an image, paint a mask with ``fill_mask``; pass everything else through."""
@@ -422,7 +510,20 @@ class Occlude(v2.Transform):
                     )
                 mask = mask | np.asarray(torch.as_tensor(previous).detach().cpu(), np.bool_)
             boxes = params["boxes"] or [(0, 0, params["size"][1], params["size"][0])]
-            degrees = [0.0 if b is None else degree_of_occlusion(mask, b) for b in boxes]
+            persons = params.get("persons")
+            if persons is None:
+                degrees = [0.0 if b is None else degree_of_occlusion(mask, b) for b in boxes]
+            else:
+                degrees = [
+                    0.0 if b is None else degree_of_occlusion(mask, b, r) for b, r in persons
+                ]
+                # A box keeps its degree where its region is empty; without boxes, the
+                # region's bounding box is the person's box.
+                placed = params["boxes"] or [b for b, _ in persons]
+                box_degrees = [0.0 if b is None else degree_of_occlusion(mask, b) for b in placed]
+                target[BOX_DEGREE_KEY] = torch.tensor(
+                    box_degrees, dtype=torch.float32, device=device
+                )
             target[OCCLUSION_MASK_KEY] = tv_tensors.Mask(torch.from_numpy(mask), device=device)
             target[DEGREE_KEY] = torch.tensor(degrees, dtype=torch.float32, device=device)
         return out
@@ -515,9 +616,10 @@ class PerBoxLabels:
             else max(len(v) for v in boxes.values() if isinstance(v, tv_tensors.BoundingBoxes))
         )
         results = _results_dict(inputs)
-        degrees = None if results is None else results.get(DEGREE_KEY)
-        if rows and isinstance(degrees, torch.Tensor):
-            found.append(degrees)
+        for key in (DEGREE_KEY, BOX_DEGREE_KEY):
+            degrees = None if results is None else results.get(key)
+            if rows and isinstance(degrees, torch.Tensor):
+                found.append(degrees)
         return tuple(found)
 
     def __repr__(self) -> str:
@@ -633,6 +735,27 @@ def _results_dict(out: Any) -> dict[str, Any] | None:
     return out if type(out) in _DICTS else None
 
 
+def _dicts(out: Any) -> list[dict[str, Any]]:
+    """Return every dict of the sample, depth first, in the order v2 lists the sample's leaves."""
+    found: list[dict[str, Any]] = []
+
+    def visit(node: Any, depth: int) -> None:
+        if depth > 16:
+            return
+        if type(node) in _DICTS:
+            found.append(node)
+            children = node.values()
+        elif type(node) in (list, tuple):
+            children = node
+        else:
+            return
+        for child in children:
+            visit(child, depth + 1)
+
+    visit(out, 0)
+    return found
+
+
 def _dicts_holding(out: Any) -> dict[type, dict[str, Any]]:
     """Return the first dict of the sample holding KeyPoints, and the first holding boxes."""
     found: dict[type, dict[str, Any]] = {}
@@ -656,4 +779,11 @@ def _dicts_holding(out: Any) -> dict[type, dict[str, Any]]:
     return found
 
 
-__all__ = ["DEGREE_KEY", "FLAGS_KEY", "OCCLUSION_MASK_KEY", "Occlude", "PerBoxLabels"]
+__all__ = [
+    "BOX_DEGREE_KEY",
+    "DEGREE_KEY",
+    "FLAGS_KEY",
+    "OCCLUSION_MASK_KEY",
+    "Occlude",
+    "PerBoxLabels",
+]
