@@ -35,7 +35,7 @@ except ImportError as e:  # pragma: no cover - exercised in a subprocess test
         "occluders.torch needs PyTorch; install it with: pip install 'occluders[torch]'"
     ) from e
 
-from ..adapters import DEGREE_KEY, FLAGS_KEY, OCCLUSION_MASK_KEY
+from ..adapters import BOX_DEGREE_KEY, DEGREE_KEY, FLAGS_KEY, OCCLUSION_MASK_KEY
 from ..core.occluder import Occluding
 from ..core.policy import RandomOcclusion
 from .tensors import WIDENED_DTYPES, check_channels_first, check_no_grad, like_input
@@ -89,19 +89,29 @@ class Occluded:
     mask : numpy.ndarray or torch.Tensor
         Bool (H, W), True where occluded.
     degree : float
-        The achieved degree of occlusion (0 when the item was not occluded).
+        The achieved degree of occlusion (0 when the item was not occluded): of the item's
+        region where it has one, else of its box.
     keypoints_occluded : numpy.ndarray, torch.Tensor or None
         Bool per keypoint, or None when the item has no keypoints.
+    box_degree : float or None
+        The degree of the box, where the adapter read a region (then ``degree`` is the
+        region's); None otherwise.
     """
 
     image: Any
     mask: Any
     degree: float
     keypoints_occluded: Any
+    box_degree: float | None = None
 
 
 class ItemAdapter(Protocol):
-    """Reads an image, a person box and keypoints from an item, and writes the results back."""
+    """Reads an image, a person box and keypoints from an item, and writes the results back.
+
+    An adapter may also have a method ``read_region(item)`` returning the person's region (a
+    bool (H, W) array or tensor, see "The degree of a region" in the concepts) or None:
+    :class:`OccludedDataset` then measures the degree on it (:class:`DictItems` has one).
+    """
 
     def read(self, item: Any) -> tuple[Any, Any, Any]:
         """Return ``(image, bbox, keypoints)``; bbox and keypoints may be None."""
@@ -159,6 +169,13 @@ class DictItems:
         pixels first, if any. Default ``"keypoints"``.
     bbox_format : str
         ``"xyxy"`` (x0, y0, x1, y1; x1, y1 exclusive) or ``"xywh"`` (COCO). Default ``"xyxy"``.
+    region_key : str or None
+        Key of the person's *region*, a bool (or 0/1 integer) (H, W) numpy array or tensor of
+        the person's pixels: the degree returned under ``degree_key`` is then the region's
+        (``mask[region].mean()``), and the box's is returned under ``box_degree_key``. The
+        region must lie inside the box (else a ``ValueError`` naming ``region``); without a
+        box its bounding box places the shapes. A missing key or None value: the degree is the
+        box's (``box_degree_key`` holds it too). Default None: no region.
     mask_key : str
         Key of the occlusion mask written into the returned dict. Default ``"occlusion_mask"``
         (:data:`occluders.adapters.OCCLUSION_MASK_KEY`).
@@ -168,6 +185,9 @@ class DictItems:
     flags_key : str
         Key of the keypoint flags written into the returned dict, only when the item has
         keypoints. Default ``"keypoints_occluded"`` (:data:`occluders.adapters.FLAGS_KEY`).
+    box_degree_key : str
+        Key of the box's degree, written only with ``region_key``. Default
+        ``"occlusion_box_degree"`` (:data:`occluders.adapters.BOX_DEGREE_KEY`).
     **renamed : str or None
         ``image=``, ``bbox=`` and ``keypoints=``, the deprecated spellings of ``image_key``,
         ``bbox_key`` and ``keypoints_key``: they warn
@@ -181,6 +201,8 @@ class DictItems:
     mask_key: str = OCCLUSION_MASK_KEY
     degree_key: str = DEGREE_KEY
     flags_key: str = FLAGS_KEY
+    region_key: str | None = None
+    box_degree_key: str = BOX_DEGREE_KEY
 
     def __init__(
         self,
@@ -191,6 +213,9 @@ class DictItems:
         mask_key: str = OCCLUSION_MASK_KEY,
         degree_key: str = DEGREE_KEY,
         flags_key: str = FLAGS_KEY,
+        *,
+        region_key: str | None = None,
+        box_degree_key: str = BOX_DEGREE_KEY,
         **renamed: str | None,
     ) -> None:
         values = {"image_key": image_key, "bbox_key": bbox_key, "keypoints_key": keypoints_key}
@@ -207,6 +232,15 @@ class DictItems:
             values[new] = value
         values.update(bbox_format=bbox_format, mask_key=mask_key, degree_key=degree_key)
         values["flags_key"] = flags_key
+        values.update(region_key=region_key, box_degree_key=box_degree_key)
+        if region_key is not None and not isinstance(region_key, str):
+            raise TypeError(f"region_key must be a str (an item key) or None; got {region_key!r}")
+        written = (values["image_key"], mask_key, degree_key, flags_key, box_degree_key)
+        if region_key is not None and region_key in written:
+            raise ValueError(
+                f"region_key={region_key!r} names a key the dataset writes; name the key of the "
+                "person's mask"
+            )
         for name, value in values.items():
             object.__setattr__(self, name, value)  # frozen: set once, here
         _check_bbox_format(self.bbox_format)
@@ -234,12 +268,19 @@ class DictItems:
         keypoints = item.get(self.keypoints_key) if self.keypoints_key is not None else None
         return item[self.image_key], _xyxy(bbox, self.bbox_format), keypoints
 
+    def read_region(self, item: Mapping[str, Any]) -> Any:
+        """Return the item's region under ``region_key``, or None (no key, or a None value)."""
+        return None if self.region_key is None else item.get(self.region_key)
+
     def write(self, item: Mapping[str, Any], result: Occluded) -> dict[str, Any]:
         """Return a new dict: the item with the occluded image, mask, degree (and flags)."""
         out = dict(item)
         out[self.image_key] = result.image
         out[self.mask_key] = result.mask
         out[self.degree_key] = result.degree
+        if self.region_key is not None:
+            box_degree = result.degree if result.box_degree is None else result.box_degree
+            out[self.box_degree_key] = box_degree
         if result.keypoints_occluded is not None:
             out[self.flags_key] = result.keypoints_occluded
         return out
@@ -249,8 +290,9 @@ class DictItems:
 class TupleItems:
     """Adapter for items that are tuples or lists, e.g. ``(image, bbox)`` or ``(image, target)``.
 
-    The returned item is the input with the image replaced, followed by the mask, the degree and,
-    when ``keypoints`` is set, the keypoint flags: ``(image, bbox, ..., mask, degree[, flags])``.
+    The returned item is the input with the image replaced, followed by the mask, the degree,
+    when ``keypoints`` is set the keypoint flags, and when ``region`` is set the box's degree:
+    ``(image, bbox, ..., mask, degree[, flags][, box_degree])``.
 
     Parameters
     ----------
@@ -263,12 +305,16 @@ class TupleItems:
         Position of the keypoints, (K, 2+) or (..., K, 2+), if any. Default None.
     bbox_format : str
         ``"xyxy"`` or ``"xywh"``. Default ``"xyxy"``.
+    region : int or None
+        Position of the person's region (a bool or 0/1 (H, W) array or tensor), if any: the
+        degree is then the region's (see :class:`DictItems`' ``region_key``). Default None.
     """
 
     image: int = 0
     bbox: int | None = 1
     keypoints: int | None = None
     bbox_format: str = "xyxy"
+    region: int | None = None
 
     def __post_init__(self) -> None:
         _check_bbox_format(self.bbox_format)
@@ -288,6 +334,10 @@ class TupleItems:
         keypoints = None if self.keypoints is None else item[self._position(item, "keypoints")]
         return image, _xyxy(bbox, self.bbox_format), keypoints
 
+    def read_region(self, item: Sequence[Any]) -> Any:
+        """Return the item's region at position ``region``, or None without one."""
+        return None if self.region is None else item[self._position(item, "region")]
+
     def _position(self, item: Sequence[Any], field: str) -> int:
         position = getattr(self, field)
         if not -len(item) <= position < len(item):
@@ -298,12 +348,14 @@ class TupleItems:
         return int(position)
 
     def write(self, item: Sequence[Any], result: Occluded) -> tuple[Any, ...]:
-        """Return ``(*item with the occluded image, mask, degree[, flags])``."""
+        """Return ``(*item with the occluded image, mask, degree[, flags][, box_degree])``."""
         out = list(item)
         out[self.image] = result.image
         out += [result.mask, result.degree]
         if self.keypoints is not None:
             out.append(result.keypoints_occluded)
+        if self.region is not None:
+            out.append(result.degree if result.box_degree is None else result.box_degree)
         return tuple(out)
 
 
@@ -379,6 +431,23 @@ def _keypoint_array(keypoints: Any) -> np.ndarray:
             f"keypoints must be numbers; got {type(keypoints).__name__} of dtype {array.dtype}"
         )
     return array.astype(np.float64, copy=False)
+
+
+def _region_array(region: Any) -> np.ndarray | None:
+    """Return an item's region as a numpy array (checked by the occluder), or None."""
+    if region is None or isinstance(region, np.ndarray):
+        return region
+    if isinstance(region, torch.Tensor):
+        if region.is_complex() or region.is_floating_point():
+            raise TypeError(
+                f"region must be of dtype bool or an integer dtype holding 0 and 1; got "
+                f"{region.dtype}"
+            )
+        return region.detach().cpu().numpy()
+    raise TypeError(
+        f"region must be a bool (H, W) numpy array or tensor (or 0/1 integers); got "
+        f"{type(region).__name__}"
+    )
 
 
 def _from_numpy(image: np.ndarray, kind: str, like: Any) -> Any:
@@ -493,7 +562,13 @@ class OccludedDataset(Dataset):
         adapter = self.adapter if self.adapter is not None else default_adapter(item)
         image, bbox, keypoints = adapter.read(item)
         array, kind = _to_numpy(image)
-        res = self.occlusion(array, bbox, rng=item_generator(self.seed, self.epoch, index))
+        read_region = getattr(adapter, "read_region", None)
+        region = None if read_region is None else _region_array(read_region(item))
+        rng = item_generator(self.seed, self.epoch, index)
+        if region is None:
+            res = self.occlusion(array, bbox, rng=rng)
+        else:
+            res = self.occlusion(array, bbox, rng=rng, region=region)
         flags: np.ndarray | None = None
         if keypoints is not None:
             flags = res.occluded(_keypoint_array(keypoints))
@@ -506,7 +581,9 @@ class OccludedDataset(Dataset):
         else:
             out_image, mask = _from_numpy(res.image, kind, image), res.mask
             out_flags = flags
-        return adapter.write(item, Occluded(out_image, mask, float(res.degree), out_flags))
+        box_degree = None if region is None else float(res.box_degree)
+        result = Occluded(out_image, mask, float(res.degree), out_flags, box_degree)
+        return adapter.write(item, result)
 
     def __repr__(self) -> str:
         return (
