@@ -179,8 +179,10 @@ def _decorate(
         tinted = small[m].astype(np.float32) * (1 - _MASK_ALPHA) + _MASK_COLOUR * _MASK_ALPHA
         small[m] = tinted.astype(np.uint8)
     if region is not None:
-        r = cv2.resize(region.view(np.uint8), small.shape[1::-1], interpolation=cv2.INTER_NEAREST)
-        contours, _ = cv2.findContours(r, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        inside = cv2.resize(
+            region.view(np.uint8), small.shape[1::-1], interpolation=cv2.INTER_NEAREST
+        )
+        contours, _ = cv2.findContours(inside, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         cv2.drawContours(small, contours, -1, _REGION_COLOUR, 1, cv2.LINE_AA)
     if box is not None:
         sbox = [round(v * scale) for v in box]
