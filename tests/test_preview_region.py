@@ -97,3 +97,30 @@ def test_cli_refuses_to_write_over_the_region_mask(tmp_path, capsys):
     cv2.imwrite(str(mask), _region().astype(np.uint8) * 255)
     assert main(["preview", "--region", str(mask), "--out", str(mask)]) == 2
     assert "--region" in capsys.readouterr().err
+
+
+def test_the_docs_region_figure_is_made_as_the_docs_say(tmp_path, capsys):
+    from pathlib import Path
+
+    from PIL import Image
+
+    from occluders.preview import DEFAULT_IMAGE_BOX, default_image
+
+    root = Path(__file__).resolve().parents[1]
+    person = np.asarray(Image.open(root / "docs/images/astronaut_person.png")) != 0
+    image, box = default_image()
+    assert box == DEFAULT_IMAGE_BOX == (18, 12, 368, 512)
+    # The mask is GrabCut's foreground inside the astronaut's box, as docs/concepts.md says.
+    x0, y0, x1, y1 = box
+    grab = np.zeros(image.shape[:2], np.uint8)
+    cv2.setRNGSeed(0)
+    cv2.grabCut(
+        image[..., ::-1].copy(), grab, (x0, y0, x1 - x0, y1 - y0), None, None, 5,
+        cv2.GC_INIT_WITH_RECT,
+    )  # fmt: skip
+    fresh = (grab == cv2.GC_FGD) | (grab == cv2.GC_PR_FGD)
+    assert (fresh & person).sum() / (fresh | person).sum() >= 0.99
+    out = tmp_path / "preview_region.jpg"
+    args = ["--region", str(root / "docs/images/astronaut_person.png"), "--show-mask"]
+    assert main(["preview", *args, "--out", str(out), "--no-progress"]) == 0
+    assert out.stat().st_size > 0
