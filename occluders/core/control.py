@@ -273,10 +273,11 @@ def _fine_tune(
     c: int,
     target: float,
     tol: float,
-) -> tuple[int, float]:
+) -> tuple[int, float, bool]:
     """Step 2: resize ``layout.shapes[fine]`` alone; the canvas ends with the best state.
 
-    Returns the covered count and the fine shape's scale.
+    Returns the covered count, the fine shape's scale, and whether the shape's own ``fit``
+    fixed its geometry.
     """
     p = layout.exponent
     shape = layout.shapes[fine]
@@ -284,7 +285,7 @@ def _fine_tune(
     if shape.fit(canvas.fit_window(), box, target - base, s):
         fitted = canvas.render_fine(fine, s)
         if abs(fitted - target) < abs(c - target):
-            return fitted, s
+            return fitted, s, True
         shape.unfit()
     elif base <= target:  # else even without the fine shape the box is over-covered
         # z is the fine shape's area factor; z = 1 is where step 1 left it.
@@ -305,9 +306,9 @@ def _fine_tune(
             fine_s = s * z ** (1.0 / p)
             if last_z != z:
                 canvas.render_fine(fine, fine_s)
-            return cz, fine_s
+            return cz, fine_s, False
     canvas.render_fine(fine, s)  # back to step 1's best
-    return c, s
+    return c, s, False
 
 
 def _top_up(
@@ -468,12 +469,19 @@ def solve(
         max_evals=MAX_COARSE_EVALS, to_y=to_y,
     )  # fmt: skip
     s = fine_s = (x / nominal) ** inv_p
+    fitted = False
     if abs(c - target) > tol and layout.fine is not None:
-        c, fine_s = _fine_tune(layout, layout.fine, canvas, box, s, c, target, tol)
+        c, fine_s, fitted = _fine_tune(layout, layout.fine, canvas, box, s, c, target, tol)
     elif last_x != x:
         canvas.render(s)  # the search's last draw was not its best
     topped = abs(c - target) > tol and outside
     if topped:
+        if fitted:
+            # A fitted shape keeps its geometry at every scale, so the top-up's states would
+            # not grow with the scale: it starts from the common scale instead.
+            layout.shapes[layout.fine].unfit()  # type: ignore[index]
+            fine_s = s
+            c = canvas.render(s)
         c, low_scale = _top_up(layout, canvas, s, fine_s, target)
         if low_scale is not None:  # outside the box too, the shapes of the state kept
             s = fine_s = low_scale
