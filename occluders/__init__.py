@@ -7,6 +7,7 @@ here hits a requested degree and returns the occlusion mask and the achieved deg
 
 from . import _moved  # the 0.1.0 import paths, kept for one release
 from .bank import SegmentBank
+from .core.aim import Aim, joint_region
 from .core.control import DEFAULT_TOLERANCE, DegreeWarning
 from .core.fill import (
     FILL_NAMES,
@@ -22,6 +23,7 @@ from .core.layout import Bar, Disk, Layout, Rect, Shape
 from .core.occluder import Occluder, Occluding, kind_names, make_occluder, register
 from .core.occlusion import Occlusion, clip_box, degree_of_occlusion, keypoints_occluded
 from .core.policy import Mixture, RandomOcclusion, build_occluder
+from .core.skeletons import SKELETONS, Skeleton
 from .kinds.geometric import GEOMETRIC_KINDS, Bars, Circles, Rectangle, Rectangles
 from .kinds.objects import Objects, Segment
 
@@ -33,6 +35,8 @@ __all__ = [
     "GEOMETRIC_KINDS",
     "IMAGENET_MEAN",
     "IMAGENET_STD",
+    "SKELETONS",
+    "Aim",
     "Bar",
     "Bars",
     "Blur",
@@ -56,10 +60,12 @@ __all__ = [
     "Segment",
     "SegmentBank",
     "Shape",
+    "Skeleton",
     "__version__",
     "build_occluder",
     "clip_box",
     "degree_of_occlusion",
+    "joint_region",
     "keypoints_occluded",
     "kind_names",
     "make_occluder",

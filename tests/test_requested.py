@@ -36,7 +36,7 @@ def test_an_occlusion_holds_the_requested_degree():
     assert abs(res.degree - res.requested) <= 0.005
     assert "requested=0.3000" in repr(res) and "target" not in repr(res)
     assert [f.name for f in dataclasses.fields(Occlusion)] == [
-        "image", "mask", "degree", "box", "requested", "kind", "box_degree", "region",
+        "image", "mask", "degree", "box", "requested", "kind", "box_degree", "region", "aimed",
     ]  # fmt: skip
     assert _occlusion(requested=0.25, kind="x").requested == 0.25
     assert empty_occlusion(IMAGE, BOX).requested == 0.0

@@ -171,26 +171,40 @@ class Rect(Shape):
     u, v : float
         Relative position in [0, 1]: the rectangle's left edge is at
         ``x0 + u * (box width - rectangle width)``, likewise ``v`` for the top edge.
+        With ``centred``, ``(x0 + u * box width, y0 + v * box height)`` is the rectangle's
+        centre instead, its edges rounded to pixels and the rectangle pushed back into the
+        box where it would stick out (so it still covers that point).
     width, height : float
         Size at scale 1, in pixels.
     exact : bool
         Choose the integer side lengths whose product is closest to the area (searching a few
         heights near the ideal one) instead of rounding each side. Rounding makes the area
         jump by a whole row or column; the controller fine-tunes an exact rectangle.
+    centred : bool
+        ``u, v`` place the rectangle's centre rather than its offset in the box (an aimed
+        rectangle, :class:`~occluders.Aim`). Default False.
     """
 
     __slots__ = (
-        "_cache", "_q", "_size", "box", "exact", "fixed", "height", "u", "v", "width",
+        "_cache", "_q", "_size", "box", "centred", "exact", "fixed", "height", "u", "v",
+        "width",
     )  # fmt: skip
 
     fits_in_box = True
     stays_in_box = True
 
     def __init__(
-        self, box: Box, u: float, v: float, width: float, height: float, exact: bool = False
+        self,
+        box: Box,
+        u: float,
+        v: float,
+        width: float,
+        height: float,
+        exact: bool = False,
+        centred: bool = False,
     ) -> None:
         self.box, self.u, self.v = box, u, v
-        self.width, self.height, self.exact = width, height, exact
+        self.width, self.height, self.exact, self.centred = width, height, exact, centred
         self.area = width * height
         self._q = height / width
         bx0, by0, bx1, by1 = box
@@ -224,8 +238,12 @@ class Rect(Shape):
             return cache[1]
         w, h = self._sides(self.area * scale * scale)
         bx0, by0, bw, bh = self._size
-        x0 = bx0 + math.floor(self.u * (bw - w) + 0.5)
-        y0 = by0 + math.floor(self.v * (bh - h) + 0.5)
+        if self.centred:
+            x0 = bx0 + min(max(math.floor(self.u * bw - w / 2 + 0.5), 0), bw - w)
+            y0 = by0 + min(max(math.floor(self.v * bh - h / 2 + 0.5), 0), bh - h)
+        else:
+            x0 = bx0 + math.floor(self.u * (bw - w) + 0.5)
+            y0 = by0 + math.floor(self.v * (bh - h) + 0.5)
         rect = (x0, y0, x0 + w, y0 + h)
         self._cache = (scale, rect)
         return rect
@@ -262,8 +280,12 @@ class Rect(Shape):
         table = cv2.integral(canvas)
         ws = np.arange(max(w0 - 8, 1), min(w0 + 8, bw) + 1)
         hs = np.arange(max(h0 - 8, 1), min(h0 + 8, bh) + 1)[:, None]
-        xs = np.floor(self.u * (bw - ws) + 0.5).astype(np.intp)
-        ys = np.floor(self.v * (bh - hs) + 0.5).astype(np.intp)
+        if self.centred:  # as _rect places a centred rectangle, for each candidate side
+            xs = np.clip(np.floor(self.u * bw - ws / 2 + 0.5), 0, bw - ws).astype(np.intp)
+            ys = np.clip(np.floor(self.v * bh - hs / 2 + 0.5), 0, bh - hs).astype(np.intp)
+        else:
+            xs = np.floor(self.u * (bw - ws) + 0.5).astype(np.intp)
+            ys = np.floor(self.v * (bh - hs) + 0.5).astype(np.intp)
         xe, ye = xs + ws, ys + hs
         covered = table[ye, xe] - table[ys, xe] - table[ye, xs] + table[ys, xs]
         cost = np.abs(ws * hs - covered - added) + 0.01 * (np.abs(ws - w0) + np.abs(hs - h0))

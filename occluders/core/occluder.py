@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from . import params
+from .aim import CENTRE_COLUMNS, Aim, Targets, targets
 from .control import DEFAULT_TOLERANCE, Solution, solve
 from .fill import Fill, FillSpec, composite, parse_fill
 from .layout import Layout
@@ -97,18 +98,45 @@ def finish(
     kind: str,
     covered: int,
     region: np.ndarray | None,
+    aimed: tuple[int, ...] | None = None,
 ) -> Occlusion:
-    """Return a kind's result; ``covered`` is the controller's count (of the region if given)."""
+    """Return a kind's result; ``covered`` is the controller's count (of the region if given).
+
+    ``aimed`` is each shape's joint when the shapes were aimed at joints.
+    """
     if region is None:
         # solve() leaves exactly `covered` occluded pixels in the box of the mask.
         achieved = covered / box_area(box)
-        return Occlusion(image, mask.view(np.bool_), achieved, box, requested, kind)
+        return Occlusion(image, mask.view(np.bool_), achieved, box, requested, kind, aimed=aimed)
     achieved = covered / covered_pixels(region)
     box_degree = covered_pixels(mask, box) / box_area(box)
     return Occlusion(
         image, mask.view(np.bool_), achieved, box, requested, kind,
-        box_degree=box_degree, region=region,
+        box_degree=box_degree, region=region, aimed=aimed,
     )  # fmt: skip
+
+
+def forward(
+    occluding: Occluding,
+    image: np.ndarray,
+    box: Box,
+    degree: float,
+    rng: np.random.Generator,
+    region: np.ndarray | None,
+    aim: Targets | None,
+) -> Occlusion:
+    """Call ``occluding._occlude`` with ``region`` and ``aim`` passed only where they are given.
+
+    A kind of one's own may override ``_occlude`` without them; it then still works unaimed.
+    """
+    if region is None and aim is None:
+        return occluding._occlude(image, box, degree, rng)
+    kwargs: dict[str, Any] = {}
+    if region is not None:
+        kwargs["region"] = region
+    if aim is not None:
+        kwargs["aim"] = aim
+    return occluding._occlude(image, box, degree, rng, **kwargs)
 
 
 class Occluding(ABC):
@@ -126,6 +154,8 @@ class Occluding(ABC):
         degree: float,
         rng: np.random.Generator | int | None = None,
         region: np.ndarray | None = None,
+        aim: Aim | None = None,
+        keypoints: np.ndarray | Sequence[Sequence[float]] | None = None,
     ) -> Occlusion:
         """Occlude ``degree`` of the box ``bbox``, or of the region ``region``, of ``image``.
 
@@ -148,30 +178,47 @@ class Occluding(ABC):
             box: over ``bbox`` if given (the region must then lie inside it), else over the
             region's bounding box. They may cover pixels outside the region, which the
             degree does not count.
+        aim : Aim, optional
+            Centre the shapes on joints of ``keypoints`` instead of placing them uniformly
+            over the box (see :class:`~occluders.Aim`); the degree is met all the same.
+        keypoints : array_like, optional
+            The person's (K, 2) or (K, 3) keypoints, x, y[, visibility] in pixels; needed by
+            ``aim`` and otherwise unused. Never modified.
 
         Returns
         -------
         Occlusion
             The occluded image, the mask and the achieved degree (of the region, if given;
-            :attr:`~occluders.Occlusion.box_degree` is the box's).
+            :attr:`~occluders.Occlusion.box_degree` is the box's);
+            :attr:`~occluders.Occlusion.aimed` names each shape's joint when aimed.
 
         Raises
         ------
         TypeError, ValueError
             For a bad argument, named in the message: e.g. a region of another shape than
-            the image, not bool or 0/1, empty, or with pixels outside ``bbox``.
+            the image, not bool or 0/1, empty, or with pixels outside ``bbox``; ``aim``
+            without ``keypoints``, or with a kind that cannot be aimed.
         """
         if region is not None:
             image = check_image(image)
             box, region = prepare_region(image, bbox, region)
             degree, rng = check_fraction(degree, "degree"), as_generator(rng)
-            if degree == 0.0:
-                return region_occlusion(image, box, region)
-            return self._occlude(image, box, degree, rng, region=region)
-        image, box, degree, rng = prepare_call(image, bbox, degree, rng)
+        else:
+            image, box, degree, rng = prepare_call(image, bbox, degree, rng)
+        found = None
+        if aim is not None:
+            found = targets(aim, keypoints, box)
+            self._check_aim()
         if degree == 0.0:
-            return empty_occlusion(image, box)
-        return self._occlude(image, box, degree, rng)
+            return (
+                empty_occlusion(image, box)
+                if region is None
+                else region_occlusion(image, box, region)
+            )
+        return forward(self, image, box, degree, rng, region, found)
+
+    def _check_aim(self) -> None:  # noqa: B027 (a hook: an occluder of one's own may aim)
+        """Raise a TypeError where this cannot be aimed at joints (every kind and mixture says)."""
 
     @abstractmethod
     def _occlude(
@@ -181,11 +228,13 @@ class Occluding(ABC):
         degree: float,
         rng: np.random.Generator,
         region: np.ndarray | None = None,
+        aim: Targets | None = None,
     ) -> Occlusion:
         """Occlude a validated image and clipped box; ``degree`` is in (0, 1].
 
         ``region``, if given, is a checked read-only bool (H, W) array inside ``box`` whose
-        pixels the degree counts (see :meth:`__call__`).
+        pixels the degree counts (see :meth:`__call__`); ``aim``, if given, the joints of
+        the person to centre the shapes on (:func:`occluders.core.aim.targets`).
         """
 
 
@@ -238,9 +287,13 @@ class Occluder(Occluding):
         degree: float,
         rng: np.random.Generator,
         region: np.ndarray | None = None,
+        aim: Targets | None = None,
     ) -> Occlusion:
         """Occlude a validated image and clipped box; ``degree`` is in (0, 1]."""
-        layout = self.layout(rng, box)
+        if aim is None:
+            layout, aimed = self.layout(rng, box), None
+        else:
+            layout, aimed = self.aimed_layout(rng, box, aim)
         mask = np.zeros(image.shape[:2], np.uint8)
         solution = solve(layout, box, degree, self.tolerance, mask, region=region)
         extent = solution.extent
@@ -250,7 +303,41 @@ class Occluder(Occluding):
             else functools.partial(shape_indices, layout, solution, extent, mask)
         )
         out = composite(image, mask, extent, self._fill, rng, box=box, shapes=shapes)
-        return finish(out, mask, box, degree, self.name, solution.covered, region)
+        return finish(out, mask, box, degree, self.name, solution.covered, region, aimed)
+
+    def _check_aim(self) -> None:
+        """Raise a TypeError unless the kind declares how its shapes are positioned.
+
+        A kind is aimed through its random numbers: ``DRAWS`` naming the centre's columns
+        ``"x"`` and ``"y"`` (fractions of the box), ``draws(rng)`` and
+        ``layout_of(box, draws, centred=True)``.
+        """
+        names = getattr(type(self), "DRAWS", ())
+        if not (
+            callable(getattr(self, "draws", None))
+            and callable(getattr(self, "layout_of", None))
+            and all(c in names for c in CENTRE_COLUMNS)
+        ):
+            raise TypeError(
+                f"{type(self).__name__} cannot be aimed at joints: a kind is aimed through its "
+                f"random numbers, so it needs DRAWS naming the centre's columns 'x' and 'y', "
+                f"draws(rng) and layout_of(box, draws, centred=True)"
+            )
+
+    def aimed_layout(
+        self, rng: np.random.Generator, box: Box, aim: Targets
+    ) -> tuple[Layout, tuple[int, ...]]:
+        """Draw a layout of ``box`` whose shapes are centred on joints; return it and the joints.
+
+        The kind's own numbers are drawn as for :meth:`layout` (so the shapes' sizes and
+        angles are distributed as on the box), then :meth:`Targets.place
+        <occluders.core.aim.Targets.place>` replaces each shape's centre by a joint of ``aim``.
+        """
+        self._check_aim()
+        names = type(self).DRAWS  # type: ignore[attr-defined]
+        u = self.draws(rng)  # type: ignore[attr-defined]
+        u, aimed = aim.place(u, (names.index("x"), names.index("y")), box, rng)
+        return self.layout_of(box, u, centred=True), aimed  # type: ignore[attr-defined]
 
     def _set_params(self, **values: Any) -> None:
         """Check the values of :attr:`PARAMS` and keep them as attributes of the same names."""

@@ -60,6 +60,12 @@ class Occlusion:
     region : numpy.ndarray or None
         The region the degree was measured on, as a read-only bool (H, W) array, or None for
         the box. A keyword-only constructor argument (default None).
+    aimed : tuple of int or None
+        The joint (keypoint index) each shape was centred on, one per shape in the order they
+        were drawn, when the occlusion was aimed at joints (:class:`~occluders.Aim`); None when
+        the shapes were placed over the box: no aim was given, nothing was occluded, or none of
+        the aim's joints was labelled inside the box. A keyword-only constructor argument
+        (default None).
     target : float
         Deprecated name of :attr:`requested` (also as a constructor keyword); warns with a
         DeprecationWarning.
@@ -73,6 +79,7 @@ class Occlusion:
     kind: str
     box_degree: float
     region: np.ndarray | None
+    aimed: tuple[int, ...] | None
 
     def __init__(
         self,
@@ -86,6 +93,7 @@ class Occlusion:
         target: float = _NO_VALUE,
         box_degree: float | None = None,
         region: np.ndarray | None = None,
+        aimed: tuple[int, ...] | None = None,
     ) -> None:
         if target is not _NO_VALUE:
             requested = _deprecated_keyword("Occlusion", requested, target)
@@ -101,6 +109,7 @@ class Occlusion:
         setattr_(self, "kind", kind)
         setattr_(self, "box_degree", degree if box_degree is None else box_degree)
         setattr_(self, "region", region)
+        setattr_(self, "aimed", aimed)
 
     @property
     def region_pixels(self) -> int:
@@ -126,9 +135,10 @@ class Occlusion:
             if self.region is None
             else f"region=<{self.region_pixels} pixels>, box_degree={self.box_degree:.4f}, "
         )
+        aimed = "" if self.aimed is None else f"aimed={self.aimed!r}, "
         return (
             f"Occlusion(kind={self.kind!r}, degree={self.degree:.4f}, "
-            f"requested={self.requested:.4f}, box={tuple(self.box)}, {region}"
+            f"requested={self.requested:.4f}, box={tuple(self.box)}, {region}{aimed}"
             f"image=<{image.dtype} {tuple(image.shape)}>, "
             f"mask=<{mask.dtype} {tuple(mask.shape)}, {int(np.count_nonzero(mask))} occluded>)"
         )

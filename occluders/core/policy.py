@@ -13,9 +13,11 @@ from typing import Any
 import numpy as np
 
 from ..kinds.geometric import GEOMETRIC_KINDS
+from .aim import Aim, Targets, targets
 from .occluder import (
     Occluder,
     Occluding,
+    forward,
     kind_names,
     make_occluder,
     prepare_region,
@@ -122,12 +124,15 @@ class Mixture(Occluding):
         degree: float,
         rng: np.random.Generator,
         region: np.ndarray | None = None,
+        aim: Targets | None = None,
     ) -> Occlusion:
         """Occlude with one kind picked by the weights (see :meth:`Occluding.__call__`)."""
-        kind = self.pick(rng)
-        if region is None:
-            return kind._occlude(image, box, degree, rng)
-        return kind._occlude(image, box, degree, rng, region=region)
+        return forward(self.pick(rng), image, box, degree, rng, region, aim)
+
+    def _check_aim(self) -> None:
+        """Raise a TypeError if one of the kinds cannot be aimed at joints."""
+        for kind in self.kinds:
+            kind._check_aim()
 
     def __repr__(self) -> str:
         return f"Mixture(kinds={list(self.kinds)!r}, weights={self.weights!r})"
@@ -258,12 +263,15 @@ class RandomOcclusion:
         *,
         rng: np.random.Generator | int | None = None,
         region: np.ndarray | None = None,
+        aim: Aim | None = None,
+        keypoints: np.ndarray | Sequence[Sequence[float]] | None = None,
     ) -> Occlusion:
         """Occlude ``image`` with probability ``p``; otherwise return it unchanged (a copy).
 
         Parameters are as for :meth:`Occluder.__call__`, without ``degree``; with ``region``
-        the drawn degree is of the region's pixels. The unoccluded result has an empty mask,
-        degree 0 and kind ``"none"``.
+        the drawn degree is of the region's pixels, with ``aim`` the shapes are centred on
+        the joints of ``keypoints``. The unoccluded result has an empty mask, degree 0 and
+        kind ``"none"``.
         """
         image = check_image(image)
         if region is not None:
@@ -271,14 +279,16 @@ class RandomOcclusion:
         else:
             box = clip_box(bbox, image.shape)
         rng = as_generator(rng)
+        found = None
+        if aim is not None:
+            found = targets(aim, keypoints, box)
+            self.occluder._check_aim()
         if not rng.random() < self.p:
             return _unoccluded(image, box, region)
         degree = self.draw_degree(rng)
         if degree == 0.0:
             return _unoccluded(image, box, region)
-        if region is None:
-            return self.occluder._occlude(image, box, degree, rng)
-        return self.occluder._occlude(image, box, degree, rng, region=region)
+        return forward(self.occluder, image, box, degree, rng, region, found)
 
     def _params(self) -> dict[str, Any]:
         return {"occluder": self.occluder, "degree": self.degree, "p": self.p}

@@ -94,8 +94,11 @@ class Circles(Occluder):
     def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
         return self.layout_of(box, self.draws(rng))
 
-    def layout_of(self, box: Box, draws: np.ndarray) -> Layout:
-        """Build the layout of :meth:`draws`' numbers for ``box`` (no randomness)."""
+    def layout_of(self, box: Box, draws: np.ndarray, *, centred: bool = False) -> Layout:
+        """Build the layout of :meth:`draws`' numbers for ``box`` (no randomness).
+
+        ``x``, ``y`` are the shapes' centres whether ``centred`` (an aimed layout) or not.
+        """
         n = len(draws)
         bw, bh, diag = _box_geometry(box)
         lo, hi = self.size
@@ -165,12 +168,17 @@ class Rectangle(Occluder):
     def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
         return self.layout_of(box, self.draws(rng))
 
-    def layout_of(self, box: Box, draws: np.ndarray) -> Layout:
-        """Build the layout of :meth:`draws`' numbers for ``box`` (no randomness)."""
+    def layout_of(self, box: Box, draws: np.ndarray, *, centred: bool = False) -> Layout:
+        """Build the layout of :meth:`draws`' numbers for ``box`` (no randomness).
+
+        ``x``, ``y`` place the rectangle as random erasing does, or, ``centred`` (an aimed
+        layout), its centre (see :class:`~occluders.Rect`).
+        """
         a, u, v = draws[0].tolist()
         q = _aspect(self.aspect, a)
         bw, bh, _ = _box_geometry(box)
-        rect = Rect(box, u, v, 1.0 / math.sqrt(q), math.sqrt(q), exact=True)  # area 1 at s=1
+        # Area 1 at scale 1.
+        rect = Rect(box, u, v, 1.0 / math.sqrt(q), math.sqrt(q), exact=True, centred=centred)
         return Layout((rect,), exponent=2.0, max_scale=math.sqrt(bw * bh) + 1.0, fine=0)
 
 
@@ -234,8 +242,12 @@ class Rectangles(Occluder):
     def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
         return self.layout_of(box, self.draws(rng))
 
-    def layout_of(self, box: Box, draws: np.ndarray) -> Layout:
-        """Build the layout of :meth:`draws`' numbers for ``box`` (no randomness)."""
+    def layout_of(self, box: Box, draws: np.ndarray, *, centred: bool = False) -> Layout:
+        """Build the layout of :meth:`draws`' numbers for ``box`` (no randomness).
+
+        ``x``, ``y`` place each rectangle as random erasing does, or, ``centred`` (an aimed
+        layout), its centre (see :class:`~occluders.Rect`).
+        """
         n = len(draws)
         aspects = [_aspect(self.aspect, a) for a in draws[:, 0].tolist()]
         u = draws[:, 1:].tolist()
@@ -244,7 +256,7 @@ class Rectangles(Occluder):
         sizes = [(lo + (hi - lo) * c) / hi for _, _, c in u]  # largest relative size 1
         fine = max(range(n), key=sizes.__getitem__)
         shapes = tuple(
-            Rect(box, a, b, z / math.sqrt(q), z * math.sqrt(q))
+            Rect(box, a, b, z / math.sqrt(q), z * math.sqrt(q), centred=centred)
             for i, ((a, b, _), z, q) in enumerate(zip(u, sizes, aspects, strict=True))
         )
         # The largest rectangle alone fills the box once its area reaches the box's.
@@ -307,8 +319,11 @@ class Bars(Occluder):
     def layout(self, rng: np.random.Generator, box: Box) -> Layout:  # noqa: D102
         return self.layout_of(box, self.draws(rng))
 
-    def layout_of(self, box: Box, draws: np.ndarray) -> Layout:
-        """Build the layout of :meth:`draws`' numbers for ``box`` (no randomness)."""
+    def layout_of(self, box: Box, draws: np.ndarray, *, centred: bool = False) -> Layout:
+        """Build the layout of :meth:`draws`' numbers for ``box`` (no randomness).
+
+        ``x``, ``y`` are the shapes' centres whether ``centred`` (an aimed layout) or not.
+        """
         n = len(draws)
         bw, bh, diag = _box_geometry(box)
         lo, hi = self.thickness
