@@ -98,7 +98,8 @@ def test_alpha_blending_touches_only_segment_pixels(objects):
     for seed in range(20):
         res = objects(image, box, degree=0.35, rng=seed)
         # Rebuild what the call drew (its layout comes first from the same generator).
-        layout = objects._layout(np.random.default_rng(seed), box, (0, 0, 240, 200))
+        draws = objects.draws(np.random.default_rng(seed))
+        layout = objects.layout_of(box, draws, clip=(0, 0, 240, 200))
         mask = np.zeros((200, 240), np.uint8)
         sol = solve(layout, box, 0.35, objects.tolerance, mask)
         assert np.array_equal(mask.view(bool), res.mask)

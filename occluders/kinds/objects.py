@@ -29,10 +29,11 @@ import numpy as np
 
 from ..bank import OPAQUE, SegmentBank, as_bank
 from ..core import params
+from ..core.aim import Targets
 from ..core.control import DEFAULT_TOLERANCE, solve
 from ..core.layout import Layout, Shape
 from ..core.occluder import Occluder, finish, register
-from ..core.occlusion import Box, Occlusion
+from ..core.occlusion import Box, Occlusion, covered_pixels
 from ..core.search import FINE_MAX_FACTOR, MAX_FINE_EVALS, search
 
 _kernels: Any
@@ -571,23 +572,48 @@ class Objects(Occluder):
         """
         return self._meta
 
-    def layout(self, rng: np.random.Generator, box: Box) -> Layout:
-        """Draw the segments of one occlusion of ``box``; see the class docstring."""
-        return self._layout(rng, box, None)
+    DRAWS: ClassVar[tuple[str, ...]] = ("x", "y", "size", "flip", "pick")
+    """The uniform numbers each segment draws, in [0, 1): its anchor's position across and down
+    the box, its relative size, its flip (below 1/2 mirrors it, with ``flip``) and which
+    segment of the bank it is."""
 
-    def _layout(self, rng: np.random.Generator, box: Box, clip: Box | None) -> Layout:
+    def draws(self, rng: np.random.Generator) -> np.ndarray:
+        """Draw the random numbers of one layout: ``(n, 5)`` uniforms (see :attr:`DRAWS`)."""
         lo_n, hi_n = self.count
         # One call for the count and each possible segment's position (2), size, flip and pick.
         u = rng.random(1 + 5 * hi_n)
         n = lo_n + min(int(u[0] * (hi_n - lo_n + 1)), hi_n - lo_n)
-        draws = u[1 : 1 + 5 * n].reshape(n, 5)
+        return u[1 : 1 + 5 * n].reshape(n, 5)
+
+    def layout(self, rng: np.random.Generator, box: Box) -> Layout:
+        """Draw the segments of one occlusion of ``box``; see the class docstring."""
+        return self.layout_of(box, self.draws(rng))
+
+    def layout_of(
+        self,
+        box: Box,
+        draws: np.ndarray,
+        *,
+        centred: bool = False,
+        clip: Box | None = None,
+        counted: int | None = None,
+    ) -> Layout:
+        """Build the layout of :meth:`draws`' numbers for ``box``, reading the picked segments.
+
+        ``x``, ``y`` place each segment's anchor, its deepest opaque pixel, whether
+        ``centred`` (an aimed layout) or not. ``clip`` is the image region the segments'
+        bounds are clipped to; ``counted`` the number of pixels the degree counts (a
+        region's; default the box's), which the segments' :meth:`~Segment.fit` tolerance is
+        a fraction of.
+        """
+        n = len(draws)
         picks = (draws[:, 4] * len(self.bank)).astype(np.intp)
         pixels = self.bank.read_many_at(picks)  # copies: workers keep no mapped pages
         bx0, by0, bx1, by1 = box
         bw, bh = bx1 - bx0, by1 - by0
         unit = math.sqrt(bw * bh)  # relative size 1: opaque area equal to the box's at scale 1
         lo, hi = self.size
-        tol = max(self.tolerance * bw * bh, 0.5)
+        tol = max(self.tolerance * (bw * bh if counted is None else counted), 0.5)
         flip = self.flip
         shapes, reach, fine, largest = [], 0.0, 0, -1.0
         for j, (x, y, c, f, _), (opaque, ax, ay, inradius), rgba in zip(
@@ -613,17 +639,23 @@ class Objects(Occluder):
         degree: float,
         rng: np.random.Generator,
         region: np.ndarray | None = None,
+        aim: Targets | None = None,
     ) -> Occlusion:
         h, w = image.shape[:2]
-        layout = self._layout(rng, box, (0, 0, w, h))
+        draws, aimed = self.draws(rng), None
+        if aim is not None:
+            draws, aimed = aim.place(draws, (0, 1), box, rng)  # DRAWS' "x", "y"
+        counted = None if region is None else covered_pixels(region)
+        layout = self.layout_of(box, draws, clip=(0, 0, w, h), counted=counted)
         mask = np.zeros((h, w), np.uint8)
         # The pastes below mark the covered pixels outside the box (inside it, the controller's
         # count is already in the mask; the kernels sample the same alpha, so they agree).
-        solution = solve(layout, box, degree, self.tolerance, mask, outside=False, region=region)
+        solution = solve(layout, box, degree, self.tolerance, mask, outside=False, region=region,
+                         region_pixels=counted)  # fmt: skip
         out = image.copy()
         # Segment.fit fixes the fine segment's own geometry, so the scales are all one.
         layout.drawer.paste(out, mask, self.bgr, solution.scale)  # type: ignore[union-attr]
-        return finish(out, mask, box, degree, self.name, solution.covered, region)
+        return finish(out, mask, box, degree, self.name, solution.covered, region, aimed)
 
     def _params(self) -> dict[str, Any]:
         return {
