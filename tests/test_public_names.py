@@ -44,3 +44,13 @@ def test_objects_give_their_segment_table(tmp_path):
     assert table.shape == (len(kind.bank), 4) and table.dtype == np.float64
     np.testing.assert_array_equal(table[:, 0], kind.bank.column("opaque"))
     np.testing.assert_array_equal(table[:, 3], kind.bank.column("inradius"))
+
+
+def test_aiming_at_joints_is_public_at_the_top():
+    from occluders.core import aim, skeletons
+
+    assert occ.Aim is aim.Aim and occ.joint_region is aim.joint_region
+    assert occ.Skeleton is skeletons.Skeleton and occ.SKELETONS is skeletons.SKELETONS
+    for name in ("Aim", "joint_region", "Skeleton", "SKELETONS"):
+        assert name in occ.__all__
+    assert sorted(occ.SKELETONS) == ["coco", "h36m"]

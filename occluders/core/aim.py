@@ -14,6 +14,8 @@ the box: only where the shapes are changes.
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import math
 import numbers
 from collections.abc import Mapping, Sequence
@@ -103,7 +105,7 @@ def resolve_joints(
     known = _known_names(skeleton, names)
     out: set[int] = set()
     for item in items:
-        if _is_index(item):
+        if isinstance(item, numbers.Integral) and not isinstance(item, bool):
             if item < 0:
                 raise ValueError(f"joints must be non-negative indices; got {item}")
             out.add(int(item))
@@ -242,7 +244,7 @@ class Aim:
     shapes are placed over the box as without an aim, and the result's ``aimed`` is None.
     """
 
-    __slots__ = ("_cumulative", "indices", "jitter", "joints", "names", "prior", "skeleton",
+    __slots__ = ("_weight", "indices", "jitter", "joints", "names", "prior", "skeleton",
                  "weights")  # fmt: skip
 
     joints: JointSpec
@@ -252,6 +254,7 @@ class Aim:
     jitter: float
     indices: tuple[int, ...]
     weights: tuple[float, ...]
+    _weight: dict[int, float]
 
     def __init__(
         self,
@@ -277,7 +280,7 @@ class Aim:
         if not (math.isfinite(jitter) and jitter >= 0):
             raise ValueError(f"jitter must be finite and non-negative; got {jitter!r}")
         self.jitter = float(jitter)
-        self._cumulative = np.asarray(self.weights, np.float64)
+        self._weight = dict(zip(self.indices, self.weights, strict=True))
 
     def region(
         self,
@@ -325,22 +328,24 @@ def check_keypoints(keypoints: object) -> np.ndarray:
     return kp
 
 
-def _usable(kp: np.ndarray, indices: tuple[int, ...], box: Box) -> np.ndarray:
-    """Return the indices among ``indices`` whose joints are labelled and inside ``box``."""
+def _usable(kp: np.ndarray, indices: tuple[int, ...], box: Box) -> list[tuple[int, float, float]]:
+    """Return ``(index, x, y)`` of the joints of ``indices`` labelled and inside ``box``."""
     if indices[-1] >= len(kp):
         bad = [i for i in indices if i >= len(kp)]
         raise ValueError(
             f"aim's joints go up to index {indices[-1]}, but the keypoints have {len(kp)} rows "
             f"(joints {', '.join(map(str, bad))} are missing from them)"
         )
-    rows = kp[list(indices)]
-    x, y = rows[:, 0], rows[:, 1]
     x0, y0, x1, y1 = box
-    with np.errstate(invalid="ignore"):  # NaN compares False: missing
-        ok = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
-        if kp.shape[1] >= 3:
-            ok &= rows[:, 2] > 0
-    return np.asarray(indices, np.intp)[ok]
+    rows = kp.tolist()  # a few joints: Python floats beat numpy's per-call cost
+    out = []
+    for i in indices:
+        row = rows[i]
+        x, y = row[0], row[1]
+        # NaN compares False, so an unlabelled coordinate is missing too.
+        if x0 <= x < x1 and y0 <= y < y1 and (len(row) < 3 or row[2] > 0):
+            out.append((i, x, y))
+    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -349,19 +354,19 @@ class Targets:
 
     Attributes
     ----------
-    indices : numpy.ndarray
-        (m,) the usable chosen joints.
-    xy : numpy.ndarray
-        (m, 2) their positions in pixels.
-    cumulative : numpy.ndarray
-        (m,) the prior renormalised over them, cumulated (the last is 1).
+    indices : tuple of int
+        The usable chosen joints.
+    xy : tuple of (float, float)
+        Their positions in pixels.
+    cumulative : tuple of float
+        The prior renormalised over them, cumulated (the last is 1).
     jitter : float
         Standard deviation of a centre's shift, in pixels.
     """
 
-    indices: np.ndarray
-    xy: np.ndarray
-    cumulative: np.ndarray
+    indices: tuple[int, ...]
+    xy: tuple[tuple[float, float], ...]
+    cumulative: tuple[float, ...]
     jitter: float
 
     def place(
@@ -371,20 +376,25 @@ class Targets:
 
         ``columns`` are the centre's columns (across, down) of the ``(n, k)`` uniforms; the
         new values are ``(joint + jitter * N(0, I) - box origin) / box side``, clipped to
-        [0, 1). ``draws`` is not modified. The joints are drawn first (one uniform per
-        shape), then the jitter (two normals per shape, if the jitter is not 0).
+        [0, 1). ``draws`` is not modified. The joints are drawn first (``rng.random(n)``, one
+        per shape, against the cumulated prior), then the jitter (``rng.standard_normal((n,
+        2))``, if the jitter is not 0).
         """
         n = len(draws)
-        pick = np.searchsorted(self.cumulative, rng.random(n), side="right")
-        pick = np.minimum(pick, len(self.indices) - 1)
-        xy = self.xy[pick]
-        if self.jitter > 0:
-            xy = xy + self.jitter * rng.standard_normal((n, 2))
+        cumulative, last = self.cumulative, len(self.indices) - 1
+        picks = [min(bisect.bisect_right(cumulative, u), last) for u in rng.random(n).tolist()]
         x0, y0, x1, y1 = box
+        bw, bh = x1 - x0, y1 - y0
+        xs = [self.xy[k][0] - x0 for k in picks]
+        ys = [self.xy[k][1] - y0 for k in picks]
+        if self.jitter > 0:
+            shift = (self.jitter * rng.standard_normal((n, 2))).tolist()
+            xs = [x + d[0] for x, d in zip(xs, shift, strict=True)]
+            ys = [y + d[1] for y, d in zip(ys, shift, strict=True)]
         out = np.array(draws, np.float64, copy=True)
-        out[:, columns[0]] = np.clip((xy[:, 0] - x0) / (x1 - x0), 0.0, _BELOW_ONE)
-        out[:, columns[1]] = np.clip((xy[:, 1] - y0) / (y1 - y0), 0.0, _BELOW_ONE)
-        return out, tuple(self.indices[pick].tolist())
+        out[:, columns[0]] = [min(max(x / bw, 0.0), _BELOW_ONE) for x in xs]
+        out[:, columns[1]] = [min(max(y / bh, 0.0), _BELOW_ONE) for y in ys]
+        return out, tuple(self.indices[k] for k in picks)
 
 
 def targets(aim: object, keypoints: object, box: Box) -> Targets | None:
@@ -405,17 +415,20 @@ def targets(aim: object, keypoints: object, box: Box) -> Targets | None:
             "aim= needs the person's keypoints: pass keypoints=, a (K, 2) or (K, 3) array "
             "x, y[, visibility] in pixels"
         )
-    kp = check_keypoints(keypoints)
-    usable = _usable(kp, aim.indices, box)
-    if len(usable) == 0:
+    usable = _usable(check_keypoints(keypoints), aim.indices, box)
+    weight = aim._weight
+    w = [weight[i] for i, _, _ in usable]
+    total = sum(w)
+    if not total > 0:  # no joint left, or those left all have weight 0
         return None
-    weight = dict(zip(aim.indices, aim.weights, strict=True))
-    w = np.array([weight[int(i)] for i in usable])
-    if not w.sum() > 0:  # the joints left all have weight 0
-        return None
-    cumulative = np.cumsum(w / w.sum())
+    cumulative = [c / total for c in itertools.accumulate(w)]
     cumulative[-1] = 1.0
-    return Targets(usable, kp[usable, :2].copy(), cumulative, aim.jitter * (box[3] - box[1]))
+    return Targets(
+        tuple(i for i, _, _ in usable),
+        tuple((x, y) for _, x, y in usable),
+        tuple(cumulative),
+        aim.jitter * (box[3] - box[1]),
+    )
 
 
 def joint_region(
@@ -479,7 +492,7 @@ def joint_region(
     x0, y0, x1, y1 = box
     r = float(radius) * (y1 - y0)
     region = np.zeros(tuple(shape[:2]), np.bool_)
-    for x, y in kp[usable, :2].tolist():
+    for _, x, y in usable:
         # The disc's bounding rows and columns, within the box.
         c0, c1 = max(math.floor(x - r), x0), min(math.ceil(x + r) + 1, x1)
         r0, r1 = max(math.floor(y - r), y0), min(math.ceil(y + r) + 1, y1)

@@ -29,6 +29,8 @@ from .occlusion import (
     region_box,
 )
 
+_AIMABLE: set[type] = set()  # the kinds whose declarations _check_aim has checked
+
 
 def prepare_call(
     image: np.ndarray,
@@ -312,6 +314,8 @@ class Occluder(Occluding):
         ``"x"`` and ``"y"`` (fractions of the box), ``draws(rng)`` and
         ``layout_of(box, draws, centred=True)``.
         """
+        if type(self) in _AIMABLE:
+            return
         names = getattr(type(self), "DRAWS", ())
         if not (
             callable(getattr(self, "draws", None))
@@ -323,6 +327,7 @@ class Occluder(Occluding):
                 f"random numbers, so it needs DRAWS naming the centre's columns 'x' and 'y', "
                 f"draws(rng) and layout_of(box, draws, centred=True)"
             )
+        _AIMABLE.add(type(self))
 
     def aimed_layout(
         self, rng: np.random.Generator, box: Box, aim: Targets
