@@ -14,6 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS_WITH_CODE = [
     "README.md",
     "docs/concepts.md",
+    "docs/joints.md",
     "docs/objects.md",
     "docs/robustness.md",
     "docs/sensitivity.md",

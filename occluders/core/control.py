@@ -33,8 +33,10 @@ and adds the per-image stages. With a bounded number of rasterisations:
    (:func:`~occluders.core.search.top_up_point`, at most
    :data:`~occluders.core.search.MAX_TOP_UP_EVALS` rasterisations), here from steps 1 and 2's
    result and a state on the target's other side (nothing drawn, or the layout at
-   ``max_scale``, drawn once more); the shapes' outline changes only there. For kinds painted
-   from the mask only (not ``Objects``). The count is then the target rounded to a pixel.
+   ``max_scale``, drawn once more); the shapes' outline changes only there. A shape whose own
+   ``fit`` fixed its geometry in step 2 is unfitted first (the bisection starts from step 1's
+   scale), as a fitted geometry would not follow the scale. For kinds painted from the mask
+   only (not ``Objects``). The count is then the target rounded to a pixel.
 
 The search stops as soon as the covered pixel count is within ``tolerance * A`` of the target
 (or within half a pixel, the best a count can do). Whatever happens, the best coverage seen is
