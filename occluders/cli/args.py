@@ -171,6 +171,20 @@ decimals = int_at_least(0)
 """Parse a number of decimals: a non-negative integer."""
 
 
+def positive_float(text: str) -> float:
+    """Parse a positive finite number (a radius, a length)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (0 < value < math.inf):
+        raise argparse.ArgumentTypeError(f"must be a positive number; got {text}")
+    return value
+
+
+positive_float.__name__ = "number"  # how argparse names the type in its own messages
+
+
 def add_progress_option(parser: argparse.ArgumentParser) -> None:
     """Add ``--no-progress`` (bars are shown only when stderr is a terminal)."""
     parser.add_argument(

@@ -8,6 +8,7 @@ adding samples, kinds, degrees or repeats never changes the other cases.
 
 from __future__ import annotations
 
+import math
 import numbers
 import os
 import sys
@@ -20,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..core import params
+from ..core.aim import Aim
 from ..core.occluder import Occluder, prepare_region, region_occlusion
 from ..core.occlusion import (
     _NO_VALUE,
@@ -464,6 +466,57 @@ class Case:
         return self.requested
 
 
+def aimed_samples(
+    samples: list[Sample], aim: Aim | None, joint_radius: float | None
+) -> list[Sample]:
+    """Check ``aim`` and ``joint_radius`` for ``samples``; return the samples the cases use.
+
+    With ``joint_radius``, each sample's region becomes its aimed joints' neighbourhood
+    (:meth:`~occluders.Aim.region`), computed once per sample. Errors name the argument and
+    the sample.
+    """
+    if aim is not None and not isinstance(aim, Aim):
+        raise TypeError(f"aim must be an occluders.Aim or None; got {type(aim).__name__}")
+    if joint_radius is not None:
+        if aim is None:
+            raise ValueError("joint_radius measures the degree on the aim's joints: give aim too")
+        if (
+            isinstance(joint_radius, bool)
+            or not isinstance(joint_radius, numbers.Real)
+            or not (0 < joint_radius < math.inf)
+        ):
+            raise ValueError(
+                f"joint_radius must be a positive finite fraction of the box height, or None; "
+                f"got {joint_radius!r}"
+            )
+    if aim is None:
+        return samples
+    out = []
+    for k, sample in enumerate(samples):
+        if sample.keypoints is None:
+            raise ValueError(f"sample {k}: aim needs the sample's keypoints (Sample(keypoints=))")
+        if joint_radius is None:
+            out.append(sample)
+            continue
+        if sample.region is not None:
+            raise ValueError(
+                f"sample {k}: the sample has a region and joint_radius asks for the joints' "
+                f"neighbourhood: give one of them"
+            )
+        box = sample_box(sample)
+        try:
+            region = aim.region(sample.image.shape, sample.keypoints, box, radius=joint_radius)
+        except ValueError as e:
+            raise ValueError(f"sample {k}: no joint of the aim to measure on: {e}") from None
+        out.append(
+            Sample(
+                sample.image, sample.bbox, sample.keypoints, sample.target, sample.scale,
+                region=region,
+            )
+        )  # fmt: skip
+    return out
+
+
 def occluded_test_set(
     samples: Sequence[Sample | Any],
     kinds: KindSpec | Sequence[KindSpec] | Mapping[str, KindSpec] | None = None,
@@ -472,6 +525,8 @@ def occluded_test_set(
     seed: int = 0,
     bank: Any = None,
     repeats: int = 1,
+    aim: Aim | None = None,
+    joint_radius: float | None = None,
 ) -> Iterator[tuple[Case, Occlusion]]:
     """Yield the occluded test set on the fly: one ``(case, occlusion)`` per sample, kind, degree.
 
@@ -491,8 +546,16 @@ def occluded_test_set(
     repeats : int
         Independent layouts per sample, kind and positive degree, as in
         :func:`~occluders.robustness.evaluate` (the same cases, seed for seed). Default 1.
+    aim : occluders.Aim, optional
+        Centre the shapes on these joints of each sample's ``keypoints`` (see
+        :class:`~occluders.Aim`); the cases keep their seeds, and the kinds' own random
+        numbers, so an aimed run is paired with an unaimed one.
+    joint_radius : float, optional
+        With ``aim``: measure each case's degree on the aimed joints' neighbourhood, discs of
+        this radius in box heights (:meth:`~occluders.Aim.region`), instead of the box (or
+        the sample's region).
     """
-    samples = as_samples(samples)
+    samples = aimed_samples(as_samples(samples), aim, joint_radius)
     resolved = resolve_kinds(kinds, bank)
     degrees = check_degrees(degrees)
     seed = check_seed(seed)
@@ -502,7 +565,9 @@ def occluded_test_set(
         for requested in degrees:
             for i, sample in enumerate(samples):
                 for r in range(repeats if requested > 0 else 1):
-                    yield occlude_case(occluder, sample, i, label, requested, seed, index, r)
+                    yield occlude_case(
+                        occluder, sample, i, label, requested, seed, index, r, aim=aim
+                    )
                     index += 1
 
 
@@ -515,13 +580,22 @@ def occlude_case(
     seed: int,
     index: int,
     repeat: int = 0,
+    *,
+    aim: Aim | None = None,
 ) -> tuple[Case, Occlusion]:
-    """Occlude one case: sample ``i`` by the kind labelled ``label`` at degree ``requested``."""
+    """Occlude one case: sample ``i`` by the kind labelled ``label`` at degree ``requested``.
+
+    With ``aim``, the shapes are centred on those joints of the sample's keypoints.
+    """
     s = case_seed(seed, i, label, repeat)
     region = sample.region
     if requested > 0.0:
         rng = np.random.default_rng(s)
-        res = occluder(sample.image, sample.bbox, degree=requested, rng=rng, region=region)
+        keypoints = None if aim is None else sample.keypoints
+        res = occluder(
+            sample.image, sample.bbox, degree=requested, rng=rng, region=region, aim=aim,
+            keypoints=keypoints,
+        )  # fmt: skip
     elif region is None:
         res = empty_occlusion(sample.image, clip_box(sample.bbox, sample.image.shape))
     else:
@@ -538,6 +612,7 @@ __all__ = [
     "Case",
     "KindSpec",
     "Sample",
+    "aimed_samples",
     "as_sample",
     "case_seed",
     "check_degrees",

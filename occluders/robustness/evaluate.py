@@ -22,12 +22,14 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ..cli.args import progress_enabled
+from ..core.aim import Aim
 from ..core.occlusion import Box, Occlusion, clip_box, empty_occlusion
 from .cases import (
     DEFAULT_DEGREES,
     Case,
     KindSpec,
     Sample,
+    aimed_samples,
     as_samples,
     case_seed,
     check_count,
@@ -230,6 +232,8 @@ def evaluate(
     progress: bool | None = None,
     desc: str = "robustness",
     shard: tuple[int, int] | str | None = None,
+    aim: Aim | None = None,
+    joint_radius: float | None = None,
 ) -> Table:
     """Evaluate a model on the occluded test set; return a tidy :class:`Table`.
 
@@ -314,6 +318,15 @@ def evaluate(
         (:attr:`Table.shard`): :meth:`Table.merge` of all ``n`` shards (or of their files, see
         :func:`~occluders.robustness.write_shard`) equals the table of the whole run, to the
         last digit. Default None: every sample.
+    aim : occluders.Aim, optional
+        Centre the shapes on these joints of each sample's ``keypoints``
+        (:class:`~occluders.Aim`), case seeds and the kinds' own random numbers unchanged.
+        With ``per_joint``, the per-joint errors then show which joints the model depends
+        on when the aimed ones are covered.
+    joint_radius : float, optional
+        With ``aim``: each case's degree is of the aimed joints' neighbourhood, discs of this
+        radius in box heights (:meth:`~occluders.Aim.region`), so that ``degrees=(0, 0.3,
+        0.9)`` covers the legs 0, 30 and 90%. Default: the degree of the box (or region).
 
     Returns
     -------
@@ -340,7 +353,7 @@ def evaluate(
         predict, samples, error, kinds, degrees, change=change, on_failure=on_failure,
         failure_error=failure_error, normalize=normalize, pck=pck, per_joint=per_joint,
         repeats=repeats, bootstrap=bootstrap, seed=seed, bank=bank, batch_size=batch_size,
-        with_boxes=with_boxes, shard=shard,
+        with_boxes=with_boxes, shard=shard, aim=aim, joint_radius=joint_radius,
     )  # fmt: skip
     if progress is None:
         progress = progress_enabled(False)
@@ -382,6 +395,7 @@ class _Run:
     part: tuple[int, int] | None  # the shard (i, n), None for a whole run
     mine: list[int]  # the samples this run evaluates
     order: dict[str, float]  # metric -> sort key
+    aim: Aim | None = None  # the joints the shapes are centred on
 
     @property
     def positive(self) -> list[float]:
@@ -444,6 +458,8 @@ def _check_arguments(
     batch_size: int,
     with_boxes: bool,
     shard: tuple[int, int] | str | None,
+    aim: Aim | None = None,
+    joint_radius: float | None = None,
 ) -> _Run:
     """Check :func:`evaluate`'s arguments (errors name them); return the run they describe."""
     if not callable(predict):
@@ -471,7 +487,7 @@ def _check_arguments(
         raise ValueError("pck needs an error function (per-keypoint distances)")
     if per_joint and error is None:
         raise ValueError("per_joint needs an error function")
-    checked = as_samples(samples)
+    checked = aimed_samples(as_samples(samples), aim, joint_radius)
     if not checked:
         raise ValueError("samples must not be empty")
     resolved = resolve_kinds(kinds, bank)
@@ -501,7 +517,7 @@ def _check_arguments(
         normalize=normalize, thresholds=thresholds, pck_names=pck_names, per_joint=per_joint,
         joint_names=joint_names, scales=scales, references=references, repeats=repeats,
         bootstrap=bootstrap, seed=seed, batch_size=batch_size, with_boxes=with_boxes, part=part,
-        mine=mine, order=_metric_order(pck_names),
+        mine=mine, order=_metric_order(pck_names), aim=aim,
     )  # fmt: skip
 
 
@@ -559,7 +575,7 @@ def _predict_occluded(run: _Run, state: _State, bar: Any) -> None:
                     index = ((a * len(positive) + t) * n + i) * run.repeats + r
                     batch.append(
                         occlude_case(occluder, run.samples[i], i, label, requested, run.seed,
-                                     index, r)
+                                     index, r, aim=run.aim)
                     )  # fmt: skip
                     if len(batch) == run.batch_size:
                         _predict_batch(run, state, batch, bar)

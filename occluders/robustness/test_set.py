@@ -22,11 +22,13 @@ from tqdm.auto import tqdm
 
 from ..atomic import atomic_path
 from ..cli.args import progress_enabled
+from ..core.aim import Aim
 from .cases import (
     DEFAULT_DEGREES,
     Case,
     KindSpec,
     Sample,
+    aimed_samples,
     as_samples,
     check_count,
     check_degrees,
@@ -106,6 +108,8 @@ def write_test_set(
     progress: bool | None = None,
     workers: int | None = None,
     compression: int = PNG_COMPRESSION,
+    aim: Aim | None = None,
+    joint_radius: float | None = None,
 ) -> list[Case]:
     """Write the occluded test set of :func:`occluded_test_set` to ``directory``.
 
@@ -125,7 +129,7 @@ def write_test_set(
     ----------
     directory : path
         Where to write (created if missing).
-    samples, kinds, degrees, seed, bank, repeats
+    samples, kinds, degrees, seed, bank, repeats, aim, joint_radius
         As for :func:`occluded_test_set`.
     progress : bool, optional
         Show a progress bar (on stderr). Default: when stderr is a terminal.
@@ -141,6 +145,7 @@ def write_test_set(
     """
     root = Path(directory)
     samples = as_samples(samples)
+    aimed_samples(samples, aim, joint_radius)  # checked before any file is written
     resolved = resolve_kinds(kinds, bank)
     degrees = check_degrees(degrees)
     seed = check_seed(seed)
@@ -177,8 +182,9 @@ def write_test_set(
                 pending.append(pool.submit(_save, root / name, s.image, compression))
                 clean.append(name)
             for case, res in occluded_test_set(
-                samples, dict(resolved), degrees, seed=seed, repeats=repeats
-            ):
+                samples, dict(resolved), degrees, seed=seed, repeats=repeats, aim=aim,
+                joint_radius=joint_radius,
+            ):  # fmt: skip
                 if case.requested == 0.0:
                     image, mask = clean[case.sample], ""
                 else:
