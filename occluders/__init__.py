@@ -6,7 +6,7 @@ here hits a requested degree and returns the occlusion mask and the achieved deg
 """
 
 from . import _moved  # the 0.1.0 import paths, kept for one release
-from .bank import SegmentBank
+from .bank import COCO17, SegmentBank, Skeleton
 from .core.control import DEFAULT_TOLERANCE, DegreeWarning
 from .core.fill import (
     FILL_NAMES,
@@ -24,10 +24,12 @@ from .core.occlusion import Occlusion, clip_box, degree_of_occlusion, keypoints_
 from .core.policy import Mixture, RandomOcclusion, build_occluder
 from .kinds.geometric import GEOMETRIC_KINDS, Bars, Circles, Rectangle, Rectangles
 from .kinds.objects import Objects, Segment
+from .kinds.people import PastedPerson, People, PeopleOcclusion
 
 __version__ = "0.2.0"
 
 __all__ = [
+    "COCO17",
     "DEFAULT_TOLERANCE",
     "FILL_NAMES",
     "GEOMETRIC_KINDS",
@@ -49,6 +51,9 @@ __all__ = [
     "Occluder",
     "Occluding",
     "Occlusion",
+    "PastedPerson",
+    "People",
+    "PeopleOcclusion",
     "RandomOcclusion",
     "Rect",
     "Rectangle",
@@ -56,6 +61,7 @@ __all__ = [
     "Segment",
     "SegmentBank",
     "Shape",
+    "Skeleton",
     "__version__",
     "build_occluder",
     "clip_box",

@@ -3,6 +3,9 @@
 Needs pycocotools (``pip install "occluders[coco]"``) to rasterise the annotations. The filters
 mirror the VOC rules: ``person`` excluded, crowd annotations (``iscrowd = 1``) skipped, at least
 500 object pixels, the same soft border and half-resolution storage.
+
+:func:`extract_coco_people` cuts the other part: the people of a COCO person-keypoints file,
+each with its keypoints, into a people bank (the occluders of :class:`occluders.People`).
 """
 
 from __future__ import annotations
@@ -20,17 +23,21 @@ from typing import Any
 import numpy as np
 
 from .bank import (
+    COCO17,
     BuildReport,
     Cut,
+    Skeleton,
     SourceRules,
     TaskResult,
     available_cpus,
     build_bank,
     check_shard,
+    cut_keypoints,
     cut_segment,
     open_image,
     storable_names,
 )
+from .bank.skeleton import check_keypoints
 
 
 def _names(values: Iterable[str] | None) -> tuple[str, ...] | None:
@@ -118,6 +125,27 @@ def decode_segmentation(segmentation: Any, height: int, width: int) -> np.ndarra
     return np.ascontiguousarray(mask, dtype=np.uint8)
 
 
+def _read_image(
+    images_dir: Path, file_name: str, height: int | None, width: int | None, res: TaskResult
+) -> np.ndarray | None:
+    """Return an image of a task as RGB, or None with the problem recorded in ``res``."""
+    path = images_dir / file_name
+    try:
+        with open_image(path.read_bytes(), str(path)) as im:
+            rgb = np.asarray(im.convert("RGB"))
+    except FileNotFoundError:
+        res.problems.append((file_name, "missing file"))
+        return None
+    except Exception as e:  # corrupt, truncated, or a decompression bomb
+        res.problems.append((file_name, f"unreadable image: {e}"))
+        return None
+    h, w = rgb.shape[:2]
+    if (height is not None and height != h) or (width is not None and width != w):
+        res.problems.append((file_name, f"size {w}x{h} differs from the json's {width}x{height}"))
+        return None
+    return rgb
+
+
 def _image_task(
     images_dir: Path,
     rules: CocoRules,
@@ -125,21 +153,11 @@ def _image_task(
 ) -> TaskResult:
     file_name, height, width, anns = task
     res = TaskResult()
-    path = images_dir / file_name
     image_id = Path(file_name).stem
-    try:
-        with open_image(path.read_bytes(), str(path)) as im:
-            rgb = np.asarray(im.convert("RGB"))
-    except FileNotFoundError:
-        res.problems.append((file_name, "missing file"))
-        return res
-    except Exception as e:  # corrupt, truncated, or a decompression bomb
-        res.problems.append((file_name, f"unreadable image: {e}"))
+    rgb = _read_image(images_dir, file_name, height, width, res)
+    if rgb is None:
         return res
     h, w = rgb.shape[:2]
-    if (height is not None and height != h) or (width is not None and width != w):
-        res.problems.append((file_name, f"size {w}x{h} differs from the json's {width}x{height}"))
-        return res
     options = rules.cut_options()
     for index, name, segmentation in anns:
         try:
@@ -208,6 +226,23 @@ def _check_entries(data: dict[str, Any], where: str) -> None:
                 )
 
 
+def _tasks(
+    images: dict[Any, dict[str, Any]], per_image: dict[Any, list[Any]]
+) -> tuple[list[tuple[Any, ...]], list[tuple[str, str]]]:
+    """Return the build's tasks, one per image with kept annotations, in ``file_name`` order.
+
+    The second list names the images whose file name no manifest can store.
+    """
+    tasks = []
+    for image_key, anns in per_image.items():
+        im = images[image_key]
+        tasks.append((str(im["file_name"]), im.get("height"), im.get("width"), anns))
+    tasks.sort(key=lambda t: t[0])
+    storable, unnamed = storable_names([t[0] for t in tasks])
+    kept = set(storable)
+    return [t for t in tasks if t[0] in kept], unnamed
+
+
 def extract_coco(
     instances: str | os.PathLike[str],
     images_dir: str | os.PathLike[str],
@@ -270,14 +305,7 @@ def extract_coco(
             skipped["crowd"] += 1
         else:
             per_image.setdefault(ann["image_id"], []).append((index, name, ann.get("segmentation")))
-    tasks = []
-    for image_key, anns in per_image.items():
-        im = images[image_key]
-        tasks.append((str(im["file_name"]), im.get("height"), im.get("width"), anns))
-    tasks.sort(key=lambda t: t[0])
-    storable, unnamed = storable_names([t[0] for t in tasks])
-    kept = set(storable)
-    tasks = [t for t in tasks if t[0] in kept]
+    tasks, unnamed = _tasks(images, per_image)
     options = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(rules).items()}
     return build_bank(
         out,
@@ -292,4 +320,185 @@ def extract_coco(
         prefilter=skipped,
         problems=unnamed,
         shard=shard,
+    )
+
+
+@dataclass(frozen=True)
+class CocoPeopleRules(SourceRules):
+    """Which COCO person annotations become person segments of a people bank.
+
+    Attributes
+    ----------
+    category : str
+        The category of the people (default ``"person"``); its ``keypoints`` names, if the
+        json lists them, make the bank's skeleton (COCO's 17 give ``coco17``).
+    include_crowd : bool
+        Keep ``iscrowd = 1`` annotations (default: no; they cover groups of people).
+    min_keypoints : int
+        Fewest labelled keypoints (``v > 0``) a person needs (default 1: people without any
+        are mostly tiny or hidden).
+    min_area : int
+        Smallest person in pixels of its rasterised mask at full resolution (default 500).
+    scale, border, border_opacity
+        Storage scale and soft border, as for objects (defaults 0.5, 8, 0.75).
+    """
+
+    category: str = "person"
+    include_crowd: bool = False
+    min_keypoints: int = 1
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not isinstance(self.category, str) or not self.category:
+            raise ValueError(f"category must be a non-empty string; got {self.category!r}")
+        k = self.min_keypoints
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise ValueError(f"min_keypoints must be a non-negative int; got {k!r}")
+
+
+def _skeleton_of(category: dict[str, Any], where: str) -> Skeleton:
+    """Return the skeleton a COCO category's ``keypoints`` names give (coco17 without any)."""
+    names = category.get("keypoints")
+    if names is None:
+        return COCO17
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"{where!r}: category {category['name']!r} 'keypoints' must list names")
+    if tuple(names) == COCO17.keypoints:
+        return COCO17
+    safe = "".join(c if c.isalnum() or c in "_.:+-" else "_" for c in str(category["name"]))
+    try:
+        return Skeleton.from_names(f"{safe[:56]}{len(names)}", names)
+    except ValueError as e:
+        raise ValueError(f"{where!r}: category {category['name']!r}: {e}") from None
+
+
+def _labelled(keypoints: Any, k: int) -> int | None:
+    """Return how many keypoints of an annotation are labelled, or None if they are malformed."""
+    try:
+        return int((check_keypoints(keypoints, k)[:, 2] > 0).sum())
+    except (TypeError, ValueError):
+        return None
+
+
+def _people_task(
+    images_dir: Path,
+    rules: CocoPeopleRules,
+    k: int,
+    task: tuple[str, int | None, int | None, list[tuple[int, Any, Any]]],
+) -> TaskResult:
+    file_name, height, width, anns = task
+    res = TaskResult()
+    image_id = Path(file_name).stem
+    rgb = _read_image(images_dir, file_name, height, width, res)
+    if rgb is None:
+        return res
+    h, w = rgb.shape[:2]
+    options = rules.cut_options()
+    for index, segmentation, raw_keypoints in anns:
+        where = f"annotation {index} ({file_name})"
+        try:
+            keypoints = check_keypoints(raw_keypoints, k)
+            mask = decode_segmentation(segmentation, h, w)
+        except (TypeError, ValueError) as e:
+            res.problems.append((where, str(e)))
+            continue
+        area = int(np.count_nonzero(mask))
+        if area == 0:
+            res.skipped["empty mask"] += 1
+            continue
+        if area < rules.min_area:
+            res.skipped["smaller than min_area"] += 1
+            continue
+        rgba, box = cut_segment(rgb, mask, options)  # type: ignore[misc]
+        res.cuts.append(
+            Cut(f"coco/{image_id}/{index}", image_id, index, rules.category, box, area, rgba,
+                cut_keypoints(keypoints, box, rgba.shape))
+        )  # fmt: skip
+    res.used = bool(res.cuts)
+    return res
+
+
+def extract_coco_people(
+    instances: str | os.PathLike[str],
+    images_dir: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    rules: CocoPeopleRules | None = None,
+    *,
+    workers: int | None = None,
+    progress: bool = False,
+    strict: bool = False,
+    shard: tuple[int, int] | None = None,
+) -> BuildReport:
+    """Build a people bank at ``out`` from a COCO person-keypoints json and its images folder.
+
+    Every person annotation (``rules.category``) with a mask and enough labelled keypoints
+    becomes a segment of class ``person`` (the category's name) with its keypoints, carried
+    into the stored segment's pixel coordinates (cropped to the mask's box and scaled as the
+    pixels; COCO's visibility kept; NaN coordinates for ``v = 0``). The bank records the
+    skeleton (``coco17`` for COCO's 17 keypoints). ``segment_id``, ``image_id``,
+    ``object_index``, the task order and ``shard`` are as in :func:`extract_coco`, so
+    ``occluders bank split`` and :func:`~occluders.bank.merge_banks` work the same.
+
+    Raises
+    ------
+    ValueError
+        If the json is not a COCO instances file or has no category ``rules.category``, or
+        ``shard`` is not ``(i, n)`` with ``0 <= i < n``.
+    ImportError
+        If pycocotools is not installed.
+    """
+    check_shard(shard)
+    _mask_utils()
+    rules = rules or CocoPeopleRules()
+    data = _load_json(Path(instances))
+    images_dir = Path(images_dir)
+    if not images_dir.is_dir():
+        raise FileNotFoundError(f"images folder {str(images_dir)!r} does not exist")
+    people = [c for c in data["categories"] if c["name"] == rules.category]
+    if not people:
+        named = sorted(str(c["name"]) for c in data["categories"])
+        raise ValueError(
+            f"category {rules.category!r} is not a category of {instances}; it has "
+            + ", ".join(named)
+        )
+    skeleton = _skeleton_of(people[0], str(instances))
+    k = len(skeleton)
+    ids = {c["id"] for c in people}
+    images = {im["id"]: im for im in data["images"]}
+    per_image: dict[Any, list[tuple[int, Any, Any]]] = {}
+    skipped: Counter = Counter()
+    for index, ann in enumerate(data["annotations"]):
+        if ann.get("category_id") not in ids:
+            skipped["not a person"] += 1
+            continue
+        if ann.get("image_id") not in images:
+            skipped["unknown image"] += 1
+            continue
+        if ann.get("iscrowd", 0) and not rules.include_crowd:
+            skipped["crowd"] += 1
+            continue
+        keypoints = ann.get("keypoints")
+        labelled = _labelled(keypoints, k)
+        if labelled is not None and labelled < rules.min_keypoints:
+            skipped["fewer than min_keypoints"] += 1
+            continue
+        # Malformed keypoints go to the worker, which names the annotation in the report.
+        per_image.setdefault(ann["image_id"], []).append(
+            (index, ann.get("segmentation"), keypoints)
+        )
+    tasks, unnamed = _tasks(images, per_image)
+    return build_bank(
+        out,
+        "coco",
+        tasks,
+        functools.partial(_people_task, images_dir, rules, k),
+        options={**asdict(rules), "people": True},
+        workers=available_cpus() if workers is None else workers,
+        progress=progress,
+        strict=strict,
+        desc="extracting coco people",
+        prefilter=skipped,
+        problems=unnamed,
+        shard=shard,
+        skeleton=skeleton,
     )

@@ -14,7 +14,13 @@ A bank is a directory holding
   last: a directory without it is not a bank, and a build replaces only a directory that has it;
 * ``report.json`` (optional): what the build skipped and why;
 * ``shard.json`` (shard banks only): which shard of which build the bank is, and what
-  :func:`merge_banks` needs to join the shards into the bank a single build makes.
+  :func:`merge_banks` needs to join the shards into the bank a single build makes;
+* ``keypoints.npy`` (people banks only, format version 3): a float32 ``(count, K, 3)`` ``.npy``
+  array, every segment's keypoints ``x, y, v`` in its stored pixels, in manifest order, in the
+  :class:`Skeleton` that ``bank.json`` records (its header carries the build id too).
+
+An object bank is written as format version 2 (so earlier versions of the library still open
+it); a people bank as version 3, which earlier versions refuse by its version.
 
 Segments are straight (not premultiplied) RGBA: alpha is the opacity (255 opaque, 0
 transparent), and the RGB under transparent pixels holds the colour of the nearest object pixel,
@@ -50,13 +56,15 @@ from .build import (
     run_guarded,
     storable_names,
 )
-from .cut import CutOptions, SourceRules, bleed, cut_segment, mask_box, soft_alpha
+from .cut import CutOptions, SourceRules, bleed, cut_keypoints, cut_segment, mask_box, soft_alpha
 from .format import (
     COLUMN_DOCS,
     COLUMNS,
     FORMAT,
+    KEYPOINTS,
     MANIFEST,
     META,
+    OBJECT_VERSION,
     OPAQUE,
     PIXELS,
     REPORT,
@@ -69,6 +77,7 @@ from .format import (
 from .merge import MergeError, merge_banks
 from .reader import SegmentBank, as_bank
 from .shard import ShardRecord, check_shard
+from .skeleton import COCO17, Skeleton
 from .split import assign_split, format_counts, split_bank
 from .writer import (
     BankWriteError,
@@ -81,11 +90,14 @@ from .writer import (
 )
 
 __all__ = [
+    "COCO17",
     "COLUMNS",
     "COLUMN_DOCS",
     "FORMAT",
+    "KEYPOINTS",
     "MANIFEST",
     "META",
+    "OBJECT_VERSION",
     "OPAQUE",
     "PIXELS",
     "REPORT",
@@ -103,6 +115,7 @@ __all__ = [
     "SegmentBank",
     "SegmentRecord",
     "ShardRecord",
+    "Skeleton",
     "SourceRules",
     "TaskResult",
     "as_bank",
@@ -111,6 +124,7 @@ __all__ = [
     "bleed",
     "build_bank",
     "check_shard",
+    "cut_keypoints",
     "cut_segment",
     "format_counts",
     "leftovers",

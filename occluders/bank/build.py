@@ -19,12 +19,16 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from .shard import ShardRecord, check_shard, fingerprint, tasks_of
+from .skeleton import Skeleton
 from .writer import BankWriter
 
 
 @dataclass(slots=True)
 class Cut:
-    """One segment produced by a source's worker, ready for :meth:`BankWriter.add`."""
+    """One segment produced by a source's worker, ready for :meth:`BankWriter.add`.
+
+    ``keypoints`` (people banks only) are (K, 3) ``x, y, v`` in the stored segment's pixels.
+    """
 
     segment_id: str
     image_id: str
@@ -33,6 +37,7 @@ class Cut:
     box: tuple[int, int, int, int]
     area: int
     rgba: np.ndarray
+    keypoints: np.ndarray | None = None
 
 
 @dataclass(slots=True)
@@ -243,6 +248,7 @@ def build_bank(
     prefilter: Mapping[str, int] | None = None,
     problems: Sequence[tuple[str, str]] = (),
     shard: tuple[int, int] | None = None,
+    skeleton: Skeleton | None = None,
 ) -> BuildReport:
     """Run ``work`` over ``tasks`` (in parallel) and write the segments, in task order, to a bank.
 
@@ -281,6 +287,8 @@ def build_bank(
         Build only shard ``i`` of ``n`` (counted from 0): the tasks whose position in
         ``tasks`` is ``i`` modulo ``n``. ``prefilter`` and ``problems`` are the whole build's,
         recorded in every shard (and counted once by the merge).
+    skeleton : Skeleton, optional
+        Build a people bank: every cut then carries its keypoints in this skeleton.
 
     Returns
     -------
@@ -310,14 +318,17 @@ def build_bank(
     if plan is not None:
         report.shard = plan
         order = tasks_of(total, *plan)
-        build_fp = fingerprint(source, options or {}, tasks, skipped, early)
+        recorded = dict(options or {})
+        if skeleton is not None:  # the shards of one people build share their skeleton
+            recorded["skeleton"] = skeleton.as_dict()
+        build_fp = fingerprint(source, recorded, tasks, skipped, early)
         tasks = [tasks[k] for k in order]
         desc = f"{desc} (shard {plan[0]}/{plan[1]})"
     task_segments: list[int] = []
     task_skipped: Counter = Counter()
     task_problems: list[tuple[int, str, str]] = []
     workers = min(workers, max(len(tasks), 1))
-    with BankWriter(out, source, options) as writer:
+    with BankWriter(out, source, options, skeleton=skeleton) as writer:
         pool = None
         if workers > 1:
             # The work function travels once per worker (a tar's index can be large), the
@@ -354,6 +365,7 @@ def build_bank(
                         box=cut.box,
                         area=cut.area,
                         rgba=cut.rgba,
+                        keypoints=cut.keypoints,
                     ):
                         per_class[cut.class_name] += 1
                         wrote = True

@@ -155,3 +155,31 @@ def cut_segment(
         interp = cv2.INTER_AREA if options.scale < 1 else cv2.INTER_LINEAR
         rgba = cv2.resize(rgba, size, interpolation=interp)
     return np.ascontiguousarray(rgba), box
+
+
+def cut_keypoints(
+    keypoints: np.ndarray, box: tuple[int, int, int, int], stored: tuple[int, ...]
+) -> np.ndarray:
+    """Return keypoints of a source image in the coordinates of a segment cut from it.
+
+    Parameters
+    ----------
+    keypoints : numpy.ndarray
+        ``(K, 3)`` ``x, y, v`` in the source image's pixel coordinates (pixel ``(i, j)`` spans
+        ``[i, i + 1) x [j, j + 1)``); rows with ``v = 0`` are NaN.
+    box : tuple of int
+        The segment's box in the source image (what :func:`cut_segment` returns).
+    stored : tuple of int
+        The stored segment's shape ``(h, w, ...)``: the box resized (by ``options.scale``).
+
+    Returns
+    -------
+    numpy.ndarray
+        float64 ``(K, 3)``: ``x, y`` relative to the box and scaled as the pixels were, ``v``
+        unchanged.
+    """
+    x0, y0, x1, y1 = box
+    out = np.array(keypoints, dtype=np.float64, copy=True)
+    out[:, 0] = (out[:, 0] - x0) * (stored[1] / (x1 - x0))
+    out[:, 1] = (out[:, 1] - y0) * (stored[0] / (y1 - y0))
+    return out

@@ -17,11 +17,18 @@ from typing import Any
 
 import numpy as np
 
+from .skeleton import Skeleton
+
 FORMAT = "occluders-segment-bank"
-VERSION = 2
-"""The format version this library writes."""
-READ_VERSIONS = (1, 2)
-"""Format versions this library opens (version 1 banks carry no build id)."""
+VERSION = 3
+"""The newest format version this library writes: version 3 is a people bank (a skeleton in
+``bank.json`` and every segment's keypoints in ``keypoints.npy``)."""
+OBJECT_VERSION = 2
+"""The format version of the object banks this library writes (unchanged since 0.1.0, so
+earlier versions of the library open them)."""
+READ_VERSIONS = (1, 2, 3)
+"""Format versions this library opens (version 1 banks carry no build id; version 3 banks are
+people banks)."""
 
 MANIFEST = "manifest.csv"
 PIXELS = "pixels.npy"
@@ -29,7 +36,9 @@ META = "bank.json"
 REPORT = "report.json"
 SHARD = "shard.json"
 """What a shard bank (one part of a sharded build) records for the merge."""
-BANK_FILES = (MANIFEST, PIXELS, META, REPORT, SHARD)
+KEYPOINTS = "keypoints.npy"
+"""People banks only: every segment's keypoints, float32 ``(count, K, 3)`` in manifest order."""
+BANK_FILES = (MANIFEST, PIXELS, META, REPORT, SHARD, KEYPOINTS)
 """The files a bank directory holds."""
 
 COLUMNS = (
@@ -109,6 +118,12 @@ _HEADER_RE = re.compile(
     r"\{'descr': '\|u1', 'fortran_order': False, 'shape': \((0|[1-9]\d{0,17}),\), \}"
     r"(?: # build ([0-9a-f]{32}))? *\n"
 )
+_KEYPOINTS_HEADER_RE = re.compile(
+    r"\{'descr': '<f4', 'fortran_order': False, 'shape': \((0|[1-9]\d{0,17}), "
+    r"([1-9]\d{0,3}), 3\), \} # build ([0-9a-f]{32}) *\n"
+)
+MAX_KEYPOINT_COORD = float(1 << 24)
+"""Largest absolute keypoint coordinate a people bank may hold, in stored pixels."""
 _BUILD_RE = re.compile(r"[0-9a-f]{32}")
 # 18 digits at most: every accepted integer fits int64, and so do sums of two of them.
 _INT_RE = re.compile(r"-?(?:0|[1-9]\d{0,17})")
@@ -189,6 +204,64 @@ def parse_npy_header(head: bytes, where: str) -> tuple[int, str | None]:
     return int(m.group(1)), m.group(2)
 
 
+def keypoints_header(count: int, k: int, build: str) -> bytes:
+    """Return the 128-byte ``.npy`` header of ``keypoints.npy``: float32 ``(count, k, 3)``.
+
+    The build id follows the dictionary as a comment, as in ``pixels.npy``.
+    """
+    text = f"{{'descr': '<f4', 'fortran_order': False, 'shape': ({count}, {k}, 3), }} # build {build}"
+    body = text.ljust(HEADER_BYTES - 11) + "\n"
+    if len(body) != HEADER_BYTES - 10:  # pragma: no cover (count has at most 18 digits)
+        raise ValueError(f"keypoint count {count} does not fit the header")
+    return _MAGIC + len(body).to_bytes(2, "little") + body.encode("latin1")
+
+
+def parse_keypoints(raw: bytes, count: int, k: int, build: str | None, where: str) -> np.ndarray:
+    """Return the checked keypoints of ``keypoints.npy`` as float32 ``(count, k, 3)``.
+
+    ``x, y`` of a keypoint with ``v = 0`` are NaN; every ``v`` is 0, 1 or 2, and a labelled
+    keypoint's coordinates are finite and at most :data:`MAX_KEYPOINT_COORD` in size.
+    """
+    head = raw[:HEADER_BYTES]
+    if len(head) < HEADER_BYTES or head[:8] != _MAGIC or head[8:10] != (118).to_bytes(2, "little"):
+        raise BankError(f"{where} does not start with the {HEADER_BYTES}-byte .npy header of a bank")
+    m = _KEYPOINTS_HEADER_RE.fullmatch(head[10:].decode("latin1"))
+    if m is None:
+        raise BankError(f"{where}: the .npy header does not describe float32 (N, K, 3) keypoints")
+    n, kk, file_build = int(m.group(1)), int(m.group(2)), m.group(3)
+    if file_build != build:
+        raise BankError(
+            f"{where} belongs to build {file_build} but {META} to build {build}: the files come "
+            "from different builds"
+        )
+    if (n, kk) != (count, k):
+        raise BankError(
+            f"{where} holds ({n}, {kk}, 3) keypoints but {META} says {count} segments of a "
+            f"skeleton of {k} keypoints"
+        )
+    if len(raw) != HEADER_BYTES + count * k * 12:
+        raise BankError(
+            f"{where} is {len(raw)} bytes long; its header says {HEADER_BYTES + count * k * 12}"
+        )
+    arr = np.frombuffer(raw, "<f4", offset=HEADER_BYTES).reshape(count, k, 3).astype(np.float32)
+    v = arr[..., 2]
+    bad = ~np.isin(v, (0.0, 1.0, 2.0))
+    if bad.any():
+        i = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise BankError(f"{where}: segment row {i} has a visibility that is not 0, 1 or 2")
+    labelled = v > 0
+    xy = arr[..., :2]
+    bad = labelled & ~(np.abs(xy) <= MAX_KEYPOINT_COORD).all(axis=2)
+    if bad.any():
+        i = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise BankError(
+            f"{where}: segment row {i} has a labelled keypoint whose x or y is not finite or "
+            f"larger than {MAX_KEYPOINT_COORD:g}"
+        )
+    xy[~labelled] = np.nan
+    return arr
+
+
 # ---------------------------------------------------------------------------------------------
 # bank.json
 
@@ -220,7 +293,25 @@ def parse_meta(raw: bytes, where: str) -> dict[str, Any]:
         raise BankError(f"{where}: source must be a string")
     if not isinstance(meta.get("options", {}), dict):
         raise BankError(f"{where}: options must be an object")
+    if version >= 3:
+        if "skeleton" not in meta:
+            raise BankError(f"{where}: a version 3 bank (a people bank) must record its skeleton")
+        meta_skeleton(meta, where)
     return meta
+
+
+def meta_skeleton(meta: dict[str, Any], where: str) -> Skeleton | None:
+    """Return the skeleton a checked ``bank.json`` records, or None for an object bank.
+
+    Only version 3 banks are people banks; a ``skeleton`` entry in an earlier version's
+    ``bank.json`` is not read.
+    """
+    if meta["version"] < 3:
+        return None
+    try:
+        return Skeleton.from_dict(meta["skeleton"])
+    except (TypeError, ValueError) as e:
+        raise BankError(f"{where}: skeleton: {e}") from None
 
 
 def is_marker(raw: bytes) -> bool:

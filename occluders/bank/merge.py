@@ -209,7 +209,11 @@ def merge_banks(
     columns = [_columns(s.bank) for s in opened]
     cursor = [0] * n
     per_class: Counter = Counter()
-    with BankWriter(target, first.source, first.options) as writer:
+    skeletons = {s.bank.skeleton for s in opened}
+    if len(skeletons) > 1:  # the fingerprint covers the skeleton; a hand-edited bank.json may not
+        raise MergeError("the shards record different skeletons: they are not one people build")
+    skeleton = opened[0].bank.skeleton
+    with BankWriter(target, first.source, first.options, skeleton=skeleton) as writer:
         bar = tqdm(
             range(total),
             desc="merging",
@@ -226,9 +230,15 @@ def merge_banks(
             start = cursor[s]
             cursor[s] += count
             cols = columns[s]
-            pixels = opened[s].bank.read_many_at(list(range(start, start + count)))
-            for r, rgba in zip(range(start, start + count), pixels, strict=True):
-                writer.add_stored({c: cols[c][r] for c in COLUMNS}, rgba.tobytes())
+            rows = list(range(start, start + count))
+            pixels = opened[s].bank.read_many_at(rows)
+            points = opened[s].bank.keypoints_at(rows) if skeleton is not None else None
+            for i, (r, rgba) in enumerate(zip(rows, pixels, strict=True)):
+                row = {c: cols[c][r] for c in COLUMNS}
+                if points is None:
+                    writer.add_stored(row, rgba.tobytes())
+                else:
+                    writer.add_stored(row, rgba.tobytes(), keypoints=points[i])
                 per_class[cols["class_name"][r]] += 1
             report.images_used += 1
         bar.close()

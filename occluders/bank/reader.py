@@ -17,6 +17,7 @@ import numpy as np
 from .format import (
     COLUMNS,
     HEADER_BYTES,
+    KEYPOINTS,
     MANIFEST,
     MAX_META_BYTES,
     META,
@@ -24,10 +25,13 @@ from .format import (
     BankError,
     SegmentRecord,
     check_columns,
+    meta_skeleton,
+    parse_keypoints,
     parse_manifest,
     parse_meta,
     parse_npy_header,
 )
+from .skeleton import Skeleton
 
 LEFTOVER_RE = re.compile(r"\..+\.(partial|old)-.*")
 """Names of the directories a build works in beside its target (never a bank)."""
@@ -135,6 +139,13 @@ class _BankData:
             raw = read_all(MANIFEST, dfd, MAX_MANIFEST_BYTES, where)
             self.columns = parse_manifest(raw, self.meta["count"], where)
             check_columns(self.columns, self.meta["nbytes"], where)
+            self.skeleton: Skeleton | None = meta_skeleton(self.meta, str(path / META))
+            self.keypoints: np.ndarray | None = None
+            if self.skeleton is not None:
+                where = str(path / KEYPOINTS)
+                count, k = self.meta["count"], len(self.skeleton)
+                raw = read_all(KEYPOINTS, dfd, HEADER_BYTES + count * k * 12, where)
+                self.keypoints = parse_keypoints(raw, count, k, self.build, where)
         except BaseException:
             self._finalizer()
             raise
@@ -341,6 +352,36 @@ class SegmentBank(Sequence):
         return self._rows.copy()
 
     @property
+    def skeleton(self) -> Skeleton | None:
+        """The skeleton of a people bank's keypoints, or None for an object bank."""
+        return self._data.skeleton
+
+    def keypoints(self, i: int) -> np.ndarray:
+        """Return segment ``i``'s keypoints: float64 ``(K, 3)`` ``x, y, v`` (a new array).
+
+        ``x, y`` are in the stored segment's pixel coordinates (pixel ``(col, row)`` of
+        ``bank[i]`` spans ``[col, col + 1) x [row, row + 1)``), ``v`` is COCO's visibility
+        (0 not labelled, with NaN coordinates; 1 labelled, not visible; 2 visible). A
+        keypoint may lie outside the stored segment (COCO labels joints beyond a mask).
+
+        Raises
+        ------
+        ValueError
+            If the bank is an object bank (it has no keypoints).
+        """
+        return self.keypoints_at([self._index(i)])[0]
+
+    def keypoints_at(self, js: Sequence[int] | np.ndarray) -> np.ndarray:
+        """Like :meth:`keypoints` for several view indices known to be valid: ``(n, K, 3)``."""
+        kp = self._data.keypoints
+        if kp is None:
+            raise ValueError(
+                f"bank {str(self.path)!r} is an object bank: it has no keypoints (build a people "
+                "bank with `occluders bank from-coco --people` or `from-folder --keypoints`)"
+            )
+        return kp[self._rows[np.asarray(js, dtype=np.intp)]].astype(np.float64)
+
+    @property
     def class_names(self) -> tuple[str, ...]:
         """Sorted class names present in this view."""
         codes = np.unique(self._data.class_codes[self._rows])
@@ -509,7 +550,8 @@ class SegmentBank(Sequence):
 
     def __repr__(self) -> str:
         extra = f", split={self._split!r}" if self._split else ""
-        return f"SegmentBank({str(self.path)!r}{extra}) with {len(self)} segments"
+        people = "" if self.skeleton is None else f" (people, skeleton {self.skeleton.name!r})"
+        return f"SegmentBank({str(self.path)!r}{extra}) with {len(self)} segments{people}"
 
 
 def as_bank(bank: SegmentBank | str | os.PathLike[str], name: str = "bank") -> SegmentBank:

@@ -28,9 +28,11 @@ from ..atomic import fsync_path, install_directory, owner_alive, owner_tag
 from .format import (
     BANK_FILES,
     FORMAT,
+    KEYPOINTS,
     MANIFEST,
     MAX_META_BYTES,
     META,
+    OBJECT_VERSION,
     OPAQUE,
     PIXELS,
     REPORT,
@@ -38,10 +40,12 @@ from .format import (
     VERSION,
     dumps,
     is_marker,
+    keypoints_header,
     manifest_bytes,
     npy_header,
 )
 from .shard import ShardRecord
+from .skeleton import Skeleton, as_skeleton, check_keypoints
 
 
 class BankWriteError(ValueError):
@@ -207,11 +211,17 @@ class BankWriter:
         Source name written to ``bank.json`` (e.g. ``"voc2012"``).
     options : dict, optional
         Build options recorded in ``bank.json`` (JSON-serialisable, deterministic).
+    skeleton : Skeleton or str, optional
+        Makes a people bank (format version 3): every segment then comes with its keypoints,
+        in this skeleton's order, stored in ``keypoints.npy``; ``bank.json`` records the
+        skeleton. Default None: an object bank (format version 2, as earlier versions of the
+        library write and read).
 
     Notes
     -----
     The build id (in ``bank.json`` and the pixel file's header) is a BLAKE2b hash of the pixels
-    and the manifest as built: two builds share it only when their contents are the same.
+    and the manifest as built (and of a people bank's keypoints): two builds share it only when
+    their contents are the same.
 
     Raises
     ------
@@ -220,8 +230,14 @@ class BankWriter:
     """
 
     def __init__(
-        self, out: str | os.PathLike[str], source: str, options: Mapping[str, Any] | None = None
+        self,
+        out: str | os.PathLike[str],
+        source: str,
+        options: Mapping[str, Any] | None = None,
+        *,
+        skeleton: Skeleton | str | None = None,
     ) -> None:
+        self.skeleton = None if skeleton is None else as_skeleton(skeleton)
         self.out = Path(out)
         check_target(self.out)
         try:
@@ -237,6 +253,7 @@ class BankWriter:
         except OSError as e:
             raise BankWriteError(f"cannot write a bank at {str(self.out)!r}: {e}") from e
         self.rows: list[dict[str, Any]] = []
+        self.keypoints: list[np.ndarray] = []  # float32 (K, 3) per row, people banks only
         self._ids: set[str] = set()
         self.offset = 0
         self.closed = False
@@ -252,11 +269,15 @@ class BankWriter:
         area: int,
         rgba: np.ndarray,
         split: str = "",
+        keypoints: np.ndarray | None = None,
     ) -> bool:
         """Append one segment; return False (and store nothing) if it has no opaque pixel.
 
         ``rgba`` is a uint8 (H, W, 4) array; the derived columns (``opaque``, anchor,
-        ``inradius``) are computed here.
+        ``inradius``) are computed here. A people bank's segments need ``keypoints``, (K, 3)
+        ``x, y, v`` in the stored segment's pixel coordinates (pixel ``(i, j)`` spans
+        ``[i, i + 1) x [j, j + 1)``; COCO visibility 0/1/2, NaN coordinates where ``v`` is 0);
+        an object bank's take none.
         """
         if self.closed:
             raise RuntimeError("this BankWriter is closed")
@@ -264,6 +285,7 @@ class BankWriter:
             raise ValueError(f"rgba must be uint8 (H, W, 4); got {rgba.dtype} {rgba.shape}")
         if segment_id in self._ids:
             raise ValueError(f"duplicate segment_id {segment_id!r}")
+        kp = self._check_keypoints(keypoints)
         opaque, ax, ay, inradius = segment_geometry(rgba[..., 3])
         if opaque == 0:
             return False
@@ -296,16 +318,36 @@ class BankWriter:
                 "inradius": f"{inradius:.3f}",
             }
         )
+        if kp is not None:
+            self.keypoints.append(kp)
         self._ids.add(segment_id)
         self.offset += h * w * 4
         return True
 
-    def add_stored(self, row: Mapping[str, Any], data: bytes) -> None:
+    def _check_keypoints(self, keypoints: np.ndarray | None) -> np.ndarray | None:
+        if self.skeleton is None:
+            if keypoints is not None:
+                raise ValueError(
+                    "keypoints given to an object bank's writer; make a people bank with "
+                    "BankWriter(..., skeleton=...)"
+                )
+            return None
+        if keypoints is None:
+            raise ValueError(
+                f"a people bank's segments need their keypoints ({len(self.skeleton)} of "
+                f"skeleton {self.skeleton.name!r})"
+            )
+        return check_keypoints(keypoints, len(self.skeleton), flat=False).astype(np.float32)
+
+    def add_stored(
+        self, row: Mapping[str, Any], data: bytes, keypoints: np.ndarray | None = None
+    ) -> None:
         """Append a segment copied from another bank: its manifest ``row`` and its pixel bytes.
 
         The row's derived columns are kept as they are (they are a function of the pixels, so a
         copy needs no recomputing); only ``offset`` is set to the segment's place here. The
-        bytes must be the ``height * width * 4`` bytes the row describes.
+        bytes must be the ``height * width * 4`` bytes the row describes; a people bank's
+        segments come with their ``keypoints`` (see :meth:`add`).
         """
         if self.closed:
             raise RuntimeError("this BankWriter is closed")
@@ -315,6 +357,9 @@ class BankWriter:
         segment_id = str(row["segment_id"])
         if segment_id in self._ids:
             raise ValueError(f"duplicate segment_id {segment_id!r}")
+        kp = self._check_keypoints(keypoints)
+        if kp is not None:
+            self.keypoints.append(kp)
         self._hash.update(data)
         try:
             self._pixels.write(data)
@@ -337,6 +382,14 @@ class BankWriter:
         try:
             manifest = manifest_bytes(self.rows)
             self._hash.update(manifest)
+            keypoints = b""
+            if self.skeleton is not None:
+                k = len(self.skeleton)
+                stacked = np.zeros((len(self.rows), k, 3), "<f4")
+                if self.keypoints:
+                    stacked[...] = np.stack(self.keypoints)
+                keypoints = stacked.tobytes()
+                self._hash.update(keypoints)
             self.build = self._hash.hexdigest()
             f = self._pixels
             f.seek(0)
@@ -345,22 +398,27 @@ class BankWriter:
             os.fsync(f.fileno())
             f.close()
             (self.tmp / MANIFEST).write_bytes(manifest)
+            if self.skeleton is not None:
+                head = keypoints_header(len(self.rows), len(self.skeleton), self.build)
+                (self.tmp / KEYPOINTS).write_bytes(head + keypoints)
             if report is not None:
                 (self.tmp / REPORT).write_text(dumps(report), encoding="utf-8")
             if shard is not None:
                 (self.tmp / SHARD).write_text(dumps(shard.as_dict()), encoding="utf-8")
             meta = {
                 "format": FORMAT,
-                "version": VERSION,
+                "version": OBJECT_VERSION if self.skeleton is None else VERSION,
                 "build": self.build,
                 "count": len(self.rows),
                 "nbytes": self.offset,
                 "source": self.source,
                 "options": self.options,
             }
+            if self.skeleton is not None:
+                meta["skeleton"] = self.skeleton.as_dict()
             if shard is not None:
                 meta["shard"] = shard.identity()
-            for name in (MANIFEST, REPORT, SHARD):
+            for name in (MANIFEST, REPORT, SHARD, KEYPOINTS):
                 if (self.tmp / name).exists():
                     fsync_path(self.tmp / name)
             (self.tmp / META).write_text(dumps(meta), encoding="utf-8")  # last: the marker

@@ -36,14 +36,15 @@ def from_kind_names(kind: str | Sequence[str], name: str) -> Occluder | Mixture:
     """Return :func:`build_occluder` of ``kind`` for an argument ``name`` that takes no bank.
 
     Kind names then mean what they mean everywhere (``"mixture"`` the geometric kinds, as there
-    is no bank here; a list a uniform mixture); ``"objects"`` needs its bank, so it is refused
-    with what to pass instead.
+    is no bank here; a list a uniform mixture); ``"objects"`` and ``"people"`` need a bank, so
+    they are refused with what to pass instead.
     """
-    if "objects" in _kind_names(kind):
-        raise ValueError(
-            f"{name}={kind!r}: the 'objects' kind needs a segment bank; pass "
-            f"occluders.Objects(bank) instead of its name"
-        )
+    for needs_bank, cls in (("objects", "Objects"), ("people", "People")):
+        if needs_bank in _kind_names(kind):
+            raise ValueError(
+                f"{name}={kind!r}: the {needs_bank!r} kind needs a segment bank; pass "
+                f"occluders.{cls}(bank) instead of its name"
+            )
     return build_occluder(kind)
 
 
@@ -318,9 +319,11 @@ def build_occluder(
         ``"objects"`` when ``bank`` is given, one picked uniformly per image), or a list of kind
         names to mix uniformly.
     bank : str, optional
-        Segment bank directory, passed to the ``objects`` kind.
+        Segment bank directory, passed to the ``objects`` kind. The ``people`` kind takes its
+        people bank from ``kind_params={"people": {"bank": PATH}}``.
     fill : str, number, sequence of numbers, dict or Fill
-        Fill of the non-``objects`` kinds; see :mod:`occluders.core.fill`.
+        Fill of the kinds other than ``objects`` and ``people``; see
+        :mod:`occluders.core.fill`.
     kind_params : mapping, optional
         Extra constructor arguments per kind name, e.g. ``{"circles": {"count": [2, 4]}}``.
 
@@ -331,8 +334,8 @@ def build_occluder(
     Raises
     ------
     ValueError
-        For an unknown kind, ``objects`` without a bank, or ``kind_params`` naming a kind that
-        is not used.
+        For an unknown kind, ``objects`` without a bank, ``people`` without one in its
+        ``kind_params``, or ``kind_params`` naming a kind that is not used.
     """
     names = _kind_names(kind)
     if names == ("mixture",):
@@ -362,6 +365,12 @@ def build_occluder(
             if bank is None:
                 raise ValueError("kind 'objects' needs a segment bank: pass bank=PATH")
             kwargs.setdefault("bank", os.fspath(bank))
+        elif name == "people":  # its bank is a people bank, not the objects' one
+            if "bank" not in kwargs:
+                raise ValueError(
+                    "kind 'people' needs a people bank: pass "
+                    "kind_params={'people': {'bank': PATH}}"
+                )
         else:
             kwargs.setdefault("fill", fill)
         return make_occluder(name, **kwargs)

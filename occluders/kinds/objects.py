@@ -29,7 +29,7 @@ import numpy as np
 
 from ..bank import OPAQUE, SegmentBank, as_bank
 from ..core import params
-from ..core.control import DEFAULT_TOLERANCE, solve
+from ..core.control import DEFAULT_TOLERANCE, Solution, solve
 from ..core.layout import Layout, Shape
 from ..core.occluder import Occluder, finish, register
 from ..core.occlusion import Box, Occlusion
@@ -182,6 +182,24 @@ class Segment(Shape):
 
     def _key(self, scale: float) -> tuple[float, float]:
         return self.fixed if self.fixed is not None else (scale, 0.0)
+
+    def to_image(self, points: np.ndarray, scale: float) -> np.ndarray:
+        """Return where stored points of the segment land in the image at ``scale``.
+
+        ``points`` is ``(..., 2)`` ``x, y`` in the stored segment's continuous pixel
+        coordinates (pixel ``(i, j)`` spans ``[i, i + 1) x [j, j + 1)``); the result is the
+        same points in image pixels, by the warp that pastes the segment (its scale, flip about
+        the anchor and, after :meth:`fit`, tilt), as float64.
+        """
+        s, angle = self._key(scale)
+        k = self.factor * s
+        sx = -k if self.flip else k
+        c, sn = (math.cos(angle), math.sin(angle)) if angle != 0.0 else (1.0, 0.0)
+        p = np.asarray(points, dtype=np.float64)
+        dx, dy = p[..., 0] - self._ax, p[..., 1] - self._ay
+        # The kernels' map (setup_warp): image = centre + R(angle) diag(sx, k) (p - anchor).
+        return np.stack([self.cx + c * sx * dx - sn * k * dy, self.cy + sn * sx * dx + c * k * dy],
+                        axis=-1)  # fmt: skip
 
     def _extent(self, scale: float) -> Box | None:
         """Return the clipped pixel box ``(x0, y0, x1, y1)`` of the patch at ``scale``, or None."""
@@ -576,6 +594,12 @@ class Objects(Occluder):
         return self._layout(rng, box, None)
 
     def _layout(self, rng: np.random.Generator, box: Box, clip: Box | None) -> Layout:
+        return self._draw(rng, box, clip)[0]
+
+    def _draw(
+        self, rng: np.random.Generator, box: Box, clip: Box | None
+    ) -> tuple[Layout, np.ndarray]:
+        """Return the layout of one occlusion and the bank index of each of its segments."""
         lo_n, hi_n = self.count
         # One call for the count and each possible segment's position (2), size, flip and pick.
         u = rng.random(1 + 5 * hi_n)
@@ -604,7 +628,7 @@ class Objects(Occluder):
         # radius reaches the box diagonal.
         max_scale = (math.hypot(bw, bh) + 2.0) / reach
         segments = tuple(shapes)
-        return Layout(segments, 2.0, max_scale, fine, drawer=_Drawer(segments))
+        return Layout(segments, 2.0, max_scale, fine, drawer=_Drawer(segments)), picks
 
     def _occlude(
         self,
@@ -614,8 +638,20 @@ class Objects(Occluder):
         rng: np.random.Generator,
         region: np.ndarray | None = None,
     ) -> Occlusion:
+        out, mask, _, solution, _ = self._paste(image, box, degree, rng, region)
+        return finish(out, mask, box, degree, self.name, solution.covered, region)
+
+    def _paste(
+        self,
+        image: np.ndarray,
+        box: Box,
+        degree: float,
+        rng: np.random.Generator,
+        region: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, Layout, Solution, np.ndarray]:
+        """Draw, size and paste one occlusion: the image, uint8 mask, layout, solution, picks."""
         h, w = image.shape[:2]
-        layout = self._layout(rng, box, (0, 0, w, h))
+        layout, picks = self._draw(rng, box, (0, 0, w, h))
         mask = np.zeros((h, w), np.uint8)
         # The pastes below mark the covered pixels outside the box (inside it, the controller's
         # count is already in the mask; the kernels sample the same alpha, so they agree).
@@ -623,7 +659,7 @@ class Objects(Occluder):
         out = image.copy()
         # Segment.fit fixes the fine segment's own geometry, so the scales are all one.
         layout.drawer.paste(out, mask, self.bgr, solution.scale)  # type: ignore[union-attr]
-        return finish(out, mask, box, degree, self.name, solution.covered, region)
+        return out, mask, layout, solution, picks
 
     def _params(self) -> dict[str, Any]:
         return {
