@@ -144,7 +144,8 @@ class _BankData:
             if self.skeleton is not None:
                 where = str(path / KEYPOINTS)
                 count, k = self.meta["count"], len(self.skeleton)
-                raw = read_all(KEYPOINTS, dfd, HEADER_BYTES + count * k * 12, where)
+                # Some slack: a file of another shape is named by its header, not its size.
+                raw = read_all(KEYPOINTS, dfd, HEADER_BYTES + count * k * 12 + (1 << 20), where)
                 self.keypoints = parse_keypoints(raw, count, k, self.build, where)
         except BaseException:
             self._finalizer()

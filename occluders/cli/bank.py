@@ -1,7 +1,8 @@
 """The ``occluders bank`` subcommands: build segment banks, inspect, merge and split them.
 
 ``occluders bank from-voc`` builds a bank from a Pascal VOC devkit, ``from-coco`` from COCO
-instances, ``from-folder`` from RGBA cut-outs. ``occluders voc extract`` is the old spelling of
+instances, ``from-folder`` from RGBA cut-outs; ``from-coco --people`` and ``from-folder
+--keypoints FILE`` build people banks (person segments with their keypoints). ``occluders voc extract`` is the old spelling of
 ``bank from-voc`` (the same options): it prints a deprecation line on stderr and goes in 0.3.0.
 """
 
@@ -104,9 +105,13 @@ def _add_class_options(p: argparse.ArgumentParser) -> None:
         "--exclude-classes",
         nargs="*",
         metavar="CLASS",
-        default=["person"],
+        default=None,
         help="skip objects of these classes; give the flag alone to exclude none (default: person)",
     )
+
+
+def _excluded(args: argparse.Namespace) -> tuple[str, ...]:
+    return ("person",) if args.exclude_classes is None else tuple(args.exclude_classes)
 
 
 def _progress(args: argparse.Namespace) -> bool:
@@ -184,7 +189,7 @@ def _run_from_voc(args: argparse.Namespace) -> int:
         include_truncated=args.include_truncated,
         include_difficult=args.include_difficult,
         keep_classes=args.keep_classes,
-        exclude_classes=tuple(args.exclude_classes),
+        exclude_classes=_excluded(args),
         **_cut_fields(args),
     )
     return _build(args, extract_voc, ("ROOT", args.root), rules=rules)
@@ -229,27 +234,50 @@ def _add_voc_parser(subparsers: argparse._SubParsersAction, name: str, **kwargs:
 
 
 def _run_from_coco(args: argparse.Namespace) -> int:
-    from ..coco import CocoRules, _mask_utils, extract_coco
+    from ..coco import CocoPeopleRules, CocoRules, _mask_utils, extract_coco, extract_coco_people
 
     try:
         _mask_utils()
     except ImportError as e:
         raise CommandError(str(e)) from None
 
+    instances, images = ("INSTANCES.json", args.instances), ("IMAGES_DIR", args.images)
+    if args.people:
+        given = [o for o, v in (("--keep-classes", args.keep_classes),
+                                ("--exclude-classes", args.exclude_classes)) if v is not None]  # fmt: skip
+        if given:
+            raise CommandError(
+                f"{' and '.join(given)} cannot be given with --people (it keeps the people of "
+                "--category)"
+            )
+        people = CocoPeopleRules(
+            category=args.category,
+            include_crowd=args.include_crowd,
+            min_keypoints=args.min_keypoints,
+            **_cut_fields(args),
+        )
+        return _build(args, extract_coco_people, instances, images, rules=people)
+    for option, value, default in (("--category", args.category, "person"),
+                                   ("--min-keypoints", args.min_keypoints, 1)):  # fmt: skip
+        if value != default:
+            raise CommandError(f"{option} applies to people banks only: add --people")
     rules = CocoRules(
         include_crowd=args.include_crowd,
         keep_classes=args.keep_classes,
-        exclude_classes=tuple(args.exclude_classes),
+        exclude_classes=_excluded(args),
         **_cut_fields(args),
     )
-    instances, images = ("INSTANCES.json", args.instances), ("IMAGES_DIR", args.images)
     return _build(args, extract_coco, instances, images, rules=rules)
 
 
 def _run_from_folder(args: argparse.Namespace) -> int:
-    from ..folder import FolderRules, extract_folder
+    from ..folder import FolderRules, extract_folder, extract_folder_people
 
-    rules = FolderRules(class_name=args.class_name, **_cut_fields(args))
+    if args.keypoints is not None:
+        rules = FolderRules(class_name=args.class_name or "person", **_cut_fields(args))
+        sources = (("DIR", args.folder), ("--keypoints", args.keypoints))
+        return _build(args, extract_folder_people, *sources, rules=rules)
+    rules = FolderRules(class_name=args.class_name or "object", **_cut_fields(args))
     return _build(args, extract_folder, ("DIR", args.folder), rules=rules)
 
 
@@ -263,6 +291,11 @@ def _run_info(args: argparse.Namespace) -> int:
         raise
     meta = bank.meta
     print(f"bank {bank.path}: {len(bank)} segments from {meta.get('source', '?')}")
+    if bank.skeleton is not None:
+        print(
+            f"people bank: keypoints of skeleton {bank.skeleton.name} "
+            f"({len(bank.skeleton)} keypoints, {len(bank.skeleton.flip_pairs)} flip pairs)"
+        )
     print(f"pixels: {meta['nbytes'] / 2**20:.1f} MiB (RGBA uint8)")
     shard = meta.get("shard")
     if isinstance(shard, dict):
@@ -340,12 +373,31 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Build a segment bank from COCO-format instance annotations (polygons and RLE). "
             "Same defaults as `bank from-voc`: no person, no crowd annotations, at least "
-            "500 object pixels, soft border, half resolution."
+            "500 object pixels, soft border, half resolution. With --people, a people bank "
+            "instead: the people of a person keypoints file, each with its keypoints."
         ),
     )
     coco.add_argument("instances", metavar="INSTANCES.json", help="COCO instances file")
     coco.add_argument("images", metavar="IMAGES_DIR", help="folder holding the images")
     coco.add_argument("--include-crowd", action="store_true", help="keep iscrowd=1 annotations")
+    coco.add_argument(
+        "--people",
+        action="store_true",
+        help="build a people bank instead: the annotations of --category with their keypoints "
+        "(a person keypoints file, e.g. person_keypoints_train2017.json), for occluders.People",
+    )
+    coco.add_argument(
+        "--category",
+        default="person",
+        help="with --people: the category of the people (default: person)",
+    )
+    coco.add_argument(
+        "--min-keypoints",
+        type=int,
+        default=1,
+        metavar="N",
+        help="with --people: skip people with fewer labelled keypoints (default: 1)",
+    )
     _add_class_options(coco)
     _add_build_options(coco, scale=0.5, border=8, min_area=500)
     coco.set_defaults(func=_run_from_coco)
@@ -356,14 +408,23 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Build a segment bank from the RGBA PNG cut-outs below DIR (alpha = opacity). "
             "A file's class is the first folder below DIR holding it; files directly in DIR "
-            "get --class-name. Each cut-out is cropped to its non-transparent pixels."
+            "get --class-name. Each cut-out is cropped to its non-transparent pixels. With "
+            "--keypoints FILE, a people bank: each cut-out keeps its keypoints."
         ),
     )
     folder.add_argument("folder", metavar="DIR", help="folder of RGBA PNG files")
     folder.add_argument(
         "--class-name",
-        default="object",
-        help="class of the PNGs directly in DIR (default: object)",
+        default=None,
+        help="class of the PNGs directly in DIR (default: object; person with --keypoints)",
+    )
+    folder.add_argument(
+        "--keypoints",
+        default=None,
+        metavar="FILE",
+        help="build a people bank: FILE is JSON {\"skeleton\": \"coco17\", \"keypoints\": "
+        "{\"a.png\": [x1, y1, v1, ...], ...}} with each cut-out's keypoints in its own pixels; "
+        "PNGs it does not list are skipped (see docs/people.md)",
     )
     _add_build_options(folder, scale=1.0, border=0, min_area=1)
     folder.set_defaults(func=_run_from_folder)

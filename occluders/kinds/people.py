@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import FrozenInstanceError, dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -55,6 +55,9 @@ class PastedPerson:
         Whether the person was mirrored left to right.
     scale : float
         Image pixels per stored pixel of the segment.
+    angle : float
+        The tilt of the paste in radians (0 unless the controller tilted this person by a few
+        degrees to meet the degree exactly; see :class:`~occluders.Segment`).
     segment : int
         The person's index in the occluder's bank view (:attr:`People.bank`):
         ``people.bank.record(segment)`` is its manifest row.
@@ -66,6 +69,7 @@ class PastedPerson:
     depth: int
     flipped: bool
     scale: float
+    angle: float
     segment: int
 
     def __repr__(self) -> str:
@@ -119,6 +123,12 @@ class PeopleOcclusion(Occlusion):
             res.image, res.mask, res.degree, res.box, res.requested, res.kind,
             box_degree=res.box_degree, region=res.region, pasted=pasted, skeleton=skeleton,
         )  # fmt: skip
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise FrozenInstanceError(f"cannot assign to field {name!r}")
+
+    def __delattr__(self, name: str) -> None:
+        raise FrozenInstanceError(f"cannot delete field {name!r}")
 
     def visible_mask(self, i: int) -> np.ndarray:
         """Return the pixels of ``pasted[i]`` that no later person covers: bool (H, W), new."""
@@ -270,10 +280,10 @@ class People(Objects):
         pasted = []
         for i, (seg, pick) in enumerate(zip(shapes, picks.tolist(), strict=True)):
             keypoints = self._place(seg, solution.scale, int(pick), masks[i], masks[i + 1 :])
-            scale, _ = seg._key(solution.scale)
+            scale, angle = seg._key(solution.scale)
             pasted.append(
                 PastedPerson(_readonly(keypoints), _box_of(masks[i]), _readonly(masks[i]), i + 1,
-                             seg.flip, seg.factor * scale, int(pick))
+                             seg.flip, seg.factor * scale, angle, int(pick))
             )  # fmt: skip
         return PeopleOcclusion.of(res, pasted, self.skeleton)
 
