@@ -14,6 +14,7 @@ nav:
   - Guide:
       - Concepts: concepts.md
       - Object occluders: objects.md
+      - People as occluders: people.md
       - albumentations: albumentations.md
       - PyTorch: torch.md
       - MMPose: mmpose.md

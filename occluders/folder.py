@@ -215,7 +215,9 @@ def read_keypoints_file(
     except FileNotFoundError:
         raise FileNotFoundError(f"keypoints file {where!r} does not exist") from None
     if len(raw) > MAX_KEYPOINTS_FILE_BYTES:
-        raise ValueError(f"keypoints file {where!r} is larger than {MAX_KEYPOINTS_FILE_BYTES} bytes")
+        raise ValueError(
+            f"keypoints file {where!r} is larger than {MAX_KEYPOINTS_FILE_BYTES} bytes"
+        )
     try:
         data = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, ValueError, RecursionError) as e:

@@ -53,10 +53,10 @@ def figure(h: int = 160, w: int = 80, pad: int = 6) -> tuple[np.ndarray, np.ndar
     rgb = np.zeros((H, W, 3), np.uint8)
     thick = max(int(w * 0.16), 10)
     for a, b in LIMBS:
-        pa = (int(round(kp[a, 0] - 0.5)), int(round(kp[a, 1] - 0.5)))
-        pb = (int(round(kp[b, 0] - 0.5)), int(round(kp[b, 1] - 0.5)))
+        pa = (round(float(kp[a, 0]) - 0.5), round(float(kp[a, 1]) - 0.5))
+        pb = (round(float(kp[b, 0]) - 0.5), round(float(kp[b, 1]) - 0.5))
         cv2.line(alpha, pa, pb, 255, thick)
-    head = (int(round(kp[0, 0] - 0.5)), int(round(pad + 0.09 * h - 0.5)))
+    head = (round(float(kp[0, 0]) - 0.5), round(pad + 0.09 * h - 0.5))
     cv2.circle(alpha, head, int(0.3 * w), 255, -1)
     rgb[alpha > 0] = BODY
     yy, xx = np.mgrid[:H, :W]

@@ -15,6 +15,7 @@ DOCS_WITH_CODE = [
     "README.md",
     "docs/concepts.md",
     "docs/objects.md",
+    "docs/people.md",
     "docs/robustness.md",
     "docs/sensitivity.md",
 ]

@@ -148,7 +148,7 @@ def test_objects_take_a_people_bank_and_people_refuse_an_object_bank(tmp_path):
     image = np.full((120, 120, 3), 40, np.uint8)
     res = occ.Objects(people)(image, bbox=(20, 20, 100, 100), degree=0.3, rng=0)
     assert abs(res.degree - 0.3) <= 0.005 and type(res) is occ.Occlusion
-    with pytest.raises(ValueError, match="object bank .*People needs a people bank"):
+    with pytest.raises(ValueError, match=r"object bank .*People needs a people bank"):
         occ.People(tmp_path / "objects")
 
 
@@ -229,8 +229,14 @@ CORRUPTIONS = {
         "must record its skeleton",
     ),
     "a skeleton of 16": (
-        lambda p: _meta(p, skeleton={**COCO17.as_dict(), "keypoints": list(COCO17.keypoints[:16]),
-                                     "flip_pairs": []}),  # fmt: skip
+        lambda p: _meta(
+            p,
+            skeleton={
+                **COCO17.as_dict(),
+                "keypoints": list(COCO17.keypoints[:16]),
+                "flip_pairs": [],
+            },
+        ),
         "a skeleton of 16 keypoints",
     ),
     "a skeleton that is a string": (lambda p: _meta(p, skeleton="coco17"), "skeleton"),
@@ -325,7 +331,10 @@ def test_a_custom_skeleton_in_the_keypoints_file(cutouts, tmp_path):
     folder, _, truth = cutouts
     skeleton = {"name": "three", "keypoints": ["head", "left_hand", "right_hand"],
                 "flip_pairs": [[1, 2]]}  # fmt: skip
-    data = {"skeleton": skeleton, "keypoints": {n: kp[[0, 9, 10]].tolist() for n, kp in truth.items()}}
+    data = {
+        "skeleton": skeleton,
+        "keypoints": {n: kp[[0, 9, 10]].tolist() for n, kp in truth.items()},
+    }
     path = tmp_path / "k.json"
     path.write_text(json.dumps(data))
     extract_folder_people(folder, path, tmp_path / "b", workers=1)

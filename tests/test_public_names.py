@@ -31,6 +31,17 @@ def test_an_occluder_gives_its_parsed_fill():
     assert isinstance(kind.parsed_fill, occ.Fill) and kind.parsed_fill.spec == "white"
 
 
+def test_the_people_names_are_public_at_the_top():
+    from occluders.bank import skeleton
+    from occluders.kinds import people
+
+    for name in ("People", "PeopleOcclusion", "PastedPerson"):
+        assert getattr(occ, name) is getattr(people, name)
+    assert occ.Skeleton is skeleton.Skeleton and occ.COCO17 is skeleton.COCO17
+    assert issubclass(occ.PeopleOcclusion, occ.Occlusion) and issubclass(occ.People, occ.Objects)
+    assert occ.make_occluder.__module__ and "people" in occ.kind_names()
+
+
 def test_objects_give_their_segment_table(tmp_path):
     import sys
     from pathlib import Path

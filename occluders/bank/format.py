@@ -209,7 +209,9 @@ def keypoints_header(count: int, k: int, build: str) -> bytes:
 
     The build id follows the dictionary as a comment, as in ``pixels.npy``.
     """
-    text = f"{{'descr': '<f4', 'fortran_order': False, 'shape': ({count}, {k}, 3), }} # build {build}"
+    text = (
+        f"{{'descr': '<f4', 'fortran_order': False, 'shape': ({count}, {k}, 3), }} # build {build}"
+    )
     body = text.ljust(HEADER_BYTES - 11) + "\n"
     if len(body) != HEADER_BYTES - 10:  # pragma: no cover (count has at most 18 digits)
         raise ValueError(f"keypoint count {count} does not fit the header")
@@ -224,7 +226,9 @@ def parse_keypoints(raw: bytes, count: int, k: int, build: str | None, where: st
     """
     head = raw[:HEADER_BYTES]
     if len(head) < HEADER_BYTES or head[:8] != _MAGIC or head[8:10] != (118).to_bytes(2, "little"):
-        raise BankError(f"{where} does not start with the {HEADER_BYTES}-byte .npy header of a bank")
+        raise BankError(
+            f"{where} does not start with the {HEADER_BYTES}-byte .npy header of a bank"
+        )
     m = _KEYPOINTS_HEADER_RE.fullmatch(head[10:].decode("latin1"))
     if m is None:
         raise BankError(f"{where}: the .npy header does not describe float32 (N, K, 3) keypoints")

@@ -50,20 +50,18 @@ class Skeleton:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME_RE.fullmatch(self.name):
             raise ValueError(
-                "skeleton name must be 1 to 64 letters, digits or _ . : + -; "
-                f"got {self.name!r}"
+                f"skeleton name must be 1 to 64 letters, digits or _ . : + -; got {self.name!r}"
             )
         names = self.keypoints
         if isinstance(names, str) or not isinstance(names, Sequence):
             raise TypeError(f"skeleton keypoints must be a sequence of names; got {names!r}")
         names = tuple(names)
         if not 1 <= len(names) <= MAX_KEYPOINTS:
-            raise ValueError(
-                f"a skeleton has 1 to {MAX_KEYPOINTS} keypoints; got {len(names)}"
-            )
+            raise ValueError(f"a skeleton has 1 to {MAX_KEYPOINTS} keypoints; got {len(names)}")
         if not all(isinstance(n, str) and 0 < len(n) <= 64 for n in names):
             raise ValueError(
-                f"skeleton keypoints must be non-empty names of at most 64 characters; got {names!r}"
+                "skeleton keypoints must be non-empty names of at most 64 characters; "
+                f"got {names!r}"
             )
         if len(set(names)) != len(names):
             raise ValueError(f"skeleton keypoints must be distinct; got {names!r}")
@@ -71,7 +69,8 @@ class Skeleton:
         pairs = self.flip_pairs
         if isinstance(pairs, str) or not isinstance(pairs, Sequence):
             raise TypeError(f"skeleton flip_pairs must be a sequence of (i, j); got {pairs!r}")
-        out, seen = [], set()
+        out: list[tuple[int, int]] = []
+        seen: set[int] = set()
         for pair in pairs:
             if (
                 isinstance(pair, str)
@@ -211,7 +210,9 @@ def check_keypoints(
     try:
         arr = np.asarray(keypoints, dtype=np.float64)
     except (TypeError, ValueError):
-        raise TypeError(f"{name} must be numbers x, y, v per keypoint; got {keypoints!r}"[:300]) from None
+        raise TypeError(
+            f"{name} must be numbers x, y, v per keypoint; got {keypoints!r}"[:300]
+        ) from None
     if flat and arr.ndim == 1 and arr.shape[0] == 3 * k:
         arr = arr.reshape(k, 3)
     if arr.shape != (k, 3):

@@ -2,8 +2,9 @@
 
 ``occluders bank from-voc`` builds a bank from a Pascal VOC devkit, ``from-coco`` from COCO
 instances, ``from-folder`` from RGBA cut-outs; ``from-coco --people`` and ``from-folder
---keypoints FILE`` build people banks (person segments with their keypoints). ``occluders voc extract`` is the old spelling of
-``bank from-voc`` (the same options): it prints a deprecation line on stderr and goes in 0.3.0.
+--keypoints FILE`` build people banks (person segments with their keypoints). ``occluders voc
+extract`` is the old spelling of ``bank from-voc`` (the same options): it prints a deprecation
+line on stderr and goes in 0.3.0.
 """
 
 from __future__ import annotations
@@ -243,8 +244,11 @@ def _run_from_coco(args: argparse.Namespace) -> int:
 
     instances, images = ("INSTANCES.json", args.instances), ("IMAGES_DIR", args.images)
     if args.people:
-        given = [o for o, v in (("--keep-classes", args.keep_classes),
-                                ("--exclude-classes", args.exclude_classes)) if v is not None]  # fmt: skip
+        options = (
+            ("--keep-classes", args.keep_classes),
+            ("--exclude-classes", args.exclude_classes),
+        )
+        given = [option for option, value in options if value is not None]
         if given:
             raise CommandError(
                 f"{' and '.join(given)} cannot be given with --people (it keeps the people of "
@@ -422,8 +426,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--keypoints",
         default=None,
         metavar="FILE",
-        help="build a people bank: FILE is JSON {\"skeleton\": \"coco17\", \"keypoints\": "
-        "{\"a.png\": [x1, y1, v1, ...], ...}} with each cut-out's keypoints in its own pixels; "
+        help='build a people bank: FILE is JSON {"skeleton": "coco17", "keypoints": '
+        '{"a.png": [x1, y1, v1, ...], ...}} with each cut-out\'s keypoints in its own pixels; '
         "PNGs it does not list are skipped (see docs/people.md)",
     )
     _add_build_options(folder, scale=1.0, border=0, min_area=1)

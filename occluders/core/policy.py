@@ -368,8 +368,7 @@ def build_occluder(
         elif name == "people":  # its bank is a people bank, not the objects' one
             if "bank" not in kwargs:
                 raise ValueError(
-                    "kind 'people' needs a people bank: pass "
-                    "kind_params={'people': {'bank': PATH}}"
+                    "kind 'people' needs a people bank: pass kind_params={'people': {'bank': PATH}}"
                 )
         else:
             kwargs.setdefault("fill", fill)
