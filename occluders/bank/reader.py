@@ -250,7 +250,9 @@ class SegmentBank(Sequence):
 
     Indexing gives a segment's RGBA pixels as a read-only uint8 array of shape
     ``(height, width, 4)``, read from the pixel file (no decoding); iteration yields them in
-    manifest order. :meth:`record` gives a segment's manifest row.
+    manifest order. :meth:`record` gives a segment's manifest row. A people bank (format
+    version 3) also has a :attr:`skeleton` and each segment's :meth:`keypoints`; an object
+    bank's :attr:`skeleton` is None.
 
     The bank keeps reading the build it opened, even after the directory is rebuilt in place
     (it holds the pixel file open; forked processes share that descriptor). A pixel file changed

@@ -247,7 +247,6 @@ class People(Objects):
             )
         self.skeleton: Skeleton = skeleton
         self._flip_index = skeleton.flip_index
-        self._keypoints = self.bank.keypoints_at(np.arange(len(self.bank)))
 
     def __call__(  # noqa: D102 (Occluding.__call__'s)
         self,
@@ -306,7 +305,8 @@ class People(Objects):
         later: Sequence[np.ndarray],
     ) -> np.ndarray:
         """Return a pasted person's keypoints in the image, with their visibility."""
-        stored = self._keypoints[pick]
+        # Read from the bank's table per person: a pickled occluder carries no copy of it.
+        stored = self.bank.keypoints_at([pick])[0]
         out = np.empty_like(stored)
         out[:, :2] = seg.to_image(stored[:, :2], scale)
         out[:, 2] = stored[:, 2]
