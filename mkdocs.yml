@@ -15,6 +15,7 @@ nav:
       - Concepts: concepts.md
       - Object occluders: objects.md
       - Aiming at joints: joints.md
+      - People as occluders: people.md
       - albumentations: albumentations.md
       - PyTorch: torch.md
       - MMPose: mmpose.md

@@ -26,6 +26,7 @@ from .core.policy import Mixture, RandomOcclusion, build_occluder
 from .core.skeletons import SKELETONS, Skeleton
 from .kinds.geometric import GEOMETRIC_KINDS, Bars, Circles, Rectangle, Rectangles
 from .kinds.objects import Objects, Segment
+from .kinds.people import PastedPerson, People, PeopleOcclusion
 
 __version__ = "0.2.0"
 
@@ -53,6 +54,9 @@ __all__ = [
     "Occluder",
     "Occluding",
     "Occlusion",
+    "PastedPerson",
+    "People",
+    "PeopleOcclusion",
     "RandomOcclusion",
     "Rect",
     "Rectangle",

@@ -16,6 +16,7 @@ DOCS_WITH_CODE = [
     "docs/concepts.md",
     "docs/joints.md",
     "docs/objects.md",
+    "docs/people.md",
     "docs/robustness.md",
     "docs/sensitivity.md",
 ]

@@ -30,7 +30,7 @@ import numpy as np
 from ..bank import OPAQUE, SegmentBank, as_bank
 from ..core import params
 from ..core.aim import Targets
-from ..core.control import DEFAULT_TOLERANCE, solve
+from ..core.control import DEFAULT_TOLERANCE, Solution, solve
 from ..core.layout import Layout, Shape
 from ..core.occluder import Occluder, finish, register
 from ..core.occlusion import Box, Occlusion, covered_pixels
@@ -183,6 +183,24 @@ class Segment(Shape):
 
     def _key(self, scale: float) -> tuple[float, float]:
         return self.fixed if self.fixed is not None else (scale, 0.0)
+
+    def to_image(self, points: np.ndarray, scale: float) -> np.ndarray:
+        """Return where stored points of the segment land in the image at ``scale``.
+
+        ``points`` is ``(..., 2)`` ``x, y`` in the stored segment's continuous pixel
+        coordinates (pixel ``(i, j)`` spans ``[i, i + 1) x [j, j + 1)``); the result is the
+        same points in image pixels, by the warp that pastes the segment (its scale, flip about
+        the anchor and, after :meth:`fit`, tilt), as float64.
+        """
+        s, angle = self._key(scale)
+        k = self.factor * s
+        sx = -k if self.flip else k
+        c, sn = (math.cos(angle), math.sin(angle)) if angle != 0.0 else (1.0, 0.0)
+        p = np.asarray(points, dtype=np.float64)
+        dx, dy = p[..., 0] - self._ax, p[..., 1] - self._ay
+        # The kernels' map (setup_warp): image = centre + R(angle) diag(sx, k) (p - anchor).
+        return np.stack([self.cx + c * sx * dx - sn * k * dy, self.cy + sn * sx * dx + c * k * dy],
+                        axis=-1)  # fmt: skip
 
     def _extent(self, scale: float) -> Box | None:
         """Return the clipped pixel box ``(x0, y0, x1, y1)`` of the patch at ``scale``, or None."""
@@ -607,7 +625,7 @@ class Objects(Occluder):
         a fraction of.
         """
         n = len(draws)
-        picks = (draws[:, 4] * len(self.bank)).astype(np.intp)
+        picks = self.picks_of(draws)
         pixels = self.bank.read_many_at(picks)  # copies: workers keep no mapped pages
         bx0, by0, bx1, by1 = box
         bw, bh = bx1 - bx0, by1 - by0
@@ -632,6 +650,10 @@ class Objects(Occluder):
         segments = tuple(shapes)
         return Layout(segments, 2.0, max_scale, fine, drawer=_Drawer(segments))
 
+    def picks_of(self, draws: np.ndarray) -> np.ndarray:
+        """Return the bank index of each segment of :meth:`draws`' numbers (their ``pick``)."""
+        return (draws[:, 4] * len(self.bank)).astype(np.intp)
+
     def _occlude(
         self,
         image: np.ndarray,
@@ -641,6 +663,23 @@ class Objects(Occluder):
         region: np.ndarray | None = None,
         aim: Targets | None = None,
     ) -> Occlusion:
+        out, mask, _, solution, _, aimed = self._paste(image, box, degree, rng, region, aim)
+        return finish(out, mask, box, degree, self.name, solution.covered, region, aimed)
+
+    def _paste(
+        self,
+        image: np.ndarray,
+        box: Box,
+        degree: float,
+        rng: np.random.Generator,
+        region: np.ndarray | None,
+        aim: Targets | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, Layout, Solution, np.ndarray, tuple[int, ...] | None]:
+        """Draw, size and paste one occlusion.
+
+        Returns the image, the uint8 mask, the layout, the solution, the bank index of each
+        segment and the joints the segments were aimed at (None: placed over the box).
+        """
         h, w = image.shape[:2]
         draws, aimed = self.draws(rng), None
         if aim is not None:
@@ -655,7 +694,7 @@ class Objects(Occluder):
         out = image.copy()
         # Segment.fit fixes the fine segment's own geometry, so the scales are all one.
         layout.drawer.paste(out, mask, self.bgr, solution.scale)  # type: ignore[union-attr]
-        return finish(out, mask, box, degree, self.name, solution.covered, region, aimed)
+        return out, mask, layout, solution, self.picks_of(draws), aimed
 
     def _params(self) -> dict[str, Any]:
         return {
