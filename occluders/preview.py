@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 from skimage import data
 
+from .core.aim import Aim
 from .core.occluder import prepare_region
 from .core.occlusion import Box, clip_box, keypoints_occluded
 
@@ -235,6 +236,8 @@ def preview_grid(
     keypoints: np.ndarray | None = None,
     progress: bool = False,
     region: np.ndarray | None = None,
+    aim: Aim | None = None,
+    joint_radius: float | None = None,
 ) -> np.ndarray:
     """Render a grid: rows are occluders, columns are target degrees.
 
@@ -269,6 +272,12 @@ def preview_grid(
         pixels (``region=`` of the occluders), its outline is drawn in yellow and the caption
         gives the region's and the box's degree. The shapes are placed over ``bbox`` (which
         the region must lie inside) or, if it is None, over the region's bounding box.
+    aim : occluders.Aim, optional
+        Centre the shapes on these joints of ``keypoints`` (:class:`~occluders.Aim`).
+    joint_radius : float, optional
+        With ``aim``: each degree is of the aimed joints' neighbourhood, discs of this radius
+        in box heights (:meth:`~occluders.Aim.region`), drawn as a region is; not with
+        ``region``.
 
     Returns
     -------
@@ -277,11 +286,25 @@ def preview_grid(
     """
     from tqdm import tqdm
 
+    if joint_radius is not None:
+        if aim is None or keypoints is None or region is not None:
+            raise ValueError(
+                "joint_radius measures each degree on the aimed joints' neighbourhood: give "
+                "aim and keypoints, and no region"
+            )
+        region = aim.region(
+            image.shape, keypoints, clip_box(bbox, image.shape), radius=joint_radius
+        )
+    if aim is not None and keypoints is None:
+        raise ValueError("aim centres the shapes on joints of keypoints: give keypoints too")
+    on_region: dict[str, Any]
     if region is None:
         box, on_region = clip_box(bbox, image.shape), {}
     else:
         box, region = prepare_region(image, bbox, region)
         on_region = {"region": region}
+    if aim is not None:
+        on_region.update(aim=aim, keypoints=keypoints)
     # Wide enough for the longest row label (at least 110 px, as for the kind names).
     label_w = max(
         [110, *(cv2.getTextSize(name, _FONT, 0.5, 1)[0][0] + 14 for name, _ in occluders)]

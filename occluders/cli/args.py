@@ -14,7 +14,7 @@ import math
 import os
 import sys
 from collections.abc import Callable, Iterable, Sequence
-from typing import TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -330,6 +330,52 @@ def add_report_options(
         "--no-plot", action="store_true", help="write no plots (no matplotlib needed)"
     )
     parser.add_argument("--quiet", action="store_true", help=f"no {quiet}")
+
+
+def add_aim_options(parser: argparse.ArgumentParser, of: str) -> None:
+    """Add ``--aim JOINT ...``, ``--skeleton`` and ``--joint-radius R`` (see :func:`aim_of`)."""
+    parser.add_argument(
+        "--aim",
+        nargs="+",
+        metavar="JOINT",
+        help=f"centre {of} on these joints of the keypoints: indices, joint names (left_knee, "
+        "...) or groups (head, torso, arms, left_arm, right_arm, legs, left_leg, right_leg, "
+        "all) of --skeleton",
+    )
+    parser.add_argument(
+        "--skeleton",
+        choices=("coco", "h36m"),
+        default="coco",
+        help="the names of --aim's joints: COCO-17 or Human3.6M-17 (default: coco)",
+    )
+    parser.add_argument(
+        "--joint-radius",
+        type=positive_float,
+        metavar="R",
+        help="with --aim: measure each degree on the aimed joints' neighbourhood, discs of R box "
+        "heights, instead of the box",
+    )
+
+
+def aim_of(args: argparse.Namespace) -> Any:
+    """Return the :class:`occluders.Aim` of ``--aim`` and ``--skeleton`` (None without --aim).
+
+    Raises
+    ------
+    CommandError
+        For ``--joint-radius`` without ``--aim``, or an unknown joint name.
+    """
+    if args.joint_radius is not None and args.aim is None:
+        raise CommandError("--joint-radius measures the degree on the --aim joints: give --aim")
+    if args.aim is None:
+        return None
+    from ..core.aim import Aim
+
+    joints = [int(j) if j.isdigit() else j for j in args.aim]
+    try:
+        return Aim(joints, skeleton=args.skeleton)
+    except ValueError as e:
+        raise CommandError(f"--aim: {e}") from None
 
 
 def bank_needed(what: str) -> CommandError:

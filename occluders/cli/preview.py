@@ -121,11 +121,16 @@ def _run_preview(args: argparse.Namespace) -> int:
         image, bbox = load_image(args.image), args.bbox
     keypoints = None if args.keypoints is None else _load_keypoints(args.keypoints)
     region = None if args.region is None else _load_region(args.region, image, bbox)
+    aim = cli_args.aim_of(args)
+    if aim is not None and keypoints is None:
+        raise CommandError("--aim centres the occluders on joints of --keypoints: give --keypoints")
+    if args.joint_radius is not None and region is not None:
+        raise CommandError("--joint-radius measures on the --aim joints: not with --region")
     progress = progress_enabled(args.no_progress)
     if args.albumentations is not None:
-        if args.kinds is not None or args.bank is not None or args.region is not None:
+        if any(v is not None for v in (args.kinds, args.bank, args.region, args.aim)):
             raise CommandError(
-                "--kinds, --bank and --region do not apply to --albumentations previews"
+                "--kinds, --bank, --region and --aim do not apply to --albumentations previews"
             )
         from ..preview import load_pipeline
 
@@ -168,6 +173,8 @@ def _run_preview(args: argparse.Namespace) -> int:
         keypoints=keypoints,
         progress=progress,
         region=region,
+        aim=aim,
+        joint_radius=args.joint_radius,
     )
     write_image(args.out, grid)
     what = f"{len(rows)} kind(s)" if len(args.fill) == 1 else f"{len(rows)} row(s) of kind and fill"
@@ -238,6 +245,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "is then of the mask's pixels, its outline drawn in yellow (the shapes are placed "
         "over --bbox, or over the mask's bounding box)",
     )
+    cli_args.add_aim_options(p, "the occluders (with --keypoints)")
     p.add_argument(
         "--albumentations",
         metavar="PIPELINE",

@@ -396,7 +396,7 @@ def _robustness(args: argparse.Namespace) -> int:
         loaded = load_callable(error_name, default="error")
         inputs += source_files(loaded)
         error = _guard(loaded, "error function")
-    aim = _aim(args)
+    aim = cli_args.aim_of(args)
     meta = {"data": str(args.data), "kinds": [k for k, _ in kinds], "seed": args.seed}
     if aim is not None:
         meta["aim"] = repr(aim)
@@ -427,21 +427,6 @@ def _robustness(args: argparse.Namespace) -> int:
             joint_radius=args.joint_radius,
         )  # fmt: skip
         return _write_results(table, out, meta, report)
-
-
-def _aim(args: argparse.Namespace) -> Any:
-    """Return the ``--aim`` of the command line as an :class:`occluders.Aim` (or None)."""
-    if args.joint_radius is not None and args.aim is None:
-        raise CommandError("--joint-radius measures the degree on the --aim joints: give --aim")
-    if args.aim is None:
-        return None
-    from ..core.aim import Aim
-
-    joints = [int(j) if j.isdigit() else j for j in args.aim]
-    try:
-        return Aim(joints, skeleton=args.skeleton)
-    except ValueError as e:
-        raise CommandError(f"--aim: {e}") from None
 
 
 @dataclass(frozen=True)
@@ -556,7 +541,7 @@ def _run_shard(
         seed=args.seed, on_failure=args.on_failure, failure_error=args.failure_error,
         normalize=args.normalize, pck=args.pck, per_joint=args.per_joint, repeats=args.repeats,
         bootstrap=args.bootstrap, batch_size=args.batch_size, with_boxes=args.with_boxes,
-        progress=progress, desc=f"shard {index}/{count}", shard=part, aim=_aim(args),
+        progress=progress, desc=f"shard {index}/{count}", shard=part, aim=cli_args.aim_of(args),
         joint_radius=args.joint_radius,
     )  # fmt: skip
     assert table.shard is not None  # evaluate(shard=...) returns a shard's table
@@ -706,28 +691,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--per-joint", action="store_true", help="also report every keypoint's error on its own"
     )
-    p.add_argument(
-        "--aim",
-        nargs="+",
-        metavar="JOINT",
-        help="centre the occluders on these joints of each sample's keypoints: indices, joint "
-        "names (left_knee, ...) or groups (head, torso, arms, left_arm, right_arm, legs, "
-        "left_leg, right_leg, all) of --skeleton; with --per-joint, the per-joint errors show "
-        "which joints the model depends on",
-    )
-    p.add_argument(
-        "--skeleton",
-        choices=("coco", "h36m"),
-        default="coco",
-        help="the names of --aim's joints: COCO-17 or Human3.6M-17 (default: coco)",
-    )
-    p.add_argument(
-        "--joint-radius",
-        type=cli_args.positive_float,
-        metavar="R",
-        help="with --aim: measure each degree on the aimed joints' neighbourhood, discs of R box "
-        "heights, instead of the box",
-    )
+    cli_args.add_aim_options(p, "the occluders")
     p.add_argument(
         "--repeats",
         type=int,
