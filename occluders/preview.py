@@ -40,6 +40,7 @@ _BACKGROUND = 255
 _MASK_COLOUR = np.array([255, 0, 255], np.float32)
 _MASK_ALPHA = 0.55
 _REGION_COLOUR = (255, 220, 0)
+_PASTED_COLOUR = (40, 200, 60)
 _VISIBLE_COLOUR = (0, 200, 255)
 _OCCLUDED_COLOUR = (235, 30, 30)
 
@@ -205,6 +206,16 @@ def _decorate(
     return small
 
 
+def _pasted_keypoints(small: np.ndarray, scale: float, keypoints: np.ndarray) -> None:
+    """Draw a pasted person's visible keypoints (v = 2) as green dots on a cell."""
+    r = max(2, round(max(small.shape[:2]) / 100))
+    for x, y, v in keypoints:
+        if v == 2:
+            c = (round(x * scale), round(y * scale))
+            cv2.circle(small, c, r + 1, (255, 255, 255), -1, cv2.LINE_AA)
+            cv2.circle(small, c, r, _PASTED_COLOUR, -1, cv2.LINE_AA)
+
+
 def _keypoint_caption(keypoints: np.ndarray | None, flags: np.ndarray | None) -> str:
     if keypoints is None:
         return ""
@@ -264,7 +275,8 @@ def preview_grid(
         Tint the occluded pixels (the occlusion mask) in magenta.
     keypoints : numpy.ndarray, optional
         (N, 3) ``x, y, v`` in pixels of ``image`` (see :func:`load_keypoints`); drawn as cyan
-        dots, or red crosses where occluded; ``v == 0`` is not drawn.
+        dots, or red crosses where occluded; ``v == 0`` is not drawn. The visible keypoints of
+        the people an :class:`~occluders.People` occluder pasted are drawn as green dots.
     progress : bool
         Show a progress bar over the cells on stderr.
     region : numpy.ndarray, optional
@@ -327,6 +339,9 @@ def preview_grid(
             flags = None if keypoints is None else res.occluded(keypoints)
             mask = res.mask if show_mask else None
             small = _decorate(small, scale, res.box, mask, keypoints, flags, region)
+            if keypoints is not None:  # and those of the people a People occluder pasted
+                for person in getattr(res, "pasted", ()):
+                    _pasted_keypoints(small, scale, person.keypoints)
             left = label_w + c * (cw + pad)
             achieved = (
                 f"achieved {res.degree:.1%}"

@@ -35,14 +35,18 @@ def make_row_occluders(
     """Build the preview rows, ``(label, occluder)``, with :func:`occluders.build_occluder`.
 
     ``fill`` is one fill, or several: then each kind has one row per fill, labelled
-    ``"KIND FILL"`` (``objects`` paints its segments, so it has one row). ``objects`` needs a
-    segment ``bank``; with a bank, the mixture includes objects too.
+    ``"KIND FILL"`` (``objects`` and ``people`` paint their segments, so they have one row).
+    ``objects`` needs a segment ``bank`` and ``people`` a people bank; with a bank, the mixture
+    includes objects too.
     """
     import occluders as occ
 
     fills = list(fill) if isinstance(fill, list | tuple) else [fill]
     rows: list[tuple[str, object]] = []
     for name in names:
+        if name == "people":  # pastes the bank's people, whatever the fill
+            rows.append((name, occ.People(bank) if bank is not None else occ.build_occluder(name)))
+            continue
         for f in fills[:1] if name == "objects" else fills:
             label = name if len(fills) == 1 or name == "objects" else f"{name} {_fill_label(f)}"
             rows.append((label, occ.build_occluder(name, bank=bank, fill=f)))
@@ -159,8 +163,9 @@ def _run_preview(args: argparse.Namespace) -> int:
     kinds = args.kinds
     if kinds is None:
         kinds = [*GEOMETRIC_KINDS, *(["objects"] if args.bank else []), "mixture"]
-    if "objects" in kinds and args.bank is None:
-        raise cli_args.bank_needed("--kinds objects")
+    for needs_bank in ("objects", "people"):
+        if needs_bank in kinds and args.bank is None:
+            raise cli_args.bank_needed(f"--kinds {needs_bank}")
     rows = make_row_occluders(kinds, args.fill, args.bank)
     grid = preview_grid(
         image,
