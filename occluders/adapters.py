@@ -61,7 +61,14 @@ import numpy as np
 
 from .core.fill import Fill
 from .core.occluder import _KINDS, Occluder, Occluding
-from .core.occlusion import Box, Occlusion, check_region, degree_of_occlusion, region_box
+from .core.occlusion import (
+    Box,
+    Occlusion,
+    as_region,
+    check_region,
+    degree_of_occlusion,
+    region_box,
+)
 from .core.params import check_fits
 from .core.policy import Mixture, RandomOcclusion, _kind_names, build_occluder
 
@@ -301,32 +308,9 @@ def split_regions(value: Any, shape: tuple[int, ...], name: str) -> tuple[list[n
 
 def _one_region(value: Any, hw: tuple[int, ...], name: str) -> np.ndarray:
     """Return one (H, W) region as a read-only bool array; it may be empty."""
-    if not isinstance(value, np.ndarray):
-        raise TypeError(
-            f"{name} must be a numpy array of dtype bool (or 0/1 integers); "
-            f"got {type(value).__name__}"
-        )
-    if value.shape == (*hw, 1):
-        value = value[..., 0]
-    if value.shape != hw:
-        raise ValueError(
-            f"{name} must have the image's shape (H, W) = {hw}; got {tuple(value.shape)}"
-        )
-    if value.dtype != np.bool_:
-        if not np.issubdtype(value.dtype, np.integer):
-            raise TypeError(
-                f"{name} must be of dtype bool or an integer dtype holding 0 and 1; "
-                f"got {value.dtype}"
-            )
-        if value.size and (value.min() < 0 or value.max() > 1):
-            raise ValueError(
-                f"{name} must hold only 0 and 1 (or be bool); got values in "
-                f"[{value.min()}, {value.max()}]"
-            )
-        value = value.astype(np.bool_)
-    value = value.view()
-    value.flags.writeable = False  # the caller's array, shared: never written
-    return value
+    if isinstance(value, np.ndarray) and value.shape == (*hw, 1):
+        value = value[..., 0]  # a mask target with a channel axis
+    return as_region(value, hw, name)
 
 
 def pair_regions(

@@ -303,6 +303,48 @@ def degree_of_occlusion(mask: np.ndarray, box: Box, region: np.ndarray | None = 
     return cv2.countNonZero(both) / area
 
 
+def as_region(region: Any, shape: tuple[int, ...], name: str = "region") -> np.ndarray:
+    """Return ``region`` as a read-only bool (H, W) array (it may be empty).
+
+    A bool array of the image's (H, W) is returned as a read-only view; an integer array of 0s
+    and 1s as a bool copy. :func:`check_region` checks a region for a call on top of this.
+
+    Raises
+    ------
+    TypeError
+        If ``region`` is not a numpy array of dtype bool or integer (the message names
+        ``name``).
+    ValueError
+        If its shape is not the image's (H, W), or an integer region holds values other than 0
+        and 1.
+    """
+    if not isinstance(region, np.ndarray):
+        raise TypeError(
+            f"{name} must be a numpy array of dtype bool (or 0/1 integers) of shape (H, W); "
+            f"got {type(region).__name__}"
+        )
+    hw = tuple(shape[:2])
+    if region.shape != hw:
+        raise ValueError(
+            f"{name} must have the image's shape (H, W) = {hw}; got {tuple(region.shape)}"
+        )
+    if region.dtype != np.bool_:
+        if not np.issubdtype(region.dtype, np.integer):
+            raise TypeError(
+                f"{name} must be of dtype bool or an integer dtype holding 0 and 1; "
+                f"got {region.dtype}"
+            )
+        if region.size and (region.min() < 0 or region.max() > 1):
+            raise ValueError(
+                f"{name} must hold only 0 and 1 (or be bool); got values in "
+                f"[{region.min()}, {region.max()}]"
+            )
+        region = region.astype(np.bool_)
+    region = region.view()
+    region.flags.writeable = False  # the caller's array, shared: never written
+    return region
+
+
 def check_region(
     region: np.ndarray, shape: tuple[int, ...], box: Box | None = None
 ) -> tuple[np.ndarray, int]:
@@ -333,30 +375,7 @@ def check_region(
         If its shape is not the image's (H, W), an integer region holds values other than 0
         and 1, it is empty, or it has pixels outside ``box``.
     """
-    if not isinstance(region, np.ndarray):
-        raise TypeError(
-            f"region must be a numpy array of dtype bool (or 0/1 integers) of shape (H, W); "
-            f"got {type(region).__name__}"
-        )
-    hw = tuple(shape[:2])
-    if region.shape != hw:
-        raise ValueError(
-            f"region must have the image's shape (H, W) = {hw}; got {tuple(region.shape)}"
-        )
-    if region.dtype != np.bool_:
-        if not np.issubdtype(region.dtype, np.integer):
-            raise TypeError(
-                f"region must be of dtype bool or an integer dtype holding 0 and 1; "
-                f"got {region.dtype}"
-            )
-        if region.size and (region.min() < 0 or region.max() > 1):
-            raise ValueError(
-                f"region must hold only 0 and 1 (or be bool); got values in "
-                f"[{region.min()}, {region.max()}]"
-            )
-        region = region.astype(np.bool_)
-    region = region.view()
-    region.flags.writeable = False  # the caller's array, shared: never written
+    region = as_region(region, shape)
     as_u8 = region.view(np.uint8)
     pixels = cv2.countNonZero(as_u8)
     if pixels == 0:
