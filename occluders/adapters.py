@@ -38,6 +38,17 @@ person, placed over its bounding box), and :class:`PersonStep` carries the regio
 :func:`occlude_people`. :data:`DEGREE_KEY` then holds the regions' degrees and
 :data:`BOX_DEGREE_KEY` the boxes'.
 
+Aiming at joints
+----------------
+Where an adapter is given an :class:`~occluders.Aim`, each person's shapes are centred on
+chosen joints of that person's keypoints, as the occluders do per call: :class:`PersonStep`
+carries the aim and the person's keypoints into :func:`occlude_people`, which resolves them on
+the person's box and reports each shape's joint in :attr:`~occluders.Occlusion.aimed`.
+:func:`person_keypoints` gives each person its rows of a sample's keypoints,
+:func:`check_aim` checks the options (``aim``, and ``joint_radius``, which measures the degree
+on the aimed joints' neighbourhood, :func:`joint_neighbourhood`), and :func:`aim_config` /
+:func:`aim_from_config` give an aim the plain form a saved configuration holds.
+
 Plug-ins
 --------
 The framework plug-ins (MMPose, Ultralytics) are transforms of a framework's data pipeline that
@@ -59,11 +70,13 @@ from typing import Any
 
 import numpy as np
 
+from .core.aim import Aim, targets
 from .core.fill import Fill
-from .core.occluder import _KINDS, Occluder, Occluding
+from .core.occluder import _KINDS, Occluder, Occluding, forward
 from .core.occlusion import Box, Occlusion, check_region, degree_of_occlusion, region_box
 from .core.params import check_fits
 from .core.policy import Mixture, RandomOcclusion, _kind_names, build_occluder
+from .core.skeletons import SKELETONS, Skeleton
 
 OCCLUSION_MASK_KEY = "occlusion_mask"
 """Key of the occlusion mask: (H, W), True (1 in albumentations' uint8) where occluded."""
@@ -86,7 +99,13 @@ returned image, ends exclusive; ``(0, 0, 0, 0)`` for a box with no pixel in the 
 FLAGS_KEY = "keypoints_occluded"
 """Key of the keypoint flags: bool, True where the occlusion covers a keypoint."""
 
-OUTPUT_KEYS = (OCCLUSION_MASK_KEY, DEGREE_KEY, BOX_DEGREE_KEY, TARGET_KEY, BOXES_KEY, FLAGS_KEY)
+AIMED_KEY = "keypoints_aimed"
+"""Key of the aimed joints where the adapter was given an aim: bool, one per keypoint (the
+keypoints' shape without the coordinate axis), True at each joint a shape was centred on."""
+
+OUTPUT_KEYS = (
+    OCCLUSION_MASK_KEY, DEGREE_KEY, BOX_DEGREE_KEY, TARGET_KEY, BOXES_KEY, FLAGS_KEY, AIMED_KEY,
+)  # fmt: skip
 """Every key an adapter may add to a sample."""
 
 COCO_OCCLUDED = 1.0
@@ -172,13 +191,17 @@ class PersonStep:
     """One person's occlusion: the clipped box, the requested degree, the occluder's seed.
 
     ``region``, if given, is the person's checked read-only bool (H, W) region, inside ``box``
-    (see :func:`pair_regions`): the degree is then measured on it.
+    (see :func:`pair_regions`): the degree is then measured on it. ``aim``, if given, centres
+    the shapes on joints of ``keypoints``, the person's (K, 2) or (K, 3) rows ``x, y[,
+    visibility]`` in pixels (see :func:`person_keypoints`).
     """
 
     box: Box
     requested: float
     seed: int
     region: np.ndarray | None = None
+    aim: Aim | None = None
+    keypoints: np.ndarray | None = None
 
 
 def occlude_people(
@@ -196,7 +219,8 @@ def occlude_people(
         modified.
     steps : sequence of PersonStep
         Clipped boxes inside the image, targets in [0, 1] (0 skips the box), integer seeds,
-        and each person's region or None (see :func:`pair_regions`).
+        each person's region or None (see :func:`pair_regions`), and each person's aim and
+        keypoints or None.
 
     Returns
     -------
@@ -210,42 +234,268 @@ def occlude_people(
         its box, or in its region where the step has one (then
         :attr:`~occluders.Occlusion.box_degree` is the box's and
         :attr:`~occluders.Occlusion.region` the region): where people overlap, another person's
-        occlusion counts too, so a degree can exceed its target.
+        occlusion counts too, so a degree can exceed its target. With an aim,
+        :attr:`~occluders.Occlusion.aimed` names each shape's joint (None where no chosen joint
+        of the person was usable and the shapes were placed over the box, as the occluders do).
+
+    Raises
+    ------
+    TypeError, ValueError
+        Where a step's aim cannot be resolved on its keypoints (see :class:`~occluders.Aim`):
+        keypoints missing, of the wrong shape, or with fewer rows than the aim's joints.
     """
     out = image
     mask = None
-    kinds = []
+    done: list[tuple[str, tuple[int, ...] | None]] = []
     for step in steps:
+        found = None
+        if step.aim is not None:
+            found = targets(step.aim, step.keypoints, step.box)
+            occluder._check_aim()
         if step.requested == 0.0:
-            kinds.append("none")
+            done.append(("none", None))
             continue
         rng = np.random.default_rng(step.seed)
-        if step.region is None:
-            res = occluder._occlude(out, step.box, step.requested, rng)
-        else:  # a kind of one's own that measures boxes only need not take region=
-            res = occluder._occlude(out, step.box, step.requested, rng, region=step.region)
+        # forward() passes region= and aim= only where given: a kind of one's own that
+        # measures boxes only need not take them.
+        res = forward(occluder, out, step.box, step.requested, rng, step.region, found)
         out = res.image
         if mask is None:
             mask = res.mask
         else:
             mask = mask | res.mask
-        kinds.append(res.kind)
+        done.append((res.kind, res.aimed))
     if mask is None:
         out, mask = image.copy(), np.zeros(image.shape[:2], np.bool_)
-    occlusions = [_result(out, mask, s, kind) for s, kind in zip(steps, kinds, strict=True)]
-    return out, mask, occlusions
+    return out, mask, [_result(out, mask, s, *d) for s, d in zip(steps, done, strict=True)]
 
 
-def _result(image: np.ndarray, mask: np.ndarray, step: PersonStep, kind: str) -> Occlusion:
+def _result(
+    image: np.ndarray,
+    mask: np.ndarray,
+    step: PersonStep,
+    kind: str,
+    aimed: tuple[int, ...] | None,
+) -> Occlusion:
     """Return one person's result, measured on the call's union mask."""
     box_degree = degree_of_occlusion(mask, step.box)
     if step.region is None:
-        return Occlusion(image, mask, box_degree, step.box, step.requested, kind)
+        return Occlusion(image, mask, box_degree, step.box, step.requested, kind, aimed=aimed)
     degree = degree_of_occlusion(mask, step.box, step.region)
     return Occlusion(
         image, mask, degree, step.box, step.requested, kind,
-        box_degree=box_degree, region=step.region,
+        box_degree=box_degree, region=step.region, aimed=aimed,
     )  # fmt: skip
+
+
+_AIM_FIELDS = ("joints", "skeleton", "names", "prior", "jitter")
+"""The arguments of :class:`~occluders.Aim`, the keys of its saved form (:func:`aim_config`)."""
+
+
+def check_aim(
+    aim: object, joint_radius: object, occluder: Occluding | None = None, *, region: object = None
+) -> tuple[Aim | None, float | None]:
+    """Check an adapter's ``aim`` and ``joint_radius``; return them as the adapter keeps them.
+
+    Parameters
+    ----------
+    aim : Aim, mapping or None
+        An :class:`~occluders.Aim`, or its saved form (:func:`aim_config`), which is rebuilt.
+    joint_radius : float or None
+        Measure the degree on the aimed joints' neighbourhood, discs of this radius in units
+        of the person box's height (:func:`joint_neighbourhood`); None: on the box.
+    occluder : Occluding, optional
+        What the adapter applies: it must be aimable (every kind and ``Mixture`` is).
+    region : object, optional
+        The adapter's region option; ``joint_radius`` is another region, so both are refused.
+
+    Raises
+    ------
+    TypeError
+        If ``aim`` is neither an Aim, its saved form nor None, ``joint_radius`` is not a
+        number, or the occluder cannot be aimed.
+    ValueError
+        If ``joint_radius`` is not positive and finite, is given without ``aim`` or with a
+        region, or the saved form is not one.
+    """
+    if isinstance(aim, Mapping):
+        aim = aim_from_config(aim)
+    elif aim is not None and not isinstance(aim, Aim):
+        raise TypeError(
+            f"aim must be an occluders.Aim, its dict form ({', '.join(_AIM_FIELDS)}) or None; "
+            f"got {type(aim).__name__}"
+        )
+    if joint_radius is not None:
+        if isinstance(joint_radius, bool) or not isinstance(joint_radius, numbers.Real):
+            raise TypeError(
+                f"joint_radius must be a number (a fraction of the box height) or None; "
+                f"got {joint_radius!r}"
+            )
+        if not (0 < joint_radius < math.inf):
+            raise ValueError(
+                f"joint_radius must be a positive finite fraction of the box height, or None; "
+                f"got {joint_radius!r}"
+            )
+        if aim is None:
+            raise ValueError("joint_radius measures the degree on the aim's joints: give aim too")
+        if region is not None:
+            raise ValueError(
+                f"joint_radius and region both say what the degree counts (the joints' "
+                f"neighbourhood, or region={region!r}): give one of them"
+            )
+        joint_radius = float(joint_radius)
+    if aim is not None and occluder is not None:
+        occluder._check_aim()
+    return aim, joint_radius
+
+
+def aim_config(aim: Aim) -> dict[str, Any]:
+    """Return ``aim`` as plain data (a JSON or YAML file can hold it): its arguments.
+
+    :func:`aim_from_config` (or ``Aim(**config)`` for a built-in skeleton) rebuilds it. Keys:
+    ``joints`` (an index, a name or a list), ``skeleton`` (a built-in skeleton's name, a
+    skeleton's :meth:`~occluders.Skeleton.as_dict`, or None), ``names`` (only when given),
+    ``prior`` (None, a list, or a mapping of joint names or indices to weights) and
+    ``jitter``.
+    """
+    joints = aim.joints
+    if isinstance(joints, str) or not isinstance(joints, Sequence):
+        joints_out: Any = _plain(joints)
+    else:
+        joints_out = [_plain(j) for j in joints]
+    skeleton = aim.skeleton
+    skeleton_out: Any = None
+    if skeleton is not None:
+        builtin = SKELETONS.get(skeleton.name)
+        same = builtin is not None and builtin.as_dict() == skeleton.as_dict()
+        skeleton_out = skeleton.name if same else skeleton.as_dict()
+    prior = aim.prior
+    if isinstance(prior, Mapping):
+        prior = {_plain(k): float(v) for k, v in prior.items()}
+    elif prior is not None:
+        prior = [float(v) for v in prior]
+    out: dict[str, Any] = {"joints": joints_out, "skeleton": skeleton_out}
+    if aim.names:
+        out["names"] = {k: list(v) for k, v in aim.names.items()}
+    out.update(prior=prior, jitter=aim.jitter)
+    return out
+
+
+def _plain(value: Any) -> Any:
+    """Return a joint index as an int (numpy's too) and anything else as it is."""
+    return int(value) if isinstance(value, numbers.Integral) else value
+
+
+def aim_from_config(config: Mapping[str, Any]) -> Aim:
+    """Return the :class:`~occluders.Aim` that :func:`aim_config` describes.
+
+    A saved JSON file turns a prior's joint indices into strings (``{"9": 3}``): such keys
+    are read back as indices, unless they name a joint.
+
+    Raises
+    ------
+    ValueError
+        If ``config`` holds other keys than the Aim's arguments, or no ``joints``; as
+        :class:`~occluders.Aim` for bad values.
+    """
+    unknown = sorted(set(map(str, config)) - set(_AIM_FIELDS))
+    if unknown or "joints" not in config:
+        raise ValueError(
+            f"aim as a dict holds the arguments of occluders.Aim ({', '.join(_AIM_FIELDS)}; "
+            f"joints is required); got the keys {sorted(map(str, config))}"
+        )
+    kwargs = dict(config)
+    skeleton = kwargs.get("skeleton", "coco")
+    if isinstance(skeleton, Mapping):
+        kwargs["skeleton"] = Skeleton.from_dict(skeleton)
+    prior = kwargs.get("prior")
+    if isinstance(prior, Mapping):
+        probe = Aim(kwargs["joints"], skeleton=kwargs.get("skeleton", "coco"),
+                    names=kwargs.get("names"))  # fmt: skip
+        known = {**(probe.skeleton.names() if probe.skeleton else {}), **probe.names}
+        kwargs["prior"] = {
+            int(k) if isinstance(k, str) and k.isdigit() and k not in known else k: v
+            for k, v in prior.items()
+        }
+    return Aim(**kwargs)
+
+
+def person_keypoints(
+    points: np.ndarray, count: int, people: str, name: str, *, flat: bool = False
+) -> list[np.ndarray]:
+    """Return each person's keypoints, (K, D) rows ``x, y[, visibility]``, for ``count`` people.
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        The sample's keypoints, float: (N, K, D), one block per person in the order of the
+        person boxes; (K, D), the first person's; or, with ``flat``, (N * K, D), the people's
+        rows one after the other (albumentations' layout).
+    count : int
+        The number of people (person boxes, or regions without boxes; 1 for the whole image).
+    people : str
+        The adapter's ``people`` option: one person's keypoints with several people are
+        refused unless it is ``"first"``.
+    name : str
+        Names the keypoints in the errors.
+
+    Raises
+    ------
+    ValueError
+        If the keypoints cannot be split among the people so.
+    """
+    if points.ndim == 2 and flat and count > 1:
+        if len(points) % count:
+            raise ValueError(
+                f"{name}: aim reads K keypoints per person, the people's rows one after "
+                f"another in the order of the person boxes, but {len(points)} rows do not split "
+                f"among {count} boxes"
+            )
+        return list(points.reshape(count, len(points) // count, points.shape[1]))
+    if points.ndim == 2:
+        if count > 1 and people != "first":
+            raise ValueError(
+                f"{name} are one person's, (K, {points.shape[1]}), but there are {count} "
+                f"person boxes and people={people!r}; give (N, K, {points.shape[1]}), one "
+                "block per box in the boxes' order, or people='first'"
+            )
+        return [points]
+    if points.ndim == 3:
+        if len(points) != count:
+            raise ValueError(
+                f"{name} hold {len(points)} people's keypoints, (N, K, D) = "
+                f"{tuple(points.shape)}, but there are {count} person boxes; give one block "
+                "per box, in the boxes' order"
+            )
+        return list(points)
+    raise ValueError(
+        f"{name} must be (K, D) or (N, K, D) for aim, x, y[, visibility] per joint; got "
+        f"shape {tuple(points.shape)}"
+    )
+
+
+def joint_neighbourhood(
+    aim: Aim, shape: tuple[int, ...], keypoints: Any, box: Box, radius: float
+) -> np.ndarray | None:
+    """Return the aimed joints' neighbourhood in ``box`` as a read-only region, or None.
+
+    The region of :meth:`Aim.region <occluders.Aim.region>`: discs of ``radius`` box heights
+    around the person's chosen joints, clipped to the box. None where none of the chosen joints
+    is labelled inside the box: the region would be empty, and the person is not occluded (as
+    a person whose region is empty).
+
+    Raises
+    ------
+    TypeError, ValueError
+        As :func:`occluders.core.aim.targets` for missing or malformed keypoints.
+    """
+    targets(aim, keypoints, box)  # checks the keypoints: a ValueError below means no joint
+    try:
+        region = aim.region(shape, keypoints, box, radius=radius)
+    except ValueError:
+        return None
+    region.flags.writeable = False
+    return region
 
 
 def split_regions(value: Any, shape: tuple[int, ...], name: str) -> tuple[list[np.ndarray], bool]:
@@ -702,6 +952,7 @@ class ProcessRng:
 
 
 __all__ = [
+    "AIMED_KEY",
     "BOXES_KEY",
     "BOX_DEGREE_KEY",
     "CHANNEL_ORDERS",
@@ -716,15 +967,20 @@ __all__ = [
     "PersonStep",
     "PolicyOwner",
     "ProcessRng",
+    "aim_config",
+    "aim_from_config",
     "build_policy",
+    "check_aim",
     "check_kind",
     "check_people",
     "check_settings",
     "choose_people",
+    "joint_neighbourhood",
     "lower_visibility",
     "occlude_people",
     "occluder_config",
     "pair_regions",
+    "person_keypoints",
     "split_regions",
     "torch_context",
 ]

@@ -44,15 +44,20 @@ from .adapters import (
     OCCLUSION_MASK_KEY,
     KindSpec,
     PersonStep,
+    aim_config,
+    check_aim,
     check_kind,
     check_people,
     choose_people,
+    joint_neighbourhood,
     lower_visibility,
     occlude_people,
     occluder_config,
     pair_regions,
+    person_keypoints,
     split_regions,
 )
+from .core.aim import Aim
 from .core.fill import Fill, FillSpec, parse_fill
 from .core.occluder import Occluding
 from .core.occlusion import (
@@ -234,6 +239,25 @@ class Occlude(DualTransform):
         without boxes, each region is a person, its bounding box placing the shapes. A person
         whose region is empty (cropped away) is not occluded. Default None: the degree of the
         box.
+    aim : occluders.Aim, dict or None
+        Centre each occluded person's shapes on chosen joints of that person's keypoints (see
+        :class:`~occluders.Aim`), the degree met as on the box. The ``keypoints`` target holds
+        K rows per person, the people one after another in the order of the ``bboxes`` rows
+        (all rows are the one person's with a single box, a box under ``bbox_key`` or the
+        whole image); ``x, y`` in pixels, and the ``visibility`` label field (or the keyword
+        of that name in a standalone call), if there is one, says which joints are labelled:
+        0 (or False) is never aimed at. A person none of whose chosen joints is labelled
+        inside its box is occluded over the box, as the occluders do. Without keypoints the
+        call raises a ``TypeError``; keypoints that do not split evenly among the boxes, or
+        have fewer rows per person than the aim's joints need, a ``ValueError``. Keep
+        ``KeypointParams(remove_invisible=False)`` so that no row is dropped. A dict is the
+        form ``A.to_dict`` saves (:func:`occluders.adapters.aim_config`). Default None.
+    joint_radius : float or None
+        With ``aim``: measure each person's degree on its aimed joints' neighbourhood, discs of
+        this radius in units of the box's height around the chosen joints (:meth:`Aim.region
+        <occluders.Aim.region>`), instead of on the box, e.g. ``degree=0.8`` covers 80% of the
+        knee's neighbourhood. A person none of whose chosen joints is labelled inside its box
+        has no neighbourhood and is not occluded. Excludes ``region``. Default None.
     bbox : str or None
         Deprecated spelling of ``bbox_key`` (it names a key); it warns with a
         ``DeprecationWarning`` and goes in 0.3.0.
@@ -249,7 +273,7 @@ class Occlude(DualTransform):
     last call are in ``get_applied_params()``: ``"occlusion"`` (an
     :class:`~occluders.Occlusion` with the mask, achieved ``degree``, ``box`` and ``kind``;
     with ``region``, ``degree`` is the region's, ``box_degree`` the box's and ``region`` the
-    region)
+    region; with ``aim``, ``aimed`` names the joint of each shape)
     and ``"keypoints_occluded"`` (a bool per keypoint, or None). With several people,
     ``"occlusions"`` holds one :class:`~occluders.Occlusion` per occluded box (its box, target,
     kind, and the degree of the call's whole mask in that box); ``"occlusion"`` is the first of
@@ -293,6 +317,8 @@ class Occlude(DualTransform):
         kind_params: dict[str, dict[str, Any]] | None
         people: Literal["first", "random", "all"]
         region: str | None
+        aim: Any  # an occluders.Aim or its dict form: checked by occluders.adapters.check_aim
+        joint_radius: Any  # checked by occluders.adapters.check_aim
 
     def __init__(
         self,
@@ -310,6 +336,8 @@ class Occlude(DualTransform):
         kind_params: dict[str, dict[str, Any]] | None = None,
         people: str = "first",
         region: str | None = None,
+        aim: Aim | Mapping[str, Any] | None = None,
+        joint_radius: float | None = None,
         bbox: Any = _UNSET,
     ) -> None:
         if bbox is not _UNSET:
@@ -354,6 +382,9 @@ class Occlude(DualTransform):
         self.degree: Any = degree
         self._build()
         self.degree = self._policy.degree  # validated and normalised to (lo, hi)
+        self.aim, self.joint_radius = check_aim(
+            aim, joint_radius, self._policy.occluder, region=region
+        )
         # The base class builds the target table from ``targets``, which needs the names above.
         super().__init__(p=p)
 
@@ -394,6 +425,8 @@ class Occlude(DualTransform):
             if not (isinstance(v, list | dict | tuple | set) and not v)
         }
         args.pop("seed", None)
+        if self.aim is not None:
+            args["aim"] = aim_config(self.aim)
         if isinstance(self.kind, Occluding):
             config = occluder_config(self.kind)
             args["kind"] = config["kind"]
@@ -454,6 +487,8 @@ class Occlude(DualTransform):
             super().__setstate__(state)  # AlbumentationsX restores its per-call machinery
         else:
             self.__dict__.update(state)
+        self.__dict__.setdefault("aim", None)  # pickled by a version without aiming
+        self.__dict__.setdefault("joint_radius", None)
         self._last_call = threading.local()
         self._build()
 
@@ -539,6 +574,7 @@ class Occlude(DualTransform):
         boxes = self._person_boxes(data, reference.shape)
         persons = None if self.region is None else self._regions(data, boxes, reference.shape)
         count = len(boxes) if persons is None else len(persons)
+        joints = None if self.aim is None else self._person_keypoints(data, count)
         steps = []
         for n, i in enumerate(choose_people(count, self.people, rng)):
             if n == 0:
@@ -549,8 +585,15 @@ class Occlude(DualTransform):
                 box, region = self._clip(boxes[i], reference.shape), None
             else:
                 box, region = persons[i]
+            points = None if joints is None else joints[i]
+            if box is not None and self.joint_radius is not None:
+                region = joint_neighbourhood(
+                    self.aim, reference.shape, points, box, self.joint_radius
+                )
+                if region is None:  # no chosen joint labelled in the box: nothing to cover
+                    box = None
             if box is not None:
-                steps.append(PersonStep(box, target, seed, region))
+                steps.append(PersonStep(box, target, seed, region, self.aim, points))
         _, _, occlusions = occlude_people(self._policy.occluder, reference, steps)
         applied = [o for o in occlusions if o.kind != "none"]
         if applied:
@@ -577,6 +620,42 @@ class Occlude(DualTransform):
             "occlusion_source": source,
             "keypoints_occluded": flags,
         }
+
+    def _person_keypoints(self, data: Mapping[str, Any], count: int) -> list[np.ndarray]:
+        """Return each person's keypoints for ``aim``: (K, 3) ``x, y, visibility``, or (K, 2).
+
+        The call's keypoints hold K rows per person, in the order of the boxes; the visibility
+        is the ``visibility`` label field, or the keyword of that name in a standalone call
+        (a boolean field's False is 0, "not labelled").
+        """
+        keypoints = data.get("keypoints")
+        if keypoints is None:
+            raise TypeError(
+                "Occlude(aim=...) centres each person's shapes on its keypoints: pass "
+                "keypoints=, K rows x, y per person, the people one after another in the order "
+                "of the bboxes rows"
+            )
+        array = np.asarray(keypoints, np.float64)
+        if array.ndim != 2 or array.shape[1] < 2:
+            raise ValueError(
+                f"Occlude(aim=...): keypoints must be rows x, y, ...; got shape {array.shape}"
+            )
+        columns = [array[:, 0], array[:, 1]]
+        column = self._visibility_column(array) if len(array) else None
+        if column is not None:
+            index, false_code = column
+            values = array[:, index]
+            columns.append(values if false_code is None else (values != false_code) * 2.0)
+        elif self.visibility is not None and data.get(self.visibility) is not None:
+            given = np.asarray(data[self.visibility])
+            if given.shape != (len(array),) or given.dtype.kind not in "biuf":
+                raise ValueError(
+                    f"{self.visibility!r} must hold one number per keypoint ({len(array)}) for "
+                    f"aim to tell labelled joints; got {given.dtype} of shape {given.shape}"
+                )
+            columns.append(given.astype(np.float64))
+        points = np.stack(columns, axis=1)
+        return person_keypoints(points, count, self.people, "Occlude(aim=...): keypoints", flat=True)
 
     def _warn_if_visibility_undeclared(self, data: Mapping[str, Any]) -> None:
         """Warn, once per transform, when the keypoints' label fields lack ``visibility``.

@@ -26,7 +26,7 @@ def test_lower_visibility_follows_cocos_rule_and_keeps_its_input():
 def test_the_output_keys_are_defined_once():
     assert adapters.OUTPUT_KEYS == (
         "occlusion_mask", "occlusion_degree", "occlusion_box_degree", "occlusion_target",
-        "occlusion_boxes", "keypoints_occluded",
+        "occlusion_boxes", "keypoints_occluded", "keypoints_aimed",
     )  # fmt: skip
 
 
