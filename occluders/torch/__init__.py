@@ -33,6 +33,7 @@ from .dataset import (
     worker_init_fn,
 )
 from .transforms import (
+    AIMED_KEY,
     BOX_DEGREE_KEY,
     DEGREE_KEY,
     FLAGS_KEY,
@@ -42,6 +43,7 @@ from .transforms import (
 )
 
 __all__ = [
+    "AIMED_KEY",
     "BOX_DEGREE_KEY",
     "DEGREE_KEY",
     "FLAGS_KEY",

@@ -27,6 +27,7 @@ from torchvision import tv_tensors
 from torchvision.transforms import v2
 
 from ..adapters import (
+    AIMED_KEY,
     BOX_DEGREE_KEY,
     COCO_OCCLUDED,
     DEGREE_KEY,
@@ -34,13 +35,17 @@ from ..adapters import (
     OCCLUSION_MASK_KEY,
     KindSpec,
     PersonStep,
+    check_aim,
     check_kind,
     check_people,
     choose_people,
+    joint_neighbourhood,
     occlude_people,
     pair_regions,
+    person_keypoints,
     split_regions,
 )
+from ..core.aim import Aim
 from ..core.fill import Fill, FillSpec
 from ..core.occluder import Occluding
 from ..core.occlusion import (
@@ -106,7 +111,9 @@ class Occlude(v2.Transform):
       ``"occlusion_degree"`` (float32, the degree of the mask in each row of
       ``BoundingBoxes``, or one value for the whole image without boxes); with ``region``, the
       degree of each person's region and ``"occlusion_box_degree"`` (float32, the degree of
-      each person's box, :data:`occluders.adapters.BOX_DEGREE_KEY`).
+      each person's box, :data:`occluders.adapters.BOX_DEGREE_KEY`);
+    * with ``aim``, ``"keypoints_aimed"`` (bool tensor of the flags' shape,
+      :data:`occluders.adapters.AIMED_KEY`): True at each joint a shape was centred on.
 
     A later ``Occlude`` in the same pipeline adds its occlusion to the mask and flags it finds
     (and updates the degrees), with or without ``return_mask``.
@@ -167,6 +174,22 @@ class Occlude(v2.Transform):
         ``ValueError`` naming ``region``); without ``BoundingBoxes`` each region is a person,
         placed over its bounding box, and the degrees are one per region. A person whose region
         is empty (cropped away) is not occluded (degree 0). Default None: the degree of the box.
+    aim : occluders.Aim or None
+        Centre each occluded person's shapes on chosen joints of that person's keypoints (see
+        :class:`~occluders.Aim`), the degree met as on the box. The sample's ``KeyPoints``
+        are (N, K, 2), one block per row of ``BoundingBoxes`` in their order (one per region
+        without boxes), or (K, 2), the first box's; the visibility tensor under the key
+        ``visibility``, if it has the flags' shape, says which joints are labelled: 0 (or
+        False) is never aimed at. A person none of whose chosen joints is labelled inside its
+        box is occluded over the box, as the occluders do. A sample without ``KeyPoints``
+        raises a ``TypeError``, keypoints of another number of people or with fewer joints
+        than the aim needs a ``ValueError``. Default None.
+    joint_radius : float or None
+        With ``aim``: measure each person's degree on its aimed joints' neighbourhood, discs of
+        this radius in units of the box's height around the chosen joints (:meth:`Aim.region
+        <occluders.Aim.region>`), instead of on the box; ``"occlusion_box_degree"`` then holds
+        the boxes' degrees. A person none of whose chosen joints is labelled inside its box
+        has no neighbourhood and is not occluded (degree 0). Excludes ``region``. Default None.
     generator : torch.Generator, optional
         Source of the transform's randomness. Default None: torch's default generator, so
         ``torch.manual_seed`` reproduces a run and DataLoader workers (which torch seeds apart)
@@ -206,6 +229,8 @@ class Occlude(v2.Transform):
         fill_mask: float | None = None,
         kind_params: dict[str, dict[str, Any]] | None = None,
         region: str | None = None,
+        aim: Aim | None = None,
+        joint_radius: float | None = None,
         generator: torch.Generator | None = None,
     ) -> None:
         super().__init__()
@@ -253,6 +278,9 @@ class Occlude(v2.Transform):
         self._build()
         self.degree = self._policy.degree  # validated and normalised to (lo, hi)
         self.p = check_fraction(p, "p")
+        self.aim, self.joint_radius = check_aim(
+            aim, joint_radius, self._policy.occluder, region=region
+        )
 
     def _build(self) -> None:
         if isinstance(self.kind, Occluding):
@@ -281,6 +309,8 @@ class Occlude(v2.Transform):
     def __setstate__(self, state: dict[str, Any]) -> None:
         state.setdefault("_sender_rank", 0)  # pickled by a version without it
         state.setdefault("region", None)
+        state.setdefault("aim", None)  # pickled by a version without aiming
+        state.setdefault("joint_radius", None)
         super().__setstate__(state)
         self._build()
 
@@ -289,8 +319,13 @@ class Occlude(v2.Transform):
     def forward(self, *inputs: Any) -> Any:
         """Occlude the sample and write the keypoint flags, visibility and mask into it."""
         call: dict[str, Any] = {}
+        sample = inputs if len(inputs) > 1 else inputs[0]
         if self.region is not None:
-            call["region"] = self._region_mask(inputs if len(inputs) > 1 else inputs[0])
+            call["region"] = self._region_mask(sample)
+        if self.aim is not None and self.visibility is not None:
+            holder = _dicts_holding(sample).get(tv_tensors.KeyPoints)
+            if holder is not None:
+                call["visibility"] = holder.get(self.visibility)
         token = _CALL.set(call)
         try:
             out = super().forward(*inputs)
@@ -310,7 +345,8 @@ class Occlude(v2.Transform):
             None where a box lies outside the image), ``"size"`` (H, W), ``"reference"`` (the
             input whose first frame was occluded), ``"occluded"`` (that frame's result) and,
             with ``region``, ``"persons"`` (each person's placement box, None where it is
-            skipped, and region; see :func:`occluders.adapters.pair_regions`).
+            skipped, and region; see :func:`occluders.adapters.pair_regions`) and, with
+            ``aim``, ``"aimed"`` (per person, the joints its shapes were centred on, or None).
         """
         reference = next((x for x in flat_inputs if _is_image(x)), None)
         if reference is None:
@@ -335,11 +371,21 @@ class Occlude(v2.Transform):
         boxes = [None] if bboxes is None or len(bboxes) == 0 else _pixel_boxes(bboxes)
         clipped = [_clip(b, size, i) for i, b in enumerate(boxes)]
         persons = None
+        has_boxes = bboxes is not None and len(bboxes) > 0
         if self.region is not None:
-            has_boxes = bboxes is not None and len(bboxes) > 0
             persons = self._persons(size, clipped if has_boxes else None)
         count = len(boxes) if persons is None else len(persons)
+        joints = None if self.aim is None else self._person_keypoints(flat_inputs, count)
+        if joints is not None and self.joint_radius is not None:
+            persons = []
+            for box, points in zip(clipped, joints, strict=True):
+                region = None
+                if box is not None:
+                    region = joint_neighbourhood(self.aim, size, points, box, self.joint_radius)
+                # No chosen joint labelled in the box: no neighbourhood, nothing to occlude.
+                persons.append((None, None) if region is None else (box, region))
         steps: list[PersonStep] = []
+        who: list[int] = []
         g = self.generator
         seed = int(torch.randint(0, SEED_HIGH, (), generator=g, dtype=torch.int64).item())
         # Every rank of a distributed run seeds torch alike: mix the rank into the default
@@ -353,11 +399,16 @@ class Occlude(v2.Transform):
                 target = self._policy.draw_degree(rng)
                 step_seed = int(rng.integers(0, SEED_HIGH))
                 box, region = (clipped[i], None) if persons is None else persons[i]
+                points = None if joints is None else joints[i]
                 if box is not None:
-                    steps.append(PersonStep(box, target, step_seed, region))
+                    steps.append(PersonStep(box, target, step_seed, region, self.aim, points))
+                    who.append(i)
+        aimed: list[tuple[int, ...] | None] = [None] * count
         if steps:
             frame = _first_frame(reference)
-            occluded, mask, _ = occlude_people(self._policy.occluder, frame, steps)
+            occluded, mask, occlusions = occlude_people(self._policy.occluder, frame, steps)
+            for i, o in zip(who, occlusions, strict=True):
+                aimed[i] = o.aimed
         else:
             occluded, mask = None, np.zeros(size, np.bool_)
         params = {
@@ -370,10 +421,34 @@ class Occlude(v2.Transform):
         }
         if persons is not None:
             params["persons"] = persons
+            if not has_boxes:  # each region or the whole image is a person: its box
+                params["placed"] = [b for b, _ in persons] if self.region else clipped
+        if self.aim is not None:
+            params["aimed"] = aimed
         call = _CALL.get()
         if call is not None:
             call["params"] = params
         return params
+
+    def _person_keypoints(self, flat_inputs: list[Any], count: int) -> list[np.ndarray]:
+        """Return each person's keypoints for ``aim``: (K, 3) ``x, y, visibility``, or (K, 2)."""
+        keypoints = next((x for x in flat_inputs if isinstance(x, tv_tensors.KeyPoints)), None)
+        if keypoints is None:
+            raise TypeError(
+                "Occlude(aim=...) centres each person's shapes on its keypoints: the sample "
+                "needs tv_tensors.KeyPoints, (N, K, 2) with one block per row of the "
+                "BoundingBoxes, or (K, 2) for one person"
+            )
+        points = keypoints.detach().as_subclass(torch.Tensor).cpu().to(torch.float64).numpy()
+        call = _CALL.get()
+        visibility = None if call is None else call.get("visibility")
+        if isinstance(visibility, torch.Tensor | np.ndarray) and tuple(visibility.shape) == tuple(
+            points.shape[:-1]
+        ):
+            v = torch.as_tensor(visibility).detach().cpu()
+            if not v.is_complex():
+                points = np.concatenate([points, v.to(torch.float64).numpy()[..., None]], -1)
+        return person_keypoints(points, count, self.people, "Occlude(aim=...): the KeyPoints")
 
     def _region_mask(self, sample: Any) -> tv_tensors.Mask:
         """Return the sample's Mask under the key ``region``."""
@@ -498,6 +573,8 @@ class Occlude(v2.Transform):
             target[FLAGS_KEY] = flags
             if self.visibility is not None and self.visibility in target:
                 target[self.visibility] = self._lower_visibility(target[self.visibility], flags)
+            if "aimed" in params:
+                target[AIMED_KEY] = _aimed_flags(params["aimed"], keypoints, target.get(AIMED_KEY))
         # A mask an earlier Occlude returned is kept in step with the image, asked for or not.
         if self.return_mask or OCCLUSION_MASK_KEY in target:
             device = _device(params["reference"])
@@ -518,8 +595,8 @@ class Occlude(v2.Transform):
                     0.0 if b is None else degree_of_occlusion(mask, b, r) for b, r in persons
                 ]
                 # A box keeps its degree where its region is empty; without boxes, the
-                # region's bounding box is the person's box.
-                placed = params["boxes"] or [b for b, _ in persons]
+                # region's bounding box (or the whole image) is the person's box.
+                placed = params["boxes"] or params.get("placed") or [b for b, _ in persons]
                 box_degrees = [0.0 if b is None else degree_of_occlusion(mask, b) for b in placed]
                 target[BOX_DEGREE_KEY] = torch.tensor(
                     box_degrees, dtype=torch.float32, device=device
@@ -627,6 +704,27 @@ class PerBoxLabels:
 
 
 # -- helpers -----------------------------------------------------------------------------------
+
+
+def _aimed_flags(
+    aimed: list[tuple[int, ...] | None], keypoints: torch.Tensor, previous: Any
+) -> torch.Tensor:
+    """Return the bool flags of the joints aimed at, the keypoints' shape without the last axis.
+
+    Person ``i``'s joints are row ``i`` of (N, K, 2) keypoints; (K, 2) keypoints are the first
+    person's. A previous ``Occlude``'s flags of the same shape are kept (an OR).
+    """
+    shape = tuple(keypoints.shape[:-1])
+    flags = torch.zeros(shape, dtype=torch.bool)
+    rows = flags if len(shape) == 2 else flags[None]
+    for i, joints in enumerate(aimed[: len(rows)]):
+        for j in joints or ():
+            if j < rows.shape[1]:
+                rows[i, j] = True
+    flags = flags.to(keypoints.device)
+    if isinstance(previous, torch.Tensor) and tuple(previous.shape) == shape:
+        flags = flags | previous.to(device=flags.device, dtype=torch.bool)
+    return flags
 
 
 def _is_pil(x: Any) -> bool:
@@ -780,6 +878,7 @@ def _dicts_holding(out: Any) -> dict[type, dict[str, Any]]:
 
 
 __all__ = [
+    "AIMED_KEY",
     "BOX_DEGREE_KEY",
     "DEGREE_KEY",
     "FLAGS_KEY",
