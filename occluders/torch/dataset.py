@@ -35,8 +35,18 @@ except ImportError as e:  # pragma: no cover - exercised in a subprocess test
         "occluders.torch needs PyTorch; install it with: pip install 'occluders[torch]'"
     ) from e
 
-from ..adapters import BOX_DEGREE_KEY, DEGREE_KEY, FLAGS_KEY, OCCLUSION_MASK_KEY
+from ..adapters import (
+    AIMED_KEY,
+    BOX_DEGREE_KEY,
+    DEGREE_KEY,
+    FLAGS_KEY,
+    OCCLUSION_MASK_KEY,
+    check_aim,
+    joint_neighbourhood,
+)
+from ..core.aim import Aim
 from ..core.occluder import Occluding
+from ..core.occlusion import Occlusion, check_image, clip_box, empty_occlusion
 from ..core.policy import RandomOcclusion
 from .tensors import WIDENED_DTYPES, check_channels_first, check_no_grad, like_input
 
@@ -94,8 +104,11 @@ class Occluded:
     keypoints_occluded : numpy.ndarray, torch.Tensor or None
         Bool per keypoint, or None when the item has no keypoints.
     box_degree : float or None
-        The degree of the box, where the adapter read a region (then ``degree`` is the
-        region's); None otherwise.
+        The degree of the box, where the adapter read a region or the dataset measures on the
+        aimed joints' neighbourhood (then ``degree`` is the region's); None otherwise.
+    aimed : numpy.ndarray, torch.Tensor or None
+        With the dataset's ``aim``: bool per keypoint (the keypoints' shape without the last
+        axis), True at each joint a shape was centred on; None without an aim.
     """
 
     image: Any
@@ -103,6 +116,7 @@ class Occluded:
     degree: float
     keypoints_occluded: Any
     box_degree: float | None = None
+    aimed: Any = None
 
 
 class ItemAdapter(Protocol):
@@ -186,8 +200,12 @@ class DictItems:
         Key of the keypoint flags written into the returned dict, only when the item has
         keypoints. Default ``"keypoints_occluded"`` (:data:`occluders.adapters.FLAGS_KEY`).
     box_degree_key : str
-        Key of the box's degree, written only with ``region_key``. Default
-        ``"occlusion_box_degree"`` (:data:`occluders.adapters.BOX_DEGREE_KEY`).
+        Key of the box's degree, written only with ``region_key`` or the dataset's
+        ``joint_radius``. Default ``"occlusion_box_degree"``
+        (:data:`occluders.adapters.BOX_DEGREE_KEY`).
+    aimed_key : str
+        Key of the aimed joints (:attr:`Occluded.aimed`), written only with the dataset's
+        ``aim``. Default ``"keypoints_aimed"`` (:data:`occluders.adapters.AIMED_KEY`).
     **renamed : str or None
         ``image=``, ``bbox=`` and ``keypoints=``, the deprecated spellings of ``image_key``,
         ``bbox_key`` and ``keypoints_key``: they warn
@@ -203,6 +221,7 @@ class DictItems:
     flags_key: str = FLAGS_KEY
     region_key: str | None = None
     box_degree_key: str = BOX_DEGREE_KEY
+    aimed_key: str = AIMED_KEY
 
     def __init__(
         self,
@@ -216,6 +235,7 @@ class DictItems:
         *,
         region_key: str | None = None,
         box_degree_key: str = BOX_DEGREE_KEY,
+        aimed_key: str = AIMED_KEY,
         **renamed: str | None,
     ) -> None:
         values = {"image_key": image_key, "bbox_key": bbox_key, "keypoints_key": keypoints_key}
@@ -232,10 +252,10 @@ class DictItems:
             values[new] = value
         values.update(bbox_format=bbox_format, mask_key=mask_key, degree_key=degree_key)
         values["flags_key"] = flags_key
-        values.update(region_key=region_key, box_degree_key=box_degree_key)
+        values.update(region_key=region_key, box_degree_key=box_degree_key, aimed_key=aimed_key)
         if region_key is not None and not isinstance(region_key, str):
             raise TypeError(f"region_key must be a str (an item key) or None; got {region_key!r}")
-        written = (values["image_key"], mask_key, degree_key, flags_key, box_degree_key)
+        written = (values["image_key"], mask_key, degree_key, flags_key, box_degree_key, aimed_key)
         if region_key is not None and region_key in written:
             raise ValueError(
                 f"region_key={region_key!r} names a key the dataset writes; name the key of the "
@@ -278,11 +298,13 @@ class DictItems:
         out[self.image_key] = result.image
         out[self.mask_key] = result.mask
         out[self.degree_key] = result.degree
-        if self.region_key is not None:
+        if self.region_key is not None or result.box_degree is not None:
             box_degree = result.degree if result.box_degree is None else result.box_degree
             out[self.box_degree_key] = box_degree
         if result.keypoints_occluded is not None:
             out[self.flags_key] = result.keypoints_occluded
+        if result.aimed is not None:
+            out[self.aimed_key] = result.aimed
         return out
 
 
@@ -291,8 +313,9 @@ class TupleItems:
     """Adapter for items that are tuples or lists, e.g. ``(image, bbox)`` or ``(image, target)``.
 
     The returned item is the input with the image replaced, followed by the mask, the degree,
-    when ``keypoints`` is set the keypoint flags, and when ``region`` is set the box's degree:
-    ``(image, bbox, ..., mask, degree[, flags][, box_degree])``.
+    when ``keypoints`` is set the keypoint flags, when ``region`` is set (or the dataset has a
+    ``joint_radius``) the box's degree, and with the dataset's ``aim`` the aimed joints:
+    ``(image, bbox, ..., mask, degree[, flags][, box_degree][, aimed])``.
 
     Parameters
     ----------
@@ -348,14 +371,16 @@ class TupleItems:
         return int(position)
 
     def write(self, item: Sequence[Any], result: Occluded) -> tuple[Any, ...]:
-        """Return ``(*item with the occluded image, mask, degree[, flags][, box_degree])``."""
+        """Return ``(*item with the occluded image, mask, degree[, flags][, box_degree][, aimed])``."""
         out = list(item)
         out[self.image] = result.image
         out += [result.mask, result.degree]
         if self.keypoints is not None:
             out.append(result.keypoints_occluded)
-        if self.region is not None:
+        if self.region is not None or result.box_degree is not None:
             out.append(result.degree if result.box_degree is None else result.box_degree)
+        if result.aimed is not None:
+            out.append(result.aimed)
         return tuple(out)
 
 
@@ -433,6 +458,37 @@ def _keypoint_array(keypoints: Any) -> np.ndarray:
     return array.astype(np.float64, copy=False)
 
 
+def _person_points(keypoints: Any) -> np.ndarray:
+    """Return the one person's (K, D) keypoints an aim reads from an item."""
+    if keypoints is None:
+        raise TypeError(
+            "OccludedDataset(aim=...) centres the shapes on the item's keypoints, and the "
+            "adapter read none: give the items keypoints (DictItems(keypoints_key=...), "
+            "TupleItems(keypoints=...)), (K, 2) or (K, 3) x, y[, visibility] in pixels"
+        )
+    array = _keypoint_array(keypoints)
+    if array.ndim == 3 and len(array) == 1:
+        array = array[0]
+    if array.ndim != 2 or array.shape[-1] < 2:
+        raise ValueError(
+            f"keypoints must be one person's for aim, (K, 2) or (K, 3) x, y[, visibility] (or "
+            f"(1, K, D)); got shape {tuple(array.shape)}"
+        )
+    return array
+
+
+def _aimed_flags(aimed: tuple[int, ...] | None, keypoints: Any) -> np.ndarray:
+    """Return bool flags of the keypoints' shape without its last axis, True at aimed joints."""
+    shape = tuple(keypoints.shape[:-1]) if hasattr(keypoints, "shape") else None
+    if shape is None:
+        shape = np.shape(np.asarray(keypoints))[:-1]
+    flags = np.zeros(shape, np.bool_)
+    flat = flags.reshape(-1)
+    for j in aimed or ():
+        flat[j] = True
+    return flags
+
+
 def _region_array(region: Any) -> np.ndarray | None:
     """Return an item's region as a numpy array (checked by the occluder), or None."""
     if region is None or isinstance(region, np.ndarray):
@@ -490,6 +546,23 @@ class OccludedDataset(Dataset):
         ``torchvision.transforms.v2.ToDtype(torch.float32, scale=True)`` if needed), and the
         mask and keypoint flags as bool tensors. Default False: the image keeps its input type,
         mask and flags are numpy arrays (the default collate turns them into tensors).
+    aim : occluders.Aim, optional
+        Centre the shapes on chosen joints of the item's keypoints (see
+        :class:`~occluders.Aim`), the degree met as on the box. The keypoints the adapter
+        reads are the person's, (K, 2) or (K, 3) ``x, y[, visibility]`` in pixels (or one
+        block, (1, K, D)); a visibility of 0 is never aimed at, and where no chosen joint is
+        labelled inside the box the shapes are placed over the box, as the occluders do. An
+        item without keypoints raises a ``TypeError``, keypoints of several people or with
+        fewer joints than the aim needs a ``ValueError``. The aimed joints are returned
+        (:attr:`Occluded.aimed`: ``DictItems``' ``aimed_key``, the last value of a
+        ``TupleItems`` item). Default None.
+    joint_radius : float, optional
+        With ``aim``: measure the degree on the aimed joints' neighbourhood, discs of this
+        radius in units of the box's height (:meth:`Aim.region <occluders.Aim.region>`),
+        instead of on the box; the box's degree is returned too (as for a region). An item
+        none of whose chosen joints is labelled inside the box has no neighbourhood and is
+        not occluded; one whose adapter reads a region is refused (a ``ValueError``: give one
+        of them). Default None.
 
     Examples
     --------
@@ -509,6 +582,8 @@ class OccludedDataset(Dataset):
         seed: int | None = None,
         adapter: ItemAdapter | None = None,
         to_tensor: bool = False,
+        aim: Aim | None = None,
+        joint_radius: float | None = None,
     ) -> None:
         if not (hasattr(dataset, "__getitem__") and hasattr(dataset, "__len__")):
             raise TypeError(
@@ -524,6 +599,7 @@ class OccludedDataset(Dataset):
         self.seed = int(seed)
         self.adapter = adapter
         self.to_tensor = bool(to_tensor)
+        self.aim, self.joint_radius = check_aim(aim, joint_radius, occlusion.occluder)
         # Shared memory: set_epoch() in the main process reaches persistent workers too.
         self._epoch = torch.zeros((), dtype=torch.int64).share_memory_()
 
@@ -565,25 +641,56 @@ class OccludedDataset(Dataset):
         read_region = getattr(adapter, "read_region", None)
         region = None if read_region is None else _region_array(read_region(item))
         rng = item_generator(self.seed, self.epoch, index)
-        if region is None:
-            res = self.occlusion(array, bbox, rng=rng)
-        else:
-            res = self.occlusion(array, bbox, rng=rng, region=region)
+        points = None if self.aim is None else _person_points(keypoints)
+        res = self._occlude(array, bbox, rng, region, points)
         flags: np.ndarray | None = None
         if keypoints is not None:
             flags = res.occluded(_keypoint_array(keypoints))
+        aimed = None if points is None else _aimed_flags(res.aimed, keypoints)
         if self.to_tensor:
             out_image: Any = _chw_tensor(res.image)
             if isinstance(image, torch.Tensor):
                 out_image = out_image.to(image.dtype)
             mask: Any = torch.from_numpy(res.mask.copy())
             out_flags: Any = None if flags is None else torch.from_numpy(flags)
+            out_aimed: Any = None if aimed is None else torch.from_numpy(aimed)
         else:
             out_image, mask = _from_numpy(res.image, kind, image), res.mask
-            out_flags = flags
-        box_degree = None if region is None else float(res.box_degree)
-        result = Occluded(out_image, mask, float(res.degree), out_flags, box_degree)
+            out_flags, out_aimed = flags, aimed
+        measured = region is not None or self.joint_radius is not None
+        box_degree = float(res.box_degree) if measured else None
+        result = Occluded(out_image, mask, float(res.degree), out_flags, box_degree, out_aimed)
         return adapter.write(item, result)
+
+    def _occlude(
+        self,
+        array: np.ndarray,
+        bbox: Any,
+        rng: np.random.Generator,
+        region: np.ndarray | None,
+        points: np.ndarray | None,
+    ) -> Occlusion:
+        """Occlude one item: on its box, its region, or its aimed joints' neighbourhood."""
+        kwargs: dict[str, Any] = {}
+        if region is not None:
+            kwargs["region"] = region
+        if self.aim is not None:
+            kwargs.update(aim=self.aim, keypoints=points)
+        if self.joint_radius is not None:
+            if region is not None:
+                raise ValueError(
+                    "the item has a region and joint_radius measures the degree on the aimed "
+                    "joints' neighbourhood: give one of them (the adapter's region, or "
+                    "OccludedDataset(joint_radius=))"
+                )
+            image = check_image(array)
+            box = clip_box(bbox, image.shape)
+            neighbourhood = joint_neighbourhood(self.aim, image.shape, points, box,
+                                                self.joint_radius)  # fmt: skip
+            if neighbourhood is None:  # no chosen joint labelled in the box: nothing to cover
+                return empty_occlusion(image, box)
+            kwargs["region"] = neighbourhood
+        return self.occlusion(array, bbox, rng=rng, **kwargs)
 
     def __repr__(self) -> str:
         return (
