@@ -331,7 +331,7 @@ def check_aim(
                 f"joint_radius must be a number (a fraction of the box height) or None; "
                 f"got {joint_radius!r}"
             )
-        if not (0 < joint_radius < math.inf):
+        if not (0 < float(joint_radius) < math.inf):
             raise ValueError(
                 f"joint_radius must be a positive finite fraction of the box height, or None; "
                 f"got {joint_radius!r}"

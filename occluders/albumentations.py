@@ -586,7 +586,7 @@ class Occlude(DualTransform):
             else:
                 box, region = persons[i]
             points = None if joints is None else joints[i]
-            if box is not None and self.joint_radius is not None:
+            if box is not None and self.aim is not None and self.joint_radius is not None:
                 region = joint_neighbourhood(
                     self.aim, reference.shape, points, box, self.joint_radius
                 )
@@ -655,7 +655,9 @@ class Occlude(DualTransform):
                 )
             columns.append(given.astype(np.float64))
         points = np.stack(columns, axis=1)
-        return person_keypoints(points, count, self.people, "Occlude(aim=...): keypoints", flat=True)
+        return person_keypoints(
+            points, count, self.people, "Occlude(aim=...): keypoints", flat=True
+        )
 
     def _warn_if_visibility_undeclared(self, data: Mapping[str, Any]) -> None:
         """Warn, once per transform, when the keypoints' label fields lack ``visibility``.

@@ -73,7 +73,7 @@ def test_each_persons_shapes_cover_its_chosen_joint_far_more_often_than_others()
         occlusions = _occlusions(t)
         assert [o.box for o in occlusions] == [LEFT_BOX, RIGHT_BOX]
         flags = t.get_applied_params()["keypoints_occluded"].reshape(2, 17)
-        for person, o in enumerate(occlusions):
+        for o in occlusions:
             assert o.aimed is not None and set(o.aimed) == {KNEE}
         knee += flags[:, KNEE]
         nose += flags[:, NOSE]
@@ -111,7 +111,8 @@ def test_joint_radius_measures_the_degree_on_the_joints_neighbourhood():
     pipeline = _compose(t)
     _call(pipeline)
     occlusions = _occlusions(t)
-    for o, box, rows in zip(occlusions, (LEFT_BOX, RIGHT_BOX), (POINTS[:17], POINTS[17:])):
+    people = zip(occlusions, (LEFT_BOX, RIGHT_BOX), (POINTS[:17], POINTS[17:]), strict=True)
+    for o, box, rows in people:
         knee = aim.region(IMAGE.shape, rows, box, radius=0.2)
         assert np.array_equal(o.region, knee)
         assert o.degree == o.mask[knee].mean() and abs(o.degree - 0.8) <= 0.01
@@ -162,7 +163,9 @@ def test_an_aim_leaves_the_transforms_own_draws_unchanged():
         a, b = aimed.get_applied_params(), plain.get_applied_params()
         assert a["target_degree"] == b["target_degree"]
         assert [s.seed for s in a["occlusion_steps"]] == [s.seed for s in b["occlusion_steps"]]
-        assert [o.requested for o in _occlusions(aimed)] == [o.requested for o in _occlusions(plain)]
+        assert [o.requested for o in _occlusions(aimed)] == [
+            o.requested for o in _occlusions(plain)
+        ]
 
 
 def test_standalone_calls_read_the_visibility_keyword():
@@ -188,7 +191,7 @@ def test_without_keypoints_an_aim_is_refused_as_the_occluders_refuse_it():
 
 def test_keypoints_that_do_not_split_among_the_boxes_are_refused():
     t = Occlude("circles", degree=0.3, p=1.0, people="all", aim=occ.Aim("legs"))
-    with pytest.raises(ValueError, match="keypoints.*33 rows.*2 boxes"):
+    with pytest.raises(ValueError, match=r"keypoints.*33 rows.*2 boxes"):
         _call(_compose(t), points=POINTS[:33])
     too_few = Occlude("circles", degree=0.3, p=1.0, aim=occ.Aim("legs"))
     with pytest.raises(ValueError, match="16 rows"):
@@ -202,7 +205,7 @@ def test_keypoints_that_do_not_split_among_the_boxes_are_refused():
         ({"aim": {"joint": "legs"}}, ValueError, "aim as a dict"),
         ({"aim": occ.Aim("legs"), "joint_radius": -0.1}, ValueError, "joint_radius"),
         ({"aim": occ.Aim("legs"), "joint_radius": True}, TypeError, "joint_radius"),
-        ({"joint_radius": 0.1}, ValueError, "joint_radius.*give aim"),
+        ({"joint_radius": 0.1}, ValueError, r"joint_radius.*give aim"),
         ({"aim": occ.Aim("legs"), "joint_radius": 0.1, "region": "masks"}, ValueError,
          "joint_radius and region"),
     ],
@@ -271,7 +274,9 @@ def test_an_aim_with_a_skeleton_of_ones_own_round_trips():
     back = aim_from_config(config)
     assert back.skeleton == skeleton and back.names == {"last": (2,)}
     assert back.indices == aim.indices and back.weights == aim.weights
-    indexed = aim_from_config(json.loads(json.dumps(aim_config(occ.Aim([9, 15], prior={9: 3, 15: 1})))))
+    indexed = aim_from_config(
+        json.loads(json.dumps(aim_config(occ.Aim([9, 15], prior={9: 3, 15: 1}))))
+    )
     assert indexed.weights == (0.75, 0.25)
 
 

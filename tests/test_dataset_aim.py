@@ -102,7 +102,7 @@ def test_one_persons_block_1_k_d_is_taken_and_other_layouts_are_refused():
     assert ds[0][AIMED_KEY].shape == (1, 17) and ds[0][AIMED_KEY][0, :5].any()
     two = OccludedDataset(_items(1, np.stack([KEYPOINTS] * 2)), _policy(), seed=0,
                           aim=occ.Aim("head"))  # fmt: skip
-    with pytest.raises(ValueError, match="keypoints.*one person's"):
+    with pytest.raises(ValueError, match=r"keypoints.*one person's"):
         two[0]
 
 
@@ -120,7 +120,7 @@ def test_items_without_keypoints_are_refused_as_the_occluders_refuse_them():
     [
         ({"aim": ["legs"]}, TypeError, "aim must be an occluders.Aim"),
         ({"aim": occ.Aim("legs"), "joint_radius": float("inf")}, ValueError, "joint_radius"),
-        ({"joint_radius": 0.1}, ValueError, "joint_radius.*give aim"),
+        ({"joint_radius": 0.1}, ValueError, r"joint_radius.*give aim"),
     ],
 )
 def test_bad_arguments_are_refused_naming_the_argument(options, error, match):
@@ -131,21 +131,22 @@ def test_bad_arguments_are_refused_naming_the_argument(options, error, match):
 def test_joint_radius_and_an_items_region_are_refused_together():
     region = np.zeros((H, W), bool)
     region[100:150, 100:150] = True
+    adapter = DictItems(region_key="person_mask")
     ds = OccludedDataset(
-        _items(1, person_mask=region), _policy(), seed=0, adapter=DictItems(region_key="person_mask"),
-        aim=occ.Aim("legs"), joint_radius=0.1,
+        _items(1, person_mask=region), _policy(), seed=0, adapter=adapter, aim=occ.Aim("legs"),
+        joint_radius=0.1,
     )  # fmt: skip
-    with pytest.raises(ValueError, match="joint_radius.*region"):
+    with pytest.raises(ValueError, match=r"joint_radius.*region"):
         ds[0]
 
 
 def test_a_region_and_an_aim_work_together():
     region = np.zeros((H, W), bool)
     region[120:240, 60:200] = True
+    adapter = DictItems(region_key="person_mask")
     ds = OccludedDataset(
-        _items(1, person_mask=region), _policy(), seed=0, adapter=DictItems(region_key="person_mask"),
-        aim=occ.Aim("legs"),
-    )  # fmt: skip
+        _items(1, person_mask=region), _policy(), seed=0, adapter=adapter, aim=occ.Aim("legs")
+    )
     item = ds[0]
     assert abs(item[DEGREE_KEY] - 0.3) <= 0.01 and item[AIMED_KEY][11:].any()
 
@@ -154,7 +155,7 @@ def test_tuple_items_append_the_aimed_joints_and_the_box_degree():
     items = [(IMAGE, BOX, KEYPOINTS)]
     ds = OccludedDataset(items, _policy(degree=0.5), seed=0, adapter=TupleItems(keypoints=2),
                          aim=occ.Aim("right_arm"), joint_radius=0.15)  # fmt: skip
-    image, box, kp, mask, degree, flags, box_degree, aimed = ds[0]
+    _, box, kp, mask, degree, flags, box_degree, aimed = ds[0]
     assert box == BOX and kp is KEYPOINTS and abs(degree - 0.5) <= 0.01
     assert box_degree == degree_of_occlusion(mask, BOX)
     assert set(aimed.nonzero()[0]) <= {6, 8, 10} and aimed.any() and flags[aimed].all()

@@ -101,7 +101,7 @@ def test_one_persons_keypoints_k_by_2_are_the_first_boxs():
     out = t(_sample(points=POINTS[0]))
     assert out[AIMED_KEY].shape == (17,) and out[AIMED_KEY].any()
     assert not out[AIMED_KEY][5:].any()
-    with pytest.raises(ValueError, match="one person's.*people='all'"):
+    with pytest.raises(ValueError, match=r"one person's.*people='all'"):
         _occlude(aim=occ.Aim("head"))(_sample(points=POINTS[0]))
 
 
@@ -156,7 +156,7 @@ def test_without_keypoints_an_aim_is_refused_as_the_occluders_refuse_it():
 
 
 def test_keypoints_of_another_count_of_people_are_refused():
-    with pytest.raises(ValueError, match="1 people's keypoints.*2 person boxes"):
+    with pytest.raises(ValueError, match=r"1 people's keypoints.*2 person boxes"):
         _occlude(aim=occ.Aim("legs"))(_sample(points=POINTS[:1]))
     with pytest.raises(ValueError, match="rows"):
         _occlude(aim=occ.Aim("legs"))(_sample(points=POINTS[:, :12]))
@@ -168,7 +168,7 @@ def test_keypoints_of_another_count_of_people_are_refused():
         ({"aim": "legs"}, TypeError, "aim must be an occluders.Aim"),
         ({"aim": occ.Aim("legs"), "joint_radius": 0.0}, ValueError, "joint_radius"),
         ({"aim": occ.Aim("legs"), "joint_radius": "big"}, TypeError, "joint_radius"),
-        ({"joint_radius": 0.1}, ValueError, "joint_radius.*give aim"),
+        ({"joint_radius": 0.1}, ValueError, r"joint_radius.*give aim"),
         ({"aim": occ.Aim("legs"), "joint_radius": 0.1, "region": "masks"}, ValueError,
          "joint_radius and region"),
     ],
@@ -180,7 +180,8 @@ def test_bad_arguments_are_refused_naming_the_argument(options, error, match):
 
 def test_inputs_are_not_modified():
     sample = _sample()
-    points, vis, image = sample["keypoints"].clone(), sample["visibility"].clone(), sample["image"].clone()
+    points, vis = sample["keypoints"].clone(), sample["visibility"].clone()
+    image = sample["image"].clone()
     out = _occlude(aim=occ.Aim("all"), joint_radius=0.1)(sample)
     assert torch.equal(sample["keypoints"], points) and torch.equal(sample["visibility"], vis)
     assert torch.equal(sample["image"], image) and AIMED_KEY not in sample
@@ -188,7 +189,9 @@ def test_inputs_are_not_modified():
 
 
 def test_the_same_seed_gives_the_same_result_and_an_aim_keeps_the_draws():
-    def run(seed, aim=occ.Aim("arms", jitter=0.05)):
+    arms = occ.Aim("arms", jitter=0.05)
+
+    def run(seed, aim=arms):
         t = _occlude("rectangles", seed=seed, degree=(0.1, 0.5), aim=aim)
         return t, t(_sample())
 

@@ -371,7 +371,7 @@ class TupleItems:
         return int(position)
 
     def write(self, item: Sequence[Any], result: Occluded) -> tuple[Any, ...]:
-        """Return ``(*item with the occluded image, mask, degree[, flags][, box_degree][, aimed])``."""
+        """Return the item with the occluded image, then what :class:`TupleItems` appends."""
         out = list(item)
         out[self.image] = result.image
         out += [result.mask, result.degree]
@@ -676,7 +676,7 @@ class OccludedDataset(Dataset):
             kwargs["region"] = region
         if self.aim is not None:
             kwargs.update(aim=self.aim, keypoints=points)
-        if self.joint_radius is not None:
+        if self.aim is not None and self.joint_radius is not None:
             if region is not None:
                 raise ValueError(
                     "the item has a region and joint_radius measures the degree on the aimed "
@@ -685,8 +685,9 @@ class OccludedDataset(Dataset):
                 )
             image = check_image(array)
             box = clip_box(bbox, image.shape)
-            neighbourhood = joint_neighbourhood(self.aim, image.shape, points, box,
-                                                self.joint_radius)  # fmt: skip
+            neighbourhood = joint_neighbourhood(
+                self.aim, image.shape, points, box, self.joint_radius
+            )
             if neighbourhood is None:  # no chosen joint labelled in the box: nothing to cover
                 return empty_occlusion(image, box)
             kwargs["region"] = neighbourhood

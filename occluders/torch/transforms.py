@@ -376,14 +376,14 @@ class Occlude(v2.Transform):
             persons = self._persons(size, clipped if has_boxes else None)
         count = len(boxes) if persons is None else len(persons)
         joints = None if self.aim is None else self._person_keypoints(flat_inputs, count)
-        if joints is not None and self.joint_radius is not None:
+        if joints is not None and self.aim is not None and self.joint_radius is not None:
             persons = []
-            for box, points in zip(clipped, joints, strict=True):
-                region = None
+            for box, rows in zip(clipped, joints, strict=True):
+                near = None
                 if box is not None:
-                    region = joint_neighbourhood(self.aim, size, points, box, self.joint_radius)
+                    near = joint_neighbourhood(self.aim, size, rows, box, self.joint_radius)
                 # No chosen joint labelled in the box: no neighbourhood, nothing to occlude.
-                persons.append((None, None) if region is None else (box, region))
+                persons.append((None, None) if near is None else (box, near))
         steps: list[PersonStep] = []
         who: list[int] = []
         g = self.generator
