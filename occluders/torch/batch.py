@@ -11,6 +11,7 @@ and sizes all samples' layouts together with the batched degree controller
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import numbers
 import os
@@ -27,10 +28,11 @@ from ..kinds.geometric import GEOMETRIC_KINDS
 from ..kinds.objects import Objects
 from .batch_control import BatchSolution, solve
 from .batch_fills import check_fill, fill_values, reads_pixels, shape_labels_from_spans
-from .batch_layouts import LAYOUTS, BatchLayout
+from .batch_layouts import LAYOUTS, BatchLayout, RectLayout
 from .batch_memory import empty, empty_like
 from .batch_mixture import MixedLayout
 from .batch_objects import ObjectLayout
+from .batch_regions import BatchRegion, check_regions
 from .boxes import check_canvas, xyxy_boxes
 from .ranks import rank_generator
 from .tensors import (
@@ -56,13 +58,21 @@ class BatchOcclusion:
         ``(B, H, W)`` bool, True where a pixel is occluded.
     degrees : torch.Tensor
         ``(B,)`` float32: each sample's achieved degree of occlusion, the mean of its mask
-        inside its (clipped) box, as :func:`occluders.degree_of_occlusion` defines it.
+        inside its (clipped) box, or, when the call was given regions, over its region
+        (``masks[i][regions[i]].mean()``), as :func:`occluders.degree_of_occlusion` defines it.
     boxes : torch.Tensor
-        ``(B, 4)`` int64 clipped boxes ``x0, y0, x1, y1`` (exclusive ends) the degrees refer to.
+        ``(B, 4)`` int64 clipped boxes ``x0, y0, x1, y1`` (exclusive ends) the shapes were
+        placed in: the boxes given, else each region's bounding box.
     targets : torch.Tensor
         ``(B,)`` float32 requested degrees.
     kinds : tuple of str
         Name of the kind that occluded each sample (the picked one, under a mixture).
+    box_degrees : torch.Tensor
+        ``(B,)`` float32: the mean of each mask inside its box; equal to :attr:`degrees`
+        without regions. A keyword constructor argument (default: ``degrees``).
+    regions : torch.Tensor or None
+        The ``(B, H, W)`` bool regions the degrees were measured on (on the images' device),
+        or None for the boxes. A keyword constructor argument (default None).
     """
 
     images: torch.Tensor
@@ -71,6 +81,12 @@ class BatchOcclusion:
     boxes: torch.Tensor
     targets: torch.Tensor
     kinds: tuple[str, ...]
+    box_degrees: torch.Tensor = None  # type: ignore[assignment]
+    regions: torch.Tensor | None = None
+
+    def __post_init__(self) -> None:
+        if self.box_degrees is None:
+            object.__setattr__(self, "box_degrees", self.degrees)  # frozen: set once, here
 
 
 def _check_images(images: object) -> torch.Tensor:
@@ -302,11 +318,13 @@ def _warn_misses(
     targets: torch.Tensor,
     tolerance: float | torch.Tensor,
     boxes: torch.Tensor,
+    region: bool = False,
 ) -> None:
     """Issue one :class:`~occluders.DegreeWarning` for the samples that miss.
 
     A sample misses as :func:`occluders.core.control.misses` says; one warning per call names how
-    many did and the farthest.
+    many did and the farthest. ``area`` is each sample's pixels the degree is of: its box's,
+    or with ``region``, its region's.
     """
     area = area.to(torch.float64)
     target = targets.to(torch.float64) * area
@@ -321,10 +339,13 @@ def _warn_misses(
     i = int(torch.where(bad, miss, -1.0).argmax())
     a, t = int(area[i]), float(targets[i])
     box = tuple(int(v) for v in boxes[i].tolist())
+    where = (
+        f"in the region of {a} pixels (box {box})" if region else f"in the box {box} of {a} pixels"
+    )
     warn_miss(
         f"occlude_batch: {count} of {len(bad)} samples missed their target degree; the farthest, "
-        f"sample {i}, reached {float(covered[i]) / a:.4f} instead of {t:.4f} in the box {box} "
-        f"of {a} pixels ({int(best[i])} of its pixels would have been closest)"
+        f"sample {i}, reached {float(covered[i]) / a:.4f} instead of {t:.4f} {where} "
+        f"({int(best[i])} of its pixels would have been closest)"
     )
 
 
@@ -436,13 +457,14 @@ def _gather_fills(
 
 def occlude_batch(
     images: torch.Tensor,
-    boxes: torch.Tensor | Sequence[Sequence[float]],
+    boxes: torch.Tensor | Sequence[Sequence[float]] | None = None,
     *,
     degree: DegreeSpec | torch.Tensor | np.ndarray,
     kind: str | Sequence[str] | Occluding,
     bank: str | os.PathLike[str] | None = None,
     generator: torch.Generator | None = None,
     out: torch.Tensor | None = None,
+    region: torch.Tensor | np.ndarray | None = None,
 ) -> BatchOcclusion:
     """Occlude each image of a batch to its own target degree, on the batch's device.
 
@@ -453,11 +475,12 @@ def occlude_batch(
         device, in any memory format (the result has the same); not modified. A batch that
         looks ``(B, H, W, C)`` is refused, and so are images that require grad (occlusion is
         not differentiable: pass ``images.detach()`` or call under ``torch.no_grad()``).
-    boxes : torch.Tensor or array_like
+    boxes : torch.Tensor or array_like, optional
         ``(B, 4)`` person boxes ``x0, y0, x1, y1`` in pixels, ``x1``, ``y1`` exclusive; floats
         are rounded (halves up) and boxes are clipped to the image. A
         ``tv_tensors.BoundingBoxes`` is read in its own format and must have the images'
-        ``canvas_size``.
+        ``canvas_size``. Needed unless ``region`` is given: the shapes are then placed over
+        each region's bounding box.
     degree : float, torch.Tensor, numpy.ndarray or (float, float)
         Target degree of occlusion per sample, in [0, 1]: one number for all, a ``(B,)``
         tensor or array, or a range ``(lo, hi)`` from which each sample's is drawn uniformly.
@@ -485,14 +508,22 @@ def occlude_batch(
         itself (as an expanded tensor does). Reusing one
         across calls saves allocating the batch each time (on the CPU, the page faults of
         fresh memory; see :mod:`occluders.torch.batch_memory`).
+    region : torch.Tensor or numpy.ndarray, optional
+        ``(B, H, W)`` bool (or 0/1 integer) regions, one per sample, True on the person or
+        object whose pixels the degree counts; moved to the images' device if elsewhere, never
+        modified. Each must have a pixel and, with ``boxes``, lie inside its clipped box. The
+        shapes are placed as without a region (over the box, or the region's bounding box)
+        and may cover pixels outside the region, which the degree does not count; the top-up
+        of the last pixels adds region pixels only.
 
     Returns
     -------
     BatchOcclusion
         The occluded images, the masks, and the achieved degrees, each exactly the mean of
-        its mask inside its clipped box. For boxes of at least 64x64 pixels and targets in
+        its mask inside its clipped box (or its region: ``box_degrees`` then has the boxes').
+        For boxes of at least 64x64 pixels (regions of at least 4,096) and targets in
         [0.05, 0.7], ``abs(degree - target) <= 0.005`` in at least 99% of samples and never
-        more than 0.02, as for the numpy kinds.
+        more than 0.02 beyond what the pixel grid allows, as for the numpy kinds.
 
     Raises
     ------
@@ -514,7 +545,7 @@ def occlude_batch(
     # Counts and blends are products of exact values in float32 (a mask's 0/1 pixels times a
     # box's): under autocast, matrix products would run in bfloat16 or float16 and round them.
     with _without_autocast(images.device.type):
-        return _occlude_batch(images, boxes, degree, kind, bank, generator, out)
+        return _occlude_batch(images, boxes, degree, kind, bank, generator, out, region)
 
 
 def _without_autocast(device_type: str) -> contextlib.AbstractContextManager[object]:
@@ -535,12 +566,13 @@ class _Part:
 
 def _occlude_batch(
     images: torch.Tensor,
-    boxes: torch.Tensor | Sequence[Sequence[float]],
+    boxes: torch.Tensor | Sequence[Sequence[float]] | None,
     degree: object,
     kind: object,
     bank: str | os.PathLike[str] | None,
     generator: torch.Generator | None,
     out: torch.Tensor | None,
+    region: object = None,
 ) -> BatchOcclusion:
     """:func:`occlude_batch` with autocast off.
 
@@ -549,9 +581,7 @@ def _occlude_batch(
     """
     out = _check_out(out, images)
     b, _, h, w = images.shape
-    if b == 0 and not isinstance(boxes, torch.Tensor) and len(boxes) == 0:
-        boxes = torch.zeros((0, 4))  # an empty list of boxes has no shape to read
-    clipped = clip_boxes(boxes, images)
+    clipped, masks, regions = _boxes_and_regions(boxes, region, images)
     device = images.device
     generator = _check_generator(generator, device)
     if generator is None:  # each torch.distributed rank draws its own stream
@@ -559,28 +589,71 @@ def _occlude_batch(
     occluder = _check_supported(_as_kind(kind, bank))
     targets = _targets(degree, b, device, generator)
     if b == 0:  # an empty batch passes through, as torchvision's transforms let it
-        return _empty_batch(images, clipped, targets, out)
+        return _empty_batch(images, clipped, targets, out, masks)
     area = (clipped[:, 2] - clipped[:, 0]) * (clipped[:, 3] - clipped[:, 1])
+    pixels = area if regions is None else regions.pixels  # what the degrees are of
     leaves = _leaves(occluder)
     picks = _pick_kinds(leaves, b, generator, device)
-    parts = _draw_layouts(leaves, picks, clipped, generator)
+    fills = None if regions is None else regions.pixels == area  # regions that are their boxes
+    parts = _draw_layouts(leaves, picks, clipped, generator, fills)
     layout, tolerance = _joint_layout(parts, clipped)
-    solution = solve(layout, targets * area, tolerance, h, w)
+    if regions is None:
+        solution = solve(layout, targets * pixels, tolerance, h, w)
+    else:
+        solution = solve(layout, targets * pixels, tolerance, h, w, region=regions)
     result = _paint(images, parts, solution, clipped, generator, out)
-    _warn_misses(solution.counts, area, targets, tolerance, clipped)
+    _warn_misses(solution.counts, pixels, targets, tolerance, clipped, regions is not None)
     names = [leaf.name for leaf, _ in leaves]
+    degrees = (solution.counts / pixels).float()
+    if regions is not None:
+        box_degrees = (solution.box_counts / area).float()
     return BatchOcclusion(
         images=result,
         masks=solution.masks,
-        degrees=(solution.counts / area).float(),
+        degrees=degrees,
         boxes=clipped.to(torch.int64),
         targets=targets.float(),
         kinds=tuple(names[i] for i in picks.tolist()),
+        box_degrees=degrees if regions is None else box_degrees,
+        regions=masks,
     )
 
 
+def _boxes_and_regions(
+    boxes: object, region: object, images: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor | None, BatchRegion | None]:
+    """Return the clipped boxes (float64), the checked regions and their sums (None without).
+
+    Without boxes, each region's bounding box. A batch of no images has no sums.
+    """
+    b = images.shape[0]
+    if boxes is None and region is None:
+        raise TypeError(
+            "boxes must be a (B, 4) tensor of x0, y0, x1, y1 per image; it may be None only "
+            "with region= (the regions' bounding boxes are then used)"
+        )
+    if boxes is not None and b == 0 and not isinstance(boxes, torch.Tensor):
+        if len(boxes) == 0:  # type: ignore[arg-type]
+            boxes = torch.zeros((0, 4))  # an empty list of boxes has no shape to read
+    clipped = None if boxes is None else clip_boxes(boxes, images)
+    if region is None:
+        assert clipped is not None
+        return clipped, None, None
+    masks = check_regions(region, images)
+    if b == 0:
+        empty = torch.zeros((0, 4), dtype=torch.float64, device=images.device)
+        return (empty if clipped is None else clipped), masks, None
+    sums = BatchRegion.of(masks)
+    sums.check(clipped)
+    return (sums.bounding_boxes() if clipped is None else clipped), masks, sums
+
+
 def _empty_batch(
-    images: torch.Tensor, clipped: torch.Tensor, targets: torch.Tensor, out: torch.Tensor | None
+    images: torch.Tensor,
+    clipped: torch.Tensor,
+    targets: torch.Tensor,
+    out: torch.Tensor | None,
+    regions: torch.Tensor | None = None,
 ) -> BatchOcclusion:
     """Return the result for a batch of no images: a copy of them, and empty masks and degrees."""
     _, _, h, w = images.shape
@@ -593,6 +666,7 @@ def _empty_batch(
         boxes=clipped.to(torch.int64),
         targets=targets.float(),
         kinds=(),
+        regions=regions,
     )
 
 
@@ -616,10 +690,14 @@ def _draw_layouts(
     picks: torch.Tensor,
     clipped: torch.Tensor,
     generator: torch.Generator | None,
+    fills: torch.Tensor | None = None,
 ) -> list[_Part]:
     """Draw one layout per kind present, for its samples: one pass per kind, never per sample.
 
-    A single part holds every sample (its ``index`` is None).
+    A single part holds every sample (its ``index`` is None). ``fills`` (with regions): (B,)
+    bool, True where a sample's region is all of its box; elsewhere
+    :class:`~occluders.Rectangle`'s sides are rounded, not picked for their product (see
+    :class:`~occluders.torch.batch_layouts.RectLayout`).
     """
     parts = []
     for k, (leaf, _) in enumerate(leaves):
@@ -627,7 +705,12 @@ def _draw_layouts(
         if index is not None and index.numel() == 0:
             continue
         sub = clipped if index is None else clipped[index]
-        parts.append(_Part(index, leaf, _LAYOUTS[type(leaf)].draw(leaf, sub, generator)))
+        layout = _LAYOUTS[type(leaf)].draw(leaf, sub, generator)
+        if fills is not None and isinstance(layout, RectLayout) and layout.exact is True:
+            exact = fills if index is None else fills[index]
+            if not bool(exact.all()):
+                layout = dataclasses.replace(layout, exact=exact if bool(exact.any()) else False)
+        parts.append(_Part(index, leaf, layout))
     if len(parts) == 1:  # one kind: it has every sample
         parts = [_Part(None, parts[0].leaf, parts[0].layout)]
     return parts

@@ -28,6 +28,13 @@ how it counts and its exact last step:
    shapes at ``s_lo`` plus, inside the box, the first missing pixels (in raster order) of those
    the shapes add up to ``s_hi``: exactly the target count (or the shapes at ``s_hi`` alone,
    where those cover the target count exactly).
+
+**A region.** Given a :class:`~occluders.torch.batch_regions.BatchRegion`, every count is of
+the region's pixels only, as in the per-image controller: row spans are counted on the
+region's runs instead of the box's rows (:meth:`BoxRows.of`), the other layouts measure their
+own coverage on the region (:mod:`occluders.torch.batch_regions`); each sample's pixel total
+is its region's, and the top-up adds pixels of the region only. The shapes are still placed
+over the box, and the masks hold them there whole.
 """
 
 from __future__ import annotations
@@ -49,6 +56,7 @@ from ..core.search import (
     top_up_point,
 )
 from .batch_layouts import BatchLayout, RowSpans
+from .batch_regions import BatchRegion
 from .batch_spans import union_length
 
 TORCH = Ops.of(torch.where, torch.minimum, torch.logical_not)
@@ -70,16 +78,27 @@ class BoxRows:
     """The rows of each sample's box, and the columns each row is counted over.
 
     Boxes of different heights are padded to the tallest; a padding row's columns are
-    ``[x0, x0)``, so it counts nothing.
+    ``[x0, x0)``, so it counts nothing. On a region, the rows are the region's runs, each
+    counted over its own columns.
     """
 
     spans: RowSpans
     x0: torch.Tensor  # (1, B, 1) float32
     x1: torch.Tensor  # (1, B, 1) or (1, B, R) float32
+    rows: torch.Tensor  # (B, R) float32 image rows (padding rows past the box's last)
 
     @classmethod
-    def of(cls, layout: BatchLayout) -> BoxRows:
-        """Return the box rows of ``layout``'s samples, with its spans on them."""
+    def of(cls, layout: BatchLayout, region: BatchRegion | None = None) -> BoxRows:
+        """Return the box rows of ``layout``'s samples, with its spans on them.
+
+        With ``region`` (of the same samples), the rows of the region's runs
+        (:meth:`~occluders.torch.batch_regions.BatchRegion.runs`): a run's pixels are the
+        region's pixels of its row, and the runs of a row are disjoint, so the union of the
+        spans clipped to each run, summed over the runs, counts the region's covered pixels.
+        """
+        if region is not None:
+            run_rows, starts, ends = region.runs()
+            return cls(layout.at_rows(run_rows), starts[None], ends[None], run_rows)
         boxes = layout.boxes
         heights = boxes[:, 3] - boxes[:, 1]
         r = int(heights.max().item())
@@ -89,40 +108,59 @@ class BoxRows:
         x1 = boxes[:, 2].float()[None, :, None]
         if int(heights.min().item()) != r:
             x1 = torch.where((j[None, :] < heights[:, None])[None], x1, x0)
-        return cls(layout.at_rows(rows), x0, x1)
+        return cls(layout.at_rows(rows), x0, x1, rows)
 
     def select(self, index: torch.Tensor) -> BoxRows:
         """Return the box rows of the samples at ``index``."""
-        return BoxRows(self.spans.select(index), self.x0[:, index], self.x1[:, index])
+        return BoxRows(
+            self.spans.select(index), self.x0[:, index], self.x1[:, index], self.rows[index]
+        )
 
 
-def count_in_box(layout: Sizable, rows: BoxRows | None, scale: torch.Tensor) -> torch.Tensor:
+def count_in_box(
+    layout: Sizable,
+    rows: BoxRows | None,
+    scale: torch.Tensor,
+    region: BatchRegion | None = None,
+) -> torch.Tensor:
     """Return (B,) float64: the number of pixels in each sample's box the layout covers.
 
     The union of the shapes' spans on the box's rows (``rows``, from :meth:`BoxRows.of`),
     clipped to the box's columns (:func:`union_length`). A layout that counts itself
     (``COUNTING`` other than ``"spans"``) gives its ``cover_in_box(scale)`` (``rows`` is then
-    None).
+    None), or with ``region`` (of the same samples) ``cover_in_box(scale, region)``, the
+    pixels of the region only. Spans count what their ``rows`` are of: a region's runs where
+    ``rows`` was made with the region (:meth:`BoxRows.of`).
     """
     if layout.COUNTING != "spans":
-        return layout.cover_in_box(scale).to(torch.float64)
+        if region is None:
+            return layout.cover_in_box(scale).to(torch.float64)
+        return layout.cover_in_box(scale, region).to(torch.float64)
     assert rows is not None
     lo, hi = _clip(*rows.spans(scale), rows.x0, rows.x1)
     return union_length(lo, hi)
 
 
 def count_and_level(
-    layout: Sizable, rows: BoxRows | None, scale: torch.Tensor
+    layout: Sizable,
+    rows: BoxRows | None,
+    scale: torch.Tensor,
+    region: BatchRegion | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
     """Return :func:`count_in_box`, and the staircase level of each count (None if unknown).
 
     A layout whose coverage moves in steps may give each count a level
     (:meth:`occluders.torch.batch_layouts.RectLayout.count_and_level`); two counts whose
-    levels differ by one are one row or column apart.
+    levels differ by one are one row or column apart (which, on a region too, no count
+    between them can tell apart).
     """
     if layout.COUNTING != "levels":
-        return count_in_box(layout, rows, scale), None
-    return layout.count_and_level(scale)
+        if region is None:
+            return count_in_box(layout, rows, scale), None
+        return count_in_box(layout, rows, scale, region), None
+    if region is None:
+        return layout.count_and_level(scale)
+    return layout.count_and_level(scale, region)
 
 
 def rasterise(layout: Sizable, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
@@ -165,8 +203,11 @@ class _Model:
     ``y(c) = n A (1 - (1 - c / A) ** (1 / n))`` for a box of ``A`` pixels.
     """
 
-    def __init__(self, area: Any, n: Any) -> None:
-        self.inv_area, self.inv_n, self.n_area = 1.0 / area, 1.0 / n, n * area
+    def __init__(self, area: Any, n: Any, box_area: Any = None) -> None:
+        # On a region of ``area`` pixels in a box of ``box_area``: the shapes cover, in
+        # expectation, the fraction of the region they cover of the box.
+        self.inv_area, self.inv_n = 1.0 / area, 1.0 / n
+        self.n_area = n * (area if box_area is None else box_area)
 
     def __call__(self, c: Any) -> Any:
         # numpy arrays or torch tensors alike (both have clip)
@@ -191,6 +232,9 @@ class BatchSolution:
         (B,) float32 scale whose extra pixels the top-up took (equal to ``scale`` elsewhere).
     tuned : torch.Tensor
         (B,) bool, True where the top-up added pixels of ``scale_hi``.
+    box_counts : torch.Tensor
+        (B,) float64: the number of True pixels of each mask inside its box; on a region, the
+        counts are the region's, and these the box's (else the very tensor ``counts``).
     """
 
     masks: torch.Tensor
@@ -198,6 +242,7 @@ class BatchSolution:
     scale: torch.Tensor
     scale_hi: torch.Tensor
     tuned: torch.Tensor
+    box_counts: torch.Tensor
 
     def select(self, index: torch.Tensor) -> BatchSolution:
         """Return the solution of the samples at ``index`` (a 1-D long tensor)."""
@@ -233,10 +278,12 @@ class Sizable(Protocol):
 
     def cover(self, scale: torch.Tensor, height: int, width: int) -> torch.Tensor: ...  # noqa: D102
 
-    def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor: ...  # noqa: D102
+    def cover_in_box(  # noqa: D102
+        self, scale: torch.Tensor, region: BatchRegion | None = None
+    ) -> torch.Tensor: ...
 
     def count_and_level(  # noqa: D102
-        self, scale: torch.Tensor
+        self, scale: torch.Tensor, region: BatchRegion | None = None
     ) -> tuple[torch.Tensor, torch.Tensor | None]: ...
 
 
@@ -246,6 +293,7 @@ def solve(
     tolerance: float | torch.Tensor,
     height: int,
     width: int,
+    region: BatchRegion | None = None,
 ) -> BatchSolution:
     """Size every layout so it covers ``target`` pixels of its box; return the (B, H, W) masks.
 
@@ -260,16 +308,19 @@ def solve(
         (B,) per sample) times the box's pixels of the target (at least half a pixel).
     height, width : int
         The images' size.
+    region : BatchRegion, optional
+        The samples' regions, each inside its box and not empty: ``target`` and every count
+        are then of the region's pixels, and ``tolerance`` is a fraction of them.
 
     Returns
     -------
     BatchSolution
     """
     if layout.boxes.device.type != "cpu":
-        return _solve(layout, target, tolerance, height, width, torch)
+        return _solve(layout, target, tolerance, height, width, torch, region)
     # Divisions by zero in branches not taken give infinities, silently as in torch.
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        return _solve(layout, target, tolerance, height, width, np)
+        return _solve(layout, target, tolerance, height, width, np, region)
 
 
 def _solve(
@@ -279,6 +330,7 @@ def _solve(
     height: int,
     width: int,
     xp: Any,
+    region: BatchRegion | None = None,
 ) -> BatchSolution:
     """:func:`solve`, its search's arithmetic done by ``xp``, numpy or torch."""
     boxes = layout.boxes
@@ -297,15 +349,18 @@ def _solve(
         return host(tensor((x * inv_nominal).clip(min=0.0) ** inv_p).float())
 
     area = host((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]))
+    box_area = None
+    if region is not None:  # counts, target and tolerance are of the region's pixels
+        area, box_area = host(region.pixels), area
     n = host(layout.counts.to(torch.float64))
     p = host(layout.exponent)
     nominal = host(layout.nominal)
     tol = (host(tolerance) * area).clip(min=0.5)
     target_t, target = target, host(target)
     inv_p, inv_nominal = 1.0 / p, 1.0 / nominal
-    count = _Counter(layout, target, xp, host, tensor)
+    count = _Counter(layout, target, xp, host, tensor, region)
 
-    to_y = _Model(area, n)
+    to_y = _Model(area, n, box_area)
     x_max = nominal * host(layout.max_scale) ** p
     zero = area * 0.0
     # The lower end starts at the origin: nothing is covered at scale 0, staircase level 0.
@@ -348,16 +403,27 @@ def _solve(
     counts = tensor(ops.where(met, search.best_count, ops.where(exact, n_high, zero)) + 0.0)
     tuned = tensor(bisecting & ops.logical_not(exact))
     topped = tuned.nonzero()[:, 0]
+    added = None
     if topped.numel():
-        masks[topped], counts[topped] = _top_up(
+        masks[topped], counts[topped], added = _top_up(
             layout.select(topped),
             masks[topped],
             scale_hi_t[topped],
             target_t[topped],
             height,
             width,
+            None if region is None else region.select(topped),
         )
-    return BatchSolution(masks, counts, scale_t, scale_hi_t, tuned)
+    box_counts = counts
+    if region is not None:
+        # The box's pixels: the shapes' at the scale drawn, counted on the box's rows (one
+        # count more), and the top-up's, which lie in the region and so in the box.
+        on_box = _Counter(layout, target, xp, host, tensor)
+        on_box.at(scale, met | ops.logical_not(met))
+        box_counts = tensor(on_box.counts + 0.0)
+        if added is not None:
+            box_counts[topped] += added
+    return BatchSolution(masks, counts, scale_t, scale_hi_t, tuned, box_counts)
 
 
 class _Counter:
@@ -368,13 +434,27 @@ class _Counter:
     count a kind whole).
     """
 
-    def __init__(self, layout: Sizable, target: Any, xp: Any, host: Any, tensor: Any) -> None:
-        self.layout, self.xp, self.host, self.tensor = layout, xp, host, tensor
+    def __init__(
+        self,
+        layout: Sizable,
+        target: Any,
+        xp: Any,
+        host: Any,
+        tensor: Any,
+        region: BatchRegion | None = None,
+    ) -> None:
+        self.region = region
         self.own = layout.COUNTING != "spans"
-        # A mixture counts each kind its own way (MixedLayout.cover_in_box_where).
+        # A mixture counts each kind its own way (MixedLayout.cover_in_box_where), on the
+        # region if there is one.
         mixed: Any = layout
+        if layout.COUNTING == "kinds" and region is not None:
+            mixed = layout = mixed.on_region(region)
+        self.layout, self.xp, self.host, self.tensor = layout, xp, host, tensor
         self.by_kind = mixed.cover_in_box_where if layout.COUNTING == "kinds" else None
-        self.rows = BoxRows.of(layout) if isinstance(layout, BatchLayout) and not self.own else None
+        self.rows = (
+            BoxRows.of(layout, region) if isinstance(layout, BatchLayout) and not self.own else None
+        )
         self.counts = target * 0.0
         # Staircase levels (see RectLayout.count_and_level); NaN where the layout has none.
         self.levels = self.counts + math.nan
@@ -395,7 +475,7 @@ class _Counter:
             )
             self.counts, self.levels = host(counted), host(levels)
         elif len(index) == len(self.counts):
-            counted, levels = count_and_level(self.layout, self.rows, scale_t)
+            counted, levels = count_and_level(self.layout, self.rows, scale_t, self.region)
             self.counts = host(counted)
             if levels is not None:
                 self.levels = host(levels)
@@ -403,7 +483,8 @@ class _Counter:
             index_t = tensor(index)
             sub = self.layout.select(index_t) if self.own else self.layout
             sub_rows = None if self.rows is None else self.rows.select(index_t)
-            counted, levels = count_and_level(sub, sub_rows, scale_t[index_t])
+            sub_region = None if self.region is None else self.region.select(index_t)
+            counted, levels = count_and_level(sub, sub_rows, scale_t[index_t], sub_region)
             self.counts = self.counts + 0.0
             self.counts[index] = host(counted)
             if levels is not None:
@@ -419,18 +500,24 @@ def _top_up(
     target: torch.Tensor,
     height: int,
     width: int,
-) -> tuple[torch.Tensor, torch.Tensor]:
+    region: BatchRegion | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Add to ``masks`` (the shapes below the target) the missing pixels in the box.
 
-    They are the first, in raster order, of those the shapes add at ``scale_hi``.
+    They are the first, in raster order, of those the shapes add at ``scale_hi``; with
+    ``region``, of those in the region (which the count is then of). Returns the masks, their
+    counts and the number of pixels added, (B,) float64.
     """
-    inside = in_box(layout.boxes, height, width)
-    have = covered_in_box(masks, layout.boxes).to(torch.int64)
+    # A region lies in its box: its pixels are the box's that count.
+    inside = in_box(layout.boxes, height, width) if region is None else region.of_samples()
+    have = covered_in_box(masks if region is None else masks & inside, layout.boxes)
+    have = have.to(torch.int64)
     want = torch.floor(target + 0.5).to(torch.int64)
     extra = rasterise(layout, scale_hi, height, width) & inside & ~masks
     order = extra.flatten(1).cumsum(1)
     take = extra.flatten(1) & (order <= (want - have)[:, None])
-    return masks | take.view_as(masks), (have + take.sum(1)).to(torch.float64)
+    added = take.sum(1)
+    return masks | take.view_as(masks), (have + added).to(torch.float64), added.to(torch.float64)
 
 
 def __getattr__(name: str) -> Any:

@@ -25,7 +25,8 @@ import torch
 
 from ..kinds.geometric import Bars, Circles, Rectangle, Rectangles
 from .batch_memory import zeros
-from .batch_spans import NETWORK_MAX, row_unions
+from .batch_regions import BatchRegion
+from .batch_spans import NETWORK_MAX, row_unions, union_length
 
 _WIDE = 1.0e7  # a column bound standing for "unbounded" in span arithmetic
 
@@ -113,16 +114,19 @@ class BatchLayout:
         """(B,) number of real shapes per sample."""
         return self.valid.sum(1)
 
-    def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
+    def cover_in_box(self, scale: torch.Tensor, region: BatchRegion | None = None) -> torch.Tensor:
         """Return (B,) the box pixels covered at ``scale``: layouts that count themselves.
 
+        With ``region`` (the same samples' regions), the covered pixels of the region only.
         Layouts counted by their row spans (``COUNTING == "spans"``) do not implement it.
         """
         raise NotImplementedError(f"{type(self).__name__} is counted by its row spans")
 
-    def count_and_level(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def count_and_level(
+        self, scale: torch.Tensor, region: BatchRegion | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Return :meth:`cover_in_box` at ``scale`` and its staircase level (None: no levels)."""
-        return self.cover_in_box(scale), None
+        return self.cover_in_box(scale, region), None
 
     def at_rows(self, rows: torch.Tensor, shapes_last: bool = False) -> RowSpans:
         """Return the layout's shapes on ``rows``, ready to give their spans at any scale.
@@ -300,7 +304,11 @@ class CircleSpans(RowSpans):
 
 
 def _rect_sides(
-    area: torch.Tensor, q: torch.Tensor, bw: torch.Tensor, bh: torch.Tensor, exact: bool
+    area: torch.Tensor,
+    q: torch.Tensor,
+    bw: torch.Tensor,
+    bh: torch.Tensor,
+    exact: bool | torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Integer sides of a box-clamped rectangle of ``area`` and ratio ``q = h / w``.
 
@@ -314,6 +322,11 @@ def _rect_sides(
     h = torch.maximum(torch.sqrt(area * q), area / bw)
     w = torch.maximum(w, torch.minimum(area / bh, bw))
     h = torch.minimum(h, bh)
+    if isinstance(exact, torch.Tensor):  # (B,): exact for some samples only
+        rounded = _rect_sides(area, q, bw, bh, False)
+        exactly = _rect_sides(area, q, bw, bh, True)
+        on = exact[:, None]
+        return torch.where(on, exactly[0], rounded[0]), torch.where(on, exactly[1], rounded[1])
     if not exact:
         return torch.minimum(torch.floor(w + 0.5), bw), torch.minimum(torch.floor(h + 0.5), bh)
     hc = torch.minimum(torch.floor(h + 0.5).clamp(min=1.0), bh)
@@ -335,6 +348,12 @@ class RectLayout(BatchLayout):
 
     ``width * height`` is a rectangle's area at scale 1; its relative position ``u, v`` places
     it as :class:`occluders.core.layout.Rect` does (left edge at ``x0 + u * (box width - width)``).
+
+    ``exact`` (:class:`occluders.Rectangle`'s) picks the sides whose product is closest to the
+    area, so that the box's count lands on its target. :func:`~occluders.torch.occlude_batch`
+    turns it off for the samples whose region does not fill its box (``exact`` then a (B,)
+    bool tensor), whose count that product is not: their sides, rounded, grow in a staircase
+    the controller can bracket (:meth:`count_and_level`).
     """
 
     COUNTING: ClassVar[str] = "levels"
@@ -344,7 +363,7 @@ class RectLayout(BatchLayout):
     area: torch.Tensor = None  # type: ignore[assignment]
     ratio: torch.Tensor = None  # type: ignore[assignment]
     frame: torch.Tensor = None  # type: ignore[assignment]  # (B, 4, 1) box x0, y0, width, height
-    exact: bool = False
+    exact: bool | torch.Tensor = False
 
     @classmethod
     def draws(
@@ -427,17 +446,20 @@ class RectLayout(BatchLayout):
         lo = x0[:, None, :].expand(meets.shape)
         return edges, lo, torch.where(meets, x1[:, None, :], lo)
 
-    def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
+    def cover_in_box(self, scale: torch.Tensor, region: BatchRegion | None = None) -> torch.Tensor:
         """Return (B,) float64: the box pixels the rectangles cover at ``scale``.
 
         Rectangles stay in their box, and the set of rectangles a row meets changes only at
         their top and bottom edges: the union is measured once per band between consecutive
         edges (at most ``2N - 1`` of them) and weighted by the band's height, instead of once
-        per row of the box.
+        per row of the box. On a ``region``, the union is measured on the region's runs
+        (:mod:`occluders.torch.batch_regions`).
         """
-        return self.count_and_level(scale)[0]
+        return self.count_and_level(scale, region)[0]
 
-    def count_and_level(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def count_and_level(
+        self, scale: torch.Tensor, region: BatchRegion | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Return :meth:`cover_in_box` at ``scale``, and where on its staircase that scale is.
 
         Coverage moves in steps: a side one pixel longer adds one row or column to its
@@ -450,12 +472,41 @@ class RectLayout(BatchLayout):
         """
         x0, y0, x1, y1 = self.rects(scale)  # (B, N)
         w, h = x1 - x0, y1 - y0
-        level = None if self.exact else (w + h).sum(1)
+        exact = self.exact
+        level: torch.Tensor | None
+        if isinstance(exact, torch.Tensor):  # no level for the samples sized exactly
+            level = torch.where(exact, math.nan, (w + h).sum(1))
+        else:
+            level = None if exact else (w + h).sum(1)
+        if region is not None:
+            return self._count_in_region(x0, y0, x1, y1, region), level
         if self.valid.shape[1] == 1:  # one rectangle, in the box: its area
             return (w * h)[:, 0], level
         edges, lo, hi = self._bands(x0, y0, x1, y1)
         unions = row_unions(lo.permute(2, 0, 1), hi.permute(2, 0, 1))  # (B, K)
         return (unions * (edges[:, 1:] - edges[:, :-1])).sum(1), level
+
+    def _count_in_region(
+        self,
+        x0: torch.Tensor,
+        y0: torch.Tensor,
+        x1: torch.Tensor,
+        y1: torch.Tensor,
+        region: BatchRegion,
+    ) -> torch.Tensor:
+        """Return (B,) float64: the region pixels the rectangles ``x0, y0, x1, y1`` cover.
+
+        Each rectangle's span on each of the region's runs, clipped to the run: their union,
+        summed over the runs (one rectangle: its overlap with each run).
+        """
+        if self.valid.shape[1] == 1:
+            return region.in_rects(x0[:, 0], y0[:, 0], x1[:, 0], y1[:, 0])
+        rows, starts, ends = (t[None] for t in region.runs())  # (1, B, R)
+        x0, y0, x1, y1 = (_per_shape(t.float(), False) for t in (x0, y0, x1, y1))
+        inside = (rows >= y0) & (rows < y1)
+        lo = torch.minimum(torch.maximum(x0, starts), ends)
+        hi = torch.maximum(torch.minimum(torch.where(inside, x1, x0), ends), lo)
+        return union_length(lo, hi)
 
     def cover(self, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:  # noqa: D102
         n = self.valid.shape[1]

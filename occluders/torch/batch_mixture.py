@@ -8,6 +8,7 @@ search then runs once for the whole batch instead of once per kind.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import ClassVar
@@ -16,6 +17,7 @@ import torch
 
 from .batch_control import BoxRows, count_and_level
 from .batch_layouts import BatchLayout
+from .batch_regions import BatchRegion
 
 
 @dataclass(frozen=True)
@@ -36,6 +38,8 @@ class MixedLayout:
         (B,) long: each sample's part, and its position among that part's samples.
     exponent, nominal, max_scale, counts : torch.Tensor
         (B,) per sample, from its kind's layout (see :class:`BatchLayout`).
+    region : BatchRegion or None
+        The samples' regions, which every count is then of (see :meth:`on_region`).
     """
 
     COUNTING: ClassVar[str] = "kinds"
@@ -50,6 +54,7 @@ class MixedLayout:
     nominal: torch.Tensor
     max_scale: torch.Tensor
     counts: torch.Tensor
+    region: BatchRegion | None = None
 
     @classmethod
     def of(cls, parts: list[tuple[torch.Tensor, BatchLayout]], boxes: torch.Tensor) -> MixedLayout:
@@ -80,7 +85,9 @@ class MixedLayout:
             part_of=part_of,
             local=local,
             counts=counts,
-            **fields,
+            exponent=fields["exponent"],
+            nominal=fields["nominal"],
+            max_scale=fields["max_scale"],
         )
 
     def select(self, index: torch.Tensor) -> MixedLayout:
@@ -107,18 +114,31 @@ class MixedLayout:
             nominal=self.nominal[index],
             max_scale=self.max_scale[index],
             counts=self.counts[index],
+            region=None if self.region is None else self.region.select(index),
         )
 
-    def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
-        """Return (B,) float64: each sample's covered box pixels, counted by its kind."""
+    def on_region(self, region: BatchRegion) -> MixedLayout:
+        """Return these layouts counted on ``region`` (of every sample): spans on its runs."""
+        rows = tuple(
+            None if layout.COUNTING != "spans" else BoxRows.of(layout, region.select(members))
+            for layout, members in zip(self.parts, self.members, strict=True)
+        )
+        return dataclasses.replace(self, rows=rows, region=region)
+
+    def cover_in_box(self, scale: torch.Tensor, region: BatchRegion | None = None) -> torch.Tensor:
+        """Return (B,) float64: each sample's covered box (or ``region``) pixels, by its kind."""
+        if region is not None:
+            return self.on_region(region).cover_in_box(scale)
         b = scale.shape[0]
         every = torch.ones(b, dtype=torch.bool, device=scale.device)
         nothing = torch.full((b,), math.nan, dtype=torch.float64, device=scale.device)
         return self.cover_in_box_where(scale, every, nothing, nothing)[0]
 
-    def count_and_level(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def count_and_level(
+        self, scale: torch.Tensor, region: BatchRegion | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Return :meth:`cover_in_box` at ``scale``; the kinds' levels come from the search."""
-        return self.cover_in_box(scale), None
+        return self.cover_in_box(scale, region), None
 
     def cover_in_box_where(
         self,
@@ -133,7 +153,8 @@ class MixedLayout:
         selecting the searching samples of every kind costs more than counting the others
         again at their unchanged scale. A kind with a staircase level
         (:meth:`occluders.torch.batch_layouts.RectLayout.count_and_level`) gives its samples'
-        levels; the others' stay as they were.
+        levels; the others' stay as they were. On a region (:meth:`on_region`), each kind
+        counts its samples' region pixels.
         """
         covered, levels = counted.clone(), levels.clone()
         busy = torch.zeros(len(self.parts), dtype=torch.int64, device=scale.device)
@@ -143,7 +164,8 @@ class MixedLayout:
         ):
             if not n:
                 continue
-            count, level = count_and_level(layout, rows, scale[members])
+            mine = None if self.region is None else self.region.select(members)
+            count, level = count_and_level(layout, rows, scale[members], mine)
             covered[members] = count
             if level is not None:
                 levels[members] = level

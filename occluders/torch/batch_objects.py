@@ -30,6 +30,7 @@ import torch.nn.functional as F
 from ..bank import OPAQUE
 from ..kinds.objects import Objects
 from .batch_layouts import BatchLayout, _box_sizes, _draw_counts, _uniform
+from .batch_regions import BatchRegion
 from .tensors import INTEGER_MAX
 
 ATLAS_SIDE = 160
@@ -282,12 +283,17 @@ class ObjectLayout(BatchLayout):
                 flat.scatter_add_(0, index, (alpha.reshape(-1) >= OPAQUE - 0.5).view(torch.uint8))
         return depth.clamp_(max=1).view(torch.bool)
 
-    def cover_in_box(self, scale: torch.Tensor) -> torch.Tensor:
-        """Return (B,) int64: the box pixels whose opacity at ``scale`` is at least 0.5."""
+    def cover_in_box(self, scale: torch.Tensor, region: BatchRegion | None = None) -> torch.Tensor:
+        """Return (B,) int64: the box pixels whose opacity at ``scale`` is at least 0.5.
+
+        With ``region`` (the same samples'), the region's pixels only.
+        """
         x0, y0, bw, bh = _box_sizes(self.boxes)
         h, w = int(bh.max()), int(bw.max())
         covered = self._covered(scale, x0, y0, h, w)
         device = scale.device
+        if region is not None:  # the region lies in the box: its pixels of each window
+            return _count_on_windows(covered, region, x0, y0)
         rows = torch.arange(h, device=device)[None, :] < bh[:, None]
         cols = torch.arange(w, device=device)[None, :] < bw[:, None]
         per_row = torch.bmm(covered.float(), cols.float()[:, :, None])[:, :, 0]
@@ -312,6 +318,27 @@ class ObjectLayout(BatchLayout):
         if images.dtype in INTEGER_MAX:
             out.add_(0.5).floor_()
         return out.to(images.dtype)
+
+
+def _count_on_windows(
+    covered: torch.Tensor, region: BatchRegion, x0: torch.Tensor, y0: torch.Tensor
+) -> torch.Tensor:
+    """Return (B,) int64: the pixels of ``covered`` (B, h, w), windows at ``x0, y0``, in the region.
+
+    A window may reach past the image (where a smaller box than the largest lies at its
+    edge); no region pixel is there.
+    """
+    _, h, w = covered.shape
+    height, width = region.height, region.width
+    device = covered.device
+    ys = y0.to(torch.int64)[:, None] + torch.arange(h, device=device)[None, :]  # (B, h)
+    xs = x0.to(torch.int64)[:, None] + torch.arange(w, device=device)[None, :]  # (B, w)
+    ys_in, xs_in = ys < height, xs < width
+    rows = (region.sample[:, None] * height + ys.clamp(max=height - 1)) * width
+    index = rows[:, :, None] + xs.clamp(max=width - 1)[:, None, :]
+    inside = region.masks.view(-1)[index] & ys_in[:, :, None] & xs_in[:, None, :]
+    both = (covered & inside).view(torch.uint8)
+    return both.sum((1, 2), dtype=torch.int64)
 
 
 def _blend(
