@@ -205,9 +205,7 @@ def row_runs(masks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Ten
     extra_row = extra_start = extra_end = torch.zeros(0, dtype=torch.int64, device=device)
     many = (n_runs > 1).nonzero()[:, 0]
     if many.numel():
-        padded = torch.zeros((many.numel(), w + 2), dtype=torch.bool, device=device)
-        padded[:, 1:-1] = rows[many]
-        edges = (padded[:, 1:] != padded[:, :-1]).nonzero()  # row-major: start, end, start, ...
+        edges = _transitions(rows, many)  # row-major: start, end, start, ...
         which, run_start, run_end = edges[0::2, 0], edges[0::2, 1], edges[1::2, 1]
         n_many = n_runs[many]
         rank = torch.arange(which.numel(), device=device)
@@ -244,6 +242,25 @@ def row_runs(masks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Ten
         runs = [torch.cat([r, m], 1) for r, m in zip(runs, more, strict=True)]
     rows_, starts, ends = (r.to(torch.float32) for r in runs)
     return rows_, starts, ends
+
+
+def _transitions(rows: torch.Tensor, some: torch.Tensor) -> torch.Tensor:
+    """Return (T, 2) int64: where the rows ``some`` of the bool ``rows`` (N, W) change.
+
+    Each is ``(i, x)``, ``rows[some[i]]`` True from ``x`` on after False before it (``x = 0``
+    at the left edge), or the reverse (``x = W`` at the right edge), in row-major order: a
+    run's start and end alternate.
+    """
+    w = rows.shape[1]
+    if rows.device.type == "cpu":  # OpenCV's findNonZero is several times torch's nonzero
+        padded = np.zeros((some.numel(), w + 2), np.uint8)
+        padded[:, 1:-1] = rows.numpy().view(np.uint8)[some.numpy()]
+        points = cv2.findNonZero(cv2.compare(padded[:, 1:], padded[:, :-1], cv2.CMP_NE))
+        xy = torch.from_numpy(points.reshape(-1, 2).astype(np.int64))  # x, y: column, row
+        return xy.flip(1)
+    padded = torch.zeros((some.numel(), w + 2), dtype=torch.bool, device=rows.device)
+    padded[:, 1:-1] = rows[some]
+    return (padded[:, 1:] != padded[:, :-1]).nonzero()
 
 
 def _row_stats(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
