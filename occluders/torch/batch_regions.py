@@ -253,9 +253,9 @@ def _transitions(rows: torch.Tensor, some: torch.Tensor) -> torch.Tensor:
     """
     w = rows.shape[1]
     if rows.device.type == "cpu":  # OpenCV's findNonZero is several times torch's nonzero
-        padded = np.zeros((some.numel(), w + 2), np.uint8)
-        padded[:, 1:-1] = rows.numpy().view(np.uint8)[some.numpy()]
-        points = cv2.findNonZero(cv2.compare(padded[:, 1:], padded[:, :-1], cv2.CMP_NE))
+        wide = np.zeros((some.numel(), w + 2), np.uint8)
+        wide[:, 1:-1] = rows.numpy().view(np.uint8)[some.numpy()]
+        points = cv2.findNonZero(cv2.compare(wide[:, 1:], wide[:, :-1], cv2.CMP_NE))
         xy = torch.from_numpy(points.reshape(-1, 2).astype(np.int64))  # x, y: column, row
         return xy.flip(1)
     padded = torch.zeros((some.numel(), w + 2), dtype=torch.bool, device=rows.device)
