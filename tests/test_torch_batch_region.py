@@ -189,6 +189,96 @@ def test_the_top_up_adds_pixels_of_the_region_only():
     assert not bool((extra & ~regions).any())  # the top-up's pixels are the region's
 
 
+def test_a_region_with_holes_and_several_runs_per_row(bank_path):
+    # A ring around a hole, and two discs: rows of one, two and three runs.
+    yy, xx = np.mgrid[:H, :W]
+    d = np.hypot(xx + 0.5 - 85, yy + 0.5 - 75)
+    ring = (d <= 60) & (d >= 25)
+    ring |= np.hypot(xx + 0.5 - 160, yy + 0.5 - 20) <= 9  # a third run on some rows
+    regions = torch.from_numpy(np.stack([ring] * 40))
+    images = torch.zeros((40, 3, H, W), dtype=torch.uint8)
+    targets = torch.linspace(0.05, 0.7, 40, dtype=torch.float64)
+    for kind in ("circles", "rectangles", "bars", _kind("mixture", bank_path)):
+        res = occlude_batch(images, None, region=regions, degree=targets, kind=kind,
+                            generator=_gen(3))  # fmt: skip
+        errors = _check(res, regions)
+        assert np.mean(errors <= 0.005) >= 0.95, kind
+        assert bool((res.masks & ~regions).any())  # over the hole too, not counted
+
+
+def _naive_runs(mask: np.ndarray) -> list[tuple[int, int, int]]:
+    runs = []
+    for y, row in enumerate(mask):
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], row.astype(np.int8), [0]])))
+        runs += [(y, int(a), int(b)) for a, b in zip(edges[0::2], edges[1::2], strict=True)]
+    return runs
+
+
+@pytest.mark.parametrize("torch_ops", [False, True], ids=["cpu-ops", "torch-ops"])
+def test_row_runs_are_the_rows_runs(torch_ops):
+    from occluders.torch.batch_regions import row_runs
+
+    rng = np.random.default_rng(0)
+    masks = rng.random((6, 9, 13)) < 0.5
+    masks[0] = False  # no pixel at all
+    masks[1] = False
+    masks[1, 3, 4:9] = True  # one run
+    masks[2, :, 0] = masks[2, :, -1] = True  # runs at both edges
+    masks[3] = True  # every row one whole run
+    rows, starts, ends = row_runs(torch.from_numpy(masks), torch_ops)
+    assert rows.dtype == starts.dtype == ends.dtype == torch.float32
+    for i, mask in enumerate(masks):
+        real = (ends[i] > starts[i]).numpy()
+        found = (t[i][real].int().tolist() for t in (rows, starts, ends))
+        got = sorted(zip(*found, strict=True))
+        assert got == _naive_runs(mask), i
+        assert bool((starts[i][~real] == 0).all() and (ends[i][~real] == 0).all())
+    one = row_runs(torch.ones((2, 4, 1), dtype=torch.bool), torch_ops)  # one column
+    assert one[1].tolist() == [[0.0] * 4] * 2 and one[2].tolist() == [[1.0] * 4] * 2
+
+
+def test_the_search_on_the_device_is_the_search_on_the_host_on_regions(bank_path, monkeypatch):
+    # On the CPU the controller's arithmetic runs in numpy, on a GPU in torch: the same steps.
+    from occluders.torch import batch, batch_control
+
+    images, regions, boxes, targets = _batch(32, 14)
+    for kind in ("circles", "rectangles", "rectangle", "bars", _kind("mixture", bank_path)):
+        host = occlude_batch(images, boxes, region=regions, degree=targets, kind=kind,
+                             generator=_gen(5))  # fmt: skip
+        with monkeypatch.context() as m:
+            m.setattr(batch, "solve", lambda *a, region: batch_control._solve(*a, torch, region))
+            device = occlude_batch(images, boxes, region=regions, degree=targets, kind=kind,
+                                   generator=_gen(5))  # fmt: skip
+        assert torch.equal(host.masks, device.masks), kind
+        assert torch.equal(host.degrees, device.degrees) and torch.equal(host.images, device.images)
+        assert torch.equal(host.box_degrees, device.box_degrees)
+
+
+CUDA = pytest.mark.skipif(
+    not torch.cuda.is_available(), reason="needs a CUDA GPU (torch.cuda.is_available() is False)"
+)
+
+
+@CUDA
+@pytest.mark.parametrize("name", KINDS)
+def test_degree_contract_on_regions_on_cuda(bank_path, name):
+    from occluders.torch.batch_regions import row_runs
+
+    images, regions, _, targets = _batch(100, 15)
+    res = occlude_batch(
+        images.cuda(), None, region=regions.cuda(), degree=targets.cuda(),
+        kind=_kind(name, bank_path), generator=torch.Generator("cuda").manual_seed(0),
+    )  # fmt: skip
+    cpu = BatchOcclusion(**{
+        f.name: (v.cpu() if isinstance(v := getattr(res, f.name), torch.Tensor) else v)
+        for f in dataclasses.fields(res)
+    })  # fmt: skip
+    errors = _check(cpu, regions)
+    assert np.mean(errors <= 0.005) >= 0.99
+    for a, b in zip(row_runs(regions.cuda()), row_runs(regions), strict=True):
+        assert torch.equal(a.cpu(), b)
+
+
 # -- boxes and regions ---------------------------------------------------------------------------
 
 

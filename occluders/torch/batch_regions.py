@@ -178,7 +178,9 @@ class BatchRegion:
         return torch.stack([x0, y0, x1, y1], 1)
 
 
-def row_runs(masks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def row_runs(
+    masks: torch.Tensor, torch_ops: bool = False
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Return the runs of each of the (B, H, W) bool ``masks``: ``rows, starts, ends``.
 
     Each is (B, R) float32; a run is a row's maximal stretch of True pixels, columns
@@ -189,23 +191,18 @@ def row_runs(masks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Ten
     first, in row order (a row without pixels, an empty run); then the further runs of the
     rows that have several. Most rows of a region are one run (a convex region's all are):
     its first pixel and its pixel count give it, and only the rows with several runs are
-    searched for their transitions.
+    searched for their transitions. On the CPU, numpy's and OpenCV's operations do part of
+    the work; ``torch_ops`` makes torch do it there too, as on other devices (the same runs).
     """
     b, h, w = masks.shape
     device = masks.device
-    rows = masks.view(b * h, w)
-    if device.type == "cpu":
-        first, count, n_runs = (torch.from_numpy(a) for a in _row_stats(rows.numpy()))
-    else:
-        first = rows.to(torch.uint8).argmax(1)
-        count = rows.sum(1)
-        n_runs = (rows[:, 1:] & ~rows[:, :-1]).sum(1) + rows[:, 0]
-    first, count, n_runs = (t.to(torch.int64) for t in (first, count, n_runs))
+    rows = masks.reshape(b * h, w)
+    first, count, n_runs = _row_stats(rows, torch_ops)
     start, end = first, first + count  # a row's run, where it has one
     extra_row = extra_start = extra_end = torch.zeros(0, dtype=torch.int64, device=device)
     many = (n_runs > 1).nonzero()[:, 0]
     if many.numel():
-        edges = _transitions(rows, many)  # row-major: start, end, start, ...
+        edges = _transitions(rows, many, torch_ops)  # row-major: start, end, start, ...
         which, run_start, run_end = edges[0::2, 0], edges[0::2, 1], edges[1::2, 1]
         n_many = n_runs[many]
         rank = torch.arange(which.numel(), device=device)
@@ -244,39 +241,54 @@ def row_runs(masks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Ten
     return rows_, starts, ends
 
 
-def _transitions(rows: torch.Tensor, some: torch.Tensor) -> torch.Tensor:
+def _transitions(rows: torch.Tensor, some: torch.Tensor, torch_ops: bool = False) -> torch.Tensor:
     """Return (T, 2) int64: where the rows ``some`` of the bool ``rows`` (N, W) change.
 
     Each is ``(i, x)``, ``rows[some[i]]`` True from ``x`` on after False before it (``x = 0``
     at the left edge), or the reverse (``x = W`` at the right edge), in row-major order: a
-    run's start and end alternate.
+    run's start and end alternate. ``torch_ops``: with torch's operations on the CPU too.
     """
-    w = rows.shape[1]
-    if rows.device.type == "cpu":  # OpenCV's findNonZero is several times torch's nonzero
-        wide = np.zeros((some.numel(), w + 2), np.uint8)
-        wide[:, 1:-1] = rows.numpy().view(np.uint8)[some.numpy()]
-        points = cv2.findNonZero(cv2.compare(wide[:, 1:], wide[:, :-1], cv2.CMP_NE))
-        xy = torch.from_numpy(points.reshape(-1, 2).astype(np.int64))  # x, y: column, row
-        return xy.flip(1)
-    padded = torch.zeros((some.numel(), w + 2), dtype=torch.bool, device=rows.device)
-    padded[:, 1:-1] = rows[some]
-    return (padded[:, 1:] != padded[:, :-1]).nonzero()
+    if rows.device.type != "cpu" or torch_ops:
+        padded = torch.zeros(
+            (some.numel(), rows.shape[1] + 2), dtype=torch.bool, device=rows.device
+        )
+        padded[:, 1:-1] = rows[some]
+        return (padded[:, 1:] != padded[:, :-1]).nonzero()
+    # On the CPU, OpenCV's findNonZero is several times torch's nonzero.
+    wide = np.zeros((some.numel(), rows.shape[1] + 2), np.uint8)
+    wide[:, 1:-1] = rows.numpy().view(np.uint8)[some.numpy()]
+    points = cv2.findNonZero(cv2.compare(wide[:, 1:], wide[:, :-1], cv2.CMP_NE))
+    xy = torch.from_numpy(points.reshape(-1, 2).astype(np.int64))  # x, y: column, row
+    return xy.flip(1)
 
 
-def _row_stats(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _row_stats(
+    rows: torch.Tensor, torch_ops: bool = False
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Per row of the (N, W) bool ``rows``: its first True column, its Trues and its runs.
 
-    numpy's argmax on bool and OpenCV's reductions run a few times faster than torch's.
+    (N,) int64 each (the first column of a row without any is 0). On the CPU, numpy's argmax
+    on bool and OpenCV's reductions, a few times faster than torch's; ``torch_ops`` makes it
+    use torch's there too, as on other devices.
     """
-    u8 = rows.view(np.uint8)
-    first = np.argmax(rows, 1)
-    count = cv2.reduce(u8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[:, 0]
-    n_runs = u8[:, 0].astype(np.int32)  # a run at the first column, and one after each gap
+    if rows.device.type != "cpu" or torch_ops:
+        first = rows.to(torch.uint8).argmax(1)
+        count = rows.sum(1)
+        n_runs = (rows[:, 1:] & ~rows[:, :-1]).sum(1) + rows[:, 0]
+        return first, count, n_runs.to(torch.int64)
+    u8 = rows.numpy().view(np.uint8)
+    at_first = np.argmax(u8.view(np.bool_), 1)
+    pixels = cv2.reduce(u8, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[:, 0]
+    runs = u8[:, 0].astype(np.int64)  # a run at the first column, and one after each gap
     if rows.shape[1] > 1:
         rises = cv2.compare(u8[:, 1:], u8[:, :-1], cv2.CMP_GT)  # 255 where a run starts
         starts = cv2.reduce(rises, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[:, 0] // 255
-        n_runs = n_runs + starts.astype(np.int32)
-    return first, count, n_runs
+        runs = runs + starts.astype(np.int64)
+    return (
+        torch.from_numpy(at_first.astype(np.int64)),
+        torch.from_numpy(pixels.astype(np.int64)),
+        torch.from_numpy(runs),
+    )
 
 
 __all__ = ["BatchRegion", "check_regions", "row_runs"]
