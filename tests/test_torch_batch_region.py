@@ -237,6 +237,21 @@ def test_row_runs_are_the_rows_runs(torch_ops):
     assert one[1].tolist() == [[0.0] * 4] * 2 and one[2].tolist() == [[1.0] * 4] * 2
 
 
+@pytest.mark.parametrize("torch_ops", [False, True], ids=["cpu-ops", "torch-ops"])
+def test_counts_in_boxes_count_each_masks_pixels_in_its_box(torch_ops):
+    from occluders.torch.batch_control import covered_in_box
+    from occluders.torch.batch_regions import counts_in_boxes
+
+    g = _gen(0)
+    masks = torch.rand((7, 30, 41), generator=g) < 0.4
+    boxes = torch.tensor([[0, 0, 41, 30], [3, 4, 5, 6], [40, 29, 41, 30], [10, 0, 30, 30],
+                          [0, 10, 41, 11], [5, 5, 35, 25], [1, 2, 3, 29]])  # fmt: skip
+    got = counts_in_boxes(masks, boxes, torch_ops)
+    assert got.dtype == torch.float64
+    assert torch.equal(got, covered_in_box(masks, boxes))
+    assert counts_in_boxes(masks[:0], boxes[:0], torch_ops).shape == (0,)
+
+
 def test_the_search_on_the_device_is_the_search_on_the_host_on_regions(bank_path, monkeypatch):
     # On the CPU the controller's arithmetic runs in numpy, on a GPU in torch: the same steps.
     from occluders.torch import batch, batch_control

@@ -32,7 +32,7 @@ from .batch_layouts import LAYOUTS, BatchLayout, RectLayout
 from .batch_memory import empty, empty_like
 from .batch_mixture import MixedLayout
 from .batch_objects import ObjectLayout
-from .batch_regions import BatchRegion, check_regions
+from .batch_regions import BatchRegion, check_regions, counts_in_boxes
 from .boxes import check_canvas, xyxy_boxes
 from .ranks import rank_generator
 from .tensors import (
@@ -606,7 +606,7 @@ def _occlude_batch(
     names = [leaf.name for leaf, _ in leaves]
     degrees = (solution.counts / pixels).float()
     if regions is not None:
-        box_degrees = (solution.box_counts / area).float()
+        box_degrees = (counts_in_boxes(solution.masks, clipped) / area).float()
     return BatchOcclusion(
         images=result,
         masks=solution.masks,

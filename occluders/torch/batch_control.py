@@ -56,7 +56,7 @@ from ..core.search import (
     top_up_point,
 )
 from .batch_layouts import BatchLayout, RowSpans
-from .batch_regions import BatchRegion
+from .batch_regions import BatchRegion, counts_in_boxes
 from .batch_spans import union_length
 
 TORCH = Ops.of(torch.where, torch.minimum, torch.logical_not)
@@ -232,9 +232,6 @@ class BatchSolution:
         (B,) float32 scale whose extra pixels the top-up took (equal to ``scale`` elsewhere).
     tuned : torch.Tensor
         (B,) bool, True where the top-up added pixels of ``scale_hi``.
-    box_counts : torch.Tensor
-        (B,) float64: the number of True pixels of each mask inside its box; on a region, the
-        counts are the region's, and these the box's (else the very tensor ``counts``).
     """
 
     masks: torch.Tensor
@@ -242,7 +239,6 @@ class BatchSolution:
     scale: torch.Tensor
     scale_hi: torch.Tensor
     tuned: torch.Tensor
-    box_counts: torch.Tensor
 
     def select(self, index: torch.Tensor) -> BatchSolution:
         """Return the solution of the samples at ``index`` (a 1-D long tensor)."""
@@ -403,9 +399,8 @@ def _solve(
     counts = tensor(ops.where(met, search.best_count, ops.where(exact, n_high, zero)) + 0.0)
     tuned = tensor(bisecting & ops.logical_not(exact))
     topped = tuned.nonzero()[:, 0]
-    added = None
     if topped.numel():
-        masks[topped], counts[topped], added = _top_up(
+        masks[topped], counts[topped] = _top_up(
             layout.select(topped),
             masks[topped],
             scale_hi_t[topped],
@@ -414,16 +409,7 @@ def _solve(
             width,
             None if region is None else region.select(topped),
         )
-    box_counts = counts
-    if region is not None:
-        # The box's pixels: the shapes' at the scale drawn, counted on the box's rows (one
-        # count more), and the top-up's, which lie in the region and so in the box.
-        on_box = _Counter(layout, target, xp, host, tensor)
-        on_box.at(scale, met | ops.logical_not(met))
-        box_counts = tensor(on_box.counts + 0.0)
-        if added is not None:
-            box_counts[topped] += added
-    return BatchSolution(masks, counts, scale_t, scale_hi_t, tuned, box_counts)
+    return BatchSolution(masks, counts, scale_t, scale_hi_t, tuned)
 
 
 class _Counter:
@@ -501,23 +487,33 @@ def _top_up(
     height: int,
     width: int,
     region: BatchRegion | None = None,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Add to ``masks`` (the shapes below the target) the missing pixels in the box.
 
     They are the first, in raster order, of those the shapes add at ``scale_hi``; with
-    ``region``, of those in the region (which the count is then of). Returns the masks, their
-    counts and the number of pixels added, (B,) float64.
+    ``region``, of those in the region (which the count is then of).
     """
-    # A region lies in its box: its pixels are the box's that count.
-    inside = in_box(layout.boxes, height, width) if region is None else region.of_samples()
-    have = covered_in_box(masks if region is None else masks & inside, layout.boxes)
-    have = have.to(torch.int64)
+    if region is None:
+        inside = in_box(layout.boxes, height, width)
+        have = covered_in_box(masks, layout.boxes).to(torch.int64)
+    else:  # a region lies in its box: its pixels are the box's that count
+        inside = region.of_samples()
+        have = counts_in_boxes(masks & inside, layout.boxes).to(torch.int64)
     want = torch.floor(target + 0.5).to(torch.int64)
     extra = rasterise(layout, scale_hi, height, width) & inside & ~masks
-    order = extra.flatten(1).cumsum(1)
-    take = extra.flatten(1) & (order <= (want - have)[:, None])
-    added = take.sum(1)
-    return masks | take.view_as(masks), (have + added).to(torch.float64), added.to(torch.float64)
+    take = extra.flatten(1) & (_running_count(extra.flatten(1)) <= (want - have)[:, None])
+    return masks | take.view_as(masks), (have + take.sum(1)).to(torch.float64)
+
+
+def _running_count(flags: torch.Tensor) -> torch.Tensor:
+    """Return (B, N) int: the number of True ``flags`` (B, N) up to and including each.
+
+    On the CPU by numpy, in int32: torch's running sum of bools, in int64, is several times
+    slower there.
+    """
+    if flags.device.type != "cpu" or flags.shape[1] >= 1 << 31:
+        return flags.cumsum(1)
+    return torch.from_numpy(np.cumsum(flags.numpy(), 1, dtype=np.int32))
 
 
 def __getattr__(name: str) -> Any:

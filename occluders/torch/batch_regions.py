@@ -291,4 +291,29 @@ def _row_stats(
     )
 
 
-__all__ = ["BatchRegion", "check_regions", "row_runs"]
+def counts_in_boxes(
+    masks: torch.Tensor, boxes: torch.Tensor, torch_ops: bool = False
+) -> torch.Tensor:
+    """Return (B,) float64: the True pixels of each (B, H, W) bool mask inside its box.
+
+    ``boxes`` are (B, 4) integer-valued ``x0, y0, x1, y1`` (exclusive ends) inside the masks.
+    On the CPU, each mask ANDed with its box's columns by numpy and summed per row by OpenCV:
+    over ten times torch's matrix product of the masks as floats
+    (:func:`~occluders.torch.batch_control.covered_in_box`), which exact float sums need.
+    ``torch_ops``: with torch's operations on the CPU too, as on other devices.
+    """
+    b, h, w = masks.shape
+    device = masks.device
+    x0, y0, x1, y1 = (v.to(torch.int64)[:, None] for v in boxes.unbind(1))
+    xs, ys = torch.arange(w, device=device), torch.arange(h, device=device)
+    cols, rows = (xs >= x0) & (xs < x1), (ys >= y0) & (ys < y1)  # (B, W), (B, H)
+    if device.type != "cpu" or torch_ops or b == 0:
+        inside = masks & cols[:, None, :] & rows[:, :, None]
+        return inside.sum((1, 2), dtype=torch.int64).to(torch.float64)
+    both = np.bitwise_and(masks.contiguous().numpy().view(np.uint8), cols.numpy()[:, None, :])
+    per_row = cv2.reduce(both.reshape(b * h, w), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
+    per_row = torch.from_numpy(per_row.reshape(b, h))
+    return torch.where(rows, per_row, 0).sum(1, dtype=torch.float64)
+
+
+__all__ = ["BatchRegion", "check_regions", "counts_in_boxes", "row_runs"]
