@@ -27,6 +27,7 @@ from .core.skeletons import SKELETONS, Skeleton
 from .kinds.geometric import GEOMETRIC_KINDS, Bars, Circles, Rectangle, Rectangles
 from .kinds.objects import Objects, Segment
 from .kinds.people import PastedPerson, People, PeopleOcclusion
+from .video import ClipOccluder, ClipOcclusion, ClipWarning, Ramp, occlude_clip
 
 __version__ = "0.2.0"
 
@@ -42,6 +43,9 @@ __all__ = [
     "Bars",
     "Blur",
     "Circles",
+    "ClipOccluder",
+    "ClipOcclusion",
+    "ClipWarning",
     "DegreeWarning",
     "Disk",
     "Fill",
@@ -57,6 +61,7 @@ __all__ = [
     "PastedPerson",
     "People",
     "PeopleOcclusion",
+    "Ramp",
     "RandomOcclusion",
     "Rect",
     "Rectangle",
@@ -73,6 +78,7 @@ __all__ = [
     "keypoints_occluded",
     "kind_names",
     "make_occluder",
+    "occlude_clip",
     "register",
 ]
 
