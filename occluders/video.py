@@ -712,6 +712,7 @@ class _Run:
         self.regions, self.counts, self.requested = regions, counts, requested
         self.offsets, self.rng = offsets, rng
         self.objects = isinstance(kind, Objects)
+        self.rects = isinstance(kind, Rectangle | Rectangles)
         self.names = type(kind).DRAWS  # type: ignore[attr-defined]
         self.columns = [self.names.index(c) for c in CENTRE_COLUMNS]
         self.draws = kind.draws(rng)  # type: ignore[attr-defined]
@@ -737,18 +738,25 @@ class _Run:
         canvas = fill.pixels(self.clip[0], shape, np.random.default_rng(self.fill_seed))
         return _ClipFill(canvas, (int(shift[0]), int(shift[1])))
 
-    def centres(self, t: int) -> np.ndarray:
-        """Each shape's centre in frame ``t``, in pixels, clipped to the frame's box."""
-        x0, y0, x1, y1 = self.boxes[t]
-        p = self.start + self.offsets[t]
-        return np.stack([np.clip(p[:, 0], x0, x1 - 1e-9), np.clip(p[:, 1], y0, y1 - 1e-9)], axis=1)
+    def placements(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return every frame's shape centres ``(T, n, 2)`` and kind's numbers ``(T, n, k)``.
 
-    def layout(self, t: int, centres: np.ndarray) -> Layout:
+        The centres are the group's, moved by the frame's offset and clipped to its box; the
+        numbers are the clip's draws with the centre columns replaced by those centres, as
+        fractions of the frame's box (as aiming replaces them).
+        """
+        boxes = np.asarray(self.boxes, np.float64)[:, None, :]  # (T, 1, 4)
+        p = self.start[None] + self.offsets[:, None, :]
+        lo, hi = boxes[..., :2], boxes[..., 2:] - 1e-9
+        centres = np.minimum(np.maximum(p, lo), hi)
+        u = np.repeat(self.draws[None], len(self.boxes), axis=0)
+        fractions = (centres - boxes[..., :2]) / (boxes[..., 2:] - boxes[..., :2])
+        u[..., self.columns] = np.clip(fractions, 0.0, _BELOW_ONE)
+        return centres, u
+
+    def layout(self, t: int, u: np.ndarray) -> Layout:
+        """Build frame ``t``'s layout of its numbers ``u``: the clip's shapes, placed."""
         box = self.boxes[t]
-        x0, y0, x1, y1 = box
-        u = self.draws.copy()
-        size = np.array([x1 - x0, y1 - y0], np.float64)
-        u[:, self.columns] = np.clip((centres - np.array([x0, y0])) / size, 0.0, _BELOW_ONE)
         if self.objects:
             h, w = self.clip.shape[1:3]
             counted = int(self.counts[t]) if self.regions[t] is not None else None
@@ -757,49 +765,50 @@ class _Run:
             )
         else:
             layout = self.kind.layout_of(box, u, centred=True)  # type: ignore[attr-defined]
-        for shape in layout.shapes:
-            # Sides rounded, not chosen for their product: the aspect is kept from frame to
-            # frame (the top-up makes the count exact instead).
-            shape.count_on_region()
+        if self.rects:
+            for shape in layout.shapes:
+                # Sides rounded, not chosen for their product: the aspect is kept from frame
+                # to frame (the top-up makes the count exact instead).
+                shape.count_on_region()
         # No shape resized alone: the shapes keep their relative sizes (and segments their
-        # angle) in every frame.
-        return dataclasses.replace(layout, fine=None)
+        # angle) in every frame. (The layout is this frame's own, just built.)
+        object.__setattr__(layout, "fine", None)
+        return layout
 
     def run(self) -> ClipOcclusion:
         owner, clip, frames = self.owner, self.clip, self.clip.shape[0]
-        images = np.empty_like(clip)
+        images = clip.copy()  # each frame painted in place
         masks = np.zeros(clip.shape[:3], np.bool_)
         degrees, box_degrees = np.zeros(frames), np.zeros(frames)
         scales = np.full(frames, np.nan)
-        n = len(self.draws)
-        centres = np.zeros((frames, n, 2))
+        centres, numbers_ = self.placements()
         layouts = []
         jumps = []
         bound = 1.0 + owner.max_scale_step
         previous = math.nan
         for t in range(frames):
-            centres[t] = self.centres(t)
-            layout = self.layout(t, centres[t])
+            layout = self.layout(t, numbers_[t])
+            mask = masks[t].view(np.uint8)  # drawn in place: all zeros
             layouts.append(layout)
             degree = float(self.requested[t])
             unit = _unit(self.kind, self.boxes[t])
             if owner.size == "fixed" and t > 0:
                 # The shapes keep their size in pixels (sizes relative to the box follow it).
                 fixed = scales[0] * unit if not math.isnan(scales[0]) else math.nan
-                image, mask, scale = self.render(t, layout, fixed / unit)
+                scale = self.render(t, layout, fixed / unit, mask, images[t])
             elif degree == 0.0:
-                image, mask, scale = clip[t].copy(), np.zeros(clip.shape[1:3], np.uint8), math.nan
+                scale = math.nan
             else:
-                image, mask, scale = self.solve(t, layout, degree)
+                scale = self.solve(t, layout, degree, mask, images[t])
                 if not math.isnan(previous) and owner.size == "solve":
                     ratio = scale * unit / previous
                     if ratio > bound or ratio < 1.0 / bound:
                         jumps.append(t)
                         if owner.on_jump == "clamp":
                             held = min(max(ratio, 1.0 / bound), bound) * previous
-                            image, mask, scale = self.render(t, layout, held / unit)
-            images[t] = image
-            masks[t] = mask.view(np.bool_)
+                            mask.fill(0)
+                            images[t] = clip[t]
+                            scale = self.render(t, layout, held / unit, mask, images[t])
             scales[t] = scale * unit
             if not math.isnan(scales[t]):
                 previous = scales[t]
@@ -828,49 +837,58 @@ class _Run:
             tuple(layouts), box_degrees,
         )  # fmt: skip
 
-    def _paint(self, t: int, layout: Layout, mask: np.ndarray, solution: Solution) -> np.ndarray:
-        """Paint frame ``t`` under ``mask`` (solved or rendered at ``solution``'s scale)."""
-        frame = self.clip[t]
+    def _paint(
+        self, t: int, layout: Layout, mask: np.ndarray, solution: Solution, out: np.ndarray
+    ) -> None:
+        """Paint frame ``t``'s copy ``out`` under ``mask`` (at ``solution``'s scale)."""
         extent = solution.extent
         if extent is None:
-            return frame.copy()
+            return
         fill = self.fill
         assert fill is not None
+        rng = self.rng  # unused by a constant or a moving canvas
         if isinstance(fill, _ClipFill):
-            dx, dy = np.rint(self.offsets[t]).astype(int).tolist()
-            fill.offset = (dx, dy)
+            dx, dy = np.rint(self.offsets[t]).tolist()
+            fill.offset = (int(dx), int(dy))
+        elif not isinstance(fill, Constant):
+            rng = np.random.default_rng(self.fill_seed)  # the same random numbers every frame
         shapes = lambda: shape_indices(layout, solution, extent, mask)  # noqa: E731
-        rng = np.random.default_rng(self.fill_seed)  # the same random numbers every frame
-        return composite(frame, mask, extent, fill, rng, box=self.boxes[t], shapes=shapes)
+        composite(self.clip[t], mask, extent, fill, rng, box=self.boxes[t], shapes=shapes, out=out)
 
-    def solve(self, t: int, layout: Layout, degree: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """Frame ``t`` at its degree: the image, the uint8 mask and the scale."""
-        h, w = self.clip.shape[1:3]
+    def solve(
+        self, t: int, layout: Layout, degree: float, mask: np.ndarray, out: np.ndarray
+    ) -> float:
+        """Occlude ``out`` (frame ``t``'s copy) at its degree, into the zero ``mask``.
+
+        Returns the scale.
+        """
         box, region = self.boxes[t], self.regions[t]
-        mask = np.zeros((h, w), np.uint8)
         counted = int(self.counts[t]) if region is not None else None
         if self.objects:
             solution = solve(layout, box, degree, self.kind.tolerance, mask, outside=False,
                              region=region, region_pixels=counted)  # fmt: skip
-            out = self.clip[t].copy()
             layout.drawer.paste(out, mask, self.kind.bgr, solution.scale)  # type: ignore[union-attr,attr-defined]
-            return out, mask, solution.scale
+            return solution.scale
         solution = solve(layout, box, degree, self.kind.tolerance, mask, region=region,
                          region_pixels=counted)  # fmt: skip
-        return self._paint(t, layout, mask, solution), mask, solution.scale
+        self._paint(t, layout, mask, solution, out)
+        return solution.scale
 
-    def render(self, t: int, layout: Layout, scale: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """Frame ``t`` with the shapes at ``scale`` (no degree solved)."""
-        h, w = self.clip.shape[1:3]
-        mask = np.zeros((h, w), np.uint8)
+    def render(
+        self, t: int, layout: Layout, scale: float, mask: np.ndarray, out: np.ndarray
+    ) -> float:
+        """Occlude ``out`` (frame ``t``'s copy) with the shapes at ``scale``, no degree solved.
+
+        Draws into the zero ``mask``; returns the scale.
+        """
         if math.isnan(scale):
-            return self.clip[t].copy(), mask, scale
+            return scale
         if self.objects:
-            out = self.clip[t].copy()
             layout.drawer.paste(out, mask, self.kind.bgr, scale)  # type: ignore[union-attr,attr-defined]
-            return out, mask, scale
+            return scale
         layout.draw(mask, scale)
         x, y, bw, bh = cv2.boundingRect(mask)
         extent = (x, y, x + bw, y + bh) if bw and bh else None
         solution = Solution(scale, scale, covered_pixels(mask), extent, 0)
-        return self._paint(t, layout, mask, solution), mask, scale
+        self._paint(t, layout, mask, solution, out)
+        return scale

@@ -683,6 +683,7 @@ def composite(
     *,
     box: Box | None = None,
     shapes: Callable[[], np.ndarray] | None = None,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Return a copy of ``image`` with ``fill`` painted where ``mask`` is nonzero.
 
@@ -703,8 +704,11 @@ def composite(
         The person box, for the fills that read it (default: the whole image).
     shapes : callable, optional
         The shape index of each pixel of ``extent`` (see :attr:`FillArea.shapes`).
+    out : numpy.ndarray, optional
+        A copy of ``image`` (of its shape and dtype) to paint into and return, instead of a
+        new copy.
     """
-    out = image.copy()
+    out = image.copy() if out is None else out
     if extent is None:
         return out
     if box is None:
