@@ -16,6 +16,7 @@ nav:
       - Object occluders: objects.md
       - Aiming at joints: joints.md
       - People as occluders: people.md
+      - Video clips: video.md
       - albumentations: albumentations.md
       - PyTorch: torch.md
       - MMPose: mmpose.md

@@ -629,3 +629,139 @@ def _scaled(image: np.ndarray, f: float) -> np.ndarray:
     h, w = image.shape[:2]
     size = (max(round(w * f), 1), max(round(h * f), 1))
     return cv2.resize(image, size, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
+
+
+# -- clips ------------------------------------------------------------------------------------
+
+
+def preview_clip_of(
+    image: np.ndarray,
+    box: Sequence[float],
+    frames: int = 14,
+    cell: int = 160,
+    step: int = 2,
+    *,
+    pan: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return a clip made of ``image``, and the person's box in each frame, which moves.
+
+    The image is resized so that a square window of ``cell`` pixels spans 4/5 of its shorter
+    side, around the person. Either the person's box drifts ``step`` pixels per frame to the
+    right over the still window (the default: a small GIF, as only the occluders change), or,
+    with ``pan``, the window moves ``step`` pixels per frame to the right (a camera panning)
+    and the box with the image. Returns the ``(frames, cell, cell, C)`` uint8 clip and the
+    ``(frames, 4)`` boxes ``(x0, y0, x1, y1)``, exclusive ends.
+    """
+    h, w = image.shape[:2]
+    f = cell / (0.8 * min(h, w))
+    small = cv2.resize(to_rgb8(image), (round(w * f), round(h * f)), interpolation=cv2.INTER_AREA)
+    sh, sw = small.shape[:2]
+    bx0, by0, bx1, by1 = (v * f for v in box)
+    span = min((frames - 1) * step, sw - cell) if pan else 0
+    left = max(min(round((bx0 + bx1) / 2 - cell / 2 - span / 2), sw - cell - span), 0)
+    top = max(min(round((by0 + by1) / 2 - cell / 2), sh - cell), 0)
+    clip, boxes = [], []
+    for t in range(frames):
+        x = left + min(t * step, span)
+        clip.append(small[top : top + cell, x : x + cell])
+        drift = 0 if pan else (t - (frames - 1) / 2) * step
+        bx = (bx0 - x + drift, bx1 - x + drift)
+        boxes.append((max(bx[0], 0), max(by0 - top, 0), min(bx[1], cell), min(by1 - top, cell)))
+    return np.stack(clip), np.rint(np.array(boxes)).astype(np.int64)
+
+
+def preview_clip(
+    clip: np.ndarray,
+    boxes: np.ndarray,
+    occluders: Sequence[tuple[str, Any]],
+    motions: Sequence[str],
+    degree: Any = 0.3,
+    seed: int = 0,
+    *,
+    speed: float | Sequence[float] = (1.0, 3.0),
+    show_mask: bool = False,
+) -> np.ndarray:
+    """Render an animated grid: rows are motions, columns are occluders; one image per frame.
+
+    Each cell shows the clip occluded by :class:`~occluders.ClipOccluder` with that occluder
+    and motion, the person box drawn, and is labelled with the frame's achieved degree. Cell
+    ``(row, col)`` uses the generator ``numpy.random.default_rng((seed, row, col))``.
+
+    Parameters
+    ----------
+    clip : numpy.ndarray
+        ``(T, H, W[, C])`` frames (e.g. :func:`preview_clip_of`).
+    boxes : numpy.ndarray
+        ``(T, 4)`` person boxes.
+    occluders : sequence of (str, occluder)
+        Column label and occluder (anything :class:`~occluders.ClipOccluder` takes).
+    motions : sequence of str
+        Motions (:data:`occluders.video.MOTIONS`), one row each.
+    degree : ClipDegree
+        The clips' degree (see :meth:`occluders.ClipOccluder.__call__`). Default 0.3.
+    seed : int
+        Base seed.
+    speed : float or (float, float)
+        The motions' speed bounds, pixels per frame.
+    show_mask : bool
+        Tint the occluded pixels in magenta.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(T, height, width, 3)`` uint8 RGB: the grid of each frame.
+    """
+    from .video import ClipOccluder
+
+    frames, ch, cw = clip.shape[:3]
+    label_w = max([70, *(cv2.getTextSize(m, _FONT, 0.5, 1)[0][0] + 14 for m in motions)])
+    grid, (header_h, caption_h, pad) = _canvas(len(motions), len(occluders), ch, cw, label_w)
+    grids = np.repeat(grid[None], frames, axis=0)
+    for c, (name, _) in enumerate(occluders):
+        for g in grids:
+            _text(g, name, label_w + c * (cw + pad) + 4, header_h - 9)
+    for r, motion in enumerate(motions):
+        top = header_h + r * (ch + caption_h + pad)
+        for g in grids:
+            _text(g, motion, 6, top + caption_h + ch // 2)
+        for c, (_, occluder) in enumerate(occluders):
+            rng = np.random.default_rng((seed, r, c))
+            res = ClipOccluder(occluder, motion, speed, on_jump="ignore")(
+                clip, boxes, degree=degree, rng=rng
+            )
+            left = label_w + c * (cw + pad)
+            for t in range(frames):
+                mask = res.masks[t] if show_mask else None
+                cell = _decorate(
+                    to_rgb8(res.images[t]), 1.0, tuple(res.boxes[t]), mask, None, None, None
+                )
+                _text(grids[t], f"achieved {res.degrees[t]:.1%}", left + 4, top + caption_h - 7,
+                      0.42)  # fmt: skip
+                grids[t, top + caption_h : top + caption_h + ch, left : left + cw] = cell
+    return grids
+
+
+def write_gif(
+    path: str | os.PathLike[str], frames: np.ndarray, duration: int = 120, colours: int = 64
+) -> Path:
+    """Write ``(T, H, W, 3)`` uint8 frames as an animated GIF, atomically; loops forever.
+
+    ``duration`` is each frame's display time in milliseconds; ``colours`` the size of the
+    palette all frames share (at most 256).
+    """
+    from PIL import Image
+
+    from .atomic import atomic_path
+
+    # One palette for all frames, without dithering: the frames then differ only where the
+    # clip moves, which GIF's frame differences store compactly.
+    palette = Image.fromarray(np.concatenate(list(frames[:: max(len(frames) // 4, 1)]))).quantize(
+        colors=colours, method=Image.Quantize.MEDIANCUT
+    )
+    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE)
+              for f in frames]  # fmt: skip
+    out = Path(path)
+    with atomic_path(out) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                       duration=duration, loop=0, optimize=True)  # fmt: skip
+    return out

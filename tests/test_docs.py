@@ -19,6 +19,7 @@ DOCS_WITH_CODE = [
     "docs/people.md",
     "docs/robustness.md",
     "docs/sensitivity.md",
+    "docs/video.md",
 ]
 """Pages whose code needs nothing optional. The albumentations, torch, MMPose and Ultralytics
 pages run in those plug-ins' tests, with the same harness (tests/docblocks.py)."""

@@ -67,3 +67,11 @@ def test_aiming_at_joints_is_public_at_the_top():
     for name in ("Aim", "joint_region", "Skeleton", "SKELETONS"):
         assert name in occ.__all__
     assert sorted(occ.SKELETONS) == ["coco", "h36m"]
+
+
+def test_the_clip_names_are_public_at_the_top():
+    from occluders import video
+
+    for name in ("ClipOccluder", "ClipOcclusion", "ClipWarning", "Ramp", "occlude_clip"):
+        assert getattr(occ, name) is getattr(video, name) and name in occ.__all__
+    assert issubclass(occ.ClipWarning, UserWarning)

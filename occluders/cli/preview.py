@@ -113,6 +113,56 @@ def _check_preview_out(args: argparse.Namespace) -> None:
     image_format(out)
 
 
+FRAMES = 14
+"""Frames of a ``--video`` preview's clips by default."""
+
+DEGREES = [0.1, 0.3, 0.5, 0.7]
+"""The preview grid's default degrees, one column each."""
+
+VIDEO_KINDS = ["circles", "rectangles", "bars"]
+"""The kinds of ``--video`` previews by default, one column each."""
+
+
+def _run_video(args: argparse.Namespace, image: np.ndarray, bbox: Any) -> int:
+    """Write ``--video``: an animated GIF, rows the motions, columns the kinds."""
+    from ..preview import preview_clip, preview_clip_of, write_gif
+    from ..video import MOTIONS
+
+    if Path(args.out).suffix.lower() != ".gif":
+        raise CommandError(
+            f"--video writes an animated GIF: give --out a .gif name; got {args.out!r}"
+        )
+    refused = [
+        name
+        for name, given in (
+            ("--albumentations", args.albumentations), ("--region", args.region),
+            ("--keypoints", args.keypoints), ("--aim", args.aim), ("--samples", args.samples),
+        )
+        if given is not None
+    ]  # fmt: skip
+    if refused:
+        raise CommandError(f"{', '.join(refused)} do(es) not apply to --video previews")
+    kinds = VIDEO_KINDS if args.kinds is None else args.kinds
+    for needs_bank in ("objects", "people"):
+        if needs_bank in kinds and args.bank is None:
+            raise cli_args.bank_needed(f"--kinds {needs_bank}")
+    if "people" in kinds:
+        raise CommandError("--video: the people kind does not occlude clips; choose another kind")
+    cell = 160 if args.cell is None else args.cell
+    box = bbox if bbox is not None else (0, 0, image.shape[1], image.shape[0])
+    clip, boxes = preview_clip_of(image, box, frames=args.frames, cell=cell)
+    degree = 0.3 if args.degrees == DEGREES else args.degrees[0]
+    fill = args.fill[0] if isinstance(args.fill, list) else args.fill
+    rows = make_row_occluders(kinds, fill, args.bank)
+    grids = preview_clip(clip, boxes, rows, MOTIONS, degree, args.seed, show_mask=args.show_mask)
+    write_gif(args.out, grids)
+    print(
+        f"wrote {args.out}: {len(MOTIONS)} motions x {len(rows)} kind(s), {args.frames} frames "
+        f"at degree {degree:g}"
+    )
+    return 0
+
+
 def _run_preview(args: argparse.Namespace) -> int:
     from ..atomic import write_image
     from ..preview import default_image, pipeline_grid, preview_grid
@@ -123,6 +173,12 @@ def _run_preview(args: argparse.Namespace) -> int:
         bbox = args.bbox if args.bbox is not None else box
     else:
         image, bbox = load_image(args.image), args.bbox
+    if args.video:
+        return _run_video(args, image, bbox)
+    if args.frames != FRAMES:
+        raise CommandError("--frames applies only to --video previews")
+    if args.cell is None:
+        args.cell = 256
     keypoints = None if args.keypoints is None else _load_keypoints(args.keypoints)
     region = None if args.region is None else _load_region(args.region, image, bbox)
     aim = cli_args.aim_of(args)
@@ -221,14 +277,30 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "(default: the geometric kinds, objects if --bank is given, and their mixture)",
     )
     cli_args.add_bank_option(p, "the objects kind (see `occluders bank from-voc`)")
-    cli_args.add_degrees_option(p, [0.1, 0.3, 0.5, 0.7], each="one column each")
+    cli_args.add_degrees_option(
+        p, DEGREES, each="one column each; with --video the first is the clips' (default 0.3)"
+    )
     cli_args.add_fill_option(p, several=True)
     cli_args.add_seed_option(p, "the occluders' random draws")
     p.add_argument(
         "--cell",
         type=cli_args.int_at_least(16, maximum=4096),
-        default=256,
-        help="longer side of each cell in pixels, 16 to 4096 (default: 256)",
+        default=None,
+        help="longer side of each cell in pixels, 16 to 4096 (default: 256; 160 with --video)",
+    )
+    p.add_argument(
+        "--video",
+        action="store_true",
+        help="write an animated GIF of clips instead (--out NAME.gif): the person box drifting "
+        "2 pixels per frame over the image, occluded by each motion (rows) and kind (columns: "
+        "--kinds, default "
+        f"{' '.join(VIDEO_KINDS)}), every frame labelled with its achieved degree",
+    )
+    p.add_argument(
+        "--frames",
+        type=cli_args.int_at_least(2, maximum=240),
+        default=FRAMES,
+        help=f"frames of the --video clips, 2 to 240 (default: {FRAMES})",
     )
     p.add_argument("--out", default="preview.png", help="output image file (default: preview.png)")
     p.add_argument(
