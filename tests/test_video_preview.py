@@ -29,7 +29,7 @@ def test_preview_clip_labels_each_frame_with_its_degree():
     clip, boxes = preview_clip_of(image, box, frames=5, cell=64, step=2)
     assert clip.shape == (5, 64, 64, 3) and boxes.shape == (5, 4)
     assert (np.diff(boxes[:, 0]) >= 0).all() and boxes[-1, 0] > boxes[0, 0]  # the box drifts
-    panned, pboxes = preview_clip_of(image, box, frames=5, cell=64, step=2, pan=True)
+    panned, _ = preview_clip_of(image, box, frames=5, cell=64, step=2, pan=True)
     assert not np.array_equal(panned[0], panned[-1])
     grids = preview_clip(clip, boxes, [("circles", "circles")], MOTIONS, 0.3, seed=0)
     assert grids.shape[0] == 5 and grids.dtype == np.uint8
