@@ -84,6 +84,7 @@ from .core.occlusion import (
 from .core.params import check_fits
 from .core.policy import Mixture, RandomOcclusion, _kind_names, build_occluder
 from .core.skeletons import SKELETONS, Skeleton
+from .kinds.people import PeopleOcclusion
 
 OCCLUSION_MASK_KEY = "occlusion_mask"
 """Key of the occlusion mask: (H, W), True (1 in albumentations' uint8) where occluded."""
@@ -251,16 +252,24 @@ def occlude_people(
         Where a step's aim cannot be resolved on its keypoints (see :class:`~occluders.Aim`):
         keypoints missing, of the wrong shape, or with fewer rows than the aim's joints.
     """
+    out, mask, occlusions, _ = _occlude_steps(occluder, image, steps)
+    return out, mask, occlusions
+
+
+def _occlude_steps(
+    occluder: Occluding, image: np.ndarray, steps: Sequence[PersonStep]
+) -> tuple[np.ndarray, np.ndarray, list[Occlusion], list[Occlusion | None]]:
+    """:func:`occlude_people`, and each step's own result (None where it occluded nothing)."""
     out = image
     mask = None
-    done: list[tuple[str, tuple[int, ...] | None]] = []
+    raw: list[Occlusion | None] = []
     for step in steps:
         found = None
         if step.aim is not None:
             found = targets(step.aim, step.keypoints, step.box)
             occluder._check_aim()
         if step.requested == 0.0:
-            done.append(("none", None))
+            raw.append(None)
             continue
         rng = np.random.default_rng(step.seed)
         # forward() passes region= and aim= only where given: a kind of one's own that
@@ -271,28 +280,165 @@ def occlude_people(
             mask = res.mask
         else:
             mask = mask | res.mask
-        done.append((res.kind, res.aimed))
+        raw.append(res)
     if mask is None:
         out, mask = image.copy(), np.zeros(image.shape[:2], np.bool_)
-    return out, mask, [_result(out, mask, s, *d) for s, d in zip(steps, done, strict=True)]
+    results = [_result(out, mask, s, r) for s, r in zip(steps, raw, strict=True)]
+    return out, mask, results, raw
 
 
 def _result(
-    image: np.ndarray,
-    mask: np.ndarray,
-    step: PersonStep,
-    kind: str,
-    aimed: tuple[int, ...] | None,
+    image: np.ndarray, mask: np.ndarray, step: PersonStep, raw: Occlusion | None
 ) -> Occlusion:
-    """Return one person's result, measured on the call's union mask."""
+    """Return one person's result, measured on the call's union mask.
+
+    A step that pasted people (:class:`~occluders.People`) keeps them: its result is a
+    :class:`~occluders.PeopleOcclusion` whose ``pasted`` is the step's own.
+    """
+    kind = "none" if raw is None else raw.kind
+    aimed = None if raw is None else raw.aimed
     box_degree = degree_of_occlusion(mask, step.box)
     if step.region is None:
-        return Occlusion(image, mask, box_degree, step.box, step.requested, kind, aimed=aimed)
-    degree = degree_of_occlusion(mask, step.box, step.region)
-    return Occlusion(
-        image, mask, degree, step.box, step.requested, kind,
-        box_degree=box_degree, region=step.region, aimed=aimed,
-    )  # fmt: skip
+        res = Occlusion(image, mask, box_degree, step.box, step.requested, kind, aimed=aimed)
+    else:
+        degree = degree_of_occlusion(mask, step.box, step.region)
+        res = Occlusion(
+            image, mask, degree, step.box, step.requested, kind,
+            box_degree=box_degree, region=step.region, aimed=aimed,
+        )  # fmt: skip
+    if isinstance(raw, PeopleOcclusion):
+        return PeopleOcclusion.of(res, raw.pasted, raw.skeleton)
+    return res
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PastedRows:
+    """The people a call pasted (:class:`~occluders.People`), as rows to append to its targets.
+
+    One entry per pasted person that covers a pixel of the image, in depth order, back to
+    front: the people pasted over the first occluded person (its
+    :attr:`~occluders.PeopleOcclusion.pasted`, back to front), then those pasted over the next
+    one, and so on; each is in front of every entry before it, and all are in front of the
+    call's own people. Coordinates are pixels of the occluded image.
+
+    Attributes
+    ----------
+    keypoints : numpy.ndarray
+        float64 (P, K, 3) ``x, y, v`` in the skeleton's order (COCO visibility, as
+        :attr:`~occluders.PastedPerson.keypoints`), with two changes that make them rows of a
+        dataset: a keypoint covered by a person or shape drawn after its person (in a later step
+        of the call too) has ``v`` at most 1, and an unlabelled keypoint (NaN) is ``0, 0, 0``,
+        COCO's way of writing it.
+    boxes : numpy.ndarray
+        float64 (P, 4), each person's tight box ``x0, y0, x1, y1`` (ends exclusive).
+    masks : numpy.ndarray
+        bool (P, H, W), each person's pixels (amodal: whether or not a later person covers them).
+    covered : numpy.ndarray
+        bool (P, K), True for each labelled keypoint in the image whose pixel a person or shape
+        drawn after its person covers.
+    degrees : numpy.ndarray
+        float64 (P,), each person's degree of occlusion as a region: the fraction of its
+        :attr:`masks` pixels covered by what was drawn after it.
+    box_degrees : numpy.ndarray
+        float64 (P,), the fraction of each person's box covered by what was drawn after it.
+    owners : numpy.ndarray
+        int64 (P,), the index of the step (the occluded person, in the order of the steps) each
+        person was pasted over.
+    """
+
+    keypoints: np.ndarray
+    boxes: np.ndarray
+    masks: np.ndarray
+    covered: np.ndarray
+    degrees: np.ndarray
+    box_degrees: np.ndarray
+    owners: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.boxes)
+
+    @property
+    def joints(self) -> int:
+        """K, the number of keypoints per person (0 when nobody was pasted)."""
+        return int(self.keypoints.shape[1])
+
+    def __repr__(self) -> str:
+        return f"PastedRows(<{len(self)} people, {self.joints} keypoints each>)"
+
+
+def occlude_people_rows(
+    occluder: Occluding, image: np.ndarray, steps: Sequence[PersonStep]
+) -> tuple[np.ndarray, np.ndarray, list[Occlusion], PastedRows]:
+    """:func:`occlude_people`, and the people the steps pasted as :class:`PastedRows`.
+
+    Steps whose kind pastes no people (any kind but :class:`~occluders.People`, a
+    :class:`~occluders.Mixture` that drew another kind) add no rows, but what they draw covers
+    the people pasted before them.
+    """
+    out, mask, occlusions, raw = _occlude_steps(occluder, image, steps)
+    return out, mask, occlusions, pasted_rows(raw, image.shape[:2])
+
+
+def pasted_rows(raw: Sequence[Occlusion | None], shape: tuple[int, ...]) -> PastedRows:
+    """Return the people of each step's own result (None: nothing drawn) as :class:`PastedRows`.
+
+    ``raw`` holds the results of the steps of one call in the order they were drawn, each
+    drawn over the one before; ``shape`` is the image's (H, W).
+    """
+    h, w = int(shape[0]), int(shape[1])
+    ahead = np.zeros((h, w), np.bool_)  # everything drawn after the person looked at
+    # Walked front to back, so that what lies ahead of each person is known when it is reached.
+    rows: list[tuple[int, np.ndarray, Box, np.ndarray, np.ndarray, np.ndarray]] = []
+    joints = 0
+    for s in range(len(raw) - 1, -1, -1):
+        res = raw[s]
+        if res is None:
+            continue
+        if isinstance(res, PeopleOcclusion):
+            joints = len(res.skeleton)
+            for person in reversed(res.pasted):
+                if person.box is not None:
+                    points, covered = _person_rows(person.keypoints, ahead)
+                    rows.append((s, points, person.box, person.mask, covered, ahead))
+                ahead = ahead | person.mask
+        ahead = ahead | res.mask
+    rows.reverse()
+    if not rows:
+        return PastedRows(
+            np.zeros((0, joints, 3)), np.zeros((0, 4)), np.zeros((0, h, w), np.bool_),
+            np.zeros((0, joints), np.bool_), np.zeros(0), np.zeros(0), np.zeros(0, np.int64),
+        )  # fmt: skip
+    degrees = [float(front[mask].mean()) for _, _, _, mask, _, front in rows]
+    box_degrees = [degree_of_occlusion(front, box) for _, _, box, _, _, front in rows]
+    return PastedRows(
+        keypoints=_frozen(np.stack([r[1] for r in rows])),
+        boxes=_frozen(np.array([r[2] for r in rows], np.float64)),
+        masks=_frozen(np.stack([r[3] for r in rows])),
+        covered=_frozen(np.stack([r[4] for r in rows])),
+        degrees=_frozen(np.array(degrees)),
+        box_degrees=_frozen(np.array(box_degrees)),
+        owners=_frozen(np.array([r[0] for r in rows], np.int64)),
+    )
+
+
+def _person_rows(keypoints: np.ndarray, ahead: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return one pasted person's (K, 3) rows and (K,) flags, given what is drawn ahead of it."""
+    out = np.array(keypoints, np.float64, copy=True)
+    x, y, v = out[:, 0], out[:, 1], out[:, 2]
+    h, w = ahead.shape
+    inside = (v > 0) & (x >= 0) & (x < w) & (y >= 0) & (y < h)  # False for NaN
+    covered = np.zeros(len(out), np.bool_)
+    where = np.flatnonzero(inside)
+    covered[where] = ahead[np.floor(y[where]).astype(np.intp), np.floor(x[where]).astype(np.intp)]
+    out[covered, 2] = np.minimum(v[covered], COCO_OCCLUDED)
+    unlabelled = ~np.isfinite(out[:, :2]).all(axis=1)
+    out[unlabelled] = 0.0  # COCO writes an unlabelled keypoint as 0, 0, 0
+    return out, covered
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
 
 
 _AIM_FIELDS = ("joints", "skeleton", "names", "prior", "jitter")
@@ -948,6 +1094,7 @@ __all__ = [
     "PEOPLE",
     "TARGET_KEY",
     "KindSpec",
+    "PastedRows",
     "PersonStep",
     "PolicyOwner",
     "ProcessRng",
@@ -962,8 +1109,10 @@ __all__ = [
     "joint_neighbourhood",
     "lower_visibility",
     "occlude_people",
+    "occlude_people_rows",
     "occluder_config",
     "pair_regions",
+    "pasted_rows",
     "person_keypoints",
     "split_regions",
     "torch_context",
