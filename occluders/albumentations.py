@@ -30,6 +30,8 @@ Conventions (albumentations' own, summarised):
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
 import threading
 import warnings
@@ -43,6 +45,7 @@ from .adapters import (
     COCO_OCCLUDED,
     OCCLUSION_MASK_KEY,
     KindSpec,
+    PastedRows,
     PersonStep,
     aim_config,
     check_aim,
@@ -52,6 +55,7 @@ from .adapters import (
     joint_neighbourhood,
     lower_visibility,
     occlude_people,
+    occlude_people_rows,
     occluder_config,
     pair_regions,
     person_keypoints,
@@ -258,6 +262,45 @@ class Occlude(DualTransform):
         <occluders.Aim.region>`), instead of on the box, e.g. ``degree=0.8`` covers 80% of the
         knee's neighbourhood. A person none of whose chosen joints is labelled inside its box
         has no neighbourhood and is not occluded. Excludes ``region``. Default None.
+    add_people : bool
+        Append the people that :class:`~occluders.People` pastes (the ``"people"`` kind, alone
+        or drawn by a mixture) to the call's targets, so that they become annotations of their
+        own. Default False: the targets keep their rows. With True, each pasted person that
+        covers a pixel of the image adds, after the existing rows, in depth order (back to
+        front: the people pasted over the first occluded person, then those over the next; each
+        in front of the rows before it, all in front of the call's own people):
+
+        * one row of ``bboxes``: its tight box, in the pipeline's format (albumentations
+          converts it), its label fields filled as ``people_label`` says;
+        * K rows of ``keypoints``, the people's skeleton's (COCO's 17 for a COCO people bank),
+          in the layout ``aim`` reads: K rows per person, the people one after another. ``x, y``
+          in pixels; the ``visibility`` label field (or the keyword of that name in a standalone
+          call) gets the pasted person's COCO ``v`` (a boolean field ``v == 2``): 2 where its
+          pixel shows the person, 1 where it is hidden, under a person or shape drawn after it,
+          or off its pixels, 0 where unlabelled (written ``0, 0``) or outside the image; the
+          other label fields as ``people_label`` says, extra columns 0. Declare
+          ``KeypointParams(remove_invisible=False)`` (else albumentations drops the hidden
+          rows and the layout with them), and visibility among its ``label_fields``;
+        * with ``people_masks``, one mask of ``masks``: the person's pixels (amodal), 1 in the
+          masks' dtype.
+
+        The call's keypoints must hold K rows per person (a multiple of K), else a
+        ``ValueError`` naming ``add_people``; an empty ``bboxes`` or ``keypoints`` that has
+        label fields cannot take rows (a ``ValueError``). Steps of other kinds add no rows.
+        ``get_applied_params()["occlusion_pasted"]`` holds the rows'
+        :class:`~occluders.adapters.PastedRows`, each occlusion of ``"occlusions"`` its
+        ``pasted`` people.
+    people_label : str, number or None
+        With ``add_people``: the value of every label field of the appended ``bboxes`` rows,
+        and of every keypoint label field but ``visibility`` (a string is encoded by
+        albumentations as a new class, a number must fit a numeric field's dtype). Default
+        None: a row copies the label fields of the occluded person's row (its ``bboxes`` row;
+        for keypoints, its row of the same joint), which needs such a row: with a box under
+        another key, or without boxes, a pipeline with label fields must give a value.
+    people_masks : bool
+        With ``add_people``: append each pasted person's mask to the ``masks`` target (a call
+        without ``masks`` is left so). AlbumentationsX's ``strict_instance_invariant`` (and its
+        ``instance_binding``) expects as many masks as boxes: set it there. Default False.
     bbox : str or None
         Deprecated spelling of ``bbox_key`` (it names a key); it warns with a
         ``DeprecationWarning`` and goes in 0.3.0.
@@ -319,6 +362,9 @@ class Occlude(DualTransform):
         region: str | None
         aim: Any  # an occluders.Aim or its dict form: checked by occluders.adapters.check_aim
         joint_radius: Any  # checked by occluders.adapters.check_aim
+        add_people: Any  # a bool, checked in __init__ (a schema bool would take "yes")
+        people_label: Any  # checked in __init__
+        people_masks: Any  # a bool, checked in __init__
 
     def __init__(
         self,
@@ -338,6 +384,9 @@ class Occlude(DualTransform):
         region: str | None = None,
         aim: Aim | Mapping[str, Any] | None = None,
         joint_radius: float | None = None,
+        add_people: bool = False,
+        people_label: str | float | None = None,
+        people_masks: bool = False,
         bbox: Any = _UNSET,
     ) -> None:
         if bbox is not _UNSET:
@@ -364,6 +413,7 @@ class Occlude(DualTransform):
                 f"bbox_key and visibility must be different names; both are {bbox_key!r}"
             )
         _check_region_key(region, bbox_key, visibility)
+        _check_people_rows(add_people, people_label, people_masks)
         check_kind(kind, bank=bank, kind_params=kind_params, fill=fill)
         # Every init argument is stored under its own name: albumentations serializes them so.
         self.kind = kind
@@ -377,6 +427,9 @@ class Occlude(DualTransform):
         self.kind_params = kind_params
         self.people = check_people(people)
         self.region = region
+        self.add_people = add_people
+        self.people_label = people_label
+        self.people_masks = people_masks
         self._warned_visibility = False
         self._last_call = threading.local()  # AlbumentationsX: this thread's applied params
         self.degree: Any = degree
@@ -489,6 +542,9 @@ class Occlude(DualTransform):
             self.__dict__.update(state)
         self.__dict__.setdefault("aim", None)  # pickled by a version without aiming
         self.__dict__.setdefault("joint_radius", None)
+        self.__dict__.setdefault("add_people", False)  # pickled by a version without it
+        self.__dict__.setdefault("people_label", None)
+        self.__dict__.setdefault("people_masks", False)
         self._last_call = threading.local()
         self._build()
 
@@ -576,6 +632,7 @@ class Occlude(DualTransform):
         count = len(boxes) if persons is None else len(persons)
         joints = None if self.aim is None else self._person_keypoints(data, count)
         steps = []
+        owners: list[int] = []  # the person (row of boxes) of each step
         for n, i in enumerate(choose_people(count, self.people, rng)):
             if n == 0:
                 target, seed = target_degree, occluder_seed
@@ -594,7 +651,13 @@ class Occlude(DualTransform):
                     box = None
             if box is not None:
                 steps.append(PersonStep(box, target, seed, region, self.aim, points))
-        _, _, occlusions = occlude_people(self._policy.occluder, reference, steps)
+                owners.append(i)
+        pasted = None
+        if self.add_people:
+            occluder = self._policy.occluder
+            _, _, occlusions, pasted = occlude_people_rows(occluder, reference, steps)
+        else:
+            _, _, occlusions = occlude_people(self._policy.occluder, reference, steps)
         applied = [o for o in occlusions if o.kind != "none"]
         if applied:
             occlusion = applied[0]
@@ -611,7 +674,7 @@ class Occlude(DualTransform):
             flags = keypoints_occluded(occlusion.mask, np.asarray(keypoints, np.float64)[:, :2])
         elif keypoints is not None:
             flags = np.zeros(0, np.bool_)
-        return {
+        out = {
             "target_degree": target_degree,
             "occluder_seed": occluder_seed,
             "occlusion": occlusion,
@@ -620,6 +683,19 @@ class Occlude(DualTransform):
             "occlusion_source": source,
             "keypoints_occluded": flags,
         }
+        if pasted is not None:
+            if len(pasted) and keypoints is not None and len(keypoints) % pasted.joints:
+                raise ValueError(
+                    f"Occlude(add_people=True) appends {pasted.joints} keypoint rows per pasted "
+                    f"person, after K = {pasted.joints} rows per person of the call's keypoints, "
+                    f"but the call has {len(keypoints)} rows; give each person K rows, or set "
+                    "add_people=False"
+                )
+            # Rows of bboxes to copy labels from: only where the people are bboxes' rows.
+            rows = self.bbox_key == "bboxes" and boxes != [None]
+            out["occlusion_pasted"] = pasted
+            out["occlusion_owners"] = [owners[o] if rows else None for o in pasted.owners]
+        return out
 
     def _person_keypoints(self, data: Mapping[str, Any], count: int) -> list[np.ndarray]:
         """Return each person's keypoints for ``aim``: (K, 3) ``x, y, visibility``, or (K, 2).
@@ -807,8 +883,26 @@ class Occlude(DualTransform):
         return out
 
     def apply_to_masks(self, masks: np.ndarray, occlusion: Occlusion, **params: Any) -> np.ndarray:
-        """Return the (N, H, W[, C]) masks, painted like :meth:`apply_to_mask`."""
-        return self._paint_masks(masks, occlusion, 1)
+        """Return the (N, H, W[, C]) masks, painted like :meth:`apply_to_mask`.
+
+        With ``people_masks``, the pasted people's masks follow (see ``add_people``).
+        """
+        out = self._paint_masks(masks, occlusion, 1)
+        pasted = params.get("occlusion_pasted")
+        if not self.people_masks or pasted is None or not len(pasted):
+            return out
+        array = np.asarray(out)
+        extra = pasted.masks.astype(array.dtype if array.size else np.uint8)
+        if array.ndim == 4:  # a channel axis (AlbumentationsX inside A.Compose)
+            extra = np.repeat(extra[..., None], array.shape[-1], axis=-1)
+        if array.size == 0:
+            return extra
+        if array.shape[1:] != extra.shape[1:]:
+            raise ValueError(
+                f"Occlude(people_masks=True) appends (H, W) masks of the image's size "
+                f"{pasted.masks.shape[1:]}; the call's masks are {array.shape}"
+            )
+        return np.concatenate([array, extra])
 
     def apply_to_mask3d(
         self, mask3d: np.ndarray, occlusion: Occlusion, **params: Any
@@ -832,13 +926,45 @@ class Occlude(DualTransform):
         return out
 
     def apply_to_bboxes(self, bboxes: np.ndarray, **params: Any) -> np.ndarray:
-        """Return the boxes unchanged: an occluder does not move or shrink the person."""
-        return bboxes
+        """Return the boxes unchanged: an occluder does not move or shrink the person.
+
+        With ``add_people``, the pasted people's boxes follow (see ``add_people``).
+        """
+        pasted = params.get("occlusion_pasted")
+        if pasted is None or not len(pasted):
+            return bboxes
+        array = np.asarray(bboxes)
+        h, w = pasted.masks.shape[1:]
+        columns = array.shape[1] if array.ndim == 2 else 4
+        fields = self._label_fields("bboxes")
+        if not len(array) and fields:
+            raise ValueError(
+                "Occlude(add_people=True) cannot append rows to an empty bboxes whose label "
+                f"fields {fields} albumentations keeps apart; give the call's person box as "
+                "a row of bboxes"
+            )
+        rows = np.zeros((len(pasted), columns), array.dtype if array.size else np.float32)
+        rows[:, :4] = pasted.boxes / (w, h, w, h)  # albumentations' normalised x, y, x, y
+        owners = params["occlusion_owners"]
+        for c in range(4, columns):
+            field = fields[c - columns + len(fields)] if c >= columns - len(fields) else None
+            rows[:, c] = [self._label_value(array, owner, c, "bboxes", field) for owner in owners]
+        return np.concatenate([array.reshape(-1, columns), rows]) if len(array) else rows
 
     def apply_to_keypoints(
         self, keypoints: np.ndarray, occlusion: Occlusion, **params: Any
     ) -> np.ndarray:
-        """Return the keypoints, with the visibility label of occluded ones lowered."""
+        """Return the keypoints, with the visibility label of occluded ones lowered.
+
+        With ``add_people``, the pasted people's keypoints follow (see ``add_people``).
+        """
+        out = self._lowered_keypoints(keypoints, occlusion)
+        pasted = params.get("occlusion_pasted")
+        if pasted is None or not len(pasted):
+            return out
+        return self._keypoints_with_people(out, pasted, params["occlusion_owners"])
+
+    def _lowered_keypoints(self, keypoints: np.ndarray, occlusion: Occlusion) -> np.ndarray:
         column = self._visibility_column(keypoints)
         if column is None or occlusion.kind == "none" or len(keypoints) == 0:
             return keypoints
@@ -853,6 +979,101 @@ class Occlude(DualTransform):
         else:
             out[flags, index] = np.minimum(out[flags, index], self._occluded_number())
         return out
+
+    def _keypoints_with_people(
+        self, keypoints: np.ndarray, pasted: PastedRows, owners: list[int | None]
+    ) -> np.ndarray:
+        """Return ``keypoints`` with K rows per pasted person appended (see ``add_people``)."""
+        array = np.asarray(keypoints)
+        k = pasted.joints
+        columns = array.shape[1] if array.ndim == 2 else 5
+        fields = self._label_fields("keypoints")
+        if not len(array) and fields:
+            raise ValueError(
+                "Occlude(add_people=True) cannot append rows to an empty keypoints whose label "
+                f"fields {fields} albumentations keeps apart; give the call's people K rows each"
+            )
+        rows = np.zeros((len(pasted) * k, columns), array.dtype if array.size else np.float32)
+        rows[:, :2] = pasted.keypoints[..., :2].reshape(-1, 2)
+        v = pasted.keypoints[..., 2].reshape(-1)
+        first = columns - len(fields)
+        for c, field in enumerate(fields, first):
+            if field == self.visibility:
+                rows[:, c] = self._visibility_codes(v)
+                continue
+            for n, owner in enumerate(owners):
+                block = None if owner is None else owner * k
+                if owner is None and len(array) == k and self.bbox_key != "bboxes":
+                    block = 0  # the call's keypoints are the one person's
+                rows[n * k : (n + 1) * k, c] = [
+                    self._label_value(array, None if block is None else block + j, c,
+                                      "keypoints", field)
+                    for j in range(k)
+                ]  # fmt: skip
+        return np.concatenate([array, rows]) if len(array) else rows
+
+    def _label_fields(self, data_name: str) -> list[str]:
+        processor = self.get_processor(data_name)
+        return [] if processor is None else list(processor.params.label_fields or ())
+
+    def _label_value(
+        self, array: np.ndarray, row: int | None, column: int, data_name: str, field: str | None
+    ) -> float:
+        """Return the encoded value of one label column of an appended row.
+
+        ``people_label`` where given (encoded as albumentations encodes ``field``), else the
+        value of ``row`` (the occluded person's) in that column.
+        """
+        if self.people_label is None:
+            if row is None or row >= len(array):
+                what = f"the label field {field!r}" if field else "the extra columns"
+                raise ValueError(
+                    f"Occlude(add_people=True) fills {what} of the {data_name} rows it appends "
+                    "with the occluded person's, but that person has no row there (a box "
+                    "under another key, no boxes, or too few keypoints); give "
+                    "Occlude(people_label=...)"
+                )
+            return float(array[row, column])
+        value = self.people_label
+        if field is None:  # an extra column, not a label field: a number, or copied
+            if not isinstance(value, str):
+                return float(value)
+            return float(array[row, column]) if row is not None and row < len(array) else 0.0
+        processor = self.get_processor(data_name)
+        manager = getattr(processor, "label_manager", None)
+        meta = getattr(manager, "metadata", {}).get(data_name, {}).get(field)
+        encoder = getattr(meta, "encoder", None)
+        if meta is not None and not getattr(meta, "is_numerical", True) and encoder is not None:
+            if not getattr(encoder, "is_numerical", False):
+                encoder.update([value])
+                return float(encoder.classes_[value])
+        if isinstance(value, str):
+            raise ValueError(
+                f"people_label={value!r} is a string, but the {data_name} label field {field!r} "
+                "holds numbers; give a number"
+            )
+        dtype = getattr(meta, "dtype", None)
+        if dtype is not None:
+            check_fits(value, dtype, "people_label", f"the {data_name} label field {field!r}")
+        return float(value)
+
+    def _visibility_codes(self, v: np.ndarray) -> np.ndarray:
+        """Return the pasted keypoints' COCO ``v`` as the visibility field encodes it."""
+        processor = self.get_processor("keypoints")
+        manager = getattr(processor, "label_manager", None)
+        for per_field in getattr(manager, "metadata", {}).values():
+            meta = per_field.get(self.visibility)
+            encoder = getattr(meta, "encoder", None)
+            if meta is None or getattr(meta, "is_numerical", True) or encoder is None:
+                continue
+            # A boolean field: True where the keypoint is seen (albumentations encodes it).
+            if getattr(encoder, "is_numerical", False):
+                codes = (0.0, 1.0)
+            else:
+                encoder.update([False, True])
+                codes = (float(encoder.classes_[False]), float(encoder.classes_[True]))
+            return np.where(v == 2, codes[1], codes[0])
+        return v
 
     def _occluded_number(self) -> float:
         """Return the value a numeric visibility field is lowered to."""
@@ -900,7 +1121,24 @@ class Occlude(DualTransform):
         occlusion: Occlusion,
         **params: Any,
     ) -> Any:
-        """Lower the visibility values passed next to the keypoints (standalone calls)."""
+        """Lower the visibility values passed next to the keypoints (standalone calls).
+
+        With ``add_people``, the pasted people's COCO ``v`` follow (``v == 2`` for booleans).
+        """
+        pasted = params.get("occlusion_pasted")
+        if pasted is None or not len(pasted):
+            return self._lowered_visibility(values, keypoints_occluded, occlusion)
+        out = self._lowered_visibility(values, keypoints_occluded, occlusion)
+        array = np.asarray(out)
+        v = pasted.keypoints[..., 2].reshape(-1)
+        extra = (v == 2) if array.dtype.kind == "b" else v.astype(array.dtype if array.size
+                                                                   else np.float64)  # fmt: skip
+        joined = np.concatenate([array.reshape(-1), extra])
+        return joined.tolist() if isinstance(values, list | tuple) else joined
+
+    def _lowered_visibility(
+        self, values: Any, keypoints_occluded: np.ndarray | None, occlusion: Occlusion
+    ) -> Any:
         if keypoints_occluded is None or occlusion.kind == "none":
             return values
         array = np.array(values, copy=True)
@@ -949,6 +1187,27 @@ def _check_region_key(region: object, bbox_key: str | None, visibility: str | No
     for name, key in (("bbox_key", bbox_key), ("visibility", visibility)):
         if region == key:
             raise ValueError(f"region and {name} must be different names; both are {key!r}")
+
+
+def _check_people_rows(add_people: object, people_label: object, people_masks: object) -> None:
+    """Refuse bad values of ``add_people``, ``people_label`` and ``people_masks``."""
+    if not isinstance(add_people, bool):
+        raise TypeError(f"add_people must be True or False; got {add_people!r}")
+    if not isinstance(people_masks, bool):
+        raise TypeError(f"people_masks must be True or False; got {people_masks!r}")
+    if people_label is not None:
+        if not isinstance(people_label, str) and (
+            isinstance(people_label, bool) or not isinstance(people_label, numbers.Real)
+        ):
+            raise TypeError(
+                f"people_label must be a string, a number or None (copy the occluded person's "
+                f"labels); got {people_label!r}"
+            )
+        if not isinstance(people_label, str) and not math.isfinite(people_label):
+            raise ValueError(f"people_label must be finite; got {people_label!r}")
+    for name, value in (("people_label", people_label is not None), ("people_masks", people_masks)):
+        if value and not add_people:
+            raise ValueError(f"{name} applies to the rows add_people=True appends: set add_people")
 
 
 def _new_pipeline_mask(mask: np.ndarray) -> np.ndarray:
