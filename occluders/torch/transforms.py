@@ -16,6 +16,7 @@ from __future__ import annotations
 import collections
 import contextvars
 import math
+import numbers
 import os
 import sys
 from collections.abc import Sequence
@@ -25,6 +26,7 @@ import numpy as np
 import torch
 from torchvision import tv_tensors
 from torchvision.transforms import v2
+from torchvision.transforms.v2 import functional as F
 
 from ..adapters import (
     AIMED_KEY,
@@ -34,6 +36,7 @@ from ..adapters import (
     FLAGS_KEY,
     OCCLUSION_MASK_KEY,
     KindSpec,
+    PastedRows,
     PersonStep,
     check_aim,
     check_kind,
@@ -41,6 +44,7 @@ from ..adapters import (
     choose_people,
     joint_neighbourhood,
     occlude_people,
+    occlude_people_rows,
     pair_regions,
     person_keypoints,
     split_regions,
@@ -190,6 +194,43 @@ class Occlude(v2.Transform):
         <occluders.Aim.region>`), instead of on the box; ``"occlusion_box_degree"`` then holds
         the boxes' degrees. A person none of whose chosen joints is labelled inside its box
         has no neighbourhood and is not occluded (degree 0). Excludes ``region``. Default None.
+    add_people : bool
+        Append the people that :class:`~occluders.People` pastes (the ``"people"`` kind, alone
+        or drawn by a mixture) to the sample as extra rows, so that they become annotations of
+        their own. Default False: the sample keeps its rows. With True, each pasted person that
+        covers a pixel of the image adds, after the existing rows, in depth order (back to
+        front: the people pasted over the first occluded person, then those over the next; each
+        in front of the rows before it, all in front of the sample's own people):
+
+        * a row of the ``BoundingBoxes``: its tight box, in their format and canvas size;
+        * a block of the ``KeyPoints``, which must be (N, K, 2) with the people's skeleton's K
+          (COCO's 17 for a COCO people bank; else a ``ValueError`` naming ``add_people``): its
+          keypoints in the skeleton's order, an unlabelled one at ``0, 0``; a row of the tensor
+          under ``visibility`` (if the sample has one of the flags' shape) with its COCO ``v``
+          (a bool tensor ``v == 2``): 2 where the pixel shows the person, 1 where it is hidden,
+          under a person or shape drawn after it, or off its pixels, 0 where unlabelled or
+          outside the image; a row of ``"keypoints_occluded"``, True where a person or shape
+          drawn after it covers the keypoint (``"keypoints_aimed"``: False);
+        * an entry of each per-box tensor named by ``label_keys`` (``"labels"`` by default),
+          ``people_label`` or the occluded person's;
+        * a mask of each (N, H, W) ``tv_tensors.Mask`` with one mask per row of the
+          ``BoundingBoxes`` (instance masks, the regions): the person's pixels (amodal), 1 in
+          the Mask's dtype;
+        * with ``return_mask``, an entry of ``"occlusion_degree"`` (and of
+          ``"occlusion_box_degree"`` where written): the fraction of the person's own pixels
+          (of its box) covered by what was drawn after it, 0 for the frontmost.
+
+        Steps of other kinds add no rows. ``PerBoxLabels`` with the same keys keeps the rows
+        together through ``v2.SanitizeBoundingBoxes``.
+    people_label : int, float, bool or None
+        With ``add_people``: the value of the pasted people's entries of the ``label_keys``
+        tensors (cast to their dtype). Default None: each copies the occluded person's entry
+        (the row of the box it was pasted over).
+    label_keys : sequence of str or None
+        With ``add_people``: the keys of the per-box tensors, in the dict holding the
+        ``BoundingBoxes``, that get an entry per pasted person (each must be in the sample,
+        with one entry per box), as for :class:`PerBoxLabels`. Default None: ``"labels"``
+        where the sample has it.
     generator : torch.Generator, optional
         Source of the transform's randomness. Default None: torch's default generator, so
         ``torch.manual_seed`` reproduces a run and DataLoader workers (which torch seeds apart)
@@ -231,9 +272,13 @@ class Occlude(v2.Transform):
         region: str | None = None,
         aim: Aim | None = None,
         joint_radius: float | None = None,
+        add_people: bool = False,
+        people_label: float | None = None,
+        label_keys: Sequence[str] | None = None,
         generator: torch.Generator | None = None,
     ) -> None:
         super().__init__()
+        _check_people_rows(add_people, people_label, label_keys)
         if visibility is not None and not isinstance(visibility, str):
             raise TypeError(f"visibility must be a sample key (str) or None; got {visibility!r}")
         if occluded_value is not None and (
@@ -272,6 +317,9 @@ class Occlude(v2.Transform):
         self.fill_mask = fill_mask
         self.kind_params = kind_params
         self.region = region
+        self.add_people = add_people
+        self.people_label = people_label
+        self.label_keys = None if label_keys is None else tuple(label_keys)
         self.generator = generator
         self._sender_rank = 0  # see __getstate__
         self.degree: DegreeSpec = degree
@@ -311,6 +359,9 @@ class Occlude(v2.Transform):
         state.setdefault("region", None)
         state.setdefault("aim", None)  # pickled by a version without aiming
         state.setdefault("joint_radius", None)
+        state.setdefault("add_people", False)  # pickled by a version without it
+        state.setdefault("people_label", None)
+        state.setdefault("label_keys", None)
         super().__setstate__(state)
         self._build()
 
@@ -404,9 +455,14 @@ class Occlude(v2.Transform):
                     steps.append(PersonStep(box, target, step_seed, region, self.aim, points))
                     who.append(i)
         aimed: list[tuple[int, ...] | None] = [None] * count
+        pasted = None
         if steps:
             frame = _first_frame(reference)
-            occluded, mask, occlusions = occlude_people(self._policy.occluder, frame, steps)
+            if self.add_people:
+                occluder = self._policy.occluder
+                occluded, mask, occlusions, pasted = occlude_people_rows(occluder, frame, steps)
+            else:
+                occluded, mask, occlusions = occlude_people(self._policy.occluder, frame, steps)
             for i, o in zip(who, occlusions, strict=True):
                 aimed[i] = o.aimed
         else:
@@ -425,6 +481,12 @@ class Occlude(v2.Transform):
                 params["placed"] = [b for b, _ in persons] if self.region else clipped
         if self.aim is not None:
             params["aimed"] = aimed
+        if pasted is not None and len(pasted):
+            _check_people_keypoints(flat_inputs, pasted)
+            params["pasted"] = pasted
+            # Each pasted person's occluded person, as a row of the boxes (None without boxes).
+            params["owners"] = [who[o] if has_boxes else None for o in pasted.owners]
+            params["rows"] = len(bboxes) if has_boxes and bboxes is not None else 0
         call = _CALL.get()
         if call is not None:
             call["params"] = params
@@ -502,10 +564,22 @@ class Occlude(v2.Transform):
         """Occlude an image, paint a mask with ``fill_mask``; pass everything else through."""
         if not params["steps"]:
             return inpt
+        pasted: PastedRows | None = params.get("pasted")
         if isinstance(inpt, tv_tensors.Mask):
-            return self._paint_mask(inpt, params["mask"])
-        if isinstance(inpt, tv_tensors.BoundingBoxes | tv_tensors.KeyPoints):
-            return inpt
+            painted = self._paint_mask(inpt, params["mask"])
+            if pasted is None or inpt.ndim != 3 or not params["rows"] == len(inpt):
+                return painted
+            extra = torch.tensor(pasted.masks, device=inpt.device).to(inpt.dtype)
+            joined = torch.cat([painted.as_subclass(torch.Tensor), extra])
+            return tv_tensors.wrap(joined, like=inpt)
+        if isinstance(inpt, tv_tensors.BoundingBoxes):
+            return inpt if pasted is None else _boxes_with_people(inpt, pasted)
+        if isinstance(inpt, tv_tensors.KeyPoints):
+            if pasted is None:
+                return inpt
+            extra = torch.from_numpy(pasted.keypoints[..., :2].copy())
+            extra = extra.to(device=inpt.device, dtype=inpt.dtype)
+            return tv_tensors.wrap(torch.cat([inpt.as_subclass(torch.Tensor), extra]), like=inpt)
         if _is_pil(inpt):
             return self._occlude_pil(inpt, params)
         if isinstance(inpt, torch.Tensor) and _is_image(inpt):
@@ -562,17 +636,25 @@ class Occlude(v2.Transform):
                 )
             return out
         mask = params["mask"]
+        pasted: PastedRows | None = params.get("pasted")
         keypoints = next((v for v in target.values() if isinstance(v, tv_tensors.KeyPoints)), None)
         if keypoints is not None:
             points = keypoints.detach().cpu().numpy()
             flags = torch.from_numpy(keypoints_occluded(mask, points.reshape(-1, 2)))
             flags = flags.reshape(keypoints.shape[:-1]).to(keypoints.device)
+            # The pasted people's rows, appended by transform(): flagged by what lies ahead.
+            own = len(flags) - (0 if pasted is None else len(pasted))
+            if pasted is not None:
+                flags[own:] = torch.tensor(pasted.covered, device=flags.device)
             previous = target.get(FLAGS_KEY)
-            if isinstance(previous, torch.Tensor) and previous.shape == flags.shape:
-                flags = flags | previous.to(device=flags.device, dtype=torch.bool)
+            if isinstance(previous, torch.Tensor) and previous.shape == flags[:own].shape:
+                flags[:own] |= previous.to(device=flags.device, dtype=torch.bool)
             target[FLAGS_KEY] = flags
             if self.visibility is not None and self.visibility in target:
-                target[self.visibility] = self._lower_visibility(target[self.visibility], flags)
+                values = self._lower_visibility(target[self.visibility], flags[:own])
+                if pasted is not None:
+                    values = _append_visibility(values, pasted)
+                target[self.visibility] = values
             if "aimed" in params:
                 target[AIMED_KEY] = _aimed_flags(params["aimed"], keypoints, target.get(AIMED_KEY))
         # A mask an earlier Occlude returned is kept in step with the image, asked for or not.
@@ -601,9 +683,46 @@ class Occlude(v2.Transform):
                 target[BOX_DEGREE_KEY] = torch.tensor(
                     box_degrees, dtype=torch.float32, device=device
                 )
+            if pasted is not None and params["rows"]:  # one degree per row of the boxes
+                degrees = [*degrees, *pasted.degrees.tolist()]
+                if BOX_DEGREE_KEY in target and persons is not None:
+                    extra = torch.tensor(pasted.box_degrees, dtype=torch.float32, device=device)
+                    target[BOX_DEGREE_KEY] = torch.cat([target[BOX_DEGREE_KEY], extra])
             target[OCCLUSION_MASK_KEY] = tv_tensors.Mask(torch.from_numpy(mask), device=device)
             target[DEGREE_KEY] = torch.tensor(degrees, dtype=torch.float32, device=device)
+        if pasted is not None and params["rows"]:
+            self._append_labels(out, params, pasted)
         return out
+
+    def _append_labels(self, out: Any, params: dict[str, Any], pasted: PastedRows) -> None:
+        """Give each ``label_keys`` tensor an entry per pasted person (see ``add_people``)."""
+        holder = _dicts_holding(out).get(tv_tensors.BoundingBoxes)
+        if holder is None:
+            return
+        required = self.label_keys is not None
+        rows = params["rows"]
+        for key in self.label_keys or ("labels",):
+            value = holder.get(key)
+            if not isinstance(value, torch.Tensor):
+                if required:
+                    raise ValueError(
+                        f"Occlude(label_keys=...) names {key!r}, which the sample's dict holding "
+                        f"the BoundingBoxes has no tensor under; keys: {list(holder)}"
+                    )
+                continue
+            if value.ndim == 0 or len(value) != rows:
+                raise ValueError(
+                    f"Occlude(label_keys=...): the sample's {key!r} must have one entry per box "
+                    f"({rows}) to take the pasted people's; got shape {tuple(value.shape)}"
+                )
+            if self.people_label is not None:
+                _check_value_of(self.people_label, value.dtype, "people_label", repr(key))
+                extra = torch.full(
+                    (len(pasted), *value.shape[1:]), self.people_label, device=value.device
+                ).to(value.dtype)
+            else:
+                extra = value[torch.tensor(params["owners"], device=value.device)]
+            holder[key] = torch.cat([value, extra])
 
     def _lower_visibility(self, values: Any, flags: torch.Tensor) -> Any:
         if not isinstance(values, torch.Tensor | np.ndarray):
@@ -633,6 +752,66 @@ class Occlude(v2.Transform):
             ceiling = torch.tensor(limit, device=tensor.device).to(tensor.dtype)
             lowered = torch.where(covered, torch.minimum(tensor, ceiling), tensor)
         return lowered.numpy() if isinstance(values, np.ndarray) else lowered
+
+
+def _check_people_rows(add_people: object, people_label: object, label_keys: object) -> None:
+    """Refuse bad values of ``add_people``, ``people_label`` and ``label_keys``."""
+    if not isinstance(add_people, bool):
+        raise TypeError(f"add_people must be True or False; got {add_people!r}")
+    if people_label is not None:
+        if not isinstance(people_label, numbers.Real):
+            raise TypeError(
+                f"people_label must be a number (an int, float or bool, cast to each label "
+                f"tensor's dtype) or None (copy the occluded person's); got {people_label!r}"
+            )
+        if not math.isfinite(people_label):
+            raise ValueError(f"people_label must be finite; got {people_label!r}")
+    if label_keys is not None:
+        if isinstance(label_keys, str) or not isinstance(label_keys, Sequence):
+            raise TypeError(
+                f"label_keys must be a sequence of sample keys (str), e.g. ('labels',), or "
+                f"None; got {label_keys!r}"
+            )
+        for key in label_keys:
+            if not isinstance(key, str):
+                raise TypeError(f"label_keys must hold sample keys (str); got {key!r}")
+    for name, given in (("people_label", people_label is not None),
+                        ("label_keys", label_keys is not None)):  # fmt: skip
+        if given and not add_people:
+            raise ValueError(f"{name} applies to the rows add_people=True appends: set add_people")
+
+
+def _check_people_keypoints(flat_inputs: list[Any], pasted: PastedRows) -> None:
+    """Refuse KeyPoints that cannot take K rows per pasted person."""
+    for x in flat_inputs:
+        if isinstance(x, tv_tensors.KeyPoints) and (x.ndim != 3 or x.shape[1] != pasted.joints):
+            raise ValueError(
+                f"Occlude(add_people=True) appends a block of K = {pasted.joints} keypoints per "
+                f"pasted person to (N, K, 2) KeyPoints; the sample's are {tuple(x.shape)} (give "
+                f"one person's as (1, K, 2)), or set add_people=False"
+            )
+
+
+def _boxes_with_people(
+    boxes: tv_tensors.BoundingBoxes, pasted: PastedRows
+) -> tv_tensors.BoundingBoxes:
+    """Return ``boxes`` with the pasted people's boxes appended, in their format."""
+    extra = tv_tensors.BoundingBoxes(
+        torch.from_numpy(pasted.boxes.copy()), format="XYXY", canvas_size=boxes.canvas_size
+    )
+    if boxes.format != tv_tensors.BoundingBoxFormat.XYXY:
+        extra = F.convert_bounding_box_format(extra, new_format=boxes.format)
+    extra = extra.as_subclass(torch.Tensor).to(device=boxes.device, dtype=boxes.dtype)
+    return tv_tensors.wrap(torch.cat([boxes.as_subclass(torch.Tensor), extra]), like=boxes)
+
+
+def _append_visibility(values: Any, pasted: PastedRows) -> Any:
+    """Return the visibility with a row per pasted person: its COCO ``v`` (bool: ``v == 2``)."""
+    tensor = torch.as_tensor(values)
+    v = torch.from_numpy(pasted.keypoints[..., 2].copy())
+    extra = (v == 2) if tensor.dtype == torch.bool else v.to(tensor.dtype)
+    joined = torch.cat([tensor, extra.to(tensor.device)])
+    return joined.numpy() if isinstance(values, np.ndarray) else joined
 
 
 class PerBoxLabels:
