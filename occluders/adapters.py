@@ -49,6 +49,14 @@ the person's box and reports each shape's joint in :attr:`~occluders.Occlusion.a
 on the aimed joints' neighbourhood, :func:`joint_neighbourhood`), and :func:`aim_config` /
 :func:`aim_from_config` give an aim the plain form a saved configuration holds.
 
+Pasted people as rows
+---------------------
+Where an adapter appends the people that :class:`~occluders.People` pasted to its targets
+(``add_people=True``), :func:`occlude_people_rows` occludes as :func:`occlude_people` does and
+gathers them as :class:`PastedRows`: boxes, keypoints with their visibility in the final image,
+masks and degrees, in depth order, back to front (each step's people after the earlier steps',
+each in front of the rows before it).
+
 Plug-ins
 --------
 The framework plug-ins (MMPose, Ultralytics) are transforms of a framework's data pipeline that
