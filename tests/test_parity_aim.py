@@ -100,7 +100,8 @@ def both(kind, aim, boxes, kp, seed, centred=None):
     """The numpy layouts of the aimed numbers, and the batched layout built of them."""
     numbers, _ = aimed_numbers(kind, aim, boxes, kp, seed)
     layouts = [
-        kind.layout_of(box, d, centred=aimed) for box, (d, aimed) in zip(boxes, numbers, strict=True)
+        kind.layout_of(box, d, centred=aimed)
+        for box, (d, aimed) in zip(boxes, numbers, strict=True)
     ]
     top = 1 if isinstance(kind, occ.Rectangle) else kind.count[1]
     u = np.zeros((len(boxes), top, len(kind.DRAWS)))

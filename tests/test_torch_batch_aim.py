@@ -183,7 +183,8 @@ def test_jitter_moves_the_shapes_off_their_joints():
     still = occlude_batch(images, boxes, degree=0.03, kind=occ.Circles(count=1),
                           aim=occ.Aim("nose"), keypoints=kp, generator=_gen(4))  # fmt: skip
     moved = occlude_batch(images, boxes, degree=0.03, kind=occ.Circles(count=1),
-                          aim=occ.Aim("nose", jitter=0.3), keypoints=kp, generator=_gen(4))  # fmt: skip
+                          aim=occ.Aim("nose", jitter=0.3), keypoints=kp,
+                          generator=_gen(4))  # fmt: skip
     assert bool(_covered(still.masks, kp)[:, NOSE].all())
     assert float(_covered(moved.masks, kp)[:, NOSE].double().mean()) < 0.7
 
@@ -248,6 +249,19 @@ def test_zero_targets_have_no_aimed_joints():
     assert int(res.masks[targets == 0].sum()) == 0
 
 
+def test_aimed_on_regions_the_degree_is_the_regions():
+    images, boxes, kp, targets = _batch(40, 22)
+    regions = torch.zeros((40, H, W), dtype=torch.bool)
+    for i, (x0, y0, x1, y1) in enumerate(occ.clip_box(tuple(bx), (H, W)) for bx in boxes.tolist()):
+        regions[i, y0:y1, x0 + (x1 - x0) // 4 : x1 - (x1 - x0) // 4] = True  # the middle half
+    res = occlude_batch(images, boxes, degree=targets, kind="rectangles", region=regions,
+                        aim=occ.Aim("legs"), keypoints=kp, generator=_gen(12))  # fmt: skip
+    covered = (res.masks & regions).sum((1, 2)) / regions.sum((1, 2))
+    assert torch.equal(res.degrees, covered.float())
+    assert float(((res.degrees.double() - targets).abs() <= 0.005).double().mean()) >= 0.95
+    assert all(a is not None and set(a) <= set(occ.Aim("legs").indices) for a in res.aimed)
+
+
 # -- the neighbourhood of the joints -------------------------------------------------------------
 
 
@@ -307,7 +321,7 @@ def test_bad_arguments_are_refused_by_name():
             occlude_batch(images, boxes, aim=bad, keypoints=kp, **call)
     with pytest.raises(ValueError, match="keypoints have 5 rows"):
         occlude_batch(images, boxes, aim=aim, keypoints=kp[:, :5], **call)
-    with pytest.raises(ValueError, match="joint_radius.*aim"):
+    with pytest.raises(ValueError, match=r"joint_radius.*aim"):
         occlude_batch(images, boxes, keypoints=kp, joint_radius=0.1, **call)
     for bad in (0.0, -1.0, math.inf, math.nan):
         with pytest.raises(ValueError, match="joint_radius"):

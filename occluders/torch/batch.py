@@ -21,11 +21,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..core.aim import Aim
 from ..core.control import MISS_WARNING, warn_miss
 from ..core.occluder import Occluder, Occluding
 from ..core.policy import DegreeSpec, Mixture, build_occluder, from_kind_names, parse_degree
 from ..kinds.geometric import GEOMETRIC_KINDS
 from ..kinds.objects import Objects
+from .batch_aim import BatchTargets, check_aim, check_keypoints, joint_regions
 from .batch_control import BatchSolution, solve
 from .batch_fills import check_fill, fill_values, reads_pixels, shape_labels_from_spans
 from .batch_layouts import LAYOUTS, BatchLayout, RectLayout
@@ -73,6 +75,11 @@ class BatchOcclusion:
     regions : torch.Tensor or None
         The ``(B, H, W)`` bool regions the degrees were measured on (on the images' device),
         or None for the boxes. A keyword constructor argument (default None).
+    aimed : tuple of (tuple of int or None)
+        Per sample, the joint each shape was centred on, in the order the shapes were drawn
+        (:attr:`occluders.Occlusion.aimed`), or None where the shapes were placed over the
+        box: no aim, a target of 0, or no chosen joint left. A keyword constructor argument
+        (default: None for every sample).
     """
 
     images: torch.Tensor
@@ -83,10 +90,13 @@ class BatchOcclusion:
     kinds: tuple[str, ...]
     box_degrees: torch.Tensor = None  # type: ignore[assignment]
     regions: torch.Tensor | None = None
+    aimed: tuple[tuple[int, ...] | None, ...] = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         if self.box_degrees is None:
             object.__setattr__(self, "box_degrees", self.degrees)  # frozen: set once, here
+        if self.aimed is None:
+            object.__setattr__(self, "aimed", (None,) * int(self.degrees.shape[0]))
 
 
 def _check_images(images: object) -> torch.Tensor:
@@ -465,6 +475,9 @@ def occlude_batch(
     generator: torch.Generator | None = None,
     out: torch.Tensor | None = None,
     region: torch.Tensor | np.ndarray | None = None,
+    aim: Aim | None = None,
+    keypoints: torch.Tensor | np.ndarray | Sequence[object] | None = None,
+    joint_radius: float | None = None,
 ) -> BatchOcclusion:
     """Occlude each image of a batch to its own target degree, on the batch's device.
 
@@ -515,6 +528,26 @@ def occlude_batch(
         shapes are placed as without a region (over the box, or the region's bounding box)
         and may cover pixels outside the region, which the degree does not count; the top-up
         of the last pixels adds region pixels only.
+    aim : Aim, optional
+        Centre each sample's shapes on its joints in ``keypoints`` instead of placing them
+        uniformly over its box (see :class:`~occluders.Aim`): each shape's joint is drawn from
+        the prior, independently, after the kinds' own numbers, so their sizes, angles and
+        counts are distributed as on the box; the degree contract is the box's. Joints with
+        visibility 0, a non-finite coordinate or outside the (clipped) box are never aimed
+        at; a sample none of whose chosen joints is left is occluded over its box as without
+        an aim (with the same generator state, a batch where no sample has one gives the
+        unaimed call's result). ``.aimed`` names each shape's joint.
+    keypoints : torch.Tensor or array_like, optional
+        ``(B, K, 2)`` or ``(B, K, 3)`` keypoints, ``x, y[, visibility]`` in pixels, one person
+        per sample (COCO visibilities: 0 is not labelled); needed by ``aim`` and otherwise
+        unused. Never modified.
+    joint_radius : float, optional
+        Measure each sample's degree on its aimed joints' neighbourhood instead of its box:
+        the region :meth:`Aim.region <occluders.Aim.region>` of ``radius=joint_radius`` box
+        heights, built per sample and used as ``region`` (``.regions`` holds them). Needs
+        ``aim`` and ``boxes``; not with ``region``. A sample none of whose chosen joints is
+        labelled inside its box has no neighbourhood and is not occluded (degree 0, an empty
+        region), as the ``Occlude`` transforms leave such a person.
 
     Returns
     -------
@@ -545,7 +578,10 @@ def occlude_batch(
     # Counts and blends are products of exact values in float32 (a mask's 0/1 pixels times a
     # box's): under autocast, matrix products would run in bfloat16 or float16 and round them.
     with _without_autocast(images.device.type):
-        return _occlude_batch(images, boxes, degree, kind, bank, generator, out, region)
+        return _occlude_batch(
+            images, boxes, degree, kind, bank, generator, out, region, aim, keypoints,
+            joint_radius,
+        )  # fmt: skip
 
 
 def _without_autocast(device_type: str) -> contextlib.AbstractContextManager[object]:
@@ -573,14 +609,22 @@ def _occlude_batch(
     generator: torch.Generator | None,
     out: torch.Tensor | None,
     region: object = None,
+    aim: object = None,
+    keypoints: object = None,
+    joint_radius: object = None,
 ) -> BatchOcclusion:
     """:func:`occlude_batch` with autocast off.
 
     The steps, each drawing from ``generator`` in this order: the targets, each sample's kind,
-    each kind's layouts; one run of the controller sizes them all; then the fills.
+    each kind's layouts, the aimed joints; one run of the controller sizes them all; then the
+    fills.
     """
     out = _check_out(out, images)
     b, _, h, w = images.shape
+    check_aim(aim, keypoints, joint_radius, region)
+    aiming, near = _aim_near_joints(aim, keypoints, joint_radius, boxes, images)
+    if near is not None:  # the degree is of the joints' neighbourhood
+        region = near
     clipped, masks, regions = _boxes_and_regions(boxes, region, images)
     device = images.device
     generator = _check_generator(generator, device)
@@ -588,6 +632,8 @@ def _occlude_batch(
         generator = rank_generator(device)
     occluder = _check_supported(_as_kind(kind, bank))
     targets = _targets(degree, b, device, generator)
+    if aim is not None and aiming is None:  # checked on the boxes: without joint_radius
+        aiming = BatchTargets.of(aim, check_keypoints(keypoints, b, device), clipped)  # type: ignore[arg-type]
     if b == 0:  # an empty batch passes through, as torchvision's transforms let it
         return _empty_batch(images, clipped, targets, out, masks)
     area = (clipped[:, 2] - clipped[:, 0]) * (clipped[:, 3] - clipped[:, 1])
@@ -595,18 +641,25 @@ def _occlude_batch(
     leaves = _leaves(occluder)
     picks = _pick_kinds(leaves, b, generator, device)
     fills = None if regions is None else regions.pixels == area  # regions that are their boxes
-    parts = _draw_layouts(leaves, picks, clipped, generator, fills)
+    parts, joints = _draw_layouts(leaves, picks, clipped, generator, fills, aiming)
     layout, tolerance = _joint_layout(parts, clipped)
+    sought = targets  # a sample with no neighbourhood of its joints is not occluded
+    if joint_radius is not None:
+        assert aiming is not None
+        sought = torch.where(aiming.usable.any(1), targets, 0.0)
     if regions is None:
-        solution = solve(layout, targets * pixels, tolerance, h, w)
+        solution = solve(layout, sought * pixels, tolerance, h, w)
     else:
-        solution = solve(layout, targets * pixels, tolerance, h, w, region=regions)
+        solution = solve(layout, sought * pixels, tolerance, h, w, region=regions)
     result = _paint(images, parts, solution, clipped, generator, out)
-    _warn_misses(solution.counts, pixels, targets, tolerance, clipped, regions is not None)
+    _warn_misses(solution.counts, pixels, sought, tolerance, clipped, regions is not None)
     names = [leaf.name for leaf, _ in leaves]
     degrees = (solution.counts / pixels).float()
     if regions is not None:
         box_degrees = (counts_in_boxes(solution.masks, clipped) / area).float()
+    if joint_radius is not None and masks is not None:  # no neighbourhood: an empty region
+        assert aiming is not None
+        masks = masks & aiming.usable.any(1)[:, None, None]
     return BatchOcclusion(
         images=result,
         masks=solution.masks,
@@ -616,7 +669,57 @@ def _occlude_batch(
         kinds=tuple(names[i] for i in picks.tolist()),
         box_degrees=degrees if regions is None else box_degrees,
         regions=masks,
+        aimed=_aimed_joints(joints, sought, b),  # type: ignore[arg-type]
     )
+
+
+def _aim_near_joints(
+    aim: object, keypoints: object, joint_radius: object, boxes: object, images: torch.Tensor
+) -> tuple[BatchTargets | None, torch.Tensor | None]:
+    """With ``joint_radius``: the aim resolved on the boxes, and the joints' neighbourhoods.
+
+    Otherwise (or for an empty batch) None, None: the aim is resolved once the boxes are
+    checked.
+    """
+    if joint_radius is None:
+        return None, None
+    assert isinstance(aim, Aim)
+    if boxes is None:
+        raise TypeError(
+            "boxes must be a (B, 4) tensor of x0, y0, x1, y1 per image with joint_radius=: "
+            "the joints' neighbourhood is measured in units of each box's height"
+        )
+    b, _, h, w = images.shape
+    kp = check_keypoints(keypoints, b, images.device)
+    if b == 0:
+        return None, None
+    clipped = clip_boxes(boxes, images)
+    aiming = BatchTargets.of(aim, kp, clipped)
+    regions = joint_regions(aim, kp, clipped, aiming.usable, (h, w), float(joint_radius))  # type: ignore[arg-type]
+    return aiming, regions
+
+
+def _aimed_joints(
+    joints: list[tuple[torch.Tensor | None, torch.Tensor, torch.Tensor, torch.Tensor]],
+    targets: torch.Tensor,
+    b: int,
+) -> tuple[tuple[int, ...] | None, ...] | None:
+    """Return each sample's aimed joints: those of its real shapes, None where not aimed.
+
+    ``joints`` holds, per kind with aimed samples, its samples (None: all), their (S, N)
+    joints, (S,) whether each was aimed and (S,) its number of shapes. None without any.
+    """
+    if not joints:
+        return None
+    out: list[tuple[int, ...] | None] = [None] * b
+    occluded = (targets > 0).tolist()
+    for index, picked, aimed, counts in joints:
+        samples = range(b) if index is None else index.tolist()
+        rows, on, n = picked.tolist(), aimed.tolist(), counts.tolist()
+        for k, i in enumerate(samples):
+            if on[k] and occluded[i]:
+                out[i] = tuple(rows[k][: n[k]])
+    return tuple(out)
 
 
 def _boxes_and_regions(
@@ -691,21 +794,39 @@ def _draw_layouts(
     clipped: torch.Tensor,
     generator: torch.Generator | None,
     fills: torch.Tensor | None = None,
-) -> list[_Part]:
+    aiming: BatchTargets | None = None,
+) -> tuple[list[_Part], list[tuple[torch.Tensor | None, torch.Tensor, torch.Tensor, torch.Tensor]]]:
     """Draw one layout per kind present, for its samples: one pass per kind, never per sample.
 
     A single part holds every sample (its ``index`` is None). ``fills`` (with regions): (B,)
     bool, True where a sample's region is all of its box; elsewhere
     :class:`~occluders.Rectangle`'s sides are rounded, not picked for their product (see
-    :class:`~occluders.torch.batch_layouts.RectLayout`).
+    :class:`~occluders.torch.batch_layouts.RectLayout`). With ``aiming``, each kind's draws
+    are moved onto the joints (:meth:`BatchTargets.place
+    <occluders.torch.batch_aim.BatchTargets.place>`) and built centred; the second value
+    holds, per kind with aimed samples, its samples, their joints, which were aimed and their
+    numbers of shapes.
     """
-    parts = []
+    drawn = []
     for k, (leaf, _) in enumerate(leaves):
         index = (picks == k).nonzero()[:, 0] if len(leaves) > 1 else None
         if index is not None and index.numel() == 0:
             continue
         sub = clipped if index is None else clipped[index]
-        layout = _LAYOUTS[type(leaf)].draw(leaf, sub, generator)
+        cls = _LAYOUTS[type(leaf)]
+        drawn.append((index, leaf, cls, sub, *cls.draws(leaf, sub.shape[0], generator, sub.device)))
+    # The joints are drawn after every kind's own numbers, so that a sample with no joint left
+    # is laid out as without an aim.
+    parts, joints = [], []
+    for index, leaf, cls, sub, valid, u in drawn:
+        centred: bool | torch.Tensor = False
+        mine = None if aiming is None else aiming.select(index)
+        if mine is not None and bool(mine.aimed.any()):
+            names = type(leaf).DRAWS  # type: ignore[attr-defined]
+            u, picked = mine.place(u, (names.index("x"), names.index("y")), sub, generator)
+            centred = True if bool(mine.aimed.all()) else mine.aimed
+            joints.append((index, picked, mine.aimed, valid.sum(1)))
+        layout = cls.build(leaf, sub, valid, u, centred=centred)
         if fills is not None and isinstance(layout, RectLayout) and layout.exact is True:
             exact = fills if index is None else fills[index]
             if not bool(exact.all()):
@@ -713,7 +834,7 @@ def _draw_layouts(
         parts.append(_Part(index, leaf, layout))
     if len(parts) == 1:  # one kind: it has every sample
         parts = [_Part(None, parts[0].leaf, parts[0].layout)]
-    return parts
+    return parts, joints
 
 
 def _joint_layout(

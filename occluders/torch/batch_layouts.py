@@ -104,9 +104,15 @@ class BatchLayout:
 
     @classmethod
     def build(
-        cls, kind: Any, boxes: torch.Tensor, valid: torch.Tensor, u: torch.Tensor
-    ) -> BatchLayout:
-        """Build the layouts of the numbers :meth:`draws` drew (each subclass for its kind)."""
+        cls, kind: Any, boxes: torch.Tensor, valid: torch.Tensor, u: torch.Tensor,
+        centred: bool | torch.Tensor = False,
+    ) -> BatchLayout:  # fmt: skip
+        """Build the layouts of the numbers :meth:`draws` drew (each subclass for its kind).
+
+        ``centred`` (True, or (B,) bool per sample) says that the centre columns ``"x"``,
+        ``"y"`` of ``u`` are the shapes' centres, as the numpy kind's ``layout_of(box, draws,
+        centred=True)`` reads them (an aimed layout, :mod:`occluders.torch.batch_aim`).
+        """
         raise NotImplementedError
 
     @property
@@ -251,9 +257,13 @@ class CircleLayout(BatchLayout):
 
     @classmethod
     def build(
-        cls, kind: Circles, boxes: torch.Tensor, valid: torch.Tensor, u: torch.Tensor
-    ) -> CircleLayout:
-        """Build the layouts of ``u``, as :meth:`occluders.Circles.layout_of` does."""
+        cls, kind: Circles, boxes: torch.Tensor, valid: torch.Tensor, u: torch.Tensor,
+        centred: bool | torch.Tensor = False,
+    ) -> CircleLayout:  # fmt: skip
+        """Build the layouts of ``u``, as :meth:`occluders.Circles.layout_of` does.
+
+        ``x``, ``y`` are the circles' centres whether ``centred`` or not.
+        """
         bx0, by0, bw, bh = _box_sizes(boxes)
         lo, hi = kind.size
         unit = torch.sqrt(bw * bh) / hi  # the largest relative radius -> sqrt(box area)
@@ -342,6 +352,16 @@ def _rect_sides(
     return torch.where(zero, 0.0, w), torch.where(zero, 0.0, h)
 
 
+def _centred_offset(u: torch.Tensor, side: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
+    """Return a centred rectangle's offset in its box, as :class:`~occluders.core.layout.Rect`.
+
+    The centre ``u * side`` less half the rectangle's ``length``, rounded to a pixel, then
+    clamped to ``[0, side - length]``: a rectangle that would stick out of the box is pushed
+    back in, so it still covers its centre.
+    """
+    return torch.minimum(torch.floor(u * side - length / 2 + 0.5).clamp(min=0.0), side - length)
+
+
 @dataclass(frozen=True)
 class RectLayout(BatchLayout):
     """Axis-aligned rectangles kept in the box (see :class:`occluders.Rectangles`).
@@ -354,6 +374,9 @@ class RectLayout(BatchLayout):
     turns it off for the samples whose region does not fill its box (``exact`` then a (B,)
     bool tensor), whose count that product is not: their sides, rounded, grow in a staircase
     the controller can bracket (:meth:`count_and_level`).
+
+    ``centred`` (True, or (B,) bool per sample: an aimed layout) places each rectangle by its
+    centre instead, as :class:`occluders.core.layout.Rect` does with ``centred``.
     """
 
     COUNTING: ClassVar[str] = "levels"
@@ -364,6 +387,7 @@ class RectLayout(BatchLayout):
     ratio: torch.Tensor = None  # type: ignore[assignment]
     frame: torch.Tensor = None  # type: ignore[assignment]  # (B, 4, 1) box x0, y0, width, height
     exact: bool | torch.Tensor = False
+    centred: bool | torch.Tensor = False  # (B,) bool: per sample
 
     @classmethod
     def draws(
@@ -379,11 +403,12 @@ class RectLayout(BatchLayout):
     @classmethod
     def build(
         cls, kind: Rectangles | Rectangle, boxes: torch.Tensor, valid: torch.Tensor,
-        u: torch.Tensor,
+        u: torch.Tensor, centred: bool | torch.Tensor = False,
     ) -> RectLayout:  # fmt: skip
         """Build the layouts of ``u``, as the numpy kinds' ``layout_of`` does.
 
-        Sizes are relative, as there: the largest rectangle has area 1 at scale 1.
+        Sizes are relative, as there: the largest rectangle has area 1 at scale 1. With
+        ``centred``, ``u``'s ``x``, ``y`` are the rectangles' centres (see :meth:`rects`).
         """
         b, device = boxes.shape[0], boxes.device
         single = isinstance(kind, Rectangle)
@@ -411,6 +436,7 @@ class RectLayout(BatchLayout):
             ratio=ratio,
             frame=torch.stack(_box_sizes(boxes), 1)[:, :, None],
             exact=single,
+            centred=centred,
         )
 
     def sides(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -421,11 +447,25 @@ class RectLayout(BatchLayout):
         return _rect_sides(self.area * (s * s), self.ratio, bw, bh, self.exact)
 
     def rects(self, scale: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """Return ``x0, y0, x1, y1``, (B, N) float64 integer pixel bounds at ``scale`` (B,)."""
+        """Return ``x0, y0, x1, y1``, (B, N) float64 integer pixel bounds at ``scale`` (B,).
+
+        Placed as :class:`occluders.core.layout.Rect` places them: the left edge at ``x0 + u *
+        (box width - width)``, rounded, or, :attr:`centred`, the centre at ``x0 + u * box
+        width``, the edges rounded to pixels and the rectangle pushed back into the box.
+        """
         bx0, by0, bw, bh = self.frame.unbind(1)
         w, h = self.sides(scale)
-        x0 = bx0 + torch.floor(self.u * (bw - w) + 0.5)
-        y0 = by0 + torch.floor(self.v * (bh - h) + 0.5)
+        centred = self.centred
+        if centred is True:
+            x, y = _centred_offset(self.u, bw, w), _centred_offset(self.v, bh, h)
+        else:
+            x = torch.floor(self.u * (bw - w) + 0.5)
+            y = torch.floor(self.v * (bh - h) + 0.5)
+            if isinstance(centred, torch.Tensor):  # (B,): centred for some samples only
+                on = centred[:, None]
+                x = torch.where(on, _centred_offset(self.u, bw, w), x)
+                y = torch.where(on, _centred_offset(self.v, bh, h), y)
+        x0, y0 = bx0 + x, by0 + y
         return x0, y0, x0 + w, y0 + h
 
     def at_rows(self, rows: torch.Tensor, shapes_last: bool = False) -> RectSpans:  # noqa: D102
@@ -593,11 +633,13 @@ class BarLayout(BatchLayout):
 
     @classmethod
     def build(
-        cls, kind: Bars, boxes: torch.Tensor, valid: torch.Tensor, u: torch.Tensor
-    ) -> BarLayout:
+        cls, kind: Bars, boxes: torch.Tensor, valid: torch.Tensor, u: torch.Tensor,
+        centred: bool | torch.Tensor = False,
+    ) -> BarLayout:  # fmt: skip
         """Build the layouts of ``u``, as :meth:`occluders.Bars.layout_of` does.
 
         Thicknesses are relative, as there: the thickest bar is 1 pixel thick at scale 1.
+        ``x``, ``y`` are the bars' centres whether ``centred`` or not.
         """
         bx0, by0, bw, bh = (t[:, None] for t in _box_sizes(boxes))
         cx, cy = bx0 + u[..., 0] * bw, by0 + u[..., 1] * bh

@@ -29,7 +29,7 @@ import torch.nn.functional as F
 
 from ..bank import OPAQUE
 from ..kinds.objects import Objects
-from .batch_layouts import BatchLayout, _box_sizes, _draw_counts, _uniform
+from .batch_layouts import BatchLayout, _box_sizes
 from .batch_regions import BatchRegion
 from .tensors import INTEGER_MAX
 
@@ -124,18 +124,20 @@ class ObjectLayout(BatchLayout):
     flip: torch.Tensor = None  # type: ignore[assignment]
 
     @classmethod
-    def draw(
-        cls, kind: Objects, boxes: torch.Tensor, generator: torch.Generator | None
-    ) -> ObjectLayout:
-        """Draw one layout of ``kind`` per box, with the numpy kind's distributions."""
-        b, device = boxes.shape[0], boxes.device
+    def build(
+        cls, kind: Objects, boxes: torch.Tensor, valid: torch.Tensor, u: torch.Tensor,
+        centred: bool | torch.Tensor = False,
+    ) -> ObjectLayout:  # fmt: skip
+        """Build the layouts of the numbers :meth:`draws` drew, with the numpy kind's reading.
+
+        ``u``'s columns are :attr:`occluders.Objects.DRAWS` (``x``, ``y``, ``size``, ``flip``,
+        ``pick``); ``x``, ``y`` place each segment's anchor whether ``centred`` (an aimed
+        layout) or not.
+        """
+        device = boxes.device
         segments = atlas(kind, device)
         # opaque, anchor x, anchor y, inradius
         meta = torch.from_numpy(kind.segment_table).to(device)
-        n = _draw_counts(kind.count, b, generator, device)
-        top = kind.count[1]
-        valid = torch.arange(top, device=device)[None, :] < n[:, None]
-        u = _uniform((b, top, 5), generator, device)
         picks = (u[..., 4] * len(kind.bank)).long().clamp(max=len(kind.bank) - 1)
         opaque, ax, ay, inradius = meta[picks].unbind(-1)
         bx0, by0, bw, bh = (t[:, None] for t in _box_sizes(boxes))
