@@ -12,6 +12,8 @@ Modules:
   :func:`occluded_test_set`;
 * :mod:`~occluders.robustness.test_set`: :func:`write_test_set` and :func:`read_manifest`;
 * :mod:`~occluders.robustness.evaluate`: :func:`evaluate`;
+* :mod:`~occluders.robustness.clips`: :func:`evaluate_clips`, :class:`ClipSample`,
+  :class:`Window` (clip models, occluders that move through the clips, recovery);
 * :mod:`~occluders.robustness.metrics`: :func:`keypoint_error`, :func:`mpjpe`, normalisation;
 * :mod:`~occluders.robustness.table`: :class:`Table`, :class:`Row`, :func:`transfer_matrix`;
 * :mod:`~occluders.robustness.plots`: the figures (matplotlib, the ``plot`` extra);
@@ -32,6 +34,19 @@ from .cases import (
     check_degrees,
     occluded_test_set,
     resolve_kinds,
+)
+from .clips import (
+    CLIP_SAMPLE_KEYS,
+    DEFAULT_MOTIONS,
+    RECOVERY_METRICS,
+    ClipSample,
+    ClipTable,
+    Window,
+    as_clip_sample,
+    clip_label,
+    evaluate_clips,
+    schedule_factors,
+    split_label,
 )
 from .evaluate import FAILURE_MODES, PredictionFailed, evaluate, failure_reason
 from .metrics import NORMALIZERS, keypoint_distance, keypoint_error, mpjpe, sample_scale
@@ -69,7 +84,9 @@ from .test_set import (
 
 __all__ = [
     "CASE_COLUMNS",
+    "CLIP_SAMPLE_KEYS",
     "DEFAULT_DEGREES",
+    "DEFAULT_MOTIONS",
     "FAILURE_METRICS",
     "FAILURE_MODES",
     "GEOMETRIC_KINDS",
@@ -78,12 +95,15 @@ __all__ = [
     "METRICS",
     "MIXTURE_KINDS",
     "NORMALIZERS",
+    "RECOVERY_METRICS",
     "ROW_COLUMNS",
     "SCORE_COLUMNS",
     "SENSITIVITY_KINDS",
     "TEST_SET_INFO",
     "Case",
     "CaseResult",
+    "ClipSample",
+    "ClipTable",
     "KindSpec",
     "ManifestEntry",
     "Matrix",
@@ -95,10 +115,14 @@ __all__ = [
     "SensitivityMap",
     "ShardPart",
     "Table",
+    "Window",
+    "as_clip_sample",
     "as_sample",
     "case_seed",
     "check_degrees",
+    "clip_label",
     "evaluate",
+    "evaluate_clips",
     "failure_reason",
     "format_scores",
     "keypoint_distance",
@@ -112,10 +136,12 @@ __all__ = [
     "read_shard",
     "resolve_kinds",
     "sample_scale",
+    "schedule_factors",
     "scores_to_csv",
     "sensitivity",
     "sensitivity_cost",
     "sliding_occlusions",
+    "split_label",
     "transfer_matrix",
     "write_shard",
     "write_test_set",

@@ -178,8 +178,12 @@ def _call_predict(
     images: list[np.ndarray],
     boxes: list[Box],
     with_boxes: bool,
+    unit: str = "image",
 ) -> list[tuple[Any, str | None]]:
-    """Predict a batch; return ``(prediction, failure reason or None)`` per image."""
+    """Predict a batch; return ``(prediction, failure reason or None)`` per image.
+
+    ``unit`` names what is predicted (``"image"``, ``"clip"``) in the messages.
+    """
     try:
         out = predict(images, boxes) if with_boxes else predict(images)
     except PredictionFailed as e:
@@ -188,17 +192,17 @@ def _call_predict(
         return [
             r
             for k in range(len(images))
-            for r in _call_predict(predict, images[k : k + 1], boxes[k : k + 1], with_boxes)
+            for r in _call_predict(predict, images[k : k + 1], boxes[k : k + 1], with_boxes, unit)
         ]
     try:
         n = len(out)
     except TypeError:
         raise TypeError(
-            "predict must return a sequence of predictions, one per image; "
+            f"predict must return a sequence of predictions, one per {unit}; "
             f"got {type(out).__name__}"
         ) from None
     if n != len(images):
-        raise ValueError(f"predict returned {n} predictions for {len(images)} images")
+        raise ValueError(f"predict returned {n} predictions for {len(images)} {unit}s")
     preds = [out[k] for k in range(n)]
     return [(p, failure_reason(p)) for p in preds]
 
