@@ -476,3 +476,11 @@ def test_samples_as_mappings_and_regions():
     assert c.degree == pytest.approx(res.degrees.mean(), abs=1e-12)  # of the region
     assert c.degree == pytest.approx(0.4, abs=0.03)
     assert c.error == pytest.approx(MISS * res.box_degrees.mean(), abs=1e-12)  # keypoints: box
+
+
+def test_scale_jumps_are_one_note_not_a_warning_per_clip(recwarn):
+    t = run(kinds="bars", motions=("drift", "pass"), clip_options=None)
+    assert not [w for w in recwarn if issubclass(w.category, occ.ClipWarning)]
+    notes = [n for n in t.notes if "max_scale_step" in n]
+    assert len(notes) == 1 and f"of {2 * N} occluded clips" in notes[0]
+    assert not [n for n in run(kinds="bars", motions="drift").notes if "max_scale_step" in n]

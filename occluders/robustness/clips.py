@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,7 +29,15 @@ from tqdm.auto import tqdm
 from ..cli.args import progress_enabled
 from ..core.occlusion import check_region
 from ..core.policy import Mixture
-from ..video import MOTIONS, ClipOccluder, Ramp, _check_boxes, _check_clip, _check_regions
+from ..video import (
+    MOTIONS,
+    ClipOccluder,
+    ClipWarning,
+    Ramp,
+    _check_boxes,
+    _check_clip,
+    _check_regions,
+)
 from .cases import (
     DEFAULT_DEGREES,
     KindSpec,
@@ -374,6 +383,8 @@ class _ClipState:
     frames_expected: int = 0
     frame_cases: int = 0
     case_failures: int = 0
+    jumps: int = 0  # occluded clips whose shapes' scale jumped (ClipWarning)
+    occluded: int = 0  # occluded clips
 
 
 @dataclass(frozen=True)
@@ -539,15 +550,32 @@ def evaluate_clips(
                         s = case_seed(run.seed, i, label, r)
                         rng = np.random.default_rng(s)
                         degree = d * run.factors[i]
-                        res = clipper(
-                            sample.clip, sample.boxes, degree=degree, rng=rng, region=sample.region
-                        )
+                        res = _occlude(state, clipper, sample, degree, rng)
                         batch.append((_Where(i, label, d, r), res, s, res.kind if mixture else ""))
                         if len(batch) == run.batch_size:
                             _predict_batch(run, state, batch, bar)
         if batch:
             _predict_batch(run, state, batch, bar)
     return _tabulate(run, state)
+
+
+def _occlude(
+    state: _ClipState,
+    clipper: ClipOccluder,
+    sample: ClipSample,
+    degree: np.ndarray,
+    rng: np.random.Generator,
+) -> Any:
+    """Occlude one case; a ClipWarning is counted for the table's notes, not issued per clip."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = clipper(sample.clip, sample.boxes, degree=degree, rng=rng, region=sample.region)
+    state.occluded += 1
+    state.jumps += any(issubclass(w.category, ClipWarning) for w in caught)
+    for w in caught:
+        if not issubclass(w.category, ClipWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return res
 
 
 def _check(
@@ -854,6 +882,13 @@ def _tabulate(run: _ClipRun, state: _ClipState) -> ClipTable:
             f"warning: {bad} of {total} frame errors ({bad / total:.1%}) are not finite, in "
             f"{state.frame_cases} cases that did not fail; they are counted in the "
             f"failure_frame rows and {what} (on_failure={run.on_failure!r})",
+        )
+    if state.jumps:
+        notes += (
+            f"warning: in {state.jumps} of {state.occluded} occluded clips the shapes' scale "
+            "changed between frames by more than max_scale_step (a ClipWarning: the schedule or "
+            "the boxes jump); the degrees are still met (clip_options={'on_jump': 'clamp'} "
+            "holds the scale, 'ignore' drops this note)",
         )
     return ClipTable(table.rows, table.cases, notes)
 
