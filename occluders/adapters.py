@@ -57,6 +57,15 @@ gathers them as :class:`PastedRows`: boxes, keypoints with their visibility in t
 masks and degrees, in depth order, back to front (each step's people after the earlier steps',
 each in front of the rows before it).
 
+Clips
+-----
+Where an adapter occludes a clip as one (``occluders.torch.OccludeClip``,
+``occluders.albumentations.Occlude(clip=True)``), :func:`clip_occluder` builds the
+:class:`~occluders.ClipOccluder` of its options, :func:`clip_boxes` reads one person box per
+frame (or one box for every frame), :func:`occlude_clip_frames` occludes the clip from one
+integer seed, so that ``ClipOccluder`` called directly with that seed gives the same masks, and
+:func:`clip_keypoint_flags` flags each frame's keypoints on that frame's mask.
+
 Plug-ins
 --------
 The framework plug-ins (MMPose, Ultralytics) are transforms of a framework's data pipeline that
@@ -93,6 +102,7 @@ from .core.params import check_fits
 from .core.policy import Mixture, RandomOcclusion, _kind_names, build_occluder
 from .core.skeletons import SKELETONS, Skeleton
 from .kinds.people import PeopleOcclusion
+from .video import ClipOccluder, ClipOcclusion, check_clip_degree
 
 OCCLUSION_MASK_KEY = "occlusion_mask"
 """Key of the occlusion mask: (H, W), True (1 in albumentations' uint8) where occluded."""
@@ -123,6 +133,9 @@ OUTPUT_KEYS = (
     OCCLUSION_MASK_KEY, DEGREE_KEY, BOX_DEGREE_KEY, TARGET_KEY, BOXES_KEY, FLAGS_KEY, AIMED_KEY,
 )  # fmt: skip
 """Every key an adapter may add to a sample."""
+
+CLIP_SEED_HIGH = 2**63 - 1
+"""The (exclusive) bound of the integer seeds a clip is occluded from."""
 
 COCO_OCCLUDED = 1.0
 """Default visibility of a covered keypoint: COCO's "labelled, not visible" (a joint stays in a
@@ -791,6 +804,102 @@ def _check_inside(region: np.ndarray, box: Box, name: str) -> None:
         raise ValueError(f"{name} (the region of the person box {box}) {message}") from None
 
 
+def clip_occluder(occluder: Occluding, motion: object, speed: object) -> ClipOccluder:
+    """Return the :class:`~occluders.ClipOccluder` that moves ``occluder`` by ``motion``.
+
+    ``p`` is left to the adapter (the clip occluder always occludes).
+
+    Raises
+    ------
+    TypeError
+        Naming ``kind`` for a kind clips do not take (people, a kind of one's own).
+    ValueError
+        Naming ``motion`` or ``speed`` (see :class:`~occluders.ClipOccluder`).
+    """
+    try:
+        return ClipOccluder(occluder, motion, speed)  # type: ignore[arg-type]
+    except TypeError as e:
+        if str(e).startswith("occluder:"):
+            raise TypeError(f"kind: {str(e).removeprefix('occluder: ')}") from None
+        raise
+
+
+def clip_boxes(
+    rows: np.ndarray | None, frames: int, size: tuple[int, int], name: str
+) -> np.ndarray:
+    """Return the ``(T, 4)`` float pixel box of each frame of a clip.
+
+    Parameters
+    ----------
+    rows : numpy.ndarray or None
+        ``(T, 4)`` boxes ``x0, y0, x1, y1`` in pixels (ends exclusive), one per frame; ``(1,
+        4)``, one box for every frame; None or ``(0, 4)``: the whole frame.
+    frames : int
+        The clip's number of frames, T.
+    size : (int, int)
+        The frames' (H, W).
+    name : str
+        Names the boxes in the error.
+
+    Raises
+    ------
+    ValueError
+        For boxes that are neither one per frame nor one for all frames.
+    """
+    h, w = size
+    if rows is None or len(rows) == 0:
+        return np.tile(np.array([0.0, 0.0, w, h]), (frames, 1))
+    arr = np.asarray(rows, np.float64)
+    if arr.ndim != 2 or arr.shape[1] < 4:
+        raise ValueError(f"{name} must be rows x0, y0, x1, y1; got shape {arr.shape}")
+    arr = arr[:, :4]
+    if len(arr) == 1:
+        return np.repeat(arr, frames, axis=0)
+    if len(arr) != frames:
+        raise ValueError(
+            f"{name} must hold one person box per frame of the clip ({frames} rows, in frame "
+            f"order) or one box for every frame; got {len(arr)} rows"
+        )
+    return arr
+
+
+def occlude_clip_frames(
+    clipper: ClipOccluder, clip: np.ndarray, boxes: np.ndarray, degree: Any, seed: int
+) -> ClipOcclusion:
+    """Occlude ``clip`` (T, H, W[, C]) with ``clipper`` from the integer ``seed``.
+
+    The same as ``clipper(clip, boxes, degree=degree, rng=seed)``: an adapter's clip is the one
+    :class:`~occluders.ClipOccluder` gives with the seed it reports.
+
+    Raises
+    ------
+    TypeError, ValueError
+        Naming the argument, as :class:`~occluders.ClipOccluder` does (``boxes[t]`` for a box
+        with no pixel in its frame).
+    """
+    return clipper(clip, boxes, degree=degree, rng=int(seed))
+
+
+def clip_keypoint_flags(result: ClipOcclusion, keypoints: np.ndarray, name: str) -> np.ndarray:
+    """Return bool ``(T, K)``: whether frame ``t``'s mask covers keypoint ``k`` of frame ``t``.
+
+    ``keypoints`` is ``(T, K, 2+)``, ``x, y`` in pixels first.
+
+    Raises
+    ------
+    ValueError
+        Naming ``name`` for keypoints that are not one block of K per frame.
+    """
+    kp = np.asarray(keypoints, np.float64)
+    frames = len(result)
+    if kp.ndim != 3 or kp.shape[0] != frames or kp.shape[2] < 2:
+        raise ValueError(
+            f"{name} must hold one block of K keypoints per frame of the clip, (T, K, 2) with T "
+            f"= {frames}; got shape {kp.shape}"
+        )
+    return result.occluded(kp)
+
+
 def lower_visibility(
     values: np.ndarray, covered: np.ndarray, occluded_value: float | None, where: str
 ) -> np.ndarray:
@@ -1094,6 +1203,7 @@ __all__ = [
     "BOXES_KEY",
     "BOX_DEGREE_KEY",
     "CHANNEL_ORDERS",
+    "CLIP_SEED_HIGH",
     "COCO_OCCLUDED",
     "DEGREE_KEY",
     "FLAGS_KEY",
@@ -1114,8 +1224,12 @@ __all__ = [
     "check_people",
     "check_settings",
     "choose_people",
+    "clip_boxes",
+    "clip_keypoint_flags",
+    "clip_occluder",
     "joint_neighbourhood",
     "lower_visibility",
+    "occlude_clip_frames",
     "occlude_people",
     "occlude_people_rows",
     "occluder_config",

@@ -241,6 +241,19 @@ def _schedule(degree: object, frames: int, rng: np.random.Generator) -> np.ndarr
     )
 
 
+def check_clip_degree(degree: object) -> ClipDegree:
+    """Return ``degree`` if it is a :data:`ClipDegree` (an array's length is the clip's).
+
+    Raises
+    ------
+    TypeError, ValueError
+        Naming ``degree``, as :meth:`ClipOccluder.__call__` would.
+    """
+    frames = len(degree) if isinstance(degree, np.ndarray) and degree.ndim == 1 else 1
+    _schedule(degree, frames, np.random.default_rng(0))
+    return degree  # type: ignore[return-value]
+
+
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
 class ClipOcclusion:
     """The result of occluding one clip: per frame, what :class:`~occluders.Occlusion` holds.

@@ -144,12 +144,21 @@ def test_a_single_image_is_refused():
         _compose(_occlude())(image=CLIP[0], bboxes=[BOXES[0]])
 
 
+class _Nothing(occ.Occluder):
+    """A kind of one's own, which clips do not take."""
+
+    name = "nothing"
+
+    def layout(self, image, box, rng):
+        raise NotImplementedError
+
+
 @pytest.mark.parametrize(
     ("options", "error", "name"),
     [
         ({"motion": "wobble"}, ValueError, "motion"),
         ({"speed": (3, 1)}, ValueError, "speed"),
-        ({"kind": "people"}, TypeError, "kind"),
+        ({"kind": _Nothing()}, TypeError, "kind"),
         ({"clip": "yes"}, TypeError, "clip"),
         ({"people": "all"}, ValueError, "people"),
         ({"fill_mask": 0}, ValueError, "fill_mask"),

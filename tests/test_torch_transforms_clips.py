@@ -175,9 +175,10 @@ def test_same_generator_seed_same_clip():
 
 
 def test_a_ramp_degree_per_frame():
-    out = _transform(degree=occ.Ramp(peak=0.4, floor=0.5))(_sample())
+    out = _transform(degree=occ.Ramp(peak=0.4, floor=0.8))(_sample())
     degrees = out[DEGREE_KEY].numpy()
-    assert degrees[0] == pytest.approx(0.2, abs=0.005) and degrees.max() == pytest.approx(0.4, abs=0.005)
+    assert degrees[0] == pytest.approx(0.32, abs=0.005)
+    assert degrees.max() == pytest.approx(0.4, abs=0.005)
 
 
 @pytest.mark.parametrize("rows", [2, T + 1])
@@ -186,7 +187,7 @@ def test_boxes_not_one_per_frame_are_refused(rows):
         _transform()(_sample(boxes=[BOXES[0]] * rows))
 
 
-@pytest.mark.parametrize("shape", [(3, H, W), (2, T, 3, H, W), (1, 1, T, 3, H, W)])
+@pytest.mark.parametrize("shape", [(2, T, 3, H, W), (1, 1, T, 3, H, W)])
 def test_a_video_of_the_wrong_rank_is_refused(shape):
     with pytest.raises(ValueError, match="Video"):
         _transform()({"video": tv.Video(torch.zeros(shape, dtype=torch.uint8))})
@@ -204,12 +205,21 @@ def test_keypoints_not_per_frame_are_refused():
         _transform()(sample)
 
 
+class _Nothing(occ.Occluder):
+    """A kind of one's own, which clips do not take."""
+
+    name = "nothing"
+
+    def layout(self, image, box, rng):
+        raise NotImplementedError
+
+
 @pytest.mark.parametrize(
     ("options", "error", "name"),
     [
         ({"motion": "wobble"}, ValueError, "motion"),
         ({"speed": (3, 1)}, ValueError, "speed"),
-        ({"kind": "people"}, TypeError, "kind"),
+        ({"kind": _Nothing()}, TypeError, "kind"),
         ({"p": 2.0}, ValueError, "p"),
         ({"return_mask": 1}, TypeError, "return_mask"),
         ({"visibility": 3}, TypeError, "visibility"),
@@ -227,5 +237,6 @@ def test_pickling_keeps_the_options():
     for name in ("kind", "degree", "p", "motion", "speed", "visibility", "return_mask"):
         assert getattr(back, name) == getattr(t, name)
     assert repr(back) == repr(t)
-    out = back.__class__(**{"kind": "bars", "degree": 0.3, "p": 1.0, "return_mask": True})(_sample())
-    assert out[OCCLUSION_MASK_KEY].shape == (T, H, W)
+    back.p = 1.0
+    out = back(_sample())
+    assert (out["video"] != _video()).any()

@@ -20,6 +20,7 @@ if not hasattr(tv_tensors, "KeyPoints"):  # pragma: no cover - exercised in a su
     )
 
 from .batch import BatchOcclusion, occlude_batch
+from .clips import OccludeClip
 from .dataset import (
     DictItems,
     ItemAdapter,
@@ -52,6 +53,7 @@ __all__ = [
     "DictItems",
     "ItemAdapter",
     "Occlude",
+    "OccludeClip",
     "Occluded",
     "OccludedDataset",
     "PerBoxLabels",
