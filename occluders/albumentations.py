@@ -52,8 +52,12 @@ from .adapters import (
     check_kind,
     check_people,
     choose_people,
+    clip_boxes,
+    clip_keypoint_flags,
+    clip_occluder,
     joint_neighbourhood,
     lower_visibility,
+    occlude_clip_frames,
     occlude_people,
     occlude_people_rows,
     occluder_config,
@@ -365,6 +369,9 @@ class Occlude(DualTransform):
         add_people: Any  # a bool, checked in __init__ (a schema bool would take "yes")
         people_label: Any  # checked in __init__
         people_masks: Any  # a bool, checked in __init__
+        clip: Any  # a bool, checked in __init__
+        motion: Any  # checked by occluders.ClipOccluder
+        speed: Any  # checked by occluders.ClipOccluder
 
     def __init__(
         self,
@@ -387,6 +394,9 @@ class Occlude(DualTransform):
         add_people: bool = False,
         people_label: str | float | None = None,
         people_masks: bool = False,
+        clip: bool = False,
+        motion: str | None = None,
+        speed: float | tuple[float, float] | None = None,
         bbox: Any = _UNSET,
     ) -> None:
         if bbox is not _UNSET:
@@ -414,6 +424,10 @@ class Occlude(DualTransform):
             )
         _check_region_key(region, bbox_key, visibility)
         _check_people_rows(add_people, people_label, people_masks)
+        _check_clip_options(
+            clip, motion, speed, people=people, region=region, aim=aim, add_people=add_people,
+            fill_mask=fill_mask,
+        )  # fmt: skip
         check_kind(kind, bank=bank, kind_params=kind_params, fill=fill)
         # Every init argument is stored under its own name: albumentations serializes them so.
         self.kind = kind
@@ -430,6 +444,9 @@ class Occlude(DualTransform):
         self.add_people = add_people
         self.people_label = people_label
         self.people_masks = people_masks
+        self.clip = clip
+        self.motion: str | None = (motion or "drift") if clip else None
+        self.speed: Any = ((1.0, 4.0) if speed is None else speed) if clip else None
         self._warned_visibility = False
         self._last_call = threading.local()  # AlbumentationsX: this thread's applied params
         self.degree: Any = degree
@@ -448,6 +465,10 @@ class Occlude(DualTransform):
             occluder = build_occluder(self.kind, self.bank, self.fill, self.kind_params)
         # Only the policy's degree distribution is used; albumentations applies ``p`` itself.
         self._policy = RandomOcclusion(occluder, degree=self.degree, p=1.0)
+        self._clipper = None
+        if getattr(self, "clip", False):
+            self._clipper = clip_occluder(occluder, self.motion, self.speed)
+            self.speed = self._clipper.speed  # validated and normalised to (lo, hi)
 
     @property
     def bbox(self) -> str | None:
@@ -530,6 +551,7 @@ class Occlude(DualTransform):
         parent = getattr(super(), "__getstate__", None)
         state = dict(parent() if ALBUMENTATIONSX and parent is not None else self.__dict__)
         state.pop("_policy", None)
+        state.pop("_clipper", None)
         state.pop("_last_call", None)
         if not ALBUMENTATIONSX:
             state["params"] = {}
@@ -545,6 +567,9 @@ class Occlude(DualTransform):
         self.__dict__.setdefault("add_people", False)  # pickled by a version without it
         self.__dict__.setdefault("people_label", None)
         self.__dict__.setdefault("people_masks", False)
+        self.__dict__.setdefault("clip", False)  # pickled by a version without clips
+        self.__dict__.setdefault("motion", None)
+        self.__dict__.setdefault("speed", None)
         self._last_call = threading.local()
         self._build()
 
@@ -555,7 +580,9 @@ class Occlude(DualTransform):
         or a replay of a call that skipped it) never reaches it.
         """
         if self.return_mask and OCCLUSION_MASK_KEY not in out:
-            empty = np.zeros(_reference_image(out).shape[:2], np.uint8)
+            images = out.get("images") if self.clip else None
+            shape = np.shape(images)[:3] if images is not None else None
+            empty = np.zeros(shape or _reference_image(out).shape[:2], np.uint8)
             out[OCCLUSION_MASK_KEY] = _new_pipeline_mask(empty)
         return out
 
@@ -563,8 +590,11 @@ class Occlude(DualTransform):
         """Apply the sampled parameters to every target, adding the occlusion mask when asked."""
         out = super().apply_with_params(params, *args, **kwargs)
         if self.return_mask and OCCLUSION_MASK_KEY not in kwargs:
-            occlusion = _sampled_values(params).get("occlusion")
-            if occlusion is not None:
+            sampled = _sampled_values(params)
+            occlusion, result = sampled.get("occlusion"), sampled.get("occlusion_clip")
+            if result is not None:  # a clip: (T, H, W), one mask per frame
+                out[OCCLUSION_MASK_KEY] = result.masks.astype(np.uint8)
+            elif occlusion is not None:
                 out[OCCLUSION_MASK_KEY] = _new_pipeline_mask(occlusion.mask.astype(np.uint8))
         return out
 
@@ -623,6 +653,8 @@ class Occlude(DualTransform):
         further person, all from ``rng``, the transform's generator for this call.
         """
         del params  # the shape and fill albumentations adds are read from the data
+        if self.clip:
+            return self._sample_clip(data, rng)
         target_degree = self._policy.draw_degree(rng)
         occluder_seed = int(rng.integers(0, 2**63 - 1))
         source = _reference_source(data)
@@ -696,6 +728,66 @@ class Occlude(DualTransform):
             out["occlusion_pasted"] = pasted
             out["occlusion_owners"] = [owners[o] if rows else None for o in pasted.owners]
         return out
+
+    def _sample_clip(self, data: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+        """Occlude the ``images`` target as one clip (``clip=True``) and record the result.
+
+        One integer seed is drawn from ``rng``: the clip is what
+        ``ClipOccluder(kind, motion, speed)(images, boxes, degree=degree, rng=seed)`` gives.
+        """
+        images = data.get("images")
+        if images is None or data.get("image") is not None:
+            raise ValueError(
+                "Occlude(clip=True) occludes the images target as one clip: pass images= "
+                "(T, H, W[, C]) frames, and no image= (or set clip=False)"
+            )
+        frames = np.asarray(images)
+        if frames.ndim not in (3, 4) or len(frames) == 0:
+            raise ValueError(
+                f"Occlude(clip=True): images must be (T, H, W[, C]) frames; got shape "
+                f"{frames.shape}"
+            )
+        t, size = len(frames), (int(frames.shape[1]), int(frames.shape[2]))
+        rows = None
+        if self.bbox_key == "bboxes" and data.get("bboxes") is not None and len(data["bboxes"]):
+            rows = np.array([self._pixel_box(row, size) for row in data["bboxes"]])
+        elif self.bbox_key not in (None, "bboxes") and data.get(self.bbox_key) is not None:
+            rows = np.asarray(data[self.bbox_key], np.float64).reshape(1, -1)
+        name = "bboxes" if self.bbox_key == "bboxes" else repr(self.bbox_key)
+        boxes = clip_boxes(rows, t, size, f"Occlude(clip=True): {name}")
+        keypoints = data.get("keypoints")
+        if keypoints is not None:
+            self._warn_if_visibility_undeclared(data)
+            if len(keypoints) % t:
+                raise ValueError(
+                    f"Occlude(clip=True): keypoints must hold K rows per frame of the clip, the "
+                    f"frames one after another ({t} frames); got {len(keypoints)} rows"
+                )
+        seed = int(rng.integers(0, 2**63 - 1))
+        assert self._clipper is not None
+        try:
+            result = occlude_clip_frames(self._clipper, frames, boxes, self.degree, seed)
+        except ValueError as e:
+            if str(e).startswith("boxes"):
+                raise ValueError(f"Occlude(clip=True): {name}: {e}") from None
+            raise
+        flags = None
+        if keypoints is not None:
+            points = np.asarray(keypoints, np.float64)[:, :2].reshape(t, -1, 2)
+            flags = clip_keypoint_flags(result, points, "keypoints").reshape(-1)
+        occlusion = result.frame(0)
+        return {
+            "target_degree": result.requested,
+            "occluder_seed": seed,
+            "occlusion": occlusion,
+            "occlusions": [occlusion] if result.kind != "none" else [],
+            "occlusion_steps": [],
+            "occlusion_source": images,
+            "keypoints_occluded": flags,
+            "occlusion_clip": result,
+            "occlusion_masks": result.masks,
+            "occlusion_degrees": result.degrees,
+        }
 
     def _person_keypoints(self, data: Mapping[str, Any], count: int) -> list[np.ndarray]:
         """Return each person's keypoints for ``aim``: (K, 3) ``x, y, visibility``, or (K, 2).
@@ -859,9 +951,15 @@ class Occlude(DualTransform):
         occlusion_steps: list[PersonStep],
         **params: Any,
     ) -> np.ndarray:
-        """Occlude every frame with the same layout (each frame keeps its own pixels)."""
+        """Occlude every frame with the same layout (each frame keeps its own pixels).
+
+        With ``clip=True``, the frames are the clip's, each with its own occlusion.
+        """
         if occlusion.kind == "none":
             return images
+        result = params.get("occlusion_clip")
+        if result is not None:
+            return result.images
         frames = []
         for i, frame in enumerate(images):
             if i == 0 and images is occlusion_source:
@@ -958,18 +1056,24 @@ class Occlude(DualTransform):
 
         With ``add_people``, the pasted people's keypoints follow (see ``add_people``).
         """
-        out = self._lowered_keypoints(keypoints, occlusion)
+        out = self._lowered_keypoints(keypoints, occlusion, params.get("occlusion_clip"))
         pasted = params.get("occlusion_pasted")
         if pasted is None or not len(pasted):
             return out
         return self._keypoints_with_people(out, pasted, params["occlusion_owners"])
 
-    def _lowered_keypoints(self, keypoints: np.ndarray, occlusion: Occlusion) -> np.ndarray:
+    def _lowered_keypoints(
+        self, keypoints: np.ndarray, occlusion: Occlusion, clip: Any = None
+    ) -> np.ndarray:
         column = self._visibility_column(keypoints)
         if column is None or occlusion.kind == "none" or len(keypoints) == 0:
             return keypoints
         index, false_code = column
-        flags = keypoints_occluded(occlusion.mask, keypoints[:, :2])
+        if clip is not None:  # each frame's K rows on that frame's mask
+            points = np.asarray(keypoints, np.float64)[:, :2].reshape(len(clip), -1, 2)
+            flags = clip_keypoint_flags(clip, points, "keypoints").reshape(-1)
+        else:
+            flags = keypoints_occluded(occlusion.mask, keypoints[:, :2])
         if not flags.any():
             return keypoints
         out = np.array(keypoints, copy=True)
@@ -1156,6 +1260,14 @@ class Occlude(DualTransform):
         self, previous: np.ndarray, occlusion: Occlusion, **params: Any
     ) -> np.ndarray:
         """Add this occlusion to a mask returned by an earlier ``Occlude`` in the pipeline."""
+        result = params.get("occlusion_clip")
+        if result is not None:  # a clip's: (T, H, W)
+            if previous.shape != result.masks.shape:
+                raise ValueError(
+                    f"the incoming {OCCLUSION_MASK_KEY!r} has shape {previous.shape} but the clip's "
+                    f"masks are {result.masks.shape}"
+                )
+            return np.where(result.masks, 1, previous).astype(previous.dtype)
         if previous.shape[:2] != occlusion.mask.shape:
             raise ValueError(
                 f"the incoming {OCCLUSION_MASK_KEY!r} has shape {previous.shape} but the image "
@@ -1187,6 +1299,32 @@ def _check_region_key(region: object, bbox_key: str | None, visibility: str | No
     for name, key in (("bbox_key", bbox_key), ("visibility", visibility)):
         if region == key:
             raise ValueError(f"region and {name} must be different names; both are {key!r}")
+
+
+def _check_clip_options(
+    clip: object, motion: object, speed: object, **others: object
+) -> None:
+    """Refuse bad values of ``clip``, and the options a clip does not take with it."""
+    if not isinstance(clip, bool):
+        raise TypeError(f"clip must be True or False; got {clip!r}")
+    if not clip:
+        for name, value in (("motion", motion), ("speed", speed)):
+            if value is not None:
+                raise ValueError(f"{name} applies to clips: set clip=True (the images target)")
+        return
+    refused = {
+        "people": others["people"] != "first",
+        "region": others["region"] is not None,
+        "aim": others["aim"] is not None,
+        "add_people": bool(others["add_people"]),
+        "fill_mask": others["fill_mask"] is not None,
+    }
+    for name, given in refused.items():
+        if given:
+            raise ValueError(
+                f"{name} is not supported with clip=True (one person box per frame, masks left "
+                f"as they are); got {name}={others[name]!r}"
+            )
 
 
 def _check_people_rows(add_people: object, people_label: object, people_masks: object) -> None:

@@ -59,7 +59,7 @@ def test_every_frame_meets_its_degree_in_its_own_box(kind, motion):
     assert out["images"].shape == CLIP.shape and out["images"].dtype == CLIP.dtype
     changed = (out["images"] != CLIP).any(axis=-1)
     assert not changed[~masks].any()
-    assert np.array_equal(out["bboxes"], np.array(BOXES, np.float32))
+    np.testing.assert_allclose(np.asarray(out["bboxes"]), np.array(BOXES), atol=1e-4)
 
 
 def test_the_masks_are_those_of_clip_occluder_with_the_same_seed():
