@@ -102,7 +102,7 @@ from .core.params import check_fits
 from .core.policy import Mixture, RandomOcclusion, _kind_names, build_occluder
 from .core.skeletons import SKELETONS, Skeleton
 from .kinds.people import PeopleOcclusion
-from .video import ClipOccluder, ClipOcclusion, check_clip_degree
+from .video import ClipOccluder, ClipOcclusion
 
 OCCLUSION_MASK_KEY = "occlusion_mask"
 """Key of the occlusion mask: (H, W), True (1 in albumentations' uint8) where occluded."""

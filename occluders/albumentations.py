@@ -305,6 +305,26 @@ class Occlude(DualTransform):
         With ``add_people``: append each pasted person's mask to the ``masks`` target (a call
         without ``masks`` is left so). AlbumentationsX's ``strict_instance_invariant`` (and its
         ``instance_binding``) expects as many masks as boxes: set it there. Default False.
+    clip : bool
+        Occlude the ``images`` target, ``(T, H, W[, C])`` frames, as one clip
+        (:class:`occluders.ClipOccluder`): the shapes are drawn once and move through the
+        frames by ``motion``, and frame ``t`` meets its degree (drawn once per clip) in its own
+        box, row ``t`` of ``bboxes`` (T rows; one row, or a box under ``bbox_key``, is every
+        frame's box; none, the whole frame; another number of rows is a ``ValueError`` naming
+        ``bboxes``). ``keypoints`` then hold K rows per frame, the frames one after another,
+        each frame's flagged on its own mask. ``get_applied_params()`` adds
+        ``"occlusion_masks"`` (bool (T, H, W)), ``"occlusion_degrees"`` ((T,)) and
+        ``"occlusion_clip"`` (the :class:`~occluders.ClipOcclusion`); ``"occluder_seed"`` is
+        the clip's seed (``ClipOccluder(...)(images, boxes, degree=degree,
+        rng=occluder_seed)`` gives the same clip); with ``return_mask``, ``"occlusion_mask"``
+        is uint8 (T, H, W). A call without ``images`` (or with ``image``) is a ``ValueError``;
+        ``people``, ``region``, ``aim``, ``add_people`` and ``fill_mask`` are refused with it.
+        Default False: every frame of ``images`` gets the first frame's occlusion.
+    motion : str or None
+        With ``clip``: ``"static"``, ``"drift"`` (the default with ``clip``), ``"enter"``,
+        ``"pass"`` or ``"follow"`` (see :mod:`occluders.video`).
+    speed : float, (float, float) or None
+        With ``clip``: speed bounds in pixels per frame, drawn per clip. Default (1, 4).
     bbox : str or None
         Deprecated spelling of ``bbox_key`` (it names a key); it warns with a
         ``DeprecationWarning`` and goes in 0.3.0.
@@ -1264,8 +1284,8 @@ class Occlude(DualTransform):
         if result is not None:  # a clip's: (T, H, W)
             if previous.shape != result.masks.shape:
                 raise ValueError(
-                    f"the incoming {OCCLUSION_MASK_KEY!r} has shape {previous.shape} but the clip's "
-                    f"masks are {result.masks.shape}"
+                    f"the incoming {OCCLUSION_MASK_KEY!r} has shape {previous.shape} but the "
+                    f"clip's masks are {result.masks.shape}"
                 )
             return np.where(result.masks, 1, previous).astype(previous.dtype)
         if previous.shape[:2] != occlusion.mask.shape:
@@ -1301,9 +1321,7 @@ def _check_region_key(region: object, bbox_key: str | None, visibility: str | No
             raise ValueError(f"region and {name} must be different names; both are {key!r}")
 
 
-def _check_clip_options(
-    clip: object, motion: object, speed: object, **others: object
-) -> None:
+def _check_clip_options(clip: object, motion: object, speed: object, **others: object) -> None:
     """Refuse bad values of ``clip``, and the options a clip does not take with it."""
     if not isinstance(clip, bool):
         raise TypeError(f"clip must be True or False; got {clip!r}")

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import occluders as occ
-from occluders.albumentations import ALBUMENTATIONSX, Occlude
+from occluders.albumentations import Occlude
 from occluders.core.occlusion import degree_of_occlusion, keypoints_occluded
 
 T, H, W = 6, 96, 112

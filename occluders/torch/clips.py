@@ -51,7 +51,7 @@ _CALL: contextvars.ContextVar[dict[str, Any] | None] = contextvars.ContextVar(
 
 
 class OccludeClip(v2.Transform):
-    """Occlude a sample's ``tv_tensors.Video`` as one clip: a ``torchvision.transforms.v2`` transform.
+    """Occlude a ``tv_tensors.Video`` as one clip: a ``torchvision.transforms.v2`` transform.
 
     With probability ``p`` per call, the video is occluded by :class:`occluders.ClipOccluder`:
     the kind's shapes and fill are drawn once and move through the clip by ``motion``, and each
