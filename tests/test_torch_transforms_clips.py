@@ -240,3 +240,17 @@ def test_pickling_keeps_the_options():
     back.p = 1.0
     out = back(_sample())
     assert (out["video"] != _video()).any()
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_a_cuda_video_stays_on_its_device():
+    sample = _sample()
+    sample = {k: v.cuda() for k, v in sample.items()}
+    out = _transform(kind="rectangles", degree=0.6)(sample)
+    for key in ("video", OCCLUSION_MASK_KEY, DEGREE_KEY, FLAGS_KEY, "visibility"):
+        assert out[key].is_cuda, key
+    for t in range(T):
+        assert (
+            abs(degree_of_occlusion(out[OCCLUSION_MASK_KEY][t].cpu().numpy(), BOXES[t]) - 0.6)
+            <= 0.005
+        )
