@@ -91,7 +91,8 @@ def per_image(args: argparse.Namespace) -> None:
     }
     for kind in kinds:
         for label, kw in calls.items():
-            name = f"occ.{type(kind).__name__}() on the {label}"
+            where = "box and region" if label == "both" else f"the {label}"
+            name = f"occ.{type(kind).__name__}() on {where}"
             rng = np.random.default_rng(args.seed)
 
             def fn(im, i, kind=kind, kw=kw, rng=rng):
