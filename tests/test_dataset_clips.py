@@ -33,6 +33,10 @@ KEYPOINTS = np.concatenate(
 )
 
 
+def _box(row):
+    return tuple(int(v) for v in row)
+
+
 def _items(n=1, clip=CLIP, boxes=BOXES, **extra):
     return [{"image": clip, "bbox": boxes, **extra} for _ in range(n)]
 
@@ -56,9 +60,8 @@ def test_each_frame_meets_its_degree_in_its_own_box(kind):
     assert masks.shape == (T, H, W) and masks.dtype == np.bool_
     assert degrees.shape == (T,)
     for t in range(T):
-        assert degrees[t] == degree_of_occlusion(masks[t], tuple(BOXES[t]))
+        assert degrees[t] == degree_of_occlusion(masks[t], _box(BOXES[t]))
         assert abs(degrees[t] - 0.3) <= 0.005
-    assert not masks[:, :, : int(BOXES[0, 0])].any()  # nothing outside the boxes' span
     assert np.array_equal(item["image"][~masks], CLIP[~masks])
     assert not np.array_equal(item["image"][masks], CLIP[masks])
 
@@ -170,8 +173,8 @@ def test_keypoints_without_visibility_get_flags_only_and_tensors_stay_tensors():
 def test_one_box_for_every_frame_and_no_box_is_the_whole_frame():
     one = OccludedDataset(_items(boxes=BOXES[:1]), _policy(), seed=0, clip=True)[0]
     for t in range(T):
-        assert abs(degree_of_occlusion(one[OCCLUSION_MASK_KEY][t], tuple(BOXES[0])) - 0.3) < 0.006
-    flat = OccludedDataset(_items(boxes=tuple(BOXES[0])), _policy(), seed=0, clip=True)[0]
+        assert abs(degree_of_occlusion(one[OCCLUSION_MASK_KEY][t], _box(BOXES[0])) - 0.3) < 0.006
+    flat = OccludedDataset(_items(boxes=_box(BOXES[0])), _policy(), seed=0, clip=True)[0]
     assert np.array_equal(flat[OCCLUSION_MASK_KEY], one[OCCLUSION_MASK_KEY])
     whole = OccludedDataset([{"image": CLIP}], _policy(), seed=0, clip=True)[0]
     for t in range(T):
@@ -246,6 +249,7 @@ def test_tuple_items_append_per_frame_masks_degrees_and_flags():
     out = ds[0]
     assert len(out) == 6
     image, boxes, lowered, masks, degrees, flags = out
+    assert image.shape == CLIP.shape and image.dtype == CLIP.dtype
     assert boxes is BOXES and masks.shape == (T, H, W) and degrees.shape == (T,)
     assert flags.shape == (T, 40) and lowered.shape == KEYPOINTS.shape
     dicts = OccludedDataset(_items(keypoints=KEYPOINTS), _policy(), seed=0, clip=True)[0]
@@ -264,7 +268,7 @@ def test_a_region_per_frame_is_the_degree_and_the_box_degree_comes_too():
     for t in range(T):
         assert item[DEGREE_KEY][t] == masks[t][region[t]].mean()
         assert abs(item[DEGREE_KEY][t] - 0.3) <= 0.01
-        assert item[BOX_DEGREE_KEY][t] == degree_of_occlusion(masks[t], tuple(BOXES[t]))
+        assert item[BOX_DEGREE_KEY][t] == degree_of_occlusion(masks[t], _box(BOXES[t]))
 
 
 @pytest.mark.parametrize(

@@ -38,16 +38,21 @@ except ImportError as e:  # pragma: no cover - exercised in a subprocess test
 from ..adapters import (
     AIMED_KEY,
     BOX_DEGREE_KEY,
+    CLIP_SEED_HIGH,
     DEGREE_KEY,
     FLAGS_KEY,
     OCCLUSION_MASK_KEY,
     check_aim,
+    clip_boxes,
+    clip_occluder,
     joint_neighbourhood,
+    lower_visibility,
 )
 from ..core.aim import Aim
 from ..core.occluder import Occluding
 from ..core.occlusion import Occlusion, check_image, clip_box, empty_occlusion
 from ..core.policy import RandomOcclusion
+from ..video import ClipDegree, ClipOccluder, ClipOcclusion
 from .tensors import WIDENED_DTYPES, check_channels_first, check_no_grad, like_input
 
 _SEED_BITS = 64
@@ -95,28 +100,37 @@ class Occluded:
     ----------
     image : Any
         The occluded image, in the input's type (numpy array, PIL image or CHW tensor), or a
-        CHW tensor when the dataset converts to tensors.
+        CHW tensor when the dataset converts to tensors. For a clip, the occluded clip: (T, H,
+        W[, C]) numpy or a (T, C, H, W) tensor (``tv_tensors.Video`` stays one).
     mask : numpy.ndarray or torch.Tensor
-        Bool (H, W), True where occluded.
-    degree : float
+        Bool (H, W), True where occluded; for a clip (T, H, W), one mask per frame.
+    degree : float, numpy.ndarray or torch.Tensor
         The achieved degree of occlusion (0 when the item was not occluded): of the item's
-        region where it has one, else of its box.
+        region where it has one, else of its box. For a clip, float64 (T,), frame ``t``'s in
+        its own box (or region).
     keypoints_occluded : numpy.ndarray, torch.Tensor or None
-        Bool per keypoint, or None when the item has no keypoints.
-    box_degree : float or None
+        Bool per keypoint ((T, K) for a clip), or None when the item has no keypoints.
+    box_degree : float, numpy.ndarray, torch.Tensor or None
         The degree of the box, where the adapter read a region or the dataset measures on the
-        aimed joints' neighbourhood (then ``degree`` is the region's); None otherwise.
+        aimed joints' neighbourhood (then ``degree`` is the region's); None otherwise. (T,)
+        for a clip.
     aimed : numpy.ndarray, torch.Tensor or None
         With the dataset's ``aim``: bool per keypoint (the keypoints' shape without the last
         axis), True at each joint a shape was centred on; None without an aim.
+    keypoints : numpy.ndarray, torch.Tensor or None
+        For a clip whose keypoints (T, K, 3+) have a visibility column and some are covered:
+        a copy of them, in their type and dtype, each covered visibility ``v`` lowered to
+        ``min(v, 1)`` (COCO's rule: 0 stays 0). The adapters write it where they read the
+        keypoints. None otherwise (the keypoints stay as they are).
     """
 
     image: Any
     mask: Any
-    degree: float
+    degree: Any
     keypoints_occluded: Any
-    box_degree: float | None = None
+    box_degree: Any = None
     aimed: Any = None
+    keypoints: Any = None
 
 
 class ItemAdapter(Protocol):
@@ -141,18 +155,34 @@ def _xyxy(bbox: Any, bbox_format: str) -> Any:
     if hasattr(bbox, "tolist"):  # numpy array or tensor
         bbox = bbox.tolist()
     if bbox_format == "xywh":
-        if (
-            isinstance(bbox, str | bytes)
-            or not isinstance(bbox, Sequence)
-            or len(bbox) != 4
-            or not all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in bbox)
-        ):
-            raise TypeError(
-                f"bbox must be 4 numbers (x, y, w, h) with bbox_format='xywh'; got {bbox!r}"
-            )
-        x, y, w, h = bbox
-        return (x, y, x + w, y + h)
+        if _is_rows(bbox):  # a clip's boxes, one row per frame
+            return [_xywh_row(row) for row in bbox]
+        return _xywh_row(bbox)
     return bbox
+
+
+def _is_rows(bbox: Any) -> bool:
+    """Tell whether ``bbox`` is a sequence of boxes (rows) rather than one box."""
+    return (
+        isinstance(bbox, Sequence)
+        and not isinstance(bbox, str | bytes)
+        and len(bbox) > 0
+        and all(isinstance(r, Sequence) and not isinstance(r, str | bytes) for r in bbox)
+    )
+
+
+def _xywh_row(bbox: Any) -> tuple[Any, ...]:
+    if (
+        isinstance(bbox, str | bytes)
+        or not isinstance(bbox, Sequence)
+        or len(bbox) != 4
+        or not all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in bbox)
+    ):
+        raise TypeError(
+            f"bbox must be 4 numbers (x, y, w, h) with bbox_format='xywh'; got {bbox!r}"
+        )
+    x, y, w, h = bbox
+    return (x, y, x + w, y + h)
 
 
 def _check_bbox_format(bbox_format: str) -> None:
@@ -296,6 +326,8 @@ class DictItems:
         """Return a new dict: the item with the occluded image, mask, degree (and flags)."""
         out = dict(item)
         out[self.image_key] = result.image
+        if result.keypoints is not None and self.keypoints_key is not None:
+            out[self.keypoints_key] = result.keypoints
         out[self.mask_key] = result.mask
         out[self.degree_key] = result.degree
         if self.region_key is not None or result.box_degree is not None:
@@ -374,6 +406,8 @@ class TupleItems:
         """Return the item with the occluded image, then what :class:`TupleItems` appends."""
         out = list(item)
         out[self.image] = result.image
+        if result.keypoints is not None and self.keypoints is not None:
+            out[self.keypoints] = result.keypoints
         out += [result.mask, result.degree]
         if self.keypoints is not None:
             out.append(result.keypoints_occluded)
@@ -520,7 +554,7 @@ def _from_numpy(image: np.ndarray, kind: str, like: Any) -> Any:
 
 
 class OccludedDataset(Dataset):
-    """Wrap a map-style dataset so that each item's image is occluded in its person box.
+    """Wrap a map-style dataset so that each item's image (or clip) is occluded in its person box.
 
     Parameters
     ----------
@@ -530,10 +564,11 @@ class OccludedDataset(Dataset):
         and optionally a person box and keypoints in pixels. A tensor image comes back on its
         device, in its dtype and memory layout; one that looks (H, W, C) is refused, as are
         tensors that require grad.
-    occlusion : RandomOcclusion, Occluding, str or list of str
+    occlusion : RandomOcclusion, ClipOccluder, Occluding, str or list of str
         What to apply. An occluder (any :class:`~occluders.Occluding`: an ``Occluder``, a
         ``Mixture``, a kind of one's own) or kind names are wrapped in
         ``RandomOcclusion(occlusion)`` (degree uniform in [0, 0.7], p = 0.5, the paper's policy).
+        A :class:`~occluders.ClipOccluder` occludes clip items (see ``clip``).
     seed : int, optional
         Base seed; see :func:`item_generator`. Default: drawn once, at construction, from
         torch's default generator, so ``torch.manual_seed(s)`` before building the dataset
@@ -563,6 +598,33 @@ class OccludedDataset(Dataset):
         none of whose chosen joints is labelled inside the box has no neighbourhood and is
         not occluded; one whose adapter reads a region is refused (a ``ValueError``: give one
         of them). Default None.
+    clip : bool, optional
+        Occlude items whose image is a *clip*, as one coherent clip with
+        :class:`occluders.ClipOccluder` (see "Clip datasets" in the PyTorch page): numpy (T,
+        H, W, C) or (T, H, W) frames, or a (T, C, H, W) tensor (a ``tv_tensors.Video`` stays
+        one), with one person box per frame (T, 4) or one box for every frame (none: the
+        whole frame), and keypoints (T, K, 2) or (T, K, 3) if any. Frame ``t`` meets its
+        degree in its own box (or region, (T, H, W)), and the item gets the masks (T, H, W),
+        the degrees float64 (T,), the keypoint flags (T, K) and, for keypoints with a
+        visibility column, the keypoints with each covered visibility lowered to ``min(v, 1)``
+        (:attr:`Occluded.keypoints`). With a :class:`~occluders.RandomOcclusion`, ``p`` is
+        drawn per clip and its degree (a number, or a range drawn once per clip) is every
+        frame's. Default None: clips when ``occlusion`` is a ``ClipOccluder``, else images.
+        ``aim`` and ``joint_radius`` are for images.
+    motion : str, optional
+        With ``clip``: how the shapes move, ``"static"``, ``"drift"`` (default), ``"enter"``,
+        ``"pass"`` or ``"follow"`` (see :mod:`occluders.video`).
+    speed : float or (float, float), optional
+        With ``clip``: speed bounds in pixels per frame, drawn per clip. Default (1, 4).
+
+    Notes
+    -----
+    A clip item draws from its stream :func:`item_generator` ``(seed, epoch, index)``, first
+    ``rng.random() < p`` (``p`` of the ``RandomOcclusion``; 1 for a ``ClipOccluder``, whose
+    own ``p`` applies), then the clip's seed ``rng.integers(0, 2**63 - 1)``; the clip is
+    ``ClipOccluder(...)(frames, boxes, degree=degree, rng=that_seed)``. A ``ClipOccluder``
+    given as the occlusion brings its motion, speed, degree (required: ramps and one degree
+    per frame are given so) and options.
 
     Examples
     --------
@@ -577,29 +639,43 @@ class OccludedDataset(Dataset):
     def __init__(
         self,
         dataset: Any,
-        occlusion: RandomOcclusion | Occluding | str | Sequence[str],
+        occlusion: RandomOcclusion | ClipOccluder | Occluding | str | Sequence[str],
         *,
         seed: int | None = None,
         adapter: ItemAdapter | None = None,
         to_tensor: bool = False,
         aim: Aim | None = None,
         joint_radius: float | None = None,
+        clip: bool | None = None,
+        motion: str | None = None,
+        speed: float | Sequence[float] | None = None,
     ) -> None:
         if not (hasattr(dataset, "__getitem__") and hasattr(dataset, "__len__")):
             raise TypeError(
                 f"dataset must be map-style (__getitem__ and __len__); got {type(dataset).__name__}"
             )
-        if not isinstance(occlusion, RandomOcclusion):
-            occlusion = RandomOcclusion(occlusion)
+        self._clipper: ClipOccluder | None = None
+        self._clip_degree: ClipDegree | None = None
+        self._clip_p = 1.0
+        if _clip_mode(occlusion, clip, motion, speed, aim, joint_radius):
+            self._clipper, self._clip_degree, self._clip_p = _clip_setup(occlusion, motion, speed)
+        kept: RandomOcclusion | ClipOccluder
+        if isinstance(occlusion, RandomOcclusion | ClipOccluder):
+            kept = occlusion
+        else:
+            kept = RandomOcclusion(occlusion)
         if seed is None:
             seed = int(torch.randint(0, 2**63 - 1, (), dtype=torch.int64).item())
         item_generator(seed, 0, 0)  # validates the seed
         self.dataset = dataset
-        self.occlusion = occlusion
+        self.occlusion = kept
         self.seed = int(seed)
         self.adapter = adapter
         self.to_tensor = bool(to_tensor)
-        self.aim, self.joint_radius = check_aim(aim, joint_radius, occlusion.occluder)
+        self.aim, self.joint_radius = check_aim(aim, joint_radius, kept.occluder)
+        self.clip = self._clipper is not None
+        self.motion = None if self._clipper is None else self._clipper.motion
+        self.speed = None if self._clipper is None else self._clipper.speed
         # Shared memory: set_epoch() in the main process reaches persistent workers too.
         self._epoch = torch.zeros((), dtype=torch.int64).share_memory_()
 
@@ -636,6 +712,8 @@ class OccludedDataset(Dataset):
         index %= n
         item = self.dataset[index]
         adapter = self.adapter if self.adapter is not None else default_adapter(item)
+        if self._clipper is not None:
+            return self._clip_item(item, adapter, index)
         image, bbox, keypoints = adapter.read(item)
         array, kind = _to_numpy(image)
         read_region = getattr(adapter, "read_region", None)
@@ -691,13 +769,214 @@ class OccludedDataset(Dataset):
             if neighbourhood is None:  # no chosen joint labelled in the box: nothing to cover
                 return empty_occlusion(image, box)
             kwargs["region"] = neighbourhood
+        assert isinstance(self.occlusion, RandomOcclusion)  # a ClipOccluder means clip items
         return self.occlusion(array, bbox, rng=rng, **kwargs)
 
+    def _clip_item(self, item: Any, adapter: ItemAdapter, index: int) -> Any:
+        """Occlude an item whose image is a clip, as one clip, from the item's stream."""
+        assert self._clipper is not None
+        image, bbox, keypoints = adapter.read(item)
+        frames, kind = _clip_to_numpy(image)
+        t, size = len(frames), (int(frames.shape[1]), int(frames.shape[2]))
+        boxes = clip_boxes(_box_rows(bbox), t, size, "bbox")
+        points = None if keypoints is None else _clip_keypoints(keypoints, t)
+        read_region = getattr(adapter, "read_region", None)
+        region = None if read_region is None else _region_array(read_region(item))
+        rng = item_generator(self.seed, self.epoch, index)
+        result: ClipOcclusion | None = None
+        if rng.random() < self._clip_p:
+            clip_seed = int(rng.integers(0, CLIP_SEED_HIGH))
+            try:
+                result = self._clipper(
+                    frames, boxes, degree=self._clip_degree, rng=clip_seed, region=region
+                )
+            except ValueError as e:
+                if str(e).startswith("boxes"):  # the clip occluder's name for them
+                    raise ValueError(f"bbox (one box per frame): {e}") from None
+                raise
+        if result is None:
+            images, masks = frames.copy(), np.zeros((t, *size), np.bool_)
+            degrees, box_degrees = np.zeros(t), np.zeros(t)
+        else:
+            images, masks = result.images, result.masks
+            degrees, box_degrees = result.degrees, result.box_degrees
+        flags = None if points is None else np.zeros(points.shape[:2], np.bool_)
+        if result is not None and points is not None:
+            flags = result.occluded(points)
+        lowered = None
+        if flags is not None and flags.any() and points is not None and points.shape[2] >= 3:
+            lowered = _lowered_keypoints(keypoints, flags)
+        out_image = _clip_from_numpy(images, kind, image, self.to_tensor)
+        if self.to_tensor:
+            mask: Any = torch.from_numpy(masks.copy())
+            degree: Any = torch.from_numpy(np.array(degrees, np.float64))
+            box_degree: Any = torch.from_numpy(np.array(box_degrees, np.float64))
+            out_flags: Any = None if flags is None else torch.from_numpy(flags)
+        else:
+            mask, out_flags = masks, flags
+            degree, box_degree = np.array(degrees, np.float64), np.array(box_degrees, np.float64)
+        measured = box_degree if region is not None else None
+        return adapter.write(
+            item, Occluded(out_image, mask, degree, out_flags, measured, None, lowered)
+        )
+
     def __repr__(self) -> str:
+        clip = f", clip=True, motion={self.motion!r}, speed={self.speed}" if self.clip else ""
         return (
             f"OccludedDataset({type(self.dataset).__name__} of {len(self)}, {self.occlusion!r}, "
-            f"seed={self.seed}, epoch={self.epoch}, to_tensor={self.to_tensor})"
+            f"seed={self.seed}, epoch={self.epoch}, to_tensor={self.to_tensor}{clip})"
         )
+
+
+def _clip_mode(
+    occlusion: object,
+    clip: object,
+    motion: object,
+    speed: object,
+    aim: object,
+    joint_radius: object,
+) -> bool:
+    """Return whether the dataset occludes clips, refusing options that do not fit together."""
+    if clip is not None and not isinstance(clip, bool):
+        raise TypeError(f"clip must be True, False or None; got {clip!r}")
+    given = isinstance(occlusion, ClipOccluder)
+    if given and clip is False:
+        raise ValueError(
+            "clip=False, but the occlusion is a ClipOccluder, which occludes clips: leave clip "
+            "out (or pass clip=True), or give an image occlusion such as a RandomOcclusion"
+        )
+    on = given or bool(clip)
+    if not on and (motion is not None or speed is not None):
+        raise ValueError(
+            "motion and speed move the shapes through a clip: pass clip=True (or a "
+            "ClipOccluder as the occlusion)"
+        )
+    if given and (motion is not None or speed is not None):
+        raise ValueError(
+            "motion and speed are the ClipOccluder's own, ClipOccluder(occluder, motion, "
+            "speed): leave out the dataset's motion= and speed="
+        )
+    if on and (aim is not None or joint_radius is not None):
+        raise ValueError(
+            "aim and joint_radius are for images: a clip is occluded over each frame's box "
+            "(or region); leave out aim= and joint_radius= with clips"
+        )
+    return on
+
+
+def _clip_setup(
+    occlusion: Any, motion: str | None, speed: float | Sequence[float] | None
+) -> tuple[ClipOccluder, ClipDegree, float]:
+    """Return the clip occluder, the clips' degree and the probability of occluding a clip."""
+    if isinstance(occlusion, ClipOccluder):
+        if occlusion.degree is None:
+            raise TypeError(
+                "occlusion: a ClipOccluder given as the occlusion needs its degree, "
+                "ClipOccluder(..., degree=...)"
+            )
+        return occlusion, occlusion.degree, 1.0  # its own p applies, in its call
+    policy = occlusion if isinstance(occlusion, RandomOcclusion) else RandomOcclusion(occlusion)
+    if callable(policy.degree):
+        raise TypeError(
+            "occlusion: a clip takes a number or a range (lo, hi) drawn once per clip as the "
+            "RandomOcclusion's degree, not a function; for ramps or one degree per frame give "
+            "a ClipOccluder(..., degree=...)"
+        )
+    try:
+        clipper = clip_occluder(
+            policy.occluder,
+            "drift" if motion is None else motion,
+            (1.0, 4.0) if speed is None else speed,
+        )
+    except TypeError as e:
+        if str(e).startswith("kind:"):
+            raise TypeError(f"occlusion: {str(e).removeprefix('kind: ')}") from None
+        raise
+    return clipper, tuple(policy.degree), policy.p  # type: ignore[arg-type]
+
+
+def _clip_to_numpy(image: Any) -> tuple[np.ndarray, str]:
+    """Return a clip as (T, H, W[, C]) numpy frames and the name of its original type."""
+    if isinstance(image, np.ndarray):
+        if image.ndim not in (3, 4):
+            raise ValueError(
+                f"image must be a clip, numpy (T, H, W, C) or (T, H, W); got shape {image.shape}"
+            )
+        if image.ndim == 3 and image.shape[-1] in (1, 3, 4) and image.shape[0] > 4:
+            raise ValueError(
+                f"image of shape {image.shape} looks like one (H, W, C) image, not a clip: clips "
+                f"are numpy (T, H, W, C) or (T, H, W) (pass a grey clip this narrow as "
+                f"clip[..., None])"
+            )
+        return image, "numpy"
+    if isinstance(image, torch.Tensor):
+        if image.ndim != 4:
+            raise ValueError(
+                f"image must be a clip, a (T, C, H, W) tensor; got shape {tuple(image.shape)}"
+            )
+        check_channels_first(image, "image")
+        check_no_grad(image)
+        array = image.detach().cpu()
+        if array.dtype in WIDENED_DTYPES:
+            array = array.float()
+        array = array.permute(0, 2, 3, 1)
+        array = array[..., 0] if array.shape[-1] == 1 else array
+        return np.ascontiguousarray(array.numpy()), "tensor"
+    raise TypeError(
+        f"image must be a clip: a numpy array (T, H, W[, C]) or a (T, C, H, W) tensor "
+        f"(tv_tensors.Video); got {type(image).__name__}"
+    )
+
+
+def _clip_from_numpy(images: np.ndarray, kind: str, like: Any, to_tensor: bool) -> Any:
+    """Return occluded frames (T, H, W[, C]) in the input's type, or as a (T, C, H, W) tensor."""
+    if kind == "numpy" and not to_tensor:
+        return images
+    tensor = torch.from_numpy(np.ascontiguousarray(images))
+    tensor = tensor.permute(0, 3, 1, 2) if tensor.ndim == 4 else tensor[:, None]
+    if to_tensor:
+        tensor = tensor.contiguous()
+        return tensor.to(like.dtype) if isinstance(like, torch.Tensor) else tensor
+    out = like_input(tensor, like)
+    return out if type(like) is torch.Tensor else out.as_subclass(type(like))
+
+
+def _box_rows(bbox: Any) -> np.ndarray | None:
+    """Return an item's box or boxes as a 2-D float array (one row per frame), or None."""
+    if bbox is None:
+        return None
+    try:
+        rows = np.asarray(bbox, np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(
+            f"bbox must be one box x0, y0, x1, y1 or one per frame, (T, 4), in pixels; got "
+            f"{bbox!r} ({e})"
+        ) from None
+    return rows[None] if rows.ndim == 1 else rows
+
+
+def _clip_keypoints(keypoints: Any, frames: int) -> np.ndarray:
+    """Return a clip's keypoints as float64 (T, K, D), or say why they are not."""
+    points = _keypoint_array(keypoints)
+    if points.ndim != 3 or points.shape[0] != frames or points.shape[2] < 2:
+        raise ValueError(
+            f"keypoints must hold one block of K keypoints per frame of the clip, (T, K, 2) or "
+            f"(T, K, 3) x, y[, visibility] in pixels with T = {frames}; got shape "
+            f"{tuple(points.shape)}"
+        )
+    return points
+
+
+def _lowered_keypoints(keypoints: Any, flags: np.ndarray) -> Any:
+    """Return a copy of (T, K, 3+) keypoints, in their type, the covered visibilities lowered."""
+    where = "keypoints' visibility"
+    if isinstance(keypoints, torch.Tensor):
+        values = keypoints.detach().cpu().numpy().copy()
+        values[..., 2] = lower_visibility(values[..., 2], flags, None, where)
+        return torch.from_numpy(values).to(keypoints.device)
+    values = np.array(keypoints, copy=True)
+    values[..., 2] = lower_visibility(values[..., 2], flags, None, where)
+    return values
 
 
 _NESTED = ("transform", "transforms", "target_transform", "dataset", "datasets")
