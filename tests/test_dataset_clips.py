@@ -89,7 +89,7 @@ def test_a_degree_range_is_drawn_once_per_clip_by_the_clip_occluder():
 
 def test_a_clip_occluder_as_the_occlusion_brings_its_motion_degree_and_p():
     ramp = occ.Ramp(peak=0.4, floor=0.5)
-    clipper = occ.ClipOccluder(occ.Bars(), motion="pass", speed=2, degree=ramp)
+    clipper = occ.ClipOccluder(occ.Bars(), motion="pass", speed=2, degree=ramp, on_jump="ignore")
     ds = OccludedDataset(_items(), clipper, seed=2)  # a ClipOccluder means clips
     assert ds.clip is True
     expected = _direct(2, 0, 0, 1.0, clipper, CLIP, BOXES, ramp)
