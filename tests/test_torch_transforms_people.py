@@ -16,6 +16,7 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("torchvision")
 
+import torchvision  # noqa: E402
 from torchvision import tv_tensors as tv  # noqa: E402
 from torchvision.transforms import v2  # noqa: E402
 
@@ -252,6 +253,10 @@ def test_boxes_keep_their_format(bank, fmt):
     assert xyxy[1:].tolist() == [list(p.box) for p in _pasted(people)]
 
 
+@pytest.mark.skipif(
+    tuple(int(v) for v in torchvision.__version__.split("+")[0].split(".")[:2]) < (0, 25),
+    reason="torchvision < 0.25's SanitizeBoundingBoxes indexes the (H, W) occlusion mask by box",
+)
 def test_a_later_flip_moves_the_rows_and_sanitize_keeps_the_labels(bank):
     pipeline = v2.Compose([
         _occlude(occ.People(bank), return_mask=True, generator=torch.Generator().manual_seed(5)),

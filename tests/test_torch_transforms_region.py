@@ -14,6 +14,7 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("torchvision")
 
+import torchvision  # noqa: E402
 from bankgen import write_bank  # noqa: E402
 from torchvision import tv_tensors as tv  # noqa: E402
 from torchvision.transforms import v2  # noqa: E402
@@ -212,6 +213,10 @@ def test_pickling_keeps_the_region():
     assert torch.equal(t(_sample())[DEGREE_KEY], copied(_sample())[DEGREE_KEY])
 
 
+@pytest.mark.skipif(
+    tuple(int(v) for v in torchvision.__version__.split("+")[0].split(".")[:2]) < (0, 25),
+    reason="torchvision < 0.25's SanitizeBoundingBoxes indexes the (H, W) occlusion mask by box",
+)
 def test_after_a_flip_the_region_moves_with_the_image_and_sanitize_keeps_the_degrees():
     pipeline = v2.Compose(
         [
