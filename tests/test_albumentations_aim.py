@@ -18,7 +18,7 @@ import pytest
 
 import occluders as occ
 from occluders.adapters import aim_config, aim_from_config
-from occluders.albumentations import Occlude
+from occluders.albumentations import ALBUMENTATIONSX, Occlude
 from occluders.core.occlusion import degree_of_occlusion
 
 H, W = 256, 320
@@ -250,10 +250,10 @@ def test_to_dict_and_json_round_trip_the_aim(tmp_path):
     aim = occ.Aim(["left_wrist", 15], prior={"left_wrist": 3, 15: 1}, jitter=0.03)
     t = Occlude("circles", degree=0.2, p=1.0, people="all", aim=aim, joint_radius=0.15)
     saved = A.to_dict(t)["transform"]
-    assert saved["aim"] == {
-        "joints": ["left_wrist", 15], "skeleton": "coco", "prior": {"left_wrist": 3.0, 15: 1.0},
-        "jitter": 0.03,
-    } and saved["joint_radius"] == 0.15  # fmt: skip
+    expected = {"joints": ["left_wrist", 15], "skeleton": "coco", "jitter": 0.03}
+    assert {k: saved["aim"][k] for k in expected} == expected and saved["joint_radius"] == 0.15
+    if not ALBUMENTATIONSX:  # which tags a mapping with integer keys in its own way
+        assert saved["aim"]["prior"] == {"left_wrist": 3.0, 15: 1.0}
     pipeline = _compose(t, seed=4)
     A.save(pipeline, str(tmp_path / "aim.json"))
     loaded = A.load(str(tmp_path / "aim.json"))

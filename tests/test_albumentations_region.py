@@ -123,7 +123,8 @@ def test_a_region_under_a_key_of_ones_own_moves_with_earlier_geometric_transform
         strict=True,
         seed=3,
     )
-    out = pipeline(image=IMAGE, person_mask=LEFT, bboxes=[LEFT_BOX])
+    # AlbumentationsX wants an additional target's canonical target (mask) in the call too.
+    out = pipeline(image=IMAGE, person_mask=LEFT, mask=np.zeros_like(LEFT), bboxes=[LEFT_BOX])
     flipped = LEFT[:, ::-1].astype(bool)
     occlusion = _applied(t)["occlusion"]
     assert occlusion.box == (W - LEFT_BOX[2], LEFT_BOX[1], W - LEFT_BOX[0], LEFT_BOX[3])
