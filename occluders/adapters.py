@@ -87,7 +87,7 @@ from typing import Any
 
 import numpy as np
 
-from .core.aim import Aim, targets
+from .core.aim import Aim, check_joint_radius, targets
 from .core.fill import Fill
 from .core.occluder import _KINDS, Occluder, Occluding, forward
 from .core.occlusion import (
@@ -499,25 +499,12 @@ def check_aim(
             f"aim must be an occluders.Aim, its dict form ({', '.join(_AIM_FIELDS)}) or None; "
             f"got {type(aim).__name__}"
         )
-    if joint_radius is not None:
-        if isinstance(joint_radius, bool) or not isinstance(joint_radius, numbers.Real):
-            raise TypeError(
-                f"joint_radius must be a number (a fraction of the box height) or None; "
-                f"got {joint_radius!r}"
-            )
-        if not (0 < float(joint_radius) < math.inf):
-            raise ValueError(
-                f"joint_radius must be a positive finite fraction of the box height, or None; "
-                f"got {joint_radius!r}"
-            )
-        if aim is None:
-            raise ValueError("joint_radius measures the degree on the aim's joints: give aim too")
-        if region is not None:
-            raise ValueError(
-                f"joint_radius and region both say what the degree counts (the joints' "
-                f"neighbourhood, or region={region!r}): give one of them"
-            )
-        joint_radius = float(joint_radius)
+    if joint_radius is not None and region is not None:  # name the region the caller gave
+        raise ValueError(
+            f"joint_radius and region both say what the degree counts (the joints' "
+            f"neighbourhood, or region={region!r}): give one of them"
+        )
+    joint_radius = check_joint_radius(joint_radius, aim)
     if aim is not None and occluder is not None:
         occluder._check_aim()
     return aim, joint_radius

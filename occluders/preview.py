@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 from skimage import data
 
-from .core.aim import Aim
+from .core.aim import Aim, check_joint_radius
 from .core.occluder import prepare_region
 from .core.occlusion import Box, clip_box, keypoints_occluded
 
@@ -298,17 +298,13 @@ def preview_grid(
     """
     from tqdm import tqdm
 
-    if joint_radius is not None:
-        if aim is None or keypoints is None or region is not None:
-            raise ValueError(
-                "joint_radius measures each degree on the aimed joints' neighbourhood: give "
-                "aim and keypoints, and no region"
-            )
-        region = aim.region(
-            image.shape, keypoints, clip_box(bbox, image.shape), radius=joint_radius
-        )
-    if aim is not None and keypoints is None:
-        raise ValueError("aim centres the shapes on joints of keypoints: give keypoints too")
+    joint_radius = check_joint_radius(joint_radius, aim, region)
+    if aim is not None:
+        if keypoints is None:
+            raise ValueError("aim centres the shapes on joints of keypoints: give keypoints too")
+        if joint_radius is not None:
+            box = clip_box(bbox, image.shape)
+            region = aim.region(image.shape, keypoints, box, radius=joint_radius)
     on_region: dict[str, Any]
     if region is None:
         box, on_region = clip_box(bbox, image.shape), {}

@@ -431,6 +431,41 @@ def targets(aim: object, keypoints: object, box: Box) -> Targets | None:
     )
 
 
+def check_joint_radius(joint_radius: object, aim: object, region: object = None) -> float | None:
+    """Check a call's ``joint_radius`` (the degree on the aimed joints' neighbourhood).
+
+    Returns it as a float, or None. ``aim`` must be given with it, and ``region`` not: both
+    say what the degree counts.
+
+    Raises
+    ------
+    TypeError
+        If ``joint_radius`` is not a number or None.
+    ValueError
+        If it is not positive and finite, or is given without ``aim`` or with ``region``.
+    """
+    if joint_radius is None:
+        return None
+    if isinstance(joint_radius, bool) or not isinstance(joint_radius, numbers.Real):
+        raise TypeError(
+            f"joint_radius must be a number (a fraction of the box height) or None; "
+            f"got {joint_radius!r}"
+        )
+    if not 0 < float(joint_radius) < math.inf:
+        raise ValueError(
+            f"joint_radius must be a positive finite fraction of the box height, or None; "
+            f"got {joint_radius!r}"
+        )
+    if aim is None:
+        raise ValueError("joint_radius measures the degree on the aim's joints: give aim too")
+    if region is not None:
+        raise ValueError(
+            "joint_radius and region both say what the degree counts (the joints' "
+            "neighbourhood, or the region): give one of them"
+        )
+    return float(joint_radius)
+
+
 def joint_region(
     shape: tuple[int, ...],
     keypoints: np.ndarray | Sequence[Sequence[float]],

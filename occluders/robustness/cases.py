@@ -8,7 +8,6 @@ adding samples, kinds, degrees or repeats never changes the other cases.
 
 from __future__ import annotations
 
-import math
 import numbers
 import os
 import sys
@@ -21,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..core import params
-from ..core.aim import Aim
+from ..core.aim import Aim, check_joint_radius
 from ..core.occluder import Occluder, prepare_region, region_occlusion
 from ..core.occlusion import (
     _NO_VALUE,
@@ -477,18 +476,7 @@ def aimed_samples(
     """
     if aim is not None and not isinstance(aim, Aim):
         raise TypeError(f"aim must be an occluders.Aim or None; got {type(aim).__name__}")
-    if joint_radius is not None:
-        if aim is None:
-            raise ValueError("joint_radius measures the degree on the aim's joints: give aim too")
-        if (
-            isinstance(joint_radius, bool)
-            or not isinstance(joint_radius, numbers.Real)
-            or not (0 < joint_radius < math.inf)
-        ):
-            raise ValueError(
-                f"joint_radius must be a positive finite fraction of the box height, or None; "
-                f"got {joint_radius!r}"
-            )
+    joint_radius = check_joint_radius(joint_radius, aim)
     if aim is None:
         return samples
     out = []

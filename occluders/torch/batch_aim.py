@@ -13,13 +13,12 @@ arithmetic on the same numbers, drawn from a ``torch.Generator`` instead of a nu
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from ..core.aim import Aim
+from ..core.aim import Aim, check_joint_radius
 
 _BELOW_ONE = math.nextafter(1.0, 0.0)  # the largest uniform a kind's draws may hold
 
@@ -43,25 +42,7 @@ def check_aim(aim: object, keypoints: object, joint_radius: object, region: obje
             "aim= needs the keypoints: pass keypoints=, a (B, K, 2) or (B, K, 3) tensor or "
             "array of x, y[, visibility] in pixels per sample"
         )
-    if joint_radius is None:
-        return
-    if isinstance(joint_radius, bool) or not isinstance(joint_radius, numbers.Real):
-        raise TypeError(
-            f"joint_radius must be a number (a fraction of the box height) or None; "
-            f"got {joint_radius!r}"
-        )
-    if not 0 < float(joint_radius) < math.inf:
-        raise ValueError(
-            f"joint_radius must be a positive finite fraction of the box height, or None; "
-            f"got {joint_radius!r}"
-        )
-    if aim is None:
-        raise ValueError("joint_radius measures the degree on the aim's joints: give aim too")
-    if region is not None:
-        raise ValueError(
-            "joint_radius and region both say what the degree counts (the joints' "
-            "neighbourhood, or the regions given): give one of them"
-        )
+    check_joint_radius(joint_radius, aim, region)
 
 
 def check_keypoints(keypoints: object, b: int, device: torch.device) -> torch.Tensor:
