@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from dataclasses import FrozenInstanceError, dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 
@@ -224,9 +224,6 @@ class People(Objects):
     """
 
     name = "people"
-
-    MAX_COUNT: ClassVar[int] = 100
-    """Largest ``count`` accepted (a larger one raises a ValueError)."""
 
     def __init__(
         self,
