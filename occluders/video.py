@@ -183,6 +183,10 @@ class Ramp:
         """Return the ``(frames,)`` degrees of one clip (its peak drawn from ``rng``)."""
         lo, hi = self.peak
         peak = lo if lo == hi else float(rng.uniform(lo, hi))
+        return peak * self.profile(frames)
+
+    def profile(self, frames: int) -> np.ndarray:
+        """Return the ``(frames,)`` degrees of a clip of peak 1: ``floor`` at the ends, 1 held."""
         t = np.arange(frames, dtype=np.float64)
         last = max(frames - 1, 1)
         up = np.clip(t / max(self.rise * last, 1e-12), 0.0, 1.0) if self.rise else np.ones(frames)
@@ -192,7 +196,7 @@ class Ramp:
             else np.ones(frames)
         )
         level = np.minimum(up, down)  # 0 at the ends, 1 while holding
-        return peak * self.floor ** (1.0 - level)
+        return self.floor ** (1.0 - level)
 
     def __repr__(self) -> str:
         return f"Ramp(peak={self.peak}, floor={self.floor}, rise={self.rise}, fall={self.fall})"
@@ -411,13 +415,6 @@ def _check_regions(regions: object, clip: np.ndarray) -> np.ndarray | None:
     return regions
 
 
-def _unit(kind: Occluder, box: Box) -> float:
-    """Return the size, in pixels, of one unit of the kind's scale for ``box`` (``scales``)."""
-    if isinstance(kind, Circles | Objects):
-        return math.sqrt((box[2] - box[0]) * (box[3] - box[1]))
-    return 1.0
-
-
 class _ClipFill(Fill):
     """A fill painted once per clip over a canvas that moves with the shapes.
 
@@ -437,65 +434,176 @@ class _ClipFill(Fill):
         return self.canvas[y0 - oy + my : y1 - oy + my, x0 - ox + mx : x1 - ox + mx]
 
 
-def _motion_offsets(
-    motion: str,
-    frames: int,
-    boxes: list[Box],
-    speed: tuple[float, float],
-    jitter: float,
-    rng: np.random.Generator,
-) -> np.ndarray:
-    """Return the group's ``(T, 2)`` displacement in image pixels, per frame.
+@dataclasses.dataclass(frozen=True)
+class MotionDraws:
+    """The random numbers of ``B`` clips' motions, as :func:`motion_offsets` reads them.
 
-    From where one image's occlusion of the first box would place the shapes: the box's own
-    motion (none for ``"static"``) plus the motion relative to the box.
+    Each field is a numpy array, one row per clip: ``speed`` (B,) pixels per frame
+    (``"drift"``, ``"enter"``, ``"pass"``), ``angle`` (B,) radians (``"drift"``'s direction),
+    ``side`` (B,) int index into the box's edges left, right, top, bottom (``"enter"``,
+    ``"pass"``), ``across`` (B,) in [-1, 1], where along that edge the group starts, as a
+    fraction of half the edge, and ``steps``, ``turns`` (B, T - 1) ``"follow"``'s step lengths
+    (pixels) and directions (radians). A motion reads only its own fields.
+    """
+
+    speed: np.ndarray
+    angle: np.ndarray
+    side: np.ndarray
+    across: np.ndarray
+    steps: np.ndarray
+    turns: np.ndarray
+
+    @classmethod
+    def of_uniforms(cls, u: np.ndarray, speed: tuple[float, float], frames: int) -> MotionDraws:
+        """Map ``(B, 4 + 2 (T - 1))`` uniforms in [0, 1) onto each motion's distributions."""
+        lo, hi = speed
+        rest = u[:, 4:]
+        return cls(
+            speed=lo + (hi - lo) * u[:, 0],
+            angle=2.0 * math.pi * u[:, 1],
+            side=np.minimum((4.0 * u[:, 2]).astype(np.int64), 3),
+            across=2.0 * u[:, 3] - 1.0,
+            steps=lo + (hi - lo) * rest[:, : frames - 1],
+            turns=2.0 * math.pi * rest[:, frames - 1 :],
+        )
+
+    @staticmethod
+    def width(frames: int) -> int:
+        """Return how many uniforms :meth:`of_uniforms` reads per clip of ``frames`` frames."""
+        return 4 + 2 * max(frames - 1, 0)
+
+
+def _draw_motion(
+    motion: str, frames: int, speed: tuple[float, float], rng: np.random.Generator
+) -> MotionDraws:
+    """Draw one clip's motion numbers from ``rng`` (only those ``motion`` reads)."""
+    lo, hi = speed
+    zero, steps, turns = np.zeros(1), np.zeros((1, max(frames - 1, 0))), None
+    v = a = across = zero
+    side = np.zeros(1, np.int64)
+
+    def one_speed() -> np.ndarray:
+        return np.array([lo if lo == hi else float(rng.uniform(lo, hi))])
+
+    if motion == "drift":
+        v = one_speed()
+        a = np.array([float(rng.uniform(0.0, 2.0 * math.pi))])
+    elif motion in ("enter", "pass"):
+        side = np.array([int(rng.integers(4))])
+        v = one_speed()
+        across = np.array([float(rng.uniform(-1.0, 1.0))])
+    elif motion == "follow":
+        turns = np.zeros_like(steps)
+        for i in range(frames - 1):
+            steps[0, i] = one_speed()[0]
+            turns[0, i] = float(rng.uniform(0.0, 2.0 * math.pi))
+    return MotionDraws(v, a, side, across, steps, steps * 0.0 if turns is None else turns)
+
+
+def motion_offsets(motion: str, boxes: np.ndarray, draws: MotionDraws, jitter: float) -> np.ndarray:
+    """Return the groups' ``(B, T, 2)`` displacements in image pixels, per clip and frame.
+
+    From where one image's occlusion of each clip's first box would place its shapes: the
+    box's own motion (none for ``"static"``) plus the motion relative to the box, of the
+    clips' ``(B, T, 4)`` boxes and their motion numbers ``draws``. Both executions (numpy per
+    clip, batched) compute the offsets here.
     """
     arr = np.asarray(boxes, dtype=np.float64)
-    centres = (arr[:, :2] + arr[:, 2:]) / 2
-    carried = centres - centres[0]  # the box's own motion
+    b, frames = arr.shape[:2]
     if motion == "static":
-        return np.zeros((frames, 2))
-    half = np.array([(arr[:, 2] - arr[:, 0]).min(), (arr[:, 3] - arr[:, 1]).min()]) / 2
-    rel = np.zeros((frames, 2))  # the group's offset from where one image would put it
-    lo, hi = speed
+        return np.zeros((b, frames, 2))
+    centres = (arr[..., :2] + arr[..., 2:]) / 2
+    carried = centres - centres[:, :1]  # the box's own motion
+    half = np.stack([(arr[..., 2] - arr[..., 0]).min(1), (arr[..., 3] - arr[..., 1]).min(1)], 1)
+    half = half[:, None, :] / 2  # (B, 1, 2)
+    t = np.arange(frames, dtype=np.float64)[None, :, None]
+    rel = np.zeros((b, frames, 2))  # the group's offset from where one image would put it
     if motion == "drift":
-        v = lo if lo == hi else float(rng.uniform(lo, hi))
-        a = float(rng.uniform(0.0, 2.0 * math.pi))
-        t = np.arange(frames, dtype=np.float64)[:, None]
-        rel = _reflect(t * v * np.array([math.cos(a), math.sin(a)]), half)
+        direction = np.stack([np.cos(draws.angle), np.sin(draws.angle)], 1)[:, None, :]
+        rel = _reflect(t * draws.speed[:, None, None] * direction, half)
     elif motion in ("enter", "pass"):
-        side = np.array(_SIDES[int(rng.integers(4))])
-        v = lo if lo == hi else float(rng.uniform(lo, hi))
-        start = side * half  # on the middle of an edge: half the group outside the box
-        across = float(rng.uniform(-1.0, 1.0)) * half * (1.0 - np.abs(side))
-        start = start + across
-        end = -side * half + across if motion == "pass" else np.zeros(2)
-        length = float(np.hypot(*(end - start)))
-        step = 0.0 if length == 0 else v / length
-        progress = np.minimum(np.arange(frames, dtype=np.float64) * step, 1.0)[:, None]
+        side = np.asarray(_SIDES)[draws.side][:, None, :]  # (B, 1, 2)
+        across = draws.across[:, None, None] * half * (1.0 - np.abs(side))
+        start = side * half + across  # on an edge: half the group outside the box
+        end = -side * half + across if motion == "pass" else np.zeros_like(start)
+        length = np.hypot(*np.moveaxis(end - start, -1, 0))[..., None]  # (B, 1, 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = np.where(length == 0, 0.0, draws.speed[:, None, None] / length)
+        progress = np.minimum(t * step, 1.0)
         rel = start + progress * (end - start)  # frame 0 at the edge
     elif motion == "follow":
-        reach = jitter * 2.0 * half.min()
+        reach = (jitter * 2.0 * half.min(-1))[:, :, None].repeat(2, -1)[:, 0]  # (B, 2)
         for i in range(1, frames):
-            length = lo if lo == hi else float(rng.uniform(lo, hi))
-            a = float(rng.uniform(0.0, 2.0 * math.pi))
-            moved = rel[i - 1] + length * np.array([math.cos(a), math.sin(a)])
-            rel[i] = _reflect(moved[None], np.array([reach, reach]))[0]
+            a = draws.turns[:, i - 1]
+            step = draws.steps[:, i - 1, None] * np.stack([np.cos(a), np.sin(a)], 1)
+            rel[:, i] = _reflect(rel[:, i - 1] + step, reach)
     return carried + rel
 
 
 def _reflect(points: np.ndarray, half: np.ndarray) -> np.ndarray:
-    """Fold ``(n, 2)`` offsets into ``[-half, half]`` per axis, as a reflection at its edges."""
-    out = np.empty_like(points)
-    for axis in (0, 1):
-        h = float(half[axis])
-        if h <= 0:
-            out[:, axis] = 0.0
-            continue
-        # A triangle wave of period 4h through 0: reflection at -h and h.
-        p = np.mod(points[:, axis] + h, 4.0 * h)
-        out[:, axis] = np.where(p <= 2.0 * h, p, 4.0 * h - p) - h
-    return out
+    """Fold offsets ``(..., 2)`` into ``[-half, half]`` per axis (``half`` broadcast to them).
+
+    A reflection at the edges: a triangle wave of period ``4 half`` through 0.
+    """
+    half = np.broadcast_to(half, points.shape)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = np.mod(points + half, 4.0 * half)
+        folded = np.where(p <= 2.0 * half, p, 4.0 * half - p) - half
+    return np.where(half > 0, folded, 0.0)
+
+
+def frame_centres(
+    starts: np.ndarray, offsets: np.ndarray, boxes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return each frame's shape centres ``(B, T, n, 2)`` and their fractions of its box.
+
+    ``starts`` ``(B, n, 2)`` are the centres one image's occlusion of each clip's first box
+    would give, in pixels; each frame moves them by its group's offset ``(B, T, 2)`` and clips
+    them to its box ``(B, T, 4)``. The fractions (in [0, 1)) are the draws' centre columns of
+    a layout built ``centred``. Both executions place a clip's shapes here.
+    """
+    boxes = np.asarray(boxes, np.float64)[:, :, None, :]  # (B, T, 1, 4)
+    p = starts[:, None] + offsets[:, :, None, :]
+    lo, hi = boxes[..., :2], boxes[..., 2:] - 1e-9
+    centres = np.minimum(np.maximum(p, lo), hi)
+    fractions = (centres - boxes[..., :2]) / (boxes[..., 2:] - boxes[..., :2])
+    return centres, np.clip(fractions, 0.0, _BELOW_ONE)
+
+
+def scale_units(kind: Occluder, boxes: np.ndarray) -> np.ndarray:
+    """Return the size in pixels of one unit of ``kind``'s scale for each of ``boxes`` (..., 4).
+
+    A circle's or a segment's size is relative to its box (the square root of its area); a
+    rectangle's or a bar's scale is in pixels already. :attr:`ClipOcclusion.scales` are the
+    controller's scales times these.
+    """
+    arr = np.asarray(boxes, np.float64)
+    if isinstance(kind, Circles | Objects):
+        return np.sqrt((arr[..., 2] - arr[..., 0]) * (arr[..., 3] - arr[..., 1]))
+    return np.ones(arr.shape[:-1])
+
+
+def held_scales(scales: np.ndarray, bound: float, clamp: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Return the ``(B, T)`` scales with each step held to ``bound``, and where it jumped.
+
+    ``scales`` are comparable sizes per frame (:func:`scale_units`), NaN where nothing is
+    drawn. A frame *jumps* where its scale is more than ``bound`` times the previous drawn
+    frame's, or less than its ``1 / bound``. With ``clamp``, a jumping frame's scale is held
+    to the bound from the previous drawn frame's (as held), otherwise kept.
+    """
+    out = np.array(scales, np.float64, copy=True)
+    jumps = np.zeros(out.shape, np.bool_)
+    previous = np.full(out.shape[0], np.nan)
+    for t in range(out.shape[1]):
+        s = out[:, t]
+        with np.errstate(invalid="ignore"):
+            ratio = s / previous
+            jumped = (ratio > bound) | (ratio < 1.0 / bound)
+        jumps[:, t] = jumped
+        if clamp:
+            s[jumped] = np.clip(ratio[jumped], 1.0 / bound, bound) * previous[jumped]
+        previous = np.where(np.isnan(s), previous, s)
+    return out, jumps
 
 
 class ClipOccluder:
@@ -631,7 +739,8 @@ class ClipOccluder:
         if not rng.random() < self.p or not requested.any():
             return _unoccluded(clip, box_list, requested, self.motion, regions)
         kind = _pick(self.occluder, rng)
-        offsets = _motion_offsets(self.motion, frames, box_list, self.speed, self.jitter, rng)
+        draws = _draw_motion(self.motion, frames, self.speed, rng)
+        offsets = motion_offsets(self.motion, np.asarray(box_list)[None], draws, self.jitter)[0]
         return _Run(self, kind, clip, box_list, checked, counts, requested, offsets, rng).run()
 
     def __repr__(self) -> str:
@@ -754,18 +863,15 @@ class _Run:
     def placements(self) -> tuple[np.ndarray, np.ndarray]:
         """Return every frame's shape centres ``(T, n, 2)`` and kind's numbers ``(T, n, k)``.
 
-        The centres are the group's, moved by the frame's offset and clipped to its box; the
-        numbers are the clip's draws with the centre columns replaced by those centres, as
-        fractions of the frame's box (as aiming replaces them).
+        The centres are the group's, moved by the frame's offset and clipped to its box
+        (:func:`frame_centres`); the numbers are the clip's draws with the centre columns
+        replaced by those centres, as fractions of the frame's box (as aiming replaces them).
         """
-        boxes = np.asarray(self.boxes, np.float64)[:, None, :]  # (T, 1, 4)
-        p = self.start[None] + self.offsets[:, None, :]
-        lo, hi = boxes[..., :2], boxes[..., 2:] - 1e-9
-        centres = np.minimum(np.maximum(p, lo), hi)
+        boxes = np.asarray(self.boxes, np.float64)[None]
+        centres, fractions = frame_centres(self.start[None], self.offsets[None], boxes)
         u = np.repeat(self.draws[None], len(self.boxes), axis=0)
-        fractions = (centres - boxes[..., :2]) / (boxes[..., 2:] - boxes[..., :2])
-        u[..., self.columns] = np.clip(fractions, 0.0, _BELOW_ONE)
-        return centres, u
+        u[..., self.columns] = fractions[0]
+        return centres[0], u
 
     def layout(self, t: int, u: np.ndarray) -> Layout:
         """Build frame ``t``'s layout of its numbers ``u``: the clip's shapes, placed."""
@@ -792,47 +898,39 @@ class _Run:
         owner, clip, frames = self.owner, self.clip, self.clip.shape[0]
         images = clip.copy()  # each frame painted in place
         masks = np.zeros(clip.shape[:3], np.bool_)
-        degrees, box_degrees = np.zeros(frames), np.zeros(frames)
         scales = np.full(frames, np.nan)
+        units = scale_units(self.kind, np.asarray(self.boxes, np.float64))
         centres, numbers_ = self.placements()
-        layouts = []
-        jumps = []
-        bound = 1.0 + owner.max_scale_step
-        previous = math.nan
+        layouts = [self.layout(t, numbers_[t]) for t in range(frames)]
         for t in range(frames):
-            layout = self.layout(t, numbers_[t])
             mask = masks[t].view(np.uint8)  # drawn in place: all zeros
-            layouts.append(layout)
-            degree = float(self.requested[t])
-            unit = _unit(self.kind, self.boxes[t])
             if owner.size == "fixed" and t > 0:
                 # The shapes keep their size in pixels (sizes relative to the box follow it).
-                fixed = scales[0] * unit if not math.isnan(scales[0]) else math.nan
-                scale = self.render(t, layout, fixed / unit, mask, images[t])
-            elif degree == 0.0:
-                scale = math.nan
-            else:
-                scale = self.solve(t, layout, degree, mask, images[t])
-                if not math.isnan(previous) and owner.size == "solve":
-                    ratio = scale * unit / previous
-                    if ratio > bound or ratio < 1.0 / bound:
-                        jumps.append(t)
-                        if owner.on_jump == "clamp":
-                            held = min(max(ratio, 1.0 / bound), bound) * previous
-                            mask.fill(0)
-                            images[t] = clip[t]
-                            scale = self.render(t, layout, held / unit, mask, images[t])
-            scales[t] = scale * unit
-            if not math.isnan(scales[t]):
-                previous = scales[t]
-            box = self.boxes[t]
-            box_degrees[t] = covered_pixels(mask, box) / box_area(box)
-            region = self.regions[t]
-            degrees[t] = (
-                box_degrees[t]
-                if region is None
-                else cv2.countNonZero(cv2.bitwise_and(mask, region.view(np.uint8))) / self.counts[t]
+                scales[t] = self.render(t, layouts[t], scales[0] / units[t], mask, images[t])
+                scales[t] *= units[t]
+            elif self.requested[t] > 0.0:
+                solved = self.solve(t, layouts[t], float(self.requested[t]), mask, images[t])
+                scales[t] = solved * units[t]
+        jumps: list[int] = []
+        if owner.size == "solve":
+            held, jumped = held_scales(
+                scales[None], 1.0 + owner.max_scale_step, owner.on_jump == "clamp"
             )
+            jumps = np.flatnonzero(jumped[0]).tolist()
+            for t in jumps if owner.on_jump == "clamp" else ():
+                masks[t] = False
+                images[t] = clip[t]
+                scales[t] = held[0, t]
+                self.render(t, layouts[t], scales[t] / units[t], masks[t].view(np.uint8), images[t])
+        box_degrees = np.array(
+            [covered_pixels(masks[t], b) / box_area(b) for t, b in enumerate(self.boxes)]
+        )
+        degrees = box_degrees.copy()
+        for t, region in enumerate(self.regions):
+            if region is not None:
+                covered = cv2.bitwise_and(masks[t].view(np.uint8), region.view(np.uint8))
+                degrees[t] = cv2.countNonZero(covered) / self.counts[t]
+        bound = 1.0 + owner.max_scale_step
         if jumps and owner.on_jump == "warn":
             shown = ", ".join(map(str, jumps[:8])) + (", ..." if len(jumps) > 8 else "")
             warnings.warn(

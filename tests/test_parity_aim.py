@@ -123,6 +123,11 @@ SCALES = (0.5, 3.0, 11.5, 40.0, 400.0)
 def assert_aimed_parity(kind, aim, seed, centred=None):
     boxes, kp = people(seed)
     layouts, batched = both(kind, aim, boxes, kp, seed, centred)
+    assert_layouts_match(layouts, batched)
+
+
+def assert_layouts_match(layouts, batched):
+    """Check that row ``i`` of the batched layout has the geometry of numpy's ``layouts[i]``."""
     close = dict(rtol=1e-5, atol=1e-4)  # the batched geometry is float32 where it is drawn
     for i, layout in enumerate(layouts):
         n = len(layout.shapes)
@@ -138,7 +143,7 @@ def assert_aimed_parity(kind, aim, seed, centred=None):
         elif isinstance(shapes[0], Rect):
             for scale in SCALES:  # the pixel bounds, where the centring shows
                 want = np.array([s.bounds(scale) for s in shapes], np.float64)
-                got = torch.stack(batched.rects(torch.full((len(boxes),), scale)), -1)[i, :n]
+                got = torch.stack(batched.rects(torch.full((len(layouts),), scale)), -1)[i, :n]
                 np.testing.assert_array_equal(got.numpy(), want, err_msg=f"scale {scale}")
         else:
             assert isinstance(shapes[0], Bar)

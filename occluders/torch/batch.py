@@ -15,7 +15,7 @@ import dataclasses
 import functools
 import numbers
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,11 +101,14 @@ class BatchOcclusion:
 
 def _check_images(images: object) -> torch.Tensor:
     if not isinstance(images, torch.Tensor):
-        raise TypeError(f"images must be a torch.Tensor (B, C, H, W); got {type(images).__name__}")
-    if images.ndim != 4 or 0 in images.shape[1:]:
+        raise TypeError(
+            f"images must be a torch.Tensor (B, C, H, W), or (B, T, C, H, W) for clips; got "
+            f"{type(images).__name__}"
+        )
+    if images.ndim not in (4, 5) or 0 in images.shape[-3:]:
         raise ValueError(
-            "images must have shape (B, C, H, W) with C, H and W at least 1 (B may be 0); got "
-            f"{tuple(images.shape)}"
+            "images must have shape (B, C, H, W), or (B, T, C, H, W) for clips, with C, H and W "
+            f"at least 1 (B and T may be 0); got {tuple(images.shape)}"
         )
     if images.dtype not in IMAGE_DTYPES:
         raise TypeError(
@@ -329,12 +332,13 @@ def _warn_misses(
     tolerance: float | torch.Tensor,
     boxes: torch.Tensor,
     region: bool = False,
+    name: Callable[[int], str] = "sample {}".format,
 ) -> None:
     """Issue one :class:`~occluders.DegreeWarning` for the samples that miss.
 
     A sample misses as :func:`occluders.core.control.misses` says; one warning per call names how
-    many did and the farthest. ``area`` is each sample's pixels the degree is of: its box's,
-    or with ``region``, its region's.
+    many did and the farthest (``name(i)`` says which sample ``i`` is). ``area`` is each
+    sample's pixels the degree is of: its box's, or with ``region``, its region's.
     """
     area = area.to(torch.float64)
     target = targets.to(torch.float64) * area
@@ -354,7 +358,7 @@ def _warn_misses(
     )
     warn_miss(
         f"occlude_batch: {count} of {len(bad)} samples missed their target degree; the farthest, "
-        f"sample {i}, reached {float(covered[i]) / a:.4f} instead of {t:.4f} {where} "
+        f"{name(i)}, reached {float(covered[i]) / a:.4f} instead of {t:.4f} {where} "
         f"({int(best[i])} of its pixels would have been closest)"
     )
 
@@ -575,6 +579,10 @@ def occlude_batch(
     True
     """
     images = _check_images(images)
+    if images.ndim == 5:
+        with _without_autocast(images.device.type):
+            return _occlude_clips(images, boxes, degree, kind, bank, generator, out, region, aim,
+                                  keypoints, joint_radius)  # fmt: skip
     # Counts and blends are products of exact values in float32 (a mask's 0/1 pixels times a
     # box's): under autocast, matrix products would run in bfloat16 or float16 and round them.
     with _without_autocast(images.device.type):
@@ -582,6 +590,29 @@ def occlude_batch(
             images, boxes, degree, kind, bank, generator, out, region, aim, keypoints,
             joint_radius,
         )  # fmt: skip
+
+
+def _occlude_clips(
+    images: torch.Tensor,
+    boxes: object,
+    degree: object,
+    kind: object,
+    bank: str | os.PathLike[str] | None,
+    generator: torch.Generator | None,
+    out: torch.Tensor | None,
+    region: object,
+    aim: object,
+    keypoints: object,
+    joint_radius: object,
+) -> BatchOcclusion:
+    from .batch_clips import occlude_clip_batch  # it builds on this module
+
+    if aim is not None or keypoints is not None or joint_radius is not None:
+        raise TypeError(
+            "aim=, keypoints= and joint_radius= are for (B, C, H, W) images: a clip batch's "
+            "shapes move with the clip occluder's motion (pass kind=occluders.ClipOccluder(...))"
+        )
+    return occlude_clip_batch(images, boxes, degree, kind, bank, generator, out, region)
 
 
 def _without_autocast(device_type: str) -> contextlib.AbstractContextManager[object]:
@@ -857,8 +888,13 @@ def _paint(
     clipped: torch.Tensor,
     generator: torch.Generator | None,
     out: torch.Tensor | None,
+    fill_of: Callable[..., torch.Tensor] | None = None,
 ) -> torch.Tensor:
-    """Return the occluded batch: each geometric kind's fill under its masks, objects pasted."""
+    """Return the occluded batch: each geometric kind's fill under its masks, objects pasted.
+
+    ``fill_of(part, images, boxes, generator, shapes)``, if given, paints a part's samples
+    instead of :func:`~occluders.torch.batch_fills.fill_values` (a clip batch's fills).
+    """
     h, w = images.shape[2:]
     fills, pasted = [], []
     for part in parts:
@@ -876,7 +912,11 @@ def _paint(
         else:
             boxes_of = clipped if index is None else clipped[index]
             shapes = functools.partial(_shape_labels, part.layout, mine, h, w)
-            fills.append((index, fill_values(leaf.parsed_fill, src, boxes_of, generator, shapes)))
+            if fill_of is None:
+                values = fill_values(leaf.parsed_fill, src, boxes_of, generator, shapes)
+            else:
+                values = fill_of(part, src, boxes_of, generator, shapes)
+            fills.append((index, values))
     if len(pasted) == 1 and pasted[0][0] is None:  # objects alone: the paste is the result
         return like_input(pasted[0][1], images) if out is None else out.copy_(pasted[0][1])
     result = empty_like(images) if out is None else out

@@ -35,6 +35,8 @@ from ..core.fill import (
 )
 from .tensors import INTEGER_MAX
 
+_MAX_FILL_CANVAS = 4  # as occluders.video's: a larger moving canvas is not drawn
+
 _SUPPORTED = (Constant, Normalized, Mean, BoxMean, RandomColour, RandomPerShape, Noise,
               GaussianNoise, Blur)  # fmt: skip
 
@@ -92,7 +94,6 @@ def fill_values(
     check_fill(fill)
     b, c, h, w = images.shape
     device, dtype = images.device, images.dtype
-    top = INTEGER_MAX.get(dtype)  # None for floats
     if isinstance(fill, Constant):  # Normalized too: its values resolve per dtype and channels
         probe = np.empty((1, 1, c), _NUMPY_DTYPES.get(dtype, np.float32))
         values = fill.channel_values(probe)  # checked against the channels and the dtype's range
@@ -107,16 +108,7 @@ def fill_values(
     if isinstance(fill, RandomPerShape):
         return _per_shape(b, c, h, w, dtype, device, generator, shapes)
     if isinstance(fill, Noise):
-        if dtype == torch.uint8:
-            return torch.randint(
-                0, 256, images.shape, generator=generator, device=device, dtype=torch.uint8
-            )
-        if top is not None:
-            noise = torch.randint(
-                0, top + 1, images.shape, generator=generator, device=device, dtype=torch.int32
-            )
-            return noise.to(dtype)
-        return torch.rand(images.shape, generator=generator, device=device).to(dtype)
+        return _noise(tuple(images.shape), dtype, device, generator)
     if isinstance(fill, GaussianNoise):
         return _gaussian(fill, images, generator)
     assert isinstance(fill, Blur)
@@ -160,6 +152,22 @@ def _box_means(images: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
     return out
 
 
+def _noise(
+    shape: tuple[int, ...], dtype: torch.dtype, device: torch.device,
+    generator: torch.Generator | None,
+) -> torch.Tensor:  # fmt: skip
+    """Uniform noise of ``shape`` over the dtype's range (:class:`~occluders.core.fill.Noise`)."""
+    top = INTEGER_MAX.get(dtype)
+    if dtype == torch.uint8:
+        return torch.randint(0, 256, shape, generator=generator, device=device, dtype=torch.uint8)
+    if top is not None:
+        noise = torch.randint(
+            0, top + 1, shape, generator=generator, device=device, dtype=torch.int32
+        )
+        return noise.to(dtype)
+    return torch.rand(shape, generator=generator, device=device).to(dtype)
+
+
 def _colours(
     b: int, n: int, c: int, dtype: torch.dtype, device: torch.device,
     generator: torch.Generator | None,
@@ -190,8 +198,12 @@ def _per_shape(
 
 
 def _gaussian(
-    fill: GaussianNoise, images: torch.Tensor, generator: torch.Generator | None
+    fill: GaussianNoise,
+    images: torch.Tensor,
+    generator: torch.Generator | None,
+    shape: tuple[int, ...] | None = None,
 ) -> torch.Tensor:
+    """Return noise of ``images``' own statistics (where not given), of ``shape`` (theirs)."""
     c = images.shape[1]
     device, dtype = images.device, images.dtype
     top = float(INTEGER_MAX.get(dtype, 1.0))
@@ -218,11 +230,87 @@ def _gaussian(
     own = fill.mean is None or fill.std is None
     mean = given(fill.mean, own_mean if own else None, "mean").to(work)
     std = given(fill.std, own_std if own else None, "std").to(work)
-    noise = torch.randn(images.shape, generator=generator, device=device, dtype=work)
+    shape = tuple(images.shape) if shape is None else shape
+    noise = torch.randn(shape, generator=generator, device=device, dtype=work)
     values = noise.mul_(std).add_(mean)
     if dtype in INTEGER_MAX:
         return values.add_(0.5).floor_().clamp_(0.0, top).to(dtype)
     return values.clamp_(0.0, 1.0).to(dtype)
+
+
+def clip_fill_values(
+    fill: Fill,
+    images: torch.Tensor,
+    boxes: torch.Tensor,
+    generator: torch.Generator | None,
+    shapes: Callable[[], torch.Tensor] | None,
+    frames: int,
+    shifts: torch.Tensor,
+) -> torch.Tensor:
+    """:func:`fill_values` for the frames of clips, each clip's fill drawn once.
+
+    As :class:`occluders.ClipOccluder` paints: a random colour, each shape's random colour
+    and ``"mean"`` (the first frame's) are one per clip; a noise pattern is drawn once per clip,
+    on a canvas larger than a frame by the group's largest move, and each frame shows it
+    displaced by that frame's ``shifts`` (so it moves with the shapes; a canvas of more than
+    four frames' pixels is not drawn, and the frame-sized pattern stays put instead); the
+    others are per frame.
+
+    Parameters
+    ----------
+    fill, boxes, generator, shapes
+        As for :func:`fill_values`, for the ``(S * T, C, H, W)`` frames ``images`` of ``S``
+        clips of ``frames`` frames each, clip by clip.
+    frames : int
+        ``T``.
+    shifts : torch.Tensor
+        ``(S, T, 2)`` int64 ``dx, dy``: each frame's rounded offset of its clip's group.
+    """
+    check_fill(fill)
+    n, c, h, w = images.shape
+    clips = n // frames
+    first = images[::frames]  # each clip's first frame
+    device, dtype = images.device, images.dtype
+
+    def per_frame(t: torch.Tensor) -> torch.Tensor:
+        return t.repeat_interleave(frames, 0)
+
+    if isinstance(fill, Mean | RandomColour):
+        return per_frame(fill_values(fill, first, boxes[::frames], generator))
+    if isinstance(fill, RandomPerShape):
+        if shapes is None:
+            return per_frame(_colours(clips, 1, c, dtype, device, generator).view(clips, c, 1, 1))
+        labels = shapes()
+        top = int(labels.max()) + 1 if labels.numel() else 1
+        colours = per_frame(_colours(clips, top, c, dtype, device, generator))  # (N, top, C)
+        table = colours.to(torch.int32) if dtype == torch.uint16 else colours
+        index = labels.view(n, 1, h * w).expand(n, c, h * w)
+        return torch.gather(table.transpose(1, 2), 2, index).view(n, c, h, w).to(dtype)
+    if not isinstance(fill, Noise | GaussianNoise):
+        return fill_values(fill, images, boxes, generator, shapes)
+    margin = shifts.abs().amax((0, 1)) + 1 if shifts.numel() else torch.ones(2, dtype=torch.int64)
+    mx, my = int(margin[0]), int(margin[1])
+    if (h + 2 * my) * (w + 2 * mx) > _MAX_FILL_CANVAS * h * w:
+        mx = my = 0
+        shifts = torch.zeros_like(shifts)
+    shape = (clips, c, h + 2 * my, w + 2 * mx)
+    if isinstance(fill, Noise):
+        canvas = _noise(shape, dtype, device, generator)
+    else:
+        canvas = _gaussian(fill, first, generator, shape)
+    # Frame pixel (y, x) shows canvas pixel (y - dy + my, x - dx + mx), as numpy's clips do.
+    dxy = shifts.to(device).reshape(n, 2)
+    rows = torch.arange(h, device=device)[None] - dxy[:, 1:] + my  # (N, H)
+    cols = torch.arange(w, device=device)[None] - dxy[:, :1] + mx  # (N, W)
+    clip = torch.arange(clips, device=device).repeat_interleave(frames)
+    bits = canvas.view(torch.int16) if dtype == torch.uint16 else canvas
+    out = bits[
+        clip[:, None, None, None],
+        torch.arange(c, device=device)[None, :, None, None],
+        rows[:, None, :, None],
+        cols[:, None, None, :],
+    ]
+    return out.view(dtype) if dtype == torch.uint16 else out
 
 
 def _reflect_101(n: int, radius: int, device: torch.device) -> torch.Tensor:
@@ -333,4 +421,4 @@ def shape_labels_from_spans(
     return labels
 
 
-__all__ = ["check_fill", "fill_values", "gaussian_kernel", "reads_pixels"]
+__all__ = ["check_fill", "clip_fill_values", "fill_values", "gaussian_kernel", "reads_pixels"]
