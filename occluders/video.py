@@ -50,7 +50,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .core.aim import CENTRE_COLUMNS
+from .core.aim import CENTRE_COLUMNS, Aim, Targets, targets
 from .core.control import Solution, solve
 from .core.fill import Constant, Fill, FillArea, GaussianNoise, composite
 from .core.layout import Layout
@@ -291,6 +291,10 @@ class ClipOcclusion:
     box_degrees : numpy.ndarray
         ``(T,)`` the fraction of each frame's box that is occluded (equal to :attr:`degrees`
         without regions).
+    aimed : tuple of int or None
+        With ``aim=``: each shape's joint (a row of the keypoints), on whose position in the
+        first frame the shape started. None without an aim, or where no chosen joint was
+        labelled inside the first frame's box (the shapes were then placed as without one).
     """
 
     images: np.ndarray
@@ -305,6 +309,7 @@ class ClipOcclusion:
     centres: np.ndarray
     layouts: tuple[Layout, ...]
     box_degrees: np.ndarray
+    aimed: tuple[int, ...] | None = None
 
     def __len__(self) -> int:
         return len(self.images)
@@ -580,6 +585,8 @@ class ClipOccluder:
         degree: ClipDegree | None = None,
         rng: np.random.Generator | int | None = None,
         region: np.ndarray | None = None,
+        aim: Aim | None = None,
+        keypoints: np.ndarray | Sequence[Any] | None = None,
     ) -> ClipOcclusion:
         """Occlude ``clip``: ``degree`` of each frame's box (or region) per frame.
 
@@ -600,6 +607,17 @@ class ClipOccluder:
         region : numpy.ndarray, optional
             ``(T, H, W)`` bool (or 0/1): the degree of frame ``t`` is then of ``region[t]``'s
             pixels, which must lie inside ``boxes[t]`` (as for one image).
+        aim : Aim, optional
+            Start the shapes on joints of ``keypoints``: each shape's position in the first
+            frame is one of the chosen joints of ``keypoints[0]`` (drawn by the
+            :class:`~occluders.Aim`'s prior, plus its jitter), as one image's occlusion of the
+            first frame aims them; the motion then moves the group from there, and every
+            frame's degree is met as without an aim. The kind's own random numbers and the
+            motion's are drawn as without an aim. :attr:`ClipOcclusion.aimed` names each
+            shape's joint.
+        keypoints : array_like, optional
+            ``(T, K, 2)`` or ``(T, K, 3)`` per-frame keypoints, x, y[, visibility] in pixels;
+            needed by ``aim`` and otherwise unused. Never modified.
 
         Returns
         -------
@@ -626,13 +644,18 @@ class ClipOccluder:
         spec = self.degree if degree is None else degree
         if spec is None:
             raise TypeError("degree is required (here or in ClipOccluder(degree=...))")
+        found = None if aim is None else _clip_targets(aim, keypoints, frames, box_list[0])
         rng = as_generator(rng)
         requested = _schedule(spec, frames, rng)
         if not rng.random() < self.p or not requested.any():
             return _unoccluded(clip, box_list, requested, self.motion, regions)
         kind = _pick(self.occluder, rng)
+        if aim is not None:
+            kind._check_aim()
         offsets = _motion_offsets(self.motion, frames, box_list, self.speed, self.jitter, rng)
-        return _Run(self, kind, clip, box_list, checked, counts, requested, offsets, rng).run()
+        return _Run(
+            self, kind, clip, box_list, checked, counts, requested, offsets, rng, found
+        ).run()
 
     def __repr__(self) -> str:
         return (
@@ -653,6 +676,8 @@ def occlude_clip(
     speed: float | Sequence[float] = (1.0, 4.0),
     rng: np.random.Generator | int | None = None,
     region: np.ndarray | None = None,
+    aim: Aim | None = None,
+    keypoints: np.ndarray | Sequence[Any] | None = None,
     **options: Any,
 ) -> ClipOcclusion:
     """Occlude a clip in one call: ``ClipOccluder(occluder, motion, speed, **options)(...)``.
@@ -660,8 +685,28 @@ def occlude_clip(
     See :class:`ClipOccluder` for the arguments and the result.
     """
     return ClipOccluder(occluder, motion, speed, **options)(
-        clip, boxes, degree=degree, rng=rng, region=region
+        clip, boxes, degree=degree, rng=rng, region=region, aim=aim, keypoints=keypoints
     )
+
+
+def _clip_targets(aim: object, keypoints: object, frames: int, box: Box) -> Targets | None:
+    """Resolve ``aim`` on the first frame's ``keypoints`` (checked to be ``(T, K, 2+)``)."""
+    if keypoints is None:
+        raise TypeError(
+            "aim= needs the person's keypoints: pass keypoints=, a (T, K, 2) or (T, K, 3) "
+            "array x, y[, visibility] in pixels per frame"
+        )
+    try:
+        kp = np.asarray(keypoints, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(
+            f"keypoints must be numbers, (T, K, 2) or (T, K, 3); got {type(keypoints).__name__}"
+        ) from None
+    if kp.ndim != 3 or kp.shape[0] != frames or kp.shape[2] < 2:
+        raise ValueError(
+            f"keypoints must have shape (T, K, 2+) with T = {frames} frames; got {kp.shape}"
+        )
+    return targets(aim, kp[0], box)
 
 
 def _leaves(occluder: Occluding) -> list[Occluding]:
@@ -720,6 +765,7 @@ class _Run:
         requested: np.ndarray,
         offsets: np.ndarray,
         rng: np.random.Generator,
+        aim: Targets | None = None,
     ) -> None:
         self.owner, self.kind, self.clip, self.boxes = owner, kind, clip, boxes
         self.regions, self.counts, self.requested = regions, counts, requested
@@ -729,6 +775,11 @@ class _Run:
         self.names = type(kind).DRAWS  # type: ignore[attr-defined]
         self.columns = [self.names.index(c) for c in CENTRE_COLUMNS]
         self.draws = kind.draws(rng)  # type: ignore[attr-defined]
+        self.aimed: tuple[int, ...] | None = None
+        if aim is not None:
+            # Frame 0's centres on its joints, as one image's aimed occlusion places them.
+            columns = (self.columns[0], self.columns[1])
+            self.draws, self.aimed = aim.place(self.draws, columns, boxes[0], rng)
         x0, y0, x1, y1 = boxes[0]
         size0 = np.array([x1 - x0, y1 - y0], np.float64)
         # Frame 0's centres in pixels, as one image's occlusion of its box would place them.
@@ -847,7 +898,7 @@ class _Run:
         return ClipOcclusion(
             images, masks, degrees, self.requested.copy(), np.asarray(self.boxes, np.int64),
             self.kind.name, owner.motion, scales, self.offsets.copy(), centres,
-            tuple(layouts), box_degrees,
+            tuple(layouts), box_degrees, self.aimed,
         )  # fmt: skip
 
     def _paint(

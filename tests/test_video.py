@@ -395,3 +395,77 @@ def test_people_are_refused_by_name(tmp_path):
 
     with pytest.raises(TypeError, match="occluder: clips take"):
         ClipOccluder(FakePeople())
+
+
+# --- aiming at joints -------------------------------------------------------------------------
+
+
+def _joints(frames: int = T, step: int = STEP) -> np.ndarray:
+    """(T, 4, 3) keypoints that move with the box: two legs, a head, one not labelled."""
+    first = np.array([[40.5, 90.5, 2], [80.5, 100.5, 2], [60.5, 24.5, 2], [30.5, 30.5, 0]])
+    moved = np.repeat(first[None], frames, axis=0)
+    moved[:, :, 0] += step * np.arange(frames)[:, None]
+    return moved
+
+
+@pytest.mark.parametrize("name", ["circles", "rectangles", "bars", "objects"])
+@pytest.mark.parametrize("motion", ["static", "follow"])
+def test_aimed_shapes_start_on_the_first_frames_joints(bank_path, name, motion):
+    kind = _kinds(bank_path)[name]
+    kp = _joints()
+    res = _quiet(ClipOccluder(kind, motion), _clip(), _boxes(), degree=0.3, rng=2,
+                 aim=occ.Aim([0, 1]), keypoints=kp)  # fmt: skip
+    assert res.aimed is not None and set(res.aimed) <= {0, 1}
+    assert len(res.aimed) == res.centres.shape[1]
+    # Each shape's start is its joint (shifted by the motion's frame-0 offset, zero here).
+    np.testing.assert_allclose(res.centres[0], kp[0, list(res.aimed), :2] + res.offsets[0])
+    assert np.abs(res.degrees - 0.3).max() <= 0.02  # every frame's degree, as without an aim
+
+
+def test_aimed_static_shapes_stay_on_the_first_frames_joints_in_the_scene():
+    kp = _joints()
+    res = ClipOccluder(occ.Circles(count=4), "static")(
+        _clip(), _boxes(), degree=0.2, rng=1, aim=occ.Aim(2), keypoints=kp
+    )
+    assert res.aimed == (2, 2, 2, 2)
+    np.testing.assert_array_equal(res.centres, np.broadcast_to(kp[0, 2, :2], res.centres.shape))
+    assert res.masks[:, 24, 60].all()  # the head's first position is covered in every frame
+
+
+def test_aiming_keeps_the_motion_and_the_kinds_own_numbers():
+    clip, boxes, kp = _clip(), _boxes(), _joints()
+    kw = {"degree": 0.3, "rng": 4}
+    plain = _quiet(ClipOccluder(occ.Bars(), "drift"), clip, boxes, **kw)
+    aimed = _quiet(ClipOccluder(occ.Bars(), "drift"), clip, boxes, aim=occ.Aim([0, 1]),
+                   keypoints=kp, **kw)  # fmt: skip
+    np.testing.assert_array_equal(plain.offsets, aimed.offsets)  # the same drift
+    assert plain.aimed is None
+    for a, b in zip(plain.layouts[0].shapes, aimed.layouts[0].shapes, strict=True):
+        assert (a.thickness, a._normal) == (b.thickness, b._normal)  # the same bars, moved
+
+
+def test_an_aim_without_labelled_joints_places_the_shapes_as_without_one():
+    clip, boxes = _clip(), _boxes()
+    kp = _joints()
+    kp[0, :3, 2] = 0  # no chosen joint is labelled in the first frame
+    kw = {"degree": 0.3, "rng": 6}
+    plain = _quiet(ClipOccluder(occ.Circles(), "drift"), clip, boxes, **kw)
+    aimed = _quiet(ClipOccluder(occ.Circles(), "drift"), clip, boxes, aim=occ.Aim([0, 1, 2]),
+                   keypoints=kp, **kw)  # fmt: skip
+    assert aimed.aimed is None
+    np.testing.assert_array_equal(plain.images, aimed.images)
+
+
+@pytest.mark.parametrize(
+    "kwargs, error, words",
+    [
+        ({"aim": occ.Aim(0)}, TypeError, "keypoints"),
+        ({"aim": occ.Aim(0), "keypoints": np.zeros((T, 4))}, ValueError, r"\(T, K, 2\+\)"),
+        ({"aim": occ.Aim(0), "keypoints": np.zeros((3, 4, 2))}, ValueError, "T = 12"),
+        ({"aim": [0], "keypoints": np.zeros((T, 4, 2))}, TypeError, "aim must be"),
+        ({"aim": occ.Aim(9), "keypoints": np.zeros((T, 4, 2))}, ValueError, "9"),
+    ],
+)
+def test_bad_aims_are_refused_by_name(kwargs, error, words):
+    with pytest.raises(error, match=words):
+        ClipOccluder("circles")(_clip(), _boxes(), degree=0.3, rng=0, **kwargs)
