@@ -39,7 +39,14 @@ from .cases import (
     occlude_case,
     resolve_kinds,
 )
-from .metrics import Normalize, check_thresholds, keypoint_distance, pck_name, sample_scale
+from .metrics import (
+    Normalize,
+    check_thresholds,
+    keypoint_distance,
+    pck_hits,
+    pck_name,
+    sample_scale,
+)
 from .table import CaseResult, Row, Table, summarize
 
 FAILURE_MODES = ("count", "penalty", "raise")
@@ -468,6 +475,54 @@ def _check_arguments(
     """Check :func:`evaluate`'s arguments (errors name them); return the run they describe."""
     if not callable(predict):
         raise TypeError(f"predict must be callable; got {type(predict).__name__}")
+    change_fn, penalty, thresholds = check_measures(
+        error, change, on_failure, failure_error, pck, per_joint
+    )
+    batch_size = check_count(batch_size, "batch_size")
+    repeats = check_count(repeats, "repeats")
+    check_bootstrap(bootstrap)
+    checked = aimed_samples(as_samples(samples), aim, joint_radius)
+    if not checked:
+        raise ValueError("samples must not be empty")
+    resolved = resolve_kinds(kinds, bank)
+    degrees = check_degrees(degrees)
+    seed = check_seed(seed)
+    part, mine = shard_samples(shard, len(checked))
+    scales = [1.0 if normalize is None else sample_scale(normalize, s) for s in checked]
+    references = scales if normalize is not None else [sample_scale("height", s) for s in checked]
+    joint_names = joint_names_of(per_joint)
+    pck_names = [pck_name(t) for t in thresholds]
+    return _Run(
+        predict=predict, samples=checked, error=error, change=change_fn,
+        change_takes_sample=change_fn is not None and _takes_sample(change_fn),
+        resolved=resolved, degrees=degrees, on_failure=on_failure, penalty=penalty,
+        normalize=normalize, thresholds=thresholds, pck_names=pck_names, per_joint=per_joint,
+        joint_names=joint_names, scales=scales, references=references, repeats=repeats,
+        bootstrap=bootstrap, seed=seed, batch_size=batch_size, with_boxes=with_boxes, part=part,
+        mine=mine, order=_metric_order(pck_names), aim=aim,
+    )  # fmt: skip
+
+
+def check_measures(
+    error: Callable[..., Any] | None,
+    change: Callable[..., Any] | bool,
+    on_failure: str,
+    failure_error: float | None,
+    pck: float | Sequence[float] | None,
+    per_joint: bool | Sequence[str],
+) -> tuple[Callable[..., Any] | None, float, tuple[float, ...]]:
+    """Check what an evaluation measures; return the change function, the penalty, the PCK.
+
+    ``change=True`` is :func:`keypoint_distance`, False or None no change. The penalty is
+    :func:`failure_penalty`'s; the PCK thresholds :func:`check_thresholds`'.
+
+    Raises
+    ------
+    TypeError
+        For an ``error`` or ``change`` that is not callable (or a bool).
+    ValueError
+        Without an error and a change, or for ``pck`` or ``per_joint`` without an error.
+    """
     if error is not None and not callable(error):
         raise TypeError(f"error must be callable or None; got {type(error).__name__}")
     change_fn: Callable[..., Any] | None
@@ -482,22 +537,42 @@ def _check_arguments(
     if error is None and change_fn is None:
         raise ValueError("give an error function, change=True, or both")
     penalty = failure_penalty(on_failure, failure_error)
-    batch_size = check_count(batch_size, "batch_size")
-    repeats = check_count(repeats, "repeats")
-    if isinstance(bootstrap, bool) or not isinstance(bootstrap, int) or bootstrap < 0:
-        raise ValueError(f"bootstrap must be a non-negative int; got {bootstrap!r}")
     thresholds = check_thresholds(pck)
     if thresholds and error is None:
         raise ValueError("pck needs an error function (per-keypoint distances)")
     if per_joint and error is None:
         raise ValueError("per_joint needs an error function")
-    checked = aimed_samples(as_samples(samples), aim, joint_radius)
-    if not checked:
-        raise ValueError("samples must not be empty")
-    resolved = resolve_kinds(kinds, bank)
-    degrees = check_degrees(degrees)
-    seed = check_seed(seed)
-    n = len(checked)
+    return change_fn, penalty, thresholds
+
+
+def check_bootstrap(bootstrap: int) -> int:
+    """Validate ``bootstrap``: a non-negative int (0: no intervals)."""
+    if isinstance(bootstrap, bool) or not isinstance(bootstrap, int) or bootstrap < 0:
+        raise ValueError(f"bootstrap must be a non-negative int; got {bootstrap!r}")
+    return bootstrap
+
+
+def joint_names_of(per_joint: bool | Sequence[str]) -> list[str] | None:
+    """Return ``per_joint``'s names, or None (no per-joint rows, or joints named by index)."""
+    if per_joint is False or per_joint is None or per_joint is True:
+        return None
+    if isinstance(per_joint, str) or not isinstance(per_joint, Sequence):
+        raise TypeError(f"per_joint must be a bool or a sequence of names; got {per_joint!r}")
+    return [str(j) for j in per_joint]
+
+
+def shard_samples(
+    shard: tuple[int, int] | str | None, n: int
+) -> tuple[tuple[int, int] | None, list[int]]:
+    """Resolve ``shard=`` for ``n`` samples; return the shard ``(i, n)`` (or None) and its samples.
+
+    Shard ``i`` of ``n`` has the samples whose index is ``i`` modulo ``n``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        As :func:`~occluders.robustness.cases.check_shard`, or for a shard without samples.
+    """
     part = None if shard is None else check_shard(shard)
     mine = list(range(n)) if part is None else list(range(part[0], n, part[1]))
     if not mine:
@@ -506,23 +581,7 @@ def _check_arguments(
             f"shard {part[0]} of {part[1]} has no samples: there are only {n}; use at most "
             f"{n} shards"
         )
-    scales = [1.0 if normalize is None else sample_scale(normalize, s) for s in checked]
-    references = scales if normalize is not None else [sample_scale("height", s) for s in checked]
-    joint_names: list[str] | None = None
-    if per_joint is not False and per_joint is not None and per_joint is not True:
-        if isinstance(per_joint, str) or not isinstance(per_joint, Sequence):
-            raise TypeError(f"per_joint must be a bool or a sequence of names; got {per_joint!r}")
-        joint_names = [str(j) for j in per_joint]
-    pck_names = [pck_name(t) for t in thresholds]
-    return _Run(
-        predict=predict, samples=checked, error=error, change=change_fn,
-        change_takes_sample=change_fn is not None and _takes_sample(change_fn),
-        resolved=resolved, degrees=degrees, on_failure=on_failure, penalty=penalty,
-        normalize=normalize, thresholds=thresholds, pck_names=pck_names, per_joint=per_joint,
-        joint_names=joint_names, scales=scales, references=references, repeats=repeats,
-        bootstrap=bootstrap, seed=seed, batch_size=batch_size, with_boxes=with_boxes, part=part,
-        mine=mine, order=_metric_order(pck_names), aim=aim,
-    )  # fmt: skip
+    return part, mine
 
 
 def _metric_order(pck_names: Sequence[str]) -> dict[str, float]:
@@ -684,9 +743,9 @@ def _score_error(
     if run.thresholds:
         if value.ndim != 1:
             raise ValueError("pck needs an error function that returns one value per keypoint")
-        ratio = value * run.scales[i] / run.references[i]
+        pixels = value * run.scales[i]
         for t, name in zip(run.thresholds, run.pck_names, strict=True):
-            hit = np.where(np.isfinite(ratio), (ratio <= t).astype(np.float64), np.nan)
+            hit = pck_hits(pixels, run.references[i], t)
             if run.on_failure == "penalty":
                 hit[measured[2]] = 0.0  # a failed keypoint is never correct
             _record(st, name, hit, i, sample, res)
@@ -815,6 +874,9 @@ class RunSummary:
         The failure penalty (NaN unless ``on_failure="penalty"``).
     measured : tuple of str
         ``"error"`` and/or ``"change"``: what was measured.
+    clips : bool
+        Whether the run is of clips (:func:`~occluders.robustness.evaluate_clips`): its table
+        is then a :class:`~occluders.robustness.ClipTable`, with the clips' notes.
     """
 
     labels: tuple[str, ...]
@@ -825,6 +887,7 @@ class RunSummary:
     on_failure: str
     penalty: float
     measured: tuple[str, ...]
+    clips: bool = False
 
     def sort_key(self, metric: str) -> float:
         """Return where ``metric`` goes among a (kind, degree)'s rows."""
@@ -844,7 +907,12 @@ class RunSummary:
 
 @dataclass(frozen=True)
 class Counts:
-    """Counts an evaluation's notes are made of (sums over shards for a merged table)."""
+    """Counts an evaluation's notes are made of (sums over shards for a merged table).
+
+    The last five are of clips only (0 for images): frame values that are not finite (of
+    ``(T,)`` errors), the labelled frames, the cases with such frames, the occluded clips
+    whose shapes' scale jumped (:class:`~occluders.ClipWarning`) and the occluded clips.
+    """
 
     samples: int
     clean_failed: int
@@ -852,6 +920,11 @@ class Counts:
     joints_expected: int
     joint_cases: int
     case_failures: int
+    frames_failed: int = 0
+    frames_expected: int = 0
+    frame_cases: int = 0
+    jumps: int = 0
+    occluded: int = 0
 
     def __add__(self, other: Counts) -> Counts:
         return Counts(*(a + b for a, b in zip(astuple(self), astuple(other), strict=True)))

@@ -117,6 +117,19 @@ def sample_scale(normalize: Normalize, sample: Sample) -> float:
             f"normalize must be None, a name ({', '.join(NORMALIZERS)}) or a callable; "
             f"got {type(normalize).__name__}"
         )
+    return check_length(value)
+
+
+def check_length(value: Any) -> float:
+    """Return a normalising length (``normalize=``, a sample's ``scale``) as a float.
+
+    Raises
+    ------
+    TypeError
+        If ``value`` is not a number.
+    ValueError
+        If it is not positive and finite.
+    """
     try:
         value = float(value)
     except (TypeError, ValueError):
@@ -124,6 +137,17 @@ def sample_scale(normalize: Normalize, sample: Sample) -> float:
     if not (math.isfinite(value) and value > 0):
         raise ValueError(f"a normalising scale must be positive and finite; got {value}")
     return value
+
+
+def pck_hits(error: np.ndarray, reference: Any, threshold: float) -> np.ndarray:
+    """Return PCK's hits: 1 where ``error / reference <= threshold``, 0 where above, NaN elsewhere.
+
+    ``error`` (in pixels, or in the units of ``reference``) and ``reference`` (the PCK
+    reference length, e.g. the box height) broadcast against each other; an entry whose ratio
+    is not finite (an unlabelled keypoint) is NaN, counted neither way.
+    """
+    ratio = error / reference
+    return np.where(np.isfinite(ratio), (ratio <= threshold).astype(np.float64), np.nan)
 
 
 def check_thresholds(pck: float | Any) -> tuple[float, ...]:
@@ -146,10 +170,12 @@ def pck_name(threshold: float) -> str:
 
 __all__ = [
     "NORMALIZERS",
+    "check_length",
     "check_thresholds",
     "keypoint_distance",
     "keypoint_error",
     "mpjpe",
+    "pck_hits",
     "pck_name",
     "sample_scale",
 ]

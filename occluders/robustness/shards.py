@@ -30,7 +30,6 @@ from typing import Any
 import numpy as np
 
 from ..atomic import atomic_path
-from .cases import Sample
 from .evaluate import Counts, RunSummary, assemble
 from .table import CaseResult, Table
 
@@ -89,12 +88,23 @@ class ShardPart:
 
     def table(self) -> Table:
         """Return the table of this shard alone (its rows, cases and notes), carrying it."""
-        table = assemble(self.run, self.values, self.cases, self.counts)
-        return Table(table.rows, table.cases, table.notes, shard=self)
+        table = assemble_run(self.run, self.values, self.cases, self.counts)
+        return type(table)(table.rows, table.cases, table.notes, shard=self)
 
     def with_extra(self, extra: Mapping[str, Any]) -> ShardPart:
         """Return this part with ``extra`` stored beside it (see :attr:`extra`)."""
         return replace(self, extra=dict(extra))
+
+
+def assemble_run(
+    run: RunSummary, values: Values, cases: Sequence[CaseResult], counts: Counts
+) -> Table:
+    """Return the table of a run's values: :func:`assemble`'s, or a clip run's ``ClipTable``."""
+    if run.clips:
+        from .clips import assemble_clips
+
+        return assemble_clips(run, values, cases, counts)
+    return assemble(run, values, cases, counts)
 
 
 def _name(fn: Any) -> str | None:
@@ -109,7 +119,7 @@ def _name(fn: Any) -> str | None:
 
 
 def run_fingerprint(
-    samples: Sequence[Sample],
+    samples: Sequence[Any],
     run: RunSummary,
     *,
     seed: int,
@@ -119,8 +129,15 @@ def run_fingerprint(
     pck: Sequence[float],
     error: Callable[..., Any] | None,
     change: Callable[..., Any] | None,
+    more: Mapping[str, Any] | None = None,
 ) -> str:
-    """Return the SHA-256 that identifies a run: its settings and samples (not their pixels)."""
+    """Return the SHA-256 that identifies a run: its settings and samples (not their pixels).
+
+    ``samples`` are :class:`~occluders.robustness.Sample` or
+    :class:`~occluders.robustness.ClipSample` objects (a clip's shape, boxes and scale then
+    stand for the image's); ``more`` holds further JSON-able settings (a clip run's
+    schedule, aim and joint radius).
+    """
     settings = {
         "labels": list(run.labels), "kinds": list(kinds), "degrees": list(run.degrees),
         "seed": seed, "repeats": repeats, "bootstrap": run.bootstrap,
@@ -128,9 +145,16 @@ def run_fingerprint(
         "normalize": _name(normalize), "pck": list(pck), "joints": list(run.joints),
         "error": _name(error), "change": _name(change), "samples": len(samples),
     }  # fmt: skip
+    if more:
+        settings["more"] = dict(more)
     h = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
     for s in samples:
-        h.update(repr((s.image.shape, s.image.dtype.str, s.bbox, s.scale)).encode())
+        clip = getattr(s, "clip", None)
+        if clip is not None:
+            scale = None if s.scale is None else np.asarray(s.scale, np.float64).tolist()
+            h.update(repr((clip.shape, clip.dtype.str, s.boxes.tolist(), scale)).encode())
+        else:
+            h.update(repr((s.image.shape, s.image.dtype.str, s.bbox, s.scale)).encode())
         if s.keypoints is not None:
             h.update(np.ascontiguousarray(s.keypoints, np.float64).tobytes())
         else:
@@ -193,7 +217,7 @@ def merge_shards(parts: Sequence[ShardPart]) -> Table:
     for p in ordered[1:]:
         counts = counts + p.counts
     cases = [c for p in ordered for c in p.cases]
-    return assemble(first.run, values, cases, counts)
+    return assemble_run(first.run, values, cases, counts)
 
 
 _CASE_NUMBERS = {
@@ -281,7 +305,7 @@ def read_shard(path: str | os.PathLike[str]) -> Table:
     summary = RunSummary(
         labels=tuple(run["labels"]), degrees=tuple(run["degrees"]), bootstrap=run["bootstrap"],
         order=dict(run["order"]), joints=tuple(run["joints"]), on_failure=run["on_failure"],
-        penalty=run["penalty"], measured=tuple(run["measured"]),
+        penalty=run["penalty"], measured=tuple(run["measured"]), clips=run.get("clips", False),
     )  # fmt: skip
     values: Values = {(label, float(degree)): {} for label, degree in header["keys"]}
     groups = header["groups"]
@@ -325,6 +349,7 @@ def shard_files(directory: str | os.PathLike[str]) -> list[Path]:
 __all__ = [
     "SHARD_FILE",
     "ShardPart",
+    "assemble_run",
     "merge_shards",
     "read_shard",
     "run_fingerprint",
