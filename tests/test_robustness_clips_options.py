@@ -116,7 +116,7 @@ def test_normalize_divides_each_frame_by_its_length(normalize, extra, lengths):
     t = run(samples, normalize=normalize)
     for d in DEGREES:
         means = []
-        for i, (err, hidden) in enumerate(raw_errors(samples, d)):
+        for i, (err, _) in enumerate(raw_errors(samples, d)):
             value = err / lengths[:, None]
             assert case(t, i, d).error == pytest.approx(value.mean(), rel=1e-12)
             means.append(value.mean())
