@@ -7,6 +7,8 @@ values every row is computed from, tagged by sample. :func:`merge_shards` puts t
 ``n`` shards back in the order one process would have measured them and computes the rows with
 the same code, so the merged table equals the whole run's to the last digit, bootstrap
 intervals included (they are seeded by kind, degree and metric).
+``evaluate_clips(..., shard=(i, n))`` shards clips the same way; its parts merge into the
+whole run's :class:`~occluders.robustness.ClipTable`, with the clips' notes.
 
 A shard file (:func:`write_shard`, :func:`read_shard`) is an ``.npz`` archive holding the part
 and a fingerprint of the run: the settings (kinds, degrees, seed, repeats, failure handling,
