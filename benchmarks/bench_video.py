@@ -6,7 +6,13 @@ in the same passes taken in turn, clips of ``--frames`` of those images (``ClipO
 "drift")``, the box drifting ``STEP`` pixels per frame). The floor: a clip's frame costs at
 most 1.2 times one image (the last column). ``--bank`` adds ``Objects`` of that segment bank.
 
+``--batched`` times ``occluders.torch.occlude_batch`` instead (torch on the CPU, one thread):
+``--clips`` clips of ``--frames`` frames as one ``(B, T, C, H, W)`` batch (each clip occluded
+as one, ``ClipOccluder(kind, "drift")``) against the same frames as a ``(B * T, C, H, W)``
+batch of images with the same boxes, in the same passes, taken in turn.
+
     python benchmarks/bench_video.py [--images 320] [--frames 16] [--repeats 5] [--bank DIR]
+        [--batched [--clips 8]]
 """
 
 from __future__ import annotations
@@ -40,7 +46,12 @@ def main() -> None:
     parser.add_argument("--degree", type=float, default=0.3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--bank", help="a segment bank: also time Objects")
+    parser.add_argument("--batched", action="store_true", help="time occlude_batch on clips")
+    parser.add_argument("--clips", type=int, default=8, help="clips per batch (--batched)")
     args = parser.parse_args()
+    if args.batched:
+        batched(args)
+        return
     images = make_images(args.images, args.seed)
     frames = args.frames
     clips = [np.stack(images[i : i + frames]) for i in range(0, len(images) - frames + 1, frames)]
@@ -92,6 +103,73 @@ def main() -> None:
           "frames within 0.005 | max abs(error) |")  # fmt: skip
     print("|---|---:|---:|---:|---:|---:|")
     for name in singles:
+        alone = statistics.median(rates[f"{name} image"])
+        framed = statistics.median(rates[f"{name} clip"])
+        e = errors[name]
+        print(
+            f"| {name} | {alone:,.0f} | {framed:,.0f} | {alone / framed:.2f} | "
+            f"{(e <= 0.005).mean():.1%} | {e.max():.4f} |"
+        )
+
+
+def batched(args: argparse.Namespace) -> None:
+    """The ``--batched`` table: a clip batch's frame against an image batch's image."""
+    import warnings
+
+    import torch
+
+    from occluders.torch import occlude_batch
+
+    torch.set_num_threads(1)
+    b, frames = args.clips, args.frames
+    images = make_images(b * frames, args.seed)
+    flat = torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2).contiguous()
+    clips = flat.view(b, frames, *flat.shape[1:])
+    boxes = torch.from_numpy(np.stack([clip_boxes(frames)] * b)).double()
+    kinds: list[occ.Occluder] = [occ.Circles(), occ.Rectangle(), occ.Rectangles(), occ.Bars()]
+    if args.bank:
+        kinds.append(occ.Objects(args.bank))
+    degree = args.degree
+    calls, errors = {}, {}
+    for kind in kinds:
+        name = type(kind).__name__
+        clipper = occ.ClipOccluder(kind, "drift", speed=(1, 4), on_jump="ignore")
+        g = torch.Generator().manual_seed(args.seed)
+
+        def one(kind=kind, g=g):
+            return occlude_batch(flat, boxes.view(-1, 4), degree=degree, kind=kind, generator=g)
+
+        def clip(clipper=clipper, g=g):
+            return occlude_batch(clips, boxes, degree=degree, kind=clipper, generator=g)
+
+        calls[name] = (one, clip)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            errors[name] = (clip().degrees - degree).abs().flatten().numpy()
+    rates: dict[str, list[float]] = {}
+    n = b * frames
+    for one, clip in calls.values():  # warm-up
+        one(), clip()
+    before = load_average()
+    for _ in range(args.repeats):
+        for name, (one, clip) in calls.items():
+            for label, fn in (("image", one), ("clip", clip)):
+                t0 = time.perf_counter()
+                fn()
+                rates.setdefault(f"{name} {label}", []).append(n / (time.perf_counter() - t0))
+    print(environment())
+    print(
+        f"# occlude_batch, CPU, 1 thread: {b} clips of {frames} frames {SIDE}x{SIDE} uint8 as "
+        f"(B, T, C, H, W) against the same {n} frames as (B * T, C, H, W), box {BOX} moving "
+        f"{STEP} px per frame, motion 'drift' at 1-4 px per frame, degree {degree}, median of "
+        f"{args.repeats} passes taken in turn"
+    )
+    print(f"# load average before: {before}; after: {load_average()}")
+    print()
+    print("| kind | images/s as images | frames/s as clips | time per frame / per image | "
+          "frames within 0.005 | max abs(error) |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|")
+    for name in calls:
         alone = statistics.median(rates[f"{name} image"])
         framed = statistics.median(rates[f"{name} clip"])
         e = errors[name]
