@@ -326,6 +326,43 @@ def test_keypoint_flags_per_frame_match_the_masks():
         res.occluded(kp[0])
 
 
+def _walking_knees() -> torch.Tensor:
+    """(B, T, 17, 3) COCO keypoints: the left knee (13) low in the box, the others unlabelled."""
+    kp = torch.zeros((B, T, 17, 3), dtype=torch.float64)
+    boxes = _boxes()
+    kp[..., 13, 0] = (boxes[..., 0] + boxes[..., 2]) / 2
+    kp[..., 13, 1] = boxes[..., 1] + 0.75 * (boxes[..., 3] - boxes[..., 1])
+    kp[..., 13, 2] = 2
+    return kp
+
+
+@pytest.mark.parametrize("name", ["circles", "rectangles", "bars", "objects"])
+def test_aimed_clips_start_on_the_first_frame_s_joint(bank_path, name):
+    kp = _walking_knees()
+    g = torch.Generator().manual_seed(0)
+    owner = occ.ClipOccluder(_kinds(bank_path)[name], motion="drift")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", occ.ClipWarning)
+        res = occlude_batch(_clips(), _boxes(), degree=0.3, kind=owner, generator=g,
+                            aim=occ.Aim("left_knee"), keypoints=kp)  # fmt: skip
+    assert float((res.degrees - 0.3).abs().max()) <= 0.005
+    for b in range(B):
+        assert res.aimed[b] is not None and set(res.aimed[b]) == {13}
+        x, y = int(kp[b, 0, 13, 0]), int(kp[b, 0, 13, 1])
+        if name != "bars":  # a bar may be thinner than its centre's pixel
+            assert bool(res.masks[b, 0, y, x])  # the shapes start on the knee
+
+
+def test_a_clip_without_its_joint_in_the_first_frame_is_not_aimed():
+    kp = _walking_knees()
+    kp[1, 0, 13, 2] = 0  # clip 1: the knee not labelled in frame 0
+    g = torch.Generator().manual_seed(0)
+    res = occlude_batch(_clips(), _boxes(), degree=0.3, kind="circles", generator=g,
+                        aim=occ.Aim("left_knee"), keypoints=kp.numpy())  # fmt: skip
+    assert res.aimed[1] is None and res.aimed[0] is not None
+    assert float((res.degrees - 0.3).abs().max()) <= 0.005
+
+
 def test_empty_batches_pass_through():
     for b, t in ((0, T), (B, 0)):
         images = torch.zeros((b, t, 3, H, W), dtype=torch.uint8)
@@ -350,9 +387,14 @@ def test_bad_arguments_name_themselves():
         occlude_batch(images, _boxes(), degree=torch.zeros(T + 1), kind="circles")
     with pytest.raises(ValueError, match="'ramp'"):
         occlude_batch(images, _boxes(), degree="ramps", kind="circles")
-    with pytest.raises(TypeError, match="aim="):
+    with pytest.raises(ValueError, match=r"keypoints of a clip batch must have shape \(B, T, K"):
         occlude_batch(images, _boxes(), degree=0.3, kind="circles", aim=occ.Aim("all"),
                       keypoints=torch.zeros((B, 17, 3)))  # fmt: skip
+    with pytest.raises(TypeError, match="keypoints"):
+        occlude_batch(images, _boxes(), degree=0.3, kind="circles", aim=occ.Aim("all"))
+    with pytest.raises(TypeError, match="joint_radius"):
+        occlude_batch(images, _boxes(), degree=0.3, kind="circles", aim=occ.Aim("all"),
+                      keypoints=torch.zeros((B, T, 17, 3)), joint_radius=0.1)  # fmt: skip
     with pytest.raises(ValueError, match="bank="):
         occlude_batch(images, _boxes(), degree=0.3, kind=occ.ClipOccluder("circles"), bank="x")
     with pytest.raises(ValueError, match=r"\(B, T, C, H, W\)"):

@@ -607,12 +607,14 @@ def _occlude_clips(
 ) -> BatchOcclusion:
     from .batch_clips import occlude_clip_batch  # it builds on this module
 
-    if aim is not None or keypoints is not None or joint_radius is not None:
+    if joint_radius is not None:
         raise TypeError(
-            "aim=, keypoints= and joint_radius= are for (B, C, H, W) images: a clip batch's "
-            "shapes move with the clip occluder's motion (pass kind=occluders.ClipOccluder(...))"
+            "joint_radius= is for (B, C, H, W) images: for a clip batch, pass the joints' "
+            "neighbourhoods as region=, a (B, T, H, W) mask per frame"
         )
-    return occlude_clip_batch(images, boxes, degree, kind, bank, generator, out, region)
+    return occlude_clip_batch(
+        images, boxes, degree, kind, bank, generator, out, region, aim, keypoints
+    )
 
 
 def _without_autocast(device_type: str) -> contextlib.AbstractContextManager[object]:

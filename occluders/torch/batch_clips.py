@@ -43,6 +43,7 @@ from ..video import (
 from .batch import (
     _LAYOUTS,
     BatchOcclusion,
+    _aimed_joints,
     _as_kind,
     _boxes_and_regions,
     _check_generator,
@@ -56,6 +57,7 @@ from .batch import (
     _targets,
     _warn_misses,
 )
+from .batch_aim import BatchTargets, check_aim, check_keypoints
 from .batch_control import BatchSolution, rasterise, solve
 from .batch_fills import clip_fill_values
 from .batch_layouts import RectLayout
@@ -103,8 +105,11 @@ class BatchClipOcclusion(BatchOcclusion):
         regions.
     regions : torch.Tensor or None
         The ``(B, T, H, W)`` bool regions the degrees were measured on, or None.
-    aimed : tuple of None
-        None per clip: a clip's shapes are placed by its motion, not aimed at joints.
+    aimed : tuple of (tuple of int or None)
+        Per clip, with ``aim=``: the joint each shape started on (in the first frame), in the
+        order the shapes were drawn (:attr:`occluders.ClipOcclusion.aimed`); None where the
+        shapes were not aimed (no aim, no chosen joint labelled in the first frame's box, or
+        the clip not occluded).
     """
 
     motion: str
@@ -236,12 +241,14 @@ def occlude_clip_batch(
     generator: torch.Generator | None,
     out: torch.Tensor | None,
     region: object,
+    aim: object = None,
+    keypoints: object = None,
 ) -> BatchClipOcclusion:
     """:func:`~occluders.torch.occlude_batch` on ``(B, T, C, H, W)`` clips, autocast off.
 
     The steps, each drawing from ``generator`` in this order: the targets, whether each clip is
-    occluded (the clip occluder's ``p``), each clip's kind, each kind's numbers, the motions;
-    one run of the controller sizes every frame; then the fills.
+    occluded (the clip occluder's ``p``), each clip's kind, each kind's numbers, the motions,
+    the aimed joints; one run of the controller sizes every frame; then the fills.
     """
     check_clip_images(images)
     b, t, c, h, w = images.shape
@@ -256,9 +263,14 @@ def occlude_clip_batch(
     except (TypeError, ValueError) as e:
         raise _frame_message(e, t) from None
     device = images.device
+    check_aim(aim, keypoints, None, None)
     generator = _check_generator(generator, device)
     if generator is None:
         generator = rank_generator(device)
+    aiming = None
+    if aim is not None and b * t:  # resolved on each clip's first frame
+        kp = _clip_keypoints(keypoints, b, t, device)
+        aiming = BatchTargets.of(aim, kp, clipped.view(b, t, 4)[:, 0])  # type: ignore[arg-type]
     targets = clip_targets(degree, b, t, device, generator)
     result = empty_like(images) if out is None else out
     if b * t == 0:
@@ -277,7 +289,17 @@ def occlude_clip_batch(
     boxes_bt = clipped.reshape(b, t, 4).cpu().numpy()
     draws = MotionDraws.of_uniforms(u_motion.cpu().numpy(), owner.speed, t)
     offsets = motion_offsets(owner.motion, boxes_bt, draws, owner.jitter)  # (B, T, 2)
-    parts = [_clip_part(d, clipped, boxes_bt, offsets, t) for d in drawn]
+    parts, joints = [], []
+    for d in drawn:
+        if aiming is not None:  # each shape starts on a joint of its clip's first frame
+            index, leaf, cls, valid, u = d
+            mine = aiming.select(index)
+            names = type(leaf).DRAWS  # type: ignore[attr-defined]
+            first = clipped.view(b, t, 4)[index, 0]
+            u, picked = mine.place(u, (names.index("x"), names.index("y")), first, generator)
+            joints.append((index, picked, mine.aimed, valid.sum(1)))
+            d = (index, leaf, cls, valid, u)
+        parts.append(_clip_part(d, clipped, boxes_bt, offsets, t))
     if len(parts) == 1:
         parts = [_Part(None, parts[0].leaf, parts[0].layout)]
     layout, tolerance = _joint_layout(parts, clipped)
@@ -310,8 +332,8 @@ def occlude_clip_batch(
     if regions is not None:
         box_degrees = (counts_in_boxes(solution.masks, clipped) / area).float()
     names = [leaf.name for leaf, _ in leaves]
-    picked = zip(picks.tolist(), occluded.tolist(), strict=True)
-    kinds = tuple(names[i] if on else "none" for i, on in picked)
+    pairs = zip(picks.tolist(), occluded.tolist(), strict=True)
+    kinds = tuple(names[i] if on else "none" for i, on in pairs)
     return BatchClipOcclusion(
         images=result,
         masks=solution.masks.view(b, t, h, w),
@@ -324,7 +346,22 @@ def occlude_clip_batch(
         offsets=torch.from_numpy(offsets).to(device),
         box_degrees=box_degrees.view(b, t),
         regions=None if region_masks is None else region_masks.view(b, t, h, w),
+        aimed=_aimed_joints(joints, torch.where(occluded, targets.amax(1), 0.0), b),  # type: ignore[arg-type]
     )
+
+
+def _clip_keypoints(keypoints: object, b: int, t: int, device: torch.device) -> torch.Tensor:
+    """Return the first frame's ``(B, K, D)`` of ``(B, T, K, D)`` clip keypoints, checked."""
+    shape = tuple(getattr(keypoints, "shape", np.shape(np.asarray(keypoints, dtype=object))))
+    if len(shape) != 4 or shape[:2] != (b, t) or shape[3] < 2:
+        raise ValueError(
+            f"keypoints of a clip batch must have shape (B, T, K, 2) or (B, T, K, 3) = ({b}, "
+            f"{t}, K, D): x, y[, visibility] in pixels per frame; got {shape}"
+        )
+    first = keypoints[:, 0] if isinstance(keypoints, torch.Tensor | np.ndarray) else [
+        clip[0] for clip in keypoints  # type: ignore[attr-defined]
+    ]  # fmt: skip
+    return check_keypoints(first, b, device)
 
 
 def _clip_part(
