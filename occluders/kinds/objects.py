@@ -194,13 +194,11 @@ class Segment(Shape):
         """
         s, angle = self._key(scale)
         k = self.factor * s
-        sx = -k if self.flip else k
         c, sn = (math.cos(angle), math.sin(angle)) if angle != 0.0 else (1.0, 0.0)
         p = np.asarray(points, dtype=np.float64)
-        dx, dy = p[..., 0] - self._ax, p[..., 1] - self._ay
-        # The kernels' map (setup_warp): image = centre + R(angle) diag(sx, k) (p - anchor).
-        return np.stack([self.cx + c * sx * dx - sn * k * dy, self.cy + sn * sx * dx + c * k * dy],
-                        axis=-1)  # fmt: skip
+        x, y = warp_points(p[..., 0], p[..., 1], self._ax, self._ay, self.cx, self.cy, k,
+                           self.flip, c, sn)  # fmt: skip
+        return np.stack([x, y], axis=-1)
 
     def _extent(self, scale: float) -> Box | None:
         """Return the clipped pixel box ``(x0, y0, x1, y1)`` of the patch at ``scale``, or None."""
@@ -337,6 +335,52 @@ class Segment(Shape):
 
     def unfit(self) -> None:  # noqa: D102
         self.fixed = None
+
+
+def warp_points(
+    x: Any,
+    y: Any,
+    ax: Any,
+    ay: Any,
+    cx: Any,
+    cy: Any,
+    k: Any,
+    flip: Any,
+    cos: Any = 1.0,
+    sin: Any = 0.0,
+) -> tuple[Any, Any]:
+    """Return where stored points of a segment land in the image: the warp that pastes it.
+
+    The one definition of the paste's geometry for points, which both executions call
+    (:meth:`Segment.to_image` per image, :mod:`occluders.torch.batch_people` per batch): the
+    kernels' map ``image = centre + R(angle) diag(sx, k) (p - anchor)``, with ``sx = -k`` for
+    a mirrored segment and ``k`` otherwise. Elementwise arithmetic only, so floats, numpy
+    arrays and torch tensors all broadcast.
+
+    Parameters
+    ----------
+    x, y : float, numpy.ndarray or torch.Tensor
+        The points in the stored segment's continuous pixel coordinates (pixel ``(i, j)``
+        spans ``[i, i + 1) x [j, j + 1)``).
+    ax, ay : float, array or tensor
+        The anchor's continuous coordinates in the stored segment (its pixel's centre).
+    cx, cy : float, array or tensor
+        Where the anchor lands in the image, in pixels.
+    k : float, array or tensor
+        Image pixels per stored pixel (the segment's factor times the scale).
+    flip : bool, array or tensor of bool
+        Whether the segment is mirrored left to right about its anchor.
+    cos, sin : float
+        The cosine and sine of the paste's tilt (1 and 0: none).
+
+    Returns
+    -------
+    (x, y)
+        The points in image pixels, of the inputs' broadcast shape.
+    """
+    sx = k * (1 - 2 * flip)  # -k where mirrored
+    dx, dy = x - ax, y - ay
+    return cx + cos * sx * dx - sin * k * dy, cy + sin * sx * dx + cos * k * dy
 
 
 def _warps(segments: Sequence[Segment], scale: float) -> list[tuple[Any, ...]]:

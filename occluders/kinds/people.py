@@ -320,16 +320,15 @@ class People(Objects):
             out = out[self._flip_index]
         h, w = own.shape
         x, y, v = out[:, 0], out[:, 1], out[:, 2]
-        labelled = v > 0
-        inside = labelled & (x >= 0) & (x < w) & (y >= 0) & (y < h)  # False for NaN
+        inside = keypoints_inside(x, y, v, h, w)
         rows = np.floor(y[inside]).astype(np.intp)
         cols = np.floor(x[inside]).astype(np.intp)
-        shown = own[rows, cols]
+        shown = np.zeros(len(out), np.bool_)
+        seen = own[rows, cols]
         for m in later:
-            shown &= ~m[rows, cols]
-        seen = np.ones(len(out), np.float64)  # labelled: 1 unless seen
-        seen[np.flatnonzero(inside)[shown]] = 2.0
-        out[:, 2] = np.where(inside, np.minimum(v, seen), 0.0)
+            seen &= ~m[rows, cols]
+        shown[inside] = seen
+        out[:, 2] = pasted_visibility(v, inside, shown)
         return out
 
     def _params(self) -> dict[str, Any]:
@@ -342,6 +341,29 @@ class People(Objects):
             "bgr": self.bgr,
             "tolerance": self.tolerance,
         }
+
+
+def keypoints_inside(x: Any, y: Any, v: Any, height: int, width: int) -> Any:
+    """Tell which pasted keypoints are labelled and inside the ``height x width`` image.
+
+    ``x, y`` in image pixels, ``v`` the source's visibility (0: not labelled, ``x, y`` NaN,
+    which compares False). Elementwise, for numpy arrays and torch tensors alike: both
+    executions of :class:`People` call it.
+    """
+    return (v > 0) & (x >= 0) & (x < width) & (y >= 0) & (y < height)
+
+
+def pasted_visibility(v: Any, inside: Any, shown: Any) -> Any:
+    """Return the COCO visibility of pasted keypoints (the rule of :class:`PastedPerson`).
+
+    0 where a keypoint is not ``inside`` (:func:`keypoints_inside`: unlabelled, or outside the
+    image); 2 where the source saw it (``v == 2``) and its pixel ``shown`` this person (in its
+    mask, under no person pasted after it); 1 for the other labelled keypoints. Elementwise,
+    for numpy arrays and torch tensors alike: both executions call it. The result is of
+    ``v``'s dtype.
+    """
+    # v - v: zeros of v's dtype, in either library (v is never NaN).
+    return v - v + inside * (1 + ((v == 2) & shown))
 
 
 def _box_of(mask: np.ndarray) -> Box | None:
