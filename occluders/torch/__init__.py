@@ -20,6 +20,7 @@ if not hasattr(tv_tensors, "KeyPoints"):  # pragma: no cover - exercised in a su
     )
 
 from .batch import BatchOcclusion, occlude_batch
+from .batch_people import BatchPeople
 from .clips import OccludeClip
 from .dataset import (
     DictItems,
@@ -50,6 +51,7 @@ __all__ = [
     "FLAGS_KEY",
     "OCCLUSION_MASK_KEY",
     "BatchOcclusion",
+    "BatchPeople",
     "DictItems",
     "ItemAdapter",
     "Occlude",

@@ -21,12 +21,14 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..bank import Skeleton
 from ..core.aim import Aim
 from ..core.control import MISS_WARNING, warn_miss
 from ..core.occluder import Occluder, Occluding
 from ..core.policy import DegreeSpec, Mixture, build_occluder, from_kind_names, parse_degree
 from ..kinds.geometric import GEOMETRIC_KINDS
 from ..kinds.objects import Objects
+from ..kinds.people import People
 from .batch_aim import BatchTargets, check_aim, check_keypoints, joint_regions
 from .batch_control import BatchSolution, solve
 from .batch_fills import check_fill, fill_values, reads_pixels, shape_labels_from_spans
@@ -34,6 +36,7 @@ from .batch_layouts import LAYOUTS, BatchLayout, RectLayout
 from .batch_memory import empty, empty_like
 from .batch_mixture import MixedLayout
 from .batch_objects import ObjectLayout
+from .batch_people import BatchPeople, pasted_people
 from .batch_regions import BatchRegion, check_regions, counts_in_boxes
 from .boxes import check_canvas, xyxy_boxes
 from .ranks import rank_generator
@@ -45,7 +48,8 @@ from .tensors import (
     overlaps_itself,
 )
 
-_LAYOUTS: dict[type, type[BatchLayout]] = {**LAYOUTS, Objects: ObjectLayout}
+# A People layout is an ObjectLayout whose segments are people.
+_LAYOUTS: dict[type, type[BatchLayout]] = {**LAYOUTS, Objects: ObjectLayout, People: ObjectLayout}
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,6 +84,11 @@ class BatchOcclusion:
         (:attr:`occluders.Occlusion.aimed`), or None where the shapes were placed over the
         box: no aim, a target of 0, or no chosen joint left. A keyword constructor argument
         (default: None for every sample).
+    people : BatchPeople or None
+        With :class:`~occluders.People` (alone or in a mixture): the people pasted over each
+        sample, their keypoints, visibility, boxes, masks and depth order (see
+        :class:`~occluders.torch.batch_people.BatchPeople`); None for the other kinds. A
+        keyword constructor argument (default None).
     """
 
     images: torch.Tensor
@@ -91,6 +100,7 @@ class BatchOcclusion:
     box_degrees: torch.Tensor = None  # type: ignore[assignment]
     regions: torch.Tensor | None = None
     aimed: tuple[tuple[int, ...] | None, ...] = None  # type: ignore[assignment]
+    people: BatchPeople | None = None
 
     def __post_init__(self) -> None:
         if self.box_degrees is None:
@@ -262,7 +272,8 @@ def _as_kind(kind: object, bank: str | os.PathLike[str] | None) -> Occluding:
     """Return the occluder ``kind`` names (built with ``bank``) or is.
 
     Kind names mean what they mean in every adapter: ``"mixture"`` is the geometric kinds, and
-    objects too when a bank is given; ``"objects"`` needs the bank.
+    objects too when a bank is given; ``"objects"`` needs the bank. ``"people"`` is refused:
+    ``bank`` is the objects' segment bank, and a people bank comes with its own occluder.
     """
     if isinstance(kind, Occluding):
         if bank is not None:
@@ -278,16 +289,22 @@ def _as_kind(kind: object, bank: str | os.PathLike[str] | None) -> Occluding:
     if names is None:
         raise TypeError(
             f"kind must be a kind name ({', '.join(GEOMETRIC_KINDS)}, objects, mixture), a list "
-            f"of them, or an occluder object such as occluders.Circles(); got "
-            f"{type(kind).__name__}"
+            f"of them, or an occluder object such as occluders.Circles() or "
+            f"occluders.People(bank); got {type(kind).__name__}"
         )
     if bank is None:
         return from_kind_names(names, "kind")
+    if "people" in ((names,) if isinstance(names, str) else names):
+        raise ValueError(
+            f"kind={kind!r}: bank= is the segment bank of the 'objects' kind, and people take "
+            f"a people bank of their own: pass kind=occluders.People(people_bank) (or a "
+            f"Mixture holding it)"
+        )
     return build_occluder(names, bank)
 
 
 def _check_supported(kind: Occluding) -> Occluder | Mixture:
-    """Return ``kind`` if the batched execution has it: the geometric kinds, objects, mixtures.
+    """Return ``kind`` if the batched execution has it: geometric kinds, objects, people, mixes.
 
     Raises
     ------
@@ -301,7 +318,7 @@ def _check_supported(kind: Occluding) -> Occluder | Mixture:
     if not isinstance(kind, Occluder) or type(kind) not in _LAYOUTS:
         raise TypeError(
             f"occlude_batch supports the geometric kinds ({', '.join(GEOMETRIC_KINDS)}), "
-            f"objects, and mixtures of them; got {type(kind).__name__}"
+            f"objects, people, and mixtures of them; got {type(kind).__name__}"
         )
     if not isinstance(kind, Objects):
         check_fill(kind.parsed_fill)
@@ -631,14 +648,16 @@ def _occlude_batch(
     if generator is None:  # each torch.distributed rank draws its own stream
         generator = rank_generator(device)
     occluder = _check_supported(_as_kind(kind, bank))
+    leaves = _leaves(occluder)
+    slots = _people_slots(leaves)  # None without People
     targets = _targets(degree, b, device, generator)
     if aim is not None and aiming is None:  # checked on the boxes: without joint_radius
         aiming = BatchTargets.of(aim, check_keypoints(keypoints, b, device), clipped)  # type: ignore[arg-type]
     if b == 0:  # an empty batch passes through, as torchvision's transforms let it
-        return _empty_batch(images, clipped, targets, out, masks)
+        nobody = None if slots is None else BatchPeople.empty(0, *slots, h, w, device)
+        return _empty_batch(images, clipped, targets, out, masks, nobody)
     area = (clipped[:, 2] - clipped[:, 0]) * (clipped[:, 3] - clipped[:, 1])
     pixels = area if regions is None else regions.pixels  # what the degrees are of
-    leaves = _leaves(occluder)
     picks = _pick_kinds(leaves, b, generator, device)
     fills = None if regions is None else regions.pixels == area  # regions that are their boxes
     parts, joints = _draw_layouts(leaves, picks, clipped, generator, fills, aiming)
@@ -670,7 +689,62 @@ def _occlude_batch(
         box_degrees=degrees if regions is None else box_degrees,
         regions=masks,
         aimed=_aimed_joints(joints, sought, b),  # type: ignore[arg-type]
+        people=None if slots is None else _pasted(slots, parts, solution, sought, h, w),
     )
+
+
+def _people_slots(leaves: list[tuple[Occluder, float]]) -> tuple[int, Skeleton] | None:
+    """Return the result's people slots per sample and their skeleton, None without People.
+
+    One slot per person the largest ``count`` of the People kinds allows, so the shape of
+    :attr:`BatchOcclusion.people` does not depend on the draws.
+
+    Raises
+    ------
+    ValueError
+        If the People kinds' banks have different skeletons: one batch's keypoints follow one.
+    """
+    people = [leaf for leaf, _ in leaves if isinstance(leaf, People)]
+    if not people:
+        return None
+    if len({p.skeleton for p in people}) > 1:
+        names = dict.fromkeys(p.skeleton.name for p in people)
+        raise ValueError(
+            f"kind mixes People of different skeletons ({', '.join(names)}): the pasted "
+            f"people of one batch have keypoints of one skeleton; occlude with each People in "
+            f"a call of its own"
+        )
+    return max(p.count[1] for p in people), people[0].skeleton
+
+
+def _pasted(
+    slots: tuple[int, Skeleton],
+    parts: list[_Part],
+    solution: BatchSolution,
+    sought: torch.Tensor,
+    h: int,
+    w: int,
+) -> BatchPeople:
+    """Return the people each People part pasted, in the batch's rows and ``slots``' slots."""
+    b, device = sought.shape[0], sought.device
+    out = None
+    for part in parts:
+        if not isinstance(part.leaf, People):
+            continue
+        index = part.index
+        mine = solution if index is None else solution.select(index)
+        active = (sought if index is None else sought[index]) > 0
+        got = pasted_people(part.leaf, part.layout, mine, active, h, w)  # type: ignore[arg-type]
+        n = got.valid.shape[1]
+        if index is None and n == slots[0]:
+            return got  # one People kind for the whole batch
+        if out is None:
+            out = BatchPeople.empty(b, *slots, h, w, device)
+        rows = slice(None) if index is None else index
+        for f in dataclasses.fields(BatchPeople):
+            if f.name != "skeleton":
+                getattr(out, f.name)[rows, :n] = getattr(got, f.name)
+    return BatchPeople.empty(b, *slots, h, w, device) if out is None else out
 
 
 def _aim_near_joints(
@@ -757,6 +831,7 @@ def _empty_batch(
     targets: torch.Tensor,
     out: torch.Tensor | None,
     regions: torch.Tensor | None = None,
+    people: BatchPeople | None = None,
 ) -> BatchOcclusion:
     """Return the result for a batch of no images: a copy of them, and empty masks and degrees."""
     _, _, h, w = images.shape
@@ -770,6 +845,7 @@ def _empty_batch(
         targets=targets.float(),
         kinds=(),
         regions=regions,
+        people=people,
     )
 
 

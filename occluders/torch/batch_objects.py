@@ -306,6 +306,24 @@ class ObjectLayout(BatchLayout):
         zero = torch.zeros_like(self.boxes[:, 0])
         return self._covered(scale, zero, zero, height, width)
 
+    def cover_each(self, scale: torch.Tensor, height: int, width: int) -> torch.Tensor:
+        """Return (B, N, H, W) bool: each slot's pixels whose opacity at ``scale`` is >= 0.5.
+
+        Their union over the slots is :meth:`cover` (the same samples, the same threshold);
+        padding slots cover nothing.
+        """
+        b, n = self.valid.shape
+        zero = torch.zeros_like(self.boxes[:, 0])
+        slots = []
+        for j in range(n):
+            flat = torch.zeros(b * height * width, dtype=torch.bool, device=scale.device)
+            for index, alpha in self._crops(j, scale, zero, zero, height, width):
+                flat[index] = alpha.reshape(-1) >= OPAQUE - 0.5  # a slot's crops do not overlap
+            slots.append(flat.view(b, height, width))
+        if not slots:
+            return torch.zeros((b, 0, height, width), dtype=torch.bool, device=scale.device)
+        return torch.stack(slots, 1)
+
     def paste(self, images: torch.Tensor, scale: torch.Tensor, bgr: bool) -> torch.Tensor:
         """Return ``images`` with the segments at ``scale`` alpha-blended in, later on top."""
         c, h, w = images.shape[1:]
