@@ -521,9 +521,12 @@ def occlude_batch(
         ``"bars"``, ``"objects"`` (needs ``bank``), ``"mixture"`` (the geometric kinds, and
         objects when ``bank`` is given, one picked uniformly per sample), or a list of names to
         mix uniformly; or an occluder object such as
-        ``occluders.Circles(count=(2, 4), fill="noise")``, ``occluders.Objects(bank)`` or an
-        ``occluders.Mixture`` of them: its layout parameters, fill and tolerance are used
-        (for ``Objects``, see :mod:`occluders.torch.batch_objects`).
+        ``occluders.Circles(count=(2, 4), fill="noise")``, ``occluders.Objects(bank)``,
+        ``occluders.People(people_bank)`` or an ``occluders.Mixture`` of them: its layout
+        parameters, fill and tolerance are used (for ``Objects`` and ``People``, see
+        :mod:`occluders.torch.batch_objects`; the pasted people are in ``.people``, see
+        :mod:`occluders.torch.batch_people`). The name ``"people"`` is refused: pass
+        ``occluders.People(people_bank)``.
     bank : str or path, optional
         Segment bank directory for the ``objects`` kind of a kind name (the segments are pasted
         as RGB); not with an occluder object, which carries its own.
@@ -573,7 +576,9 @@ def occlude_batch(
         its mask inside its clipped box (or its region: ``box_degrees`` then has the boxes').
         For boxes of at least 64x64 pixels (regions of at least 4,096) and targets in
         [0.05, 0.7], ``abs(degree - target) <= 0.005`` in at least 99% of samples and never
-        more than 0.02 beyond what the pixel grid allows, as for the numpy kinds.
+        more than 0.02 beyond what the pixel grid allows, as for the numpy kinds. With
+        ``People``, ``people`` says where each pasted person went
+        (:class:`~occluders.torch.BatchPeople`).
 
     Raises
     ------
