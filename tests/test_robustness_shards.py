@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import occluders as occ
 from occluders import robustness as rb
 from occluders.cli import main
 from occluders.robustness.shards import read_shard, write_shard
@@ -314,3 +315,50 @@ def test_the_library_merge_of_cli_shards_is_the_single_table(dataset):
     merged.to_csv(out / "again.csv")
     assert (out / "again.csv").read_bytes() == (dataset / "single" / "table.csv").read_bytes()
     assert len(single.rows) == len(merged.rows)
+
+
+def _kp(samples):
+    """COCO-17 keypoints on the box for each sample: the aim's joints are its first rows."""
+    return [rb.Sample(s.image, s.bbox, np.column_stack([GRID[:17], np.full(17, 2.0)]), s.target)
+            for s in samples]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"aim": occ.Aim("left_leg")},
+        {"aim": occ.Aim("arms", jitter=0.2)},
+        {"aim": occ.Aim("arms"), "joint_radius": 0.3},
+    ],
+    ids=["other joints", "other jitter", "a joint radius"],
+)
+def test_shards_of_runs_aimed_otherwise_do_not_merge(change):
+    samples = _kp(make_samples())
+    base = {**SETTINGS, "per_joint": False, "pck": None, "change": False, "aim": occ.Aim("arms")}
+    parts = [rb.evaluate(predict, samples, error17, shard=(i, 2), **base) for i in range(2)]
+    assert rb.Table.merge(parts).rows  # the same run merges
+    other = rb.evaluate(predict, samples, error17, shard=(1, 2), **{**base, **change})
+    with pytest.raises(ValueError, match="different runs|other samples or settings"):
+        rb.Table.merge([parts[0], other])
+
+
+def test_shards_of_runs_on_other_regions_do_not_merge():
+    samples = make_samples()
+    person = np.zeros((H, W), bool)
+    person[8:24, 8:24] = True
+    lower = np.zeros((H, W), bool)
+    lower[16:24, 8:24] = True
+
+    def on(region):
+        return [rb.Sample(s.image, s.bbox, s.keypoints, s.target, region=region) for s in samples]
+
+    parts = [rb.evaluate(predict, on(person), error, shard=(i, 2), **SETTINGS) for i in range(2)]
+    assert rb.Table.merge(parts).rows
+    for others in (on(lower), samples):
+        other = rb.evaluate(predict, others, error, shard=(1, 2), **SETTINGS)
+        with pytest.raises(ValueError, match="different runs|other samples or settings"):
+            rb.Table.merge([parts[0], other])
+
+
+def error17(prediction, sample):
+    return np.linalg.norm(prediction[:17] - sample.target[:17], axis=-1)

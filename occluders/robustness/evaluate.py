@@ -843,7 +843,7 @@ def _tabulate(run: _Run, state: _State) -> Table:
     fingerprint = run_fingerprint(
         run.samples, summary, seed=run.seed, repeats=run.repeats,
         kinds=[repr(k) for _, k in run.resolved], normalize=run.normalize, pck=run.thresholds,
-        error=run.error, change=run.change,
+        error=run.error, change=run.change, more={"aim": repr(run.aim)},
     )  # fmt: skip
     part = ShardPart(
         run.part[0], run.part[1], len(run.samples), fingerprint, summary, values, table.cases,

@@ -137,8 +137,9 @@ def run_fingerprint(
 
     ``samples`` are :class:`~occluders.robustness.Sample` or
     :class:`~occluders.robustness.ClipSample` objects (a clip's shape, boxes and scale then
-    stand for the image's); ``more`` holds further JSON-able settings (a clip run's
-    schedule, aim and joint radius).
+    stand for the image's; a sample's region, the joints' neighbourhoods of a
+    ``joint_radius`` run included, counts with its pixels); ``more`` holds further JSON-able
+    settings (the aim, a clip run's schedule and joint radius).
     """
     settings = {
         "labels": list(run.labels), "kinds": list(kinds), "degrees": list(run.degrees),
@@ -161,6 +162,11 @@ def run_fingerprint(
             h.update(np.ascontiguousarray(s.keypoints, np.float64).tobytes())
         else:
             h.update(b"no keypoints")
+        region = getattr(s, "region", None)  # what the degrees are of
+        if region is not None:
+            h.update(repr(region.shape).encode() + np.packbits(region).tobytes())
+        else:
+            h.update(b"no region")
     return h.hexdigest()
 
 
