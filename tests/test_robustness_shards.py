@@ -338,7 +338,7 @@ def test_shards_of_runs_aimed_otherwise_do_not_merge(change):
     parts = [rb.evaluate(predict, samples, error17, shard=(i, 2), **base) for i in range(2)]
     assert rb.Table.merge(parts).rows  # the same run merges
     other = rb.evaluate(predict, samples, error17, shard=(1, 2), **{**base, **change})
-    with pytest.raises(ValueError, match="different runs|other samples or settings"):
+    with pytest.raises(ValueError, match=r"different runs|other samples or settings"):
         rb.Table.merge([parts[0], other])
 
 
@@ -356,7 +356,7 @@ def test_shards_of_runs_on_other_regions_do_not_merge():
     assert rb.Table.merge(parts).rows
     for others in (on(lower), samples):
         other = rb.evaluate(predict, others, error, shard=(1, 2), **SETTINGS)
-        with pytest.raises(ValueError, match="different runs|other samples or settings"):
+        with pytest.raises(ValueError, match=r"different runs|other samples or settings"):
             rb.Table.merge([parts[0], other])
 
 

@@ -159,8 +159,9 @@ def _jumpy() -> torch.Tensor:
 def test_a_jump_in_the_schedule_warns_naming_the_clip_and_frame():
     g = torch.Generator().manual_seed(0)
     owner = occ.ClipOccluder(occ.Circles(), motion="static")
-    with pytest.warns(occ.ClipWarning, match=rf"\[0, {T // 2}\]"):
+    with pytest.warns(occ.ClipWarning, match=rf"\[0, {T // 2}\]") as caught:
         res = occlude_batch(_clips(), _boxes(), degree=_jumpy(), kind=owner, generator=g)
+    assert caught[0].filename == __file__  # the caller's line
     assert float((res.degrees - res.targets).abs().max()) <= 0.005  # still met
 
 

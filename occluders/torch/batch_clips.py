@@ -493,7 +493,7 @@ def _hold(
                 f"pass a ClipOccluder with on_jump='clamp' to hold the scale (the degree then "
                 f"falls out)"
             ),
-            stacklevel=4,
+            stacklevel=5,
         )
     if not clamp:
         return solution, scales, held_at
