@@ -137,15 +137,6 @@ class BatchClipOcclusion(BatchOcclusion):
         return torch.gather(flat, 1, rows).reshape(xi.shape) & inside
 
 
-def check_clip_images(images: torch.Tensor) -> None:
-    """Refuse a clip batch with an empty frame, channel or size (B or T may be 0)."""
-    if 0 in images.shape[2:]:
-        raise ValueError(
-            f"images must have shape (B, C, H, W), or (B, T, C, H, W) for clips, with C, H and "
-            f"W at least 1; got {tuple(images.shape)}"
-        )
-
-
 def clip_occluder(kind: object, bank: str | os.PathLike[str] | None) -> ClipOccluder:
     """Return the clip occluder of ``kind``: itself, or a ``ClipOccluder`` of the kind it names."""
     if isinstance(kind, ClipOccluder):
@@ -250,7 +241,6 @@ def occlude_clip_batch(
     occluded (the clip occluder's ``p``), each clip's kind, each kind's numbers, the motions,
     the aimed joints; one run of the controller sizes every frame; then the fills.
     """
-    check_clip_images(images)
     b, t, c, h, w = images.shape
     owner = clip_occluder(kind, bank)
     leaves = _leaves(_check_supported(owner.occluder))
@@ -308,7 +298,7 @@ def occlude_clip_batch(
     pixels = area if regions is None else regions.pixels
     units = torch.ones(b * t, dtype=torch.float64, device=device)
     for part in parts:
-        u = torch.from_numpy(scale_units(part.leaf, clipped.cpu().numpy())).to(device)
+        u = torch.from_numpy(scale_units(part.leaf, boxes_bt.reshape(-1, 4))).to(device)
         units = u if part.index is None else units.index_copy(0, part.index, u[part.index])
     solution = _size(owner, layout, tolerance, sought, pixels, units, regions, b, t, h, w)
     drawn_at = solution.scale.to(torch.float64) * units
@@ -552,7 +542,7 @@ def _empty(
         degrees=torch.zeros((b, t), dtype=torch.float32, device=device),
         boxes=clipped.to(torch.int64).reshape(b, t, 4),
         targets=targets.float(),
-        kinds=(),
+        kinds=("none",) * b,
         motion=motion,
         scales=torch.full((b, t), torch.nan, dtype=torch.float64, device=device),
         offsets=torch.zeros((b, t, 2), dtype=torch.float64, device=device),
