@@ -67,7 +67,7 @@ from types import FrameType
 import cv2
 import numpy as np
 
-from .layout import Layout
+from .layout import Layout, Shape
 from .occlusion import Box, box_area, covered_pixels
 from .search import (
     FINE_MAX_FACTOR,
@@ -217,12 +217,20 @@ class _Canvas:
         else:
             self.work, self.inside, self.ox, self.oy = mask, mask[y0:y1, x0:x1], 0, 0
         self.window = (slice(y0 - self.oy, y1 - self.oy), slice(x0 - self.ox, x1 - self.ox))
+        self.origin = (x0, y0)  # the image pixel of the region window's [0, 0]
         # A drawer's count of pixels turned on is the box's, not the region's.
         self.counts_turned = mask is None and region is None
         self.region = region
         if region is not None:
             self.both = np.empty_like(region)  # scratch for the canvas ANDed with the region
-            self.outside_region = 1 - region  # what a shape's fit() must see as covered
+        # A lone shape on a region may count its region pixels without being drawn
+        # (Shape.count_alone); the canvas is then stale until the state kept is drawn.
+        self.alone = (
+            layout.shapes[0]
+            if region is not None and len(layout.shapes) == 1 and layout.drawer is None
+            else None
+        )
+        self.stale = False
         self.evaluations = 0
 
     def count(self, window: np.ndarray) -> int:
@@ -236,7 +244,27 @@ class _Canvas:
         base = self.base[self.window]
         if self.region is None:
             return base
-        return cv2.bitwise_or(base, self.outside_region)
+        return cv2.bitwise_or(base, 1 - self.region)
+
+    def count_at(self, scale: float) -> int:
+        """Return the covered pixels of the box at ``scale``, drawing only where it must.
+
+        A lone shape on a region counts itself (:meth:`Shape.count_alone`) and leaves the
+        canvas :attr:`stale`; else as :meth:`render`.
+        """
+        if self.alone is not None:
+            count = self.alone.count_alone(self.region, scale, *self.origin)  # type: ignore[arg-type]
+            if count is not None:
+                self.evaluations += 1
+                self.stale = True
+                return count
+        return self.render(scale)
+
+    def draw(self, scale: float) -> None:
+        """Draw every shape at ``scale`` from scratch, without counting."""
+        self.work.fill(0)
+        self.layout.draw(self.work, scale, self.ox, self.oy)
+        self.stale = False
 
     def render(self, scale: float) -> int:
         """Draw every shape at ``scale`` from scratch; return the covered pixels of the box."""
@@ -245,6 +273,7 @@ class _Canvas:
             work.fill(0)
         turned = self.layout.draw(work, scale, self.ox, self.oy)
         self.evaluations += 1
+        self.stale = False
         # From a cleared canvas, the pixels the drawing turned on are all it covers.
         if turned is None or not self.counts_turned:
             return self.count(self.inside)
@@ -256,6 +285,7 @@ class _Canvas:
         work.fill(0)
         self.layout.draw(work, scale, self.ox, self.oy, skip=fine)
         self.base = work.copy()
+        self.stale = False
         return self.count(self.inside)
 
     def render_fine(self, fine: int, scale: float) -> int:
@@ -263,6 +293,7 @@ class _Canvas:
         np.copyto(self.work, self.base)
         self.shapes[fine].draw(self.work, scale, self.ox, self.oy)
         self.evaluations += 1
+        self.stale = False
         return self.count(self.inside)
 
 
@@ -432,8 +463,12 @@ def solve(
     """
     window = None
     if region is not None:
-        # A contiguous copy: counting against it is twice as fast as against a window.
-        window = np.ascontiguousarray(region[box[1] : box[3], box[0] : box[2]].view(np.uint8))
+        window = region[box[1] : box[3], box[0] : box[2]].view(np.uint8)
+        shapes = layout.shapes
+        if len(shapes) > 1 or type(shapes[0]).count_alone is Shape.count_alone:
+            # A contiguous copy: drawn counts against it are twice as fast as against a
+            # window (a lone shape that counts itself slices the window instead).
+            window = np.ascontiguousarray(window)
         area = cv2.countNonZero(window) if region_pixels is None else region_pixels
     else:
         area = box_area(box)
@@ -470,7 +505,7 @@ def solve(
         for shape in layout.shapes:
             shape.count_on_region()
     x, c, last_x, _ = search(
-        lambda x: canvas.render((x / nominal) ** inv_p),
+        lambda x: canvas.count_at((x / nominal) ** inv_p),
         target=target, tol=tol, start=min(to_y(target), x_max), x_max=x_max,
         max_evals=MAX_COARSE_EVALS, to_y=to_y,
     )  # fmt: skip
@@ -478,6 +513,8 @@ def solve(
     fitted = False
     if abs(c - target) > tol and layout.fine is not None:
         c, fine_s, fitted = _fine_tune(layout, layout.fine, canvas, box, s, c, target, tol)
+    elif canvas.stale:
+        canvas.draw(s)  # its best was counted, not drawn
     elif last_x != x:
         canvas.render(s)  # the search's last draw was not its best
     topped = abs(c - target) > tol and outside

@@ -33,6 +33,20 @@ _THINNEST_BAR = 0.5
 cover more than twice the pixel centres they hold."""
 
 
+def pixels_in_rect(window: np.ndarray, rect: tuple[int, int, int, int]) -> int:
+    """Return the nonzero pixels of the 2-D uint8 ``window`` inside ``rect``.
+
+    ``rect`` is ``(x0, y0, x1, y1)`` in the window's pixels (columns ``x0 <= x < x1``, rows
+    ``y0 <= y < y1``), clipped to the window: it may reach past it, or be empty.
+    """
+    h, w = window.shape
+    x0, y0, x1, y1 = rect
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    if x1 <= x0 or y1 <= y0:
+        return 0
+    return cv2.countNonZero(window[y0:y1, x0:x1])
+
+
 class Shape(ABC):
     """One occluding shape: draws itself at a scale and knows its extent and nominal area.
 
@@ -93,6 +107,16 @@ class Shape(ABC):
 
     def unfit(self) -> None:  # noqa: B027 (optional hook, a no-op unless fit() is)
         """Forget the geometry set by :meth:`fit`."""
+
+    def count_alone(self, window: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> int | None:
+        """Return the nonzero pixels of ``window`` this shape alone covers at ``scale``, or None.
+
+        ``window`` is a uint8 0/1 array whose pixel ``[0, 0]`` is the image's ``(ox, oy)``
+        (the box's window of a region). The controller counts a layout of this one shape on a
+        region with it, drawing only the state it ends on; None (the default) makes it draw
+        every count.
+        """
+        return None
 
     def count_on_region(self) -> None:  # noqa: B027 (optional hook)
         """Prepare to be counted on a region's pixels rather than on the box's.
@@ -274,6 +298,13 @@ class Rect(Shape):
 
     def bounds(self, scale: float) -> tuple[float, float, float, float]:  # noqa: D102
         return self._rect(scale)
+
+    def count_alone(self, window: np.ndarray, scale: float, ox: int = 0, oy: int = 0) -> int | None:
+        """Return the nonzero pixels of ``window`` inside the rectangle at ``scale``: no drawing."""
+        if type(self).draw is not Rect.draw:  # a subclass draws its own way
+            return None
+        x0, y0, x1, y1 = self._rect(scale)
+        return pixels_in_rect(window, (x0 - ox, y0 - oy, x1 - ox, y1 - oy))
 
     def count_on_region(self) -> None:
         """Round each side instead of choosing sides for their product (see :attr:`exact`)."""

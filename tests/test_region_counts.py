@@ -1,0 +1,111 @@
+"""Counting a region's pixels inside rectangles without drawing, per image and batched."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import occluders as occ
+from occluders.core import control
+from occluders.core.layout import Rect, pixels_in_rect
+
+
+def brute(region: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> int:
+    """Region pixels whose column is in [x0, x1) and row in [y0, y1), pixel by pixel."""
+    h, w = region.shape
+    return sum(
+        int(region[y, x]) for y in range(h) for x in range(w) if x0 <= x < x1 and y0 <= y < y1
+    )
+
+
+def random_regions(rng: np.random.Generator, n: int, h: int, w: int) -> list[np.ndarray]:
+    """Blobs, noise, empty and one-pixel regions of (h, w)."""
+    out = []
+    yy, xx = np.mgrid[:h, :w]
+    for k in range(n):
+        kind = k % 4
+        if kind == 0:
+            cx, cy = rng.uniform(0, w), rng.uniform(0, h)
+            a, b = rng.uniform(2, w), rng.uniform(2, h)
+            out.append(((xx - cx) / a) ** 2 + ((yy - cy) / b) ** 2 <= 1)
+        elif kind == 1:
+            out.append(rng.random((h, w)) < rng.uniform(0.1, 0.9))
+        elif kind == 2:
+            one = np.zeros((h, w), bool)
+            one[rng.integers(h), rng.integers(w)] = True
+            out.append(one)
+        else:
+            out.append(np.zeros((h, w), bool))
+    return out
+
+
+def random_rect(rng: np.random.Generator, h: int, w: int) -> tuple[int, int, int, int]:
+    """A rectangle partly or wholly outside the (h, w) array at times, empty at times."""
+    x0, x1 = sorted(rng.integers(-8, w + 8, 2).tolist())
+    y0, y1 = sorted(rng.integers(-8, h + 8, 2).tolist())
+    return x0, y0, x1, y1
+
+
+def test_pixels_in_rect_is_the_brute_force_count():
+    rng = np.random.default_rng(0)
+    for region in random_regions(rng, 24, 17, 23):
+        u8 = region.view(np.uint8)
+        for _ in range(40):
+            rect = random_rect(rng, 17, 23)
+            assert pixels_in_rect(u8, rect) == brute(region, *rect), rect
+        assert pixels_in_rect(u8, (0, 0, 23, 17)) == int(region.sum())
+        assert pixels_in_rect(u8, (5, 5, 5, 9)) == 0  # empty
+        assert pixels_in_rect(u8, (30, 20, 40, 30)) == 0  # beyond the array
+        assert pixels_in_rect(u8, (-9, -9, -1, -1)) == 0  # before it
+
+
+def test_a_rects_count_alone_is_its_drawing_anded_with_the_window():
+    rng = np.random.default_rng(1)
+    box = (12, 7, 60, 44)
+    for region in random_regions(rng, 12, 50, 70):
+        window = np.ascontiguousarray(region[7:44, 12:60]).view(np.uint8)
+        for k in range(30):
+            a, u, v = rng.random(3)
+            q = 0.3 + 3 * a
+            rect = Rect(box, u, v, 1 / math.sqrt(q), math.sqrt(q), centred=k % 2 == 1)
+            for scale in (0.0, 0.7, 5.3, 21.0, 60.0):
+                drawn = np.zeros_like(window)
+                rect.draw(drawn, scale, 12, 7)
+                assert rect.count_alone(window, scale, 12, 7) == int((drawn & window).sum())
+
+
+class _DrawnRect(Rect):
+    """A Rect the controller must count by drawing (it gives no count of its own)."""
+
+    __slots__ = ()
+
+    def count_alone(self, window, scale, ox=0, oy=0):
+        return None
+
+
+@pytest.mark.parametrize("tolerance", [0.002, 0.0])
+def test_counting_a_rectangle_on_a_region_without_drawing_changes_nothing(tolerance):
+    h, w = 120, 140
+    yy, xx = np.mgrid[:h, :w]
+    region = ((xx + 0.5 - 70) / 45) ** 2 + ((yy + 0.5 - 60) / 55) ** 2 <= 1
+    box = occ.clip_box((20, 2, 121, 118), region.shape)
+    kind = occ.Rectangle()
+    for seed in range(60):
+        degree = 0.05 + 0.9 * np.random.default_rng(seed).random()
+        results = []
+        for cls in (Rect, _DrawnRect):
+            layout = kind.layout(np.random.default_rng(seed), box)
+            r = layout.shapes[0]
+            shape = cls(r.box, r.u, r.v, r.width, r.height, exact=r.exact)
+            layout = occ.Layout((shape,), layout.exponent, layout.max_scale, layout.fine)
+            mask = np.zeros((h, w), np.uint8)
+            sol = control.solve(layout, box, degree, tolerance, mask, region=region)
+            results.append((mask, sol))
+        (m1, s1), (m2, s2) = results
+        assert np.array_equal(m1, m2), seed
+        assert (s1.scale, s1.fine_scale, s1.covered, s1.extent) == (
+            s2.scale, s2.fine_scale, s2.covered, s2.extent,
+        )  # fmt: skip
+        assert s1.covered == int(np.count_nonzero(m1[region]))
