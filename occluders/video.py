@@ -597,17 +597,27 @@ def held_scales(scales: np.ndarray, bound: float, clamp: bool) -> tuple[np.ndarr
     to the bound from the previous drawn frame's (as held), otherwise kept.
     """
     out = np.array(scales, np.float64, copy=True)
-    jumps = np.zeros(out.shape, np.bool_)
-    previous = np.full(out.shape[0], np.nan)
-    for t in range(out.shape[1]):
-        s = out[:, t]
+    b, t = out.shape
+    # Each frame's previous drawn frame: the last non-NaN scale before it (-1: none).
+    drawn = np.where(np.isnan(out), -1, np.arange(t))
+    before = np.maximum.accumulate(np.concatenate([np.full((b, 1), -1), drawn[:, :-1]], 1), 1)
+    previous = np.take_along_axis(out, np.maximum(before, 0), 1)
+    with np.errstate(invalid="ignore"):
+        ratio = np.where(before >= 0, out / previous, np.nan)
+        jumps = (ratio > bound) | (ratio < 1.0 / bound)
+    if not clamp or not jumps.any():
+        return out, jumps
+    # Held: each step from the previous drawn frame as held, so frame by frame.
+    jumps[:] = False
+    last = np.full(b, np.nan)
+    for i in range(t):
+        s = out[:, i]
         with np.errstate(invalid="ignore"):
-            ratio = s / previous
-            jumped = (ratio > bound) | (ratio < 1.0 / bound)
-        jumps[:, t] = jumped
-        if clamp:
-            s[jumped] = np.clip(ratio[jumped], 1.0 / bound, bound) * previous[jumped]
-        previous = np.where(np.isnan(s), previous, s)
+            step = s / last
+            jumped = (step > bound) | (step < 1.0 / bound)
+        jumps[:, i] = jumped
+        s[jumped] = np.clip(step[jumped], 1.0 / bound, bound) * last[jumped]
+        last = np.where(np.isnan(s), last, s)
     return out, jumps
 
 

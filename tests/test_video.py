@@ -469,3 +469,21 @@ def test_an_aim_without_labelled_joints_places_the_shapes_as_without_one():
 def test_bad_aims_are_refused_by_name(kwargs, error, words):
     with pytest.raises(error, match=words):
         ClipOccluder("circles")(_clip(), _boxes(), degree=0.3, rng=0, **kwargs)
+
+
+def test_held_scales_by_hand():
+    from occluders.video import held_scales
+
+    nan = math.nan
+    scales = np.array([[10.0, 12.0, nan, 20.0, 19.0], [nan, 5.0, 5.0, 2.0, 2.5]])
+    kept, jumps = held_scales(scales, 1.25, clamp=False)
+    np.testing.assert_array_equal(kept, scales)  # only held with clamp
+    # 20 / 12 jumps over the NaN frame; 2 / 5 jumps down; 2.5 / 2 is exactly the bound.
+    assert jumps.tolist() == [
+        [False, False, False, True, False],
+        [False, False, False, True, False],
+    ]
+    held, jumps = held_scales(scales, 1.25, clamp=True)
+    np.testing.assert_allclose(held[0], [10.0, 12.0, nan, 15.0, 18.75])  # 19 / 15 jumps too
+    np.testing.assert_allclose(held[1], [nan, 5.0, 5.0, 4.0, 3.2])
+    assert jumps.tolist() == [[False, False, False, True, True], [False, False, False, True, True]]
