@@ -97,6 +97,48 @@ def test_an_item_without_a_neighbourhood_is_not_occluded():
     assert not item[AIMED_KEY].any()
 
 
+def _keys_and_types(item):
+    return {k: (type(v), getattr(v, "dtype", None), getattr(v, "shape", None)) for k, v in item.items()}
+
+
+@pytest.mark.parametrize("to_tensor", [False, True])
+def test_a_skipped_item_has_an_occluded_items_keys_and_leaves_the_others_draws(to_tensor):
+    kp = KEYPOINTS.copy()
+    kp[KNEE, 2] = 0
+    items = _items(3)
+    items[1] = {**items[1], "keypoints": kp}
+    options = {"seed": 6, "to_tensor": to_tensor, "aim": occ.Aim(KNEE), "joint_radius": 0.1}
+    ds = OccludedDataset(items, _policy(degree=(0.2, 0.6)), **options)
+    full = OccludedDataset(_items(3), _policy(degree=(0.2, 0.6)), **options)
+    skipped, occluded = ds[1], ds[0]
+    assert skipped[DEGREE_KEY] == skipped[BOX_DEGREE_KEY] == 0.0 < occluded[DEGREE_KEY]
+    assert not skipped[FLAGS_KEY].any() and not skipped[AIMED_KEY].any()
+    assert _keys_and_types(skipped) == _keys_and_types(occluded)
+    for i in (0, 2):
+        assert ds[i][DEGREE_KEY] == full[i][DEGREE_KEY]
+        assert np.array_equal(np.asarray(ds[i]["image"]), np.asarray(full[i]["image"]))
+
+
+def test_an_aimed_item_with_an_empty_region_is_skipped_and_its_keypoints_still_checked():
+    adapter = DictItems(region_key="person_mask")
+    empty = np.zeros((H, W), bool)
+    ds = OccludedDataset(_items(1, person_mask=empty), _policy(), seed=0, adapter=adapter,
+                         aim=occ.Aim("legs"))  # fmt: skip
+    item = ds[0]
+    assert item[DEGREE_KEY] == item[BOX_DEGREE_KEY] == 0.0
+    assert not item[OCCLUSION_MASK_KEY].any() and np.array_equal(item["image"], IMAGE)
+    assert not item[FLAGS_KEY].any() and not item[AIMED_KEY].any()
+    assert item[AIMED_KEY].shape == item[FLAGS_KEY].shape == (17,)
+    short = OccludedDataset(_items(1, KEYPOINTS[:12], person_mask=empty), _policy(), seed=0,
+                            adapter=adapter, aim=occ.Aim("legs"))  # fmt: skip
+    with pytest.raises(ValueError, match="12 rows"):
+        short[0]
+    radius = OccludedDataset(_items(1, person_mask=empty), _policy(), seed=0, adapter=adapter,
+                             aim=occ.Aim("legs"), joint_radius=0.1)  # fmt: skip
+    with pytest.raises(ValueError, match=r"joint_radius.*region"):
+        radius[0]
+
+
 def test_one_persons_block_1_k_d_is_taken_and_other_layouts_are_refused():
     ds = OccludedDataset(_items(1, KEYPOINTS[None]), _policy(), seed=0, aim=occ.Aim("head"))
     assert ds[0][AIMED_KEY].shape == (1, 17) and ds[0][AIMED_KEY][0, :5].any()

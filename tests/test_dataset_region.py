@@ -103,14 +103,67 @@ def test_a_region_outside_the_box_is_refused_naming_the_argument():
         (torch.from_numpy(PERSON).float(), TypeError, r"region must be of dtype bool"),
         (PERSON.astype(np.uint8) * 255, ValueError, r"region must hold only 0 and 1"),
         (PERSON.tolist(), TypeError, r"region must be a bool \(H, W\) numpy array or tensor"),
-        (np.zeros((H, W), bool), ValueError, r"region must have at least one pixel"),
+        (np.zeros((H, W - 1), bool), ValueError, r"region must have the image's shape"),
+        (torch.zeros((H, W)), TypeError, r"region must be of dtype bool"),
     ],
-    ids=["shape", "float", "float-tensor", "0-255", "list", "empty"],
+    ids=["shape", "float", "float-tensor", "0-255", "list", "empty-shape", "empty-float"],
 )
 def test_wrong_regions_are_refused_naming_the_argument(region, error, match):
     ds = OccludedDataset(_items(region), _policy(), seed=0, adapter=REGION)
     with pytest.raises(error, match=match):
         ds[0]
+
+
+EMPTY = np.zeros((H, W), bool)
+
+
+def _keys_and_types(item):
+    return {k: (type(v), getattr(v, "dtype", None), getattr(v, "shape", None)) for k, v in item.items()}
+
+
+@pytest.mark.parametrize("to_tensor", [False, True])
+def test_an_empty_region_leaves_the_item_unoccluded_as_the_transforms_skip_it(to_tensor):
+    # A person cropped away has no pixel to measure: the item comes back unoccluded, with the
+    # keys and types of an occluded one, and the other items draw what they draw without it.
+    items = _items(keypoints=KEYPOINTS) * 3
+    items[1] = {**items[1], "person_mask": EMPTY}
+    options = {"seed": 4, "adapter": REGION, "to_tensor": to_tensor}
+    ds = OccludedDataset(items, _policy(degree=(0.2, 0.6)), **options)
+    full = OccludedDataset(_items(keypoints=KEYPOINTS) * 3, _policy(degree=(0.2, 0.6)), **options)
+    skipped, occluded = ds[1], ds[0]
+    assert skipped[DEGREE_KEY] == 0.0 and skipped[BOX_DEGREE_KEY] == 0.0
+    assert type(skipped[DEGREE_KEY]) is float and type(skipped[BOX_DEGREE_KEY]) is float
+    assert not skipped[OCCLUSION_MASK_KEY].any() and not skipped[FLAGS_KEY].any()
+    unchanged = torch.from_numpy(IMAGE).permute(2, 0, 1) if to_tensor else IMAGE
+    assert np.array_equal(np.asarray(skipped["image"]), np.asarray(unchanged))
+    assert _keys_and_types(skipped) == _keys_and_types(occluded)
+    assert occluded[DEGREE_KEY] > 0
+    for i in (0, 2):
+        assert ds[i][DEGREE_KEY] == full[i][DEGREE_KEY]
+        assert np.array_equal(np.asarray(ds[i]["image"]), np.asarray(full[i]["image"]))
+
+
+def test_an_empty_region_without_a_box_and_in_tuple_items_is_skipped():
+    item = OccludedDataset(_items(EMPTY, bbox=None), _policy(), seed=0, adapter=REGION)[0]
+    assert item[DEGREE_KEY] == item[BOX_DEGREE_KEY] == 0.0
+    assert not item[OCCLUSION_MASK_KEY].any() and np.array_equal(item["image"], IMAGE)
+    ds = OccludedDataset([(IMAGE, BOX, EMPTY)], _policy(), seed=0, adapter=TupleItems(region=2))
+    image, bbox, region, mask, degree, box_degree = ds[0]
+    assert degree == box_degree == 0.0 and not mask.any() and np.array_equal(image, IMAGE)
+    # The item's box is still checked.
+    bad = OccludedDataset(_items(EMPTY, bbox=(300, 300, 400, 400)), _policy(), seed=0,
+                          adapter=REGION)  # fmt: skip
+    with pytest.raises(ValueError, match="bbox"):
+        bad[0]
+
+
+def test_direct_calls_still_refuse_an_empty_region():
+    # The rule: adapters and datasets skip a person with nothing to measure; a direct call
+    # refuses it.
+    with pytest.raises(ValueError, match="region must have at least one pixel"):
+        occ.Circles()(IMAGE, BOX, degree=0.3, region=EMPTY)
+    with pytest.raises(ValueError, match="region must have at least one pixel"):
+        _policy()(IMAGE, BOX, region=EMPTY, rng=0)
 
 
 def test_bad_region_keys_are_refused():

@@ -48,9 +48,15 @@ from ..adapters import (
     joint_neighbourhood,
     lower_visibility,
 )
-from ..core.aim import Aim
+from ..core.aim import Aim, targets
 from ..core.occluder import Occluding
-from ..core.occlusion import Occlusion, check_image, clip_box, empty_occlusion
+from ..core.occlusion import (
+    Occlusion,
+    as_region,
+    check_image,
+    clip_box,
+    empty_occlusion,
+)
 from ..core.policy import RandomOcclusion
 from ..video import ClipDegree, ClipOccluder, ClipOcclusion
 from .tensors import WIDENED_DTYPES, check_channels_first, check_no_grad, like_input
@@ -218,8 +224,10 @@ class DictItems:
         the person's pixels: the degree returned under ``degree_key`` is then the region's
         (``mask[region].mean()``), and the box's is returned under ``box_degree_key``. The
         region must lie inside the box (else a ``ValueError`` naming ``region``); without a
-        box its bounding box places the shapes. A missing key or None value: the degree is the
-        box's (``box_degree_key`` holds it too). Default None: no region.
+        box its bounding box places the shapes. An empty region (a person cropped away) leaves
+        the item unoccluded (degree 0), as the transforms skip such a person. A missing key or
+        None value: the degree is the box's (``box_degree_key`` holds it too). Default None: no
+        region.
     mask_key : str
         Key of the occlusion mask written into the returned dict. Default ``"occlusion_mask"``
         (:data:`occluders.adapters.OCCLUSION_MASK_KEY`).
@@ -748,19 +756,32 @@ class OccludedDataset(Dataset):
         region: np.ndarray | None,
         points: np.ndarray | None,
     ) -> Occlusion:
-        """Occlude one item: on its box, its region, or its aimed joints' neighbourhood."""
+        """Occlude one item: on its box, its region, or its aimed joints' neighbourhood.
+
+        An item with nothing to measure (an empty region, or no chosen joint labelled in the
+        box with ``joint_radius``) is left unoccluded, as the transforms leave such a person;
+        it draws nothing from ``rng``.
+        """
         kwargs: dict[str, Any] = {}
         if region is not None:
             kwargs["region"] = region
         if self.aim is not None:
             kwargs.update(aim=self.aim, keypoints=points)
+        if self.aim is not None and self.joint_radius is not None and region is not None:
+            raise ValueError(
+                "the item has a region and joint_radius measures the degree on the aimed "
+                "joints' neighbourhood: give one of them (the adapter's region, or "
+                "OccludedDataset(joint_radius=))"
+            )
+        if region is not None:
+            image = check_image(array)
+            if not as_region(region, image.shape).any():
+                # A person cropped away: its box and keypoints are still checked, then skipped.
+                box = clip_box(bbox, image.shape)
+                if self.aim is not None:
+                    targets(self.aim, points, box)
+                return empty_occlusion(image, box)
         if self.aim is not None and self.joint_radius is not None:
-            if region is not None:
-                raise ValueError(
-                    "the item has a region and joint_radius measures the degree on the aimed "
-                    "joints' neighbourhood: give one of them (the adapter's region, or "
-                    "OccludedDataset(joint_radius=))"
-                )
             image = check_image(array)
             box = clip_box(bbox, image.shape)
             neighbourhood = joint_neighbourhood(
