@@ -1110,7 +1110,9 @@ class Occlude(DualTransform):
         """Return ``keypoints`` with K rows per pasted person appended (see ``add_people``)."""
         array = np.asarray(keypoints)
         k = pasted.joints
-        columns = array.shape[1] if array.ndim == 2 else 5
+        # An empty keypoints comes as the caller gave it (x, y only, say): the rows take
+        # albumentations' own five columns, x, y, z, angle, scale.
+        columns = array.shape[1] if array.ndim == 2 and len(array) else 5
         fields = self._label_fields("keypoints")
         if not len(array) and fields:
             raise ValueError(

@@ -337,3 +337,17 @@ def test_a_standalone_call_appends_to_the_visibility_keyword(bank):
     )  # fmt: skip
     expected = np.concatenate([np.nan_to_num(p.keypoints)[:, 2] for p in alone.pasted])
     assert out["visibility"][K:] == expected.tolist()
+
+
+def test_an_empty_bboxes_never_takes_rows_apart_from_its_labels(bank):
+    # albumentations keeps the label fields of an empty bboxes apart, so rows appended there
+    # would have no labels: refused, with or without people_label.
+    for label in (None, "pasted"):
+        pipeline = _compose(_occlude(bank, people_label=label), keypoint_labels=())
+        with pytest.raises(ValueError, match="empty bboxes"):
+            pipeline(image=IMAGE, bboxes=[], box_labels=[], keypoints=np.zeros((0, 2)))
+    # Without label fields the rows are the pasted people, boxes and keypoints alike.
+    pipeline = _compose(_occlude(bank), box_labels=False, keypoint_labels=())
+    out = pipeline(image=IMAGE, bboxes=[], keypoints=np.zeros((0, 2)))
+    n = len(out["bboxes"])
+    assert n >= 1 and len(out["keypoints"]) == K * n

@@ -26,6 +26,7 @@ import peoplegen as pg  # noqa: E402
 
 import occluders as occ  # noqa: E402
 from occluders.torch import (  # noqa: E402
+    AIMED_KEY,
     DEGREE_KEY,
     FLAGS_KEY,
     Occlude,
@@ -337,3 +338,73 @@ def test_pickling_keeps_the_options(bank):
     a, b = t(_sample()), copy(_sample())
     assert torch.equal(a["boxes"], b["boxes"]) and torch.equal(a["labels"], b["labels"])
     assert "add_people=True" in repr(t)
+
+
+def _without_rows(labels=True):
+    """A sample whose BoundingBoxes has no rows (a COCO image without people, say)."""
+    sample = {
+        "image": tv.Image(torch.full((3, H, W), 30, dtype=torch.uint8)),
+        "boxes": tv.BoundingBoxes(torch.zeros((0, 4)), format="XYXY", canvas_size=(H, W)),
+        "keypoints": tv.KeyPoints(torch.zeros((0, K, 2)), canvas_size=(H, W)),
+        "visibility": torch.zeros((0, K), dtype=torch.int64),
+        "masks": tv.Mask(torch.zeros((0, H, W), dtype=torch.uint8)),
+    }
+    if labels:
+        sample["labels"] = torch.zeros((0,), dtype=torch.int64)
+    return sample
+
+
+def test_a_sample_without_rows_gets_a_label_and_a_degree_per_added_row(bank):
+    # Without rows the whole image is occluded; the pasted people become the only rows, and
+    # every per-box tensor gets one entry each.
+    t = _occlude(occ.People(bank), people_label=7, return_mask=True,
+                 generator=torch.Generator().manual_seed(8))  # fmt: skip
+    added = 0
+    for _ in range(4):
+        out = t(_without_rows())
+        n = len(out["boxes"])
+        assert out["keypoints"].shape == (n, K, 2) and out["visibility"].shape == (n, K)
+        assert out["masks"].shape == (n, H, W) and out[FLAGS_KEY].shape == (n, K)
+        assert out["labels"].tolist() == [7] * n and out["labels"].dtype == torch.int64
+        assert out[DEGREE_KEY].shape == ((n,) if n else (1,))
+        added += n
+    assert added >= 2
+
+
+def test_a_sample_without_rows_needs_people_label_for_its_labels(bank):
+    t = _occlude(occ.People(bank), generator=torch.Generator().manual_seed(9))
+    with pytest.raises(ValueError, match="people_label"):
+        t(_without_rows())
+    out = t(_without_rows(labels=False))  # no per-box labels: nothing to fill
+    assert len(out["boxes"]) >= 1 and "labels" not in out
+
+
+@pytest.mark.skipif(
+    tuple(int(v) for v in torchvision.__version__.split("+")[0].split(".")[:2]) < (0, 25),
+    reason="torchvision < 0.25's SanitizeBoundingBoxes indexes the (H, W) occlusion mask by box",
+)
+def test_sanitize_keeps_the_rows_of_a_sample_without_rows_together(bank):
+    pipeline = v2.Compose([
+        _occlude(occ.People(bank), people_label=3, return_mask=True,
+                 generator=torch.Generator().manual_seed(10)),
+        v2.SanitizeBoundingBoxes(labels_getter=PerBoxLabels()),
+    ])  # fmt: skip
+    out = pipeline(_without_rows())
+    n = len(out["boxes"])
+    assert n >= 1 and out["labels"].tolist() == [3] * n and out[DEGREE_KEY].shape == (n,)
+
+
+def test_an_earlier_occludes_aimed_joints_are_kept_for_the_own_rows(bank):
+    aimed = Occlude("circles", degree=0.2, p=1.0, aim=occ.Aim("left_knee"),
+                    generator=torch.Generator().manual_seed(11))  # fmt: skip
+    for second in (
+        _occlude(occ.People(bank), generator=torch.Generator().manual_seed(12)),
+        _occlude(occ.People(bank), aim=occ.Aim("head"),
+                 generator=torch.Generator().manual_seed(12)),  # fmt: skip
+    ):
+        first = aimed(_sample())
+        out = second(first)
+        n = len(out["boxes"]) - 1
+        assert n >= 1 and out[AIMED_KEY].shape == (1 + n, K)
+        assert (out[AIMED_KEY][0] >= first[AIMED_KEY][0]).all() and out[AIMED_KEY][0, 13]
+        assert not out[AIMED_KEY][1:].any()  # the pasted people's rows: not aimed at

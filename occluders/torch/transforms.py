@@ -487,6 +487,8 @@ class Occlude(v2.Transform):
             # Each pasted person's occluded person, as a row of the boxes (None without boxes).
             params["owners"] = [who[o] if has_boxes else None for o in pasted.owners]
             params["rows"] = len(bboxes) if has_boxes and bboxes is not None else 0
+            # The BoundingBoxes take the rows even with none of their own (then the only rows).
+            params["boxed"] = bboxes is not None
         call = _CALL.get()
         if call is not None:
             call["params"] = params
@@ -567,7 +569,9 @@ class Occlude(v2.Transform):
         pasted: PastedRows | None = params.get("pasted")
         if isinstance(inpt, tv_tensors.Mask):
             painted = self._paint_mask(inpt, params["mask"])
-            if pasted is None or inpt.ndim != 3 or not params["rows"] == len(inpt):
+            if pasted is None or inpt.ndim != 3 or not (
+                params["boxed"] and params["rows"] == len(inpt)
+            ):
                 return painted
             extra = torch.tensor(pasted.masks, device=inpt.device).to(inpt.dtype)
             joined = torch.cat([painted.as_subclass(torch.Tensor), extra])
@@ -655,8 +659,17 @@ class Occlude(v2.Transform):
                 if pasted is not None:
                     values = _append_visibility(values, pasted)
                 target[self.visibility] = values
+            previous_aimed = target.get(AIMED_KEY)
+            if (
+                pasted is not None
+                and isinstance(previous_aimed, torch.Tensor)
+                and tuple(previous_aimed.shape) == tuple(flags[:own].shape)
+            ):  # an earlier Occlude's aimed joints, in step with the rows: the pasted not aimed
+                padding = previous_aimed.new_zeros((len(pasted), *previous_aimed.shape[1:]))
+                previous_aimed = torch.cat([previous_aimed, padding])
+                target[AIMED_KEY] = previous_aimed
             if "aimed" in params:
-                target[AIMED_KEY] = _aimed_flags(params["aimed"], keypoints, target.get(AIMED_KEY))
+                target[AIMED_KEY] = _aimed_flags(params["aimed"], keypoints, previous_aimed)
         # A mask an earlier Occlude returned is kept in step with the image, asked for or not.
         if self.return_mask or OCCLUSION_MASK_KEY in target:
             device = _device(params["reference"])
@@ -683,14 +696,17 @@ class Occlude(v2.Transform):
                 target[BOX_DEGREE_KEY] = torch.tensor(
                     box_degrees, dtype=torch.float32, device=device
                 )
-            if pasted is not None and params["rows"]:  # one degree per row of the boxes
-                degrees = [*degrees, *pasted.degrees.tolist()]
+            if pasted is not None and params["boxed"]:  # one degree per row of the boxes
+                # Without rows of its own, the whole image's degree gives way to the rows'.
+                own_rows = bool(params["rows"])
+                degrees = [*(degrees if own_rows else []), *pasted.degrees.tolist()]
                 if BOX_DEGREE_KEY in target and persons is not None:
                     extra = torch.tensor(pasted.box_degrees, dtype=torch.float32, device=device)
-                    target[BOX_DEGREE_KEY] = torch.cat([target[BOX_DEGREE_KEY], extra])
+                    kept = target[BOX_DEGREE_KEY] if own_rows else extra[:0]
+                    target[BOX_DEGREE_KEY] = torch.cat([kept, extra])
             target[OCCLUSION_MASK_KEY] = tv_tensors.Mask(torch.from_numpy(mask), device=device)
             target[DEGREE_KEY] = torch.tensor(degrees, dtype=torch.float32, device=device)
-        if pasted is not None and params["rows"]:
+        if pasted is not None and params["boxed"]:
             self._append_labels(out, params, pasted)
         return out
 
@@ -714,6 +730,12 @@ class Occlude(v2.Transform):
                 raise ValueError(
                     f"Occlude(label_keys=...): the sample's {key!r} must have one entry per box "
                     f"({rows}) to take the pasted people's; got shape {tuple(value.shape)}"
+                )
+            if self.people_label is None and not rows:
+                raise ValueError(
+                    f"Occlude(add_people=True) gives each pasted person the occluded person's "
+                    f"{key!r}, but the sample's BoundingBoxes have no rows (the whole image was "
+                    f"occluded): give Occlude(people_label=...), the pasted people's {key!r}"
                 )
             if self.people_label is not None:
                 _check_value_of(self.people_label, value.dtype, "people_label", repr(key))
