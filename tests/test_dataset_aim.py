@@ -98,7 +98,8 @@ def test_an_item_without_a_neighbourhood_is_not_occluded():
 
 
 def _keys_and_types(item):
-    return {k: (type(v), getattr(v, "dtype", None), getattr(v, "shape", None)) for k, v in item.items()}
+    return {k: (type(v), getattr(v, "dtype", None), getattr(v, "shape", None))
+            for k, v in item.items()}  # fmt: skip
 
 
 @pytest.mark.parametrize("to_tensor", [False, True])

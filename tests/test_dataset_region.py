@@ -118,7 +118,8 @@ EMPTY = np.zeros((H, W), bool)
 
 
 def _keys_and_types(item):
-    return {k: (type(v), getattr(v, "dtype", None), getattr(v, "shape", None)) for k, v in item.items()}
+    return {k: (type(v), getattr(v, "dtype", None), getattr(v, "shape", None))
+            for k, v in item.items()}  # fmt: skip
 
 
 @pytest.mark.parametrize("to_tensor", [False, True])
@@ -148,7 +149,7 @@ def test_an_empty_region_without_a_box_and_in_tuple_items_is_skipped():
     assert item[DEGREE_KEY] == item[BOX_DEGREE_KEY] == 0.0
     assert not item[OCCLUSION_MASK_KEY].any() and np.array_equal(item["image"], IMAGE)
     ds = OccludedDataset([(IMAGE, BOX, EMPTY)], _policy(), seed=0, adapter=TupleItems(region=2))
-    image, bbox, region, mask, degree, box_degree = ds[0]
+    image, _, _, mask, degree, box_degree = ds[0]
     assert degree == box_degree == 0.0 and not mask.any() and np.array_equal(image, IMAGE)
     # The item's box is still checked.
     bad = OccludedDataset(_items(EMPTY, bbox=(300, 300, 400, 400)), _policy(), seed=0,

@@ -397,11 +397,10 @@ def test_sanitize_keeps_the_rows_of_a_sample_without_rows_together(bank):
 def test_an_earlier_occludes_aimed_joints_are_kept_for_the_own_rows(bank):
     aimed = Occlude("circles", degree=0.2, p=1.0, aim=occ.Aim("left_knee"),
                     generator=torch.Generator().manual_seed(11))  # fmt: skip
-    for second in (
-        _occlude(occ.People(bank), generator=torch.Generator().manual_seed(12)),
-        _occlude(occ.People(bank), aim=occ.Aim("head"),
-                 generator=torch.Generator().manual_seed(12)),  # fmt: skip
-    ):
+    plain = _occlude(occ.People(bank), generator=torch.Generator().manual_seed(12))
+    both = _occlude(occ.People(bank), aim=occ.Aim("head"),
+                    generator=torch.Generator().manual_seed(12))  # fmt: skip
+    for second in (plain, both):
         first = aimed(_sample())
         out = second(first)
         n = len(out["boxes"]) - 1

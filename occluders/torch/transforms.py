@@ -220,12 +220,17 @@ class Occlude(v2.Transform):
           ``"occlusion_box_degree"`` where written): the fraction of the person's own pixels
           (of its box) covered by what was drawn after it, 0 for the frontmost.
 
+        A sample whose ``BoundingBoxes`` has no rows is occluded over the whole image and the
+        pasted people become its only rows, with an entry each in every per-box tensor (the
+        whole image's degree gives way to theirs); its label tensors then need
+        ``people_label`` (no occluded person's entry to copy; else a ``ValueError``). An
+        earlier ``Occlude``'s ``"keypoints_aimed"`` keeps its rows, the pasted ones False.
         Steps of other kinds add no rows. ``PerBoxLabels`` with the same keys keeps the rows
         together through ``v2.SanitizeBoundingBoxes``.
     people_label : int, float, bool or None
         With ``add_people``: the value of the pasted people's entries of the ``label_keys``
         tensors (cast to their dtype). Default None: each copies the occluded person's entry
-        (the row of the box it was pasted over).
+        (the row of the box it was pasted over); a sample without rows needs it.
     label_keys : sequence of str or None
         With ``add_people``: the keys of the per-box tensors, in the dict holding the
         ``BoundingBoxes``, that get an entry per pasted person (each must be in the sample,
@@ -569,8 +574,10 @@ class Occlude(v2.Transform):
         pasted: PastedRows | None = params.get("pasted")
         if isinstance(inpt, tv_tensors.Mask):
             painted = self._paint_mask(inpt, params["mask"])
-            if pasted is None or inpt.ndim != 3 or not (
-                params["boxed"] and params["rows"] == len(inpt)
+            if (
+                pasted is None
+                or inpt.ndim != 3
+                or not (params["boxed"] and params["rows"] == len(inpt))
             ):
                 return painted
             extra = torch.tensor(pasted.masks, device=inpt.device).to(inpt.dtype)
