@@ -582,7 +582,13 @@ def aim_from_config(config: Mapping[str, Any]) -> Aim:
 
 
 def person_keypoints(
-    points: np.ndarray, count: int, people: str, name: str, *, flat: bool = False
+    points: np.ndarray,
+    count: int,
+    people: str,
+    name: str,
+    *,
+    flat: bool = False,
+    joints: int = 0,
 ) -> list[np.ndarray]:
     """Return each person's keypoints, (K, D) rows ``x, y[, visibility]``, for ``count`` people.
 
@@ -599,12 +605,18 @@ def person_keypoints(
         refused unless it is ``"first"``.
     name : str
         Names the keypoints in the errors.
+    joints : int
+        The rows an aim reads (its largest joint index plus one): a sample with no keypoint
+        rows at all (an image without people) gives each person that many unlabelled (NaN)
+        rows, so that it is aimed at nothing and occluded as without an aim.
 
     Raises
     ------
     ValueError
         If the keypoints cannot be split among the people so.
     """
+    if len(points) == 0 and (points.ndim == 3 or flat or count == 1):
+        return [np.full((joints, points.shape[-1]), np.nan) for _ in range(count)]
     if points.ndim == 2 and flat and count > 1:
         if len(points) % count:
             raise ValueError(

@@ -843,9 +843,11 @@ class Occlude(DualTransform):
                 )
             columns.append(given.astype(np.float64))
         points = np.stack(columns, axis=1)
+        assert self.aim is not None
         return person_keypoints(
-            points, count, self.people, "Occlude(aim=...): keypoints", flat=True
-        )
+            points, count, self.people, "Occlude(aim=...): keypoints", flat=True,
+            joints=self.aim.indices[-1] + 1,
+        )  # fmt: skip
 
     def _warn_if_visibility_undeclared(self, data: Mapping[str, Any]) -> None:
         """Warn, once per transform, when the keypoints' label fields lack ``visibility``.

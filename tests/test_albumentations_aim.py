@@ -297,3 +297,17 @@ def test_every_frame_of_images_gets_the_same_aimed_layout():
     )
     assert np.array_equal(out["images"][0], out["images"][1])
     assert not np.array_equal(out["images"][0], IMAGE)
+
+
+def test_an_image_without_people_is_occluded_as_without_an_aim():
+    empty = np.zeros((0, 2))
+    aimed = Occlude("bars", degree=0.3, p=1.0, aim=occ.Aim("legs"))
+    plain = Occlude("bars", degree=0.3, p=1.0)
+    a = _call(_compose(aimed, seed=5), points=empty, boxes=())
+    b = _call(_compose(plain, seed=5), points=empty, boxes=())
+    assert np.array_equal(a["image"], b["image"])  # the whole image, unaimed
+    (o,) = _occlusions(aimed)
+    assert abs(o.degree - 0.3) <= 0.005 and o.aimed is None
+    near = Occlude("bars", degree=0.3, p=1.0, aim=occ.Aim("legs"), joint_radius=0.1)
+    c = _call(_compose(near), points=empty, boxes=())
+    assert np.array_equal(c["image"], IMAGE)  # nothing to measure: not occluded

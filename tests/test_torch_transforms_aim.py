@@ -223,3 +223,22 @@ def test_pickling_keeps_the_aim():
     copied = pickle.loads(pickle.dumps(t))
     assert copied.aim.indices == t.aim.indices and copied.joint_radius == 0.2
     assert torch.equal(t(_sample())[DEGREE_KEY], copied(_sample())[DEGREE_KEY])
+
+
+def _no_people():
+    """An image without people: no boxes, no keypoints."""
+    return {
+        "image": _image(),
+        "boxes": tv.BoundingBoxes(torch.zeros((0, 4)), format="XYXY", canvas_size=(H, W)),
+        "keypoints": tv.KeyPoints(torch.zeros((0, 17, 2)), canvas_size=(H, W)),
+    }
+
+
+def test_an_image_without_people_is_occluded_as_without_an_aim():
+    aimed = _occlude("bars", seed=3, aim=occ.Aim("legs"))(_no_people())
+    plain = _occlude("bars", seed=3)(_no_people())
+    assert torch.equal(aimed["image"], plain["image"])  # the whole image, unaimed
+    assert abs(float(aimed[DEGREE_KEY]) - 0.3) <= 0.005
+    # Measured on the joints' neighbourhood, there is nothing to measure: not occluded.
+    near = _occlude(aim=occ.Aim("legs"), joint_radius=0.1)(_no_people())
+    assert torch.equal(near["image"], _image()) and not bool(near[OCCLUSION_MASK_KEY].any())

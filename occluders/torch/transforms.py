@@ -517,7 +517,11 @@ class Occlude(v2.Transform):
             v = torch.as_tensor(visibility).detach().cpu()
             if not v.is_complex():
                 points = np.concatenate([points, v.to(torch.float64).numpy()[..., None]], -1)
-        return person_keypoints(points, count, self.people, "Occlude(aim=...): the KeyPoints")
+        assert self.aim is not None
+        return person_keypoints(
+            points, count, self.people, "Occlude(aim=...): the KeyPoints",
+            joints=self.aim.indices[-1] + 1,
+        )  # fmt: skip
 
     def _region_mask(self, sample: Any) -> tv_tensors.Mask:
         """Return the sample's Mask under the key ``region``."""
