@@ -297,23 +297,26 @@ def counts_in_boxes(
     """Return (B,) float64: the True pixels of each (B, H, W) bool mask inside its box.
 
     ``boxes`` are (B, 4) integer-valued ``x0, y0, x1, y1`` (exclusive ends) inside the masks.
-    On the CPU, each mask ANDed with its box's columns by numpy and summed per row by OpenCV:
-    over ten times torch's matrix product of the masks as floats
-    (:func:`~occluders.torch.batch_control.covered_in_box`), which exact float sums need.
-    ``torch_ops``: with torch's operations on the CPU too, as on other devices.
+    On the CPU, OpenCV counts each mask's window of its box, one call per sample (a few
+    microseconds each; a whole-batch operation reads every pixel of the masks, three to four
+    times slower at 64 masks of 256x256). ``torch_ops``: with torch's operations on the CPU
+    too, as on other devices.
     """
     b, h, w = masks.shape
     device = masks.device
-    x0, y0, x1, y1 = (v.to(torch.int64)[:, None] for v in boxes.unbind(1))
-    xs, ys = torch.arange(w, device=device), torch.arange(h, device=device)
-    cols, rows = (xs >= x0) & (xs < x1), (ys >= y0) & (ys < y1)  # (B, W), (B, H)
     if device.type != "cpu" or torch_ops or b == 0:
+        x0, y0, x1, y1 = (v.to(torch.int64)[:, None] for v in boxes.unbind(1))
+        xs, ys = torch.arange(w, device=device), torch.arange(h, device=device)
+        cols, rows = (xs >= x0) & (xs < x1), (ys >= y0) & (ys < y1)  # (B, W), (B, H)
         inside = masks & cols[:, None, :] & rows[:, :, None]
         return inside.sum((1, 2), dtype=torch.int64).to(torch.float64)
-    both = np.bitwise_and(masks.contiguous().numpy().view(np.uint8), cols.numpy()[:, None, :])
-    per_row = cv2.reduce(both.reshape(b * h, w), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
-    per_row = torch.from_numpy(per_row.reshape(b, h))
-    return torch.where(rows, per_row, 0).sum(1, dtype=torch.float64)
+    u8 = masks.contiguous().numpy().view(np.uint8)
+    count = cv2.countNonZero
+    per_sample = [
+        count(u8[i, y0:y1, x0:x1]) if x1 > x0 and y1 > y0 else 0
+        for i, (x0, y0, x1, y1) in enumerate(boxes.to(torch.int64).tolist())
+    ]
+    return torch.tensor(per_sample, dtype=torch.float64)
 
 
 __all__ = ["BatchRegion", "check_regions", "counts_in_boxes", "row_runs"]
