@@ -239,7 +239,6 @@ def test_row_runs_are_the_rows_runs(torch_ops):
 
 @pytest.mark.parametrize("torch_ops", [False, True], ids=["cpu-ops", "torch-ops"])
 def test_counts_in_boxes_count_each_masks_pixels_in_its_box(torch_ops):
-    from occluders.torch.batch_control import covered_in_box
     from occluders.torch.batch_regions import counts_in_boxes
 
     g = _gen(0)
@@ -248,7 +247,9 @@ def test_counts_in_boxes_count_each_masks_pixels_in_its_box(torch_ops):
                           [0, 10, 41, 11], [5, 5, 35, 25], [1, 2, 3, 29]])  # fmt: skip
     got = counts_in_boxes(masks, boxes, torch_ops)
     assert got.dtype == torch.float64
-    assert torch.equal(got, covered_in_box(masks, boxes))
+    rows = zip(masks, boxes.tolist(), strict=True)
+    want = [int(m[y0:y1, x0:x1].sum()) for m, (x0, y0, x1, y1) in rows]
+    assert got.tolist() == want
     assert counts_in_boxes(masks[:0], boxes[:0], torch_ops).shape == (0,)
 
 

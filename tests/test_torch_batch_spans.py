@@ -12,8 +12,9 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import occluders as occ  # noqa: E402
-from occluders.torch.batch_control import BoxRows, count_in_box, covered_in_box  # noqa: E402
+from occluders.torch.batch_control import BoxRows, count_in_box  # noqa: E402
 from occluders.torch.batch_layouts import LAYOUTS, BarLayout, CircleLayout  # noqa: E402
+from occluders.torch.batch_regions import counts_in_boxes  # noqa: E402
 from occluders.torch.batch_spans import (  # noqa: E402
     NETWORK_MAX,
     network_sort,
@@ -115,7 +116,7 @@ def test_the_count_in_the_box_is_the_drawn_mask_s(name):
     counted = count_in_box(layout, rows, scale)
     masks = layout.cover(scale, 64, 80)
     assert masks.dtype == torch.bool and masks.shape == (24, 64, 80)
-    np.testing.assert_array_equal(counted.numpy(), covered_in_box(masks, layout.boxes).numpy())
+    np.testing.assert_array_equal(counted.numpy(), counts_in_boxes(masks, layout.boxes).numpy())
     area = (layout.boxes[:, 2] - layout.boxes[:, 0]) * (layout.boxes[:, 3] - layout.boxes[:, 1])
     assert counted[0] == 0 and counted[1] == 0 and counted[2] == area[2]
     if rows is not None:  # a subset of the samples counts as the whole batch does
@@ -267,7 +268,7 @@ def test_a_rectangle_level_one_apart_is_one_row_or_column_of_one_rectangle():
         x0, y0, x1, y1 = layout.rects(scale)
         assert torch.equal(level, ((x1 - x0) + (y1 - y0)).sum(1))
         masks = layout.cover(scale, 64, 80)
-        np.testing.assert_array_equal(count.numpy(), covered_in_box(masks, layout.boxes).numpy())
+        np.testing.assert_array_equal(count.numpy(), counts_in_boxes(masks, layout.boxes).numpy())
         if previous_level is not None:
             assert bool((level >= previous_level).all())
             for i in torch.nonzero(level - previous_level == 1)[:, 0].tolist():

@@ -168,24 +168,6 @@ def rasterise(layout: Sizable, scale: torch.Tensor, height: int, width: int) -> 
     return layout.cover(scale, height, width)
 
 
-def covered_in_box(masks: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
-    """Return (B,) float64: the number of True pixels of each mask inside its box.
-
-    The batched count of :func:`occluders.core.occlusion.covered_pixels`; with the box's area it
-    gives the degree of occlusion exactly as :func:`occluders.degree_of_occlusion` defines it.
-    """
-    _, height, width = masks.shape
-    device = masks.device
-    exact = torch.float32 if height * width < 1 << 24 else torch.float64
-    ys = torch.arange(height, device=device)[None, :]
-    xs = torch.arange(width, device=device)[None, :]
-    b = boxes.to(torch.int64)
-    rows = ((ys >= b[:, 1:2]) & (ys < b[:, 3:4])).to(exact)
-    cols = ((xs >= b[:, 0:1]) & (xs < b[:, 2:3])).to(exact)
-    per_row = torch.bmm(masks.to(exact), cols[:, :, None])[:, :, 0]
-    return (per_row * rows).sum(1, dtype=torch.float64)
-
-
 def in_box(boxes: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """Return (B, H, W) bool, True on the pixels of each sample's box."""
     device = boxes.device
@@ -495,7 +477,7 @@ def _top_up(
     """
     if region is None:
         inside = in_box(layout.boxes, height, width)
-        have = covered_in_box(masks, layout.boxes).to(torch.int64)
+        have = counts_in_boxes(masks, layout.boxes).to(torch.int64)
     else:  # a region lies in its box: its pixels are the box's that count
         inside = region.of_samples()
         have = counts_in_boxes(masks & inside, layout.boxes).to(torch.int64)
