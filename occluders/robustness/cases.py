@@ -13,7 +13,7 @@ import os
 import sys
 import warnings
 import zlib
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -466,23 +466,29 @@ class Case:
 
 
 def aimed_samples(
-    samples: list[Sample], aim: Aim | None, joint_radius: float | None
-) -> list[Sample]:
+    samples: list[Any],
+    aim: Aim | None,
+    joint_radius: float | None,
+    neighbourhood: Callable[[int, Any, Aim, float], Any] | None = None,
+) -> list[Any]:
     """Check ``aim`` and ``joint_radius`` for ``samples``; return the samples the cases use.
 
     With ``joint_radius``, each sample's region becomes its aimed joints' neighbourhood
-    (:meth:`~occluders.Aim.region`), computed once per sample. Errors name the argument and
-    the sample.
+    (:meth:`~occluders.Aim.region`), computed once per sample: ``neighbourhood(k, sample, aim,
+    radius)`` returns sample ``k`` with it (default: an image :class:`Sample`'s; clips give
+    their own, frame by frame). Errors name the argument and the sample.
     """
     if aim is not None and not isinstance(aim, Aim):
         raise TypeError(f"aim must be an occluders.Aim or None; got {type(aim).__name__}")
     joint_radius = check_joint_radius(joint_radius, aim)
     if aim is None:
         return samples
+    build = _image_neighbourhood if neighbourhood is None else neighbourhood
     out = []
     for k, sample in enumerate(samples):
+        what = type(sample).__name__
         if sample.keypoints is None:
-            raise ValueError(f"sample {k}: aim needs the sample's keypoints (Sample(keypoints=))")
+            raise ValueError(f"sample {k}: aim needs the sample's keypoints ({what}(keypoints=))")
         if joint_radius is None:
             out.append(sample)
             continue
@@ -491,18 +497,20 @@ def aimed_samples(
                 f"sample {k}: the sample has a region and joint_radius asks for the joints' "
                 f"neighbourhood: give one of them"
             )
-        box = sample_box(sample)
-        try:
-            region = aim.region(sample.image.shape, sample.keypoints, box, radius=joint_radius)
-        except ValueError as e:
-            raise ValueError(f"sample {k}: no joint of the aim to measure on: {e}") from None
-        out.append(
-            Sample(
-                sample.image, sample.bbox, sample.keypoints, sample.target, sample.scale,
-                region=region,
-            )
-        )  # fmt: skip
+        out.append(build(k, sample, aim, joint_radius))
     return out
+
+
+def _image_neighbourhood(k: int, sample: Sample, aim: Aim, radius: float) -> Sample:
+    """Return image sample ``k`` whose region is its aimed joints' neighbourhood."""
+    assert sample.keypoints is not None  # aimed_samples checked them
+    try:
+        region = aim.region(sample.image.shape, sample.keypoints, sample_box(sample), radius=radius)
+    except ValueError as e:
+        raise ValueError(f"sample {k}: no joint of the aim to measure on: {e}") from None
+    return Sample(
+        sample.image, sample.bbox, sample.keypoints, sample.target, sample.scale, region=region
+    )
 
 
 def occluded_test_set(

@@ -44,6 +44,7 @@ from .cases import (
     DEFAULT_DEGREES,
     KindSpec,
     Sample,
+    aimed_samples,
     case_seed,
     check_count,
     check_degrees,
@@ -738,39 +739,28 @@ def aimed_clip_samples(
 ) -> list[ClipSample]:
     """Check ``aim`` and ``joint_radius`` for clip ``samples``; return the samples the cases use.
 
-    With ``joint_radius``, each clip's region becomes, frame by frame, its aimed joints'
+    As :func:`~occluders.robustness.cases.aimed_samples` checks image samples; with
+    ``joint_radius``, each clip's region becomes, frame by frame, its aimed joints'
     neighbourhood (:meth:`~occluders.Aim.region` in the frame's box). Errors name the
     argument, the sample and the frame.
     """
-    if aim is not None and not isinstance(aim, Aim):
-        raise TypeError(f"aim must be an occluders.Aim or None; got {type(aim).__name__}")
-    joint_radius = check_joint_radius(joint_radius, aim)
-    if aim is None:
-        return samples
-    out = []
-    for k, sample in enumerate(samples):
-        if sample.keypoints is None:
-            raise ValueError(f"sample {k}: aim needs the clip's keypoints (ClipSample(keypoints=))")
-        if joint_radius is None:
-            out.append(sample)
-            continue
-        if sample.region is not None:
+    return aimed_samples(samples, aim, joint_radius, _clip_neighbourhood)
+
+
+def _clip_neighbourhood(k: int, sample: ClipSample, aim: Aim, radius: float) -> ClipSample:
+    """Return clip sample ``k`` whose regions are its aimed joints' neighbourhoods per frame."""
+    assert sample.keypoints is not None  # aimed_samples checked them
+    shape = sample.clip.shape[1:3]
+    regions = []
+    for t in range(sample.frames):
+        box = tuple(int(b) for b in sample.boxes[t])
+        try:
+            regions.append(aim.region(shape, sample.keypoints[t], box, radius=radius))
+        except ValueError as e:
             raise ValueError(
-                f"sample {k}: the clip has a region and joint_radius asks for the joints' "
-                "neighbourhood: give one of them"
-            )
-        shape = sample.clip.shape[1:3]
-        regions = []
-        for t in range(sample.frames):
-            box = tuple(int(b) for b in sample.boxes[t])
-            try:
-                regions.append(aim.region(shape, sample.keypoints[t], box, radius=joint_radius))
-            except ValueError as e:
-                raise ValueError(
-                    f"sample {k}, frame {t}: no joint of the aim to measure on: {e}"
-                ) from None
-        out.append(dataclasses.replace(sample, region=np.stack(regions)))
-    return out
+                f"sample {k}, frame {t}: no joint of the aim to measure on: {e}"
+            ) from None
+    return dataclasses.replace(sample, region=np.stack(regions))
 
 
 def _check(
