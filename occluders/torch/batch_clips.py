@@ -430,6 +430,10 @@ def _warn_frame_misses(
     t: int,
 ) -> None:
     """Warn of the solved frames that missed their degree (not those whose scale was held)."""
+    if owner.size == "solve" and not bool(held.any()):  # every frame solved: no selection
+        _warn_misses(solution.counts, pixels, sought, tolerance, clipped, regions is not None,
+                     name=lambda i: f"clip {i // t}, frame {i % t}")  # fmt: skip
+        return
     if owner.size == "fixed":
         solved = torch.arange(b, device=sought.device) * t
     else:  # a frame whose scale was held to the bound was drawn at that scale, not solved
