@@ -266,10 +266,16 @@ def add_model_options(
     )
 
 
-def add_batch_size_option(parser: argparse.ArgumentParser) -> None:
-    """Add ``--batch-size N`` (at least 1, default 32): images per call of the model."""
+def add_batch_size_option(
+    parser: argparse.ArgumentParser, default: int | None = 32, shown: str = "32"
+) -> None:
+    """Add ``--batch-size N`` (at least 1, default 32): images per call of the model.
+
+    A command whose default depends on other options passes ``default=None`` and says what
+    it is in ``shown``.
+    """
     parser.add_argument(
-        "--batch-size", type=count, default=32, help="images per call (default: 32)"
+        "--batch-size", type=count, default=default, help=f"images per call (default: {shown})"
     )
 
 

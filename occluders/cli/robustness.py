@@ -25,6 +25,13 @@ prediction per image out (for ``--error keypoints``, a (K, 2+) array of pixel po
 prediction that is ``None`` or all NaN, or an image for which FUNCTION raises
 ``occluders.robustness.PredictionFailed``, is a failure (see ``--on-failure``).
 
+With ``--clips``, the samples are clips (:func:`load_clip_dataset`: ``"clip"``, a ``.npy``
+``(T, H, W[, C])`` array, or ``"frames"``, a folder of frame images; ``"boxes"`` and
+``"keypoints"`` one per frame) and the model is a clip model: ``FUNCTION(clips)`` gets RGB uint8
+``(T, H, W, 3)`` clips and returns one prediction per clip, evaluated by
+:func:`~occluders.robustness.evaluate_clips` with ``--motions``, ``--speed`` and
+``--schedule``; the errors are per frame, and everything else is as for images.
+
 ``OUT`` is checked before the first prediction and written by this command only (see
 :mod:`occluders.cli.output`). Results (``table.csv``, ``cases.csv``) are written and
 printed before any plot. The exit status is :data:`EXIT_OK` (0) on success,
@@ -42,6 +49,7 @@ import importlib
 import importlib.util
 import inspect
 import json
+import math
 import os
 import sys
 import sysconfig
@@ -49,12 +57,15 @@ import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..core.occlusion import check_region, clip_box
 from ..robustness.cases import DEFAULT_DEGREES, SAMPLE_KEYS, Sample
+
+if TYPE_CHECKING:
+    from ..robustness.clips import ClipSample
 from . import args as cli_args
 
 # Declared in .args with the other shared options; importable from here as well.
@@ -246,6 +257,20 @@ def _keypoints(value: Any, where: str) -> np.ndarray:
     return out
 
 
+def _read_items(path: Path) -> list[Any]:
+    """Return the samples of a dataset JSON file: a non-empty list, or ``{"samples": [...]}``."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise CommandError(f"cannot read dataset {str(path)!r}: {e}") from e
+    items = data.get("samples") if isinstance(data, dict) else data
+    if not isinstance(items, list) or not items:
+        raise CommandError(
+            f"{path}: expected a non-empty list of samples (or {{'samples': [...]}})"
+        )
+    return items
+
+
 def load_dataset(path: str | Path, image_paths: list[Path] | None = None) -> list[Sample]:
     """Read a robustness dataset JSON file (the format in this module's docstring) as samples.
 
@@ -257,17 +282,8 @@ def load_dataset(path: str | Path, image_paths: list[Path] | None = None) -> lis
         If the file is not valid JSON in that format, or an image cannot be read.
     """
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as e:
-        raise CommandError(f"cannot read dataset {str(path)!r}: {e}") from e
-    items = data.get("samples") if isinstance(data, dict) else data
-    if not isinstance(items, list) or not items:
-        raise CommandError(
-            f"{path}: expected a non-empty list of samples (or {{'samples': [...]}})"
-        )
     samples = []
-    for i, item in enumerate(items):
+    for i, item in enumerate(_read_items(path)):
         where = f"{path} sample {i}"
         if not isinstance(item, dict) or not isinstance(item.get("image"), str):
             raise CommandError(f"{where}: a sample is an object with an 'image' path")
@@ -310,6 +326,193 @@ def load_dataset(path: str | Path, image_paths: list[Path] | None = None) -> lis
             raise CommandError(f"{where} ({item['image']}): {e}") from None
         samples.append(Sample(image, box, keypoints, item.get("target"), scale, region=region))
     return samples
+
+
+CLIP_KEYS = ("clip", "frames", "boxes", "keypoints", "target", "scale", "region")
+"""Keys of a sample of a ``--clips`` dataset (one of ``clip`` and ``frames``)."""
+
+FRAME_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+"""The files of a ``frames`` folder that are its frames (other files are ignored)."""
+
+
+def load_clip_dataset(path: str | Path, clip_paths: list[Path] | None = None) -> list[ClipSample]:
+    """Read a ``--clips`` dataset JSON file as checked clip samples.
+
+    The file is a list of samples (or ``{"samples": [...]}``), each an object with
+    ``"clip"``, a ``.npy`` file of ``(T, H, W)`` or ``(T, H, W, C)`` frames, or ``"frames"``,
+    a folder of frame images read in sorted name order; and optionally ``"boxes"`` (one
+    ``[x0, y0, x1, y1]`` per frame, pixels, ``x1``, ``y1`` exclusive; default: the whole
+    frame), ``"keypoints"`` (one list of ``[x, y]``, ``[x, y, v]`` or ``null`` per frame, as
+    for images), ``"target"`` (any JSON), ``"scale"`` (a number, or one per frame) and
+    ``"region"`` (a ``.npy`` ``(T, H, W)`` mask, non-zero on the person). Paths are relative
+    to the JSON file; every clip is read as RGB uint8 ``(T, H, W, 3)``, frame by frame as
+    :func:`as_rgb8` reads an image. The paths of the clips, frame folders and regions read
+    are appended to ``clip_paths`` if given.
+
+    Raises
+    ------
+    CommandError
+        If the file is not in that format, or a clip, frame or region cannot be read; the
+        message names the sample and the field.
+    """
+    from ..robustness.clips import ClipSample, as_clip_sample
+
+    path = Path(path)
+    samples = []
+    for i, item in enumerate(_read_items(path)):
+        where = f"{path} sample {i}"
+        if not isinstance(item, dict):
+            raise CommandError(
+                f"{where}: a clip sample is an object with a 'clip' (.npy) or 'frames' path"
+            )
+        unknown = set(item) - set(CLIP_KEYS)
+        if unknown:
+            raise CommandError(
+                f"{where}: unknown keys {sorted(unknown)}; a clip sample has "
+                f"{', '.join(map(repr, CLIP_KEYS))}"
+            )
+        given = [k for k in ("clip", "frames") if item.get(k) is not None]
+        if not given:
+            raise CommandError(
+                f"{where}: a clip sample needs 'clip' (a .npy file of (T, H, W[, C]) frames) or "
+                "'frames' (a folder of frame images)"
+            )
+        if len(given) > 1:
+            raise CommandError(f"{where}: give 'clip' or 'frames', not both")
+        key = given[0]
+        if not isinstance(item[key], str):
+            raise CommandError(f"{where}: {key} must be a path; got {item[key]!r}")
+        clip_path = path.parent / item[key]
+        if key == "clip":
+            clip = _clip_rgb8(_read_npy(clip_path, f"{where}: clip"), f"{where}: clip")
+        else:
+            clip = _read_frames(clip_path, f"{where}: frames")
+        frames = len(clip)
+        paths = [clip_path]
+        region = None
+        if item.get("region") is not None:
+            if not isinstance(item["region"], str):
+                raise CommandError(
+                    f"{where}: region must be a .npy mask's path; got {item['region']!r}"
+                )
+            region_path = path.parent / item["region"]
+            region = _read_npy(region_path, f"{where}: region") != 0
+            paths.append(region_path)
+        sample = ClipSample(
+            clip, _frame_boxes(item.get("boxes"), frames, where),
+            _frame_keypoints(item.get("keypoints"), frames, where), item.get("target"),
+            _frame_scale(item.get("scale"), where), region=region,
+        )  # fmt: skip
+        try:
+            samples.append(as_clip_sample(sample))
+        except (TypeError, ValueError) as e:
+            raise CommandError(f"{where} ({item[key]}): {e}") from None
+        if clip_paths is not None:
+            clip_paths += paths
+    return samples
+
+
+def _read_npy(path: Path, what: str) -> np.ndarray:
+    """Read a numpy array saved with ``numpy.save`` (no pickled objects)."""
+    try:
+        value = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as e:
+        raise CommandError(f"{what}: cannot read {str(path)!r} as a .npy array: {e}") from e
+    if not isinstance(value, np.ndarray):  # an .npz archive
+        value.close()
+        raise CommandError(
+            f"{what}: {str(path)!r} is an .npz archive of arrays; save one array with numpy.save"
+        )
+    return value
+
+
+def _clip_rgb8(clip: np.ndarray, what: str) -> np.ndarray:
+    """Return a ``(T, H, W)`` or ``(T, H, W, C)`` array as RGB uint8 frames, as images are read."""
+    if clip.ndim not in (3, 4) or len(clip) == 0 or (clip.ndim == 4 and clip.shape[3] > 4):
+        raise CommandError(
+            f"{what}: expected (T, H, W) or (T, H, W, C) frames, C at most 4; got shape "
+            f"{clip.shape}"
+        )
+    if clip.dtype not in (np.uint8, np.uint16):
+        raise CommandError(
+            f"{what}: frames are read as RGB uint8 from uint8 or uint16 values; got {clip.dtype}"
+        )
+    return np.stack([as_rgb8(frame) for frame in clip])
+
+
+def _read_frames(folder: Path, what: str) -> np.ndarray:
+    """Read the frame images of ``folder``, in sorted name order, as one RGB uint8 clip."""
+    if not folder.is_dir():
+        raise CommandError(f"{what}: {str(folder)!r} is not a folder of frame images")
+    names = sorted(
+        p.name for p in folder.iterdir() if p.suffix.lower() in FRAME_SUFFIXES and p.is_file()
+    )
+    if not names:
+        raise CommandError(
+            f"{what}: {str(folder)!r} holds no frame images ({', '.join(FRAME_SUFFIXES)})"
+        )
+    frames = []
+    for name in names:
+        try:
+            frames.append(as_rgb8(load_image(str(folder / name))))
+        except (CommandError, ValueError) as e:
+            raise CommandError(f"{what}: {e}") from None
+        if frames[-1].shape != frames[0].shape:
+            raise CommandError(
+                f"{what}: frame {name!r} is {frames[-1].shape[1]}x{frames[-1].shape[0]}, the "
+                f"first ({names[0]!r}) {frames[0].shape[1]}x{frames[0].shape[0]}"
+            )
+    return np.stack(frames)
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _frame_boxes(boxes: Any, frames: int, where: str) -> np.ndarray | None:
+    """Check ``boxes``: one ``[x0, y0, x1, y1]`` per frame (or None, the whole frame)."""
+    if boxes is None:
+        return None
+    if not isinstance(boxes, list) or len(boxes) != frames:
+        got = f"{len(boxes)}" if isinstance(boxes, list) else repr(boxes)
+        raise CommandError(
+            f"{where}: boxes must be one [x0, y0, x1, y1] per frame, for {frames} frames; got {got}"
+        )
+    for t, box in enumerate(boxes):
+        if not (isinstance(box, list) and len(box) == 4 and all(map(_number, box))):
+            raise CommandError(f"{where}: boxes of frame {t} must be [x0, y0, x1, y1]; got {box!r}")
+    return np.asarray(boxes, np.float64)
+
+
+def _frame_keypoints(keypoints: Any, frames: int, where: str) -> np.ndarray | None:
+    """Check ``keypoints``: one list of keypoints per frame, as for an image, all as long."""
+    if keypoints is None:
+        return None
+    if not isinstance(keypoints, list) or len(keypoints) != frames:
+        got = f"{len(keypoints)}" if isinstance(keypoints, list) else repr(keypoints)
+        raise CommandError(
+            f"{where}: keypoints must be one list of [x, y] or [x, y, v] (or null) per frame, "
+            f"for {frames} frames; got {got}"
+        )
+    out = [
+        _keypoints(frame, f"{where}: keypoints of frame {t}") for t, frame in enumerate(keypoints)
+    ]
+    for t, kp in enumerate(out):
+        if len(kp) != len(out[0]):
+            raise CommandError(
+                f"{where}: keypoints of frame {t} are {len(kp)}, those of frame 0 {len(out[0])}: "
+                "give every frame the same keypoints (null where one is missing)"
+            )
+    return np.stack(out)
+
+
+def _frame_scale(scale: Any, where: str) -> Any:
+    """Check ``scale``: a number, or a list of numbers (one per frame)."""
+    if scale is None or _number(scale):
+        return scale
+    if isinstance(scale, list) and scale and all(map(_number, scale)):
+        return scale
+    raise CommandError(f"{where}: scale must be a number or one number per frame; got {scale!r}")
 
 
 def as_rgb8(image: np.ndarray) -> np.ndarray:
@@ -360,7 +563,6 @@ def _run_robustness(args: argparse.Namespace) -> int:
 def _robustness(args: argparse.Namespace) -> int:
     from ..robustness.cases import resolve_kinds
     from ..robustness.evaluate import evaluate
-    from ..robustness.metrics import keypoint_error, mpjpe
     from ..robustness.test_set import write_test_set
     from .output import ResultsDir
 
@@ -368,12 +570,17 @@ def _robustness(args: argparse.Namespace) -> int:
         raise CommandError("--repeats must be at least 1")
     cli_args.check_failure_options(args)
     _check_kinds(args.kinds, args.bank)
+    _check_clip_args(args)
     part = _check_shard_args(args)
-    images: list[Path] = []
-    samples = load_dataset(args.data, images)
+    read: list[Path] = []
+    samples: list[Any] = (
+        load_clip_dataset(args.data, read) if args.clips else load_dataset(args.data, read)
+    )
+    if args.clips:
+        _check_clip_samples(args, samples)
     kinds = resolve_kinds(args.kinds, args.bank, args.fill)
     progress = not args.quiet and cli_args.progress_enabled(args.no_progress)
-    inputs: list[Any] = [args.data, *images]
+    inputs: list[Any] = [args.data, *read]
     if args.bank is not None:
         inputs.append(args.bank)
     predict = None
@@ -381,31 +588,47 @@ def _robustness(args: argparse.Namespace) -> int:
         loaded = load_callable(args.predict)
         inputs += source_files(loaded)
         predict = _guard(loaded, "predict")
-    has_keypoints = all(s.keypoints is not None for s in samples)
-    error_name = args.error or ("keypoints" if has_keypoints else "none")
-    error: Callable[..., Any] | None
-    if error_name == "keypoints":
-        if not has_keypoints:
-            raise CommandError("--error keypoints needs 'keypoints' in every sample")
-        error = keypoint_error
-    elif error_name == "mpjpe":
-        error = mpjpe
-    elif error_name == "none":
-        error = None
-    else:
-        loaded = load_callable(error_name, default="error")
-        inputs += source_files(loaded)
-        error = _guard(loaded, "error function")
+    error_name, error = _error_of(args, samples, inputs)
     aim = cli_args.aim_of(args)
-    meta = {"data": str(args.data), "kinds": [k for k, _ in kinds], "seed": args.seed}
+    meta: dict[str, Any] = {
+        "data": str(args.data), "kinds": [k for k, _ in kinds], "seed": args.seed
+    }  # fmt: skip
     if aim is not None:
         meta["aim"] = repr(aim)
+    # Every option of the evaluation but the shard and the progress bar's label.
+    options: dict[str, Any] = dict(
+        change=args.change or error is None, seed=args.seed, on_failure=args.on_failure,
+        failure_error=args.failure_error, normalize=args.normalize, pck=args.pck,
+        per_joint=args.per_joint, repeats=args.repeats, bootstrap=args.bootstrap,
+        with_boxes=args.with_boxes, progress=progress, aim=aim, joint_radius=args.joint_radius,
+    )  # fmt: skip
+    model: Any = predict  # None only for an image run that writes the test set, never evaluated
+    run: Callable[..., Any]
+    if args.clips:
+        from ..robustness.clips import DEFAULT_MOTIONS, evaluate_clips
+
+        motions = list(args.motions or DEFAULT_MOTIONS)
+        speed = tuple(args.speed) if args.speed is not None else (1.0, 4.0)
+        schedule = None if args.schedule is None else args.schedule[1]
+        meta.update(clips=True, motions=motions, speed=list(speed))
+        if args.schedule is not None:
+            meta["schedule"] = args.schedule[0]
+        run = functools.partial(
+            evaluate_clips, model, samples, error, dict(kinds), args.degrees, motions,
+            schedule=schedule, speed=speed, batch_size=args.batch_size or CLIP_BATCH_SIZE,
+            **options,
+        )  # fmt: skip
+    else:
+        run = functools.partial(
+            evaluate, model, samples, error, dict(kinds), args.degrees,
+            batch_size=args.batch_size or IMAGE_BATCH_SIZE, **options,
+        )  # fmt: skip
     report = Report.of(args, error_name, has_error=error is not None)
     if part is not None:
-        return _run_shard(args, part, samples, predict, error, kinds, meta, report, progress)
+        return _run_shard(args, part, len(samples), run, meta, report)
     # Every check of OUT before the first prediction: a bad --out costs no model time.
     with ResultsDir(args.out, overwrite=args.overwrite, inputs=inputs) as out:
-        if args.write_test_set or predict is None:
+        if not args.clips and (args.write_test_set or predict is None):
             write_test_set(
                 out.path("test_set"), samples, dict(kinds), args.degrees, seed=args.seed,
                 repeats=args.repeats, progress=progress, aim=aim, joint_radius=args.joint_radius,
@@ -417,16 +640,77 @@ def _robustness(args: argparse.Namespace) -> int:
                         f"wrote {out.path('test_set')} ({len(samples)} samples, {len(kinds)} kinds)"
                     )
                 return EXIT_OK
-        change = args.change or error is None
-        table = evaluate(
-            predict, samples, error, dict(kinds), args.degrees, change=change, seed=args.seed,
-            on_failure=args.on_failure, failure_error=args.failure_error,
-            normalize=args.normalize, pck=args.pck, per_joint=args.per_joint,
-            repeats=args.repeats, bootstrap=args.bootstrap, batch_size=args.batch_size,
-            with_boxes=args.with_boxes, progress=progress, aim=aim,
-            joint_radius=args.joint_radius,
-        )  # fmt: skip
-        return _write_results(table, out, meta, report)
+        return _write_results(run(), out, meta, report)
+
+
+IMAGE_BATCH_SIZE = 32
+"""Images per call of the model by default."""
+
+CLIP_BATCH_SIZE = 8
+"""Clips per call of the model by default (``--clips``)."""
+
+CLIP_OPTIONS = ("--motions", "--speed", "--schedule")
+"""The options of clip runs only."""
+
+
+def _check_clip_args(args: argparse.Namespace) -> None:
+    """Refuse the clip options without ``--clips``, and what a clip run cannot do."""
+    if not args.clips:
+        for option in CLIP_OPTIONS:
+            if getattr(args, option[2:]) is not None:
+                raise CommandError(f"{option} needs --clips (it is an option of clip models)")
+        return
+    if args.write_test_set:
+        raise CommandError(
+            "--write-test-set writes the occluded images of an image run; a clip run (--clips) "
+            "writes no test set: run without it"
+        )
+    if args.predict is None:
+        raise CommandError(
+            "--clips evaluates a clip model: give --predict MODULE:FUNCTION (a clip run writes "
+            "no test set)"
+        )
+
+
+def _check_clip_samples(args: argparse.Namespace, samples: list[ClipSample]) -> None:
+    """Refuse the options that do not fit the clips read, naming the option and the sample."""
+    from ..robustness.clips import schedule_factors
+
+    for i, sample in enumerate(samples):
+        if args.schedule is not None:
+            try:
+                schedule_factors(args.schedule[1], sample.frames)
+            except (TypeError, ValueError) as e:
+                raise CommandError(f"--schedule {args.schedule[0]}: sample {i}: {e}") from None
+        if args.normalize == "scale" and sample.scale is None:
+            raise CommandError(
+                f"--normalize scale needs a 'scale' in every sample; sample {i} has none"
+            )
+
+
+def _error_of(
+    args: argparse.Namespace, samples: list[Any], inputs: list[Any]
+) -> tuple[str, Callable[..., Any] | None]:
+    """Return ``--error``'s name and function (per frame with ``--clips``).
+
+    The file of a custom error function is appended to ``inputs``.
+    """
+    from ..robustness.clips import clip_keypoint_error, clip_mpjpe
+    from ..robustness.metrics import keypoint_error, mpjpe
+
+    has_keypoints = all(s.keypoints is not None for s in samples)
+    error_name = args.error or ("keypoints" if has_keypoints else "none")
+    if error_name == "keypoints":
+        if not has_keypoints:
+            raise CommandError("--error keypoints needs 'keypoints' in every sample")
+        return error_name, clip_keypoint_error if args.clips else keypoint_error
+    if error_name == "mpjpe":
+        return error_name, clip_mpjpe if args.clips else mpjpe
+    if error_name == "none":
+        return error_name, None
+    loaded = load_callable(error_name, default="error")
+    inputs += source_files(loaded)
+    return error_name, _guard(loaded, "error function")
 
 
 @dataclass(frozen=True)
@@ -520,37 +804,33 @@ def _check_shard_args(args: argparse.Namespace) -> tuple[int, int] | None:
 
 
 def _run_shard(
-    args: argparse.Namespace, part: tuple[int, int], samples: list[Sample], predict: Any,
-    error: Any, kinds: list[Any], meta: dict[str, Any], report: Report, progress: bool,
+    args: argparse.Namespace, part: tuple[int, int], samples: int, run: Callable[..., Any],
+    meta: dict[str, Any], report: Report,
 ) -> int:  # fmt: skip
-    """Evaluate one shard of the run and write its file into ``OUT/shards``."""
-    from ..robustness.evaluate import evaluate
+    """Evaluate one shard of the run and write its file into ``OUT/shards``.
+
+    ``run(shard=, desc=)`` evaluates it; ``samples`` is the number of samples of the run.
+    """
     from ..robustness.shards import write_shard
     from .output import shard_path
 
     index, count = part
-    if count > len(samples):
+    what = "clips" if args.clips else "samples"
+    if count > samples:
         raise CommandError(
-            f"--shard {index}/{count}: the dataset has {len(samples)} samples, so use at most "
-            f"{len(samples)} shards"
+            f"--shard {index}/{count}: the dataset has {samples} {what}, so use at most "
+            f"{samples} shards"
         )
     # Checked before the first prediction: a bad --out costs no model time.
     path = shard_path(args.out, index, count, overwrite=args.overwrite)
-    table = evaluate(
-        predict, samples, error, dict(kinds), args.degrees, change=args.change or error is None,
-        seed=args.seed, on_failure=args.on_failure, failure_error=args.failure_error,
-        normalize=args.normalize, pck=args.pck, per_joint=args.per_joint, repeats=args.repeats,
-        bootstrap=args.bootstrap, batch_size=args.batch_size, with_boxes=args.with_boxes,
-        progress=progress, desc=f"shard {index}/{count}", shard=part, aim=cli_args.aim_of(args),
-        joint_radius=args.joint_radius,
-    )  # fmt: skip
-    assert table.shard is not None  # evaluate(shard=...) returns a shard's table
+    table = run(shard=part, desc=f"shard {index}/{count}")
+    assert table.shard is not None  # a shard's evaluation returns a shard's table
     shard = table.shard.with_extra({"meta": meta, "report": report.to_json()})
     write_shard(type(table)(table.rows, table.cases, table.notes, shard=shard), path)
     if not args.quiet:
-        mine = len(range(index, len(samples), count))
+        mine = len(range(index, samples, count))
         print(
-            f"wrote {path}: shard {index} of {count} ({mine} of {len(samples)} samples, "
+            f"wrote {path}: shard {index} of {count} ({mine} of {samples} {what}, "
             f"{len(table.cases)} cases); once every shard is written: occluders robustness "
             f"merge {args.out}"
         )
@@ -615,11 +895,91 @@ def _plots(table: Any, report: Report, out: Path, metrics: list[str]) -> list[Pa
     return written
 
 
+def _speed(text: str) -> float:
+    """Parse a speed: a number of pixels per frame, from 0 to :data:`occluders.video.MAX_SPEED`."""
+    from ..video import MAX_SPEED
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0.0 <= value <= MAX_SPEED:
+        raise argparse.ArgumentTypeError(
+            f"a speed is a number of pixels per frame from 0 to {MAX_SPEED:g}; got {text}"
+        )
+    return value
+
+
+_speed.__name__ = "number"  # how argparse names the type in its own messages
+
+
+class _SpeedRange(argparse.Action):
+    """Store ``--speed LO HI`` as a pair, refusing ``LO > HI``."""
+
+    def __call__(
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+        option_string: str | None = None,
+    ) -> None:  # fmt: skip
+        lo, hi = values
+        if lo > hi:
+            raise argparse.ArgumentError(self, f"LO must be at most HI; got {lo:g} {hi:g}")
+        setattr(namespace, self.dest, (lo, hi))
+
+
+def _schedule(text: str) -> tuple[str, Any]:
+    """Parse ``--schedule``: ``(text, schedule)``, the schedule an ``evaluate_clips`` one.
+
+    ``START:STOP`` is a :class:`~occluders.robustness.Window`, ``ramp[:FLOOR[:RISE[:FALL]]]``
+    an :class:`~occluders.Ramp` of those settings, ``F,F,...`` an array of factors.
+    """
+    from ..robustness.clips import Window
+    from ..video import Ramp
+
+    forms = (
+        "a schedule is START:STOP (a window of frames), ramp[:FLOOR[:RISE[:FALL]]] or F,F,... "
+        "(one factor per frame)"
+    )
+    head, _, rest = text.partition(":")
+    if head == "ramp":
+        parts = rest.split(":") if rest else []
+        try:
+            values = [float(v) for v in parts]
+            if len(values) > 3:
+                raise ValueError("at most FLOOR, RISE and FALL")
+            return text, Ramp(1.0, *values)
+        except (TypeError, ValueError) as e:
+            raise argparse.ArgumentTypeError(
+                f"bad ramp {text!r}: {e}; a ramp is ramp[:FLOOR[:RISE[:FALL]]], FLOOR in (0, 1], "
+                "RISE and FALL fractions of the clip"
+            ) from None
+    if ":" in text:
+        try:
+            start, stop = (int(v) for v in text.split(":"))
+            return text, Window(start, stop)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                "a window is START:STOP, frame indices with 0 <= START < STOP (it occludes "
+                f"frames START to STOP - 1); got {text!r}"
+            ) from None
+    try:
+        factors = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{forms}; got {text!r}") from None
+    if not (np.isfinite(factors).all() and (factors >= 0).all() and (factors <= 1).all()):
+        raise argparse.ArgumentTypeError(f"schedule factors must be in [0, 1]; got {text!r}")
+    if factors.max() != 1.0:
+        raise argparse.ArgumentTypeError(
+            f"schedule factors must have maximum 1 (the table's degree is the peak); got {text!r}"
+        )
+    return text, factors
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``robustness`` subcommand."""
     import occluders as occ
 
     from ..robustness.cases import MIXTURE_KINDS
+    from ..video import MOTIONS
 
     kinds = [*occ.kind_names(), *MIXTURE_KINDS]
     p = subparsers.add_parser(
@@ -634,8 +994,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         epilog=(
             'DATA is a JSON file: {"samples": [{"image": "a.jpg", "bbox": [x0, y0, x1, '
             'y1], "keypoints": [[x, y], ...]}, ...]}; paths relative to the file; images are '
-            "read as RGB uint8. Exit status: 0 on success, 1 when every prediction failed, 2 "
-            "for bad input, 3 when the model's code raised. See docs/robustness.md."
+            'read as RGB uint8. With --clips: {"samples": [{"clip": "a.npy", "boxes": [[x0, '
+            'y0, x1, y1], ...], "keypoints": [[[x, y], ...], ...]}, ...]}, a box and keypoints '
+            'per frame, the clip a (T, H, W[, C]) .npy array or "frames": a folder of frame '
+            "images. Exit status: 0 on success, 1 when every prediction failed, 2 for bad "
+            "input, 3 when the model's code raised. See docs/robustness.md."
         ),
     )
     cli_args.add_model_options(
@@ -664,7 +1027,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     cli_args.add_degrees_option(p, DEFAULT_DEGREES)
     cli_args.add_fill_option(p, "the geometric kinds")
     cli_args.add_seed_option(p, "the test set")
-    cli_args.add_batch_size_option(p)
+    cli_args.add_batch_size_option(
+        p, None, f"{IMAGE_BATCH_SIZE}, or {CLIP_BATCH_SIZE} clips with --clips"
+    )
     cli_args.add_out_option(p, "robustness")
     p.add_argument(
         "--shard",
@@ -692,6 +1057,43 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--per-joint", action="store_true", help="also report every keypoint's error on its own"
     )
     cli_args.add_aim_options(p, "the occluders")
+    c = p.add_argument_group(
+        "clips",
+        "With --clips, DATA's samples are clips and the model takes clips: see the epilog.",
+    )
+    c.add_argument(
+        "--clips",
+        action="store_true",
+        help="evaluate a clip model: FUNCTION(clips) gets RGB uint8 (T, H, W, 3) clips, each "
+        "occluded by every kind moving with every motion; errors are per frame",
+    )
+    c.add_argument(
+        "--motions",
+        nargs="+",
+        choices=MOTIONS,
+        metavar="MOTION",
+        help=f"with --clips: how the occluders move; choose from {', '.join(MOTIONS)} "
+        "(default: all)",
+    )
+    c.add_argument(
+        "--speed",
+        nargs=2,
+        type=_speed,
+        action=_SpeedRange,
+        metavar=("LO", "HI"),
+        help="with --clips: the motions' speed range, pixels per frame (default: 1 4)",
+    )
+    c.add_argument(
+        "--schedule",
+        type=_schedule,
+        metavar="SCHEDULE",
+        help="with --clips: the degree over a clip's frames, peaking at the table's degree: "
+        "START:STOP (occluded in frames START to STOP - 1 only, as a Python slice), ramp or "
+        "ramp:FLOOR[:RISE[:FALL]] (rise from FLOOR times the degree, hold, fall back; default "
+        "0.5, 0.25, 0.25), or F,F,... (one factor per frame, in [0, 1], maximum 1); adds the "
+        "recovery metrics error_before, error_during, error_after (default: every frame at "
+        "the degree)",
+    )
     p.add_argument(
         "--repeats",
         type=int,
@@ -744,6 +1146,7 @@ __all__ = [
     "add_parser",
     "as_rgb8",
     "load_callable",
+    "load_clip_dataset",
     "load_dataset",
     "source_files",
 ]

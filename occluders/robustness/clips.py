@@ -232,6 +232,52 @@ def as_clip_samples(items: Iterable[Any]) -> list[ClipSample]:
     return out
 
 
+def clip_keypoint_error(prediction: Any, sample: ClipSample) -> np.ndarray:
+    """Pixel distance per frame and keypoint between predicted and true ``x, y``: ``(T, K)``.
+
+    :func:`~occluders.robustness.keypoint_error` of every frame: ``prediction`` is a
+    ``(T, K, 2+)`` array of pixel positions (further columns ignored), ``sample.keypoints``
+    the ``(T, K, 2+)`` ground truth; NaN where a keypoint is unlabelled.
+
+    Raises
+    ------
+    ValueError
+        If the sample has no keypoints, or the prediction is not ``(T, K, 2+)`` like them.
+    """
+    true = sample.keypoints
+    if true is None:
+        raise ValueError("clip_keypoint_error needs clip samples with keypoints")
+    true = np.asarray(true, dtype=np.float64)
+    pred = np.asarray(prediction, dtype=np.float64)
+    if pred.ndim != 3 or pred.shape[:2] != true.shape[:2] or pred.shape[2] < 2:
+        raise ValueError(
+            f"clip_keypoint_error needs predictions of shape ({true.shape[0]}, {true.shape[1]}, "
+            f"2+) (frames, keypoints, x and y); got {pred.shape}"
+        )
+    return np.linalg.norm(pred[..., :2] - true[..., :2], axis=-1)
+
+
+def clip_mpjpe(prediction: Any, sample: ClipSample) -> np.ndarray:
+    """Distance per frame and joint between predicted and true joints: ``(T, J)``.
+
+    :func:`~occluders.robustness.mpjpe` of every frame: ``prediction`` and ``sample.target``
+    are ``(T, J, D)`` joints in the same units (e.g. 3D camera coordinates in mm).
+
+    Raises
+    ------
+    ValueError
+        If the prediction and the target are not both ``(T, J, D)`` of one shape.
+    """
+    pred = np.asarray(prediction, dtype=np.float64)
+    true = np.asarray(sample.target, dtype=np.float64)
+    if pred.shape != true.shape or pred.ndim != 3:
+        raise ValueError(
+            f"clip_mpjpe needs a (T, J, D) prediction shaped like sample.target {true.shape}; "
+            f"got {pred.shape}"
+        )
+    return np.linalg.norm(pred - true, axis=-1)
+
+
 class Window:
     """A schedule that occludes frames ``start`` to ``stop - 1`` and no other.
 
@@ -1203,7 +1249,9 @@ __all__ = [
     "Window",
     "aimed_clip_samples",
     "as_clip_sample",
+    "clip_keypoint_error",
     "clip_label",
+    "clip_mpjpe",
     "clip_scales",
     "evaluate_clips",
     "schedule_factors",
