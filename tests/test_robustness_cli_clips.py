@@ -410,3 +410,21 @@ def test_clip_keypoint_error_per_frame_and_keypoint():
     assert (rb.clip_mpjpe(up, rb.ClipSample(clips_of()[0], BOXES, None, KP)) == 2).all()
     with pytest.raises(ValueError, match="target"):
         rb.clip_mpjpe(KP[:3], rb.ClipSample(clips_of()[0], BOXES, None, KP))
+
+
+def test_aim_reaches_evaluate_clips(dataset, tmp_path):
+    args = ("--aim", "0", "--skeleton", "coco", "--joint-radius", "0.2", "--per-joint")
+    assert cli(dataset, *RUN, *args) == 0
+    aim = occ.Aim([0], skeleton="coco")
+    _, text = direct(dataset, tmp_path, aim=aim, joint_radius=0.2, per_joint=True)
+    assert (dataset / "out" / "table.csv").read_text() == text
+    table = written(dataset)
+    assert table.get("bars/static", 0.3, "error[0]").mean > table.get(
+        "bars/static", 0.3, "error[2]"
+    ).mean  # the aimed joint is covered more than the others
+
+
+def test_a_mixture_is_split_by_the_drawn_kind(dataset):
+    assert cli(dataset, *RUN, "--kinds", "mixture") == 0
+    split = rb.Table.from_csv(dataset / "out" / "table_by_drawn_kind.csv")
+    assert split.kinds and all(k.startswith("mixture/") and ":" in k for k in split.kinds)
