@@ -419,9 +419,10 @@ def test_aim_reaches_evaluate_clips(dataset, tmp_path):
     _, text = direct(dataset, tmp_path, aim=aim, joint_radius=0.2, per_joint=True)
     assert (dataset / "out" / "table.csv").read_text() == text
     table = written(dataset)
-    assert table.get("bars/static", 0.3, "error[0]").mean > table.get(
-        "bars/static", 0.3, "error[2]"
-    ).mean  # the aimed joint is covered more than the others
+    assert (
+        table.get("bars/static", 0.3, "error[0]").mean
+        > table.get("bars/static", 0.3, "error[2]").mean
+    )  # the aimed joint is covered more than the others
 
 
 def test_a_mixture_is_split_by_the_drawn_kind(dataset):
