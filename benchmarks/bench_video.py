@@ -38,6 +38,26 @@ def clip_boxes(frames: int) -> np.ndarray:
     return np.array([(x0 + v - 8, y0, x1 + v - 8, y1) for v in x.tolist()])
 
 
+def print_table(
+    columns: tuple[str, str],
+    names: list[str],
+    rates: dict[str, list[float]],
+    errors: dict[str, np.ndarray],
+) -> None:
+    """Print the markdown table of each kind's median rates as images and as clip frames."""
+    print(f"| kind | {columns[0]} | {columns[1]} | time per frame / per image | "
+          "frames within 0.005 | max abs(error) |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|")
+    for name in names:
+        alone = statistics.median(rates[f"{name} image"])
+        framed = statistics.median(rates[f"{name} clip"])
+        e = errors[name]
+        print(
+            f"| {name} | {alone:,.0f} | {framed:,.0f} | {alone / framed:.2f} | "
+            f"{(e <= 0.005).mean():.1%} | {e.max():.4f} |"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--images", type=int, default=320)
@@ -99,17 +119,7 @@ def main() -> None:
     )
     print(f"# load average before: {before}; after: {load_average()}")
     print()
-    print("| kind | images/s alone | frames/s in clips | time per frame / per image | "
-          "frames within 0.005 | max abs(error) |")  # fmt: skip
-    print("|---|---:|---:|---:|---:|---:|")
-    for name in singles:
-        alone = statistics.median(rates[f"{name} image"])
-        framed = statistics.median(rates[f"{name} clip"])
-        e = errors[name]
-        print(
-            f"| {name} | {alone:,.0f} | {framed:,.0f} | {alone / framed:.2f} | "
-            f"{(e <= 0.005).mean():.1%} | {e.max():.4f} |"
-        )
+    print_table(("images/s alone", "frames/s in clips"), list(singles), rates, errors)
 
 
 def batched(args: argparse.Namespace) -> None:
@@ -166,17 +176,7 @@ def batched(args: argparse.Namespace) -> None:
     )
     print(f"# load average before: {before}; after: {load_average()}")
     print()
-    print("| kind | images/s as images | frames/s as clips | time per frame / per image | "
-          "frames within 0.005 | max abs(error) |")  # fmt: skip
-    print("|---|---:|---:|---:|---:|---:|")
-    for name in calls:
-        alone = statistics.median(rates[f"{name} image"])
-        framed = statistics.median(rates[f"{name} clip"])
-        e = errors[name]
-        print(
-            f"| {name} | {alone:,.0f} | {framed:,.0f} | {alone / framed:.2f} | "
-            f"{(e <= 0.005).mean():.1%} | {e.max():.4f} |"
-        )
+    print_table(("images/s as images", "frames/s as clips"), list(calls), rates, errors)
 
 
 if __name__ == "__main__":
