@@ -20,6 +20,7 @@ if not hasattr(tv_tensors, "KeyPoints"):  # pragma: no cover - exercised in a su
     )
 
 from .batch import BatchOcclusion, occlude_batch
+from .batch_clips import BatchClipOcclusion
 from .batch_people import BatchPeople
 from .clips import OccludeClip
 from .dataset import (
@@ -50,6 +51,7 @@ __all__ = [
     "DEGREE_KEY",
     "FLAGS_KEY",
     "OCCLUSION_MASK_KEY",
+    "BatchClipOcclusion",
     "BatchOcclusion",
     "BatchPeople",
     "DictItems",

@@ -509,6 +509,13 @@ def occlude_batch(
         device, in any memory format (the result has the same); not modified. A batch that
         looks ``(B, H, W, C)`` is refused, and so are images that require grad (occlusion is
         not differentiable: pass ``images.detach()`` or call under ``torch.no_grad()``).
+        A ``(B, T, C, H, W)`` batch is of clips, each occluded as one by a
+        :class:`~occluders.ClipOccluder` (:mod:`occluders.torch.batch_clips`): ``boxes`` is
+        then ``(B, T, 4)`` and ``region`` ``(B, T, H, W)``, one per frame; ``kind`` may be a
+        ``ClipOccluder`` (else the kind moves with its defaults); ``degree`` may also be
+        ``"ramp"``, an :class:`~occluders.Ramp` or a ``(B, T)`` tensor; ``aim`` starts the
+        shapes on the first frame's joints of ``(B, T, K, D)`` keypoints; the result is a
+        :class:`~occluders.torch.BatchClipOcclusion`.
     boxes : torch.Tensor or array_like, optional
         ``(B, 4)`` person boxes ``x0, y0, x1, y1`` in pixels, ``x1``, ``y1`` exclusive; floats
         are rounded (halves up) and boxes are clipped to the image. A
