@@ -400,3 +400,23 @@ def test_bad_arguments_name_themselves():
         occlude_batch(images, _boxes(), degree=0.3, kind=occ.ClipOccluder("circles"), bank="x")
     with pytest.raises(ValueError, match=r"\(B, T, C, H, W\)"):
         occlude_batch(images[:, :, :, :0], _boxes(), degree=0.3, kind="circles")
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
+@pytest.mark.parametrize("fill", ["noise", "random_per_shape"])
+def test_clips_on_cuda(bank_path, fill):
+    device = torch.device("cuda")
+    g = torch.Generator(device=device).manual_seed(0)
+    owner = occ.ClipOccluder(
+        occ.Mixture([occ.Circles(fill=fill), occ.Rectangle(fill=fill), occ.Objects(bank_path)]),
+        motion="pass",
+    )
+    images, boxes = _clips().to(device), _boxes().to(device)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", occ.ClipWarning)
+        res = occlude_batch(images, boxes, degree=occ.Ramp(peak=0.4), kind=owner, generator=g,
+                            region=_ellipses(_boxes()).to(device))  # fmt: skip
+    assert res.images.device.type == res.masks.device.type == res.scales.device.type == "cuda"
+    assert float((res.degrees - res.targets).abs().max()) <= 0.005
+    flags = res.occluded(torch.zeros((B, T, 17, 3), device=device))
+    assert flags.device.type == "cuda" and flags.shape == (B, T, 17)
