@@ -276,6 +276,25 @@ def test_out_whose_clip_and_frame_axes_do_not_merge():
     assert res.images is out and torch.equal(out, again.images)
 
 
+def test_boxes_as_one_bounding_boxes_per_clip_in_its_own_format():
+    from torchvision import tv_tensors
+
+    xyxy = _boxes()
+    xywh = xyxy.clone()
+    xywh[..., 2:] -= xywh[..., :2]
+    per_clip = [tv_tensors.BoundingBoxes(c, format="XYWH", canvas_size=(H, W)) for c in xywh]
+    a = occlude_batch(_clips(), per_clip, degree=0.3, kind="bars",
+                      generator=torch.Generator().manual_seed(2))  # fmt: skip
+    b = occlude_batch(_clips(), xyxy, degree=0.3, kind="bars",
+                      generator=torch.Generator().manual_seed(2))  # fmt: skip
+    assert torch.equal(a.boxes, b.boxes) and torch.equal(a.masks, b.masks)
+    other = [tv_tensors.BoundingBoxes(c, format="XYXY", canvas_size=(H, W + 1)) for c in xyxy]
+    with pytest.raises(ValueError, match="canvas_size"):
+        occlude_batch(_clips(), other, degree=0.3, kind="bars")
+    with pytest.raises(ValueError, match="a list of B of them"):
+        occlude_batch(_clips(), per_clip[0], degree=0.3, kind="bars")
+
+
 def test_p_leaves_clips_unoccluded():
     g = torch.Generator().manual_seed(0)
     images = _clips()

@@ -511,7 +511,8 @@ def occlude_batch(
         not differentiable: pass ``images.detach()`` or call under ``torch.no_grad()``).
         A ``(B, T, C, H, W)`` batch is of clips, each occluded as one by a
         :class:`~occluders.ClipOccluder` (:mod:`occluders.torch.batch_clips`): ``boxes`` is
-        then ``(B, T, 4)`` and ``region`` ``(B, T, H, W)``, one per frame; ``kind`` may be a
+        then ``(B, T, 4)`` (or a list of B ``BoundingBoxes`` of T rows) and ``region``
+        ``(B, T, H, W)``, one per frame; ``kind`` may be a
         ``ClipOccluder`` (else the kind moves with its defaults); ``degree`` may also be
         ``"ramp"``, an :class:`~occluders.Ramp` or a ``(B, T)`` tensor; ``aim`` starts the
         shapes on the first frame's joints of ``(B, T, K, D)`` keypoints; the result is a

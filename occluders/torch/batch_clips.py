@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torchvision import tv_tensors
 
 from ..video import (
     ClipOccluder,
@@ -63,6 +64,7 @@ from .batch_fills import clip_fill_values
 from .batch_layouts import RectLayout
 from .batch_memory import empty_like
 from .batch_regions import counts_in_boxes
+from .boxes import check_canvas, xyxy_boxes
 from .ranks import rank_generator
 
 _KP_MESSAGE = "keypoints must have shape (B, T, K, D) with D >= 2 (x, y first, in pixels)"
@@ -193,10 +195,34 @@ def clip_targets(
     return per_clip[:, None].expand(b, t).clone()
 
 
-def _flat(value: object, b: int, t: int, tail: tuple[int, ...], name: str) -> object:
-    """Return ``value`` (B, T, *tail) as (B * T, *tail), or None; check the leading axes."""
+def _flat(
+    value: object, b: int, t: int, tail: tuple[int, ...], name: str, canvas: tuple[int, int]
+) -> object:
+    """Return ``value`` (B, T, *tail) as (B * T, *tail), or None; check the leading axes.
+
+    Boxes may also be a list of ``BoundingBoxes``, one per clip (T rows, any format, on the
+    images' ``canvas``).
+    """
     if value is None:
         return None
+    if (
+        name == "boxes"
+        and isinstance(value, list | tuple)
+        and any(isinstance(v, tv_tensors.BoundingBoxes) for v in value)
+    ):  # one BoundingBoxes per clip, each read in its own format
+        if not all(isinstance(v, tv_tensors.BoundingBoxes) for v in value):
+            raise TypeError(
+                "boxes as a list of BoundingBoxes holds one BoundingBoxes (T rows) per clip; "
+                "got a mix of BoundingBoxes and other values"
+            )
+        for v in value:
+            check_canvas(v, canvas)
+        value = torch.stack([xyxy_boxes(v) for v in value]) if len(value) else value
+    if isinstance(value, tv_tensors.BoundingBoxes):
+        raise ValueError(
+            "boxes of a clip batch as torchvision BoundingBoxes: give a list of B of them, "
+            "one per clip with T rows (a BoundingBoxes holds (N, 4) boxes, not (B, T, 4))"
+        )
     if isinstance(value, torch.Tensor | np.ndarray):
         shape = tuple(value.shape)
     else:
@@ -247,8 +273,8 @@ def occlude_clip_batch(
     out = _check_out(out, images)
     frames = images.reshape(b * t, c, h, w)
     try:
-        flat_boxes = _flat(boxes, b, t, (4,), "boxes")
-        flat_region = _flat(region, b, t, (h, w), "region")
+        flat_boxes = _flat(boxes, b, t, (4,), "boxes", (h, w))
+        flat_region = _flat(region, b, t, (h, w), "region", (h, w))
         clipped, region_masks, regions = _boxes_and_regions(flat_boxes, flat_region, frames)
     except (TypeError, ValueError) as e:
         raise _frame_message(e, t) from None
