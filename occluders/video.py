@@ -207,15 +207,26 @@ ClipDegree = float | Sequence[float] | str | Ramp | np.ndarray
 :class:`Ramp` with its defaults), a :class:`Ramp`, or a ``(T,)`` array of one degree per frame."""
 
 
+def named_ramp(degree: str, others: str = "a (T,) array") -> Ramp:
+    """Return the :class:`Ramp` a degree's name means: ``"ramp"``, the default one.
+
+    Raises
+    ------
+    ValueError
+        For any other name (the message lists the degrees besides, ending in ``others``).
+    """
+    if degree != "ramp":
+        raise ValueError(
+            f"degree as a name must be 'ramp'; got {degree!r} (or pass a number, a range "
+            f"(lo, hi), a Ramp or {others})"
+        )
+    return Ramp()
+
+
 def _schedule(degree: object, frames: int, rng: np.random.Generator) -> np.ndarray:
     """Return the ``(frames,)`` requested degrees of ``degree`` (see :data:`ClipDegree`)."""
     if isinstance(degree, str):
-        if degree != "ramp":
-            raise ValueError(
-                f"degree as a name must be 'ramp'; got {degree!r} (or pass a number, a range "
-                f"(lo, hi), a Ramp or a (T,) array)"
-            )
-        degree = Ramp()
+        degree = named_ramp(degree)
     if isinstance(degree, Ramp):
         return degree(frames, rng)
     if isinstance(degree, np.ndarray):

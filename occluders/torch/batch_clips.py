@@ -39,6 +39,7 @@ from ..video import (
     frame_centres,
     held_scales,
     motion_offsets,
+    named_ramp,
     scale_units,
 )
 from .batch import (
@@ -160,14 +161,9 @@ def clip_targets(
     :class:`~occluders.Ramp` (its peak drawn per clip); a ``(B,)`` tensor or array, one degree
     per clip; or ``(B, T)``, one per frame.
     """
-    if isinstance(degree, str) or isinstance(degree, Ramp):
-        if isinstance(degree, str):
-            if degree != "ramp":
-                raise ValueError(
-                    f"degree as a name must be 'ramp'; got {degree!r} (or pass a number, a range "
-                    f"(lo, hi), a Ramp, or a (B,) or (B, T) tensor)"
-                )
-            degree = Ramp()
+    if isinstance(degree, str):
+        degree = named_ramp(degree, "a (B,) or (B, T) tensor")
+    if isinstance(degree, Ramp):
         lo, hi = degree.peak
         u = torch.rand(b, generator=generator, device=device, dtype=torch.float64)
         profile = torch.from_numpy(degree.profile(t)).to(device)
