@@ -504,10 +504,19 @@ def solve(
         # (an exact rectangle's sides, chosen for their product, would make its count jump)
         for shape in layout.shapes:
             shape.count_on_region()
+    # A lone shape on a staircase (a rounded rectangle) stops the search on a bracket one
+    # level wide, as the batched controller does: no count between its ends tells them apart.
+    alone = canvas.alone
+    level = None
+    if alone is not None and alone.level(0.0) is not None:
+
+        def level(x: float) -> float:
+            return alone.level((x / nominal) ** inv_p)  # type: ignore[return-value]
+
     x, c, last_x, _ = search(
         lambda x: canvas.count_at((x / nominal) ** inv_p),
         target=target, tol=tol, start=min(to_y(target), x_max), x_max=x_max,
-        max_evals=MAX_COARSE_EVALS, to_y=to_y,
+        max_evals=MAX_COARSE_EVALS, to_y=to_y, level=level,
     )  # fmt: skip
     s = fine_s = (x / nominal) ** inv_p
     fitted = False

@@ -118,6 +118,16 @@ class Shape(ABC):
         """
         return None
 
+    def level(self, scale: float) -> float | None:
+        """Return this shape's level on its staircase at ``scale``, or None (no staircase).
+
+        A shape whose coverage moves in steps of one row or column (a :class:`Rect` with
+        rounded sides) gives the sum of its sides: two scales whose levels differ by one are
+        one row or column apart, and no count between them differs from both, so the
+        controller's search stops on a bracket that narrow (:mod:`occluders.core.search`).
+        """
+        return None
+
     def count_on_region(self) -> None:  # noqa: B027 (optional hook)
         """Prepare to be counted on a region's pixels rather than on the box's.
 
@@ -305,6 +315,17 @@ class Rect(Shape):
             return None
         x0, y0, x1, y1 = self._rect(scale)
         return pixels_in_rect(window, (x0 - ox, y0 - oy, x1 - ox, y1 - oy))
+
+    def level(self, scale: float) -> float | None:
+        """Return ``width + height`` at ``scale`` for rounded sides (see :meth:`Shape.level`).
+
+        None for exact sides (chosen for their product, they do not only grow) and for a
+        geometry fixed by :meth:`fit`, or by a subclass that draws its own way.
+        """
+        if self.exact or self.fixed is not None or type(self).draw is not Rect.draw:
+            return None
+        x0, y0, x1, y1 = self._rect(scale)
+        return float(x1 - x0 + y1 - y0)
 
     def count_on_region(self) -> None:
         """Round each side instead of choosing sides for their product (see :attr:`exact`)."""

@@ -369,6 +369,7 @@ def search(
     hi: tuple[float, float] | None = None,
     below: tuple[float, float] | None = None,
     to_y: Callable[[float], float] = float,
+    level: Callable[[float], float] | None = None,
 ) -> Found:
     """Find ``x`` whose count ``evaluate(x)`` (a number of pixels) is close to ``target``.
 
@@ -400,6 +401,10 @@ def search(
     to_y : callable
         Maps a count to the coordinate the search interpolates in, in which counts are close
         to linear in ``x`` (default ``float``: the count itself).
+    level : callable, optional
+        ``level(x)``, the staircase level of the count at ``x`` (see
+        :meth:`~occluders.core.layout.Shape.level`), level 0 at ``lo``: the search also stops
+        once its bracket is one level wide, as the batched one does.
 
     Returns
     -------
@@ -437,7 +442,8 @@ def search(
         given["max_evals"] = max_evals
         missing = ", ".join(name for name, value in given.items() if value is None)
         raise TypeError(f"search needs the keyword arguments {missing}")
-    st = SearchState.start(PYTHON, to_y, target, tol, start, x_max, lo, hi, below)
+    level_lo = math.nan if level is None else 0.0
+    st = SearchState.start(PYTHON, to_y, target, tol, start, x_max, lo, hi, below, level_lo)
     record, advance = st.record, st.advance
     last_x, n = start, 0
     while n < max_evals:
@@ -447,7 +453,7 @@ def search(
         record(count)
         if st.done:
             break
-        advance(count)
+        advance(count, math.nan if level is None else level(last_x))
         if st.done:
             break
     return Found(st.best_x, st.best_count, last_x, n)

@@ -26,7 +26,7 @@ from ..core.aim import Aim
 from ..core.control import MISS_WARNING, warn_miss
 from ..core.occluder import Occluder, Occluding
 from ..core.policy import DegreeSpec, Mixture, build_occluder, from_kind_names, parse_degree
-from ..kinds.geometric import GEOMETRIC_KINDS
+from ..kinds.geometric import GEOMETRIC_KINDS, Rectangle
 from ..kinds.objects import Objects
 from ..kinds.people import People
 from .batch_aim import BatchTargets, check_aim, check_keypoints, joint_regions
@@ -340,6 +340,17 @@ def _leaves(kind: Occluding) -> list[tuple[Occluder, float]]:
         for k, wi in zip(kind.kinds, w, strict=True)
         for leaf, p in _leaves(k)
     ]
+
+
+def region_counting(leaves: Sequence[tuple[Occluder, float]]) -> str:
+    """Return the form of a call's regions to make first: tables for lone rectangles.
+
+    A lone rectangle (:class:`~occluders.Rectangle`) is sized on a region by its levels
+    (:mod:`~occluders.torch.batch_levels`), counted on summed-area tables; the other kinds
+    count a region's runs (:class:`~occluders.torch.batch_regions.BatchRegion`). The form made
+    first also gives the regions' pixels and bounding boxes.
+    """
+    return "table" if all(type(k) is Rectangle for k, _ in leaves) else "runs"
 
 
 def _warn_misses(
@@ -688,13 +699,13 @@ def _occlude_batch(
     aiming, near = _aim_near_joints(aim, keypoints, joint_radius, boxes, images)
     if near is not None:  # the degree is of the joints' neighbourhood
         region = near
-    clipped, masks, regions = _boxes_and_regions(boxes, region, images)
+    occluder = _check_supported(_as_kind(kind, bank))
+    leaves = _leaves(occluder)
+    clipped, masks, regions = _boxes_and_regions(boxes, region, images, region_counting(leaves))
     device = images.device
     generator = _check_generator(generator, device)
     if generator is None:  # each torch.distributed rank draws its own stream
         generator = rank_generator(device)
-    occluder = _check_supported(_as_kind(kind, bank))
-    leaves = _leaves(occluder)
     slots = _people_slots(leaves)  # None without People
     targets = _targets(degree, b, device, generator)
     if aim is not None and aiming is None:  # checked on the boxes: without joint_radius
@@ -843,11 +854,12 @@ def _aimed_joints(
 
 
 def _boxes_and_regions(
-    boxes: object, region: object, images: torch.Tensor
+    boxes: object, region: object, images: torch.Tensor, counting: str = "runs"
 ) -> tuple[torch.Tensor, torch.Tensor | None, BatchRegion | None]:
     """Return the clipped boxes (float64), the checked regions and their sums (None without).
 
     Without boxes, each region's bounding box. A batch of no images has no sums.
+    ``counting``: the regions' form made first (:meth:`BatchRegion.of`).
     """
     b = images.shape[0]
     if boxes is None and region is None:
@@ -866,7 +878,7 @@ def _boxes_and_regions(
     if b == 0:
         empty = torch.zeros((0, 4), dtype=torch.float64, device=images.device)
         return (empty if clipped is None else clipped), masks, None
-    sums = BatchRegion.of(masks)
+    sums = BatchRegion.of(masks, counting)
     sums.check(clipped)
     return (sums.bounding_boxes() if clipped is None else clipped), masks, sums
 

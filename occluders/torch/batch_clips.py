@@ -58,6 +58,7 @@ from .batch import (
     _pick_kinds,
     _targets,
     _warn_misses,
+    region_counting,
 )
 from .batch_aim import BatchTargets, check_aim, check_keypoints
 from .batch_control import BatchSolution, rasterise, solve
@@ -271,7 +272,9 @@ def occlude_clip_batch(
     try:
         flat_boxes = _flat(boxes, b, t, (4,), "boxes", (h, w))
         flat_region = _flat(region, b, t, (h, w), "region", (h, w))
-        clipped, region_masks, regions = _boxes_and_regions(flat_boxes, flat_region, frames)
+        clipped, region_masks, regions = _boxes_and_regions(
+            flat_boxes, flat_region, frames, region_counting(leaves)
+        )
     except (TypeError, ValueError) as e:
         raise _frame_message(e, t) from None
     device = images.device

@@ -39,10 +39,11 @@ over the box, and the masks hold them there whole.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass, fields
-from typing import Any, ClassVar, Protocol
+from typing import Any, ClassVar, Protocol, cast
 
 import numpy as np
 import torch
@@ -55,7 +56,8 @@ from ..core.search import (
     SearchState,
     top_up_point,
 )
-from .batch_layouts import BatchLayout, RowSpans
+from .batch_layouts import BatchLayout, RectLayout, RowSpans
+from .batch_levels import solve_levels, top_up_strips
 from .batch_regions import BatchRegion, counts_in_boxes
 from .batch_spans import union_length
 
@@ -309,8 +311,14 @@ def _solve(
     width: int,
     xp: Any,
     region: BatchRegion | None = None,
+    by_levels: bool = True,
 ) -> BatchSolution:
-    """:func:`solve`, its search's arithmetic done by ``xp``, numpy or torch."""
+    """:func:`solve`, its search's arithmetic done by ``xp``, numpy or torch.
+
+    ``by_levels``: a lone rectangle on a region by :func:`_solve_by_levels`.
+    """
+    if by_levels and region is not None and _lone_rectangles(layout):
+        return _solve_by_levels(layout, target, tolerance, height, width, xp, region)  # type: ignore[arg-type]
     boxes = layout.boxes
     ops = NUMPY if xp is np else TORCH
 
@@ -392,6 +400,73 @@ def _solve(
             None if region is None else region.select(topped),
         )
     return BatchSolution(masks, counts, scale_t, scale_hi_t, tuned)
+
+
+def _lone_rectangles(layout: Sizable) -> bool:
+    """Whether ``layout`` is one rectangle per sample (:class:`occluders.Rectangle`)."""
+    return isinstance(layout, RectLayout) and layout.valid.shape[1] == 1
+
+
+def _solve_by_levels(
+    layout: RectLayout,
+    target: torch.Tensor,
+    tolerance: float | torch.Tensor,
+    height: int,
+    width: int,
+    xp: Any,
+    region: BatchRegion,
+) -> BatchSolution:
+    """:func:`solve` for one rectangle per sample on a region: by its levels.
+
+    The samples whose sides are rounded grow in a staircase, bracketed at once
+    (:func:`~occluders.torch.batch_levels.solve_levels`) and topped up as after the search;
+    those sized exactly (a region that is its box) are searched as on a box.
+    """
+    exact = layout.exact
+    b = target.shape[0]
+    if exact is True or (isinstance(exact, torch.Tensor) and bool(exact.all())):
+        return _solve(dataclasses.replace(layout, exact=True), target, tolerance, height,
+                      width, xp, region, False)  # fmt: skip
+    per_sample = torch.as_tensor(tolerance, dtype=torch.float64, device=target.device)
+    per_sample = per_sample.expand(b) if per_sample.dim() == 0 else per_sample
+    stairs = torch.arange(b, device=target.device)
+    solutions = []
+    if isinstance(exact, torch.Tensor) and bool(exact.any()):
+        exactly = exact.nonzero()[:, 0]
+        stairs = (~exact).nonzero()[:, 0]
+        sub = dataclasses.replace(cast(RectLayout, layout.select(exactly)), exact=True)
+        solutions.append((exactly, _solve(sub, target[exactly], per_sample[exactly], height,
+                                          width, xp, region.select(exactly), False)))  # fmt: skip
+    sub = dataclasses.replace(cast(RectLayout, layout.select(stairs)), exact=False)
+    sub_region, sub_target = region.select(stairs), target[stairs]
+    scale, scale_hi, counts, tuned = solve_levels(sub, sub_target, per_sample[stairs], sub_region)
+    masks = rasterise(sub, scale, height, width)
+    topped = tuned.nonzero()[:, 0]
+    if topped.numel():  # one row or column apart: the strip's first pixels
+        topped = top_up_strips(sub, masks, counts, scale, scale_hi, sub_target, sub_region, topped)
+    if topped.numel():  # two sides apart (rare): as after the search
+        masks[topped], counts[topped] = _top_up(
+            sub.select(topped), masks[topped], scale_hi[topped], sub_target[topped], height,
+            width, sub_region.select(topped),
+        )  # fmt: skip
+    solution = BatchSolution(masks, counts, scale, scale_hi, tuned)
+    if not solutions:
+        return solution
+    solutions.append((stairs, solution))
+    return _joined(b, solutions)
+
+
+def _joined(b: int, parts: list[tuple[torch.Tensor, BatchSolution]]) -> BatchSolution:
+    """One solution of ``b`` samples from the solutions of the samples at each index."""
+    first = parts[0][1]
+    out = BatchSolution(*(
+        torch.empty((b, *v.shape[1:]), dtype=v.dtype, device=v.device)
+        for v in (getattr(first, f.name) for f in fields(first))
+    ))  # fmt: skip
+    for index, part in parts:
+        for f in fields(part):
+            getattr(out, f.name)[index] = getattr(part, f.name)
+    return out
 
 
 class _Counter:

@@ -440,14 +440,21 @@ class RectLayout(BatchLayout):
         )
 
     def sides(self, scale: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Return ``w, h``, (B, N) float64 integer sides of the rectangles at ``scale`` (B,)."""
+        """Return ``w, h``, (B, N) float64 integer sides of the rectangles at ``scale`` (B,).
+
+        With one rectangle per sample, ``scale`` may also be (B, M), M scales per sample: the
+        sides are then (B, M), the rectangle's at each.
+        """
         _, _, bw, bh = self.frame.unbind(1)
         # Padding has no area, and neither has any rectangle at a scale of 0 or below.
-        s = scale.to(torch.float64)[:, None].clamp(min=0.0)
+        s = scale.to(torch.float64)
+        s = (s if s.dim() == 2 else s[:, None]).clamp(min=0.0)
         return _rect_sides(self.area * (s * s), self.ratio, bw, bh, self.exact)
 
     def rects(self, scale: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Return ``x0, y0, x1, y1``, (B, N) float64 integer pixel bounds at ``scale`` (B,).
+
+        (B, M) with a (B, M) ``scale`` and one rectangle per sample (see :meth:`sides`).
 
         Placed as :class:`occluders.core.layout.Rect` places them: the left edge at ``x0 + u *
         (box width - width)``, rounded, or, :attr:`centred`, the centre at ``x0 + u * box
@@ -536,8 +543,8 @@ class RectLayout(BatchLayout):
     ) -> torch.Tensor:
         """Return (B,) float64: the region pixels the rectangles ``x0, y0, x1, y1`` cover.
 
-        Each rectangle's span on each of the region's runs, clipped to the run: their union,
-        summed over the runs (one rectangle: its overlap with each run).
+        One rectangle: :meth:`BatchRegion.in_rects`. Several: each one's span on each of the
+        region's runs, clipped to the run: their union, summed over the runs.
         """
         if self.valid.shape[1] == 1:
             return region.in_rects(x0[:, 0], y0[:, 0], x1[:, 0], y1[:, 0])

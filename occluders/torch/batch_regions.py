@@ -14,7 +14,9 @@ raster ANDed with the region.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
@@ -77,37 +79,121 @@ def _check_values(region: torch.Tensor | np.ndarray) -> None:
         raise ValueError(f"region must hold only 0 and 1 (or be bool); got values in [{lo}, {hi}]")
 
 
+COUNTINGS = ("runs", "table")
+"""How a call's regions are prepared first (:meth:`BatchRegion.of`): the other on first use."""
+
+
+class _Forms:
+    """The regions of every sample of a call, as runs and as summed-area tables, made on use.
+
+    Shared by all selections of a :class:`BatchRegion`. A table is made only for the samples
+    that ask for one (under a mixture, those of the rectangle kinds).
+    """
+
+    def __init__(self, masks: torch.Tensor) -> None:
+        self.masks = masks
+        self.runs: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+        self.table: torch.Tensor | None = None  # (B0, H + 1, W + 1) int32
+        self.tabled = torch.zeros(masks.shape[0], dtype=torch.bool, device=masks.device)
+
+    def row_runs(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        if self.runs is None:
+            self.runs = row_runs(self.masks)
+        return self.runs
+
+    def tables(self, sample: torch.Tensor) -> torch.Tensor:
+        """Return the tables of all samples, those of ``sample`` made (the others unread)."""
+        b, h, w = self.masks.shape
+        if self.table is None:
+            self.table = _empty_tables(b, h, w, self.masks.device)
+        missing = sample[~self.tabled[sample]]
+        if missing.numel():
+            missing = missing.unique()
+            summed_area_tables(self.masks, missing, self.table)
+            self.tabled[missing] = True
+        return self.table
+
+
+def _empty_tables(b: int, h: int, w: int, device: torch.device) -> torch.Tensor:
+    # torch's allocation, not numpy's huge pages (batch_memory.empty): allocated and freed
+    # on every call, a huge-page table left later calls, on boxes too, taking 1,500 or more
+    # page faults each in about half of the processes measured; torch's, none.
+    return torch.empty((b, h + 1, w + 1), dtype=torch.int32, device=device)
+
+
+def summed_area_tables(
+    masks: torch.Tensor, index: torch.Tensor, out: torch.Tensor, torch_ops: bool = False
+) -> None:
+    """Write into ``out[index]`` the summed-area tables of the (B, H, W) bool ``masks[index]``.
+
+    ``out`` is (B, H + 1, W + 1) int32: ``out[i, y, x]`` is the number of True pixels of
+    ``masks[i]`` above row ``y`` and left of column ``x`` (a first row and column of zeros),
+    so any rectangle's count is four lookups (:meth:`BatchRegion.in_rects`). On the CPU,
+    OpenCV's ``integral`` per sample (about 25 microseconds for 256x256); ``torch_ops``: by
+    torch's running sums there too, as on other devices.
+    """
+    if masks.device.type != "cpu" or torch_ops:
+        sums = masks[index].to(torch.int32).cumsum(1, dtype=torch.int32)
+        sums = sums.cumsum(2, dtype=torch.int32)
+        out[index, 0] = 0
+        out[index, 1:, 0] = 0
+        out[index, 1:, 1:] = sums
+        return
+    u8 = masks.numpy().view(np.uint8)
+    table = out.numpy()
+    for i in index.tolist():
+        cv2.integral(u8[i], table[i], sdepth=cv2.CV_32S)
+
+
 @dataclass(frozen=True)
 class BatchRegion:
-    """The regions of some of a call's samples, as runs.
+    """The regions of some of a call's samples.
+
+    Counted as *runs* (:func:`row_runs`), stretches of region pixels per row, by the layouts
+    counted by their row spans, or by *summed-area tables* (:func:`summed_area_tables`), four
+    lookups per rectangle, by the rectangles; each form is made on first use, for the whole
+    call (a table only for the samples that use one).
 
     Attributes
     ----------
     masks : torch.Tensor
         (B0, H, W) bool regions of every sample of the call (shared by all selections).
-    rows, starts, ends : torch.Tensor
-        (B0, R) float32: the runs of every sample of the call, columns ``starts <= x < ends``
-        of the image row ``rows``, as :func:`row_runs` gives them (shared likewise).
     sample : torch.Tensor
         (B,) int64: the position in ``masks`` of each sample of this selection.
     pixels : torch.Tensor
         (B,) float64: the number of pixels of each sample's region.
+    bounds : torch.Tensor
+        (B0, 4) float64 bounding boxes ``x0, y0, x1, y1`` (exclusive ends) of every sample's
+        region (shared).
     """
 
     masks: torch.Tensor
-    rows: torch.Tensor
-    starts: torch.Tensor
-    ends: torch.Tensor
     sample: torch.Tensor
     pixels: torch.Tensor
+    bounds: torch.Tensor
+    forms: _Forms = field(repr=False, compare=False)
+    counting: str = "runs"
 
     @classmethod
-    def of(cls, masks: torch.Tensor) -> BatchRegion:
-        """Return the regions ``masks`` (B, H, W) bool, contiguous, of every sample."""
-        rows, starts, ends = row_runs(masks)
-        sample = torch.arange(masks.shape[0], device=masks.device)
-        pixels = (ends - starts).sum(1, dtype=torch.float64)
-        return cls(masks, rows, starts, ends, sample, pixels)
+    def of(cls, masks: torch.Tensor, counting: str = "runs") -> BatchRegion:
+        """Return the regions ``masks`` (B, H, W) bool, contiguous, of every sample.
+
+        ``counting`` (one of :data:`COUNTINGS`) is the form made now, which gives each
+        region's pixels and bounding box and which :meth:`in_rects` counts on: ``"table"``
+        where every layout of the call is rectangles.
+        """
+        if counting not in COUNTINGS:
+            raise ValueError(f"counting must be one of {COUNTINGS}; got {counting!r}")
+        forms = _Forms(masks)
+        b, h, w = masks.shape
+        sample = torch.arange(b, device=masks.device)
+        if counting == "table":
+            pixels, bounds = _table_stats(forms.tables(sample), h, w)
+        else:
+            rows, starts, ends = forms.row_runs()
+            pixels = (ends - starts).sum(1, dtype=torch.float64)
+            bounds = _run_bounds(rows, starts, ends)
+        return cls(masks, sample, pixels, bounds, forms, counting)
 
     @property
     def height(self) -> int:  # noqa: D102
@@ -119,13 +205,12 @@ class BatchRegion:
 
     def select(self, index: torch.Tensor) -> BatchRegion:
         """Return the regions of the samples at ``index`` (a 1-D long tensor): no copies."""
-        return BatchRegion(
-            self.masks, self.rows, self.starts, self.ends, self.sample[index], self.pixels[index]
-        )
+        return dataclasses.replace(self, sample=self.sample[index], pixels=self.pixels[index])
 
     def runs(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Return this selection's runs: ``rows, starts, ends``, (B, R) float32 each."""
-        return self.rows[self.sample], self.starts[self.sample], self.ends[self.sample]
+        rows, starts, ends = self.forms.row_runs()
+        return rows[self.sample], starts[self.sample], ends[self.sample]
 
     def of_samples(self) -> torch.Tensor:
         """Return this selection's (B, H, W) bool regions (a copy)."""
@@ -135,10 +220,30 @@ class BatchRegion:
         self, x0: torch.Tensor, y0: torch.Tensor, x1: torch.Tensor, y1: torch.Tensor
     ) -> torch.Tensor:
         """Return (B,) float64: region pixels in each sample's rectangle (integer-valued (B,))."""
+        if self.counting == "table":
+            return self.in_table(x0, y0, x1, y1)
         rows, starts, ends = self.runs()
         x0, y0, x1, y1 = (t.to(torch.float32)[:, None] for t in (x0, y0, x1, y1))
         overlap = (torch.minimum(ends, x1) - torch.maximum(starts, x0)).clamp_(min=0.0)
         return torch.where((rows >= y0) & (rows < y1), overlap, 0.0).sum(1, dtype=torch.float64)
+
+    def in_table(
+        self, x0: torch.Tensor, y0: torch.Tensor, x1: torch.Tensor, y1: torch.Tensor
+    ) -> torch.Tensor:
+        """Return float64 region pixels of the rectangles ``[x0, x1) x [y0, y1)``, by the table.
+
+        The bounds are integer-valued, (B, ...) of any trailing shape (sample first), with
+        ``x0 <= x1`` and ``y0 <= y1``; each is clamped to the image. Four lookups each.
+        """
+        h, w = self.height, self.width
+        flat = self.forms.tables(self.sample).view(-1)
+        base = self.sample.view(-1, *([1] * (x0.dim() - 1))) * ((h + 1) * (w + 1))
+        xa, xb = (t.to(torch.int64).clamp(0, w) for t in (x0, x1))
+        ya, yb = ((t.to(torch.int64).clamp(0, h) * (w + 1) + base) for t in (y0, y1))
+        corners = torch.stack([yb + xb, ya + xb, yb + xa, ya + xa])
+        # index_select on the flat table: several times faster than indexing by a tensor.
+        got = flat.index_select(0, corners.view(-1)).view(corners.shape).to(torch.float64)
+        return got[0] - got[1] - got[2] + got[3]
 
     def check(self, boxes: torch.Tensor | None) -> None:
         """Refuse an empty region, or one with pixels outside its (clipped) box.
@@ -168,14 +273,40 @@ class BatchRegion:
 
     def bounding_boxes(self) -> torch.Tensor:
         """Return (B, 4) float64 boxes ``x0, y0, x1, y1`` (exclusive ends) of non-empty regions."""
-        rows, starts, ends = (t.to(torch.float64) for t in self.runs())
-        real = ends > starts
-        inf = torch.tensor(torch.inf, dtype=torch.float64, device=rows.device)
-        x0 = torch.where(real, starts, inf).amin(1)
-        y0 = torch.where(real, rows, inf).amin(1)
-        x1 = torch.where(real, ends, -inf).amax(1)
-        y1 = torch.where(real, rows + 1.0, -inf).amax(1)
-        return torch.stack([x0, y0, x1, y1], 1)
+        return self.bounds[self.sample]
+
+
+def _run_bounds(rows: torch.Tensor, starts: torch.Tensor, ends: torch.Tensor) -> torch.Tensor:
+    """Return the (B, 4) float64 bounding boxes of each sample's runs (infinite where none)."""
+    rows, starts, ends = (t.to(torch.float64) for t in (rows, starts, ends))
+    real = ends > starts
+    inf = torch.tensor(torch.inf, dtype=torch.float64, device=rows.device)
+    x0 = torch.where(real, starts, inf).amin(1)
+    y0 = torch.where(real, rows, inf).amin(1)
+    x1 = torch.where(real, ends, -inf).amax(1)
+    y1 = torch.where(real, rows + 1.0, -inf).amax(1)
+    return torch.stack([x0, y0, x1, y1], 1)
+
+
+def _table_stats(table: torch.Tensor, h: int, w: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Return each sample's pixels (B,) float64 and bounding box (B, 4) float64, by its table.
+
+    The table's last column holds the pixels above each row, its last row those left of each
+    column: the box's first row is the number of leading rows with none, its end the first
+    row with all. (An empty region gets the box ``(W, H, 1, 1)``: the check refuses it.) On
+    the CPU in numpy, on the table's memory (a few microseconds an operation, not torch's
+    tens on these small arrays).
+    """
+    xp: Any = np if table.device.type == "cpu" else torch
+    t = table.numpy() if xp is np else table
+    pixels = t[:, h, w]
+    above, left = t[:, 1:, w], t[:, h, 1:]  # (B, H), (B, W): running totals
+    total = pixels[:, None]
+    x0, y0 = (left == 0).sum(1), (above == 0).sum(1)
+    x1, y1 = (left < total).sum(1) + 1, (above < total).sum(1) + 1
+    stats = xp.stack([pixels, x0, y0, x1, y1], 1)
+    stats = torch.from_numpy(stats.astype(np.float64)) if xp is np else stats.double()
+    return stats[:, 0], stats[:, 1:]
 
 
 def row_runs(
@@ -319,4 +450,11 @@ def counts_in_boxes(
     return torch.tensor(per_sample, dtype=torch.float64)
 
 
-__all__ = ["BatchRegion", "check_regions", "counts_in_boxes", "row_runs"]
+__all__ = [
+    "COUNTINGS",
+    "BatchRegion",
+    "check_regions",
+    "counts_in_boxes",
+    "row_runs",
+    "summed_area_tables",
+]
