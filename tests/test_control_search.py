@@ -120,6 +120,32 @@ def test_the_driver_is_the_shared_search():
         )
 
 
+def test_the_driver_with_levels_is_the_shared_search_with_levels():
+    # search(level=...) stops on a bracket one level wide, as the batched search does.
+    for i in range(len(TARGETS)):
+        seen: list[float] = []
+
+        def evaluate(x, i=i, seen=seen):
+            seen.append(x)
+            return staircase(x, WIDTHS[i], RISES[i])[0]
+
+        def level(x, i=i):
+            return staircase(x, WIDTHS[i], RISES[i])[1]
+
+        found = search.search(
+            evaluate, target=TARGETS[i], tol=TOLS[i], start=min(to_y(TARGETS[i]), X_MAX[i]),
+            x_max=X_MAX[i], max_evals=search.MAX_COARSE_EVALS, lo=(0.0, 0.0), to_y=to_y,
+            level=level,
+        )  # fmt: skip
+        assert seen == _scalar_steps(i, True, search.MAX_COARSE_EVALS)
+        assert found.evaluations == len(seen)
+    # Without levels the same staircase takes more counts somewhere.
+    with_levels = [len(_scalar_steps(i, True, 99)) for i in range(len(TARGETS))]
+    without = [len(_scalar_steps(i, False, 99)) for i in range(len(TARGETS))]
+    assert all(a <= b for a, b in zip(with_levels, without, strict=True))
+    assert sum(with_levels) < sum(without)
+
+
 def test_the_search_stops_on_each_rule():
     # Within the tolerance: at once.
     f = search.search(lambda x: int(x), target=100.0, tol=0.5, start=100.0, x_max=1e3, max_evals=9)

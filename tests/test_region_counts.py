@@ -109,3 +109,43 @@ def test_counting_a_rectangle_on_a_region_without_drawing_changes_nothing(tolera
             s2.scale, s2.fine_scale, s2.covered, s2.extent,
         )  # fmt: skip
         assert s1.covered == int(np.count_nonzero(m1[region]))
+
+
+def test_a_lone_rectangle_on_a_region_stops_searching_one_level_wide(monkeypatch):
+    # Rounded sides grow one row or column at a time: once two counts bracket the target
+    # one level apart, no count between them can differ from both, so the search stops
+    # there (Shape.level), as the batched one does; the result is the same.
+    h, w = 120, 140
+    yy, xx = np.mgrid[:h, :w]
+    region = ((xx + 0.5 - 70) / 45) ** 2 + ((yy + 0.5 - 60) / 55) ** 2 <= 1
+    box = occ.clip_box((20, 2, 121, 118), region.shape)
+    kind = occ.Rectangle()
+
+    def solved(seed, degree):
+        layout = kind.layout(np.random.default_rng(seed), box)
+        mask = np.zeros((h, w), np.uint8)
+        return mask, control.solve(layout, box, degree, kind.tolerance, mask, region=region)
+
+    fewer = 0
+    for seed in range(80):
+        degree = 0.05 + 0.9 * np.random.default_rng(seed).random()
+        m1, s1 = solved(seed, degree)
+        with monkeypatch.context() as m:
+            m.setattr(Rect, "level", lambda self, scale: None)
+            m2, s2 = solved(seed, degree)
+        assert np.array_equal(m1, m2), seed
+        assert (s1.scale, s1.fine_scale, s1.covered, s1.extent) == (
+            s2.scale, s2.fine_scale, s2.covered, s2.extent,
+        )  # fmt: skip
+        assert s1.evaluations <= s2.evaluations
+        fewer += s1.evaluations < s2.evaluations
+    assert fewer >= 5
+
+
+def test_a_rects_level_is_the_sum_of_its_rounded_sides():
+    r = Rect((10, 20, 110, 90), 0.3, 0.6, 40.0, 25.0)
+    for scale in (0.0, 0.4, 1.0, 1.7, 9.0):
+        x0, y0, x1, y1 = r._rect(scale)
+        assert r.level(scale) == (x1 - x0) + (y1 - y0)
+    assert Rect((10, 20, 110, 90), 0.3, 0.6, 40.0, 25.0, exact=True).level(1.0) is None
+    assert r.level(0.0) == 0.0

@@ -49,6 +49,9 @@ every count is of the region's pixels only: the canvas ANDed with the region ins
 and ``A`` is the region's pixel count. The shapes, placed over the box, may cover pixels of the
 box outside the region (the mask holds them), but they do not count; a shape's ``fit`` sees
 the pixels outside the region as covered already, and the top-up adds pixels of the region only.
+A lone shape whose count moves in steps of one row or column (a rectangle, its sides rounded
+on a region) gives the search its staircase level (:meth:`~occluders.core.layout.Shape.level`),
+and the search stops once its bracket is one level wide, as the batched one does.
 
 A result that misses the target by more than :data:`MISS_WARNING` (or the occluder's own
 tolerance, if that is larger) issues a :class:`DegreeWarning` with the degree it reached: a box

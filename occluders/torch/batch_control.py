@@ -34,7 +34,11 @@ the region's pixels only, as in the per-image controller: row spans are counted 
 region's runs instead of the box's rows (:meth:`BoxRows.of`), the other layouts measure their
 own coverage on the region (:mod:`occluders.torch.batch_regions`); each sample's pixel total
 is its region's, and the top-up adds pixels of the region only. The shapes are still placed
-over the box, and the masks hold them there whole.
+over the box, and the masks hold them there whole. A lone rectangle (:class:`occluders.
+Rectangle`) on a region is not searched: every step of its staircase is known in closed form,
+so its target is bracketed between two consecutive steps in two batched counts on the
+regions' summed-area tables (:mod:`occluders.torch.batch_levels`), where the search would
+end, and topped up from there.
 """
 
 from __future__ import annotations

@@ -9,7 +9,10 @@ layout counted by its row spans (circles, bars, and rectangles on a region) is c
 region's runs instead of the box's rows, with the very code that counts a box. A convex
 region has one run per row (never more rows than its box), so such a count costs what a
 count of the box does, or less. Object segments, counted on a raster of each box, count that
-raster ANDed with the region.
+raster ANDed with the region. A lone rectangle counts a region by its *summed-area table*
+(:func:`summed_area_tables`), four lookups per rectangle, which lets it count every step of
+its staircase at once (:mod:`occluders.torch.batch_levels`); the table costs four bytes per
+pixel of the batch while the call runs.
 """
 
 from __future__ import annotations
@@ -86,8 +89,8 @@ COUNTINGS = ("runs", "table")
 class _Forms:
     """The regions of every sample of a call, as runs and as summed-area tables, made on use.
 
-    Shared by all selections of a :class:`BatchRegion`. A table is made only for the samples
-    that ask for one (under a mixture, those of the rectangle kinds).
+    Shared by all selections of a :class:`BatchRegion`; a table is made only for the samples
+    whose counts ask for one.
     """
 
     def __init__(self, masks: torch.Tensor) -> None:
