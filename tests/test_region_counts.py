@@ -149,3 +149,26 @@ def test_a_rects_level_is_the_sum_of_its_rounded_sides():
         assert r.level(scale) == (x1 - x0) + (y1 - y0)
     assert Rect((10, 20, 110, 90), 0.3, 0.6, 40.0, 25.0, exact=True).level(1.0) is None
     assert r.level(0.0) == 0.0
+
+
+@pytest.mark.parametrize("kind", [occ.Rectangle(), occ.Circles(), occ.Bars(), occ.Rectangles()])
+def test_the_solution_carries_the_regions_pixels_and_the_boxs_count(kind):
+    # The result's degrees come from them, without counting again; they are the counts.
+    h, w = 120, 140
+    yy, xx = np.mgrid[:h, :w]
+    region = ((xx + 0.5 - 70) / 45) ** 2 + ((yy + 0.5 - 60) / 55) ** 2 <= 1
+    box = occ.clip_box((20, 2, 121, 118), region.shape)
+    for seed in range(10):
+        layout = kind.layout(np.random.default_rng(seed), box)
+        mask = np.zeros((h, w), np.uint8)
+        sol = control.solve(layout, box, 0.35, kind.tolerance, mask, region=region)
+        assert sol.pixels == int(region.sum())
+        assert sol.box_covered == int(np.count_nonzero(mask[box[1] : box[3], box[0] : box[2]]))
+        assert sol.covered == int(np.count_nonzero(mask[region]))
+        res = kind(np.zeros((h, w, 3), np.uint8), box, degree=0.35, rng=seed, region=region)
+        assert res.degree == np.count_nonzero(res.mask[region]) / region.sum()
+        inside = res.mask[box[1] : box[3], box[0] : box[2]]
+        assert res.box_degree == np.count_nonzero(inside) / inside.size
+    mask = np.zeros((h, w), np.uint8)
+    sol = control.solve(kind.layout(np.random.default_rng(0), box), box, 0.35, 0.002, mask)
+    assert sol.pixels == (box[2] - box[0]) * (box[3] - box[1]) and sol.box_covered is None

@@ -223,14 +223,13 @@ def test_the_table_form_and_the_runs_form_agree():
     y = torch.from_numpy(np.sort(rng.integers(0, 71, (30, 2)), 1)).double()
     by_runs = runs.in_rects(x[:, 0], y[:, 0], x[:, 1], y[:, 1])
     by_table = table.in_rects(x[:, 0], y[:, 0], x[:, 1], y[:, 1])
-    naive = [int(m[int(y0):int(y1), int(x0):int(x1)].sum())
-             for m, (x0, x1), (y0, y1) in zip(regions, x.tolist(), y.tolist(), strict=True)]  # fmt: skip
+    spans = zip(regions, x.long().tolist(), y.long().tolist(), strict=True)
+    naive = [int(m[y0:y1, x0:x1].sum()) for m, (x0, x1), (y0, y1) in spans]
     assert by_runs.tolist() == by_table.tolist() == naive
     # A selection's tables are the call's: made once, for the samples that ask.
     sub = runs.select(torch.tensor([3, 7]))
-    assert sub.in_table(x[[3, 7], 0], y[[3, 7], 0], x[[3, 7], 1], y[[3, 7], 1]).tolist() == [
-        naive[3], naive[7]
-    ]
+    got = sub.in_table(x[[3, 7], 0], y[[3, 7], 0], x[[3, 7], 1], y[[3, 7], 1])
+    assert got.tolist() == [naive[3], naive[7]]
     assert runs.forms.tabled.nonzero()[:, 0].tolist() == [3, 7]
     with pytest.raises(ValueError, match="counting must be one of"):
         BatchRegion.of(regions, "pixels")

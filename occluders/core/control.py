@@ -186,6 +186,12 @@ class Solution:
         which leaves the pixels outside the box to the caller).
     evaluations : int
         Number of rasterisations used by the search.
+    pixels : int or None
+        The pixels the degree is of: the region's where one was given, else the box's (None
+        from a solution built elsewhere).
+    box_covered : int or None
+        With a region: the occluded pixels of the whole box, the region's and the others
+        (None without a region, where that is ``covered``).
     """
 
     scale: float
@@ -193,6 +199,8 @@ class Solution:
     covered: int
     extent: Box | None
     evaluations: int
+    pixels: int | None = None
+    box_covered: int | None = None
 
 
 class _Canvas:
@@ -550,4 +558,7 @@ def solve(
         )  # fmt: skip
     if misses(c, area, degree, tolerance):  # as the caller sees it
         _warn_miss(c, area, degree, box, region is not None)
-    return Solution(s, fine_s, c, extent, canvas.evaluations)
+    box_covered = None
+    if region is not None:  # the box's count, on the box-sized canvas where there is one
+        box_covered = cv2.countNonZero(canvas.inside)
+    return Solution(s, fine_s, c, extent, canvas.evaluations, area, box_covered)

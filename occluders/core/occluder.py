@@ -101,17 +101,25 @@ def finish(
     covered: int,
     region: np.ndarray | None,
     aimed: tuple[int, ...] | None = None,
+    *,
+    region_pixels: int | None = None,
+    box_covered: int | None = None,
 ) -> Occlusion:
     """Return a kind's result; ``covered`` is the controller's count (of the region if given).
 
-    ``aimed`` is each shape's joint when the shapes were aimed at joints.
+    ``aimed`` is each shape's joint when the shapes were aimed at joints. With a region, its
+    pixel count and the mask's occluded pixels in the box are counted unless given
+    (``region_pixels``, ``box_covered``: the controller's :class:`~occluders.core.control.
+    Solution` knows both).
     """
     if region is None:
         # solve() leaves exactly `covered` occluded pixels in the box of the mask.
         achieved = covered / box_area(box)
         return Occlusion(image, mask.view(np.bool_), achieved, box, requested, kind, aimed=aimed)
-    achieved = covered / covered_pixels(region)
-    box_degree = covered_pixels(mask, box) / box_area(box)
+    pixels = covered_pixels(region) if region_pixels is None else region_pixels
+    achieved = covered / pixels
+    in_box = covered_pixels(mask, box) if box_covered is None else box_covered
+    box_degree = in_box / box_area(box)
     return Occlusion(
         image, mask.view(np.bool_), achieved, box, requested, kind,
         box_degree=box_degree, region=region, aimed=aimed,
@@ -305,7 +313,10 @@ class Occluder(Occluding):
             else functools.partial(shape_indices, layout, solution, extent, mask)
         )
         out = composite(image, mask, extent, self._fill, rng, box=box, shapes=shapes)
-        return finish(out, mask, box, degree, self.name, solution.covered, region, aimed)
+        return finish(
+            out, mask, box, degree, self.name, solution.covered, region, aimed,
+            region_pixels=solution.pixels, box_covered=solution.box_covered,
+        )  # fmt: skip
 
     def _check_aim(self) -> None:
         """Raise a TypeError unless the kind declares how its shapes are positioned.
