@@ -6,10 +6,11 @@ pixel at a time (:meth:`~occluders.torch.batch_layouts.RectLayout.count_and_leve
 step adds one row or column of the rectangle, whose region pixels no scale between two steps
 can tell apart. The scales where a side steps are known in closed form (the inverse of the
 sides' clamped growth, :func:`step_scales`), at most ``box width + box height`` of them per
-sample. So every step of every sample is counted at once, on the regions' summed-area tables
-(four lookups per step), and each sample's target lies between two consecutive steps: the
-search and its bisection, a dozen or more batched counts whose cost is their operations' fixed
-overhead, become one.
+sample. So the steps are counted many at once, on the regions' summed-area tables (four
+lookups per step): every :data:`BLOCK`-th step of each side, then the block where the target
+lies, and each sample's target lies between two consecutive steps. The search and its
+bisection, a dozen or more batched counts whose cost is mostly their operations' fixed
+overhead, become two.
 
 The result is what the controller's search gives where it brackets its target between two
 consecutive levels (:mod:`occluders.torch.batch_control`): the closer of the two counts where

@@ -10,7 +10,7 @@ region's runs instead of the box's rows, with the very code that counts a box. A
 region has one run per row (never more rows than its box), so such a count costs what a
 count of the box does, or less. Object segments, counted on a raster of each box, count that
 raster ANDed with the region. A lone rectangle counts a region by its *summed-area table*
-(:func:`summed_area_tables`), four lookups per rectangle, which lets it count every step of
+(:func:`summed_area_tables`), four lookups per rectangle, which lets it count many steps of
 its staircase at once (:mod:`occluders.torch.batch_levels`); the table costs four bytes per
 pixel of the batch while the call runs.
 """
@@ -132,7 +132,7 @@ def summed_area_tables(
     ``out`` is (B, H + 1, W + 1) int32: ``out[i, y, x]`` is the number of True pixels of
     ``masks[i]`` above row ``y`` and left of column ``x`` (a first row and column of zeros),
     so any rectangle's count is four lookups (:meth:`BatchRegion.in_rects`). On the CPU,
-    OpenCV's ``integral`` per sample (about 25 microseconds for 256x256); ``torch_ops``: by
+    OpenCV's ``integral`` per sample (22 to 25 microseconds for 256x256); ``torch_ops``: by
     torch's running sums there too, as on other devices.
     """
     if masks.device.type != "cpu" or torch_ops:
