@@ -708,7 +708,10 @@ class Objects(Occluder):
         aim: Targets | None = None,
     ) -> Occlusion:
         out, mask, _, solution, _, aimed = self._paste(image, box, degree, rng, region, aim)
-        return finish(out, mask, box, degree, self.name, solution.covered, region, aimed)
+        return finish(
+            out, mask, box, degree, self.name, solution.covered, region, aimed,
+            region_pixels=solution.pixels,  # the box is counted after the pastes marked the mask
+        )  # fmt: skip
 
     def _paste(
         self,

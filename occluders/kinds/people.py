@@ -279,7 +279,10 @@ class People(Objects):
         out, mask, layout, solution, picks, aimed = self._paste(
             image, box, degree, rng, region, aim
         )
-        res = finish(out, mask, box, degree, self.name, solution.covered, region, aimed)
+        res = finish(
+            out, mask, box, degree, self.name, solution.covered, region, aimed,
+            region_pixels=solution.pixels,  # the box is counted after the pastes marked the mask
+        )  # fmt: skip
         shapes: tuple[Segment, ...] = layout.shapes  # type: ignore[assignment]
         masks = [self._mask_of(seg, solution.scale, mask.shape) for seg in shapes]
         pasted = []
